@@ -1,0 +1,14 @@
+//! slung: a ground-station offboard controller for a multirotor carrying a heavy slung
+//! load, after Notter et al. (2016). See README.md for the tour.
+//!
+//! Layering: `model` and `link` are the ground floor; `mpc`, `estimator` and `sitl` build
+//! on `model` (and `sitl` on `link`); `sim`, `fly` and `replay` compose them; `cli` sits on
+//! top. Units are SI. Frames: NED inertial (z down, height = −z), FRD body.
+
+pub mod estimator;
+pub mod link;
+pub mod model;
+pub mod mpc;
+pub mod sim;
+pub mod sitl;
+pub mod validate;

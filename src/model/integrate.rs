@@ -1,0 +1,24 @@
+//! Fixed-step integration of ẋ = f(x, u) with the input held constant over the step.
+
+use super::dynamics::{f, Input, State};
+use super::params::Params;
+
+/// One classical fourth-order Runge–Kutta step of length `dt` [s].
+#[inline]
+pub fn rk4(p: &Params, x: &State, u: &Input, dt: f64) -> State {
+    let k1 = f(p, x, u);
+    let k2 = f(p, &(x + k1 * (0.5 * dt)), u);
+    let k3 = f(p, &(x + k2 * (0.5 * dt)), u);
+    let k4 = f(p, &(x + k3 * dt), u);
+    x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt / 6.0)
+}
+
+/// Integrate over `duration` [s] in `steps` equal RK4 steps.
+pub fn rk4_span(p: &Params, x: &State, u: &Input, duration: f64, steps: usize) -> State {
+    let dt = duration / steps.max(1) as f64;
+    let mut x = *x;
+    for _ in 0..steps.max(1) {
+        x = rk4(p, &x, u, dt);
+    }
+    x
+}

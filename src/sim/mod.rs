@@ -1,0 +1,1 @@
+//! `slung sim`: the closed loop in process, with no network (paper section 4).
