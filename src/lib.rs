@@ -5,6 +5,8 @@
 //! on `model` (and `sitl` on `link`); `sim`, `fly` and `replay` compose them; `cli` sits on
 //! top. Units are SI. Frames: NED inertial (z down, height = −z), FRD body.
 
+pub mod cli;
+pub mod config;
 pub mod estimator;
 pub mod link;
 pub mod model;

@@ -1,0 +1,247 @@
+//! The command line (clap): parses arguments, loads the configuration, builds what each
+//! subcommand needs from the library, and prints. The top layer: nothing imports it.
+
+use crate::config::{Config, LoadError};
+use crate::mpc::{self, reference, Controller, ControllerKind};
+use crate::sim;
+use clap::{Args, Parser, Subcommand};
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// Offboard MPC for a multirotor carrying a heavy slung load (Notter et al., 2016).
+///
+/// Units are SI; frames are NED inertial (z down, height = −z) and FRD body.
+#[derive(Debug, Parser)]
+#[command(name = "slung", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Closed loop in process (no network): the paper's simulation of section 4.
+    Sim(SimArgs),
+    /// Evaluate the controller once at a given state and time, for diagnosis.
+    Control(ControlArgs),
+}
+
+/// Options shared by the commands that build a controller.
+#[derive(Debug, Args, Clone)]
+pub struct ControllerArgs {
+    /// Controller: the LQR baseline (section 4.1) or the constrained MPC (section 3).
+    #[arg(long, value_enum, default_value = "lqr")]
+    pub controller: ControllerKind,
+    /// QP solver backend for the MPC.
+    #[arg(long, default_value = "clarabel")]
+    pub solver: String,
+    /// Reference: `figure8` (eq. 39), `hover`, or a CSV file of `t,x,y,z[,yaw]` rows.
+    #[arg(long, default_value = "figure8")]
+    pub trajectory: String,
+    /// TOML configuration file (defaults: the paper's values, see config/default.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    #[command(flatten)]
+    pub common: ControllerArgs,
+    /// Simulated duration [s].
+    #[arg(long, default_value_t = 35.0)]
+    pub duration: f64,
+    /// Output folder for trajectory.csv and the figures (default `runs/sim` when not --json).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print exactly one line of JSON with the metrics, and nothing else on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct ControlArgs {
+    #[command(flatten)]
+    pub common: ControllerArgs,
+    /// The state x, y, z, u, v, w, phi, theta, psi, xL, yL, uL, vL (SI, radians, NED/FRD).
+    #[arg(long, allow_hyphen_values = true)]
+    pub state: String,
+    /// Time along the reference [s].
+    #[arg(long, default_value_t = 0.0)]
+    pub time: f64,
+}
+
+/// Why a command failed. Printed as one line naming what was wrong.
+#[derive(Debug, Error)]
+pub enum CliError {
+    #[error(transparent)]
+    Config(#[from] LoadError),
+    #[error(transparent)]
+    Reference(#[from] reference::CsvError),
+    #[error("{0}")]
+    Usage(String),
+    #[error("{0}")]
+    Controller(String),
+    #[error(transparent)]
+    Plot(#[from] sim::plots::PlotError),
+    #[error("cannot write {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> CliError + '_ {
+    move |source| CliError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+/// Build the controller named on the command line.
+pub fn build_controller(
+    cfg: &Config,
+    kind: ControllerKind,
+    solver: &str,
+) -> Result<Box<dyn Controller>, CliError> {
+    match kind {
+        ControllerKind::Lqr => {
+            let lqr = mpc::Lqr::new(
+                &cfg.model,
+                &cfg.limits,
+                &cfg.controller.q_x,
+                &cfg.controller.q_u,
+            )
+            .map_err(|e| CliError::Controller(e.to_string()))?;
+            Ok(Box::new(mpc::LqrController::new(lqr, cfg.limits)))
+        }
+        ControllerKind::Mpc => {
+            let _ = solver;
+            Err(CliError::Controller(
+                "controller `mpc` is not available yet in this build; use --controller lqr".into(),
+            ))
+        }
+    }
+}
+
+fn run_sim(a: SimArgs) -> Result<(), CliError> {
+    let cfg = Config::load(a.common.config.as_deref())?;
+    if !(a.duration.is_finite() && a.duration > 0.0 && a.duration <= 3600.0) {
+        return Err(CliError::Usage(format!(
+            "--duration {}: must be within (0, 3600] s",
+            a.duration
+        )));
+    }
+    let reference = reference::from_name(&a.common.trajectory, &cfg.figure8, &cfg.hover)?;
+    let mut controller = build_controller(&cfg, a.common.controller, &a.common.solver)?;
+    let result = sim::run(&cfg, controller.as_mut(), reference.as_ref(), a.duration);
+    let out = match (&a.out, a.json) {
+        (Some(d), _) => Some(d.clone()),
+        (None, false) => Some(PathBuf::from("runs/sim")),
+        (None, true) => None,
+    };
+    let mut written = Vec::new();
+    if let Some(dir) = &out {
+        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+        let csv = dir.join("trajectory.csv");
+        sim::output::write_csv(&csv, &result.ticks).map_err(io_err(&csv))?;
+        written.push(csv);
+        let title = format!(
+            "{} on {}",
+            result.metrics.controller.to_uppercase(),
+            result.metrics.trajectory
+        );
+        written.extend(sim::plots::ground_track(dir, &result.ticks, &title)?);
+        written.extend(sim::plots::x_of_t(dir, &result.ticks, &title)?);
+    }
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string(&result.metrics).expect("metrics serialise")
+        );
+    } else {
+        println!("{}", sim::output::summary(&result.metrics));
+        for p in written {
+            println!("wrote {}", p.display());
+        }
+    }
+    Ok(())
+}
+
+/// Parse `--state`: 13 comma-separated finite numbers.
+pub fn parse_state(s: &str) -> Result<crate::model::State, CliError> {
+    let names = [
+        "x", "y", "z", "u", "v", "w", "phi", "theta", "psi", "xL", "yL", "uL", "vL",
+    ];
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 13 {
+        return Err(CliError::Usage(format!(
+            "--state needs 13 comma-separated values ({}), got {}",
+            names.join(","),
+            parts.len()
+        )));
+    }
+    let mut x = crate::model::State::zeros();
+    for (i, p) in parts.iter().enumerate() {
+        let v: f64 = p.parse().map_err(|_| {
+            CliError::Usage(format!("--state: {} = `{p}` is not a number", names[i]))
+        })?;
+        if !v.is_finite() {
+            return Err(CliError::Usage(format!(
+                "--state: {} = `{p}` is not finite",
+                names[i]
+            )));
+        }
+        x[i] = v;
+    }
+    Ok(x)
+}
+
+fn run_control(a: ControlArgs) -> Result<(), CliError> {
+    let cfg = Config::load(a.common.config.as_deref())?;
+    let x = parse_state(&a.state)?;
+    if !a.time.is_finite() {
+        return Err(CliError::Usage(format!(
+            "--time {}: must be finite",
+            a.time
+        )));
+    }
+    let reference = reference::from_name(&a.common.trajectory, &cfg.figure8, &cfg.hover)?;
+    let mut controller = build_controller(&cfg, a.common.controller, &a.common.solver)?;
+    let started = std::time::Instant::now();
+    let cmd = controller.compute(a.time, &x, reference.as_ref());
+    let solve_ms = started.elapsed().as_secs_f64() * 1e3;
+    let out = serde_json::json!({
+        "p": cmd.u[0],
+        "q": cmd.u[1],
+        "r": cmd.u[2],
+        "thrust_n": cmd.u[3],
+        "status": cmd.status.as_str(),
+        "iterations": cmd.iterations,
+        "solve_ms": solve_ms,
+        "fallback": cmd.fallback,
+        "controller": controller.name(),
+        "solver": controller.solver_name(),
+    });
+    println!("{out}");
+    Ok(())
+}
+
+/// Entry point of the binary.
+pub fn main() -> Result<(), CliError> {
+    let cli = Cli::parse();
+    match cli.command {
+        Some(Command::Sim(a)) => run_sim(a),
+        Some(Command::Control(a)) => run_control(a),
+        None => run_sim(SimArgs {
+            common: ControllerArgs {
+                controller: ControllerKind::Lqr,
+                solver: "clarabel".into(),
+                trajectory: "figure8".into(),
+                config: None,
+            },
+            duration: 35.0,
+            out: None,
+            json: false,
+        }),
+    }
+}

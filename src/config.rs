@@ -1,0 +1,134 @@
+//! The whole configuration file: one TOML document with a section per subsystem. Every
+//! section is `Default` (the paper's values), rejects unknown keys, and is validated with
+//! an error that names the field, the value and the rule. `config/default.toml` is the
+//! documented copy of `Config::default()`.
+
+use crate::model::{Limits, Params};
+use crate::mpc::{ControllerConfig, FigureEight, Hover};
+use crate::validate::{self, ConfigError};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use thiserror::Error;
+
+/// Settings of the in-process simulation `slung sim`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    /// Integration rate of the nonlinear plant [Hz] (≥ 400; rounded up to a whole number of
+    /// RK4 steps per controller tick).
+    pub plant_rate_hz: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            plant_rate_hz: 400.0,
+        }
+    }
+}
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Physical parameters, Table 3.
+    pub model: Params,
+    /// Flight envelope, Table 1.
+    pub limits: Limits,
+    /// Controller, Table 2 and eqs. (37)–(38).
+    pub controller: ControllerConfig,
+    /// The figure-eight reference, eq. (39).
+    pub figure8: FigureEight,
+    /// The hover reference.
+    pub hover: Hover,
+    /// The in-process simulation.
+    pub sim: SimConfig,
+}
+
+/// A configuration file that could not be used.
+#[derive(Debug, Error)]
+pub enum LoadError {
+    #[error("cannot read config file {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("config file {path}: {message}")]
+    Syntax { path: String, message: String },
+    #[error("config file {path}: {source}")]
+    Invalid { path: String, source: ConfigError },
+}
+
+impl Config {
+    /// Validate every section and their consistency.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.model.validate("model")?;
+        self.limits.validate("limits", &self.model)?;
+        self.controller.validate("controller")?;
+        validate::within(
+            "sim.plant_rate_hz",
+            self.sim.plant_rate_hz,
+            400.0,
+            100_000.0,
+        )?;
+        validate::positive("figure8.amplitude", self.figure8.amplitude)?;
+        validate::finite("figure8.omega", self.figure8.omega)?;
+        validate::positive("figure8.ramp_s", self.figure8.ramp_s)?;
+        validate::within(
+            "figure8.z",
+            self.figure8.z,
+            self.limits.z_min,
+            self.limits.z_max,
+        )?;
+        validate::finite("figure8.centre[0]", self.figure8.centre[0])?;
+        validate::finite("figure8.centre[1]", self.figure8.centre[1])?;
+        for (i, v) in self.hover.position.iter().enumerate() {
+            validate::finite(&format!("hover.position[{i}]"), *v)?;
+        }
+        validate::within(
+            "hover.position[2]",
+            self.hover.position[2],
+            self.limits.z_min,
+            self.limits.z_max,
+        )?;
+        validate::finite("hover.yaw", self.hover.yaw)?;
+        Ok(())
+    }
+
+    /// Parse and validate TOML text; `name` labels error messages.
+    pub fn from_toml_str(text: &str, name: &str) -> Result<Config, LoadError> {
+        let cfg: Config = toml::from_str(text).map_err(|e| LoadError::Syntax {
+            path: name.to_string(),
+            message: e.to_string(),
+        })?;
+        cfg.validate().map_err(|source| LoadError::Invalid {
+            path: name.to_string(),
+            source,
+        })?;
+        Ok(cfg)
+    }
+
+    /// Read, parse and validate a TOML file.
+    pub fn from_file(path: &Path) -> Result<Config, LoadError> {
+        let text = std::fs::read_to_string(path).map_err(|source| LoadError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// The file if given, else the defaults (validated either way).
+    pub fn load(path: Option<&Path>) -> Result<Config, LoadError> {
+        match path {
+            Some(p) => Self::from_file(p),
+            None => {
+                let c = Config::default();
+                c.validate().map_err(|source| LoadError::Invalid {
+                    path: "<defaults>".into(),
+                    source,
+                })?;
+                Ok(c)
+            }
+        }
+    }
+}

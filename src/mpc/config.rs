@@ -1,0 +1,128 @@
+//! Controller settings: Table 2 (rates and horizons) and the weights of eqs. (37)–(38),
+//! plus the real-time and soft-constraint choices of this implementation.
+
+use crate::model::{NU, NX};
+use crate::validate::{self, ConfigError};
+use serde::{Deserialize, Serialize};
+
+/// Settings of the LQR and MPC controllers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerConfig {
+    /// Controller update rate 1/T_s [Hz] (Table 2: 80).
+    pub update_rate_hz: f64,
+    /// Prediction horizon T_p [s] (Table 2: 5).
+    pub prediction_horizon_s: f64,
+    /// Prediction step δ [s] (Table 2: 0.1).
+    pub step_s: f64,
+    /// Control horizon T_c [s] (Table 2: 5); inputs beyond it hold ū_M (eq. 31).
+    pub control_horizon_s: f64,
+    /// State weight Q_x diagonal, eq. (37), order (x y z u v w φ θ ψ x_L y_L u_L v_L)
+    /// [1/m², 1/(m/s)², 1/rad²]. The terminal weight is P = Q_x.
+    pub q_x: [f64; NX],
+    /// Input weight Q_u diagonal, eq. (38), order (p q r f_T − f_T,0) [1/(rad/s)², 1/N²].
+    pub q_u: [f64; NU],
+    /// Linear penalty on the slack of a softened state bound [1/m or 1/rad]. Larger than
+    /// any multiplier of the hard problem, so the soft problem has the hard solution
+    /// whenever that one exists (exact penalty).
+    pub soft_l1: f64,
+    /// Quadratic penalty on the same slack [1/m² or 1/rad²].
+    pub soft_l2: f64,
+    /// Fraction of the tick period 1/update_rate given to the solver as its time limit [-].
+    pub deadline_fraction: f64,
+    /// Iteration limit of the QP solver [-].
+    pub max_iterations: u32,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        ControllerConfig {
+            update_rate_hz: 80.0,
+            prediction_horizon_s: 5.0,
+            step_s: 0.1,
+            control_horizon_s: 5.0,
+            q_x: [
+                0.1, 0.1, 1.0, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1.0, 1.0, 1e-6, 1e-6,
+            ],
+            q_u: [1e-2; NU],
+            soft_l1: 1e4,
+            soft_l2: 1e4,
+            deadline_fraction: 0.8,
+            max_iterations: 100,
+        }
+    }
+}
+
+fn whole_steps(field: &str, horizon: f64, step: f64) -> Result<usize, ConfigError> {
+    validate::positive(field, horizon)?;
+    let n = horizon / step;
+    let r = n.round();
+    if (n - r).abs() > 1e-9 * n.max(1.0) || r < 1.0 {
+        return Err(ConfigError::new(
+            field,
+            horizon,
+            format!("must be a whole number (>= 1) of prediction steps step_s = {step} s (got {n} steps)"),
+        ));
+    }
+    Ok(r as usize)
+}
+
+impl ControllerConfig {
+    /// Tick period T_s [s].
+    pub fn tick_s(&self) -> f64 {
+        1.0 / self.update_rate_hz
+    }
+    /// Prediction steps N = T_p/δ.
+    pub fn n_predict(&self) -> usize {
+        (self.prediction_horizon_s / self.step_s).round() as usize
+    }
+    /// Control steps M = T_c/δ.
+    pub fn n_control(&self) -> usize {
+        (self.control_horizon_s / self.step_s).round() as usize
+    }
+    /// The solver's time limit [s].
+    pub fn time_limit_s(&self) -> f64 {
+        self.deadline_fraction * self.tick_s()
+    }
+
+    /// Check every field; `prefix` is the TOML section name.
+    pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
+        let f = |n: &str| format!("{prefix}.{n}");
+        validate::within(&f("update_rate_hz"), self.update_rate_hz, 1.0, 1000.0)?;
+        validate::positive(&f("step_s"), self.step_s)?;
+        let n = whole_steps(
+            &f("prediction_horizon_s"),
+            self.prediction_horizon_s,
+            self.step_s,
+        )?;
+        let m = whole_steps(&f("control_horizon_s"), self.control_horizon_s, self.step_s)?;
+        if m > n {
+            return Err(ConfigError::new(
+                f("control_horizon_s"),
+                self.control_horizon_s,
+                format!(
+                    "must not exceed prediction_horizon_s = {}",
+                    self.prediction_horizon_s
+                ),
+            ));
+        }
+        if n > 400 {
+            return Err(ConfigError::new(
+                f("prediction_horizon_s"),
+                self.prediction_horizon_s,
+                format!("gives {n} steps; at most 400 are supported"),
+            ));
+        }
+        validate::non_negative_all(&f("q_x"), &self.q_x)?;
+        for (i, q) in self.q_u.iter().enumerate() {
+            validate::positive(&format!("{}[{i}]", f("q_u")), *q)?;
+        }
+        validate::non_negative(&f("soft_l1"), self.soft_l1)?;
+        validate::positive(&f("soft_l2"), self.soft_l2)?;
+        validate::within(&f("deadline_fraction"), self.deadline_fraction, 0.05, 1.0)?;
+        if self.max_iterations == 0 {
+            return Err(ConfigError::new(f("max_iterations"), 0, "must be >= 1"));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,209 @@
+//! Tracking and timing figures of a run, as printed by `slung sim --json` (and by `demo`
+//! and `replay`, which reuse the same keys). Computed from a per-tick record.
+
+use crate::model::{idx, Limits, State};
+use serde::Serialize;
+
+/// One controller tick of a run. Frames: NED/FRD as in [`State`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tick {
+    /// Time along the reference [s].
+    pub t: f64,
+    /// State fed back (eq. 19).
+    pub x: State,
+    /// Reference x\*(t).
+    pub x_ref: State,
+    /// Load height z_L, NED [m].
+    pub z_load: f64,
+    /// Swing angle of the cable from the vertical [rad].
+    pub swing: f64,
+    /// Cable tension [N].
+    pub tension: f64,
+    /// Applied input (p, q, r [rad/s], f_T [N]).
+    pub u: crate::model::Input,
+    /// Controller compute time [ms].
+    pub solve_ms: f64,
+    /// Solver iterations.
+    pub iterations: u32,
+    /// Solver status name.
+    pub status: &'static str,
+    /// Whether a fallback was applied on this tick.
+    pub fallback: bool,
+}
+
+/// The figures of `slung sim --json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Metrics {
+    pub controller: String,
+    pub solver: String,
+    pub trajectory: String,
+    pub duration_s: f64,
+    /// Mean over all ticks of |x(t) − x\*(t)| for the vehicle [mm].
+    pub mean_abs_x_err_vehicle_mm: f64,
+    /// Mean over all ticks of |x_L(t) − x\*(t)| for the load [mm].
+    pub mean_abs_x_err_load_mm: f64,
+    /// Shift τ ∈ [0, 2] s maximising the normalised cross-correlation of x(t) with
+    /// x\*(t − τ), over t ≥ 8 s [s].
+    pub lag_vehicle_s: f64,
+    /// The same for the load's x_L [s].
+    pub lag_load_s: f64,
+    pub max_roll_deg: f64,
+    pub max_pitch_deg: f64,
+    /// Largest cable angle from the vertical [deg].
+    pub max_swing_deg: f64,
+    /// Ticks with a state outside Table 1 (z, φ, θ).
+    pub constraint_violations: usize,
+    pub solve_ms_median: f64,
+    pub solve_ms_p99: f64,
+    pub solve_ms_max: f64,
+    /// Ticks whose compute time exceeded the tick period, or that applied a fallback.
+    pub deadline_misses: usize,
+    /// Wall-clock time of the whole run [s].
+    pub wall_s: f64,
+}
+
+/// Percentile `p` ∈ [0, 100] of `v` by linear interpolation (v is sorted in place).
+pub fn percentile(v: &mut [f64], p: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    let pos = (p / 100.0) * (v.len() - 1) as f64;
+    let lo = pos.floor() as usize;
+    let hi = pos.ceil() as usize;
+    v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
+}
+
+/// The shift τ ∈ [0, max_shift] [s] that maximises the normalised cross-correlation of
+/// `y(t)` with `r(t − τ)`, over samples with t ≥ `t_from`. Samples are `dt` apart; the peak
+/// is refined by a parabola through its neighbours.
+pub fn lag(t: &[f64], y: &[f64], r: &[f64], dt: f64, t_from: f64, max_shift: f64) -> f64 {
+    let n = t.len();
+    let start = t.partition_point(|&ti| ti < t_from);
+    let kmax = (max_shift / dt).round() as usize;
+    if n < start + 10 || start < kmax {
+        return f64::NAN;
+    }
+    let corr = |k: usize| -> f64 {
+        let m = (n - start) as f64;
+        let (mut sa, mut sb) = (0.0, 0.0);
+        for i in start..n {
+            sa += y[i];
+            sb += r[i - k];
+        }
+        let (ma, mb) = (sa / m, sb / m);
+        let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+        for i in start..n {
+            let a = y[i] - ma;
+            let b = r[i - k] - mb;
+            sab += a * b;
+            saa += a * a;
+            sbb += b * b;
+        }
+        sab / (saa * sbb).sqrt().max(1e-300)
+    };
+    let c: Vec<f64> = (0..=kmax).map(corr).collect();
+    let (best, _) =
+        c.iter().enumerate().fold(
+            (0, f64::NEG_INFINITY),
+            |acc, (k, &v)| if v > acc.1 { (k, v) } else { acc },
+        );
+    let mut shift = best as f64;
+    if best > 0 && best < kmax {
+        let (a, b, cc) = (c[best - 1], c[best], c[best + 1]);
+        let den = a - 2.0 * b + cc;
+        if den.abs() > 1e-300 {
+            shift += (0.5 * (a - cc) / den).clamp(-0.5, 0.5);
+        }
+    }
+    shift * dt
+}
+
+/// Whether `x` lies outside the state bounds of Table 1.
+pub fn violates(x: &State, limits: &Limits) -> bool {
+    let eps = 1e-9;
+    x[idx::Z] < limits.z_min - eps
+        || x[idx::Z] > limits.z_max + eps
+        || x[idx::PHI].abs() > limits.roll_max + eps
+        || x[idx::THETA].abs() > limits.pitch_max + eps
+}
+
+/// Labels of the run, for the report.
+pub struct RunInfo<'a> {
+    pub controller: &'a str,
+    pub solver: &'a str,
+    pub trajectory: &'a str,
+    pub tick_s: f64,
+    pub wall_s: f64,
+}
+
+/// Compute the figures of a run.
+pub fn compute(ticks: &[Tick], limits: &Limits, info: &RunInfo) -> Metrics {
+    let n = ticks.len().max(1) as f64;
+    let ev: f64 = ticks
+        .iter()
+        .map(|k| (k.x[idx::X] - k.x_ref[idx::X]).abs())
+        .sum();
+    let el: f64 = ticks
+        .iter()
+        .map(|k| (k.x[idx::XL] - k.x_ref[idx::X]).abs())
+        .sum();
+    let t: Vec<f64> = ticks.iter().map(|k| k.t).collect();
+    let xv: Vec<f64> = ticks.iter().map(|k| k.x[idx::X]).collect();
+    let xl: Vec<f64> = ticks.iter().map(|k| k.x[idx::XL]).collect();
+    let xr: Vec<f64> = ticks.iter().map(|k| k.x_ref[idx::X]).collect();
+    let mut solve: Vec<f64> = ticks.iter().map(|k| k.solve_ms).collect();
+    let deg = 180.0 / std::f64::consts::PI;
+    let maxabs = |i: usize| ticks.iter().map(|k| k.x[i].abs()).fold(0.0, f64::max) * deg;
+    let tick_ms = info.tick_s * 1e3;
+    Metrics {
+        controller: info.controller.to_string(),
+        solver: info.solver.to_string(),
+        trajectory: info.trajectory.to_string(),
+        duration_s: ((ticks.last().map(|k| k.t + info.tick_s).unwrap_or(0.0)
+            - ticks.first().map(|k| k.t).unwrap_or(0.0))
+            * 1e6)
+            .round()
+            / 1e6,
+        mean_abs_x_err_vehicle_mm: ev / n * 1e3,
+        mean_abs_x_err_load_mm: el / n * 1e3,
+        lag_vehicle_s: lag(&t, &xv, &xr, info.tick_s, 8.0, 2.0),
+        lag_load_s: lag(&t, &xl, &xr, info.tick_s, 8.0, 2.0),
+        max_roll_deg: maxabs(idx::PHI),
+        max_pitch_deg: maxabs(idx::THETA),
+        max_swing_deg: ticks.iter().map(|k| k.swing).fold(0.0, f64::max) * deg,
+        constraint_violations: ticks.iter().filter(|k| violates(&k.x, limits)).count(),
+        solve_ms_median: percentile(&mut solve, 50.0),
+        solve_ms_p99: percentile(&mut solve, 99.0),
+        solve_ms_max: solve.iter().cloned().fold(0.0, f64::max),
+        deadline_misses: ticks
+            .iter()
+            .filter(|k| k.fallback || k.solve_ms > tick_ms)
+            .count(),
+        wall_s: info.wall_s,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lag_recovers_a_known_delay() {
+        let dt = 0.0125;
+        let t: Vec<f64> = (0..2800).map(|k| k as f64 * dt).collect();
+        let r: Vec<f64> = t.iter().map(|&t| (0.4 * t).sin()).collect();
+        let y: Vec<f64> = t.iter().map(|&t| 0.9 * (0.4 * (t - 0.8)).sin()).collect();
+        let l = lag(&t, &y, &r, dt, 8.0, 2.0);
+        assert!((l - 0.8).abs() < 0.01, "lag {l}");
+        let l0 = lag(&t, &r, &r, dt, 8.0, 2.0);
+        assert!(l0.abs() < 1e-9);
+    }
+
+    #[test]
+    fn percentiles() {
+        let mut v: Vec<f64> = (1..=100).map(|k| k as f64).collect();
+        assert!((percentile(&mut v, 50.0) - 50.5).abs() < 1e-12);
+        assert!((percentile(&mut v, 99.0) - 99.01).abs() < 1e-9);
+    }
+}

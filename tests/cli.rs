@@ -1,0 +1,129 @@
+//! The command line as a user runs it: output format, keys, and error messages.
+
+use std::process::Command;
+
+fn slung(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_slung"))
+        .args(args)
+        .output()
+        .expect("run slung")
+}
+
+const SIM_KEYS: [&str; 16] = [
+    "controller",
+    "duration_s",
+    "mean_abs_x_err_vehicle_mm",
+    "mean_abs_x_err_load_mm",
+    "lag_vehicle_s",
+    "lag_load_s",
+    "max_roll_deg",
+    "max_pitch_deg",
+    "max_swing_deg",
+    "constraint_violations",
+    "solve_ms_median",
+    "solve_ms_p99",
+    "solve_ms_max",
+    "deadline_misses",
+    "wall_s",
+    "solver",
+];
+
+#[test]
+fn sim_json_prints_one_line_with_the_documented_keys() {
+    let out = slung(&["sim", "--controller", "lqr", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(stdout.lines().count(), 1, "stdout: {stdout}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    for k in SIM_KEYS {
+        assert!(v.get(k).is_some(), "missing key {k} in {v}");
+    }
+    assert_eq!(v["controller"], "lqr");
+    assert!((v["duration_s"].as_f64().unwrap() - 35.0).abs() < 1e-6);
+    // The whole 35 s run takes well under its simulated duration.
+    assert!(v["wall_s"].as_f64().unwrap() < 3.5, "{v}");
+}
+
+#[test]
+fn sim_writes_csv_and_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().to_str().unwrap();
+    let out = slung(&["sim", "--duration", "10", "--out", d]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("mean |x - x*|"), "{text}");
+    for f in [
+        "trajectory.csv",
+        "ground_track.svg",
+        "ground_track.png",
+        "x_of_t.svg",
+        "x_of_t.png",
+    ] {
+        let p = dir.path().join(f);
+        assert!(
+            p.metadata().map(|m| m.len() > 500).unwrap_or(false),
+            "{f} missing or empty"
+        );
+    }
+    let csv = std::fs::read_to_string(dir.path().join("trajectory.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert!(lines
+        .next()
+        .unwrap()
+        .starts_with("t,x,y,z,u,v,w,phi,theta,psi,x_l,y_l,u_l,v_l"));
+    assert_eq!(lines.count(), 800);
+    let png = std::fs::read(dir.path().join("x_of_t.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+}
+
+#[test]
+fn bad_config_and_trajectory_are_reported_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("bad.toml");
+    std::fs::write(&cfg, "[limits]\nthrust_max = 9.0\n").unwrap();
+    let out = slung(&["sim", "--json", "--config", cfg.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("limits.thrust_max"), "{err}");
+    let csv = dir.path().join("t.csv");
+    std::fs::write(&csv, "t,x,y,z\n0,0,0,-1\n1,0,zero,-1\n").unwrap();
+    let out = slung(&["sim", "--json", "--trajectory", csv.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("t.csv:3: column 3 `zero` is not a number"),
+        "{err}"
+    );
+}
+
+#[test]
+fn csv_trajectory_is_flown() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("line.csv");
+    std::fs::write(&csv, "t,x,y,z\n0,0,0,-1.5\n5,1,0,-1.5\n").unwrap();
+    let out = slung(&[
+        "sim",
+        "--json",
+        "--duration",
+        "20",
+        "--trajectory",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["constraint_violations"], 0);
+    // After 15 s at the end point the LQR has settled: mean error well below the 1 m step.
+    assert!(v["mean_abs_x_err_load_mm"].as_f64().unwrap() < 300.0, "{v}");
+}
