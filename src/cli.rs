@@ -115,11 +115,43 @@ pub fn build_controller(
             Ok(Box::new(mpc::LqrController::new(lqr, cfg.limits)))
         }
         ControllerKind::Mpc => {
-            let _ = solver;
-            Err(CliError::Controller(
-                "controller `mpc` is not available yet in this build; use --controller lqr".into(),
-            ))
+            let lqr = mpc::Lqr::new(
+                &cfg.model,
+                &cfg.limits,
+                &cfg.controller.q_x,
+                &cfg.controller.q_u,
+            )
+            .map_err(|e| CliError::Controller(e.to_string()))?;
+            let problem = mpc::config::mpc_problem(&cfg.model, &cfg.limits, &cfg.controller);
+            let backend = build_solver(&problem, solver)?;
+            Ok(Box::new(mpc::MpcController::new(
+                problem,
+                backend,
+                lqr,
+                cfg.limits,
+                cfg.controller.fallback_plan_s,
+            )))
         }
+    }
+}
+
+/// The QP backends `--solver` accepts.
+pub const SOLVERS: [&str; 1] = ["clarabel"];
+
+/// Build the QP backend named by `--solver`.
+pub fn build_solver(
+    problem: &mpc::MpcProblem,
+    name: &str,
+) -> Result<Box<dyn mpc::QpSolver>, CliError> {
+    match name {
+        "clarabel" => Ok(Box::new(
+            mpc::clarabel_qp::ClarabelQp::new(problem)
+                .map_err(|e| CliError::Controller(e.to_string()))?,
+        )),
+        other => Err(CliError::Usage(format!(
+            "--solver {other}: unknown QP solver; available: {}",
+            SOLVERS.join(", ")
+        ))),
     }
 }
 

@@ -127,3 +127,48 @@ fn csv_trajectory_is_flown() {
     // After 15 s at the end point the LQR has settled: mean error well below the 1 m step.
     assert!(v["mean_abs_x_err_load_mm"].as_f64().unwrap() < 300.0, "{v}");
 }
+
+#[test]
+fn control_prints_the_documented_keys() {
+    for controller in ["lqr", "mpc"] {
+        let out = slung(&[
+            "control",
+            "--controller",
+            controller,
+            "--state",
+            "0.1,0,-1.5,0,0,0,0,0,0,0.1,0,0,0",
+            "--time",
+            "0",
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let stdout = String::from_utf8(out.stdout).unwrap();
+        assert_eq!(stdout.lines().count(), 1);
+        let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+        for k in [
+            "p",
+            "q",
+            "r",
+            "thrust_n",
+            "status",
+            "iterations",
+            "solve_ms",
+        ] {
+            assert!(v.get(k).is_some(), "missing {k} in {v}");
+        }
+        // 10 cm north of the reference: pitch nose-up (positive q, FRD) to tilt the thrust
+        // vector south, at about hover thrust.
+        assert!(v["q"].as_f64().unwrap() > 0.0, "{v}");
+        let thrust = v["thrust_n"].as_f64().unwrap();
+        assert!((thrust - 11.0853).abs() < 1.0, "{v}");
+    }
+    let out = slung(&["control", "--controller", "mpc", "--state", "0,0,-1.5"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--state needs 13"));
+    let out = slung(&["sim", "--controller", "mpc", "--solver", "osqp", "--json"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--solver osqp: unknown QP solver"));
+}

@@ -32,6 +32,9 @@ pub struct ControllerConfig {
     pub deadline_fraction: f64,
     /// Iteration limit of the QP solver [-].
     pub max_iterations: u32,
+    /// After a failed solve, the last good plan is applied (shifted to the current time)
+    /// for at most this long before the LQR takes over [s].
+    pub fallback_plan_s: f64,
 }
 
 impl Default for ControllerConfig {
@@ -49,6 +52,7 @@ impl Default for ControllerConfig {
             soft_l2: 1e4,
             deadline_fraction: 0.8,
             max_iterations: 100,
+            fallback_plan_s: 0.5,
         }
     }
 }
@@ -120,9 +124,38 @@ impl ControllerConfig {
         validate::non_negative(&f("soft_l1"), self.soft_l1)?;
         validate::positive(&f("soft_l2"), self.soft_l2)?;
         validate::within(&f("deadline_fraction"), self.deadline_fraction, 0.05, 1.0)?;
+        validate::within(
+            &f("fallback_plan_s"),
+            self.fallback_plan_s,
+            0.0,
+            self.control_horizon_s,
+        )?;
         if self.max_iterations == 0 {
             return Err(ConfigError::new(f("max_iterations"), 0, "must be >= 1"));
         }
         Ok(())
     }
+}
+
+/// Build the MPC problem description of eqs. (28)–(32) from the configuration.
+pub fn mpc_problem(
+    params: &crate::model::Params,
+    limits: &crate::model::Limits,
+    c: &ControllerConfig,
+) -> crate::mpc::MpcProblem {
+    let lin = crate::model::hover_linearisation(params);
+    let d = crate::model::discretise(&lin, c.step_s);
+    crate::mpc::MpcProblem::new(
+        &d,
+        c.n_predict(),
+        c.n_control(),
+        &c.q_x,
+        &c.q_u,
+        crate::model::hover_input(params),
+        limits,
+        c.soft_l1,
+        c.soft_l2,
+        c.max_iterations,
+        c.time_limit_s(),
+    )
 }

@@ -3,12 +3,17 @@
 //!
 //! Units are SI. Frames: NED inertial (z down, height = −z), FRD body rates.
 
+pub mod clarabel_qp;
 pub mod config;
 pub mod controller;
 pub mod lqr;
+pub mod mpc_controller;
+pub mod problem;
 pub mod reference;
 
 pub use config::ControllerConfig;
 pub use controller::{Command, Controller, ControllerKind, Fallback, LqrController, SolveStatus};
 pub use lqr::Lqr;
+pub use mpc_controller::MpcController;
+pub use problem::{MpcProblem, Plan, QpSolver, SolveInfo};
 pub use reference::{CsvTrajectory, FigureEight, Hover, Reference};
