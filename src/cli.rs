@@ -264,9 +264,10 @@ pub fn main() -> Result<(), CliError> {
     match cli.command {
         Some(Command::Sim(a)) => run_sim(a),
         Some(Command::Control(a)) => run_control(a),
+        // Until the SITL demo exists, the main job is the paper's MPC simulation.
         None => run_sim(SimArgs {
             common: ControllerArgs {
-                controller: ControllerKind::Lqr,
+                controller: ControllerKind::Mpc,
                 solver: "clarabel".into(),
                 trajectory: "figure8".into(),
                 config: None,
