@@ -15,6 +15,26 @@ use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 
+/// Formulation choices, kept switchable so that their effect can be measured
+/// (`benches/mpc.rs`). The defaults are the fastest measured.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ClarabelOptions {
+    /// Leave the exact zeros of A_d and B_d out of the constraint matrix.
+    pub drop_model_zeros: bool,
+    /// Make x̄_0 a variable fixed by 13 equality rows (the textbook layout) instead of
+    /// folding A_d x₀ into b.
+    pub x0_variable: bool,
+}
+
+impl Default for ClarabelOptions {
+    fn default() -> Self {
+        ClarabelOptions {
+            drop_model_zeros: true,
+            x0_variable: false,
+        }
+    }
+}
+
 /// The Clarabel backend.
 pub struct ClarabelQp {
     problem: MpcProblem,
@@ -22,7 +42,8 @@ pub struct ClarabelQp {
     q: Vec<f64>,
     b: Vec<f64>,
     n_u: usize,
-    n_x: usize,
+    /// Index of the first state block held as a variable: 0 with x̄_0 a variable, else 1.
+    x_first: usize,
 }
 
 /// Clarabel refused the problem at set-up.
@@ -37,19 +58,28 @@ impl ClarabelQp {
     }
     #[inline]
     fn ix(&self, j: usize) -> usize {
-        self.n_u + NX * (j - 1)
+        self.n_u + NX * (j - self.x_first)
     }
 
-    /// Build the QP once.
+    /// Build the QP once, in the default formulation.
     pub fn new(problem: &MpcProblem) -> Result<Self, ClarabelSetupError> {
+        Self::with_options(problem, ClarabelOptions::default())
+    }
+
+    /// Build the QP once, in a chosen formulation.
+    pub fn with_options(
+        problem: &MpcProblem,
+        opts: ClarabelOptions,
+    ) -> Result<Self, ClarabelSetupError> {
         let pr = problem.clone();
         let (n, m) = (pr.n, pr.m);
+        let x_first = usize::from(!opts.x0_variable);
         let n_u = NU * m;
-        let n_x = NX * n;
+        let n_x = NX * (n + 1 - x_first);
         let n_s = NB * n;
         let nvar = n_u + n_x + n_s;
         let iu = |j: usize| NU * j;
-        let ix = |j: usize| n_u + NX * (j - 1);
+        let ix = |j: usize| n_u + NX * (j - x_first);
         let is = |j: usize| n_u + n_x + NB * (j - 1);
         // P (upper triangle; diagonal here).
         let mut pi = Vec::new();
@@ -62,7 +92,7 @@ impl ClarabelQp {
                 pv.push(2.0 * pr.r[k] * mult);
             }
         }
-        for j in 1..=n {
+        for j in x_first..=n {
             let w = if j == n { &pr.p } else { &pr.q };
             for k in 0..NX {
                 pi.push(ix(j) + k);
@@ -85,21 +115,30 @@ impl ClarabelQp {
         };
         let mut b = Vec::new();
         let mut row = 0;
-        // Dynamics: x̄_{j+1} − A x̄_j − B δū_j = (j = 0: A x₀).
+        if opts.x0_variable {
+            // x̄_0 = x₀.
+            for r in 0..NX {
+                push(r, ix(0) + r, 1.0);
+                b.push(0.0);
+            }
+            row += NX;
+        }
+        let keep = |v: f64| v != 0.0 || !opts.drop_model_zeros;
+        // Dynamics: x̄_{j+1} − A x̄_j − B δū_j = (j = 0 with x̄_0 as data: A x₀).
         for j in 0..n {
             for r in 0..NX {
                 push(row + r, ix(j + 1) + r, 1.0);
                 // A_d and B_d never change after set-up, so their exact zeros (123 of
-                // A_d's 169 entries, 39 of B_d's 52) are left out of the pattern.
-                if j >= 1 {
+                // A_d's 169 entries, 39 of B_d's 52) can be left out of the pattern.
+                if j >= x_first {
                     for c in 0..NX {
-                        if pr.a[(r, c)] != 0.0 {
+                        if keep(pr.a[(r, c)]) {
                             push(row + r, ix(j) + c, -pr.a[(r, c)]);
                         }
                     }
                 }
                 for c in 0..NU {
-                    if pr.b[(r, c)] != 0.0 {
+                    if keep(pr.b[(r, c)]) {
                         push(row + r, iu(pr.u_index(j)) + c, -pr.b[(r, c)]);
                     }
                 }
@@ -173,7 +212,7 @@ impl ClarabelQp {
             q,
             b,
             n_u,
-            n_x,
+            x_first,
         })
     }
 
@@ -211,7 +250,7 @@ impl QpSolver for ClarabelQp {
     fn solve(&mut self, x0: &State, refs: &[State], plan: &mut Plan) -> SolveInfo {
         let n = self.problem.n;
         // q: −2 W x*_j on the state blocks.
-        for (j, r) in refs.iter().enumerate().take(n + 1).skip(1) {
+        for (j, r) in refs.iter().enumerate().take(n + 1).skip(self.x_first) {
             let w = if j == n {
                 &self.problem.p
             } else {
@@ -222,9 +261,13 @@ impl QpSolver for ClarabelQp {
                 self.q[base + k] = -2.0 * w[k] * r[k];
             }
         }
-        // b: the first dynamics block carries A x₀.
-        let ax0 = self.problem.a * x0;
-        self.b[..NX].copy_from_slice(ax0.as_slice());
+        // b: the first block carries x₀ (x̄_0 a variable) or A x₀ (x̄_0 as data).
+        if self.x_first == 0 {
+            self.b[..NX].copy_from_slice(x0.as_slice());
+        } else {
+            let ax0 = self.problem.a * x0;
+            self.b[..NX].copy_from_slice(ax0.as_slice());
+        }
         if self.solver.update_q(&self.q).is_err() || self.solver.update_b(&self.b).is_err() {
             return SolveInfo {
                 status: SolveStatus::NumericalError,
@@ -245,7 +288,6 @@ impl QpSolver for ClarabelQp {
             let i = self.ix(j);
             plan.x[j] = State::from_column_slice(&sol.x[i..i + NX]);
         }
-        let _ = self.n_x;
         plan.objective = self.problem.objective(x0, refs, &plan.u);
         SolveInfo {
             status,
