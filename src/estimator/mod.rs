@@ -1,3 +1,842 @@
 //! State estimation from motion capture (paper section 5.1): per-body filtered
 //! differentiation, outlier gating, dropout handling and latency compensation. Builds on
 //! `model`.
+//!
+//! [`Estimator`] owns one track per body (vehicle, load). Each track screens the samples it
+//! is given (non-finite, duplicate, out-of-order), gates them (Mahalanobis distance of the
+//! position innovation, an attitude-jump bound for the vehicle, the cable-length
+//! consistency |r − r_L| ≈ l for the load), and differentiates the accepted positions into
+//! velocities with a constant-acceleration Kalman filter (default) or the paper's finite
+//! difference plus 10-sample moving average. A track that keeps rejecting, or that has seen
+//! a long gap, is declared lost and re-initialised from a few mutually consistent samples.
+//!
+//! [`Estimator::estimate`] assembles the 13-state x of eq. (19) at the time of the newest
+//! measurement and forward-predicts it with the nonlinear model (`model::rk4`) through the
+//! history of commands already sent ([`Estimator::note_command`]) to the time at which the
+//! next command will take effect. The same prediction coasts the state through a dropout;
+//! the health flag turns from fresh to coasting to stale with the age of the newest sample.
+//!
+//! Everything is pure: time is always an argument, never read from a clock. No update
+//! allocates (fixed-size ring buffers).
+//!
+//! Units are SI. Frames: positions and the load velocity NED [m, m/s]; (u, v, w) FRD body
+//! [m/s]; Euler angles ZYX (φ, θ, ψ) [rad] of eq. (1); body rates FRD [rad/s].
+//!
+//! Choice of the default differentiator: on the figure-eight with 200 Hz mocap and
+//! σ = 1 mm (`cargo test --release --test estimator -- --nocapture velocity`), the
+//! Kalman filter's velocity error is about half that of the 10-sample moving average, and
+//! its delay is near zero where the moving average lags by ≈ 4.5 sample periods (22 ms).
+
+pub mod attitude;
+pub mod config;
+pub mod filter;
+
+pub use attitude::{euler_from_quaternion, quaternion_angle, quaternion_from_euler, Quaternion};
+pub use config::{CableCheck, Differentiator, EstimatorConfig};
+
+use crate::model::{self, idx, Input, Params, State};
+use crate::validate::ConfigError;
+use config::MAX_INIT_SAMPLES;
+use filter::{CaKalman, MovingAverage, Ring};
+use nalgebra::Vector3;
+
+/// One mocap sample of the vehicle: pose of the body FRD frame in NED.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VehicleSample {
+    /// The mocap's own timestamp (`time_usec`, converted to seconds on the ground clock) [s].
+    pub t_stamp: Option<f64>,
+    /// Arrival time on the ground clock [s]; dates the sample (minus the transport delay)
+    /// when `t_stamp` is `None`.
+    pub t_arrival: f64,
+    /// Position of the vehicle's centre of gravity, NED [m].
+    pub position: Vector3<f64>,
+    /// Attitude quaternion (w, x, y, z), rotating body FRD vectors into NED.
+    pub quaternion: Quaternion,
+}
+
+/// One mocap sample of the load: its position in NED.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoadSample {
+    /// The mocap's own timestamp (`time_usec`, converted to seconds on the ground clock) [s].
+    pub t_stamp: Option<f64>,
+    /// Arrival time on the ground clock [s].
+    pub t_arrival: f64,
+    /// Position of the load, NED [m].
+    pub position: Vector3<f64>,
+}
+
+/// What became of one sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Intake {
+    /// Fused into the track.
+    Accepted,
+    /// The track was (re)initialised from this and the preceding consistent samples.
+    Initialised,
+    /// The track is lost or new; the sample was kept as a candidate for initialisation.
+    Pending,
+    /// A NaN/inf field, or a zero quaternion.
+    RejectedNonFinite,
+    /// Outside the Mahalanobis gate (or, for the vehicle, an impossible attitude jump).
+    RejectedGate,
+    /// Inconsistent with the cable length l (load only).
+    RejectedCable,
+    /// Older than a sample already processed.
+    OutOfOrder,
+    /// The same timestamp as a sample already processed.
+    Duplicate,
+}
+
+impl Intake {
+    /// True when the sample was fused into the estimate.
+    pub fn is_accepted(self) -> bool {
+        matches!(self, Intake::Accepted | Intake::Initialised)
+    }
+}
+
+/// Health of the estimate, ordered from best to worst.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Health {
+    /// Both bodies' newest samples are younger than `coast_after`.
+    Fresh,
+    /// At least one body coasts on the model (no sample for `coast_after`).
+    Coasting,
+    /// At least one body has no sample for `stale_after`: the fly failsafe triggers.
+    Stale,
+}
+
+/// Where the body rates of an [`Estimate`] come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RatesSource {
+    /// The autopilot's ATTITUDE message ([`Estimator::note_attitude_rates`]).
+    Attitude,
+    /// The command acting at the estimate's time (the paper's choice).
+    Command,
+    /// Neither is known: zero.
+    None,
+}
+
+/// Counters of one body's track.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct BodyStats {
+    /// Samples fused (including those that initialised the track).
+    pub accepted: u64,
+    /// Samples rejected by the Mahalanobis or attitude gate.
+    pub rejected_gate: u64,
+    /// Samples rejected by the cable-length check.
+    pub rejected_cable: u64,
+    /// Samples rejected for a NaN/inf field or a zero quaternion.
+    pub rejected_nonfinite: u64,
+    /// Samples older than one already processed.
+    pub out_of_order: u64,
+    /// Samples with a timestamp already processed.
+    pub duplicates: u64,
+    /// Samples kept as initialisation candidates while the track was lost or new.
+    pub pending: u64,
+    /// (Re)initialisations of the track, the first one included.
+    pub initialisations: u64,
+}
+
+/// Counters of the estimator.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Stats {
+    pub vehicle: BodyStats,
+    pub load: BodyStats,
+    /// Commands refused by [`Estimator::note_command`] (non-finite or older than the last).
+    pub commands_rejected: u64,
+    /// Mean (exponentially weighted) of arrival − mocap stamp [s], once a stamped sample arrived.
+    pub measured_transport_delay: Option<f64>,
+}
+
+/// The estimator's output.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// State x of eq. (19) at `t`: (x y z) NED [m], (u v w) FRD body [m/s], (φ θ ψ) ZYX
+    /// [rad], (x_L y_L) NED [m], (u_L v_L) NED [m/s].
+    pub x: State,
+    /// Time of `x` [s]: the requested apply time when prediction is on (clamped to
+    /// [`t_meas`, `t_meas` + `max_prediction`]), else `t_meas`.
+    pub t: f64,
+    /// The state at `t_meas`, before forward prediction (same frames as `x`).
+    pub x_meas: State,
+    /// Time of the newest accepted mocap sample of either body [s].
+    pub t_meas: f64,
+    /// Body rates (p, q, r), FRD [rad/s].
+    pub omega: Vector3<f64>,
+    /// Where `omega` comes from.
+    pub rates_source: RatesSource,
+    /// Worst health of the two bodies at the query time.
+    pub health: Health,
+    /// Age of the vehicle's newest accepted sample at the query time [s].
+    pub vehicle_age: f64,
+    /// Age of the load's newest accepted sample at the query time [s].
+    pub load_age: f64,
+    /// Filtered load position r_L including the measured z_L, NED [m], at `t_meas`.
+    pub load_position: Vector3<f64>,
+    /// Whether the load's last accepted sample was at cable length (± tolerance).
+    pub cable_taut: bool,
+}
+
+/// Two stamps closer than this are duplicates [s].
+const DUPLICATE_EPS: f64 = 1e-6;
+/// Posteriors kept per body for evaluating a body at an earlier time.
+const HISTORY: usize = 128;
+/// Commands kept for the forward prediction.
+const COMMANDS: usize = 128;
+/// Recent stamps remembered for duplicate detection.
+const SEEN: usize = 8;
+/// Standard deviation of the acceleration at (re)initialisation [m/s²].
+const INIT_ACCEL_SIGMA: f64 = 10.0;
+/// Beyond this extrapolation a body is extrapolated at constant velocity, not acceleration [s].
+const CA_EXTRAPOLATION_MAX: f64 = 0.05;
+/// Weight of a new measurement in the transport-delay mean.
+const DELAY_SMOOTHING: f64 = 0.02;
+
+/// A body's filtered state at one time.
+#[derive(Debug, Clone, Copy, Default)]
+struct Post {
+    t: f64,
+    pos: [f64; 3],
+    vel: [f64; 3],
+    acc: [f64; 3],
+    euler: [f64; 3],
+}
+
+/// An initialisation candidate.
+#[derive(Debug, Clone, Copy, Default)]
+struct Cand {
+    t: f64,
+    pos: [f64; 3],
+    quat: Quaternion,
+}
+
+/// The extra check a body's sample must pass besides the Mahalanobis gate.
+#[derive(Debug, Clone, Copy)]
+enum Extra {
+    /// Vehicle: bound on the attitude change.
+    Attitude,
+    /// Load: the cable-length check against the vehicle position at the sample's time.
+    Cable(Option<[f64; 3]>),
+}
+
+#[derive(Debug, Clone)]
+struct Track {
+    q_jerk: f64,
+    kf: CaKalman,
+    ma: MovingAverage,
+    tracking: bool,
+    initialised: bool,
+    rejections_in_row: u32,
+    cand: Ring<Cand, MAX_INIT_SAMPLES>,
+    last_seen: f64,
+    seen: Ring<f64, SEEN>,
+    last_accepted: f64,
+    last_pos: [f64; 3],
+    history: Ring<Post, HISTORY>,
+    stats: BodyStats,
+    quat: Quaternion,
+    euler: [f64; 3],
+    taut: bool,
+}
+
+fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+impl Track {
+    fn new(q_jerk: f64) -> Self {
+        Track {
+            q_jerk,
+            kf: CaKalman::new(0.0, [0.0; 3], [0.0; 3], [1.0; 3]),
+            ma: MovingAverage::default(),
+            tracking: false,
+            initialised: false,
+            rejections_in_row: 0,
+            cand: Ring::new(Cand::default()),
+            last_seen: f64::NEG_INFINITY,
+            seen: Ring::new(f64::NAN),
+            last_accepted: f64::NEG_INFINITY,
+            last_pos: [0.0; 3],
+            history: Ring::new(Post::default()),
+            stats: BodyStats::default(),
+            quat: [1.0, 0.0, 0.0, 0.0],
+            euler: [0.0; 3],
+            taut: false,
+        }
+    }
+
+    /// Duplicate and out-of-order screening; records `t` as seen when it passes.
+    fn screen_time(&mut self, t: f64) -> Option<Intake> {
+        for i in 0..self.seen.len() {
+            if self
+                .seen
+                .back(i)
+                .is_some_and(|s| (s - t).abs() < DUPLICATE_EPS)
+            {
+                self.stats.duplicates += 1;
+                return Some(Intake::Duplicate);
+            }
+        }
+        if t < self.last_seen {
+            self.stats.out_of_order += 1;
+            return Some(Intake::OutOfOrder);
+        }
+        self.seen.push(t);
+        self.last_seen = t;
+        None
+    }
+
+    /// The body's state at `t`, from the newest posterior not after `t`, extrapolated.
+    fn at(&self, t: f64) -> Option<Post> {
+        let mut base = None;
+        for i in 0..self.history.len() {
+            let e = self.history.back(i)?;
+            base = Some(*e);
+            if e.t <= t {
+                break;
+            }
+        }
+        let mut p = base?;
+        let dt = t - p.t;
+        let ca = if dt.abs() <= CA_EXTRAPOLATION_MAX {
+            1.0
+        } else {
+            0.0
+        };
+        for a in 0..3 {
+            p.pos[a] += p.vel[a] * dt + ca * 0.5 * p.acc[a] * dt * dt;
+            p.vel[a] += ca * p.acc[a] * dt;
+        }
+        p.t = t;
+        Some(p)
+    }
+
+    fn push_candidate(&mut self, c: Cand, cfg: &EstimatorConfig) {
+        if let Some(prev) = self.cand.back(0) {
+            let dt = (c.t - prev.t).max(0.0);
+            if dist(&c.pos, &prev.pos) > cfg.init_max_speed * dt + cfg.init_tolerance {
+                self.cand.clear();
+            }
+        }
+        self.cand.push(c);
+    }
+
+    /// Initialise from the candidates (at least two).
+    fn initialise(&mut self, cfg: &EstimatorConfig) {
+        let n = self.cand.len().min(cfg.init_samples);
+        let newest = *self.cand.back(0).expect("candidates");
+        let oldest = *self.cand.back(n - 1).expect("candidates");
+        let span = (newest.t - oldest.t).max(1e-3);
+        let mut vel = [0.0; 3];
+        for (a, v) in vel.iter_mut().enumerate() {
+            *v = (newest.pos[a] - oldest.pos[a]) / span;
+        }
+        let s = cfg.position_sigma;
+        let sv = (2.0 * s * s / (span * span) + (INIT_ACCEL_SIGMA * span).powi(2)).sqrt();
+        self.kf = CaKalman::new(newest.t, newest.pos, vel, [s, sv, INIT_ACCEL_SIGMA]);
+        self.ma.clear();
+        for i in (0..n).rev() {
+            let c = self.cand.back(i).expect("candidates");
+            self.ma.push(c.t, c.pos);
+        }
+        self.set_attitude(&newest.quat);
+        self.tracking = true;
+        self.initialised = true;
+        self.rejections_in_row = 0;
+        self.cand.clear();
+        self.last_accepted = newest.t;
+        self.last_pos = newest.pos;
+        self.stats.initialisations += 1;
+        self.stats.accepted += 1;
+        self.record(cfg);
+    }
+
+    fn set_attitude(&mut self, q: &Quaternion) {
+        // Keep the sign continuous (q and −q are the same attitude).
+        let d: f64 = (0..4).map(|i| q[i] * self.quat[i]).sum();
+        self.quat = if d < 0.0 { q.map(|c| -c) } else { *q };
+        self.euler = euler_from_quaternion(&self.quat).unwrap_or([0.0; 3]);
+    }
+
+    fn accept(
+        &mut self,
+        t: f64,
+        pred: &filter::Prediction,
+        pos: &[f64; 3],
+        quat: &Quaternion,
+        cfg: &EstimatorConfig,
+    ) {
+        self.kf
+            .update(t, pred, pos, cfg.position_sigma * cfg.position_sigma);
+        self.ma.push(t, *pos);
+        self.set_attitude(quat);
+        self.last_accepted = t;
+        self.last_pos = *pos;
+        self.rejections_in_row = 0;
+        self.cand.clear();
+        self.stats.accepted += 1;
+        self.record(cfg);
+    }
+
+    /// Append the current output (per the chosen differentiator) to the history.
+    fn record(&mut self, cfg: &EstimatorConfig) {
+        let post = match cfg.differentiator {
+            Differentiator::Kalman => {
+                let (pos, vel, acc) = self.kf.pva();
+                Post {
+                    t: self.kf.t,
+                    pos,
+                    vel,
+                    acc,
+                    euler: self.euler,
+                }
+            }
+            Differentiator::MovingAverage => Post {
+                t: self.last_accepted,
+                pos: self.last_pos,
+                vel: self.ma.velocity(cfg.moving_average_window),
+                acc: [0.0; 3],
+                euler: self.euler,
+            },
+        };
+        self.history.push(post);
+    }
+
+    /// The cable check of `cfg.cable_check`; `hard_only` applies just the stretch bound.
+    fn cable_ok(
+        &self,
+        cfg: &EstimatorConfig,
+        l: f64,
+        vehicle: Option<[f64; 3]>,
+        pos: &[f64; 3],
+        hard_only: bool,
+    ) -> bool {
+        let Some(r) = vehicle else { return true };
+        let d = dist(&r, pos);
+        match cfg.cable_check {
+            CableCheck::Off => true,
+            CableCheck::Auto => {
+                d <= l + cfg.cable_tolerance
+                    && (hard_only || !self.taut || d >= l - cfg.cable_tolerance)
+            }
+            CableCheck::Taut => {
+                d <= l + cfg.cable_tolerance && (hard_only || d >= l - cfg.cable_tolerance)
+            }
+        }
+    }
+
+    /// Gate and fuse one screened sample.
+    fn intake(
+        &mut self,
+        cfg: &EstimatorConfig,
+        l: f64,
+        t: f64,
+        pos: [f64; 3],
+        quat: Quaternion,
+        extra: Extra,
+    ) -> Intake {
+        if self.tracking && t - self.last_accepted > cfg.reinit_after_gap {
+            self.tracking = false;
+            self.cand.clear();
+        }
+        let cand = Cand { t, pos, quat };
+        if !self.tracking {
+            if let Extra::Cable(v) = extra {
+                if !self.cable_ok(cfg, l, v, &pos, true) {
+                    self.stats.rejected_cable += 1;
+                    return Intake::RejectedCable;
+                }
+            }
+            self.push_candidate(cand, cfg);
+            if self.cand.len() >= cfg.init_samples {
+                self.initialise(cfg);
+                self.update_taut(cfg, l, extra, &pos);
+                return Intake::Initialised;
+            }
+            self.stats.pending += 1;
+            return Intake::Pending;
+        }
+        let pred = self.kf.predict(t, self.q_jerk);
+        let r = cfg.position_sigma * cfg.position_sigma;
+        let (d2, norm) = CaKalman::mahalanobis(&pred, &pos, r);
+        let verdict = if norm > cfg.gate_floor && d2 > cfg.gate_chi2 {
+            Err(Intake::RejectedGate)
+        } else {
+            match extra {
+                Extra::Attitude => {
+                    let bound =
+                        cfg.attitude_gate + cfg.max_body_rate * (t - self.last_accepted).max(0.0);
+                    if quaternion_angle(&quat, &self.quat) > bound {
+                        Err(Intake::RejectedGate)
+                    } else {
+                        Ok(())
+                    }
+                }
+                Extra::Cable(v) => {
+                    if self.cable_ok(cfg, l, v, &pos, false) {
+                        Ok(())
+                    } else {
+                        Err(Intake::RejectedCable)
+                    }
+                }
+            }
+        };
+        match verdict {
+            Ok(()) => {
+                self.accept(t, &pred, &pos, &quat, cfg);
+                self.update_taut(cfg, l, extra, &pos);
+                Intake::Accepted
+            }
+            Err(why) => {
+                self.rejections_in_row += 1;
+                self.push_candidate(cand, cfg);
+                if self.rejections_in_row >= cfg.reinit_after_rejections {
+                    // The truth has moved away from the track: start again from the
+                    // rejected samples if they agree with each other.
+                    self.tracking = false;
+                    if self.cand.len() >= cfg.init_samples {
+                        self.initialise(cfg);
+                        self.update_taut(cfg, l, extra, &pos);
+                        return Intake::Initialised;
+                    }
+                }
+                match why {
+                    Intake::RejectedCable => self.stats.rejected_cable += 1,
+                    _ => self.stats.rejected_gate += 1,
+                }
+                why
+            }
+        }
+    }
+
+    fn update_taut(&mut self, cfg: &EstimatorConfig, l: f64, extra: Extra, pos: &[f64; 3]) {
+        if let Extra::Cable(Some(r)) = extra {
+            self.taut = (dist(&r, pos) - l).abs() <= cfg.cable_tolerance;
+        }
+    }
+}
+
+/// The mocap estimator for vehicle and load. See the module documentation.
+#[derive(Debug, Clone)]
+pub struct Estimator {
+    cfg: EstimatorConfig,
+    params: Params,
+    vehicle: Track,
+    load: Track,
+    /// (send time [s], command).
+    commands: Ring<(f64, Input), COMMANDS>,
+    rates: Option<(f64, Vector3<f64>)>,
+    delay: Option<f64>,
+    commands_rejected: u64,
+}
+
+impl Estimator {
+    /// A new estimator; checks `cfg` (as section `estimator`) and `params` (as `model`).
+    pub fn new(cfg: EstimatorConfig, params: Params) -> Result<Self, ConfigError> {
+        cfg.validate("estimator")?;
+        params.validate("model")?;
+        Ok(Estimator {
+            vehicle: Track::new(cfg.vehicle_jerk_psd),
+            load: Track::new(cfg.load_jerk_psd),
+            cfg,
+            params,
+            commands: Ring::new((f64::NEG_INFINITY, Input::zeros())),
+            rates: None,
+            delay: None,
+            commands_rejected: 0,
+        })
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &EstimatorConfig {
+        &self.cfg
+    }
+
+    /// Forget everything (tracks, commands, counters).
+    pub fn reset(&mut self) {
+        *self = Estimator {
+            vehicle: Track::new(self.cfg.vehicle_jerk_psd),
+            load: Track::new(self.cfg.load_jerk_psd),
+            cfg: self.cfg.clone(),
+            params: self.params,
+            commands: Ring::new((f64::NEG_INFINITY, Input::zeros())),
+            rates: None,
+            delay: None,
+            commands_rejected: 0,
+        };
+    }
+
+    /// The time at which a command sent at `t_now` takes effect: `t_now + command_delay` [s].
+    pub fn apply_time(&self, t_now: f64) -> f64 {
+        t_now + self.cfg.command_delay
+    }
+
+    /// The sample's time: its mocap stamp, else arrival minus the transport delay (the
+    /// measured one once stamped samples have been seen, else the configured one).
+    fn sample_time(&mut self, t_stamp: Option<f64>, t_arrival: f64) -> Option<f64> {
+        match t_stamp {
+            Some(ts) if ts.is_finite() => {
+                let d = t_arrival - ts;
+                if d.is_finite() {
+                    self.delay = Some(match self.delay {
+                        Some(m) => m + DELAY_SMOOTHING * (d - m),
+                        None => d,
+                    });
+                }
+                Some(ts)
+            }
+            Some(_) => None,
+            None if t_arrival.is_finite() => {
+                Some(t_arrival - self.delay.unwrap_or(self.cfg.transport_delay))
+            }
+            None => None,
+        }
+    }
+
+    /// Feed one vehicle sample.
+    pub fn push_vehicle(&mut self, s: &VehicleSample) -> Intake {
+        let t = self.sample_time(s.t_stamp, s.t_arrival);
+        let pos = [s.position.x, s.position.y, s.position.z];
+        let euler = euler_from_quaternion(&s.quaternion);
+        let (Some(t), Some(_)) = (t, euler) else {
+            self.vehicle.stats.rejected_nonfinite += 1;
+            return Intake::RejectedNonFinite;
+        };
+        if !pos.iter().all(|c| c.is_finite()) {
+            self.vehicle.stats.rejected_nonfinite += 1;
+            return Intake::RejectedNonFinite;
+        }
+        if let Some(r) = self.vehicle.screen_time(t) {
+            return r;
+        }
+        let q = attitude::normalised(&s.quaternion);
+        let l = self.params.cable_length;
+        self.vehicle
+            .intake(&self.cfg, l, t, pos, q, Extra::Attitude)
+    }
+
+    /// Feed one load sample.
+    pub fn push_load(&mut self, s: &LoadSample) -> Intake {
+        let t = self.sample_time(s.t_stamp, s.t_arrival);
+        let pos = [s.position.x, s.position.y, s.position.z];
+        let Some(t) = t.filter(|_| pos.iter().all(|c| c.is_finite())) else {
+            self.load.stats.rejected_nonfinite += 1;
+            return Intake::RejectedNonFinite;
+        };
+        if let Some(r) = self.load.screen_time(t) {
+            return r;
+        }
+        // The vehicle's position at the load sample's time, if the vehicle is tracked there.
+        let vehicle = (self.vehicle.tracking
+            && (t - self.vehicle.last_accepted).abs() <= self.cfg.coast_after)
+            .then(|| self.vehicle.at(t).map(|p| p.pos))
+            .flatten();
+        let l = self.params.cable_length;
+        self.load.intake(
+            &self.cfg,
+            l,
+            t,
+            pos,
+            [1.0, 0.0, 0.0, 0.0],
+            Extra::Cable(vehicle),
+        )
+    }
+
+    /// Record the command u = (p, q, r, f_T) [rad/s, N] sent at `t` [s]; it acts from
+    /// `t + command_delay`. Returns false (and counts) for a non-finite command or one
+    /// older than the last; a command at the same time replaces the last.
+    pub fn note_command(&mut self, t: f64, u: &Input) -> bool {
+        if !t.is_finite() || !u.iter().all(|c| c.is_finite()) {
+            self.commands_rejected += 1;
+            return false;
+        }
+        if let Some(last) = self.commands.newest_mut() {
+            if (last.0 - t).abs() < 1e-9 {
+                *last = (t, *u);
+                return true;
+            }
+            if t < last.0 {
+                self.commands_rejected += 1;
+                return false;
+            }
+        }
+        self.commands.push((t, *u));
+        true
+    }
+
+    /// Record the body rates (p, q, r) FRD [rad/s] reported by the autopilot's ATTITUDE at
+    /// `t` [s]; preferred over the commanded rates while younger than `rates_max_age`.
+    pub fn note_attitude_rates(&mut self, t: f64, omega: Vector3<f64>) -> bool {
+        if !t.is_finite() || !omega.iter().all(|c| c.is_finite()) {
+            return false;
+        }
+        self.rates = Some((t, omega));
+        true
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> Stats {
+        Stats {
+            vehicle: self.vehicle.stats,
+            load: self.load.stats,
+            commands_rejected: self.commands_rejected,
+            measured_transport_delay: self.delay,
+        }
+    }
+
+    /// The command acting at `t`: its index from the back of the ring, or `None` (no
+    /// command yet). Before the oldest command, the oldest is used.
+    fn command_index_at(&self, t: f64) -> Option<usize> {
+        let n = self.commands.len();
+        if n == 0 {
+            return None;
+        }
+        for i in 0..n {
+            let (tc, _) = self.commands.back(i)?;
+            if tc + self.cfg.command_delay <= t {
+                return Some(i);
+            }
+        }
+        Some(n - 1)
+    }
+
+    fn command(&self, i: Option<usize>) -> Input {
+        match i.and_then(|i| self.commands.back(i)) {
+            Some((_, u)) => *u,
+            None => model::hover_input(&self.params),
+        }
+    }
+
+    /// Integrate the nonlinear model from `t_from` to `t_to` through the command history.
+    fn propagate(&self, mut x: State, t_from: f64, t_to: f64) -> State {
+        let delay = self.cfg.command_delay;
+        let mut t = t_from;
+        let mut i = self.command_index_at(t);
+        let mut u = self.command(i);
+        loop {
+            // Advance to the newest command already acting at t.
+            while let Some(k) = i.filter(|&k| k > 0) {
+                let (tc, un) = self.commands.back(k - 1).copied().unwrap_or_default();
+                if tc + delay <= t + 1e-12 {
+                    i = Some(k - 1);
+                    u = un;
+                } else {
+                    break;
+                }
+            }
+            if t >= t_to - 1e-12 {
+                break;
+            }
+            let mut h = (t_to - t).min(self.cfg.predict_step);
+            if let Some(k) = i.filter(|&k| k > 0) {
+                let (tc, _) = self.commands.back(k - 1).copied().unwrap_or_default();
+                h = h.min(tc + delay - t);
+            }
+            x = model::rk4(&self.params, &x, &u, h);
+            t += h;
+        }
+        x[idx::PSI] = attitude::wrap_angle(x[idx::PSI]);
+        x
+    }
+
+    fn put_vehicle(x: &mut State, v: &Post) {
+        x[idx::X] = v.pos[0];
+        x[idx::Y] = v.pos[1];
+        x[idx::Z] = v.pos[2];
+        let r = model::dynamics::rotation_matrix(v.euler[0], v.euler[1], v.euler[2]);
+        let vb = r.transpose() * Vector3::from(v.vel); // v = Rᵀ ṙ (eq. 2)
+        x[idx::U] = vb.x;
+        x[idx::V] = vb.y;
+        x[idx::W] = vb.z;
+        x[idx::PHI] = v.euler[0];
+        x[idx::THETA] = v.euler[1];
+        x[idx::PSI] = v.euler[2];
+    }
+
+    fn put_load(x: &mut State, l: &Post) {
+        x[idx::XL] = l.pos[0];
+        x[idx::YL] = l.pos[1];
+        x[idx::UL] = l.vel[0];
+        x[idx::VL] = l.vel[1];
+    }
+
+    fn health_of(&self, age: f64) -> Health {
+        if age > self.cfg.stale_after {
+            Health::Stale
+        } else if age > self.cfg.coast_after {
+            Health::Coasting
+        } else {
+            Health::Fresh
+        }
+    }
+
+    /// The state for a command computed at `t_now` that takes effect at `t_apply` [s]
+    /// (typically [`Estimator::apply_time`]`(t_now)`). `None` until both bodies have been
+    /// initialised, or for non-finite times. Never returns a non-finite state.
+    pub fn estimate(&self, t_now: f64, t_apply: f64) -> Option<Estimate> {
+        if !t_now.is_finite() || !t_apply.is_finite() {
+            return None;
+        }
+        if !self.vehicle.initialised || !self.load.initialised {
+            return None;
+        }
+        let tv = self.vehicle.last_accepted;
+        let tl = self.load.last_accepted;
+        let t1 = tv.max(tl);
+        // A body far behind is brought forward over at most max_prediction.
+        let t0 = tv.min(tl).max(t1 - self.cfg.max_prediction);
+        let mut x = State::zeros();
+        Self::put_vehicle(&mut x, &self.vehicle.at(t0)?);
+        Self::put_load(&mut x, &self.load.at(t0)?);
+        let load_now = self.load.at(t1)?;
+        if t1 > t0 {
+            // Coast both bodies on the model to the newer sample, then take the newer
+            // body's own measurement there.
+            x = self.propagate(x, t0, t1);
+            if tv >= tl {
+                Self::put_vehicle(&mut x, &self.vehicle.at(t1)?);
+            } else {
+                Self::put_load(&mut x, &load_now);
+            }
+        }
+        let x_meas = x;
+        let t_target = if self.cfg.predict {
+            t_apply.clamp(t1, t1 + self.cfg.max_prediction)
+        } else {
+            t1
+        };
+        let x_pred = if t_target > t1 {
+            self.propagate(x, t1, t_target)
+        } else {
+            x
+        };
+        if !x_pred.iter().chain(x_meas.iter()).all(|c| c.is_finite()) {
+            return None;
+        }
+        let vehicle_age = t_now - tv;
+        let load_age = t_now - tl;
+        let health = self.health_of(vehicle_age).max(self.health_of(load_age));
+        let (omega, rates_source) = match self.rates {
+            Some((tr, w)) if t_now - tr <= self.cfg.rates_max_age => (w, RatesSource::Attitude),
+            _ => match self.command_index_at(t_target) {
+                Some(i) => {
+                    let u = self.command(Some(i));
+                    (Vector3::new(u[0], u[1], u[2]), RatesSource::Command)
+                }
+                None => (Vector3::zeros(), RatesSource::None),
+            },
+        };
+        Some(Estimate {
+            x: x_pred,
+            t: t_target,
+            x_meas,
+            t_meas: t1,
+            omega,
+            rates_source,
+            health,
+            vehicle_age,
+            load_age,
+            load_position: Vector3::from(load_now.pos),
+            cable_taut: self.load.taut,
+        })
+    }
+}

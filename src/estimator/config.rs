@@ -1,0 +1,182 @@
+//! Settings of the mocap estimator ([`EstimatorConfig`]), with their defaults and checks.
+//!
+//! Units are SI. Times are seconds on the ground station's clock.
+
+use crate::validate::{self, ConfigError};
+use serde::{Deserialize, Serialize};
+
+/// Which numerical differentiator turns mocap positions into velocities.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Differentiator {
+    /// Constant-acceleration Kalman filter per body (white-jerk model). The default: it has
+    /// about half the velocity error of the moving average and no systematic delay.
+    Kalman,
+    /// The paper's (section 5): finite differences averaged over the last
+    /// `moving_average_window` samples; delayed by about (window − 1)/2 sample periods.
+    MovingAverage,
+}
+
+/// The cable-length consistency check between the vehicle and the load samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CableCheck {
+    /// No check.
+    Off,
+    /// Always reject |r − r_L| > l + tol (a cable cannot stretch); reject |r − r_L| < l − tol
+    /// only while the load track is taut, so that a load resting on the ground (takeoff,
+    /// landing) is accepted. The default.
+    Auto,
+    /// Always require | |r − r_L| − l | ≤ tol (the taut-cable assumption of eq. 13).
+    Taut,
+}
+
+/// Settings of [`crate::estimator::Estimator`]. TOML section `[estimator]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorConfig {
+    /// Velocity differentiator: "kalman" (default) or "moving_average" (paper section 5) [-].
+    pub differentiator: Differentiator,
+    /// Window of the moving-average differentiator [samples]; the paper uses 10.
+    pub moving_average_window: usize,
+    /// Standard deviation of the mocap position noise per axis, assumed by the filter [m].
+    pub position_sigma: f64,
+    /// White-jerk power spectral density of the vehicle's constant-acceleration model [m²/s⁵].
+    pub vehicle_jerk_psd: f64,
+    /// White-jerk power spectral density of the load's constant-acceleration model [m²/s⁵].
+    pub load_jerk_psd: f64,
+    /// Mahalanobis gate: squared innovation distance d² (χ², 3 dof) above which a sample is rejected [-].
+    pub gate_chi2: f64,
+    /// Innovations shorter than this are never rejected by the Mahalanobis gate [m].
+    pub gate_floor: f64,
+    /// Largest attitude change between consecutive vehicle samples, beyond `max_body_rate`·Δt [rad].
+    pub attitude_gate: f64,
+    /// Largest body rate assumed by the attitude gate [rad/s] (Table 1: π).
+    pub max_body_rate: f64,
+    /// Cable-length consistency check: "off", "auto" (default) or "taut" [-].
+    pub cable_check: CableCheck,
+    /// Tolerance of the cable-length check on |r − r_L| against l [m].
+    pub cable_tolerance: f64,
+    /// Consecutive rejected samples after which a body's track is declared lost [samples].
+    pub reinit_after_rejections: u32,
+    /// Gap between accepted samples after which a body's track is re-initialised [s].
+    pub reinit_after_gap: f64,
+    /// Mutually consistent samples needed to (re)initialise a track [samples].
+    pub init_samples: usize,
+    /// Largest speed between consecutive samples still called consistent at (re)initialisation [m/s].
+    pub init_max_speed: f64,
+    /// Position tolerance added to `init_max_speed`·Δt at (re)initialisation [m].
+    pub init_tolerance: f64,
+    /// Age of a body's newest accepted sample beyond which the estimate is coasting [s].
+    pub coast_after: f64,
+    /// Age of a body's newest accepted sample beyond which the estimate is stale [s] (the fly failsafe).
+    pub stale_after: f64,
+    /// Mocap transport delay, used to date samples that carry no mocap timestamp [s].
+    pub transport_delay: f64,
+    /// Uplink delay: a command sent at t acts on the vehicle from t + command_delay [s].
+    pub command_delay: f64,
+    /// Forward-predict the state to the apply time with the nonlinear model [-].
+    pub predict: bool,
+    /// Largest RK4 step of the forward prediction [s].
+    pub predict_step: f64,
+    /// Longest forward prediction; beyond it the state is held [s].
+    pub max_prediction: f64,
+    /// Autopilot ATTITUDE rates older than this give way to the last commanded rates [s].
+    pub rates_max_age: f64,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        EstimatorConfig {
+            differentiator: Differentiator::Kalman,
+            moving_average_window: 10,
+            position_sigma: 1e-3,
+            vehicle_jerk_psd: 4.0,
+            load_jerk_psd: 20.0,
+            gate_chi2: 25.0,
+            gate_floor: 0.02,
+            attitude_gate: 0.2,
+            max_body_rate: std::f64::consts::PI,
+            cable_check: CableCheck::Auto,
+            cable_tolerance: 0.1,
+            reinit_after_rejections: 10,
+            reinit_after_gap: 0.5,
+            init_samples: 3,
+            init_max_speed: 10.0,
+            init_tolerance: 0.01,
+            coast_after: 0.05,
+            stale_after: 0.2,
+            transport_delay: 0.0,
+            command_delay: 0.0,
+            predict: true,
+            predict_step: 0.0025,
+            max_prediction: 0.5,
+            rates_max_age: 0.1,
+        }
+    }
+}
+
+/// Largest moving-average window the fixed-size buffers hold [samples].
+pub const MAX_MOVING_AVERAGE_WINDOW: usize = 64;
+/// Largest number of samples a (re)initialisation may require.
+pub const MAX_INIT_SAMPLES: usize = 16;
+
+impl EstimatorConfig {
+    /// Check every field; `prefix` is the TOML section name used in messages (e.g. "estimator").
+    pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
+        let f = |n: &str| {
+            if prefix.is_empty() {
+                n.to_string()
+            } else {
+                format!("{prefix}.{n}")
+            }
+        };
+        if !(2..=MAX_MOVING_AVERAGE_WINDOW).contains(&self.moving_average_window) {
+            return Err(ConfigError::new(
+                f("moving_average_window"),
+                self.moving_average_window,
+                format!("must be within [2, {MAX_MOVING_AVERAGE_WINDOW}]"),
+            ));
+        }
+        validate::positive(&f("position_sigma"), self.position_sigma)?;
+        validate::positive(&f("vehicle_jerk_psd"), self.vehicle_jerk_psd)?;
+        validate::positive(&f("load_jerk_psd"), self.load_jerk_psd)?;
+        validate::positive(&f("gate_chi2"), self.gate_chi2)?;
+        validate::non_negative(&f("gate_floor"), self.gate_floor)?;
+        validate::within(&f("attitude_gate"), self.attitude_gate, 1e-3, 3.2)?;
+        validate::positive(&f("max_body_rate"), self.max_body_rate)?;
+        validate::positive(&f("cable_tolerance"), self.cable_tolerance)?;
+        if self.reinit_after_rejections == 0 {
+            return Err(ConfigError::new(
+                f("reinit_after_rejections"),
+                0,
+                "must be >= 1",
+            ));
+        }
+        validate::positive(&f("reinit_after_gap"), self.reinit_after_gap)?;
+        if !(2..=MAX_INIT_SAMPLES).contains(&self.init_samples) {
+            return Err(ConfigError::new(
+                f("init_samples"),
+                self.init_samples,
+                format!("must be within [2, {MAX_INIT_SAMPLES}] (two samples give a velocity)"),
+            ));
+        }
+        validate::positive(&f("init_max_speed"), self.init_max_speed)?;
+        validate::non_negative(&f("init_tolerance"), self.init_tolerance)?;
+        validate::positive(&f("coast_after"), self.coast_after)?;
+        validate::positive(&f("stale_after"), self.stale_after)?;
+        if self.stale_after < self.coast_after {
+            return Err(ConfigError::new(
+                f("stale_after"),
+                self.stale_after,
+                format!("must be >= coast_after = {}", self.coast_after),
+            ));
+        }
+        validate::within(&f("transport_delay"), self.transport_delay, 0.0, 1.0)?;
+        validate::within(&f("command_delay"), self.command_delay, 0.0, 1.0)?;
+        validate::within(&f("predict_step"), self.predict_step, 1e-4, 0.05)?;
+        validate::within(&f("max_prediction"), self.max_prediction, 0.0, 2.0)?;
+        validate::positive(&f("rates_max_age"), self.rates_max_age)?;
+        Ok(())
+    }
+}
