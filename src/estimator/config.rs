@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 #[serde(rename_all = "snake_case")]
 pub enum Differentiator {
     /// Constant-acceleration Kalman filter per body (white-jerk model). The default: it has
-    /// about half the velocity error of the moving average and no systematic delay.
+    /// less than half the velocity error of the moving average and no systematic delay.
     Kalman,
     /// The paper's (section 5): finite differences averaged over the last
     /// `moving_average_window` samples; delayed by about (window − 1)/2 sample periods.
@@ -41,7 +41,7 @@ pub struct EstimatorConfig {
     pub moving_average_window: usize,
     /// Standard deviation of the mocap position noise per axis, assumed by the filter [m].
     pub position_sigma: f64,
-    /// White-jerk power spectral density of the vehicle's constant-acceleration model [m²/s⁵].
+    /// White-jerk power spectral density of the vehicle's constant-acceleration model [m²/s⁵]; larger follows faster manoeuvres, smaller smooths more.
     pub vehicle_jerk_psd: f64,
     /// White-jerk power spectral density of the load's constant-acceleration model [m²/s⁵].
     pub load_jerk_psd: f64,
@@ -91,8 +91,8 @@ impl Default for EstimatorConfig {
             differentiator: Differentiator::Kalman,
             moving_average_window: 10,
             position_sigma: 1e-3,
-            vehicle_jerk_psd: 4.0,
-            load_jerk_psd: 20.0,
+            vehicle_jerk_psd: 2.0,
+            load_jerk_psd: 5.0,
             gate_chi2: 25.0,
             gate_floor: 0.02,
             attitude_gate: 0.2,

@@ -24,8 +24,10 @@
 //!
 //! Choice of the default differentiator: on the figure-eight with 200 Hz mocap and
 //! σ = 1 mm (`cargo test --release --test estimator -- --nocapture velocity`), the
-//! Kalman filter's velocity error is about half that of the 10-sample moving average, and
-//! its delay is near zero where the moving average lags by ≈ 4.5 sample periods (22 ms).
+//! constant-acceleration Kalman filter has a velocity RMS error of 2.1 cm/s (vehicle) and
+//! 2.1 cm/s (load) with no measurable delay; the paper's 10-sample moving average has
+//! 5.1 and 4.2 cm/s and lags by 25 ms. The filter also supplies the innovation covariance
+//! that the Mahalanobis gate needs, so it gates in both modes.
 
 pub mod attitude;
 pub mod config;
@@ -401,7 +403,8 @@ impl Track {
         self.history.push(post);
     }
 
-    /// The cable check of `cfg.cable_check`; `hard_only` applies just the stretch bound.
+    /// The cable check of `cfg.cable_check`; `hard_only` (a lost or new load track in
+    /// `auto` mode) applies just the stretch bound.
     fn cable_ok(
         &self,
         cfg: &EstimatorConfig,
@@ -418,9 +421,7 @@ impl Track {
                 d <= l + cfg.cable_tolerance
                     && (hard_only || !self.taut || d >= l - cfg.cable_tolerance)
             }
-            CableCheck::Taut => {
-                d <= l + cfg.cable_tolerance && (hard_only || d >= l - cfg.cable_tolerance)
-            }
+            CableCheck::Taut => (d - l).abs() <= cfg.cable_tolerance,
         }
     }
 
