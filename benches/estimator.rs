@@ -1,0 +1,75 @@
+//! Cost of one estimator update for both bodies: push a vehicle sample, push a load
+//! sample, note a command and estimate with forward prediction to the apply time
+//! (20 ms mocap latency + 10 ms uplink, i.e. 30 ms of RK4 through the command history).
+//! Target (issue 6): ≤ 20 µs.
+use criterion::{criterion_group, criterion_main, Criterion};
+use nalgebra::Vector3;
+use slung::estimator::{
+    quaternion_from_euler, Estimator, EstimatorConfig, LoadSample, VehicleSample,
+};
+use slung::model::{Input, Params};
+use std::hint::black_box;
+
+/// A smooth figure-eight-like motion with a swinging load at mocap time `t`.
+fn frame(t: f64) -> (VehicleSample, LoadSample, Input) {
+    let s = 0.4 * t;
+    let r = Vector3::new(2.0 * s.sin(), s.sin() * s.cos() * 2.0, -1.5);
+    let (phi, theta) = (0.05 * (0.8 * t).sin(), -0.08 * (0.4 * t).cos());
+    let sw = 3.45 * t;
+    let d = Vector3::new(0.1 * sw.sin(), 0.08 * sw.cos(), 0.0);
+    let dz = (1.0 - d.norm_squared()).sqrt();
+    let r_l = r + d + Vector3::new(0.0, 0.0, dz);
+    let ta = t + 0.02;
+    (
+        VehicleSample {
+            t_stamp: Some(t),
+            t_arrival: ta,
+            position: r,
+            quaternion: quaternion_from_euler(phi, theta, 0.0),
+        },
+        LoadSample {
+            t_stamp: Some(t),
+            t_arrival: ta,
+            position: r_l,
+        },
+        Input::new(0.1 * (0.8 * t).cos(), 0.05 * (0.4 * t).sin(), 0.0, 11.1),
+    )
+}
+
+fn bench(c: &mut Criterion) {
+    let cfg = EstimatorConfig {
+        command_delay: 0.01,
+        ..EstimatorConfig::default()
+    };
+    let mut est = Estimator::new(cfg, Params::default()).unwrap();
+    let mut k: u64 = 0;
+    // Warm up: fill the tracks and the command history.
+    for _ in 0..400 {
+        let t = k as f64 / 200.0;
+        let (v, l, u) = frame(t);
+        est.push_vehicle(&v);
+        est.push_load(&l);
+        est.note_command(t + 0.02, &u);
+        k += 1;
+    }
+    c.bench_function("estimator update (vehicle + load + predict 30 ms)", |b| {
+        b.iter(|| {
+            let t = k as f64 / 200.0;
+            k += 1;
+            let (v, l, u) = frame(t);
+            let now = t + 0.02;
+            black_box(est.push_vehicle(black_box(&v)));
+            black_box(est.push_load(black_box(&l)));
+            let e = est.estimate(now, est.apply_time(now));
+            est.note_command(now, &u);
+            black_box(e)
+        })
+    });
+    c.bench_function("estimate only (predict 30 ms)", |b| {
+        let t = k as f64 / 200.0 + 0.02;
+        b.iter(|| black_box(est.estimate(black_box(t), black_box(t + 0.01))))
+    });
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
