@@ -56,6 +56,10 @@ pub struct SimArgs {
     /// Print exactly one line of JSON with the metrics, and nothing else on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Feedback: the ideal plant state (paper section 4), or the truth through the
+    /// simulated mocap (`[mocap]`) and the estimator (`[estimator]`).
+    #[arg(long, value_enum, default_value = "ideal")]
+    pub sensors: sim::Sensors,
 }
 
 #[derive(Debug, Args)]
@@ -165,7 +169,14 @@ fn run_sim(a: SimArgs) -> Result<(), CliError> {
     }
     let reference = reference::from_name(&a.common.trajectory, &cfg.figure8, &cfg.hover)?;
     let mut controller = build_controller(&cfg, a.common.controller, &a.common.solver)?;
-    let result = sim::run(&cfg, controller.as_mut(), reference.as_ref(), a.duration);
+    let result = sim::run_with(
+        &cfg,
+        controller.as_mut(),
+        reference.as_ref(),
+        a.duration,
+        a.sensors,
+    )
+    .map_err(|e| CliError::Controller(e.to_string()))?;
     let out = match (&a.out, a.json) {
         (Some(d), _) => Some(d.clone()),
         (None, false) => Some(PathBuf::from("runs/sim")),
@@ -186,12 +197,22 @@ fn run_sim(a: SimArgs) -> Result<(), CliError> {
         written.extend(sim::plots::x_of_t(dir, &result.ticks, &title)?);
     }
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string(&result.metrics).expect("metrics serialise")
-        );
+        let mut v = serde_json::to_value(&result.metrics).expect("metrics serialise");
+        v["sensors"] = serde_json::to_value(a.sensors).expect("serialise");
+        if let Some(s) = &result.sensors {
+            v["estimator"] = serde_json::to_value(s).expect("serialise");
+        }
+        println!("{v}");
     } else {
         println!("{}", sim::output::summary(&result.metrics));
+        if let Some(s) = &result.sensors {
+            println!(
+                "estimator: velocity RMS vehicle {:.1} cm/s, load {:.1} cm/s; {} samples rejected",
+                s.vel_rms_vehicle * 100.0,
+                s.vel_rms_load * 100.0,
+                s.rejected
+            );
+        }
         for p in written {
             println!("wrote {}", p.display());
         }
@@ -275,6 +296,7 @@ pub fn main() -> Result<(), CliError> {
             duration: 35.0,
             out: None,
             json: false,
+            sensors: sim::Sensors::Ideal,
         }),
     }
 }

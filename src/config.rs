@@ -3,8 +3,10 @@
 //! an error that names the field, the value and the rule. `config/default.toml` is the
 //! documented copy of `Config::default()`.
 
+use crate::estimator::EstimatorConfig;
 use crate::model::{Limits, Params};
 use crate::mpc::{ControllerConfig, FigureEight, Hover};
+use crate::sitl::mocap::MocapConfig;
 use crate::validate::{self, ConfigError};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -43,6 +45,10 @@ pub struct Config {
     pub hover: Hover,
     /// The in-process simulation.
     pub sim: SimConfig,
+    /// The mocap estimator.
+    pub estimator: EstimatorConfig,
+    /// The simulated motion capture (`slung sim --sensors mocap`, the SITL).
+    pub mocap: MocapConfig,
 }
 
 /// A configuration file that could not be used.
@@ -92,6 +98,8 @@ impl Config {
             self.limits.z_max,
         )?;
         validate::finite("hover.yaw", self.hover.yaw)?;
+        self.estimator.validate("estimator")?;
+        self.mocap.validate("mocap")?;
         Ok(())
     }
 

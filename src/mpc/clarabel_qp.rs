@@ -196,11 +196,7 @@ impl ClarabelQp {
             .map_err(|e| ClarabelSetupError(e.to_string()))?;
         let mut solver = DefaultSolver::new(&p_mat, &q, &a_mat, &b, &cones, settings)
             .map_err(|e| ClarabelSetupError(e.to_string()))?;
-        // Clarabel checks its time limit against the sum of all its timers, set-up
-        // included: with the one-off set-up on the clock, every later solve would start
-        // with part of its budget gone. Start the clock afresh so the limit covers the
-        // solve alone.
-        solver.timers = Some(clarabel::timers::Timers::default());
+        reset_clock(&mut solver);
         if !solver.is_data_update_allowed() {
             return Err(ClarabelSetupError(
                 "data updates are not allowed (presolve or zero dropping active)".into(),
@@ -219,6 +215,18 @@ impl ClarabelQp {
     /// Number of variables and constraint rows of the QP.
     pub fn size(&self) -> (usize, usize) {
         (self.q.len(), self.b.len())
+    }
+}
+
+/// Clarabel (0.11) checks its time limit against the sum of all its top-level timers, and
+/// only the "solve" timer is reset by a new solve: the one-off "setup" time and the
+/// "post-process" time of every earlier solve stay on the clock, so after a few thousand
+/// solves every solve would stop at iteration 0 with `MaxTime`. Reset both before each
+/// solve, so that the limit covers that solve alone. (No allocation: the keys exist.)
+fn reset_clock(solver: &mut DefaultSolver<f64>) {
+    if let Some(t) = solver.timers.as_mut() {
+        t.reset_timer("setup");
+        t.reset_timer("post-process");
     }
 }
 
@@ -274,6 +282,7 @@ impl QpSolver for ClarabelQp {
                 iterations: 0,
             };
         }
+        reset_clock(&mut self.solver);
         self.solver.solve();
         let sol = &self.solver.solution;
         let status = map_status(sol.status);

@@ -8,24 +8,128 @@ pub mod output;
 pub mod plots;
 
 use crate::config::Config;
+use crate::estimator::{Estimator, LoadSample, VehicleSample};
 use crate::model::{self, idx, Input, State};
 use crate::mpc::{Controller, Reference};
+use crate::sitl::mocap::Mocap;
+use crate::validate::ConfigError;
 use metrics::{Metrics, RunInfo, Tick};
 use std::time::Instant;
+
+/// What the controller is fed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Sensors {
+    /// The true plant state, without noise or delay (the paper's section 4).
+    Ideal,
+    /// The truth through the simulated mocap (`[mocap]`: noise, latency, rate, dropouts,
+    /// outliers) and the estimator (`[estimator]`).
+    Mocap,
+}
+
+/// Estimation figures of a run with `--sensors mocap`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct SensorReport {
+    /// RMS of the estimated minus true vehicle NED velocity at the ticks [m/s].
+    pub vel_rms_vehicle: f64,
+    /// RMS of the estimated minus true load NED velocity [m/s].
+    pub vel_rms_load: f64,
+    /// RMS of the estimated minus true vehicle position [m].
+    pub pos_rms_vehicle: f64,
+    /// Samples rejected by the gates (both bodies).
+    pub rejected: u64,
+    /// Ticks on which no estimate was available yet (hover thrust applied).
+    pub ticks_without_estimate: u64,
+    /// Ticks on which the estimate was stale.
+    pub ticks_stale: u64,
+}
 
 /// A finished run: its per-tick record and the figures.
 pub struct RunResult {
     pub ticks: Vec<Tick>,
     pub metrics: Metrics,
+    /// With `Sensors::Mocap`: how well the estimator did.
+    pub sensors: Option<SensorReport>,
 }
 
-/// Run the closed loop for `duration_s` [s] of simulated time.
+/// Run the closed loop for `duration_s` [s] of simulated time on the ideal state.
 pub fn run(
     cfg: &Config,
     controller: &mut dyn Controller,
     reference: &dyn Reference,
     duration_s: f64,
 ) -> RunResult {
+    run_with(cfg, controller, reference, duration_s, Sensors::Ideal)
+        .expect("the ideal-sensor run has no sensor settings to reject")
+}
+
+/// Sensor-side state of a `--sensors mocap` run.
+struct MocapLoop {
+    mocap: Mocap,
+    est: Estimator,
+    report: SensorReport,
+    sq: [f64; 3],
+    n: u64,
+}
+
+impl MocapLoop {
+    /// Deliver the frames that arrived by `t` and return the state to feed back.
+    fn feedback(&mut self, p: &model::Params, t: f64, truth: &State) -> Option<State> {
+        while let Some(fr) = self.mocap.poll(t) {
+            if let Some(v) = fr.vehicle {
+                self.est.push_vehicle(&VehicleSample {
+                    t_stamp: fr.t_stamp,
+                    t_arrival: fr.t_delivery,
+                    position: v.position,
+                    quaternion: v.quaternion,
+                });
+            }
+            if let Some(l) = fr.load {
+                self.est.push_load(&LoadSample {
+                    t_stamp: fr.t_stamp,
+                    t_arrival: fr.t_delivery,
+                    position: l,
+                });
+            }
+        }
+        let e = self.est.estimate(t, self.est.apply_time(t))?;
+        if e.health == crate::estimator::Health::Stale {
+            self.report.ticks_stale += 1;
+        }
+        // Accuracy against the truth at the same time (no command latency in sim).
+        let dv = model::dynamics::vehicle_velocity_ned(&e.x)
+            - model::dynamics::vehicle_velocity_ned(truth);
+        let dl = model::load_velocity(p, &e.x) - model::load_velocity(p, truth);
+        let dp = (e.x - truth).fixed_rows::<3>(0).norm();
+        self.sq[0] += dv.norm_squared();
+        self.sq[1] += dl.norm_squared();
+        self.sq[2] += dp * dp;
+        self.n += 1;
+        Some(e.x)
+    }
+
+    fn finish(mut self) -> SensorReport {
+        let n = self.n.max(1) as f64;
+        self.report.vel_rms_vehicle = (self.sq[0] / n).sqrt();
+        self.report.vel_rms_load = (self.sq[1] / n).sqrt();
+        self.report.pos_rms_vehicle = (self.sq[2] / n).sqrt();
+        let s = self.est.stats();
+        self.report.rejected = s.vehicle.rejected_gate
+            + s.vehicle.rejected_cable
+            + s.load.rejected_gate
+            + s.load.rejected_cable;
+        self.report
+    }
+}
+
+/// Run the closed loop with the chosen sensors. Errors only for bad sensor settings.
+pub fn run_with(
+    cfg: &Config,
+    controller: &mut dyn Controller,
+    reference: &dyn Reference,
+    duration_s: f64,
+    sensors: Sensors,
+) -> Result<RunResult, ConfigError> {
     let wall = Instant::now();
     let p = &cfg.model;
     let tick = cfg.controller.tick_s();
@@ -36,12 +140,48 @@ pub fn run(
     let mut x: State = model::hover_state(reference.position(0.0));
     x[idx::PSI] = reference.yaw(0.0);
     let mut ticks = Vec::with_capacity(n_ticks);
+    let mut sens = match sensors {
+        Sensors::Ideal => None,
+        Sensors::Mocap => {
+            let mut m = MocapLoop {
+                mocap: Mocap::new(cfg.mocap.clone())?,
+                est: Estimator::new(cfg.estimator.clone(), *p)?,
+                report: SensorReport::default(),
+                sq: [0.0; 3],
+                n: 0,
+            };
+            m.mocap.observe_state(0.0, &x, p);
+            Some(m)
+        }
+    };
+    let u0 = model::hover_input(p);
     for k in 0..n_ticks {
         let t = k as f64 * tick;
         let started = Instant::now();
-        let cmd = controller.compute(t, &x, reference);
+        let feedback = match sens.as_mut() {
+            None => Some(x),
+            Some(m) => m.feedback(p, t, &x),
+        };
+        let cmd = match feedback {
+            Some(xf) => controller.compute(t, &xf, reference),
+            None => {
+                // No estimate yet: hold the hover thrust with zero rates.
+                if let Some(m) = sens.as_mut() {
+                    m.report.ticks_without_estimate += 1;
+                }
+                crate::mpc::Command {
+                    u: u0,
+                    status: crate::mpc::SolveStatus::NotApplicable,
+                    iterations: 0,
+                    fallback: crate::mpc::Fallback::None,
+                }
+            }
+        };
         let solve_ms = started.elapsed().as_secs_f64() * 1e3;
         let u: Input = cmd.u;
+        if let Some(m) = sens.as_mut() {
+            m.est.note_command(t, &u);
+        }
         ticks.push(Tick {
             t,
             x,
@@ -55,8 +195,11 @@ pub fn run(
             status: cmd.status.as_str(),
             fallback: cmd.fallback != crate::mpc::Fallback::None,
         });
-        for _ in 0..substeps {
+        for s in 0..substeps {
             x = model::rk4(p, &x, &u, dt);
+            if let Some(m) = sens.as_mut() {
+                m.mocap.observe_state(t + (s + 1) as f64 * dt, &x, p);
+            }
         }
     }
     let wall_s = wall.elapsed().as_secs_f64();
@@ -71,5 +214,9 @@ pub fn run(
             wall_s,
         },
     );
-    RunResult { ticks, metrics }
+    Ok(RunResult {
+        ticks,
+        metrics,
+        sensors: sens.map(MocapLoop::finish),
+    })
 }
