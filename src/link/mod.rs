@@ -1,3 +1,22 @@
 //! MAVLink over UDP/TCP/serial (tokio): connections with a pinned peer, message encoding and
 //! validated decoding, the vehicle session, setpoint streaming, mocap input, and `.tlog`
 //! record and read. Ground floor: imports nothing from `model`.
+//!
+//! - [`frame`]: sans-I/O framing (CRC, resync, classification of bad input), MAVLink 2 encode.
+//! - [`messages`]: typed, validated decode of what we receive; encoders for what we send.
+//! - [`thrust`]: newtons ↔ normalised thrust.
+//! - [`conn`]: async connections (`udpin:`, `udpout:`, `tcpout:`, `serial:`) with stats.
+//! - [`tlog`]: `.tlog` writer and tolerant reader.
+//!
+//! The dialect is ardupilotmega (which includes common), re-exported as [`dialect`].
+
+pub mod conn;
+pub mod frame;
+pub mod messages;
+pub mod thrust;
+pub mod tlog;
+
+/// The MAVLink dialect we speak.
+pub use mavlink::dialects::ardupilotmega as dialect;
+pub use mavlink::dialects::ardupilotmega::MavMessage;
+pub use mavlink::MavHeader;

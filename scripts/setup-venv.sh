@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Create (or refresh) the Python venv at <repo>/.venv with the MAVLink peers that the test
+# suite uses: pymavlink (golden vectors, tlog cross-checks) and mavsdk. Idempotent and quiet:
+# a second run with everything present does nothing but check the imports.
+#   Usage: scripts/setup-venv.sh            (from anywhere)
+#   Env:   PYTHON=python3.x to pick the interpreter that creates the venv.
+set -euo pipefail
+repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+venv="$repo/.venv"
+py="${PYTHON:-python3}"
+
+if [ ! -x "$venv/bin/python" ]; then
+    "$py" -m venv "$venv"
+fi
+vpy="$venv/bin/python"
+
+need=()
+"$vpy" -c 'import pymavlink' 2>/dev/null || need+=("pymavlink")
+"$vpy" -c 'import mavsdk' 2>/dev/null || need+=("mavsdk")
+if [ "${#need[@]}" -gt 0 ]; then
+    "$vpy" -m pip install --quiet --disable-pip-version-check "${need[@]}"
+fi
+# Fail loudly if the install did not give working modules.
+MAVLINK20=1 "$vpy" -c 'from pymavlink import mavutil; from pymavlink.dialects.v20 import ardupilotmega'
+"$vpy" -c 'import mavsdk'
