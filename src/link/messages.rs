@@ -1155,8 +1155,9 @@ pub fn odometry(p: &PoseOut) -> Result<MavMessage, EncodeError> {
 pub fn vision_position_estimate(p: &PoseOut) -> Result<MavMessage, EncodeError> {
     const M: &str = "VISION_POSITION_ESTIMATE";
     let pos = tx3(M, ["x", "y", "z"], p.position_ned, MAX_POSITION_M)?;
-    let q = tx_quat(M, p.q)?;
-    let (roll, pitch, yaw) = euler_from_quat(q.map(|v| v as f64));
+    tx_quat(M, p.q)?; // validation only: the angles come from the f64 quaternion
+    let n = p.q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let (roll, pitch, yaw) = euler_from_quat(p.q.map(|v| v / n));
     let mut cov = [0f32; 21];
     cov[0] = f32::NAN;
     Ok(MavMessage::VISION_POSITION_ESTIMATE(
