@@ -5,6 +5,7 @@
 //! - [`frame`]: sans-I/O framing (CRC, resync, classification of bad input), MAVLink 2 encode.
 //! - [`messages`]: typed, validated decode of what we receive; encoders for what we send.
 //! - [`thrust`]: newtons ↔ normalised thrust.
+//! - [`signing`]: MAVLink 2 signing and verification.
 //! - [`conn`]: async connections (`udpin:`, `udpout:`, `tcpout:`, `serial:`) with stats.
 //! - [`tlog`]: `.tlog` writer and tolerant reader.
 //!
@@ -13,6 +14,7 @@
 pub mod conn;
 pub mod frame;
 pub mod messages;
+pub mod signing;
 pub mod thrust;
 pub mod tlog;
 
