@@ -52,7 +52,7 @@ const AUTOPILOT_VERSION_SAMPLE: &str =
 const HEARTBEAT_PX4_V1: &str = "fe090301010000000600020c81040376d1";
 
 fn unhex(s: &str) -> Vec<u8> {
-    assert!(s.len() % 2 == 0);
+    assert!(s.len().is_multiple_of(2));
     (0..s.len())
         .step_by(2)
         .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
