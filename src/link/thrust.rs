@@ -207,7 +207,7 @@ mod tests {
         let m = ThrustModel::default();
         m.validate("link.thrust").unwrap();
         assert_eq!(m.max_thrust_n(), 14.0);
-        // (m_F + m_L) g with m_F = 0.9 kg... the issue's figure: 0.79 ≈ 11.06 N / 14 N.
+        // Issue 5: hover thrust (m_F + m_L) g ≈ 11.06 N normalises to 0.79 under 14 N.
         let u = m.normalise(0.79 * 14.0).unwrap();
         assert!((u - 0.79).abs() < 1e-12);
         assert_eq!(m.normalise(-3.0).unwrap(), 0.0);
