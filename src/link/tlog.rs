@@ -160,7 +160,7 @@ pub struct TlogReader {
 /// Outcome of trying one record at a position.
 enum Try {
     /// A decodable record of this many bytes (timestamp included).
-    Record(TlogRecord, usize),
+    Record(Box<TlogRecord>, usize),
     /// A valid frame that does not decode; skip this many bytes.
     Undecodable(usize),
     /// An unknown message id whose length lines up with what follows; skip this many bytes.
@@ -229,7 +229,7 @@ impl TlogReader {
                     Ok(msg) => {
                         let (ts, le, _plausible) = self.timestamp(at);
                         Try::Record(
-                            TlogRecord {
+                            Box::new(TlogRecord {
                                 timestamp_us: ts,
                                 little_endian: le,
                                 header: f.header,
@@ -237,7 +237,7 @@ impl TlogReader {
                                 msg,
                                 raw: f.bytes.to_vec(),
                                 offset: at,
-                            },
+                            }),
                             len,
                         )
                     }
@@ -282,7 +282,7 @@ impl Iterator for TlogReader {
                     *c.per_message
                         .entry(rec.msg.message_name().to_string())
                         .or_insert(0) += 1;
-                    return Some(rec);
+                    return Some(*rec);
                 }
                 Try::Undecodable(len) => {
                     self.counts.parse_errors += 1;
@@ -303,9 +303,8 @@ impl Iterator for TlogReader {
                     return None;
                 }
                 Try::No(reason) => {
-                    match reason {
-                        Some(FrameError::BadCrc { .. }) => self.counts.bad_crc += 1,
-                        _ => {}
+                    if let Some(FrameError::BadCrc { .. }) = reason {
+                        self.counts.bad_crc += 1;
                     }
                     if !self.resync_from(self.pos + 1) {
                         // Nothing valid in the rest: it is all garbage (or a truncated tail).
