@@ -488,3 +488,45 @@ fn trailing_zero_truncation_agrees_with_pymavlink() {
     assert!(parse_frame(&b).is_ok());
     assert_eq!(frame::claimed_len(&b), Some(b.len()));
 }
+
+/// The constants above are exactly what `scripts/golden_vectors.py` prints today (so a
+/// pymavlink or script change cannot silently diverge from the pasted bytes). Needs python
+/// with pymavlink: skipped with a message when absent, a failure when `CI` is set.
+#[test]
+fn constants_match_the_pymavlink_script() {
+    let repo = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let py = std::env::var_os("SLUNG_PYTHON")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| repo.join(".venv/bin/python"));
+    let out = std::process::Command::new(&py)
+        .arg(repo.join("scripts/golden_vectors.py"))
+        .output();
+    let out = match out {
+        Ok(o) if o.status.success() => o,
+        other => {
+            let msg = format!(
+                "cannot run scripts/golden_vectors.py with {} ({:?}); set SLUNG_PYTHON or run scripts/setup-venv.sh",
+                py.display(),
+                other.map(|o| String::from_utf8_lossy(&o.stderr).into_owned())
+            );
+            if std::env::var_os("CI").is_some() {
+                panic!("{msg}; CI is set, so this is a failure");
+            }
+            eprintln!("SKIPPED: {msg}");
+            return;
+        }
+    };
+    let src = include_str!("link_golden.rs");
+    let text = String::from_utf8(out.stdout).unwrap();
+    let consts: Vec<&str> = text.lines().filter(|l| l.starts_with("const ")).collect();
+    assert_eq!(consts.len(), 25);
+    // rustfmt may wrap long constants: compare with whitespace removed.
+    let squash = |s: &str| s.split_whitespace().collect::<String>();
+    let src = squash(src);
+    for line in consts {
+        assert!(
+            src.contains(&squash(line)),
+            "golden constant out of date: {line}"
+        );
+    }
+}
