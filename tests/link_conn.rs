@@ -359,3 +359,32 @@ fn addresses_parse_or_say_why_not() {
     let e = Address::parse("nonsense").unwrap_err().to_string();
     assert!(e.contains("missing scheme"), "{e}");
 }
+
+#[test]
+fn signing_keys_parse_from_hex_and_files_and_are_not_printed() {
+    let hex = "00112233445566778899aabbccddeeff00112233445566778899AABBCCDDEEFF";
+    let k = SigningKey::from_hex(hex).unwrap();
+    assert_eq!(k.0[1], 0x11);
+    assert_eq!(k.0[31], 0xFF);
+    assert_eq!(format!("{k:?}"), "SigningKey(<redacted>)");
+    let e = SigningKey::from_hex("abcd").unwrap_err();
+    assert!(e.contains("64 hex digits"), "{e}");
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("key");
+    std::fs::write(&p, format!("{hex}\n")).unwrap();
+    assert_eq!(SigningKey::from_file(&p).unwrap(), k);
+    let e = SigningKey::from_file(&dir.path().join("missing")).unwrap_err();
+    assert!(e.contains("cannot read signing key file"), "{e}");
+}
+
+#[tokio::test]
+async fn opening_a_missing_serial_port_says_which() {
+    let e = Link::open("serial:/dev/slung-no-such-tty:57600")
+        .await
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("/dev/slung-no-such-tty") && e.contains("57600"),
+        "{e}"
+    );
+}
