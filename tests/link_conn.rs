@@ -388,3 +388,27 @@ async fn opening_a_missing_serial_port_says_which() {
         "{e}"
     );
 }
+
+#[cfg(unix)]
+#[tokio::test]
+async fn serial_link_over_a_pseudo_terminal() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    use tokio_serial::SerialPort;
+    let (mut master, slave) = tokio_serial::SerialStream::pair().expect("pty pair");
+    let path = slave.name().expect("pty name");
+    let link = Link::open(&format!("serial:{path}:57600")).await.unwrap();
+    let mut bytes = vec![0x00, 0xFD, 0x13];
+    bytes.extend_from_slice(&frame(1, 1, 3, &px4_heartbeat()));
+    master.write_all(&bytes).await.unwrap();
+    let r = timeout(T, link.recv()).await.unwrap().unwrap();
+    assert_eq!(r.header.sequence, 3);
+    assert!(r.addr.is_none());
+    let sent = link.send(255, 190, &m::gcs_heartbeat()).await.unwrap();
+    let mut got = vec![0u8; sent.len()];
+    timeout(T, master.read_exact(&mut got))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(got, sent);
+    drop(slave);
+}
