@@ -977,11 +977,22 @@ pub fn command_long(
     }))
 }
 
-fn command_long_ok(target: Target, command: MavCmd, params: [f64; 7]) -> MavMessage {
-    // Params built here are finite constants or small integers: the error path is unreachable,
-    // but a fallback keeps this panic-free.
-    command_long(target, command, params, 0)
-        .unwrap_or_else(|_| MavMessage::COMMAND_LONG(apm::COMMAND_LONG_DATA::default()))
+/// COMMAND_LONG from params that are finite by construction (converted from integers or
+/// literals by the helpers below), so no validation step can fail.
+fn command_long_ok(target: Target, command: MavCmd, p: [f32; 7]) -> MavMessage {
+    MavMessage::COMMAND_LONG(apm::COMMAND_LONG_DATA {
+        param1: p[0],
+        param2: p[1],
+        param3: p[2],
+        param4: p[3],
+        param5: p[4],
+        param6: p[5],
+        param7: p[6],
+        command,
+        target_system: target.system,
+        target_component: target.component,
+        confirmation: 0,
+    })
 }
 
 /// MAV_CMD_COMPONENT_ARM_DISARM: param1 = 1 arm, 0 disarm.
@@ -1000,9 +1011,9 @@ pub fn px4_set_mode(target: Target, main_mode: u8, sub_mode: u8) -> MavMessage {
         target,
         MavCmd::MAV_CMD_DO_SET_MODE,
         [
-            MODE_FLAG_CUSTOM as f64,
-            main_mode as f64,
-            sub_mode as f64,
+            MODE_FLAG_CUSTOM as f32,
+            main_mode as f32,
+            sub_mode as f32,
             0.0,
             0.0,
             0.0,
@@ -1018,8 +1029,8 @@ pub fn ardupilot_set_mode(target: Target, mode: u32) -> MavMessage {
         target,
         MavCmd::MAV_CMD_DO_SET_MODE,
         [
-            MODE_FLAG_CUSTOM as f64,
-            mode as f64,
+            MODE_FLAG_CUSTOM as f32,
+            mode as f32,
             0.0,
             0.0,
             0.0,
@@ -1036,8 +1047,8 @@ pub fn set_message_interval(target: Target, message_id: u32, interval_us: i64) -
         target,
         MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
         [
-            message_id as f64,
-            interval_us as f64,
+            message_id as f32,
+            interval_us as f32,
             0.0,
             0.0,
             0.0,
@@ -1052,7 +1063,7 @@ pub fn request_message(target: Target, message_id: u32) -> MavMessage {
     command_long_ok(
         target,
         MavCmd::MAV_CMD_REQUEST_MESSAGE,
-        [message_id as f64, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        [message_id as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     )
 }
 
