@@ -321,3 +321,33 @@ fn a_tlog_we_write_reads_in_pymavlink_with_no_bad_data() {
     assert_eq!(counts_of(&read), c.per_message);
     assert_eq!(read["first_us"].as_u64().unwrap(), recs[0].0);
 }
+
+#[test]
+fn recorder_thread_writes_what_two_producers_queue() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rec.tlog");
+    let rec = slung::link::tlog::TlogRecorder::create(&path).unwrap();
+    let recs = flight(100);
+    let half = recs.len() / 2;
+    let (a, b) = recs.split_at(half);
+    let sinks = [rec.sink(), rec.sink()];
+    std::thread::scope(|s| {
+        for (sink, part) in sinks.iter().zip([a, b]) {
+            s.spawn(move || {
+                for (t, raw) in part {
+                    sink.record(*t, raw);
+                }
+            });
+        }
+    });
+    assert_eq!(sinks[0].dropped(), 0);
+    drop(sinks);
+    assert_eq!(rec.finish().unwrap(), recs.len() as u64);
+    let (got, c) = TlogReader::open(&path).unwrap().read_all();
+    assert!(c.is_clean(), "{c:?}");
+    let mut got: Vec<_> = got.into_iter().map(|r| (r.timestamp_us, r.raw)).collect();
+    got.sort();
+    let mut want = recs.clone();
+    want.sort();
+    assert_eq!(got, want);
+}

@@ -348,3 +348,94 @@ impl TlogReader {
         false
     }
 }
+
+/// One queued record.
+struct Queued {
+    timestamp_us: u64,
+    raw: Vec<u8>,
+}
+
+/// A cheap, clonable handle that queues records for a [`TlogRecorder`]'s writer thread.
+/// `record` never blocks: when the queue is full the record is dropped and counted, so a slow
+/// disk can never delay the I/O tasks that call it.
+#[derive(Clone)]
+pub struct TlogSink {
+    tx: std::sync::mpsc::SyncSender<Queued>,
+    dropped: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl TlogSink {
+    /// Queue one packet stamped `timestamp_us` (µs since the Unix epoch).
+    pub fn record(&self, timestamp_us: u64, raw: &[u8]) {
+        let q = Queued {
+            timestamp_us,
+            raw: raw.to_vec(),
+        };
+        if self.tx.try_send(q).is_err() {
+            self.dropped
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
+    }
+
+    /// Records dropped because the queue was full (or the writer had stopped).
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(std::sync::atomic::Ordering::Relaxed)
+    }
+}
+
+/// Records packets to a tlog file from a dedicated writer thread (thin adapter around
+/// [`TlogWriter`]). It flushes at least every 200 ms, so a crash loses little.
+pub struct TlogRecorder {
+    sink: TlogSink,
+    thread: Option<std::thread::JoinHandle<io::Result<u64>>>,
+}
+
+/// Queue capacity of a recorder, records (≈ 10 s of a busy 1 kHz link).
+pub const RECORDER_QUEUE: usize = 10_000;
+
+impl TlogRecorder {
+    /// Create the file and start the writer thread.
+    pub fn create(path: &Path) -> io::Result<Self> {
+        let mut w = TlogWriter::create(path)?;
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Queued>(RECORDER_QUEUE);
+        let thread = std::thread::Builder::new()
+            .name("tlog-recorder".into())
+            .spawn(move || -> io::Result<u64> {
+                use std::sync::mpsc::RecvTimeoutError;
+                loop {
+                    match rx.recv_timeout(std::time::Duration::from_millis(200)) {
+                        Ok(q) => w.write(q.timestamp_us, &q.raw)?,
+                        Err(RecvTimeoutError::Timeout) => w.flush()?,
+                        Err(RecvTimeoutError::Disconnected) => break,
+                    }
+                }
+                w.flush()?;
+                Ok(w.records())
+            })?;
+        Ok(TlogRecorder {
+            sink: TlogSink {
+                tx,
+                dropped: Default::default(),
+            },
+            thread: Some(thread),
+        })
+    }
+
+    /// A handle for the tasks that record.
+    pub fn sink(&self) -> TlogSink {
+        self.sink.clone()
+    }
+
+    /// Stop once every sink is dropped and the queue is drained; returns records written.
+    /// Drop all sinks obtained from [`TlogRecorder::sink`] first, or this waits for them.
+    pub fn finish(mut self) -> io::Result<u64> {
+        let thread = self.thread.take();
+        drop(self);
+        match thread {
+            Some(t) => t
+                .join()
+                .unwrap_or_else(|_| Err(io::Error::other("tlog writer thread panicked"))),
+            None => Ok(0),
+        }
+    }
+}
