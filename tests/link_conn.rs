@@ -412,3 +412,39 @@ async fn serial_link_over_a_pseudo_terminal() {
     assert_eq!(got, sent);
     drop(slave);
 }
+
+// Multi-threaded: the fake vehicle's blocking reads must not stall the heartbeat task.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn periodic_heartbeat_starts_once_the_peer_is_pinned() {
+    let (gcs, addr) = gcs_link().await;
+    let gcs = std::sync::Arc::new(gcs);
+    let task = slung::link::conn::spawn_periodic(
+        gcs.clone(),
+        255,
+        190,
+        m::gcs_heartbeat(),
+        Duration::from_millis(20),
+        None,
+    );
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    assert_eq!(gcs.stats().tx, 0, "no peer, nothing sent");
+    let vehicle = peer_socket();
+    vehicle
+        .send_to(&frame(1, 1, 0, &px4_heartbeat()), addr)
+        .unwrap();
+    timeout(T, gcs.recv()).await.unwrap().unwrap();
+    let mut buf = [0u8; 300];
+    let mut seqs = Vec::new();
+    for _ in 0..3 {
+        let (n, _) = vehicle.recv_from(&mut buf).unwrap();
+        let f = slung::link::frame::parse_frame(&buf[..n]).unwrap();
+        assert!(matches!(f.decode().unwrap(), MavMessage::HEARTBEAT(_)));
+        assert_eq!((f.header.system_id, f.header.component_id), (255, 190));
+        seqs.push(f.header.sequence);
+    }
+    assert!(
+        seqs.windows(2).all(|w| w[1] == w[0].wrapping_add(1)),
+        "{seqs:?}"
+    );
+    task.abort();
+}

@@ -660,3 +660,40 @@ fn is_autopilot_heartbeat(msg: &MavMessage) -> bool {
         _ => false,
     }
 }
+
+/// Send `msg` from (`sysid`, `compid`) every `period` on `link` (e.g. the GCS HEARTBEAT at
+/// 1 Hz, [`super::messages::gcs_heartbeat`]), recording each sent frame to `sink` when given.
+/// While a `udpin` link has no peer the beat is skipped; send errors are logged (at most once
+/// per 10 s) and the task keeps going. Abort the returned handle to stop it.
+pub fn spawn_periodic(
+    link: std::sync::Arc<Link>,
+    sysid: u8,
+    compid: u8,
+    msg: MavMessage,
+    period: std::time::Duration,
+    sink: Option<super::tlog::TlogSink>,
+) -> tokio::task::JoinHandle<()> {
+    tokio::spawn(async move {
+        let mut tick = tokio::time::interval(period);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut last_warn: Option<tokio::time::Instant> = None;
+        loop {
+            tick.tick().await;
+            match link.send(sysid, compid, &msg).await {
+                Ok(raw) => {
+                    if let Some(s) = &sink {
+                        s.record(super::tlog::unix_time_us_now(), &raw);
+                    }
+                }
+                Err(LinkError::NoPeer(_)) => {}
+                Err(e) => {
+                    let now = tokio::time::Instant::now();
+                    if last_warn.is_none_or(|t| now - t > std::time::Duration::from_secs(10)) {
+                        tracing::warn!(link = %link.name(), error = %e, "periodic send failed");
+                        last_warn = Some(now);
+                    }
+                }
+            }
+        }
+    })
+}
