@@ -95,11 +95,14 @@ async fn second_sender_cannot_redirect_the_command_stream() {
         .unwrap();
     let mocap = m::att_pos_mocap(1, [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0]).unwrap();
     rogue.send_to(&frame(200, 1, 2, &mocap), addr).unwrap();
+    let mut got = Vec::new();
     for _ in 0..2 {
         let r = timeout(T, gcs.recv()).await.unwrap().unwrap();
         assert!(!r.from_peer);
         assert_eq!(r.addr, Some(rogue.local_addr().unwrap()));
+        got.push(r.inbound().unwrap().unwrap());
     }
+    assert!(matches!(got[1], m::Inbound::Mocap(s) if (s.sysid, s.compid) == (200, 1)));
     assert_eq!(gcs.peer(), Some(vehicle.local_addr().unwrap()));
 
     // Commands go to the vehicle only.

@@ -272,6 +272,15 @@ pub struct Received {
     pub signed: bool,
 }
 
+impl Received {
+    /// Validated, typed view of the message ([`super::messages::decode`]).
+    pub fn inbound(
+        &self,
+    ) -> Result<Option<super::messages::Inbound>, super::messages::DecodeError> {
+        super::messages::decode(&self.header, &self.msg)
+    }
+}
+
 type BoxRead = Pin<Box<dyn AsyncRead + Send>>;
 type BoxWrite = Pin<Box<dyn AsyncWrite + Send>>;
 

@@ -7,13 +7,15 @@
 //! - [`thrust`]: newtons ↔ normalised thrust.
 //! - [`signing`]: MAVLink 2 signing and verification.
 //! - [`conn`]: async connections (`udpin:`, `udpout:`, `tcpout:`, `serial:`) with stats.
-//! - [`tlog`]: `.tlog` writer and tolerant reader.
+//! - [`tlog`]: `.tlog` writer, tolerant reader, and a recorder thread.
+//! - [`seq`]: packet loss from sequence numbers, per sender.
 //!
 //! The dialect is ardupilotmega (which includes common), re-exported as [`dialect`].
 
 pub mod conn;
 pub mod frame;
 pub mod messages;
+pub mod seq;
 pub mod signing;
 pub mod thrust;
 pub mod tlog;
