@@ -127,6 +127,33 @@ proptest! {
     }
 
     #[test]
+    fn tlog_reader_resyncs_past_garbage_between_records(
+        recs in prop::collection::vec((header(), any_message()), 1..20),
+        gaps in prop::collection::vec(prop::collection::vec(0u8..0xFD, 0..60), 20),
+    ) {
+        let t0 = 1_765_000_000_000_000u64;
+        let mut file = Vec::new();
+        let mut want = Vec::new();
+        let mut garbage = 0u64;
+        for (i, (h, msg)) in recs.iter().enumerate() {
+            let raw = encode_v2(h, msg);
+            file.extend_from_slice(&(t0 + i as u64).to_be_bytes());
+            file.extend_from_slice(&raw);
+            want.push((t0 + i as u64, raw));
+            // Garbage after every record but the last.
+            if i + 1 < recs.len() {
+                file.extend_from_slice(&gaps[i]);
+                garbage += gaps[i].len() as u64;
+            }
+        }
+        let (got, c) = TlogReader::from_bytes(file).read_all();
+        let got: Vec<_> = got.into_iter().map(|r| (r.timestamp_us, r.raw)).collect();
+        prop_assert_eq!(got, want);
+        prop_assert_eq!(c.garbage_bytes, garbage);
+        prop_assert!(!c.truncated_tail);
+    }
+
+    #[test]
     fn tlog_reader_survives_any_bytes(data in prop::collection::vec(any::<u8>(), 0..4096)) {
         let (got, c) = TlogReader::from_bytes(data).read_all();
         prop_assert_eq!(got.len() as u64, c.records);

@@ -211,12 +211,22 @@ impl TlogReader {
         }
     }
 
-    /// Does a record (timestamp + marker) plausibly start at `at`, or is it the end of file?
-    fn lines_up(&self, at: usize) -> bool {
-        at == self.data.len() || matches!(self.data.get(at + 8), Some(&STX_V1) | Some(&STX_V2))
+    /// Does a record plausibly start at `at` (or is it the end of the file)? Loose: a start
+    /// marker 8 bytes on. Strict: a frame there whose CRC checks.
+    fn lines_up(&self, at: usize, strict: bool) -> bool {
+        if at == self.data.len() {
+            return true;
+        }
+        match self.data.get(at + 8..) {
+            Some(rest) if strict => frame::parse_frame(rest).is_ok(),
+            Some(rest) => matches!(rest.first(), Some(&STX_V1) | Some(&STX_V2)),
+            None => false,
+        }
     }
 
-    fn try_at(&self, at: usize) -> Try {
+    /// Try a record at `at`. `strict` while resynchronising: an unknown message id (whose
+    /// CRC cannot be checked) is only believed when a valid frame follows it.
+    fn try_at(&self, at: usize, strict: bool) -> Try {
         let rest = self.data.len() - at;
         if rest < 8 + 1 {
             return Try::Tail;
@@ -250,7 +260,7 @@ impl TlogReader {
             }
             Err(FrameError::UnknownMessage { len, .. }) => {
                 let end = at + 8 + len;
-                if end <= self.data.len() && self.lines_up(end) {
+                if end <= self.data.len() && self.lines_up(end, strict) {
                     Try::Unknown(8 + len)
                 } else {
                     Try::No(Some(FrameError::UnknownMessage { msgid: 0, len }))
@@ -269,7 +279,7 @@ impl Iterator for TlogReader {
             if self.pos >= self.data.len() {
                 return None;
             }
-            match self.try_at(self.pos) {
+            match self.try_at(self.pos, false) {
                 Try::Record(rec, len) => {
                     self.pos += len;
                     let c = &mut self.counts;
@@ -334,7 +344,7 @@ impl TlogReader {
                 return false;
             };
             let cand = p + off;
-            match self.try_at(cand) {
+            match self.try_at(cand, true) {
                 Try::Record(..) | Try::Undecodable(_) | Try::Unknown(_) => {
                     let skipped = cand - self.pos;
                     self.counts.garbage_bytes += skipped as u64;
