@@ -200,6 +200,10 @@ async fn garbage_does_not_kill_the_reader() {
     assert!(s.unknown_msg >= 1, "{s:?}");
     assert_eq!(s.parse_errors, 1, "{s:?}");
     assert!(s.garbage_bytes >= 300, "{s:?}");
+    assert_eq!(
+        s.rejected(),
+        s.bad_crc + s.truncated + s.unknown_msg + s.parse_errors + s.oversize + s.bad_flags
+    );
 
     // And it still works after all that.
     vehicle

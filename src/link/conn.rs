@@ -195,6 +195,24 @@ pub struct LinkStats {
     pub tx_bytes: u64,
 }
 
+impl LinkStats {
+    /// Everything received that was not delivered: bad CRC, unknown ids, bad flags,
+    /// truncated, undecodable, oversize, dropped unpinned, and signing rejections (garbage
+    /// bytes are not frames and are not included).
+    pub fn rejected(&self) -> u64 {
+        self.bad_crc
+            + self.unknown_msg
+            + self.bad_flags
+            + self.truncated
+            + self.parse_errors
+            + self.oversize
+            + self.dropped_unpinned
+            + self.unsigned_rejected
+            + self.bad_signature
+            + self.replayed
+    }
+}
+
 #[derive(Default)]
 struct Counters {
     rx_ok: AtomicU64,
