@@ -5,3 +5,6 @@
 pub mod plant;
 
 pub use plant::{Plant, PlantSettings, PlantState};
+pub mod autopilot;
+
+pub use autopilot::{Autopilot, AutopilotSettings, FlightMode, Personality};
