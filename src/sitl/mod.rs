@@ -2,9 +2,9 @@
 //! and fault injection, and a simulated PX4/ArduPilot autopilot answering over MAVLink.
 //! Builds on `model` and `link`.
 
+pub mod autopilot;
+pub mod mocap;
 pub mod plant;
 
-pub use plant::{Plant, PlantSettings, PlantState};
-pub mod autopilot;
-
 pub use autopilot::{Autopilot, AutopilotSettings, FlightMode, Personality};
+pub use plant::{Plant, PlantSettings, PlantState};
