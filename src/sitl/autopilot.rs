@@ -485,6 +485,14 @@ impl Autopilot {
         ap
     }
 
+    /// Start in flight (the SITL's `start_airborne`: a vehicle already flying, as after a
+    /// restart in the air): armed, holding position at the current position. Not reachable
+    /// over MAVLink; arming over the link still needs an explicit command.
+    pub fn start_airborne(&mut self, state: &PlantState) {
+        self.armed = true;
+        self.set_mode(FlightMode::Position, state);
+    }
+
     /// The settings.
     pub fn settings(&self) -> &AutopilotSettings {
         &self.settings
