@@ -76,7 +76,7 @@ fn downlink_latency_delays_delivery_not_stamps() {
             if let MavMessage::ATTITUDE(a) = o.msg {
                 let stamp = a.time_boot_ms as f64 / 1e3;
                 let age = t - stamp;
-                assert!(age >= 0.05 - 1e-3 && age <= 0.05 + 0.01 + 1e-3, "age {age}");
+                assert!((0.049..=0.061).contains(&age), "age {age}");
                 checked += 1;
             }
         }
