@@ -13,6 +13,7 @@ pub mod autopilot;
 pub mod mocap;
 pub mod netsim;
 pub mod plant;
+pub mod server;
 pub mod vehicle;
 
 pub use autopilot::{Autopilot, AutopilotSettings, FlightMode, Personality};
