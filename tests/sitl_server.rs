@@ -164,3 +164,56 @@ async fn sitl_over_udp_heartbeat_attitude_mocap_and_command() {
     assert!(sim.autopilot().armed());
     assert!(sim.time() > 4.0);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ardupilot_at_speed_4_with_separate_mocap_link() {
+    let vehicle = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let mocap = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let mut cfg = SitlConfig::default();
+    cfg.autopilot.personality = slung::sitl::Personality::Ardupilot;
+    cfg.speed = 4.0;
+    let opts = ServerOptions {
+        link: format!("udpout:{}", vehicle.local_addr().unwrap()),
+        mocap_out: Some(format!("udpout:{}", mocap.local_addr().unwrap())),
+        ..ServerOptions::default()
+    };
+    let server = Server::bind(cfg, opts).await.unwrap();
+    let t0 = Instant::now();
+    let task = tokio::spawn(server.run(tokio::time::sleep(Duration::from_millis(1600))));
+    let mut rx_v = Vec::new();
+    let mut rx_m = Vec::new();
+    let (a, b) = tokio::join!(
+        collect(&vehicle, 1.5, t0, &mut rx_v),
+        collect(&mocap, 1.5, t0, &mut rx_m)
+    );
+    let _ = (a, b);
+    let sim = task.await.unwrap().unwrap();
+    // 1.5 s wall = 6 s plant: about 6 ArduPilot heartbeats (STABILIZE = 0).
+    let hb: Vec<_> = rx_v
+        .iter()
+        .filter_map(|r| match &r.msg {
+            MavMessage::HEARTBEAT(h) => Some(h.clone()),
+            _ => None,
+        })
+        .collect();
+    assert!((5..=7).contains(&hb.len()), "{} heartbeats", hb.len());
+    assert!(hb
+        .iter()
+        .all(|h| h.autopilot == MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA && h.custom_mode == 0));
+    // Mocap only on its own link; its stamps run at 4× the wall clock.
+    assert!(!rx_v
+        .iter()
+        .any(|r| matches!(r.msg, MavMessage::ATT_POS_MOCAP(_))));
+    let m: Vec<_> = rx_m
+        .iter()
+        .filter(|r| r.header.component_id == 1)
+        .filter_map(|r| match &r.msg {
+            MavMessage::ATT_POS_MOCAP(m) => Some((r.wall, m.time_usec)),
+            _ => None,
+        })
+        .collect();
+    let wall = m.last().unwrap().0 - m[0].0;
+    let plant = (m.last().unwrap().1 - m[0].1) as f64 / 1e6;
+    assert!((plant / wall - 4.0).abs() < 0.3, "speed {}", plant / wall);
+    assert!(sim.time() > 5.5);
+}

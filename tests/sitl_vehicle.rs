@@ -135,3 +135,118 @@ fn config_rejects_bad_values_by_name() {
     let e = bad.validate("sitl").unwrap_err();
     assert_eq!(e.field, "sitl.autopilot.thrust_max", "{e}");
 }
+
+/// A minimal offboard controller for the test: position PD + z integrator → tilt → body
+/// rates, thrust normalised by the 14 N linear model.
+struct TestController {
+    z_int: f64,
+}
+
+impl TestController {
+    fn setpoint(
+        &mut self,
+        s: &slung::sitl::Snapshot,
+        target: nalgebra::Vector3<f64>,
+        dt: f64,
+    ) -> MavMessage {
+        use mavlink::dialects::ardupilotmega::{AttitudeTargetTypemask, SET_ATTITUDE_TARGET_DATA};
+        let st = &s.state;
+        let v = st.v_ned();
+        let e = target - st.r;
+        self.z_int = (self.z_int + e.z * dt).clamp(-2.0, 2.0);
+        let ax = 1.5 * e.x - 2.0 * v.x;
+        let ay = 1.5 * e.y - 2.0 * v.y;
+        let az = 3.0 * e.z - 3.0 * v.z + 1.5 * self.z_int;
+        let g = 9.81;
+        let theta_ref = (-ax / g).clamp(-0.3, 0.3);
+        let phi_ref = (ay / g).clamp(-0.3, 0.3);
+        let f = 1.13 * (g - az) / (st.euler.x.cos() * st.euler.y.cos());
+        MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+            time_boot_ms: 0,
+            q: [1.0, 0.0, 0.0, 0.0],
+            body_roll_rate: (5.0 * (phi_ref - st.euler.x)) as f32,
+            body_pitch_rate: (5.0 * (theta_ref - st.euler.y)) as f32,
+            body_yaw_rate: (-1.0 * st.euler.z) as f32,
+            thrust: (f / 14.0).clamp(0.0, 1.0) as f32,
+            target_system: 1,
+            target_component: 1,
+            type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE,
+            thrust_body: [0.0; 3],
+        })
+    }
+}
+
+fn command(c: mavlink::dialects::ardupilotmega::MavCmd, p1: f32, p2: f32) -> MavMessage {
+    MavMessage::COMMAND_LONG(mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
+        param1: p1,
+        param2: p2,
+        command: c,
+        target_system: 1,
+        target_component: 1,
+        ..mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA::DEFAULT
+    })
+}
+
+#[test]
+fn offboard_takeoff_lifts_load_then_failsafe_lands_and_disarms() {
+    use mavlink::dialects::ardupilotmega::{MavCmd, MavResult};
+    let gcs = mavlink::MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    let mut sim = Sim::new(SitlConfig::default()).unwrap();
+    let mut ctl = TestController { z_int: 0.0 };
+    let target = nalgebra::Vector3::new(0.0, 0.0, -2.0);
+    let dt = 0.02;
+    let mut acks = Vec::new();
+    let mut max_load_height: f64 = 0.0;
+    let mut hover_err: f64 = 0.0;
+    for k in 1..(35.0 / dt) as usize {
+        let t = k as f64 * dt;
+        let snap = sim.snapshot();
+        if t < 14.0 {
+            sim.receive(gcs, ctl.setpoint(&snap, target, dt));
+        }
+        if (t - 0.5).abs() < dt / 2.0 {
+            sim.receive(gcs, command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
+        }
+        if (t - 1.5).abs() < dt / 2.0 {
+            sim.receive(gcs, command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 6.0));
+        }
+        for o in sim.advance_to(t) {
+            if let MavMessage::COMMAND_ACK(a) = o.msg {
+                acks.push((a.command, a.result));
+            }
+        }
+        let s = sim.snapshot();
+        max_load_height = max_load_height.max(-s.state.r_load.z);
+        if (10.0..14.0).contains(&t) {
+            hover_err = hover_err.max((s.state.r - target).norm());
+            assert!(s.state.taut, "load hangs on a taut cable at t = {t}");
+        }
+        assert!(s.state.r.z <= 0.0 && s.state.r_load.z <= 0.0);
+    }
+    assert_eq!(
+        acks,
+        vec![
+            (
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                MavResult::MAV_RESULT_ACCEPTED
+            ),
+            (MavCmd::MAV_CMD_DO_SET_MODE, MavResult::MAV_RESULT_ACCEPTED),
+        ]
+    );
+    assert!(max_load_height > 0.8, "load lifted to {max_load_height} m");
+    assert!(hover_err < 0.1, "hover error {hover_err} m");
+    let s = sim.snapshot();
+    assert!(
+        s.failsafe && s.mode == FlightMode::Land && !s.armed,
+        "{s:?}"
+    );
+    assert!(
+        s.state.r.z == 0.0 && s.state.r_load.z == 0.0,
+        "both on the ground"
+    );
+    assert!(s.state.r.xy().norm() < 0.3, "no fly-away: {}", s.state.r);
+}

@@ -10,14 +10,13 @@
 //! time `t` at which the state handed to [`Autopilot::tick`] was true.
 
 use super::plant::PlantState;
+use crate::link::messages as m;
 use crate::model::Input;
 use crate::validate::{self, ConfigError};
 use mavlink::dialects::ardupilotmega::{
-    AttitudeTargetTypemask, MavAutopilot, MavCmd, MavEstimatorType, MavFrame, MavMessage,
-    MavModeFlag, MavParamType, MavProtocolCapability, MavResult, MavState, MavSysStatusSensor,
-    MavType, ATTITUDE_DATA, ATT_POS_MOCAP_DATA, AUTOPILOT_VERSION_DATA, COMMAND_ACK_DATA,
-    COMMAND_LONG_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA, ODOMETRY_DATA, PARAM_VALUE_DATA,
-    SET_ATTITUDE_TARGET_DATA, SYS_STATUS_DATA,
+    AttitudeTargetTypemask, MavCmd, MavEstimatorType, MavFrame, MavMessage, MavModeFlag,
+    MavParamType, MavProtocolCapability, MavResult, MavState, MavType, AUTOPILOT_VERSION_DATA,
+    COMMAND_LONG_DATA, ODOMETRY_DATA, SET_ATTITUDE_TARGET_DATA,
 };
 use mavlink::MavHeader;
 use nalgebra::Vector3;
@@ -415,6 +414,13 @@ pub struct Autopilot {
     last_tick: Option<f64>,
 }
 
+/// MAVLink's "covariance unknown": NaN in the first element.
+const UNKNOWN_COVARIANCE: [f32; 21] = {
+    let mut c = [0.0f32; 21];
+    c[0] = f32::NAN;
+    c
+};
+
 /// Plant time [s] to MAVLink time_usec.
 pub fn time_usec(t: f64) -> u64 {
     (t.max(0.0) * 1e6).round() as u64
@@ -702,24 +708,20 @@ impl Autopilot {
         let table = self.param_table();
         let count = table.len() as u16;
         let (i, (n, v, ty)) = table.into_iter().enumerate().find(|(_, p)| p.0 == name)?;
-        Some(self.out(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
-            param_value: v,
-            param_count: count,
-            param_index: i as u16,
-            param_id: n.into(),
-            param_type: ty,
-        })))
+        m::param_value(n, v, ty, count, i as u16)
+            .ok()
+            .map(|msg| self.out(msg))
     }
 
     fn ack(&self, from: &MavHeader, command: MavCmd, result: MavResult) -> Outgoing {
-        self.out(MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+        self.out(m::command_ack(
             command,
             result,
-            progress: 0,
-            result_param2: 0,
-            target_system: from.system_id.min(255) as u8,
-            target_component: from.component_id,
-        }))
+            m::Target {
+                system: from.system_id.min(255) as u8,
+                component: from.component_id,
+            },
+        ))
     }
 
     fn landed(state: &PlantState) -> bool {
@@ -1055,43 +1057,26 @@ impl Autopilot {
         let v = st.v_ned();
         match s {
             Stream::Heartbeat => vec![self.out(self.heartbeat())],
-            Stream::SysStatus => {
-                let sensors = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_GYRO
-                    | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                    | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-                    | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_VISION_POSITION;
-                vec![self.out(MavMessage::SYS_STATUS(SYS_STATUS_DATA {
-                    onboard_control_sensors_present: sensors,
-                    onboard_control_sensors_enabled: sensors,
-                    onboard_control_sensors_health: sensors,
-                    load: 100,
-                    voltage_battery: 12_400,
-                    current_battery: -1,
-                    battery_remaining: 90,
-                    ..SYS_STATUS_DATA::DEFAULT
-                }))]
-            }
-            Stream::Attitude => vec![self.out(MavMessage::ATTITUDE(ATTITUDE_DATA {
-                time_boot_ms: ms,
-                roll: st.euler.x as f32,
-                pitch: st.euler.y as f32,
-                yaw: st.euler.z as f32,
-                rollspeed: st.rates.x as f32,
-                pitchspeed: st.rates.y as f32,
-                yawspeed: st.rates.z as f32,
-            }))],
+            Stream::SysStatus => m::sys_status(12.4, 8.0, 90)
+                .ok()
+                .map(|msg| self.out(msg))
+                .into_iter()
+                .collect(),
+            Stream::Attitude => m::attitude(
+                ms,
+                [st.euler.x, st.euler.y, wrap_pi(st.euler.z)],
+                [st.rates.x, st.rates.y, st.rates.z],
+            )
+            .ok()
+            .map(|msg| self.out(msg))
+            .into_iter()
+            .collect(),
             Stream::LocalPosition => {
-                vec![
-                    self.out(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
-                        time_boot_ms: ms,
-                        x: st.r.x as f32,
-                        y: st.r.y as f32,
-                        z: st.r.z as f32,
-                        vx: v.x as f32,
-                        vy: v.y as f32,
-                        vz: v.z as f32,
-                    })),
-                ]
+                m::local_position_ned(ms, [st.r.x, st.r.y, st.r.z], [v.x, v.y, v.z])
+                    .ok()
+                    .map(|msg| self.out(msg))
+                    .into_iter()
+                    .collect()
             }
             Stream::Odometry => vec![self.out(MavMessage::ODOMETRY(ODOMETRY_DATA {
                 time_usec: time_usec(t),
@@ -1105,8 +1090,8 @@ impl Autopilot {
                 rollspeed: st.rates.x as f32,
                 pitchspeed: st.rates.y as f32,
                 yawspeed: st.rates.z as f32,
-                pose_covariance: [f32::NAN; 21],
-                velocity_covariance: [f32::NAN; 21],
+                pose_covariance: UNKNOWN_COVARIANCE,
+                velocity_covariance: UNKNOWN_COVARIANCE,
                 frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
                 child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
                 reset_counter: 0,
@@ -1114,51 +1099,47 @@ impl Autopilot {
                 quality: 100,
             }))],
             Stream::Mocap => {
-                let body = |comp: u8, r: &Vector3<f64>, q: [f32; 4]| Outgoing {
-                    channel: Channel::Mocap,
-                    system_id: self.settings.mocap_system_id,
-                    component_id: comp,
-                    msg: MavMessage::ATT_POS_MOCAP(ATT_POS_MOCAP_DATA {
-                        time_usec: time_usec(t),
-                        q,
-                        x: r.x as f32,
-                        y: r.y as f32,
-                        z: r.z as f32,
-                        covariance: [f32::NAN; 21],
-                    }),
+                let body = |comp: u8, r: &Vector3<f64>, q: [f64; 4]| {
+                    m::att_pos_mocap(time_usec(t), q, [r.x, r.y, r.z])
+                        .ok()
+                        .map(|msg| Outgoing {
+                            channel: Channel::Mocap,
+                            system_id: self.settings.mocap_system_id,
+                            component_id: comp,
+                            msg,
+                        })
                 };
-                vec![
-                    body(self.settings.mocap_vehicle_component, &st.r, q),
+                let qv = quaternion(st.euler.x, st.euler.y, st.euler.z).map(|v| v as f64);
+                [
+                    body(self.settings.mocap_vehicle_component, &st.r, qv),
                     body(
                         self.settings.mocap_load_component,
                         &st.r_load,
                         [1.0, 0.0, 0.0, 0.0],
                     ),
                 ]
+                .into_iter()
+                .flatten()
+                .collect()
             }
         }
     }
 
-    /// The HEARTBEAT this autopilot sends now.
+    /// The HEARTBEAT this autopilot sends now (encoded by `link::messages`).
     pub fn heartbeat(&self) -> MavMessage {
-        let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
-        if self.armed {
-            base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
-        }
-        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: self.custom_mode(),
-            mavtype: MavType::MAV_TYPE_QUADROTOR,
+        m::autopilot_heartbeat(&m::AutopilotStatus {
             autopilot: match self.settings.personality {
-                Personality::Px4 => MavAutopilot::MAV_AUTOPILOT_PX4,
-                Personality::Ardupilot => MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+                Personality::Px4 => m::AutopilotKind::Px4,
+                Personality::Ardupilot => m::AutopilotKind::ArduPilot,
             },
-            base_mode: base,
+            vehicle_type: MavType::MAV_TYPE_QUADROTOR,
+            armed: self.armed,
+            custom_mode: self.custom_mode(),
             system_status: if self.armed {
                 MavState::MAV_STATE_ACTIVE
             } else {
                 MavState::MAV_STATE_STANDBY
             },
-            mavlink_version: 3,
         })
     }
 }

@@ -13,7 +13,7 @@ use super::netsim::{DelayLine, LinkFaults};
 use super::plant::{Plant, PlantSettings, PlantState};
 use crate::model::{Input, Params};
 use crate::validate::{self, ConfigError};
-use mavlink::dialects::ardupilotmega::{MavMessage, ATT_POS_MOCAP_DATA};
+use mavlink::dialects::ardupilotmega::MavMessage;
 use mavlink::MavHeader;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -239,7 +239,7 @@ impl Sim {
             let Some(us) = fr.time_usec() else { continue };
             let ap = &self.cfg.autopilot;
             if let Some(v) = fr.vehicle {
-                out.push(mocap_msg(
+                out.extend(mocap_msg(
                     ap.mocap_system_id,
                     ap.mocap_vehicle_component,
                     us,
@@ -248,7 +248,7 @@ impl Sim {
                 ));
             }
             if let Some(l) = fr.load {
-                out.push(mocap_msg(
+                out.extend(mocap_msg(
                     ap.mocap_system_id,
                     ap.mocap_load_component,
                     us,
@@ -266,18 +266,16 @@ impl Sim {
     }
 }
 
-fn mocap_msg(sys: u8, comp: u8, us: u64, r: &Vector3<f64>, q: [f64; 4]) -> Outgoing {
-    Outgoing {
-        channel: Channel::Mocap,
-        system_id: sys,
-        component_id: comp,
-        msg: MavMessage::ATT_POS_MOCAP(ATT_POS_MOCAP_DATA {
-            time_usec: us,
-            q: q.map(|v| v as f32),
-            x: r.x as f32,
-            y: r.y as f32,
-            z: r.z as f32,
-            covariance: [f32::NAN; 21],
-        }),
-    }
+/// ATT_POS_MOCAP of one body from (`sys`, `comp`), stamped `us` [µs of plant time], NED
+/// position `r` [m] and quaternion `q` (w, x, y, z); `None` if the encoder refuses it
+/// (non-finite or absurd values never leave).
+pub fn mocap_msg(sys: u8, comp: u8, us: u64, r: &Vector3<f64>, q: [f64; 4]) -> Option<Outgoing> {
+    crate::link::messages::att_pos_mocap(us, q, [r.x, r.y, r.z])
+        .ok()
+        .map(|msg| Outgoing {
+            channel: Channel::Mocap,
+            system_id: sys,
+            component_id: comp,
+            msg,
+        })
 }
