@@ -641,3 +641,46 @@ fn telemetry_stamped_with_plant_time() {
     }
     assert!(seen > 1000);
 }
+
+#[test]
+fn ardupilot_guided_without_setpoints_holds_then_times_out_to_brake() {
+    let st = hover_state();
+    let mut a = ap(Personality::Ardupilot);
+    a.handle(0.0, &GCS, &arm(), &st);
+    a.handle(5.0, &GCS, &set_mode(20.0, 0.0), &st);
+    // No setpoint yet: the vehicle holds rather than cutting the motors.
+    let (u, _) = a.tick(5.0, &st);
+    assert_eq!(a.mode(), FlightMode::Offboard);
+    assert!(
+        (u[3] - 1.13 * 9.81).abs() < 0.05,
+        "hover thrust, got {}",
+        u[3]
+    );
+    // GUID_TIMEOUT (1 s) after entering: BRAKE, the failsafe hold.
+    a.tick(5.9, &st);
+    assert_eq!(a.mode(), FlightMode::Offboard);
+    a.tick(6.1, &st);
+    assert_eq!(a.mode(), FlightMode::Hold);
+    assert_eq!(a.custom_mode(), ardupilot::BRAKE);
+}
+
+#[test]
+fn command_int_is_acked_like_command_long() {
+    use mavlink::dialects::ardupilotmega::{MavFrame, COMMAND_INT_DATA};
+    let st = hover_state();
+    let mut a = ap(Personality::Px4);
+    let c = MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+        param1: 1.0,
+        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        target_system: 1,
+        target_component: 1,
+        frame: MavFrame::MAV_FRAME_GLOBAL,
+        ..COMMAND_INT_DATA::DEFAULT
+    });
+    let out = a.handle(0.0, &GCS, &c, &st);
+    assert_eq!(
+        ack_of(&out, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert!(a.armed());
+}

@@ -412,6 +412,9 @@ pub struct Autopilot {
     /// the previous tick [s].
     z_int: f64,
     last_tick: Option<f64>,
+    /// When offboard/guided was entered [s]: the loss timer runs from the later of this
+    /// and the last setpoint.
+    offboard_since: f64,
 }
 
 /// MAVLink's "covariance unknown": NaN in the first element.
@@ -484,6 +487,7 @@ impl Autopilot {
             t: 0.0,
             z_int: 0.0,
             last_tick: None,
+            offboard_since: 0.0,
         };
         for s in STREAMS {
             ap.set_interval(s, s.default_hz(&ap.settings.rates));
@@ -572,6 +576,12 @@ impl Autopilot {
         }
         if mode == FlightMode::Offboard {
             self.failsafe_since = None;
+            if self.mode != FlightMode::Offboard {
+                self.offboard_since = self.t;
+                // Hold here until a setpoint arrives (ArduPilot may enter without one).
+                self.hold_target = state.r;
+                self.hold_yaw = state.euler.z;
+            }
         }
         self.mode = mode;
     }
@@ -600,6 +610,7 @@ impl Autopilot {
         let needs_gcs = matches!(
             msg,
             MavMessage::COMMAND_LONG(_)
+                | MavMessage::COMMAND_INT(_)
                 | MavMessage::SET_ATTITUDE_TARGET(_)
                 | MavMessage::PARAM_SET(_)
                 | MavMessage::PARAM_REQUEST_READ(_)
@@ -616,6 +627,27 @@ impl Autopilot {
                     return out;
                 }
                 self.command(t, from, c, state, &mut out);
+            }
+            MavMessage::COMMAND_INT(c) => {
+                if !self.addressed(c.target_system, c.target_component, true) {
+                    self.counters.rejected_target += 1;
+                    return out;
+                }
+                // Same command set as COMMAND_LONG; x, y, z carry params 5–7.
+                let long = COMMAND_LONG_DATA {
+                    param1: c.param1,
+                    param2: c.param2,
+                    param3: c.param3,
+                    param4: c.param4,
+                    param5: c.x as f32,
+                    param6: c.y as f32,
+                    param7: c.z,
+                    command: c.command,
+                    target_system: c.target_system,
+                    target_component: c.target_component,
+                    confirmation: 0,
+                };
+                self.command(t, from, &long, state, &mut out);
             }
             MavMessage::SET_ATTITUDE_TARGET(sp) => self.setpoint(t, sp),
             MavMessage::PARAM_REQUEST_READ(r) => {
@@ -910,10 +942,10 @@ impl Autopilot {
         self.t = t;
         // Offboard-loss failsafe: hold, then land.
         if self.mode == FlightMode::Offboard {
-            let lost = match self.last_setpoint {
-                Some((last, _)) => t - last > self.offboard_loss_timeout,
-                None => true,
-            };
+            let last = self
+                .last_setpoint
+                .map_or(self.offboard_since, |(l, _)| l.max(self.offboard_since));
+            let lost = t - last > self.offboard_loss_timeout;
             if lost {
                 self.set_mode(FlightMode::Hold, state);
                 self.failsafe_since = Some(t);
@@ -946,7 +978,7 @@ impl Autopilot {
         }
         match self.mode {
             FlightMode::Offboard => match self.last_setpoint {
-                Some((_, sp)) => {
+                Some((last, sp)) if self.t - last <= self.offboard_loss_timeout => {
                     let thrust_as_thrust = self.settings.personality == Personality::Px4
                         || self.guid_options & ardupilot::GUID_OPTIONS_THRUST_AS_THRUST != 0;
                     let f_t = if thrust_as_thrust {
@@ -959,7 +991,12 @@ impl Autopilot {
                     };
                     Input::new(sp.rates.x, sp.rates.y, sp.rates.z, f_t)
                 }
-                None => Input::zeros(),
+                _ => {
+                    if self.hold_target.z > -0.1 && Self::landed(state) {
+                        return Input::zeros();
+                    }
+                    self.position_control(state, self.hold_target, None, dt)
+                }
             },
             FlightMode::Land => {
                 if Self::landed(state) {

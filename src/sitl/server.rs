@@ -23,6 +23,10 @@ use tokio::sync::{mpsc, watch};
 /// PX4 SITL's offboard port: where `slung fly`, MAVSDK and MAVROS listen.
 pub const DEFAULT_LINK: &str = "udpout:127.0.0.1:14540";
 
+/// Most incoming messages handed to the simulated vehicle per 1 ms tick (a flood beyond
+/// this waits in the channel and, when that is full, in the socket).
+const MAX_RX_PER_TICK: usize = 2000;
+
 /// A clock shared by the SITL and its peer: plant time [s] = speed × wall time since
 /// `origin`. Cheap to clone.
 #[derive(Debug, Clone, Copy)]
@@ -180,11 +184,20 @@ impl Server {
         let mut send_errors: u64 = 0;
         tokio::pin!(shutdown);
         loop {
+            // Incoming messages are drained at each tick (at most 1 ms late), so that a
+            // flood on the socket can never starve the plant clock and the telemetry.
             tokio::select! {
                 biased;
                 _ = &mut shutdown => break,
-                Some((h, m)) = rx.recv() => sim.receive(h, m),
                 _ = tick.tick() => {
+                    let mut n = 0;
+                    while let Ok((h, m)) = rx.try_recv() {
+                        sim.receive(h, m);
+                        n += 1;
+                        if n >= MAX_RX_PER_TICK {
+                            break;
+                        }
+                    }
                     let out = sim.advance_to(clock.now());
                     for o in out {
                         let target = match (o.channel, &mocap) {
