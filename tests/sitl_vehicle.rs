@@ -166,7 +166,7 @@ impl TestController {
             q: [1.0, 0.0, 0.0, 0.0],
             body_roll_rate: (5.0 * (phi_ref - st.euler.x)) as f32,
             body_pitch_rate: (5.0 * (theta_ref - st.euler.y)) as f32,
-            body_yaw_rate: (-1.0 * st.euler.z) as f32,
+            body_yaw_rate: (-st.euler.z) as f32,
             thrust: (f / 14.0).clamp(0.0, 1.0) as f32,
             target_system: 1,
             target_component: 1,
