@@ -684,3 +684,82 @@ fn command_int_is_acked_like_command_long() {
     );
     assert!(a.armed());
 }
+
+#[test]
+fn hostile_command_params_never_arm_or_panic() {
+    use mavlink::dialects::ardupilotmega::SET_ATTITUDE_TARGET_DATA as Sp;
+    let st = hover_state();
+    #[allow(deprecated)]
+    let cmds = [
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+        MavCmd::MAV_CMD_NAV_LAND,
+    ];
+    let bad = [
+        f32::NAN,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        -1e30,
+        1e30,
+        0.5,
+        2.0,
+        -1.0,
+    ];
+    for personality in [Personality::Px4, Personality::Ardupilot] {
+        let mut a = ap(personality);
+        for c in cmds {
+            for v in bad {
+                let out = a.handle(0.0, &GCS, &cmd(c, [v; 7]), &st);
+                assert_eq!(
+                    out.iter()
+                        .filter(|o| matches!(o.msg, MavMessage::COMMAND_ACK(_)))
+                        .count(),
+                    1
+                );
+            }
+        }
+        assert!(!a.armed(), "{personality:?} armed by garbage");
+        // Setpoints with absurd values are clamped or rejected; nothing non-finite leaves.
+        a.handle(0.0, &GCS, &arm(), &st);
+        for v in bad {
+            let sp = Sp {
+                body_roll_rate: v,
+                body_pitch_rate: v,
+                body_yaw_rate: v,
+                thrust: v,
+                ..rate_sp(0.0, 0.5)
+            };
+            a.handle(0.0, &GCS, &MavMessage::SET_ATTITUDE_TARGET(sp), &st);
+            let (u, _) = a.tick(0.0, &st);
+            assert!(u.iter().all(|x| x.is_finite()), "{u:?}");
+            assert!(u[0].abs() <= 3.84 && u[3] >= 0.0 && u[3] <= 14.0, "{u:?}");
+        }
+    }
+}
+
+#[test]
+fn timesync_answered_with_plant_time() {
+    use mavlink::dialects::ardupilotmega::TIMESYNC_DATA;
+    let st = hover_state();
+    let mut a = ap(Personality::Px4);
+    let req = MavMessage::TIMESYNC(TIMESYNC_DATA {
+        tc1: 0,
+        ts1: 123_456,
+        target_system: 1,
+        target_component: 1,
+    });
+    let out = a.handle(2.5, &GCS, &req, &st);
+    match &out[..] {
+        [Outgoing {
+            msg: MavMessage::TIMESYNC(r),
+            ..
+        }] => {
+            assert_eq!(r.tc1, 2_500_000_000);
+            assert_eq!(r.ts1, 123_456);
+        }
+        o => panic!("{o:?}"),
+    }
+}

@@ -311,3 +311,28 @@ fn settings_reject_unknown_keys_and_bad_values() {
         "sitl.plant.rate_time_constant"
     );
 }
+
+#[test]
+fn non_finite_commands_are_motors_off_not_nan_states() {
+    let p = Params::default();
+    let x0 = model::hover_state(Vector3::new(0.0, 0.0, -2.0));
+    let mut plant = Plant::new(p, PlantSettings::default(), PlantState::from_model(&p, &x0));
+    plant.step(0.1, &Input::new(f64::NAN, f64::INFINITY, 0.0, f64::NAN));
+    let s = plant.state();
+    assert!(s
+        .r
+        .iter()
+        .chain(s.v_body.iter())
+        .chain(s.r_load.iter())
+        .all(|v| v.is_finite()));
+    // Motors off: the system falls (≈ ½ g t² = 4.9 cm in 0.1 s), nothing turned.
+    assert!(
+        (s.r.z + 2.0 - 0.5 * p.g * 0.01).abs() < 2e-3,
+        "z = {}",
+        s.r.z
+    );
+    assert!(s.rates.norm() < 1e-12);
+    plant.step(f64::NAN, &model::hover_input(&p));
+    plant.step(-1.0, &model::hover_input(&p));
+    assert!((plant.time() - 0.1).abs() < 1e-12, "bad dt ignored");
+}

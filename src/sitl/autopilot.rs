@@ -16,7 +16,7 @@ use crate::validate::{self, ConfigError};
 use mavlink::dialects::ardupilotmega::{
     AttitudeTargetTypemask, MavCmd, MavEstimatorType, MavFrame, MavMessage, MavModeFlag,
     MavParamType, MavProtocolCapability, MavResult, MavState, MavType, AUTOPILOT_VERSION_DATA,
-    COMMAND_LONG_DATA, ODOMETRY_DATA, SET_ATTITUDE_TARGET_DATA,
+    COMMAND_LONG_DATA, ODOMETRY_DATA, SET_ATTITUDE_TARGET_DATA, TIMESYNC_DATA,
 };
 use mavlink::MavHeader;
 use nalgebra::Vector3;
@@ -650,6 +650,15 @@ impl Autopilot {
                 self.command(t, from, &long, state, &mut out);
             }
             MavMessage::SET_ATTITUDE_TARGET(sp) => self.setpoint(t, sp),
+            // Time sync (MAVSDK, MAVROS): answer a request with our clock, the plant time.
+            MavMessage::TIMESYNC(ts) if ts.tc1 == 0 => {
+                out.push(self.out(MavMessage::TIMESYNC(TIMESYNC_DATA {
+                    tc1: (t.max(0.0) * 1e9) as i64,
+                    ts1: ts.ts1,
+                    target_system: from.system_id.min(255) as u8,
+                    target_component: from.component_id,
+                })));
+            }
             MavMessage::PARAM_REQUEST_READ(r) => {
                 if !self.addressed(r.target_system, r.target_component, false) {
                     self.counters.rejected_target += 1;

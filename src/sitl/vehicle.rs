@@ -113,6 +113,8 @@ pub struct Snapshot {
     pub state: PlantState,
     /// Plant command applied over the last step: FRD rates [rad/s], thrust [N].
     pub cmd: Input,
+    /// Cable tension [N] under `cmd` (0 while slack).
+    pub tension: f64,
     pub armed: bool,
     pub mode: FlightMode,
     /// HEARTBEAT custom_mode.
@@ -195,6 +197,7 @@ impl Sim {
             t: self.time(),
             state: *self.plant.state(),
             cmd: self.cmd,
+            tension: self.plant.tension(&self.cmd),
             armed: self.autopilot.armed(),
             mode: self.autopilot.mode(),
             custom_mode: self.autopilot.custom_mode(),
