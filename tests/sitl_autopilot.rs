@@ -763,3 +763,32 @@ fn timesync_answered_with_plant_time() {
         o => panic!("{o:?}"),
     }
 }
+
+#[test]
+fn thrust_model_is_the_links_and_configurable() {
+    let st = hover_state();
+    for (model, expect) in [
+        (slung::link::thrust::ThrustModel::default(), 0.5 * 14.0),
+        (
+            slung::link::thrust::ThrustModel::quadratic(14.0),
+            0.25 * 14.0,
+        ),
+    ] {
+        let mut a = Autopilot::new(AutopilotSettings {
+            thrust: model,
+            ..AutopilotSettings::default()
+        });
+        a.handle(0.0, &GCS, &arm(), &st);
+        let t = stream(&mut a, &st, 0.0, 1.1, &rate_sp(0.0, 0.5));
+        a.handle(t, &GCS, &set_mode(6.0, 0.0), &st);
+        let (u, _) = a.tick(t, &st);
+        assert!((u[3] - expect).abs() < 1e-9, "{} vs {expect}", u[3]);
+    }
+    // Hover thrust (m_F + m_L) g / 14 N ≈ 0.79 under the linear default.
+    let p = Params::default();
+    let hover = AutopilotSettings::default()
+        .thrust
+        .normalise(p.hover_thrust())
+        .unwrap();
+    assert!((hover - 0.792).abs() < 1e-3, "{hover}");
+}

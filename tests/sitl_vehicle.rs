@@ -133,7 +133,7 @@ fn config_rejects_bad_values_by_name() {
     let mut bad = SitlConfig::default();
     bad.plant.thrust_factor = 0.5;
     let e = bad.validate("sitl").unwrap_err();
-    assert_eq!(e.field, "sitl.autopilot.thrust_max", "{e}");
+    assert_eq!(e.field, "sitl.autopilot.thrust.max_thrust_n", "{e}");
 }
 
 /// A minimal offboard controller for the test: position PD + z integrator → tilt → body

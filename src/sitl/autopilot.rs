@@ -11,6 +11,7 @@
 
 use super::plant::PlantState;
 use crate::link::messages as m;
+use crate::link::thrust::ThrustModel;
 use crate::model::Input;
 use crate::validate::{self, ConfigError};
 use mavlink::dialects::ardupilotmega::{
@@ -176,10 +177,9 @@ pub struct AutopilotSettings {
     pub component_id: u8,
     /// GCS system ids whose commands and setpoints are obeyed; empty = any.
     pub gcs_sysids: Vec<u8>,
-    /// Thrust model: thrust [N] = thrust_max · norm^thrust_exponent for norm ∈ [0, 1].
-    pub thrust_max: f64,
-    /// Thrust model exponent [-]: 1 linear (default), 2 quadratic.
-    pub thrust_exponent: f64,
+    /// Thrust model mapping SET_ATTITUDE_TARGET's normalised thrust to newtons (the same
+    /// `link::thrust` model `slung fly` uses; linear, f_max = 14 N by default).
+    pub thrust: ThrustModel,
     /// Largest body rate obeyed from a setpoint, FRD [rad/s] (PX4 MC_*RATE_MAX ≈ 220°/s).
     pub rate_max: f64,
     /// PX4 `COM_OF_LOSS_T` / ArduPilot `GUID_TIMEOUT`: setpoint gap that triggers the
@@ -216,8 +216,7 @@ impl Default for AutopilotSettings {
             system_id: 1,
             component_id: 1,
             gcs_sysids: Vec::new(),
-            thrust_max: 14.0,
-            thrust_exponent: 1.0,
+            thrust: ThrustModel::default(),
             rate_max: 220f64.to_radians(),
             offboard_loss_timeout: 1.0,
             failsafe_hold_time: 3.0,
@@ -242,8 +241,7 @@ impl AutopilotSettings {
         if self.system_id == 0 {
             return Err(ConfigError::new(f("system_id"), 0, "must be 1..=255"));
         }
-        validate::positive(&f("thrust_max"), self.thrust_max)?;
-        validate::within(&f("thrust_exponent"), self.thrust_exponent, 1.0, 2.0)?;
+        self.thrust.validate(&f("thrust"))?;
         validate::positive(&f("rate_max"), self.rate_max)?;
         validate::within(
             &f("offboard_loss_timeout"),
@@ -295,7 +293,7 @@ impl AutopilotSettings {
 
     /// Thrust [N] for a normalised thrust `norm` ∈ [0, 1].
     pub fn thrust_newtons(&self, norm: f64) -> f64 {
-        self.thrust_max * norm.clamp(0.0, 1.0).powf(self.thrust_exponent)
+        self.thrust.thrust_n(norm)
     }
 }
 
@@ -1031,7 +1029,7 @@ impl Autopilot {
         let v = state.v_ned();
         let a_z = 3.0 * (vz_ref - v.z);
         let tilt = (state.euler.x.cos() * state.euler.y.cos()).max(0.5);
-        (self.settings.hold_mass * (g - a_z) / tilt).clamp(0.0, self.settings.thrust_max)
+        (self.settings.hold_mass * (g - a_z) / tilt).clamp(0.0, self.settings.thrust.max_thrust_n())
     }
 
     /// Cascaded hold controller: position PD → acceleration → tilt → body rates (P), and
@@ -1074,7 +1072,8 @@ impl Autopilot {
         let r = 2.0 * wrap_pi(self.hold_yaw - state.euler.z);
         let rm = self.settings.rate_max;
         let tilt = (state.euler.x.cos() * state.euler.y.cos()).max(0.5);
-        let f_t = (self.settings.hold_mass * (g - a.z) / tilt).clamp(0.0, self.settings.thrust_max);
+        let f_t = (self.settings.hold_mass * (g - a.z) / tilt)
+            .clamp(0.0, self.settings.thrust.max_thrust_n());
         Input::new(p.clamp(-rm, rm), q.clamp(-rm, rm), r.clamp(-rm, rm), f_t)
     }
 

@@ -93,10 +93,11 @@ impl SitlConfig {
         )?;
         validate::within(&f("speed"), self.speed, 0.01, 100.0)?;
         let hover = self.params.hover_thrust() / self.plant.thrust_factor;
-        if self.autopilot.thrust_max <= hover {
+        let f_max = self.autopilot.thrust.max_thrust_n();
+        if f_max <= hover {
             return Err(ConfigError::new(
-                f("autopilot.thrust_max"),
-                self.autopilot.thrust_max,
+                f("autopilot.thrust.max_thrust_n"),
+                f_max,
                 format!("must exceed the hover thrust {hover:.2} N (after thrust_factor)"),
             ));
         }
