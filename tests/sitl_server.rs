@@ -217,3 +217,44 @@ async fn ardupilot_at_speed_4_with_separate_mocap_link() {
     assert!((plant / wall - 4.0).abs() < 0.3, "speed {}", plant / wall);
     assert!(sim.time() > 5.5);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn udpin_sitl_pins_the_first_client_and_ignores_others() {
+    let opts = ServerOptions {
+        link: "udpin:127.0.0.1:0".to_string(),
+        ..ServerOptions::default()
+    };
+    let server = Server::bind(SitlConfig::default(), opts).await.unwrap();
+    let addr = server.local_addr().unwrap();
+    let state = server.subscribe();
+    let task = tokio::spawn(server.run(tokio::time::sleep(Duration::from_millis(1500))));
+    let gcs = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let rogue = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let hdr = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    let hb = slung::link::messages::gcs_heartbeat();
+    gcs.send_to(&encode_v2(&hdr, &hb), addr).await.unwrap();
+    let t0 = Instant::now();
+    let mut rx = Vec::new();
+    // A rogue sender's ARM (same sysid even) from another address is ignored.
+    let arm = slung::link::messages::arm_disarm(
+        slung::link::messages::Target {
+            system: 1,
+            component: 1,
+        },
+        true,
+    );
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    rogue.send_to(&encode_v2(&hdr, &arm), addr).await.unwrap();
+    collect(&gcs, 1.0, t0, &mut rx).await;
+    assert!(rx.iter().any(|r| matches!(r.msg, MavMessage::HEARTBEAT(_))));
+    assert!(!rx
+        .iter()
+        .any(|r| matches!(r.msg, MavMessage::COMMAND_ACK(_))));
+    assert!(!state.borrow().armed);
+    let sim = task.await.unwrap().unwrap();
+    assert!(!sim.autopilot().armed());
+}
