@@ -160,7 +160,7 @@ pub struct TlogReader {
 /// Outcome of trying one record at a position.
 enum Try {
     /// A decodable record of this many bytes (timestamp included).
-    Record(TlogRecord, usize),
+    Record(Box<TlogRecord>, usize),
     /// A valid frame that does not decode; skip this many bytes.
     Undecodable(usize),
     /// An unknown message id whose length lines up with what follows; skip this many bytes.
@@ -211,12 +211,22 @@ impl TlogReader {
         }
     }
 
-    /// Does a record (timestamp + marker) plausibly start at `at`, or is it the end of file?
-    fn lines_up(&self, at: usize) -> bool {
-        at == self.data.len() || matches!(self.data.get(at + 8), Some(&STX_V1) | Some(&STX_V2))
+    /// Does a record plausibly start at `at` (or is it the end of the file)? Loose: a start
+    /// marker 8 bytes on. Strict: a frame there whose CRC checks.
+    fn lines_up(&self, at: usize, strict: bool) -> bool {
+        if at == self.data.len() {
+            return true;
+        }
+        match self.data.get(at + 8..) {
+            Some(rest) if strict => frame::parse_frame(rest).is_ok(),
+            Some(rest) => matches!(rest.first(), Some(&STX_V1) | Some(&STX_V2)),
+            None => false,
+        }
     }
 
-    fn try_at(&self, at: usize) -> Try {
+    /// Try a record at `at`. `strict` while resynchronising: an unknown message id (whose
+    /// CRC cannot be checked) is only believed when a valid frame follows it.
+    fn try_at(&self, at: usize, strict: bool) -> Try {
         let rest = self.data.len() - at;
         if rest < 8 + 1 {
             return Try::Tail;
@@ -229,7 +239,7 @@ impl TlogReader {
                     Ok(msg) => {
                         let (ts, le, _plausible) = self.timestamp(at);
                         Try::Record(
-                            TlogRecord {
+                            Box::new(TlogRecord {
                                 timestamp_us: ts,
                                 little_endian: le,
                                 header: f.header,
@@ -237,7 +247,7 @@ impl TlogReader {
                                 msg,
                                 raw: f.bytes.to_vec(),
                                 offset: at,
-                            },
+                            }),
                             len,
                         )
                     }
@@ -250,7 +260,7 @@ impl TlogReader {
             }
             Err(FrameError::UnknownMessage { len, .. }) => {
                 let end = at + 8 + len;
-                if end <= self.data.len() && self.lines_up(end) {
+                if end <= self.data.len() && self.lines_up(end, strict) {
                     Try::Unknown(8 + len)
                 } else {
                     Try::No(Some(FrameError::UnknownMessage { msgid: 0, len }))
@@ -269,7 +279,7 @@ impl Iterator for TlogReader {
             if self.pos >= self.data.len() {
                 return None;
             }
-            match self.try_at(self.pos) {
+            match self.try_at(self.pos, false) {
                 Try::Record(rec, len) => {
                     self.pos += len;
                     let c = &mut self.counts;
@@ -282,7 +292,7 @@ impl Iterator for TlogReader {
                     *c.per_message
                         .entry(rec.msg.message_name().to_string())
                         .or_insert(0) += 1;
-                    return Some(rec);
+                    return Some(*rec);
                 }
                 Try::Undecodable(len) => {
                     self.counts.parse_errors += 1;
@@ -303,9 +313,8 @@ impl Iterator for TlogReader {
                     return None;
                 }
                 Try::No(reason) => {
-                    match reason {
-                        Some(FrameError::BadCrc { .. }) => self.counts.bad_crc += 1,
-                        _ => {}
+                    if let Some(FrameError::BadCrc { .. }) = reason {
+                        self.counts.bad_crc += 1;
                     }
                     if !self.resync_from(self.pos + 1) {
                         // Nothing valid in the rest: it is all garbage (or a truncated tail).
@@ -335,7 +344,7 @@ impl TlogReader {
                 return false;
             };
             let cand = p + off;
-            match self.try_at(cand) {
+            match self.try_at(cand, true) {
                 Try::Record(..) | Try::Undecodable(_) | Try::Unknown(_) => {
                     let skipped = cand - self.pos;
                     self.counts.garbage_bytes += skipped as u64;
@@ -347,5 +356,96 @@ impl TlogReader {
             }
         }
         false
+    }
+}
+
+/// One queued record.
+struct Queued {
+    timestamp_us: u64,
+    raw: Vec<u8>,
+}
+
+/// A cheap, clonable handle that queues records for a [`TlogRecorder`]'s writer thread.
+/// `record` never blocks: when the queue is full the record is dropped and counted, so a slow
+/// disk can never delay the I/O tasks that call it.
+#[derive(Clone)]
+pub struct TlogSink {
+    tx: std::sync::mpsc::SyncSender<Queued>,
+    dropped: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl TlogSink {
+    /// Queue one packet stamped `timestamp_us` (µs since the Unix epoch).
+    pub fn record(&self, timestamp_us: u64, raw: &[u8]) {
+        let q = Queued {
+            timestamp_us,
+            raw: raw.to_vec(),
+        };
+        if self.tx.try_send(q).is_err() {
+            self.dropped
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
+    }
+
+    /// Records dropped because the queue was full (or the writer had stopped).
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(std::sync::atomic::Ordering::Relaxed)
+    }
+}
+
+/// Records packets to a tlog file from a dedicated writer thread (thin adapter around
+/// [`TlogWriter`]). It flushes at least every 200 ms, so a crash loses little.
+pub struct TlogRecorder {
+    sink: TlogSink,
+    thread: Option<std::thread::JoinHandle<io::Result<u64>>>,
+}
+
+/// Queue capacity of a recorder, records (≈ 10 s of a busy 1 kHz link).
+pub const RECORDER_QUEUE: usize = 10_000;
+
+impl TlogRecorder {
+    /// Create the file and start the writer thread.
+    pub fn create(path: &Path) -> io::Result<Self> {
+        let mut w = TlogWriter::create(path)?;
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Queued>(RECORDER_QUEUE);
+        let thread = std::thread::Builder::new()
+            .name("tlog-recorder".into())
+            .spawn(move || -> io::Result<u64> {
+                use std::sync::mpsc::RecvTimeoutError;
+                loop {
+                    match rx.recv_timeout(std::time::Duration::from_millis(200)) {
+                        Ok(q) => w.write(q.timestamp_us, &q.raw)?,
+                        Err(RecvTimeoutError::Timeout) => w.flush()?,
+                        Err(RecvTimeoutError::Disconnected) => break,
+                    }
+                }
+                w.flush()?;
+                Ok(w.records())
+            })?;
+        Ok(TlogRecorder {
+            sink: TlogSink {
+                tx,
+                dropped: Default::default(),
+            },
+            thread: Some(thread),
+        })
+    }
+
+    /// A handle for the tasks that record.
+    pub fn sink(&self) -> TlogSink {
+        self.sink.clone()
+    }
+
+    /// Stop once every sink is dropped and the queue is drained; returns records written.
+    /// Drop all sinks obtained from [`TlogRecorder::sink`] first, or this waits for them.
+    pub fn finish(mut self) -> io::Result<u64> {
+        let thread = self.thread.take();
+        drop(self);
+        match thread {
+            Some(t) => t
+                .join()
+                .unwrap_or_else(|_| Err(io::Error::other("tlog writer thread panicked"))),
+            None => Ok(0),
+        }
     }
 }
