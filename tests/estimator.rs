@@ -827,3 +827,66 @@ fn no_estimate_before_both_bodies_are_tracked() {
     assert_eq!(e.health, Health::Fresh);
     assert!(est.estimate(f64::NAN, 0.04).is_none());
 }
+
+#[test]
+fn load_only_dropout_coasts_the_load_on_the_model() {
+    // The vehicle keeps being seen; the load vanishes for 300 ms (e.g. hidden by the
+    // vehicle). The load's state is carried by the model, driven by the measured vehicle.
+    let cfg = EstimatorConfig::default();
+    let (t0, len) = (11.0, 0.3);
+    let mut sc = Scenario::new(cfg.clone());
+    sc.mocap.dropout_windows = vec![DropoutWindow {
+        start: t0,
+        duration: len,
+        vehicle: false,
+        load: true,
+    }];
+    let r = run(&sc, |_| {});
+    let mut max_pos: f64 = 0.0;
+    let mut max_vel: f64 = 0.0;
+    let mut max_veh: f64 = 0.0;
+    for c in r.recs.iter().filter(|c| c.t_now > t0 && c.t_now < t0 + len) {
+        let e = c.est.x - r.truth_at(c.est.t);
+        max_pos = max_pos.max(norm_of(&e, 9..11));
+        max_vel = max_vel.max(norm_of(&e, 11..13));
+        max_veh = max_veh.max(norm_of(&e, 0..3));
+        assert!(c.est.vehicle_age < cfg.coast_after);
+        let want = if c.est.load_age > cfg.stale_after {
+            Health::Stale
+        } else if c.est.load_age > cfg.coast_after {
+            Health::Coasting
+        } else {
+            Health::Fresh
+        };
+        assert_eq!(c.est.health, want, "at {}", c.t_now);
+    }
+    println!("load-only dropout: load error ≤ {max_pos:.4} m, {max_vel:.3} m/s; vehicle ≤ {max_veh:.4} m");
+    assert!(max_pos < 0.03 && max_vel < 0.15, "{max_pos} {max_vel}");
+    // The vehicle, still measured, is as good as ever.
+    assert!(max_veh < 0.005, "{max_veh}");
+}
+
+#[test]
+fn body_rates_come_from_attitude_when_fresh_else_the_command() {
+    let mut est = Estimator::new(EstimatorConfig::default(), Params::default()).unwrap();
+    for k in 0..10 {
+        let (v, l) = takeoff_samples(k);
+        est.push_vehicle(&v);
+        est.push_load(&l);
+    }
+    let t = 9.0 / 200.0;
+    let e = est.estimate(t, t).unwrap();
+    assert_eq!(e.rates_source, slung::estimator::RatesSource::None);
+    est.note_command(t - 0.01, &Input::new(0.1, -0.2, 0.3, 11.0));
+    let e = est.estimate(t, t).unwrap();
+    assert_eq!(e.rates_source, slung::estimator::RatesSource::Command);
+    assert_eq!(e.omega, Vector3::new(0.1, -0.2, 0.3));
+    assert!(est.note_attitude_rates(t, Vector3::new(0.5, 0.0, 0.0)));
+    let e = est.estimate(t + 0.05, t + 0.05).unwrap();
+    assert_eq!(e.rates_source, slung::estimator::RatesSource::Attitude);
+    assert_eq!(e.omega.x, 0.5);
+    // Older than rates_max_age: back to the command.
+    let e = est.estimate(t + 0.2, t + 0.2).unwrap();
+    assert_eq!(e.rates_source, slung::estimator::RatesSource::Command);
+    assert!(!est.note_attitude_rates(t, Vector3::new(f64::NAN, 0.0, 0.0)));
+}

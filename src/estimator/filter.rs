@@ -3,6 +3,9 @@
 //!
 //! Positions are NED [m], velocities NED [m/s], accelerations NED [m/s²], times [s].
 
+// 3×3 matrix products read best with explicit indices.
+#![allow(clippy::needless_range_loop)]
+
 /// A fixed-capacity ring buffer; `back(0)` is the newest entry. Never allocates after
 /// construction.
 #[derive(Clone, Debug)]
