@@ -250,3 +250,41 @@ fn offboard_takeoff_lifts_load_then_failsafe_lands_and_disarms() {
     );
     assert!(s.state.r.xy().norm() < 0.3, "no fly-away: {}", s.state.r);
 }
+
+#[test]
+fn set_message_interval_changes_the_mocap_rate() {
+    let gcs = mavlink::MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    let mut sim = Sim::new(SitlConfig::default()).unwrap();
+    let count = |out: &[slung::sitl::autopilot::Outgoing]| {
+        out.iter()
+            .filter(|o| o.component_id == 1 && matches!(o.msg, MavMessage::ATT_POS_MOCAP(_)))
+            .count()
+    };
+    assert!((199..=201).contains(&count(&sim.advance_to(1.0))));
+    // 50 Hz (20 000 µs), then off (−1).
+    sim.receive(
+        gcs,
+        command(
+            mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            138.0,
+            20_000.0,
+        ),
+    );
+    sim.advance_to(1.01);
+    let n = count(&sim.advance_to(2.01));
+    assert!((49..=51).contains(&n), "{n} frames at 50 Hz");
+    sim.receive(
+        gcs,
+        command(
+            mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            138.0,
+            -1.0,
+        ),
+    );
+    sim.advance_to(2.02);
+    assert_eq!(count(&sim.advance_to(3.0)), 0);
+}

@@ -138,6 +138,8 @@ pub struct Sim {
     cmd: Input,
     step: u64,
     h: f64,
+    /// Plant time from which the next mocap frame may pass the stream interval [s].
+    mocap_due: f64,
 }
 
 impl Sim {
@@ -152,8 +154,9 @@ impl Sim {
             PlantState::on_ground(r0.x, r0.y, cfg.load_offset)
         };
         let mut ap_settings: AutopilotSettings = cfg.autopilot.clone();
-        // The mocap stream comes from the mocap simulator, not from the autopilot.
-        ap_settings.rates.mocap_hz = 0.0;
+        // The mocap stream comes from the mocap simulator, not from the autopilot; the
+        // autopilot's mocap stream interval (SET_MESSAGE_INTERVAL 138) only decimates it.
+        ap_settings.rates.mocap_hz = cfg.mocap.rate_hz;
         let mut autopilot = Autopilot::new(ap_settings);
         if cfg.start_airborne {
             autopilot.start_airborne(&state);
@@ -172,6 +175,7 @@ impl Sim {
             autopilot,
             cmd,
             step: 0,
+            mocap_due: 0.0,
         })
     }
 
@@ -231,16 +235,28 @@ impl Sim {
         let state = *self.plant.state();
         while let Some((hdr, msg)) = self.up.pop_due(t) {
             for o in self.autopilot.handle(t, &hdr, &msg, &state) {
-                self.down.push(t, o);
+                if o.channel == Channel::Vehicle {
+                    self.down.push(t, o);
+                }
             }
         }
         let (cmd, telemetry) = self.autopilot.tick(t, &state);
         for o in telemetry {
-            self.down.push(t, o);
+            if o.channel == Channel::Vehicle {
+                self.down.push(t, o);
+            }
         }
         self.mocap.observe(t, &state.r, &state.euler, &state.r_load);
         while let Some(fr) = self.mocap.poll(t) {
             let Some(us) = fr.time_usec() else { continue };
+            // SET_MESSAGE_INTERVAL(ATT_POS_MOCAP): off, or at most one frame per interval.
+            let Some(iv) = self.autopilot.stream_interval(138) else {
+                continue;
+            };
+            if fr.t_true + 1e-9 < self.mocap_due {
+                continue;
+            }
+            self.mocap_due = fr.t_true + iv;
             let ap = &self.cfg.autopilot;
             if let Some(v) = fr.vehicle {
                 out.extend(mocap_msg(
