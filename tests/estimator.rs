@@ -283,7 +283,15 @@ fn velocity_accuracy_default_beats_moving_average() {
         &Scenario::new(cfg_with(Differentiator::MovingAverage)),
         |_| {},
     ));
-    for (name, f) in [("kalman (default)", kf), ("moving average 10", ma)] {
+    let sg = figures(&run(
+        &Scenario::new(cfg_with(Differentiator::SavitzkyGolay)),
+        |_| {},
+    ));
+    for (name, f) in [
+        ("kalman (default)", kf),
+        ("moving average 10", ma),
+        ("savitzky-golay 32", sg),
+    ] {
         println!(
             "{name:18}: vel RMS vehicle {:.2} cm/s, load {:.2} cm/s; pos RMS vehicle {:.2} mm, load {:.2} mm; delay vehicle {:.1} ms, load {:.1} ms",
             f.vel_vehicle * 100.0,
@@ -889,4 +897,47 @@ fn body_rates_come_from_attitude_when_fresh_else_the_command() {
     let e = est.estimate(t + 0.2, t + 0.2).unwrap();
     assert_eq!(e.rates_source, slung::estimator::RatesSource::Command);
     assert!(!est.note_attitude_rates(t, Vector3::new(f64::NAN, 0.0, 0.0)));
+}
+
+#[test]
+fn savitzky_golay_is_exact_on_a_parabola() {
+    // Noise-free samples of r(t) = r0 + v0 t + a t²/2: the local quadratic fit returns the
+    // exact velocity at the newest sample, with no delay.
+    let cfg = EstimatorConfig {
+        differentiator: Differentiator::SavitzkyGolay,
+        ..EstimatorConfig::default()
+    };
+    let mut est = Estimator::new(cfg, Params::default()).unwrap();
+    let (v0, a) = (Vector3::new(0.5, -0.2, 0.1), Vector3::new(0.8, 0.3, -0.2));
+    let r = |t: f64| Vector3::new(0.0, 0.0, -1.5) + v0 * t + a * (0.5 * t * t);
+    for k in 0..100 {
+        let t = k as f64 / 200.0;
+        let q = quaternion_from_euler(0.0, 0.0, 0.0);
+        assert!(
+            est.push_vehicle(&VehicleSample {
+                t_stamp: Some(t),
+                t_arrival: t,
+                position: r(t),
+                quaternion: q,
+            })
+            .is_accepted()
+                || k < 2
+        );
+        est.push_load(&LoadSample {
+            t_stamp: Some(t),
+            t_arrival: t,
+            position: r(t) + Vector3::new(0.0, 0.0, 1.0),
+        });
+    }
+    let t = 99.0 / 200.0;
+    let e = est.estimate(t, t).unwrap();
+    let v = v0 + a * t;
+    for i in 0..3 {
+        assert!(
+            (e.x_meas[3 + i] - v[i]).abs() < 1e-9,
+            "{} vs {}",
+            e.x_meas[3 + i],
+            v[i]
+        );
+    }
 }

@@ -15,6 +15,9 @@ pub enum Differentiator {
     /// The paper's (section 5): finite differences averaged over the last
     /// `moving_average_window` samples; delayed by about (window − 1)/2 sample periods.
     MovingAverage,
+    /// Savitzky–Golay: a least-squares quadratic through the last `savitzky_golay_window`
+    /// samples, evaluated at the newest (no delay for quadratic motion).
+    SavitzkyGolay,
 }
 
 /// The cable-length consistency check between the vehicle and the load samples.
@@ -35,10 +38,12 @@ pub enum CableCheck {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EstimatorConfig {
-    /// Velocity differentiator: "kalman" (default) or "moving_average" (paper section 5) [-].
+    /// Velocity differentiator: "kalman" (default), "moving_average" (paper section 5) or "savitzky_golay" [-].
     pub differentiator: Differentiator,
     /// Window of the moving-average differentiator [samples]; the paper uses 10.
     pub moving_average_window: usize,
+    /// Window of the Savitzky–Golay differentiator [samples].
+    pub savitzky_golay_window: usize,
     /// Standard deviation of the mocap position noise per axis, assumed by the filter [m].
     pub position_sigma: f64,
     /// White-jerk power spectral density of the vehicle's constant-acceleration model [m²/s⁵]; larger follows faster manoeuvres, smaller smooths more.
@@ -90,6 +95,7 @@ impl Default for EstimatorConfig {
         EstimatorConfig {
             differentiator: Differentiator::Kalman,
             moving_average_window: 10,
+            savitzky_golay_window: 32,
             position_sigma: 1e-3,
             vehicle_jerk_psd: 2.0,
             load_jerk_psd: 5.0,
@@ -116,7 +122,7 @@ impl Default for EstimatorConfig {
     }
 }
 
-/// Largest moving-average window the fixed-size buffers hold [samples].
+/// Largest moving-average or Savitzky–Golay window the fixed-size buffers hold [samples].
 pub const MAX_MOVING_AVERAGE_WINDOW: usize = 64;
 /// Largest number of samples a (re)initialisation may require.
 pub const MAX_INIT_SAMPLES: usize = 16;
@@ -136,6 +142,13 @@ impl EstimatorConfig {
                 f("moving_average_window"),
                 self.moving_average_window,
                 format!("must be within [2, {MAX_MOVING_AVERAGE_WINDOW}]"),
+            ));
+        }
+        if !(4..=MAX_MOVING_AVERAGE_WINDOW).contains(&self.savitzky_golay_window) {
+            return Err(ConfigError::new(
+                f("savitzky_golay_window"),
+                self.savitzky_golay_window,
+                format!("must be within [4, {MAX_MOVING_AVERAGE_WINDOW}]"),
             ));
         }
         validate::positive(&f("position_sigma"), self.position_sigma)?;

@@ -213,6 +213,51 @@ impl MovingAverage {
         self.samples.push((t, pos));
     }
 
+    /// Savitzky–Golay: the least-squares quadratic through the last `window` samples (each
+    /// at its own time), evaluated at the newest one: (position, velocity, acceleration).
+    /// With fewer than three samples, the last position and a finite difference.
+    pub fn savitzky_golay(&self, window: usize) -> ([f64; 3], [f64; 3], [f64; 3]) {
+        let n = window.min(self.samples.len());
+        let Some(&(t0, p0)) = self.samples.back(0) else {
+            return ([0.0; 3], [0.0; 3], [0.0; 3]);
+        };
+        if n < 3 {
+            return (p0, self.velocity(1), [0.0; 3]);
+        }
+        // Normalised time τ = (t − t0)/T ≤ 0 keeps the normal equations well conditioned.
+        let (t_old, _) = self.samples.back(n - 1).copied().unwrap_or_default();
+        let span = (t0 - t_old).max(1e-6);
+        let mut a = [[0.0; 3]; 3];
+        let mut b = [[0.0; 3]; 3]; // per axis
+        for i in 0..n {
+            let (t, p) = self.samples.back(i).copied().unwrap_or_default();
+            let tau = (t - t0) / span;
+            let phi = [1.0, tau, tau * tau];
+            for r in 0..3 {
+                for c in 0..3 {
+                    a[r][c] += phi[r] * phi[c];
+                }
+                for ax in 0..3 {
+                    b[ax][r] += phi[r] * p[ax];
+                }
+            }
+        }
+        let Some(inv) = inverse3(&a) else {
+            return (p0, self.velocity(1), [0.0; 3]);
+        };
+        let mut pos = [0.0; 3];
+        let mut vel = [0.0; 3];
+        let mut acc = [0.0; 3];
+        for ax in 0..3 {
+            let c: [f64; 3] =
+                std::array::from_fn(|r| (0..3).map(|k| inv[r][k] * b[ax][k]).sum::<f64>());
+            pos[ax] = c[0];
+            vel[ax] = c[1] / span;
+            acc[ax] = 2.0 * c[2] / (span * span);
+        }
+        (pos, vel, acc)
+    }
+
     /// The averaged velocity [m/s] over up to `window` differences; zero with one sample.
     pub fn velocity(&self, window: usize) -> [f64; 3] {
         let n = window.min(self.samples.len().saturating_sub(1));
@@ -230,4 +275,21 @@ impl MovingAverage {
         }
         v.map(|c| c / n as f64)
     }
+}
+
+/// Inverse of a 3×3 matrix, `None` when (near) singular.
+fn inverse3(m: &M3) -> Option<M3> {
+    let c = |r: usize, k: usize| {
+        let (r1, r2) = ((r + 1) % 3, (r + 2) % 3);
+        let (k1, k2) = ((k + 1) % 3, (k + 2) % 3);
+        m[r1][k1] * m[r2][k2] - m[r1][k2] * m[r2][k1]
+    };
+    let det = m[0][0] * c(0, 0) + m[0][1] * c(0, 1) + m[0][2] * c(0, 2);
+    if !det.is_finite() || det.abs() < 1e-12 {
+        return None;
+    }
+    // inv[i][j] = cofactor(j, i) / det
+    Some(std::array::from_fn(|i| {
+        std::array::from_fn(|j| c(j, i) / det)
+    }))
 }

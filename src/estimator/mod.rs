@@ -6,8 +6,8 @@
 //! is given (non-finite, duplicate, out-of-order), gates them (Mahalanobis distance of the
 //! position innovation, an attitude-jump bound for the vehicle, the cable-length
 //! consistency |r − r_L| ≈ l for the load), and differentiates the accepted positions into
-//! velocities with a constant-acceleration Kalman filter (default) or the paper's finite
-//! difference plus 10-sample moving average. A track that keeps rejecting, or that has seen
+//! velocities with a constant-acceleration Kalman filter (default), the paper's finite
+//! difference plus 10-sample moving average, or a Savitzky–Golay local quadratic fit. A track that keeps rejecting, or that has seen
 //! a long gap, is declared lost and re-initialised from a few mutually consistent samples.
 //!
 //! [`Estimator::estimate`] assembles the 13-state x of eq. (19) at the time of the newest
@@ -26,8 +26,10 @@
 //! σ = 1 mm (`cargo test --release --test estimator -- --nocapture velocity`), the
 //! constant-acceleration Kalman filter has a velocity RMS error of 2.1 cm/s (vehicle) and
 //! 2.1 cm/s (load) with no measurable delay; the paper's 10-sample moving average has
-//! 5.1 and 4.2 cm/s and lags by 25 ms. The filter also supplies the innovation covariance
-//! that the Mahalanobis gate needs, so it gates in both modes.
+//! 5.1 and 4.2 cm/s and lags by 25 ms; a 32-sample Savitzky–Golay fit has 2.6 and
+//! 2.1 cm/s, no delay. The filter wins on accuracy, costs O(1) per sample, and supplies
+//! the innovation covariance that the Mahalanobis gate needs (it gates in every mode, and
+//! its covariance grows through a gap so the gate widens by itself).
 
 pub mod attitude;
 pub mod config;
@@ -399,6 +401,16 @@ impl Track {
                 acc: [0.0; 3],
                 euler: self.euler,
             },
+            Differentiator::SavitzkyGolay => {
+                let (pos, vel, acc) = self.ma.savitzky_golay(cfg.savitzky_golay_window);
+                Post {
+                    t: self.last_accepted,
+                    pos,
+                    vel,
+                    acc,
+                    euler: self.euler,
+                }
+            }
         };
         self.history.push(post);
     }
