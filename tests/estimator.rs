@@ -941,3 +941,30 @@ fn savitzky_golay_is_exact_on_a_parabola() {
         );
     }
 }
+
+#[test]
+fn implausible_stamps_are_refused_and_do_not_block_the_track() {
+    // One vehicle sample carries a stamp 10 s in the future (a corrupt time_usec). Taken
+    // at face value it would make every later sample "out of order"; it must be refused.
+    let sc = Scenario::new(EstimatorConfig::default());
+    let mut k = 0;
+    let r = run(&sc, |fr| {
+        k += 1;
+        if k == 1000 || k == 2000 {
+            fr.t_stamp = fr.t_stamp.map(|t| t + 10.0);
+        }
+        if k == 3000 {
+            fr.t_stamp = fr.t_stamp.map(|t| t - 5.0);
+        }
+    });
+    let s = r.est.stats();
+    assert_eq!(s.vehicle.rejected_time, 3, "{s:?}");
+    assert_eq!(s.load.rejected_time, 3, "{s:?}");
+    assert_eq!(s.vehicle.out_of_order, 0);
+    let last = r.recs.last().unwrap();
+    assert_eq!(last.est.health, Health::Fresh);
+    // The measured delay is not polluted by the refused stamps.
+    assert!(s.measured_transport_delay.unwrap().abs() < 1e-3);
+    let f = figures(&r);
+    assert!(f.vel_vehicle <= 0.03 && f.vel_load <= 0.05, "{f:?}");
+}

@@ -78,6 +78,10 @@ pub struct EstimatorConfig {
     pub stale_after: f64,
     /// Mocap transport delay, used to date samples that carry no mocap timestamp [s].
     pub transport_delay: f64,
+    /// Largest amount by which a sample's stamp may lie after its arrival (clock skew) [s].
+    pub max_clock_skew: f64,
+    /// Samples older than this on arrival are refused [s].
+    pub max_sample_age: f64,
     /// Uplink delay: a command sent at t acts on the vehicle from t + command_delay [s].
     pub command_delay: f64,
     /// Forward-predict the state to the apply time with the nonlinear model [-].
@@ -113,6 +117,8 @@ impl Default for EstimatorConfig {
             coast_after: 0.05,
             stale_after: 0.2,
             transport_delay: 0.0,
+            max_clock_skew: 0.05,
+            max_sample_age: 0.5,
             command_delay: 0.0,
             predict: true,
             predict_step: 0.0025,
@@ -186,6 +192,15 @@ impl EstimatorConfig {
             ));
         }
         validate::within(&f("transport_delay"), self.transport_delay, 0.0, 1.0)?;
+        validate::within(&f("max_clock_skew"), self.max_clock_skew, 0.0, 10.0)?;
+        validate::within(&f("max_sample_age"), self.max_sample_age, 1e-3, 10.0)?;
+        if self.max_sample_age <= self.transport_delay {
+            return Err(ConfigError::new(
+                f("max_sample_age"),
+                self.max_sample_age,
+                format!("must exceed transport_delay = {}", self.transport_delay),
+            ));
+        }
         validate::within(&f("command_delay"), self.command_delay, 0.0, 1.0)?;
         validate::within(&f("predict_step"), self.predict_step, 1e-4, 0.05)?;
         validate::within(&f("max_prediction"), self.max_prediction, 0.0, 2.0)?;

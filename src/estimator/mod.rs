@@ -84,6 +84,9 @@ pub enum Intake {
     RejectedGate,
     /// Inconsistent with the cable length l (load only).
     RejectedCable,
+    /// Stamped later than its arrival (beyond `max_clock_skew`) or older than
+    /// `max_sample_age` on arrival: a corrupt or unsynchronised clock.
+    RejectedTime,
     /// Older than a sample already processed.
     OutOfOrder,
     /// The same timestamp as a sample already processed.
@@ -130,6 +133,8 @@ pub struct BodyStats {
     pub rejected_cable: u64,
     /// Samples rejected for a NaN/inf field or a zero quaternion.
     pub rejected_nonfinite: u64,
+    /// Samples with an implausible time (see [`Intake::RejectedTime`]).
+    pub rejected_time: u64,
     /// Samples older than one already processed.
     pub out_of_order: u64,
     /// Samples with a timestamp already processed.
@@ -138,6 +143,15 @@ pub struct BodyStats {
     pub pending: u64,
     /// (Re)initialisations of the track, the first one included.
     pub initialisations: u64,
+}
+
+impl BodyStats {
+    fn count_refusal(&mut self, why: Intake) {
+        match why {
+            Intake::RejectedTime => self.rejected_time += 1,
+            _ => self.rejected_nonfinite += 1,
+        }
+    }
 }
 
 /// Counters of the estimator.
@@ -585,39 +599,52 @@ impl Estimator {
 
     /// The sample's time: its mocap stamp, else arrival minus the transport delay (the
     /// measured one once stamped samples have been seen, else the configured one).
-    fn sample_time(&mut self, t_stamp: Option<f64>, t_arrival: f64) -> Option<f64> {
-        match t_stamp {
-            Some(ts) if ts.is_finite() => {
-                let d = t_arrival - ts;
-                if d.is_finite() {
-                    self.delay = Some(match self.delay {
-                        Some(m) => m + DELAY_SMOOTHING * (d - m),
-                        None => d,
-                    });
-                }
-                Some(ts)
-            }
-            Some(_) => None,
-            None if t_arrival.is_finite() => {
-                Some(t_arrival - self.delay.unwrap_or(self.cfg.transport_delay))
-            }
-            None => None,
+    /// Non-finite times, stamps later than the arrival by more than `max_clock_skew`, and
+    /// samples older than `max_sample_age` on arrival are refused.
+    fn sample_time(&self, t_stamp: Option<f64>, t_arrival: f64) -> Result<f64, Intake> {
+        if !t_arrival.is_finite() {
+            return Err(Intake::RejectedNonFinite);
+        }
+        let t = match t_stamp {
+            Some(ts) if ts.is_finite() => ts,
+            Some(_) => return Err(Intake::RejectedNonFinite),
+            None => t_arrival - self.delay.unwrap_or(self.cfg.transport_delay),
+        };
+        if t > t_arrival + self.cfg.max_clock_skew || t < t_arrival - self.cfg.max_sample_age {
+            return Err(Intake::RejectedTime);
+        }
+        Ok(t)
+    }
+
+    /// Fold a plausible stamped sample into the measured transport delay.
+    fn note_delay(&mut self, t_stamp: Option<f64>, t_arrival: f64) {
+        if let Some(ts) = t_stamp {
+            let d = t_arrival - ts;
+            self.delay = Some(match self.delay {
+                Some(m) => m + DELAY_SMOOTHING * (d - m),
+                None => d,
+            });
         }
     }
 
     /// Feed one vehicle sample.
     pub fn push_vehicle(&mut self, s: &VehicleSample) -> Intake {
-        let t = self.sample_time(s.t_stamp, s.t_arrival);
         let pos = [s.position.x, s.position.y, s.position.z];
-        let euler = euler_from_quaternion(&s.quaternion);
-        let (Some(t), Some(_)) = (t, euler) else {
-            self.vehicle.stats.rejected_nonfinite += 1;
-            return Intake::RejectedNonFinite;
+        let ok =
+            pos.iter().all(|c| c.is_finite()) && euler_from_quaternion(&s.quaternion).is_some();
+        let t = if ok {
+            self.sample_time(s.t_stamp, s.t_arrival)
+        } else {
+            Err(Intake::RejectedNonFinite)
         };
-        if !pos.iter().all(|c| c.is_finite()) {
-            self.vehicle.stats.rejected_nonfinite += 1;
-            return Intake::RejectedNonFinite;
-        }
+        let t = match t {
+            Ok(t) => t,
+            Err(why) => {
+                self.vehicle.stats.count_refusal(why);
+                return why;
+            }
+        };
+        self.note_delay(s.t_stamp, s.t_arrival);
         if let Some(r) = self.vehicle.screen_time(t) {
             return r;
         }
@@ -629,12 +656,20 @@ impl Estimator {
 
     /// Feed one load sample.
     pub fn push_load(&mut self, s: &LoadSample) -> Intake {
-        let t = self.sample_time(s.t_stamp, s.t_arrival);
         let pos = [s.position.x, s.position.y, s.position.z];
-        let Some(t) = t.filter(|_| pos.iter().all(|c| c.is_finite())) else {
-            self.load.stats.rejected_nonfinite += 1;
-            return Intake::RejectedNonFinite;
+        let t = if pos.iter().all(|c| c.is_finite()) {
+            self.sample_time(s.t_stamp, s.t_arrival)
+        } else {
+            Err(Intake::RejectedNonFinite)
         };
+        let t = match t {
+            Ok(t) => t,
+            Err(why) => {
+                self.load.stats.count_refusal(why);
+                return why;
+            }
+        };
+        self.note_delay(s.t_stamp, s.t_arrival);
         if let Some(r) = self.load.screen_time(t) {
             return r;
         }
