@@ -968,3 +968,40 @@ fn implausible_stamps_are_refused_and_do_not_block_the_track() {
     let f = figures(&r);
     assert!(f.vel_vehicle <= 0.03 && f.vel_load <= 0.05, "{f:?}");
 }
+
+#[test]
+fn spurious_samples_at_the_camera_border_are_gated() {
+    // Paper section 5.2: on the second leg the trajectory reaches the border of the camera
+    // coverage and the measurement turns spurious. Here both legs reach x = ±2 m and the
+    // band within 0.3 m of the faces x = ±2.2 m gives 30 % spurious samples of 5–30 cm.
+    let clean = figures(&run(&Scenario::new(EstimatorConfig::default()), |_| {}));
+    let mut sc = Scenario::new(EstimatorConfig::default());
+    sc.mocap.volume = Some(mocap::CameraVolume {
+        min: [-2.2, -3.0, -4.0],
+        max: [2.2, 3.0, 0.5],
+        border: 0.3,
+        spurious_fraction: 0.3,
+        spurious_min: 0.05,
+        spurious_max: 0.3,
+    });
+    let r = run(&sc, |_| {});
+    let dirty = figures(&r);
+    let mut n = 0;
+    for d in &r.deliveries {
+        if d.frame.vehicle_outlier {
+            n += 1;
+            assert!(
+                !d.vehicle.unwrap().is_accepted(),
+                "spurious vehicle sample fused"
+            );
+        }
+        if d.frame.load_outlier {
+            n += 1;
+            assert!(!d.load.unwrap().is_accepted(), "spurious load sample fused");
+        }
+    }
+    println!("camera border: {n} spurious samples, all gated; {dirty:?}");
+    assert!(n > 100, "{n}");
+    assert!(dirty.vel_vehicle <= 2.0 * clean.vel_vehicle);
+    assert!(dirty.vel_load <= 2.0 * clean.vel_load);
+}
