@@ -1005,3 +1005,60 @@ fn spurious_samples_at_the_camera_border_are_gated() {
     assert!(dirty.vel_vehicle <= 2.0 * clean.vel_vehicle);
     assert!(dirty.vel_load <= 2.0 * clean.vel_load);
 }
+
+#[test]
+fn a_gap_longer_than_reinit_after_gap_restarts_the_tracks() {
+    let cfg = EstimatorConfig::default();
+    let (t0, len) = (9.0, 1.0);
+    assert!(len > cfg.reinit_after_gap);
+    let mut sc = Scenario::new(cfg.clone());
+    sc.mocap.dropout_windows = vec![DropoutWindow {
+        start: t0,
+        duration: len,
+        vehicle: true,
+        load: true,
+    }];
+    let r = run(&sc, |_| {});
+    let s = r.est.stats();
+    assert_eq!(s.vehicle.initialisations, 2, "{s:?}");
+    assert_eq!(s.load.initialisations, 2, "{s:?}");
+    let after: Vec<_> = r
+        .deliveries
+        .iter()
+        .filter(|d| d.frame.t_true >= t0 + len)
+        .take(cfg.init_samples)
+        .collect();
+    for (i, d) in after.iter().enumerate() {
+        let want = if i + 1 < cfg.init_samples {
+            Intake::Pending
+        } else {
+            Intake::Initialised
+        };
+        assert_eq!(d.vehicle, Some(want));
+        assert_eq!(d.load, Some(want));
+    }
+    // Stale through the gap (held at most max_prediction ahead), fresh and accurate after.
+    assert!(r
+        .recs
+        .iter()
+        .filter(|c| c.t_now > t0 + cfg.stale_after + 0.01 && c.t_now < t0 + len)
+        .all(|c| c.est.health == Health::Stale && c.est.x.iter().all(|v| v.is_finite())));
+    for c in r
+        .recs
+        .iter()
+        .filter(|c| c.t_now > t0 + len + 0.2 && c.t_now < t0 + len + 2.0)
+    {
+        assert_eq!(c.est.health, Health::Fresh);
+        let e = c.est.x_meas - r.truth_at(c.est.t_meas);
+        assert!(
+            norm_of(&e, 0..3) < 0.01 && norm_of(&e, 9..11) < 0.01,
+            "at {}",
+            c.t_now
+        );
+        assert!(
+            norm_of(&e, 3..6) < 0.1 && norm_of(&e, 11..13) < 0.15,
+            "at {}",
+            c.t_now
+        );
+    }
+}
