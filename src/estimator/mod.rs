@@ -3,12 +3,19 @@
 //! `model`.
 //!
 //! [`Estimator`] owns one track per body (vehicle, load). Each track screens the samples it
-//! is given (non-finite, duplicate, out-of-order), gates them (Mahalanobis distance of the
-//! position innovation, an attitude-jump bound for the vehicle, the cable-length
-//! consistency |r − r_L| ≈ l for the load), and differentiates the accepted positions into
-//! velocities with a constant-acceleration Kalman filter (default), the paper's finite
-//! difference plus 10-sample moving average, or a Savitzky–Golay local quadratic fit. A track that keeps rejecting, or that has seen
-//! a long gap, is declared lost and re-initialised from a few mutually consistent samples.
+//! is given (non-finite, implausible time, duplicate, out-of-order), gates them
+//! (Mahalanobis distance of the position innovation, an attitude-jump bound for the
+//! vehicle, the cable-length consistency |r − r_L| ≈ l for the load), and differentiates
+//! the accepted positions into velocities with a constant-acceleration Kalman filter
+//! (default), the paper's finite difference plus 10-sample moving average, or a
+//! Savitzky–Golay local quadratic fit. A track that keeps rejecting, or that has seen a
+//! long gap, is declared lost and re-initialised from a few mutually consistent samples.
+//!
+//! Plugging in (`slung sim --sensors mocap`, `slung fly`): convert each mocap frame into a
+//! [`VehicleSample`] / [`LoadSample`] (stamp = `time_usec` on the ground clock, else
+//! `None`; arrival = receive time) and push them; at each controller tick call
+//! `estimate(t, apply_time(t))`, feed `x` to the controller, then `note_command(t, &u)`.
+//! `None` or [`Health::Stale`] is the failsafe's cue.
 //!
 //! [`Estimator::estimate`] assembles the 13-state x of eq. (19) at the time of the newest
 //! measurement and forward-predicts it with the nonlinear model (`model::rk4`) through the
