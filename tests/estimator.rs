@@ -283,7 +283,15 @@ fn velocity_accuracy_default_beats_moving_average() {
         &Scenario::new(cfg_with(Differentiator::MovingAverage)),
         |_| {},
     ));
-    for (name, f) in [("kalman (default)", kf), ("moving average 10", ma)] {
+    let sg = figures(&run(
+        &Scenario::new(cfg_with(Differentiator::SavitzkyGolay)),
+        |_| {},
+    ));
+    for (name, f) in [
+        ("kalman (default)", kf),
+        ("moving average 10", ma),
+        ("savitzky-golay 32", sg),
+    ] {
         println!(
             "{name:18}: vel RMS vehicle {:.2} cm/s, load {:.2} cm/s; pos RMS vehicle {:.2} mm, load {:.2} mm; delay vehicle {:.1} ms, load {:.1} ms",
             f.vel_vehicle * 100.0,
@@ -889,4 +897,168 @@ fn body_rates_come_from_attitude_when_fresh_else_the_command() {
     let e = est.estimate(t + 0.2, t + 0.2).unwrap();
     assert_eq!(e.rates_source, slung::estimator::RatesSource::Command);
     assert!(!est.note_attitude_rates(t, Vector3::new(f64::NAN, 0.0, 0.0)));
+}
+
+#[test]
+fn savitzky_golay_is_exact_on_a_parabola() {
+    // Noise-free samples of r(t) = r0 + v0 t + a t²/2: the local quadratic fit returns the
+    // exact velocity at the newest sample, with no delay.
+    let cfg = EstimatorConfig {
+        differentiator: Differentiator::SavitzkyGolay,
+        ..EstimatorConfig::default()
+    };
+    let mut est = Estimator::new(cfg, Params::default()).unwrap();
+    let (v0, a) = (Vector3::new(0.5, -0.2, 0.1), Vector3::new(0.8, 0.3, -0.2));
+    let r = |t: f64| Vector3::new(0.0, 0.0, -1.5) + v0 * t + a * (0.5 * t * t);
+    for k in 0..100 {
+        let t = k as f64 / 200.0;
+        let q = quaternion_from_euler(0.0, 0.0, 0.0);
+        assert!(
+            est.push_vehicle(&VehicleSample {
+                t_stamp: Some(t),
+                t_arrival: t,
+                position: r(t),
+                quaternion: q,
+            })
+            .is_accepted()
+                || k < 2
+        );
+        est.push_load(&LoadSample {
+            t_stamp: Some(t),
+            t_arrival: t,
+            position: r(t) + Vector3::new(0.0, 0.0, 1.0),
+        });
+    }
+    let t = 99.0 / 200.0;
+    let e = est.estimate(t, t).unwrap();
+    let v = v0 + a * t;
+    for i in 0..3 {
+        assert!(
+            (e.x_meas[3 + i] - v[i]).abs() < 1e-9,
+            "{} vs {}",
+            e.x_meas[3 + i],
+            v[i]
+        );
+    }
+}
+
+#[test]
+fn implausible_stamps_are_refused_and_do_not_block_the_track() {
+    // One vehicle sample carries a stamp 10 s in the future (a corrupt time_usec). Taken
+    // at face value it would make every later sample "out of order"; it must be refused.
+    let sc = Scenario::new(EstimatorConfig::default());
+    let mut k = 0;
+    let r = run(&sc, |fr| {
+        k += 1;
+        if k == 1000 || k == 2000 {
+            fr.t_stamp = fr.t_stamp.map(|t| t + 10.0);
+        }
+        if k == 3000 {
+            fr.t_stamp = fr.t_stamp.map(|t| t - 5.0);
+        }
+    });
+    let s = r.est.stats();
+    assert_eq!(s.vehicle.rejected_time, 3, "{s:?}");
+    assert_eq!(s.load.rejected_time, 3, "{s:?}");
+    assert_eq!(s.vehicle.out_of_order, 0);
+    let last = r.recs.last().unwrap();
+    assert_eq!(last.est.health, Health::Fresh);
+    // The measured delay is not polluted by the refused stamps.
+    assert!(s.measured_transport_delay.unwrap().abs() < 1e-3);
+    let f = figures(&r);
+    assert!(f.vel_vehicle <= 0.03 && f.vel_load <= 0.05, "{f:?}");
+}
+
+#[test]
+fn spurious_samples_at_the_camera_border_are_gated() {
+    // Paper section 5.2: on the second leg the trajectory reaches the border of the camera
+    // coverage and the measurement turns spurious. Here both legs reach x = ±2 m and the
+    // band within 0.3 m of the faces x = ±2.2 m gives 30 % spurious samples of 5–30 cm.
+    let clean = figures(&run(&Scenario::new(EstimatorConfig::default()), |_| {}));
+    let mut sc = Scenario::new(EstimatorConfig::default());
+    sc.mocap.volume = Some(mocap::CameraVolume {
+        min: [-2.2, -3.0, -4.0],
+        max: [2.2, 3.0, 0.5],
+        border: 0.3,
+        spurious_fraction: 0.3,
+        spurious_min: 0.05,
+        spurious_max: 0.3,
+    });
+    let r = run(&sc, |_| {});
+    let dirty = figures(&r);
+    let mut n = 0;
+    for d in &r.deliveries {
+        if d.frame.vehicle_outlier {
+            n += 1;
+            assert!(
+                !d.vehicle.unwrap().is_accepted(),
+                "spurious vehicle sample fused"
+            );
+        }
+        if d.frame.load_outlier {
+            n += 1;
+            assert!(!d.load.unwrap().is_accepted(), "spurious load sample fused");
+        }
+    }
+    println!("camera border: {n} spurious samples, all gated; {dirty:?}");
+    assert!(n > 100, "{n}");
+    assert!(dirty.vel_vehicle <= 2.0 * clean.vel_vehicle);
+    assert!(dirty.vel_load <= 2.0 * clean.vel_load);
+}
+
+#[test]
+fn a_gap_longer_than_reinit_after_gap_restarts_the_tracks() {
+    let cfg = EstimatorConfig::default();
+    let (t0, len) = (9.0, 1.0);
+    assert!(len > cfg.reinit_after_gap);
+    let mut sc = Scenario::new(cfg.clone());
+    sc.mocap.dropout_windows = vec![DropoutWindow {
+        start: t0,
+        duration: len,
+        vehicle: true,
+        load: true,
+    }];
+    let r = run(&sc, |_| {});
+    let s = r.est.stats();
+    assert_eq!(s.vehicle.initialisations, 2, "{s:?}");
+    assert_eq!(s.load.initialisations, 2, "{s:?}");
+    let after: Vec<_> = r
+        .deliveries
+        .iter()
+        .filter(|d| d.frame.t_true >= t0 + len)
+        .take(cfg.init_samples)
+        .collect();
+    for (i, d) in after.iter().enumerate() {
+        let want = if i + 1 < cfg.init_samples {
+            Intake::Pending
+        } else {
+            Intake::Initialised
+        };
+        assert_eq!(d.vehicle, Some(want));
+        assert_eq!(d.load, Some(want));
+    }
+    // Stale through the gap (held at most max_prediction ahead), fresh and accurate after.
+    assert!(r
+        .recs
+        .iter()
+        .filter(|c| c.t_now > t0 + cfg.stale_after + 0.01 && c.t_now < t0 + len)
+        .all(|c| c.est.health == Health::Stale && c.est.x.iter().all(|v| v.is_finite())));
+    for c in r
+        .recs
+        .iter()
+        .filter(|c| c.t_now > t0 + len + 0.2 && c.t_now < t0 + len + 2.0)
+    {
+        assert_eq!(c.est.health, Health::Fresh);
+        let e = c.est.x_meas - r.truth_at(c.est.t_meas);
+        assert!(
+            norm_of(&e, 0..3) < 0.01 && norm_of(&e, 9..11) < 0.01,
+            "at {}",
+            c.t_now
+        );
+        assert!(
+            norm_of(&e, 3..6) < 0.1 && norm_of(&e, 11..13) < 0.15,
+            "at {}",
+            c.t_now
+        );
+    }
 }

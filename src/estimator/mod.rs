@@ -3,12 +3,19 @@
 //! `model`.
 //!
 //! [`Estimator`] owns one track per body (vehicle, load). Each track screens the samples it
-//! is given (non-finite, duplicate, out-of-order), gates them (Mahalanobis distance of the
-//! position innovation, an attitude-jump bound for the vehicle, the cable-length
-//! consistency |r − r_L| ≈ l for the load), and differentiates the accepted positions into
-//! velocities with a constant-acceleration Kalman filter (default) or the paper's finite
-//! difference plus 10-sample moving average. A track that keeps rejecting, or that has seen
-//! a long gap, is declared lost and re-initialised from a few mutually consistent samples.
+//! is given (non-finite, implausible time, duplicate, out-of-order), gates them
+//! (Mahalanobis distance of the position innovation, an attitude-jump bound for the
+//! vehicle, the cable-length consistency |r − r_L| ≈ l for the load), and differentiates
+//! the accepted positions into velocities with a constant-acceleration Kalman filter
+//! (default), the paper's finite difference plus 10-sample moving average, or a
+//! Savitzky–Golay local quadratic fit. A track that keeps rejecting, or that has seen a
+//! long gap, is declared lost and re-initialised from a few mutually consistent samples.
+//!
+//! Plugging in (`slung sim --sensors mocap`, `slung fly`): convert each mocap frame into a
+//! [`VehicleSample`] / [`LoadSample`] (stamp = `time_usec` on the ground clock, else
+//! `None`; arrival = receive time) and push them; at each controller tick call
+//! `estimate(t, apply_time(t))`, feed `x` to the controller, then `note_command(t, &u)`.
+//! `None` or [`Health::Stale`] is the failsafe's cue.
 //!
 //! [`Estimator::estimate`] assembles the 13-state x of eq. (19) at the time of the newest
 //! measurement and forward-predicts it with the nonlinear model (`model::rk4`) through the
@@ -26,8 +33,10 @@
 //! σ = 1 mm (`cargo test --release --test estimator -- --nocapture velocity`), the
 //! constant-acceleration Kalman filter has a velocity RMS error of 2.1 cm/s (vehicle) and
 //! 2.1 cm/s (load) with no measurable delay; the paper's 10-sample moving average has
-//! 5.1 and 4.2 cm/s and lags by 25 ms. The filter also supplies the innovation covariance
-//! that the Mahalanobis gate needs, so it gates in both modes.
+//! 5.1 and 4.2 cm/s and lags by 25 ms; a 32-sample Savitzky–Golay fit has 2.6 and
+//! 2.1 cm/s, no delay. The filter wins on accuracy, costs O(1) per sample, and supplies
+//! the innovation covariance that the Mahalanobis gate needs (it gates in every mode, and
+//! its covariance grows through a gap so the gate widens by itself).
 
 pub mod attitude;
 pub mod config;
@@ -82,6 +91,9 @@ pub enum Intake {
     RejectedGate,
     /// Inconsistent with the cable length l (load only).
     RejectedCable,
+    /// Stamped later than its arrival (beyond `max_clock_skew`) or older than
+    /// `max_sample_age` on arrival: a corrupt or unsynchronised clock.
+    RejectedTime,
     /// Older than a sample already processed.
     OutOfOrder,
     /// The same timestamp as a sample already processed.
@@ -128,6 +140,8 @@ pub struct BodyStats {
     pub rejected_cable: u64,
     /// Samples rejected for a NaN/inf field or a zero quaternion.
     pub rejected_nonfinite: u64,
+    /// Samples with an implausible time (see [`Intake::RejectedTime`]).
+    pub rejected_time: u64,
     /// Samples older than one already processed.
     pub out_of_order: u64,
     /// Samples with a timestamp already processed.
@@ -136,6 +150,15 @@ pub struct BodyStats {
     pub pending: u64,
     /// (Re)initialisations of the track, the first one included.
     pub initialisations: u64,
+}
+
+impl BodyStats {
+    fn count_refusal(&mut self, why: Intake) {
+        match why {
+            Intake::RejectedTime => self.rejected_time += 1,
+            _ => self.rejected_nonfinite += 1,
+        }
+    }
 }
 
 /// Counters of the estimator.
@@ -399,6 +422,16 @@ impl Track {
                 acc: [0.0; 3],
                 euler: self.euler,
             },
+            Differentiator::SavitzkyGolay => {
+                let (pos, vel, acc) = self.ma.savitzky_golay(cfg.savitzky_golay_window);
+                Post {
+                    t: self.last_accepted,
+                    pos,
+                    vel,
+                    acc,
+                    euler: self.euler,
+                }
+            }
         };
         self.history.push(post);
     }
@@ -573,39 +606,52 @@ impl Estimator {
 
     /// The sample's time: its mocap stamp, else arrival minus the transport delay (the
     /// measured one once stamped samples have been seen, else the configured one).
-    fn sample_time(&mut self, t_stamp: Option<f64>, t_arrival: f64) -> Option<f64> {
-        match t_stamp {
-            Some(ts) if ts.is_finite() => {
-                let d = t_arrival - ts;
-                if d.is_finite() {
-                    self.delay = Some(match self.delay {
-                        Some(m) => m + DELAY_SMOOTHING * (d - m),
-                        None => d,
-                    });
-                }
-                Some(ts)
-            }
-            Some(_) => None,
-            None if t_arrival.is_finite() => {
-                Some(t_arrival - self.delay.unwrap_or(self.cfg.transport_delay))
-            }
-            None => None,
+    /// Non-finite times, stamps later than the arrival by more than `max_clock_skew`, and
+    /// samples older than `max_sample_age` on arrival are refused.
+    fn sample_time(&self, t_stamp: Option<f64>, t_arrival: f64) -> Result<f64, Intake> {
+        if !t_arrival.is_finite() {
+            return Err(Intake::RejectedNonFinite);
+        }
+        let t = match t_stamp {
+            Some(ts) if ts.is_finite() => ts,
+            Some(_) => return Err(Intake::RejectedNonFinite),
+            None => t_arrival - self.delay.unwrap_or(self.cfg.transport_delay),
+        };
+        if t > t_arrival + self.cfg.max_clock_skew || t < t_arrival - self.cfg.max_sample_age {
+            return Err(Intake::RejectedTime);
+        }
+        Ok(t)
+    }
+
+    /// Fold a plausible stamped sample into the measured transport delay.
+    fn note_delay(&mut self, t_stamp: Option<f64>, t_arrival: f64) {
+        if let Some(ts) = t_stamp {
+            let d = t_arrival - ts;
+            self.delay = Some(match self.delay {
+                Some(m) => m + DELAY_SMOOTHING * (d - m),
+                None => d,
+            });
         }
     }
 
     /// Feed one vehicle sample.
     pub fn push_vehicle(&mut self, s: &VehicleSample) -> Intake {
-        let t = self.sample_time(s.t_stamp, s.t_arrival);
         let pos = [s.position.x, s.position.y, s.position.z];
-        let euler = euler_from_quaternion(&s.quaternion);
-        let (Some(t), Some(_)) = (t, euler) else {
-            self.vehicle.stats.rejected_nonfinite += 1;
-            return Intake::RejectedNonFinite;
+        let ok =
+            pos.iter().all(|c| c.is_finite()) && euler_from_quaternion(&s.quaternion).is_some();
+        let t = if ok {
+            self.sample_time(s.t_stamp, s.t_arrival)
+        } else {
+            Err(Intake::RejectedNonFinite)
         };
-        if !pos.iter().all(|c| c.is_finite()) {
-            self.vehicle.stats.rejected_nonfinite += 1;
-            return Intake::RejectedNonFinite;
-        }
+        let t = match t {
+            Ok(t) => t,
+            Err(why) => {
+                self.vehicle.stats.count_refusal(why);
+                return why;
+            }
+        };
+        self.note_delay(s.t_stamp, s.t_arrival);
         if let Some(r) = self.vehicle.screen_time(t) {
             return r;
         }
@@ -617,12 +663,20 @@ impl Estimator {
 
     /// Feed one load sample.
     pub fn push_load(&mut self, s: &LoadSample) -> Intake {
-        let t = self.sample_time(s.t_stamp, s.t_arrival);
         let pos = [s.position.x, s.position.y, s.position.z];
-        let Some(t) = t.filter(|_| pos.iter().all(|c| c.is_finite())) else {
-            self.load.stats.rejected_nonfinite += 1;
-            return Intake::RejectedNonFinite;
+        let t = if pos.iter().all(|c| c.is_finite()) {
+            self.sample_time(s.t_stamp, s.t_arrival)
+        } else {
+            Err(Intake::RejectedNonFinite)
         };
+        let t = match t {
+            Ok(t) => t,
+            Err(why) => {
+                self.load.stats.count_refusal(why);
+                return why;
+            }
+        };
+        self.note_delay(s.t_stamp, s.t_arrival);
         if let Some(r) = self.load.screen_time(t) {
             return r;
         }
