@@ -24,6 +24,39 @@ pub enum Command {
     Sim(SimArgs),
     /// Evaluate the controller once at a given state and time, for diagnosis.
     Control(ControlArgs),
+    /// Serve the built-in simulated vehicle (plant + PX4/ArduPilot autopilot) over MAVLink.
+    Sitl(SitlArgs),
+}
+
+/// Autopilot personality of the SITL.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum AutopilotArg {
+    Px4,
+    Ardupilot,
+}
+
+#[derive(Debug, Args)]
+pub struct SitlArgs {
+    /// Vehicle link, in the mavlink address syntax (`udpout:HOST:PORT`, `udpin:HOST:PORT`).
+    /// The default is where PX4's own SITL sends, and where `slung fly` listens.
+    #[arg(long, default_value = crate::sitl::server::DEFAULT_LINK)]
+    pub connect: String,
+    /// Behave like PX4 (default) or ArduPilot.
+    #[arg(long, value_enum)]
+    pub autopilot: Option<AutopilotArg>,
+    /// TOML configuration file; the `[sitl]` section configures the vehicle.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Send the mocap stream (ATT_POS_MOCAP) to this address instead of the vehicle link.
+    #[arg(long)]
+    pub mocap_out: Option<String>,
+    /// Start hovering at the figure-eight's first point with the load hanging still.
+    #[arg(long)]
+    pub start_airborne: bool,
+    /// Run the plant clock K times faster than real time (the peer must honour the same
+    /// clock; `slung demo` does).
+    #[arg(long)]
+    pub speed: Option<f64>,
 }
 
 /// Options shared by the commands that build a controller.
@@ -279,12 +312,61 @@ fn run_control(a: ControlArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+fn run_sitl(a: SitlArgs) -> Result<(), CliError> {
+    let cfg = Config::load(a.config.as_deref())?;
+    let mut sc = cfg.sitl.clone();
+    if let Some(p) = a.autopilot {
+        sc.autopilot.personality = match p {
+            AutopilotArg::Px4 => crate::sitl::autopilot::Personality::Px4,
+            AutopilotArg::Ardupilot => crate::sitl::autopilot::Personality::Ardupilot,
+        };
+    }
+    if a.start_airborne {
+        sc.start_airborne = true;
+    }
+    if let Some(k) = a.speed {
+        sc.speed = k;
+    }
+    sc.validate("sitl")
+        .map_err(|e| CliError::Usage(e.to_string()))?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::Controller(format!("cannot start the async runtime: {e}")))?;
+    rt.block_on(async move {
+        let opts = crate::sitl::server::ServerOptions {
+            link: a.connect.clone(),
+            mocap_out: a.mocap_out.clone(),
+            ..Default::default()
+        };
+        let server = crate::sitl::server::Server::bind(sc, opts)
+            .await
+            .map_err(|e| CliError::Controller(e.to_string()))?;
+        eprintln!(
+            "slung sitl: serving on {} (local {}); Ctrl-C to stop",
+            a.connect,
+            server
+                .local_addr()
+                .map(|x| x.to_string())
+                .unwrap_or_else(|| "?".into())
+        );
+        server
+            .run(async {
+                let _ = tokio::signal::ctrl_c().await;
+            })
+            .await
+            .map(|_| ())
+            .map_err(|e| CliError::Controller(e.to_string()))
+    })
+}
+
 /// Entry point of the binary.
 pub fn main() -> Result<(), CliError> {
     let cli = Cli::parse();
     match cli.command {
         Some(Command::Sim(a)) => run_sim(a),
         Some(Command::Control(a)) => run_control(a),
+        Some(Command::Sitl(a)) => run_sitl(a),
         // Until the SITL demo exists, the main job is the paper's MPC simulation.
         None => run_sim(SimArgs {
             common: ControllerArgs {

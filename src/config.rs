@@ -7,6 +7,7 @@ use crate::estimator::EstimatorConfig;
 use crate::model::{Limits, Params};
 use crate::mpc::{ControllerConfig, FigureEight, Hover};
 use crate::sitl::mocap::MocapConfig;
+use crate::sitl::vehicle::SitlConfig;
 use crate::validate::{self, ConfigError};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -47,8 +48,11 @@ pub struct Config {
     pub sim: SimConfig,
     /// The mocap estimator.
     pub estimator: EstimatorConfig,
-    /// The simulated motion capture (`slung sim --sensors mocap`, the SITL).
+    /// The simulated motion capture of `slung sim --sensors mocap`.
     pub mocap: MocapConfig,
+    /// The simulated vehicle of `slung sitl` and `slung demo` (its own plant parameters,
+    /// faults, autopilot and mocap).
+    pub sitl: SitlConfig,
 }
 
 /// A configuration file that could not be used.
@@ -100,6 +104,7 @@ impl Config {
         validate::finite("hover.yaw", self.hover.yaw)?;
         self.estimator.validate("estimator")?;
         self.mocap.validate("mocap")?;
+        self.sitl.validate("sitl")?;
         Ok(())
     }
 
