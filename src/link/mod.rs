@@ -14,6 +14,7 @@
 pub mod conn;
 pub mod frame;
 pub mod messages;
+pub mod session;
 pub mod signing;
 pub mod thrust;
 pub mod tlog;

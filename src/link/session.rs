@@ -1,0 +1,873 @@
+//! The vehicle session: a pure state machine (time in, decoded messages in, messages to send
+//! out; no sockets, no clock) that discovers the autopilot, keeps the GCS heartbeat going,
+//! puts the vehicle into the offboard mode of its family, arms it only when told to, and
+//! hands it back to the autopilot's hold or land mode. Owns the rules of section "The
+//! vehicle session" of the fly issue:
+//!
+//! - **Discovery**: the first HEARTBEAT from a PX4 (`MAV_AUTOPILOT_PX4` = 12) or ArduPilot
+//!   (`MAV_AUTOPILOT_ARDUPILOTMEGA` = 3) flight controller fixes the target (sysid, compid);
+//!   afterwards every message from another system id is ignored.
+//! - **PX4**: setpoints must have streamed for ≥ `px4_prestream_s` before
+//!   `MAV_CMD_DO_SET_MODE` (param1 = 1 custom, param2 = 6 OFFBOARD); confirmed by a
+//!   COMMAND_ACK ACCEPTED **and** a HEARTBEAT whose `custom_mode` main mode (bits 16–23) is 6.
+//!   TEMPORARILY_REJECTED is retried `max_tries` times with exponential backoff.
+//! - **ArduPilot**: PARAM_REQUEST_READ `GUID_OPTIONS`; unless bit 3 (value 8, "thrust as
+//!   thrust") is set the session refuses (ArduPilot would read our thrust as a climb rate);
+//!   then DO_SET_MODE GUIDED_NOGPS (custom mode 20), confirmed by ACK and heartbeat.
+//! - **Arming**: `MAV_CMD_COMPONENT_ARM_DISARM` is sent only when [`SessionOptions::arm`] is
+//!   true. Without it the session waits for someone else (the pilot) to arm.
+//! - **Commands** wait for their ACK with a timeout; failures end in
+//!   [`SessionState::Failed`] with a message in words, e.g. "PX4 rejected OFFBOARD:
+//!   temporarily rejected after 5 tries".
+//! - **Hand-over**: PX4 AUTO.LOITER (main 4, sub 3) / AUTO.LAND (main 4, sub 6); ArduPilot
+//!   LOITER (5) or BRAKE (17) / LAND (9). A refused hold falls back to land.
+//!
+//! Times are seconds on the caller's monotonic clock.
+
+use super::dialect::{MavCmd, MavResult};
+use super::messages::{
+    self, AutopilotKind, HeartbeatInfo, Inbound, ParamEncoding, Target, COPTER_MODE_BRAKE,
+    COPTER_MODE_GUIDED_NOGPS, COPTER_MODE_LAND, PX4_MAIN_MODE_AUTO, PX4_MAIN_MODE_OFFBOARD,
+    PX4_SUB_MODE_AUTO_LAND, PX4_SUB_MODE_AUTO_LOITER,
+};
+use super::MavMessage;
+use crate::validate::{self, ConfigError};
+use serde::{Deserialize, Serialize};
+
+/// ArduCopter LOITER mode number.
+pub const COPTER_MODE_LOITER: u32 = 5;
+/// The `GUID_OPTIONS` bit that makes ArduPilot read SET_ATTITUDE_TARGET thrust as thrust.
+pub const GUID_OPTIONS_THRUST_AS_THRUST: i64 = 8;
+
+/// Which hold mode ArduPilot is handed to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ArduPilotHold {
+    /// LOITER (5): position hold, needs a position estimate (mocap-fed EKF).
+    #[default]
+    Loiter,
+    /// BRAKE (17): stop and hold.
+    Brake,
+}
+
+/// Settings of the session. Times in seconds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SessionConfig {
+    /// Our system id in every frame we send [-] (255: a GCS).
+    pub gcs_system_id: u8,
+    /// Our component id [-] (190: MAV_COMP_ID_MISSIONPLANNER).
+    pub gcs_component_id: u8,
+    /// Period of our GCS heartbeat [s] (1 Hz).
+    pub heartbeat_period_s: f64,
+    /// How long a command waits for its COMMAND_ACK (or a parameter for its PARAM_VALUE) [s].
+    pub ack_timeout_s: f64,
+    /// Attempts of one command before it is reported as failed [-].
+    pub max_tries: u32,
+    /// Wait before the first retry after TEMPORARILY_REJECTED; doubles with each retry [s].
+    pub retry_backoff_s: f64,
+    /// Setpoints must have streamed without a gap this long before PX4's OFFBOARD request [s].
+    pub px4_prestream_s: f64,
+    /// A gap between setpoints longer than this restarts the PX4 pre-stream count [s].
+    pub stream_gap_s: f64,
+    /// After an accepted mode or arm command, how long the heartbeat has to confirm it [s].
+    pub confirm_timeout_s: f64,
+    /// No autopilot heartbeat for this long means the link is lost [s].
+    pub link_timeout_s: f64,
+    /// ArduPilot hold mode for a hand-over: `loiter` (5) or `brake` (17).
+    pub ardupilot_hold: ArduPilotHold,
+}
+
+impl Default for SessionConfig {
+    fn default() -> Self {
+        SessionConfig {
+            gcs_system_id: 255,
+            gcs_component_id: 190,
+            heartbeat_period_s: 1.0,
+            ack_timeout_s: 1.0,
+            max_tries: 5,
+            retry_backoff_s: 0.25,
+            px4_prestream_s: 1.0,
+            stream_gap_s: 0.25,
+            confirm_timeout_s: 2.5,
+            link_timeout_s: 1.5,
+            ardupilot_hold: ArduPilotHold::Loiter,
+        }
+    }
+}
+
+impl SessionConfig {
+    /// Check every field; `prefix` is the TOML section name.
+    pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
+        let f = |n: &str| format!("{prefix}.{n}");
+        validate::within(&f("heartbeat_period_s"), self.heartbeat_period_s, 0.05, 5.0)?;
+        validate::within(&f("ack_timeout_s"), self.ack_timeout_s, 0.01, 30.0)?;
+        if self.max_tries == 0 || self.max_tries > 100 {
+            return Err(ConfigError::new(
+                f("max_tries"),
+                self.max_tries,
+                "must be within [1, 100]",
+            ));
+        }
+        validate::within(&f("retry_backoff_s"), self.retry_backoff_s, 0.0, 10.0)?;
+        validate::within(&f("px4_prestream_s"), self.px4_prestream_s, 1.0, 30.0)?;
+        validate::within(&f("stream_gap_s"), self.stream_gap_s, 0.02, 1.0)?;
+        validate::within(&f("confirm_timeout_s"), self.confirm_timeout_s, 0.1, 30.0)?;
+        validate::within(&f("link_timeout_s"), self.link_timeout_s, 0.2, 30.0)?;
+        if self.gcs_system_id == 0 {
+            return Err(ConfigError::new(
+                f("gcs_system_id"),
+                0,
+                "must be within [1, 255] (0 is broadcast)",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Choices made on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SessionOptions {
+    /// Send MAV_CMD_COMPONENT_ARM_DISARM(arm). Without it the session never arms.
+    pub arm: bool,
+}
+
+/// Where the vehicle is handed to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Handover {
+    /// PX4 AUTO.LOITER; ArduPilot LOITER or BRAKE.
+    Hold,
+    /// PX4 AUTO.LAND; ArduPilot LAND.
+    Land,
+}
+
+/// What the session is doing.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SessionState {
+    /// No autopilot heartbeat yet.
+    Discovering,
+    /// Autopilot known; waiting for [`Session::engage`].
+    Ready,
+    /// PX4: streaming setpoints before the OFFBOARD request (stream start time).
+    Prestream,
+    /// ArduPilot: waiting for PARAM_VALUE `GUID_OPTIONS`.
+    CheckingParam,
+    /// DO_SET_MODE to the offboard mode sent; waiting for ACK and heartbeat.
+    SettingMode,
+    /// In offboard mode, waiting for the vehicle to be armed (by us with `arm`, or by the
+    /// pilot).
+    Arming,
+    /// Offboard mode and armed: the controller has the vehicle.
+    Active,
+    /// The vehicle left offboard mode without our asking (pilot take-over, autopilot
+    /// failsafe). The controller no longer has it.
+    LostControl(String),
+    /// Handing over to hold or land.
+    HandingOver(Handover),
+    /// Handed over; the autopilot flies.
+    HandedOver(Handover),
+    /// Something failed; the message says what.
+    Failed(String),
+}
+
+/// Something worth logging that happened in the session.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SessionEvent {
+    /// The autopilot was discovered.
+    Discovered {
+        autopilot: AutopilotKind,
+        target: Target,
+    },
+    /// A message in words (mode confirmed, armed, retry, …).
+    Info(String),
+    /// The autopilot heartbeat stopped.
+    LinkLost { silent_s: f64 },
+    /// The heartbeat came back.
+    LinkRestored,
+    /// The session failed.
+    Failed(String),
+}
+
+/// A command waiting for its ACK.
+#[derive(Debug, Clone)]
+struct Pending {
+    command: MavCmd,
+    msg: MavMessage,
+    /// Words for messages, e.g. "OFFBOARD".
+    label: String,
+    tries: u32,
+    sent_at: f64,
+    /// Some(t): resend at t (after TEMPORARILY_REJECTED).
+    retry_at: Option<f64>,
+    /// Time the ACK ACCEPTED arrived.
+    accepted_at: Option<f64>,
+}
+
+/// What the pending command is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Purpose {
+    Offboard,
+    Arm,
+    Disarm,
+    Handover(Handover),
+}
+
+/// The vehicle session. See the module doc.
+#[derive(Debug)]
+pub struct Session {
+    cfg: SessionConfig,
+    opts: SessionOptions,
+    state: SessionState,
+    autopilot: Option<AutopilotKind>,
+    target: Option<Target>,
+    last_hb: Option<HeartbeatInfo>,
+    last_hb_t: f64,
+    link_lost: bool,
+    next_gcs_hb: f64,
+    stream_start: Option<f64>,
+    last_setpoint: Option<f64>,
+    pending: Option<(Purpose, Pending)>,
+    param_sent_at: f64,
+    param_tries: u32,
+    outbox: Vec<MavMessage>,
+    events: Vec<SessionEvent>,
+    disarm_requested: bool,
+}
+
+fn mav_result_name(r: MavResult) -> &'static str {
+    match r {
+        MavResult::MAV_RESULT_ACCEPTED => "ACCEPTED",
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED => "TEMPORARILY_REJECTED",
+        MavResult::MAV_RESULT_DENIED => "DENIED",
+        MavResult::MAV_RESULT_UNSUPPORTED => "UNSUPPORTED",
+        MavResult::MAV_RESULT_FAILED => "FAILED",
+        MavResult::MAV_RESULT_IN_PROGRESS => "IN_PROGRESS",
+        MavResult::MAV_RESULT_CANCELLED => "CANCELLED",
+        _ => "UNKNOWN_RESULT",
+    }
+}
+
+impl Session {
+    /// A new session at time `t` [s]; the first GCS heartbeat goes out on the first poll.
+    pub fn new(cfg: SessionConfig, opts: SessionOptions, t: f64) -> Self {
+        Session {
+            cfg,
+            opts,
+            state: SessionState::Discovering,
+            autopilot: None,
+            target: None,
+            last_hb: None,
+            last_hb_t: t,
+            link_lost: false,
+            next_gcs_hb: t,
+            stream_start: None,
+            last_setpoint: None,
+            pending: None,
+            param_sent_at: t,
+            param_tries: 0,
+            outbox: Vec::new(),
+            events: Vec::new(),
+            disarm_requested: false,
+        }
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &SessionConfig {
+        &self.cfg
+    }
+    /// The current state.
+    pub fn state(&self) -> &SessionState {
+        &self.state
+    }
+    /// The discovered autopilot family.
+    pub fn autopilot(&self) -> Option<AutopilotKind> {
+        self.autopilot
+    }
+    /// The discovered autopilot (system, component), the target of everything we send.
+    pub fn target(&self) -> Option<Target> {
+        self.target
+    }
+    /// The autopilot's last HEARTBEAT.
+    pub fn last_heartbeat(&self) -> Option<&HeartbeatInfo> {
+        self.last_hb.as_ref()
+    }
+    /// Armed, per the last heartbeat.
+    pub fn armed(&self) -> bool {
+        self.last_hb.as_ref().is_some_and(|h| h.armed)
+    }
+    /// True when the controller has the vehicle (offboard confirmed and armed).
+    pub fn is_active(&self) -> bool {
+        self.state == SessionState::Active
+    }
+    /// True once the state is final for the controller (handed over, failed, lost control).
+    pub fn is_finished(&self) -> bool {
+        matches!(
+            self.state,
+            SessionState::HandedOver(_) | SessionState::Failed(_) | SessionState::LostControl(_)
+        )
+    }
+    /// The failure message, if the session failed.
+    pub fn failure(&self) -> Option<&str> {
+        match &self.state {
+            SessionState::Failed(m) => Some(m),
+            _ => None,
+        }
+    }
+    /// Seconds since the last autopilot heartbeat at `t`.
+    pub fn heartbeat_age(&self, t: f64) -> f64 {
+        t - self.last_hb_t
+    }
+    /// False when no autopilot heartbeat arrived within `link_timeout_s` (after discovery).
+    pub fn link_ok(&self, t: f64) -> bool {
+        self.target.is_some() && self.heartbeat_age(t) <= self.cfg.link_timeout_s
+    }
+    /// The mode in words, from the last heartbeat.
+    pub fn mode_name(&self) -> String {
+        match (&self.last_hb, self.autopilot) {
+            (Some(h), Some(AutopilotKind::Px4)) => px4_mode_name(h.custom_mode).to_string(),
+            (Some(h), Some(AutopilotKind::ArduPilot)) => {
+                messages::copter_mode_name(h.custom_mode).to_string()
+            }
+            _ => "-".into(),
+        }
+    }
+    /// Take the events since the last call (for logging).
+    pub fn take_events(&mut self) -> Vec<SessionEvent> {
+        std::mem::take(&mut self.events)
+    }
+
+    fn info(&mut self, s: String) {
+        self.events.push(SessionEvent::Info(s));
+    }
+
+    fn fail(&mut self, s: String) {
+        self.events.push(SessionEvent::Failed(s.clone()));
+        self.pending = None;
+        self.state = SessionState::Failed(s);
+    }
+
+    /// Start the engagement: PX4 pre-stream then OFFBOARD, ArduPilot GUID_OPTIONS check then
+    /// GUIDED_NOGPS, then arming (with the `arm` option) or waiting for the pilot to arm.
+    /// Ignored unless the session is [`SessionState::Ready`].
+    pub fn engage(&mut self, t: f64) {
+        if self.state != SessionState::Ready {
+            return;
+        }
+        match self.autopilot {
+            Some(AutopilotKind::Px4) => {
+                self.state = SessionState::Prestream;
+                self.info("PX4: streaming setpoints before requesting OFFBOARD".into());
+            }
+            Some(AutopilotKind::ArduPilot) => {
+                self.state = SessionState::CheckingParam;
+                self.param_tries = 0;
+                self.send_param_request(t);
+            }
+            _ => {}
+        }
+    }
+
+    /// Hand the vehicle to the autopilot's hold or land mode. Allowed from any state once the
+    /// autopilot is known; a land request overrides a hold in progress.
+    pub fn hand_over(&mut self, t: f64, to: Handover) {
+        let Some(target) = self.target else { return };
+        match &self.state {
+            SessionState::HandingOver(h) | SessionState::HandedOver(h)
+                if *h == to || *h == Handover::Land =>
+            {
+                return
+            }
+            _ => {}
+        }
+        let (msg, label) = self.handover_message(target, to);
+        self.state = SessionState::HandingOver(to);
+        self.info(format!("handing over to {label}"));
+        self.start_command(t, Purpose::Handover(to), msg, label);
+    }
+
+    /// Request a disarm (allowed without the `arm` option: disarming is always safe to ask
+    /// for; the autopilot refuses it in flight).
+    pub fn disarm(&mut self, t: f64) {
+        let Some(target) = self.target else { return };
+        self.disarm_requested = true;
+        if self.pending.is_none() {
+            self.start_command(
+                t,
+                Purpose::Disarm,
+                messages::arm_disarm(target, false),
+                "DISARM".into(),
+            );
+        }
+    }
+
+    fn handover_message(&self, target: Target, to: Handover) -> (MavMessage, String) {
+        match (self.autopilot, to) {
+            (Some(AutopilotKind::ArduPilot), Handover::Hold) => {
+                let m = match self.cfg.ardupilot_hold {
+                    ArduPilotHold::Loiter => COPTER_MODE_LOITER,
+                    ArduPilotHold::Brake => COPTER_MODE_BRAKE,
+                };
+                (
+                    messages::ardupilot_set_mode(target, m),
+                    messages::copter_mode_name(m).into(),
+                )
+            }
+            (Some(AutopilotKind::ArduPilot), Handover::Land) => (
+                messages::ardupilot_set_mode(target, COPTER_MODE_LAND),
+                "LAND".into(),
+            ),
+            (_, Handover::Hold) => (
+                messages::px4_set_mode(target, PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LOITER),
+                "AUTO.LOITER".into(),
+            ),
+            (_, Handover::Land) => (
+                messages::px4_set_mode(target, PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LAND),
+                "AUTO.LAND".into(),
+            ),
+        }
+    }
+
+    /// Tell the session a setpoint was sent at `t` (PX4's pre-stream rule).
+    pub fn note_setpoint_sent(&mut self, t: f64) {
+        match self.last_setpoint {
+            Some(prev) if t - prev <= self.cfg.stream_gap_s => {}
+            _ => self.stream_start = Some(t),
+        }
+        self.last_setpoint = Some(t);
+    }
+
+    /// How long setpoints have streamed without a gap, at `t` [s].
+    pub fn streamed_for(&self, t: f64) -> f64 {
+        match (self.stream_start, self.last_setpoint) {
+            (Some(s), Some(l)) if t - l <= self.cfg.stream_gap_s => t - s,
+            _ => 0.0,
+        }
+    }
+
+    fn send_param_request(&mut self, t: f64) {
+        let Some(target) = self.target else { return };
+        self.param_tries += 1;
+        self.param_sent_at = t;
+        match messages::param_request_read(target, "GUID_OPTIONS") {
+            Ok(m) => self.outbox.push(m),
+            Err(e) => self.fail(format!("cannot encode PARAM_REQUEST_READ: {e}")),
+        }
+    }
+
+    fn start_command(&mut self, t: f64, purpose: Purpose, msg: MavMessage, label: String) {
+        let command = match &msg {
+            MavMessage::COMMAND_LONG(d) => d.command,
+            _ => MavCmd::MAV_CMD_DO_SET_MODE,
+        };
+        self.outbox.push(msg.clone());
+        self.pending = Some((
+            purpose,
+            Pending {
+                command,
+                msg,
+                label,
+                tries: 1,
+                sent_at: t,
+                retry_at: None,
+                accepted_at: None,
+            },
+        ));
+    }
+
+    fn family(&self) -> &'static str {
+        match self.autopilot {
+            Some(AutopilotKind::ArduPilot) => "ArduPilot",
+            _ => "PX4",
+        }
+    }
+
+    /// Feed one decoded inbound message received at `t` [s].
+    pub fn handle(&mut self, t: f64, msg: &Inbound) {
+        match msg {
+            Inbound::Heartbeat(h) => self.on_heartbeat(t, h),
+            Inbound::CommandAck(a) => {
+                if self.target.is_none() {
+                    return;
+                }
+                // ACKs carry no sender in the payload; the caller gives us only the target's
+                // messages via `handle_from`. Addressed to someone else: ignore.
+                if a.target_system != 0 && a.target_system != self.cfg.gcs_system_id {
+                    return;
+                }
+                self.on_ack(t, a.command, a.result);
+            }
+            Inbound::ParamValue(p) => {
+                if Some(p.sysid) != self.target.map(|t| t.system) {
+                    return;
+                }
+                if self.state == SessionState::CheckingParam && p.name == "GUID_OPTIONS" {
+                    let v = p
+                        .as_int(ParamEncoding::CCast)
+                        .or_else(|| p.as_f32().map(|f| f as i64));
+                    match v {
+                        Some(v) if v & GUID_OPTIONS_THRUST_AS_THRUST != 0 => {
+                            self.info(format!(
+                                "ArduPilot GUID_OPTIONS = {v}: bit 3 (thrust as thrust) is set"
+                            ));
+                            if let Some(target) = self.target {
+                                self.state = SessionState::SettingMode;
+                                self.start_command(
+                                    t,
+                                    Purpose::Offboard,
+                                    messages::ardupilot_set_mode(target, COPTER_MODE_GUIDED_NOGPS),
+                                    "GUIDED_NOGPS".into(),
+                                );
+                            }
+                        }
+                        Some(v) => self.fail(format!(
+                            "ArduPilot GUID_OPTIONS = {v} lacks bit 3 (value 8, thrust as thrust): \
+                             refusing GUIDED_NOGPS, because ArduPilot would read our thrust as a \
+                             climb rate; set GUID_OPTIONS to {} and retry",
+                            v | GUID_OPTIONS_THRUST_AS_THRUST
+                        )),
+                        None => self.fail(format!(
+                            "ArduPilot GUID_OPTIONS has an unreadable value {} (type {:?})",
+                            p.raw_value, p.param_type
+                        )),
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// Feed one decoded message with its sender's system id: messages from systems other than
+    /// the discovered autopilot are ignored (except heartbeats before discovery).
+    pub fn handle_from(&mut self, t: f64, sysid: u8, msg: &Inbound) {
+        if let Some(target) = self.target {
+            if sysid != target.system {
+                return;
+            }
+        } else if !matches!(msg, Inbound::Heartbeat(_)) {
+            return;
+        }
+        self.handle(t, msg);
+    }
+
+    fn on_heartbeat(&mut self, t: f64, h: &HeartbeatInfo) {
+        match self.target {
+            None => {
+                if !h.is_autopilot()
+                    || !matches!(h.autopilot, AutopilotKind::Px4 | AutopilotKind::ArduPilot)
+                {
+                    return;
+                }
+                let target = Target {
+                    system: h.sysid,
+                    component: h.compid,
+                };
+                self.target = Some(target);
+                self.autopilot = Some(h.autopilot);
+                self.events.push(SessionEvent::Discovered {
+                    autopilot: h.autopilot,
+                    target,
+                });
+                self.state = SessionState::Ready;
+            }
+            Some(target) => {
+                if h.sysid != target.system || h.compid != target.component {
+                    return;
+                }
+            }
+        }
+        self.last_hb_t = t;
+        if self.link_lost {
+            self.link_lost = false;
+            self.events.push(SessionEvent::LinkRestored);
+        }
+        self.last_hb = Some(h.clone());
+        self.check_confirmations(t);
+    }
+
+    fn in_offboard_mode(&self) -> bool {
+        match (&self.last_hb, self.autopilot) {
+            (Some(h), Some(AutopilotKind::Px4)) => h.px4_main_mode() == PX4_MAIN_MODE_OFFBOARD,
+            (Some(h), Some(AutopilotKind::ArduPilot)) => h.custom_mode == COPTER_MODE_GUIDED_NOGPS,
+            _ => false,
+        }
+    }
+
+    fn in_handover_mode(&self, to: Handover) -> bool {
+        let Some(h) = &self.last_hb else { return false };
+        match (self.autopilot, to) {
+            (Some(AutopilotKind::ArduPilot), Handover::Hold) => {
+                h.custom_mode
+                    == match self.cfg.ardupilot_hold {
+                        ArduPilotHold::Loiter => COPTER_MODE_LOITER,
+                        ArduPilotHold::Brake => COPTER_MODE_BRAKE,
+                    }
+            }
+            (Some(AutopilotKind::ArduPilot), Handover::Land) => h.custom_mode == COPTER_MODE_LAND,
+            (_, Handover::Hold) => {
+                h.px4_main_mode() == PX4_MAIN_MODE_AUTO
+                    && h.px4_sub_mode() == PX4_SUB_MODE_AUTO_LOITER
+            }
+            (_, Handover::Land) => {
+                h.px4_main_mode() == PX4_MAIN_MODE_AUTO
+                    && h.px4_sub_mode() == PX4_SUB_MODE_AUTO_LAND
+            }
+        }
+    }
+
+    /// Advance states whose confirmation comes from the heartbeat.
+    fn check_confirmations(&mut self, t: f64) {
+        let accepted = self
+            .pending
+            .as_ref()
+            .is_some_and(|(_, p)| p.accepted_at.is_some());
+        match self.state.clone() {
+            SessionState::SettingMode if accepted && self.in_offboard_mode() => {
+                let label = self
+                    .pending
+                    .as_ref()
+                    .map(|(_, p)| p.label.clone())
+                    .unwrap_or_default();
+                self.pending = None;
+                self.info(format!("{} confirmed {label}", self.family()));
+                self.state = SessionState::Arming;
+                self.start_arming(t);
+            }
+            SessionState::Arming if self.armed() => {
+                let confirmed = match &self.pending {
+                    Some((Purpose::Arm, p)) => p.accepted_at.is_some(),
+                    _ => true,
+                };
+                if confirmed {
+                    self.pending = None;
+                    self.info("armed: the controller has the vehicle".into());
+                    self.state = SessionState::Active;
+                }
+            }
+            SessionState::Active if !self.in_offboard_mode() => {
+                let m = format!(
+                    "the vehicle left offboard control (now {}): pilot or autopilot took over",
+                    self.mode_name()
+                );
+                self.events.push(SessionEvent::Failed(m.clone()));
+                self.state = SessionState::LostControl(m);
+            }
+            SessionState::Active if !self.armed() => {
+                let m = "the vehicle disarmed while under offboard control".to_string();
+                self.events.push(SessionEvent::Failed(m.clone()));
+                self.state = SessionState::LostControl(m);
+            }
+            SessionState::HandingOver(to) if accepted && self.in_handover_mode(to) => {
+                self.pending = None;
+                let label = self.mode_name();
+                self.info(format!("handed over: the autopilot flies in {label}"));
+                self.state = SessionState::HandedOver(to);
+                if self.disarm_requested {
+                    if let Some(target) = self.target {
+                        self.start_command(
+                            t,
+                            Purpose::Disarm,
+                            messages::arm_disarm(target, false),
+                            "DISARM".into(),
+                        );
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn start_arming(&mut self, t: f64) {
+        if self.armed() {
+            self.check_confirmations(t);
+            return;
+        }
+        if self.opts.arm {
+            if let Some(target) = self.target {
+                self.info("arming (--arm given)".into());
+                self.start_command(
+                    t,
+                    Purpose::Arm,
+                    messages::arm_disarm(target, true),
+                    "ARM".into(),
+                );
+            }
+        } else {
+            self.info("waiting for the pilot to arm (no --arm: slung never arms)".into());
+        }
+    }
+
+    fn on_ack(&mut self, t: f64, command: MavCmd, result: MavResult) {
+        let family = self.family();
+        let max_tries = self.cfg.max_tries;
+        let backoff = self.cfg.retry_backoff_s;
+        let Some((purpose, p)) = self.pending.as_mut() else {
+            return;
+        };
+        if p.command != command || p.accepted_at.is_some() || p.retry_at.is_some() {
+            return;
+        }
+        let purpose = *purpose;
+        match result {
+            MavResult::MAV_RESULT_ACCEPTED => {
+                p.accepted_at = Some(t);
+                if purpose == Purpose::Disarm {
+                    self.pending = None;
+                    self.info("disarm accepted".into());
+                    return;
+                }
+                self.check_confirmations(t);
+            }
+            MavResult::MAV_RESULT_IN_PROGRESS => {
+                p.sent_at = t; // keep waiting
+            }
+            MavResult::MAV_RESULT_TEMPORARILY_REJECTED if p.tries < max_tries => {
+                let wait = backoff * 2f64.powi(p.tries as i32 - 1);
+                p.retry_at = Some(t + wait);
+                let m = format!(
+                    "{} temporarily rejected {} (try {} of {}); retrying in {:.2} s",
+                    family, p.label, p.tries, max_tries, wait
+                );
+                self.info(m);
+            }
+            r => {
+                let m = format!(
+                    "{} rejected {}: {} after {} {}",
+                    family,
+                    p.label,
+                    mav_result_name(r),
+                    p.tries,
+                    if p.tries == 1 { "try" } else { "tries" }
+                );
+                self.command_failed(t, purpose, m);
+            }
+        }
+    }
+
+    fn command_failed(&mut self, t: f64, purpose: Purpose, m: String) {
+        self.pending = None;
+        match purpose {
+            // A refused hold falls back to land: the vehicle must not be left in offboard.
+            Purpose::Handover(Handover::Hold) => {
+                self.info(format!("{m}; falling back to land"));
+                self.state = SessionState::Ready;
+                self.hand_over(t, Handover::Land);
+            }
+            Purpose::Disarm => self.info(m),
+            _ => self.fail(m),
+        }
+    }
+
+    /// Advance timers at `t` [s] and return the messages to send now, each addressed to the
+    /// target (the GCS heartbeat is a broadcast).
+    pub fn poll(&mut self, t: f64) -> Vec<MavMessage> {
+        if t >= self.next_gcs_hb {
+            self.outbox.push(messages::gcs_heartbeat());
+            // Catch up without a burst after a stall.
+            self.next_gcs_hb = (self.next_gcs_hb + self.cfg.heartbeat_period_s)
+                .max(t + 0.5 * self.cfg.heartbeat_period_s);
+        }
+        if self.target.is_some() {
+            let age = self.heartbeat_age(t);
+            if !self.link_lost && age > self.cfg.link_timeout_s {
+                self.link_lost = true;
+                self.events.push(SessionEvent::LinkLost { silent_s: age });
+            }
+        }
+        // PX4 pre-stream.
+        if self.state == SessionState::Prestream && self.streamed_for(t) >= self.cfg.px4_prestream_s
+        {
+            if let Some(target) = self.target {
+                self.state = SessionState::SettingMode;
+                self.info(format!(
+                    "PX4: setpoints streamed for {:.2} s, requesting OFFBOARD",
+                    self.streamed_for(t)
+                ));
+                self.start_command(
+                    t,
+                    Purpose::Offboard,
+                    messages::px4_set_mode(target, PX4_MAIN_MODE_OFFBOARD, 0),
+                    "OFFBOARD".into(),
+                );
+            }
+        }
+        // ArduPilot parameter read timeout.
+        if self.state == SessionState::CheckingParam
+            && t - self.param_sent_at >= self.cfg.ack_timeout_s
+        {
+            if self.param_tries >= self.cfg.max_tries {
+                let n = self.param_tries;
+                self.fail(format!(
+                    "ArduPilot did not answer PARAM_REQUEST_READ GUID_OPTIONS after {n} tries"
+                ));
+            } else {
+                self.send_param_request(t);
+            }
+        }
+        self.poll_pending(t);
+        std::mem::take(&mut self.outbox)
+    }
+
+    fn poll_pending(&mut self, t: f64) {
+        let family = self.family();
+        let mode = self.mode_name();
+        let cfg = self.cfg.clone();
+        let Some((purpose, p)) = self.pending.as_mut() else {
+            return;
+        };
+        let purpose = *purpose;
+        if let Some(at) = p.retry_at {
+            if t >= at {
+                p.retry_at = None;
+                p.tries += 1;
+                p.sent_at = t;
+                self.outbox.push(p.msg.clone());
+            }
+            return;
+        }
+        if let Some(acc) = p.accepted_at {
+            if t - acc > cfg.confirm_timeout_s {
+                let m = format!(
+                    "{} accepted {} but its heartbeat did not confirm it within {:.1} s (mode {})",
+                    family, p.label, cfg.confirm_timeout_s, mode
+                );
+                self.command_failed(t, purpose, m);
+            }
+            return;
+        }
+        if t - p.sent_at >= cfg.ack_timeout_s {
+            if p.tries >= cfg.max_tries {
+                let m = format!(
+                    "{} did not acknowledge {} after {} tries ({:.1} s timeout each)",
+                    family, p.label, p.tries, cfg.ack_timeout_s
+                );
+                self.command_failed(t, purpose, m);
+            } else {
+                p.tries += 1;
+                p.sent_at = t;
+                self.outbox.push(p.msg.clone());
+            }
+        }
+    }
+}
+
+/// PX4 mode name from a heartbeat's custom_mode.
+pub fn px4_mode_name(custom_mode: u32) -> &'static str {
+    let main = ((custom_mode >> 16) & 0xFF) as u8;
+    let sub = ((custom_mode >> 24) & 0xFF) as u8;
+    match (main, sub) {
+        (1, _) => "MANUAL",
+        (2, _) => "ALTCTL",
+        (3, _) => "POSCTL",
+        (4, 2) => "AUTO.TAKEOFF",
+        (4, 3) => "AUTO.LOITER",
+        (4, 4) => "AUTO.MISSION",
+        (4, 5) => "AUTO.RTL",
+        (4, 6) => "AUTO.LAND",
+        (4, _) => "AUTO",
+        (5, _) => "ACRO",
+        (6, _) => "OFFBOARD",
+        (7, _) => "STABILIZED",
+        _ => "UNKNOWN",
+    }
+}

@@ -1,0 +1,517 @@
+//! The vehicle session as a pure state machine, driven by scripted heartbeats, acks and
+//! parameter values: the PX4 sequence (setpoints before the mode switch, retry after a
+//! rejection), the ArduPilot refusal without GUID_OPTIONS bit 3, no arming without the flag,
+//! hand-over modes, link loss, and failures reported in words.
+
+use mavlink::dialects::ardupilotmega::{
+    MavCmd, MavMessage, MavParamType, MavResult, MavState, MavType,
+};
+use mavlink::MavHeader;
+use slung::link::messages::{
+    self, px4_custom_mode, AutopilotKind, AutopilotStatus, Inbound, Target,
+};
+use slung::link::session::{Handover, Session, SessionConfig, SessionOptions, SessionState};
+
+const AP: Target = Target {
+    system: 1,
+    component: 1,
+};
+
+fn decode_from(sysid: u8, compid: u8, msg: &MavMessage) -> Inbound {
+    let h = MavHeader {
+        system_id: sysid.into(),
+        component_id: compid,
+        sequence: 0,
+    };
+    messages::decode(&h, msg)
+        .expect("valid message")
+        .expect("a message the link interprets")
+}
+
+fn heartbeat(kind: AutopilotKind, custom_mode: u32, armed: bool) -> Inbound {
+    decode_from(
+        AP.system,
+        AP.component,
+        &messages::autopilot_heartbeat(&AutopilotStatus {
+            autopilot: kind,
+            vehicle_type: MavType::MAV_TYPE_QUADROTOR,
+            armed,
+            custom_mode,
+            system_status: MavState::MAV_STATE_STANDBY,
+        }),
+    )
+}
+
+fn ack(cmd: MavCmd, result: MavResult) -> Inbound {
+    decode_from(
+        AP.system,
+        AP.component,
+        &messages::command_ack(
+            cmd,
+            result,
+            Target {
+                system: 255,
+                component: 190,
+            },
+        ),
+    )
+}
+
+/// The COMMAND_LONGs in `out`, as (command, param1, param2, param3).
+fn commands(out: &[MavMessage]) -> Vec<(MavCmd, f32, f32, f32)> {
+    out.iter()
+        .filter_map(|m| match m {
+            MavMessage::COMMAND_LONG(d) => {
+                assert_eq!(d.target_system, AP.system, "commands target the autopilot");
+                assert_eq!(d.target_component, AP.component);
+                Some((d.command, d.param1, d.param2, d.param3))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+const PX4_POSCTL: u32 = 3 << 16;
+const PX4_OFFBOARD: u32 = 6 << 16;
+
+/// Run the session from `t0` to `t1` in 12.5 ms ticks (80 Hz), streaming setpoints when
+/// `stream` is set, feeding a PX4-like heartbeat every second. Returns all messages sent.
+fn run_px4(
+    s: &mut Session,
+    t0: f64,
+    t1: f64,
+    stream: bool,
+    hb: &mut dyn FnMut(f64) -> Option<Inbound>,
+) -> Vec<(f64, MavMessage)> {
+    let mut out = Vec::new();
+    let mut t = t0;
+    while t < t1 {
+        if let Some(h) = hb(t) {
+            s.handle_from(t, AP.system, &h);
+        }
+        if stream {
+            s.note_setpoint_sent(t);
+        }
+        for m in s.poll(t) {
+            out.push((t, m));
+        }
+        t += 0.0125;
+    }
+    out
+}
+
+#[test]
+fn gcs_heartbeat_at_1_hz_and_discovery_ignores_other_systems() {
+    let mut s = Session::new(SessionConfig::default(), SessionOptions::default(), 0.0);
+    let mut hbs = 0;
+    let mut t = 0.0;
+    while t < 10.0 - 1e-9 {
+        for m in s.poll(t) {
+            if let MavMessage::HEARTBEAT(d) = m {
+                assert_eq!(d.mavtype, MavType::MAV_TYPE_GCS);
+                hbs += 1;
+            }
+        }
+        t += 0.01;
+    }
+    assert_eq!(hbs, 10, "one GCS heartbeat per second over 10 s");
+    assert_eq!(*s.state(), SessionState::Discovering);
+    // A GCS heartbeat (autopilot INVALID) is not a vehicle.
+    let gcs = decode_from(42, 190, &messages::gcs_heartbeat());
+    s.handle_from(10.0, 42, &gcs);
+    assert!(s.target().is_none());
+    s.handle_from(
+        10.0,
+        AP.system,
+        &heartbeat(AutopilotKind::Px4, PX4_POSCTL, false),
+    );
+    assert_eq!(s.target(), Some(AP));
+    assert_eq!(s.autopilot(), Some(AutopilotKind::Px4));
+    assert_eq!(*s.state(), SessionState::Ready);
+    // Another system's heartbeat (say sysid 2 claiming OFFBOARD and armed) changes nothing.
+    let other = decode_from(
+        2,
+        1,
+        &messages::autopilot_heartbeat(&AutopilotStatus {
+            autopilot: AutopilotKind::Px4,
+            vehicle_type: MavType::MAV_TYPE_QUADROTOR,
+            armed: true,
+            custom_mode: PX4_OFFBOARD,
+            system_status: MavState::MAV_STATE_ACTIVE,
+        }),
+    );
+    s.handle_from(10.1, 2, &other);
+    assert!(!s.armed());
+    assert_eq!(s.last_heartbeat().unwrap().custom_mode, PX4_POSCTL);
+}
+
+#[test]
+fn px4_streams_setpoints_for_1s_before_offboard_and_retries_after_rejection() {
+    let cfg = SessionConfig::default();
+    let mut s = Session::new(cfg.clone(), SessionOptions { arm: true }, 0.0);
+    s.handle_from(
+        0.0,
+        AP.system,
+        &heartbeat(AutopilotKind::Px4, PX4_POSCTL, false),
+    );
+    s.engage(0.0);
+    assert_eq!(*s.state(), SessionState::Prestream);
+    // No stream: no mode request, however long we wait.
+    let mut none = |_t: f64| None;
+    let out = run_px4(&mut s, 0.0, 3.0, false, &mut none);
+    assert!(commands(&out.iter().map(|x| x.1.clone()).collect::<Vec<_>>()).is_empty());
+    // Stream from t = 3: the OFFBOARD request comes at t >= 4 (1 s of setpoints).
+    let out = run_px4(&mut s, 3.0, 4.5, true, &mut none);
+    let first = out
+        .iter()
+        .find(|(_, m)| matches!(m, MavMessage::COMMAND_LONG(_)))
+        .expect("a DO_SET_MODE");
+    assert!(
+        first.0 >= 4.0 - 1e-9 && first.0 < 4.05,
+        "OFFBOARD requested after 1 s of setpoints, at {}",
+        first.0
+    );
+    let c = commands(std::slice::from_ref(&first.1));
+    assert_eq!(c, vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)]);
+    assert_eq!(*s.state(), SessionState::SettingMode);
+    // First answer: TEMPORARILY_REJECTED. A retry follows after the backoff, not before.
+    let t_rej = 4.5;
+    s.handle_from(
+        t_rej,
+        AP.system,
+        &ack(
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+        ),
+    );
+    let out = run_px4(&mut s, t_rej, t_rej + 0.2, true, &mut none);
+    assert!(
+        commands(&out.iter().map(|x| x.1.clone()).collect::<Vec<_>>()).is_empty(),
+        "no resend before the backoff"
+    );
+    let out = run_px4(&mut s, t_rej + 0.2, t_rej + 0.4, true, &mut none);
+    let c = commands(&out.iter().map(|x| x.1.clone()).collect::<Vec<_>>());
+    assert_eq!(
+        c,
+        vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 6.0, 0.0)],
+        "one retry"
+    );
+    // Accepted, but not confirmed until the heartbeat says main mode 6.
+    s.handle_from(
+        5.0,
+        AP.system,
+        &ack(MavCmd::MAV_CMD_DO_SET_MODE, MavResult::MAV_RESULT_ACCEPTED),
+    );
+    assert_eq!(
+        *s.state(),
+        SessionState::SettingMode,
+        "ACK alone is not enough"
+    );
+    s.handle_from(
+        5.1,
+        AP.system,
+        &heartbeat(AutopilotKind::Px4, PX4_OFFBOARD, false),
+    );
+    assert_eq!(*s.state(), SessionState::Arming);
+    // With --arm: exactly one ARM command with param1 = 1.
+    let out = s.poll(5.1);
+    let c = commands(&out);
+    assert_eq!(
+        c,
+        vec![(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0, 0.0)]
+    );
+    s.handle_from(
+        5.2,
+        AP.system,
+        &ack(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            MavResult::MAV_RESULT_ACCEPTED,
+        ),
+    );
+    s.handle_from(
+        5.3,
+        AP.system,
+        &heartbeat(AutopilotKind::Px4, PX4_OFFBOARD, true),
+    );
+    assert!(s.is_active());
+    // Pilot switches to POSCTL: control is lost and reported.
+    s.handle_from(
+        6.0,
+        AP.system,
+        &heartbeat(AutopilotKind::Px4, PX4_POSCTL, true),
+    );
+    assert!(matches!(s.state(), SessionState::LostControl(m) if m.contains("POSCTL")));
+}
+
+#[test]
+fn px4_rejections_are_bounded_and_reported_in_words() {
+    let cfg = SessionConfig::default();
+    let mut s = Session::new(cfg.clone(), SessionOptions::default(), 0.0);
+    s.handle_from(
+        0.0,
+        AP.system,
+        &heartbeat(AutopilotKind::Px4, PX4_POSCTL, false),
+    );
+    s.engage(0.0);
+    let mut t = 0.0;
+    let mut sent = 0;
+    while t < 30.0 && !s.is_finished() {
+        s.note_setpoint_sent(t);
+        let out = s.poll(t);
+        for (cmd, ..) in commands(&out) {
+            assert_eq!(cmd, MavCmd::MAV_CMD_DO_SET_MODE);
+            sent += 1;
+            s.handle_from(
+                t,
+                AP.system,
+                &ack(cmd, MavResult::MAV_RESULT_TEMPORARILY_REJECTED),
+            );
+        }
+        t += 0.0125;
+    }
+    assert_eq!(sent, cfg.max_tries, "exactly max_tries attempts");
+    assert_eq!(
+        s.failure(),
+        Some("PX4 rejected OFFBOARD: TEMPORARILY_REJECTED after 5 tries")
+    );
+}
+
+#[test]
+fn command_without_ack_times_out_with_a_message() {
+    let mut s = Session::new(SessionConfig::default(), SessionOptions::default(), 0.0);
+    s.handle_from(
+        0.0,
+        AP.system,
+        &heartbeat(AutopilotKind::Px4, PX4_POSCTL, false),
+    );
+    s.engage(0.0);
+    let mut sent = 0;
+    let mut t = 0.0;
+    while t < 20.0 && !s.is_finished() {
+        s.note_setpoint_sent(t);
+        // keep the link alive
+        if (t * 80.0).round() as i64 % 80 == 0 {
+            s.handle_from(
+                t,
+                AP.system,
+                &heartbeat(AutopilotKind::Px4, PX4_POSCTL, false),
+            );
+        }
+        sent += commands(&s.poll(t)).len();
+        t += 0.0125;
+    }
+    assert_eq!(sent, 5);
+    let m = s.failure().expect("failed");
+    assert!(
+        m.contains("did not acknowledge OFFBOARD after 5 tries"),
+        "message in words: {m}"
+    );
+}
+
+#[test]
+fn never_arms_without_the_flag() {
+    let mut s = Session::new(SessionConfig::default(), SessionOptions { arm: false }, 0.0);
+    s.handle_from(
+        0.0,
+        AP.system,
+        &heartbeat(AutopilotKind::Px4, PX4_POSCTL, false),
+    );
+    s.engage(0.0);
+    let mut all = Vec::new();
+    let mut t = 0.0;
+    let mut offboard = false;
+    while t < 20.0 {
+        s.note_setpoint_sent(t);
+        if (t * 80.0).round() as i64 % 40 == 0 {
+            let mode = if offboard { PX4_OFFBOARD } else { PX4_POSCTL };
+            s.handle_from(t, AP.system, &heartbeat(AutopilotKind::Px4, mode, false));
+        }
+        let out = s.poll(t);
+        for (cmd, ..) in commands(&out) {
+            if cmd == MavCmd::MAV_CMD_DO_SET_MODE {
+                offboard = true;
+                s.handle_from(t, AP.system, &ack(cmd, MavResult::MAV_RESULT_ACCEPTED));
+            }
+            all.push(cmd);
+        }
+        t += 0.0125;
+    }
+    assert!(
+        !all.contains(&MavCmd::MAV_CMD_COMPONENT_ARM_DISARM),
+        "no ARM command without --arm: {all:?}"
+    );
+    assert_eq!(*s.state(), SessionState::Arming, "waits for the pilot");
+    // The pilot arms: the controller gets the vehicle.
+    s.handle_from(
+        20.0,
+        AP.system,
+        &heartbeat(AutopilotKind::Px4, PX4_OFFBOARD, true),
+    );
+    assert!(s.is_active());
+}
+
+fn ardupilot_to_param(guid_options: f32) -> (Session, Vec<MavMessage>) {
+    let mut s = Session::new(SessionConfig::default(), SessionOptions { arm: true }, 0.0);
+    s.handle_from(
+        0.0,
+        AP.system,
+        &heartbeat(AutopilotKind::ArduPilot, 0, false),
+    );
+    s.engage(0.0);
+    let out = s.poll(0.0);
+    let req = out
+        .iter()
+        .find_map(|m| match m {
+            MavMessage::PARAM_REQUEST_READ(d) => Some(d.clone()),
+            _ => None,
+        })
+        .expect("PARAM_REQUEST_READ");
+    assert_eq!(req.param_index, -1);
+    assert_eq!(&req.param_id.to_str().unwrap(), &"GUID_OPTIONS");
+    assert_eq!(req.target_system, AP.system);
+    let pv = decode_from(
+        AP.system,
+        AP.component,
+        &messages::param_value(
+            "GUID_OPTIONS",
+            guid_options,
+            MavParamType::MAV_PARAM_TYPE_INT32,
+            900,
+            10,
+        )
+        .unwrap(),
+    );
+    s.handle_from(0.1, AP.system, &pv);
+    let out = s.poll(0.1);
+    (s, out)
+}
+
+#[test]
+fn ardupilot_refuses_without_guid_options_bit_3() {
+    let (s, out) = ardupilot_to_param(0.0);
+    assert!(commands(&out).is_empty(), "no mode switch, no arming");
+    let m = s.failure().expect("refused");
+    assert!(m.contains("GUID_OPTIONS = 0 lacks bit 3"), "{m}");
+    assert!(m.contains("climb rate"), "{m}");
+    // Other bits set but not bit 3: still refused.
+    let (s, _) = ardupilot_to_param(7.0);
+    assert!(s.failure().unwrap().contains("set GUID_OPTIONS to 15"));
+}
+
+#[test]
+fn ardupilot_with_bit_3_goes_to_guided_nogps() {
+    let (mut s, out) = ardupilot_to_param(8.0);
+    assert_eq!(
+        commands(&out),
+        vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 20.0, 0.0)],
+        "GUIDED_NOGPS = custom mode 20"
+    );
+    s.handle_from(
+        0.2,
+        AP.system,
+        &ack(MavCmd::MAV_CMD_DO_SET_MODE, MavResult::MAV_RESULT_ACCEPTED),
+    );
+    s.handle_from(
+        0.3,
+        AP.system,
+        &heartbeat(AutopilotKind::ArduPilot, 20, false),
+    );
+    assert_eq!(*s.state(), SessionState::Arming);
+    assert_eq!(
+        commands(&s.poll(0.3)),
+        vec![(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0, 0.0)],
+        "--arm given: ARM"
+    );
+    // Hand-over to hold: LOITER (5); DENIED falls back to LAND (9).
+    s.hand_over(1.0, Handover::Hold);
+    let out = s.poll(1.0);
+    assert_eq!(
+        commands(&out),
+        vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 5.0, 0.0)]
+    );
+    s.handle_from(
+        1.1,
+        AP.system,
+        &ack(MavCmd::MAV_CMD_DO_SET_MODE, MavResult::MAV_RESULT_DENIED),
+    );
+    let out = s.poll(1.1);
+    assert_eq!(
+        commands(&out),
+        vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 9.0, 0.0)]
+    );
+    s.handle_from(
+        1.2,
+        AP.system,
+        &ack(MavCmd::MAV_CMD_DO_SET_MODE, MavResult::MAV_RESULT_ACCEPTED),
+    );
+    s.handle_from(
+        1.3,
+        AP.system,
+        &heartbeat(AutopilotKind::ArduPilot, 9, true),
+    );
+    assert_eq!(*s.state(), SessionState::HandedOver(Handover::Land));
+}
+
+#[test]
+fn px4_hand_over_to_loiter_and_land() {
+    let mut s = Session::new(SessionConfig::default(), SessionOptions::default(), 0.0);
+    s.handle_from(
+        0.0,
+        AP.system,
+        &heartbeat(AutopilotKind::Px4, PX4_OFFBOARD, true),
+    );
+    s.hand_over(0.5, Handover::Hold);
+    assert_eq!(
+        commands(&s.poll(0.5)),
+        vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0, 3.0)],
+        "AUTO.LOITER: main 4, sub 3"
+    );
+    s.handle_from(
+        0.6,
+        AP.system,
+        &ack(MavCmd::MAV_CMD_DO_SET_MODE, MavResult::MAV_RESULT_ACCEPTED),
+    );
+    s.handle_from(
+        0.7,
+        AP.system,
+        &heartbeat(AutopilotKind::Px4, px4_custom_mode(4, 3), true),
+    );
+    assert_eq!(*s.state(), SessionState::HandedOver(Handover::Hold));
+    s.hand_over(1.0, Handover::Land);
+    assert_eq!(
+        commands(&s.poll(1.0)),
+        vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0, 6.0)],
+        "AUTO.LAND: main 4, sub 6"
+    );
+}
+
+#[test]
+fn link_loss_is_detected_from_the_heartbeat() {
+    let cfg = SessionConfig::default();
+    let mut s = Session::new(cfg.clone(), SessionOptions::default(), 0.0);
+    s.handle_from(
+        0.0,
+        AP.system,
+        &heartbeat(AutopilotKind::Px4, PX4_POSCTL, false),
+    );
+    s.poll(1.0);
+    assert!(s.link_ok(1.0));
+    s.poll(cfg.link_timeout_s + 0.1);
+    assert!(!s.link_ok(cfg.link_timeout_s + 0.1));
+    let ev = s.take_events();
+    assert!(ev
+        .iter()
+        .any(|e| matches!(e, slung::link::session::SessionEvent::LinkLost { .. })));
+}
+
+#[test]
+fn session_config_validation_names_the_field() {
+    let c = SessionConfig {
+        px4_prestream_s: 0.5,
+        ..Default::default()
+    };
+    let e = c.validate("session").unwrap_err();
+    assert_eq!(e.field, "session.px4_prestream_s");
+    let c: Result<SessionConfig, _> = toml::from_str("bogus = 1");
+    assert!(c.unwrap_err().to_string().contains("bogus"));
+}
