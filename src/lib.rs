@@ -8,6 +8,7 @@
 pub mod cli;
 pub mod config;
 pub mod estimator;
+pub mod fly;
 pub mod link;
 pub mod model;
 pub mod mpc;

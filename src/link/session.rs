@@ -133,7 +133,7 @@ pub struct SessionOptions {
 }
 
 /// Where the vehicle is handed to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Handover {
     /// PX4 AUTO.LOITER; ArduPilot LOITER or BRAKE.

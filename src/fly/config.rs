@@ -1,0 +1,236 @@
+//! Settings of `slung fly` ([`FlyConfig`], TOML section `[fly]`): the flight sequence, the
+//! failsafes, the z integrator, the thrust model, the vehicle session and the mocap ids.
+//!
+//! Units are SI. Frames: NED inertial (z down, height = −z); times in seconds.
+
+use crate::link::session::{Handover, SessionConfig};
+use crate::link::thrust::ThrustModel;
+use crate::model::{Limits, Params};
+use crate::validate::{self, ConfigError};
+use serde::{Deserialize, Serialize};
+
+/// The z integrator in parallel to the MPC (paper section 5.1).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ZIntegratorConfig {
+    /// Integrate at all [-] (on by default in `fly`).
+    pub enabled: bool,
+    /// Integral gain k_i: thrust += k_i ∫ (z − z*) dt [N/(m·s)].
+    pub k_i: f64,
+    /// Largest |thrust correction| the integral may hold (anti-windup clamp) [N].
+    pub max_correction_n: f64,
+}
+
+impl Default for ZIntegratorConfig {
+    fn default() -> Self {
+        ZIntegratorConfig {
+            enabled: true,
+            k_i: 4.0,
+            max_correction_n: 3.0,
+        }
+    }
+}
+
+impl ZIntegratorConfig {
+    /// Check every field; `prefix` is the TOML section name.
+    pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
+        validate::within(&format!("{prefix}.k_i"), self.k_i, 0.0, 100.0)?;
+        validate::non_negative(&format!("{prefix}.max_correction_n"), self.max_correction_n)
+    }
+}
+
+/// Settings of `slung fly`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FlyConfig {
+    /// Speed of every reference ramp (to the first point, back to hover, sideways) [m/s].
+    pub ramp_speed_m_s: f64,
+    /// Climb speed of the takeoff reference [m/s].
+    pub climb_speed_m_s: f64,
+    /// Descent speed while lowering the load and landing [m/s].
+    pub descent_speed_m_s: f64,
+    /// Takeoff climbs vertically until the load hangs this far above the ground, i.e. to a
+    /// vehicle height of l + lift_m [m].
+    pub lift_m: f64,
+    /// A vehicle higher than this with its load hanging is "already airborne": no takeoff [m].
+    pub airborne_height_m: f64,
+    /// The load is on the ground when its height −z_L is below this [m].
+    pub touchdown_height_m: f64,
+    /// The cable is slack when |r − r_L| < l − slack_margin_m (or the load is on the ground) [m].
+    pub slack_margin_m: f64,
+    /// After the load touches down, the vehicle descends this much further so the cable
+    /// goes slack before moving sideways [m].
+    pub lower_extra_m: f64,
+    /// Sideways move after the load touched down, (north, east) NED [m]; |.| ≥ l/2.
+    pub sidestep_m: [f64; 2],
+    /// The final descent ends at this height; then the autopilot's land mode lands and
+    /// disarms [m].
+    pub land_height_m: f64,
+    /// Hover at the trajectory's first point after the trajectory, before lowering [s].
+    pub hover_s: f64,
+    /// Thrust commanded on the ground before takeoff, while waiting for arming [N].
+    pub ground_idle_thrust_n: f64,
+    /// Failsafe: a vehicle or load mocap sample older than this is stale [s].
+    pub mocap_max_age_s: f64,
+    /// Failsafe: this many consecutive solver fallbacks trigger the LQR hold [-].
+    pub max_consecutive_fallbacks: u32,
+    /// Failsafe: how long a hold lasts before the land [s].
+    pub failsafe_hold_s: f64,
+    /// Geofence x range (north), NED [m]; z uses Table 1 (`[limits]`).
+    pub geofence_x_m: [f64; 2],
+    /// Geofence y range (east), NED [m].
+    pub geofence_y_m: [f64; 2],
+    /// Where Ctrl-C hands the vehicle: `hold` or `land`.
+    pub on_shutdown: Handover,
+    /// Longest wait for the hand-over to be confirmed at shutdown [s].
+    pub shutdown_timeout_s: f64,
+    /// Mocap system id of the tracked bodies [-].
+    pub mocap_system_id: u8,
+    /// Mocap component id of the vehicle [-].
+    pub vehicle_component_id: u8,
+    /// Mocap component id of the load [-].
+    pub load_component_id: u8,
+    /// NAMED_VALUE_FLOAT telemetry rate (swing angle, solve time, tracking error) [Hz].
+    pub telemetry_rate_hz: f64,
+    /// Terminal status line rate [Hz].
+    pub status_rate_hz: f64,
+    /// The z integrator.
+    pub z_integrator: ZIntegratorConfig,
+    /// Newtons → normalised thrust on the wire.
+    pub thrust: ThrustModel,
+    /// The vehicle session (heartbeats, modes, acks).
+    pub session: SessionConfig,
+}
+
+impl Default for FlyConfig {
+    fn default() -> Self {
+        FlyConfig {
+            ramp_speed_m_s: 0.5,
+            climb_speed_m_s: 0.4,
+            descent_speed_m_s: 0.3,
+            lift_m: 0.4,
+            airborne_height_m: 0.3,
+            touchdown_height_m: 0.05,
+            slack_margin_m: 0.05,
+            lower_extra_m: 0.4,
+            sidestep_m: [0.0, 0.7],
+            land_height_m: 0.25,
+            hover_s: 3.0,
+            ground_idle_thrust_n: 0.0,
+            mocap_max_age_s: 0.2,
+            max_consecutive_fallbacks: 8,
+            failsafe_hold_s: 3.0,
+            geofence_x_m: [-3.5, 3.5],
+            geofence_y_m: [-3.5, 3.5],
+            on_shutdown: Handover::Hold,
+            shutdown_timeout_s: 3.0,
+            mocap_system_id: 200,
+            vehicle_component_id: 1,
+            load_component_id: 2,
+            telemetry_rate_hz: 10.0,
+            status_rate_hz: 2.0,
+            z_integrator: ZIntegratorConfig::default(),
+            thrust: ThrustModel::default(),
+            session: SessionConfig::default(),
+        }
+    }
+}
+
+impl FlyConfig {
+    /// Check every field and the consistency with the model and the envelope; `prefix` is
+    /// the TOML section name.
+    pub fn validate(
+        &self,
+        prefix: &str,
+        params: &Params,
+        limits: &Limits,
+    ) -> Result<(), ConfigError> {
+        let f = |n: &str| format!("{prefix}.{n}");
+        validate::within(&f("ramp_speed_m_s"), self.ramp_speed_m_s, 0.01, 3.0)?;
+        validate::within(&f("climb_speed_m_s"), self.climb_speed_m_s, 0.01, 2.0)?;
+        validate::within(&f("descent_speed_m_s"), self.descent_speed_m_s, 0.01, 1.0)?;
+        validate::within(&f("lift_m"), self.lift_m, 0.05, 3.0)?;
+        validate::positive(&f("airborne_height_m"), self.airborne_height_m)?;
+        validate::positive(&f("touchdown_height_m"), self.touchdown_height_m)?;
+        validate::within(
+            &f("slack_margin_m"),
+            self.slack_margin_m,
+            0.0,
+            0.5 * params.cable_length,
+        )?;
+        validate::within(
+            &f("lower_extra_m"),
+            self.lower_extra_m,
+            0.0,
+            params.cable_length,
+        )?;
+        let side = (self.sidestep_m[0].powi(2) + self.sidestep_m[1].powi(2)).sqrt();
+        validate::finite(&f("sidestep_m[0]"), self.sidestep_m[0])?;
+        validate::finite(&f("sidestep_m[1]"), self.sidestep_m[1])?;
+        if side < 0.5 * params.cable_length {
+            return Err(ConfigError::new(
+                f("sidestep_m"),
+                format!("{:?}", self.sidestep_m),
+                format!(
+                    "must move at least l/2 = {} m so the vehicle does not land on the load",
+                    0.5 * params.cable_length
+                ),
+            ));
+        }
+        validate::within(&f("land_height_m"), self.land_height_m, 0.05, 2.0)?;
+        validate::non_negative(&f("hover_s"), self.hover_s)?;
+        validate::within(
+            &f("ground_idle_thrust_n"),
+            self.ground_idle_thrust_n,
+            limits.thrust_min,
+            0.5 * params.hover_thrust(),
+        )?;
+        validate::within(&f("mocap_max_age_s"), self.mocap_max_age_s, 0.01, 5.0)?;
+        if self.max_consecutive_fallbacks == 0 {
+            return Err(ConfigError::new(
+                f("max_consecutive_fallbacks"),
+                0,
+                "must be >= 1",
+            ));
+        }
+        validate::within(&f("failsafe_hold_s"), self.failsafe_hold_s, 0.0, 60.0)?;
+        for (name, r) in [
+            ("geofence_x_m", self.geofence_x_m),
+            ("geofence_y_m", self.geofence_y_m),
+        ] {
+            validate::finite(&f(&format!("{name}[0]")), r[0])?;
+            validate::finite(&f(&format!("{name}[1]")), r[1])?;
+            if r[0] >= r[1] {
+                return Err(ConfigError::new(
+                    f(name),
+                    format!("{r:?}"),
+                    "needs min < max",
+                ));
+            }
+        }
+        validate::within(&f("shutdown_timeout_s"), self.shutdown_timeout_s, 0.1, 60.0)?;
+        if self.vehicle_component_id == self.load_component_id {
+            return Err(ConfigError::new(
+                f("load_component_id"),
+                self.load_component_id,
+                "must differ from vehicle_component_id",
+            ));
+        }
+        validate::within(&f("telemetry_rate_hz"), self.telemetry_rate_hz, 0.1, 50.0)?;
+        validate::within(&f("status_rate_hz"), self.status_rate_hz, 0.1, 20.0)?;
+        self.z_integrator.validate(&f("z_integrator"))?;
+        self.thrust.validate(&f("thrust"))?;
+        if self.thrust.max_thrust_n() < limits.thrust_max - 1e-9 {
+            return Err(ConfigError::new(
+                f("thrust.max_thrust_n"),
+                self.thrust.max_thrust_n(),
+                format!(
+                    "must be >= limits.thrust_max = {} N, or commanded thrusts clip",
+                    limits.thrust_max
+                ),
+            ));
+        }
+        self.session.validate(&f("session"))?;
+        Ok(())
+    }
+}

@@ -1,0 +1,633 @@
+//! The flight sequencer of `slung fly`: a pure state machine, one [`Sequencer::step`] per
+//! controller tick, time as input. It decides the phase, the reference the controller
+//! follows, which controller acts, whether the z integrator integrates, and what to ask of
+//! the vehicle session (engage, hand over).
+//!
+//! The sequence: wait for fresh state of vehicle and load → engage (offboard, armed) →
+//! take off with the load resting on the ground (vertical climb at `climb_speed_m_s` to a
+//! height of l + `lift_m`) → ramp at `ramp_speed_m_s` to the trajectory's first point →
+//! fly the trajectory for the duration → return to hover at the first point for `hover_s` →
+//! lower until the load touches down, then `lower_extra_m` more so the cable goes slack →
+//! move sideways by `sidestep_m` (≥ l/2) → descend to `land_height_m` → hand over to the
+//! autopilot's land mode, which lands and disarms. A vehicle already airborne with its load
+//! hanging skips the takeoff and ramps from where it is.
+//!
+//! While the cable is slack (|r − r_L| < l − `slack_margin_m`, or the load on the ground),
+//! the controller is fed the load as hanging straight below the vehicle
+//! ([`controller_state`]): x_L, y_L, u_L, v_L are replaced by the vehicle's.
+//!
+//! Failsafes ([`super::failsafe`]) are checked in every flight phase; see that module for
+//! the rules and here for the responses.
+//!
+//! Positions NED [m] (z down), times [s].
+
+use super::config::FlyConfig;
+use super::failsafe::{FailsafeInput, FailsafeReason, Failsafes};
+use crate::link::session::Handover;
+use crate::model::{self, idx, Limits, Params, State};
+use crate::mpc::Reference;
+use nalgebra::Vector3;
+use serde::Serialize;
+
+/// The phase of the flight. Logged on every change.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// Waiting for fresh mocap of vehicle and load.
+    WaitState,
+    /// Asking the session for offboard control (and arming, with `--arm`).
+    Engage,
+    /// Climbing with the load resting on the ground until it hangs.
+    Takeoff,
+    /// Ramping the reference to the trajectory's first point.
+    Ramp,
+    /// Flying the trajectory.
+    Track,
+    /// Back to hover at the first point.
+    Hover,
+    /// Lowering until the load touches down and the cable is slack.
+    Lower,
+    /// Moving sideways so the vehicle does not land on the load.
+    Sidestep,
+    /// Final descent to the hand-over height.
+    Land,
+    /// Handing over to the autopilot (land, or the shutdown mode).
+    Handover,
+    /// Failsafe hold (autopilot hold, or LQR hold after solver fallbacks).
+    FailsafeHold,
+    /// Failsafe land (autopilot land mode).
+    FailsafeLand,
+    /// Finished: handed over, or control lost.
+    Done,
+}
+
+impl Phase {
+    /// The phase in words.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Phase::WaitState => "wait_state",
+            Phase::Engage => "engage",
+            Phase::Takeoff => "takeoff",
+            Phase::Ramp => "ramp",
+            Phase::Track => "track",
+            Phase::Hover => "hover",
+            Phase::Lower => "lower",
+            Phase::Sidestep => "sidestep",
+            Phase::Land => "land",
+            Phase::Handover => "handover",
+            Phase::FailsafeHold => "failsafe_hold",
+            Phase::FailsafeLand => "failsafe_land",
+            Phase::Done => "done",
+        }
+    }
+
+    /// Phases in which the vehicle may be flying under our control.
+    pub fn is_flight(self) -> bool {
+        matches!(
+            self,
+            Phase::Takeoff
+                | Phase::Ramp
+                | Phase::Track
+                | Phase::Hover
+                | Phase::Lower
+                | Phase::Sidestep
+                | Phase::Land
+        )
+    }
+}
+
+/// A piece of reference, in absolute time t [s] (the sequencer's clock).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Segment {
+    /// Hold position `p` (NED [m]) with yaw ψ [rad].
+    Hold { p: Vector3<f64>, yaw: f64 },
+    /// Move from `from` to `to` (NED [m]) in a straight line at `speed` [m/s] from `t0` [s].
+    Line {
+        from: Vector3<f64>,
+        to: Vector3<f64>,
+        t0: f64,
+        speed: f64,
+        yaw: f64,
+    },
+    /// The trajectory, started at `t0` [s].
+    Trajectory { t0: f64 },
+}
+
+impl Segment {
+    /// A line's arrival time [s] (−∞ for a hold, +∞ for a trajectory).
+    pub fn end_time(&self) -> f64 {
+        match self {
+            Segment::Hold { .. } => f64::NEG_INFINITY,
+            Segment::Line {
+                from,
+                to,
+                t0,
+                speed,
+                ..
+            } => t0 + (to - from).norm() / speed,
+            Segment::Trajectory { .. } => f64::INFINITY,
+        }
+    }
+}
+
+/// A [`Segment`] as a [`Reference`] in absolute time (the MPC previews along it).
+pub struct PhaseReference<'a> {
+    /// The segment.
+    pub segment: Segment,
+    /// The trajectory being flown.
+    pub trajectory: &'a dyn Reference,
+}
+
+impl Reference for PhaseReference<'_> {
+    fn position(&self, t: f64) -> Vector3<f64> {
+        match self.segment {
+            Segment::Hold { p, .. } => p,
+            Segment::Line {
+                from,
+                to,
+                t0,
+                speed,
+                ..
+            } => {
+                let d = to - from;
+                let n = d.norm();
+                if n < 1e-9 {
+                    return to;
+                }
+                let s = (speed * (t - t0)).clamp(0.0, n);
+                from + d * (s / n)
+            }
+            Segment::Trajectory { t0 } => self.trajectory.position(t - t0),
+        }
+    }
+    fn yaw(&self, t: f64) -> f64 {
+        match self.segment {
+            Segment::Hold { yaw, .. } | Segment::Line { yaw, .. } => yaw,
+            Segment::Trajectory { t0 } => self.trajectory.yaw(t - t0),
+        }
+    }
+    fn name(&self) -> String {
+        self.trajectory.name()
+    }
+}
+
+/// Which controller acts this tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControlSource {
+    /// On the ground, waiting: zero rates and `ground_idle_thrust_n`.
+    Idle,
+    /// The configured controller (MPC or LQR).
+    Primary,
+    /// The LQR (solver failsafe).
+    Lqr,
+    /// Nothing is streamed: the autopilot flies.
+    Stop,
+}
+
+/// What the sequencer asks of the vehicle session.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Request {
+    /// Start (or keep) the engagement: offboard mode, arming with `--arm`.
+    Engage,
+    /// Hand over to the autopilot.
+    HandOver(Handover),
+}
+
+/// What the session reports, one tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SessionView {
+    /// Offboard confirmed and armed.
+    pub active: bool,
+    /// The hand-over was confirmed by the autopilot.
+    pub handed_over: bool,
+    /// Control was lost (pilot take-over) or the session failed.
+    pub lost: bool,
+    /// Seconds since the last autopilot heartbeat.
+    pub heartbeat_age_s: f64,
+    /// The session's link timeout [s].
+    pub link_timeout_s: f64,
+}
+
+/// One tick's input.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation {
+    /// Time [s].
+    pub t: f64,
+    /// The 13-state estimate (eq. 19; NED/FRD), if any.
+    pub x: Option<State>,
+    /// Load position NED [m], including z_L (the taut-cable state does not carry it).
+    pub load_position: Option<Vector3<f64>>,
+    /// Age of the newest vehicle sample [s].
+    pub vehicle_age_s: f64,
+    /// Age of the newest load sample [s].
+    pub load_age_s: f64,
+    /// The previous tick applied a solver fallback (or its command was refused).
+    pub fallback: bool,
+    /// The session.
+    pub session: SessionView,
+}
+
+/// One tick's output.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Step {
+    /// The phase after this tick.
+    pub phase: Phase,
+    /// The reference segment.
+    pub segment: Segment,
+    /// Which controller acts.
+    pub control: ControlSource,
+    /// A request to the session, if any this tick.
+    pub request: Option<Request>,
+    /// The z integrator integrates.
+    pub integrate: bool,
+    /// The cable is slack: the controller sees the load below the vehicle.
+    pub slack: bool,
+    /// A failsafe that fired this tick.
+    pub failsafe: Option<FailsafeReason>,
+    /// A phase change this tick, in words, for the log.
+    pub log: Option<String>,
+}
+
+/// True when the cable is slack: |r − r_L| < l − margin, or the load is on the ground.
+pub fn cable_slack(cfg: &FlyConfig, p: &Params, x: &State, load: &Vector3<f64>) -> bool {
+    let r = Vector3::new(x[idx::X], x[idx::Y], x[idx::Z]);
+    (r - load).norm() < p.cable_length - cfg.slack_margin_m || -load.z < cfg.touchdown_height_m
+}
+
+/// The state the controller is fed: with a slack cable, the load hangs straight below the
+/// vehicle (x_L, y_L ← x, y; u_L, v_L ← the vehicle's NED velocity).
+pub fn controller_state(x: &State, slack: bool) -> State {
+    let mut xc = *x;
+    if slack {
+        let v = model::dynamics::vehicle_velocity_ned(x);
+        xc[idx::XL] = x[idx::X];
+        xc[idx::YL] = x[idx::Y];
+        xc[idx::UL] = v.x;
+        xc[idx::VL] = v.y;
+    }
+    xc
+}
+
+/// The flight sequencer. See the module doc.
+#[derive(Debug, Clone)]
+pub struct Sequencer {
+    cfg: FlyConfig,
+    params: Params,
+    limits: Limits,
+    duration_s: f64,
+    start: Vector3<f64>,
+    start_yaw: f64,
+    phase: Phase,
+    since: f64,
+    segment: Segment,
+    failsafes: Failsafes,
+    failsafe: Option<FailsafeReason>,
+    lqr_hold: bool,
+    touched_down: bool,
+    arrived_at: Option<f64>,
+}
+
+impl Sequencer {
+    /// A sequencer for `trajectory` flown for `duration_s` [s].
+    pub fn new(
+        cfg: FlyConfig,
+        params: Params,
+        limits: Limits,
+        trajectory: &dyn Reference,
+        duration_s: f64,
+    ) -> Self {
+        let start = trajectory.position(0.0);
+        let start_yaw = trajectory.yaw(0.0);
+        Sequencer {
+            cfg,
+            params,
+            limits,
+            duration_s,
+            start,
+            start_yaw,
+            phase: Phase::WaitState,
+            since: 0.0,
+            segment: Segment::Hold {
+                p: start,
+                yaw: start_yaw,
+            },
+            failsafes: Failsafes::new(),
+            failsafe: None,
+            lqr_hold: false,
+            touched_down: false,
+            arrived_at: None,
+        }
+    }
+
+    /// The current phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+    /// The current segment.
+    pub fn segment(&self) -> Segment {
+        self.segment
+    }
+    /// The failsafe that fired, if any.
+    pub fn failsafe(&self) -> Option<&FailsafeReason> {
+        self.failsafe.as_ref()
+    }
+    /// The reference the controller follows now.
+    pub fn reference<'a>(&self, trajectory: &'a dyn Reference) -> PhaseReference<'a> {
+        PhaseReference {
+            segment: self.segment,
+            trajectory,
+        }
+    }
+    /// The settings.
+    pub fn config(&self) -> &FlyConfig {
+        &self.cfg
+    }
+
+    fn ref_position(&self, t: f64, trajectory: &dyn Reference) -> Vector3<f64> {
+        self.reference(trajectory).position(t)
+    }
+
+    fn enter(&mut self, t: f64, phase: Phase, segment: Segment, log: &mut Option<String>) {
+        let msg = format!(
+            "phase {} -> {} at t = {:.2} s",
+            self.phase.as_str(),
+            phase.as_str(),
+            t
+        );
+        tracing::info!("{msg}");
+        *log = Some(msg);
+        self.phase = phase;
+        self.since = t;
+        self.segment = segment;
+        self.arrived_at = None;
+    }
+
+    fn line(&self, t: f64, from: Vector3<f64>, to: Vector3<f64>, speed: f64) -> Segment {
+        Segment::Line {
+            from,
+            to,
+            t0: t,
+            speed,
+            yaw: self.start_yaw,
+        }
+    }
+
+    /// Ctrl-C: hand the vehicle to the `on_shutdown` mode (nothing to hand over before
+    /// engaging). Returns the request for the session, if any.
+    pub fn shutdown(&mut self, t: f64, trajectory: &dyn Reference) -> Option<Request> {
+        let mut log = None;
+        match self.phase {
+            Phase::WaitState | Phase::Done => {
+                self.enter(t, Phase::Done, self.segment, &mut log);
+                None
+            }
+            _ => {
+                let p = self.ref_position(t, trajectory);
+                let to = self.cfg.on_shutdown;
+                let seg = Segment::Hold {
+                    p,
+                    yaw: self.start_yaw,
+                };
+                self.enter(t, Phase::Handover, seg, &mut log);
+                Some(Request::HandOver(to))
+            }
+        }
+    }
+
+    /// One tick. See the module doc for the sequence.
+    pub fn step(&mut self, o: &Observation, trajectory: &dyn Reference) -> Step {
+        let t = o.t;
+        let mut log = None;
+        let mut request = None;
+        let mut fired = None;
+        let fresh = o.x.is_some()
+            && o.load_position.is_some()
+            && o.vehicle_age_s <= self.cfg.mocap_max_age_s
+            && o.load_age_s <= self.cfg.mocap_max_age_s;
+        let slack = match (&o.x, &o.load_position) {
+            (Some(x), Some(l)) => cable_slack(&self.cfg, &self.params, x, l),
+            _ => true,
+        };
+        let pos =
+            o.x.map(|x| Vector3::new(x[idx::X], x[idx::Y], x[idx::Z]))
+                .unwrap_or(self.start);
+
+        // Control lost: the pilot or the autopilot has the vehicle.
+        if o.session.lost && self.phase != Phase::Done {
+            self.enter(t, Phase::Done, self.segment, &mut log);
+        }
+
+        // Failsafes in flight.
+        if self.phase.is_flight() || self.phase == Phase::FailsafeHold {
+            let fi = FailsafeInput {
+                vehicle_age_s: o.vehicle_age_s,
+                load_age_s: o.load_age_s,
+                heartbeat_age_s: o.session.heartbeat_age_s,
+                link_timeout_s: o.session.link_timeout_s,
+                fallback: o.fallback,
+                position: pos,
+            };
+            if let Some(reason) = self.failsafes.check(&self.cfg, &self.limits, &fi) {
+                let escalate = match (&reason, self.phase) {
+                    (_, p) if p.is_flight() => true,
+                    // In a hold, only a lost link escalates (to land at once).
+                    (FailsafeReason::LinkLost { .. }, Phase::FailsafeHold) => true,
+                    _ => false,
+                };
+                if escalate {
+                    tracing::warn!("failsafe: {reason}");
+                    let hold = Segment::Hold {
+                        p: self.ref_position(t, trajectory),
+                        yaw: self.start_yaw,
+                    };
+                    match reason {
+                        FailsafeReason::LinkLost { .. } => {
+                            self.enter(t, Phase::FailsafeLand, hold, &mut log);
+                            self.lqr_hold = true;
+                            request = Some(Request::HandOver(Handover::Land));
+                        }
+                        FailsafeReason::SolverFallbacks { .. } => {
+                            let h = Segment::Hold {
+                                p: pos,
+                                yaw: self.start_yaw,
+                            };
+                            self.enter(t, Phase::FailsafeHold, h, &mut log);
+                            self.lqr_hold = true;
+                        }
+                        _ => {
+                            self.enter(t, Phase::FailsafeHold, hold, &mut log);
+                            request = Some(Request::HandOver(Handover::Hold));
+                        }
+                    }
+                    self.failsafe = Some(reason.clone());
+                    fired = Some(reason);
+                }
+            }
+        }
+
+        let seg_done = t >= self.segment.end_time();
+        match self.phase {
+            Phase::WaitState => {
+                if fresh {
+                    self.enter(
+                        t,
+                        Phase::Engage,
+                        Segment::Hold {
+                            p: pos,
+                            yaw: self.start_yaw,
+                        },
+                        &mut log,
+                    );
+                    request = Some(Request::Engage);
+                }
+            }
+            Phase::Engage => {
+                request = Some(Request::Engage);
+                if o.session.active && fresh {
+                    let airborne = -pos.z > self.cfg.airborne_height_m && !slack;
+                    if airborne {
+                        let seg = self.line(t, pos, self.start, self.cfg.ramp_speed_m_s);
+                        self.enter(t, Phase::Ramp, seg, &mut log);
+                    } else {
+                        let top = Vector3::new(
+                            pos.x,
+                            pos.y,
+                            -(self.params.cable_length + self.cfg.lift_m),
+                        );
+                        let seg = self.line(t, pos, top, self.cfg.climb_speed_m_s);
+                        self.enter(t, Phase::Takeoff, seg, &mut log);
+                    }
+                } else {
+                    self.segment = Segment::Hold {
+                        p: pos,
+                        yaw: self.start_yaw,
+                    };
+                }
+            }
+            Phase::Takeoff => {
+                if seg_done && !slack {
+                    let from = self.ref_position(t, trajectory);
+                    let seg = self.line(t, from, self.start, self.cfg.ramp_speed_m_s);
+                    self.enter(t, Phase::Ramp, seg, &mut log);
+                }
+            }
+            Phase::Ramp => {
+                if seg_done {
+                    self.enter(t, Phase::Track, Segment::Trajectory { t0: t }, &mut log);
+                }
+            }
+            Phase::Track => {
+                if let Segment::Trajectory { t0 } = self.segment {
+                    if t - t0 >= self.duration_s {
+                        let from = self.ref_position(t, trajectory);
+                        let seg = self.line(t, from, self.start, self.cfg.ramp_speed_m_s);
+                        self.enter(t, Phase::Hover, seg, &mut log);
+                    }
+                }
+            }
+            Phase::Hover => {
+                if seg_done {
+                    let at = *self.arrived_at.get_or_insert(t);
+                    if t - at >= self.cfg.hover_s {
+                        let from = self.ref_position(t, trajectory);
+                        let to = Vector3::new(from.x, from.y, -self.cfg.land_height_m);
+                        let seg = self.line(t, from, to, self.cfg.descent_speed_m_s);
+                        self.touched_down = false;
+                        self.enter(t, Phase::Lower, seg, &mut log);
+                    }
+                }
+            }
+            Phase::Lower => {
+                if !self.touched_down && slack {
+                    self.touched_down = true;
+                    let from = self.ref_position(t, trajectory);
+                    let z = (from.z + self.cfg.lower_extra_m).min(-self.cfg.land_height_m);
+                    let to = Vector3::new(from.x, from.y, z);
+                    self.segment = self.line(t, from, to, self.cfg.descent_speed_m_s);
+                    let m = format!(
+                        "load touched down at t = {t:.2} s (vehicle z = {:.2} m)",
+                        pos.z
+                    );
+                    tracing::info!("{m}");
+                    log = Some(m);
+                } else if seg_done {
+                    if !self.touched_down {
+                        tracing::warn!(
+                            "lowered to the land height without seeing the load touch down"
+                        );
+                    }
+                    let from = self.ref_position(t, trajectory);
+                    let to =
+                        from + Vector3::new(self.cfg.sidestep_m[0], self.cfg.sidestep_m[1], 0.0);
+                    let seg = self.line(t, from, to, self.cfg.ramp_speed_m_s);
+                    self.enter(t, Phase::Sidestep, seg, &mut log);
+                }
+            }
+            Phase::Sidestep => {
+                if seg_done {
+                    let from = self.ref_position(t, trajectory);
+                    let to = Vector3::new(from.x, from.y, -self.cfg.land_height_m);
+                    let seg = self.line(t, from, to, self.cfg.descent_speed_m_s);
+                    self.enter(t, Phase::Land, seg, &mut log);
+                }
+            }
+            Phase::Land => {
+                if seg_done {
+                    self.enter(t, Phase::Handover, self.segment, &mut log);
+                    request = Some(Request::HandOver(Handover::Land));
+                }
+            }
+            Phase::FailsafeHold => {
+                if t - self.since >= self.cfg.failsafe_hold_s {
+                    self.enter(t, Phase::FailsafeLand, self.segment, &mut log);
+                    request = Some(Request::HandOver(Handover::Land));
+                }
+            }
+            Phase::Handover | Phase::FailsafeLand => {
+                if o.session.handed_over {
+                    self.enter(t, Phase::Done, self.segment, &mut log);
+                }
+            }
+            Phase::Done => {}
+        }
+        let control = match self.phase {
+            Phase::Done => ControlSource::Stop,
+            Phase::WaitState => ControlSource::Idle,
+            Phase::Engage => {
+                let airborne = -pos.z > self.cfg.airborne_height_m && !slack;
+                if airborne {
+                    ControlSource::Primary
+                } else {
+                    ControlSource::Idle
+                }
+            }
+            Phase::FailsafeHold | Phase::FailsafeLand | Phase::Handover
+                if o.session.handed_over =>
+            {
+                ControlSource::Stop
+            }
+            _ if self.lqr_hold => ControlSource::Lqr,
+            _ => ControlSource::Primary,
+        };
+        let integrate = matches!(
+            self.phase,
+            Phase::Ramp
+                | Phase::Track
+                | Phase::Hover
+                | Phase::Lower
+                | Phase::Sidestep
+                | Phase::Land
+        );
+        Step {
+            phase: self.phase,
+            segment: self.segment,
+            control,
+            request,
+            integrate,
+            slack,
+            failsafe: fired,
+            log,
+        }
+    }
+}

@@ -1,0 +1,570 @@
+//! The pure logic of `slung fly`: the sequencer's phases on scripted states, each failsafe,
+//! the z integrator against a thrust miscalibration in closed loop (model::rk4), its
+//! anti-windup, and the command output path (hover thrust ≈ 0.79, NaN refused).
+
+use nalgebra::Vector3;
+use slung::fly::{
+    cable_slack, controller_state, to_setpoint, ControlSource, FailsafeReason, FlyConfig,
+    Observation, OutputError, Phase, Request, Sequencer, SessionView, ZIntegrator,
+    ZIntegratorConfig,
+};
+use slung::link::session::Handover;
+use slung::link::thrust::ThrustModel;
+use slung::model::{self, idx, Input, Limits, Params, State};
+use slung::mpc::{Controller, FigureEight, Hover, Lqr, LqrController, Reference};
+
+const TICK: f64 = 1.0 / 80.0;
+
+fn session(active: bool, handed_over: bool) -> SessionView {
+    SessionView {
+        active,
+        handed_over,
+        lost: false,
+        heartbeat_age_s: 0.1,
+        link_timeout_s: 1.5,
+    }
+}
+
+/// A vehicle that follows the reference exactly, its load hanging l below it, or resting on
+/// the ground (z = 0) when the vehicle is lower than l.
+fn kinematic(p: &Params, r: Vector3<f64>, load_xy: Option<[f64; 2]>) -> (State, Vector3<f64>) {
+    let mut x = model::hover_state(r);
+    let l = p.cable_length;
+    let load = if -r.z >= l + 1e-3 {
+        Vector3::new(r.x, r.y, r.z + l)
+    } else {
+        let [lx, ly] = load_xy.unwrap_or([r.x, r.y]);
+        Vector3::new(lx, ly, 0.0)
+    };
+    x[idx::XL] = load.x;
+    x[idx::YL] = load.y;
+    (x, load)
+}
+
+struct Flight {
+    phases: Vec<Phase>,
+    steps: Vec<(f64, slung::fly::Step, Vector3<f64>, Vector3<f64>)>,
+}
+
+/// Fly the sequencer over the kinematic vehicle from `start` until Done (or `t_max`).
+/// `tweak` may change each observation (inject faults).
+fn fly(
+    start: Vector3<f64>,
+    duration: f64,
+    t_max: f64,
+    tweak: &mut dyn FnMut(f64, &mut Observation),
+) -> Flight {
+    let p = Params::default();
+    let traj = FigureEight::default();
+    let cfg = FlyConfig::default();
+    let mut seq = Sequencer::new(cfg, p, Limits::default(), &traj, duration);
+    let mut pos = start;
+    let mut active = false;
+    let mut handed = false;
+    let mut engage_t = None;
+    let mut handover_t = None;
+    let mut phases = vec![seq.phase()];
+    let mut steps = Vec::new();
+    let mut load_rest: Option<[f64; 2]> = None;
+    let mut t = 0.0;
+    while t < t_max {
+        let (x, load) = kinematic(&p, pos, load_rest);
+        if load.z >= 0.0 && load_rest.is_none() {
+            load_rest = Some([load.x, load.y]);
+        }
+        if load.z < 0.0 {
+            load_rest = None;
+        }
+        let mut o = Observation {
+            t,
+            x: Some(x),
+            load_position: Some(load),
+            vehicle_age_s: 0.005,
+            load_age_s: 0.005,
+            fallback: false,
+            session: session(active, handed),
+        };
+        tweak(t, &mut o);
+        let s = seq.step(&o, &traj);
+        match s.request {
+            Some(Request::Engage) => {
+                engage_t.get_or_insert(t);
+            }
+            Some(Request::HandOver(_)) => {
+                handover_t = Some(t);
+                handed = false;
+            }
+            None => {}
+        }
+        // The session becomes active 1.5 s after the first engage request, and confirms a
+        // hand-over 0.3 s after it was asked.
+        if engage_t.is_some_and(|e| t - e > 1.5) {
+            active = true;
+        }
+        if handover_t.is_some_and(|h| t - h > 0.3) {
+            handed = true;
+        }
+        if *phases.last().unwrap() != s.phase {
+            phases.push(s.phase);
+        }
+        // The vehicle is where the reference is (the controller is perfect here).
+        if s.control == ControlSource::Primary || s.control == ControlSource::Lqr {
+            pos = seq.reference(&traj).position(t);
+        }
+        steps.push((t, s.clone(), pos, load));
+        if s.phase == Phase::Done {
+            break;
+        }
+        t += TICK;
+    }
+    Flight { phases, steps }
+}
+
+#[test]
+fn full_sequence_from_the_ground() {
+    let start = Vector3::new(0.5, -0.5, 0.0);
+    let f = fly(start, 10.0, 200.0, &mut |_, _| {});
+    assert_eq!(
+        f.phases,
+        vec![
+            Phase::WaitState,
+            Phase::Engage,
+            Phase::Takeoff,
+            Phase::Ramp,
+            Phase::Track,
+            Phase::Hover,
+            Phase::Lower,
+            Phase::Sidestep,
+            Phase::Land,
+            Phase::Handover,
+            Phase::Done
+        ]
+    );
+    let cfg = FlyConfig::default();
+    let p = Params::default();
+    // On the ground: idle, cable slack; the controller sees the load below the vehicle.
+    let s0 = &f.steps[0].1;
+    assert_eq!(s0.control, ControlSource::Idle);
+    assert!(s0.slack);
+    // Takeoff is vertical from where the vehicle stood.
+    for (_, s, pos, _) in f.steps.iter().filter(|x| x.1.phase == Phase::Takeoff) {
+        assert!((pos.x - start.x).abs() < 1e-9 && (pos.y - start.y).abs() < 1e-9);
+        assert_eq!(s.control, ControlSource::Primary);
+        assert!(!s.integrate, "integrator frozen during takeoff");
+    }
+    // Reference speed bounded during the ramps.
+    let mut vmax: f64 = 0.0;
+    for w in f.steps.windows(2) {
+        if matches!(w[1].1.phase, Phase::Ramp | Phase::Hover | Phase::Sidestep)
+            && w[0].1.phase == w[1].1.phase
+        {
+            vmax = vmax.max((w[1].2 - w[0].2).norm() / TICK);
+        }
+    }
+    assert!(vmax <= cfg.ramp_speed_m_s + 1e-6, "ramp speed {vmax}");
+    assert!(vmax > 0.9 * cfg.ramp_speed_m_s, "the ramps moved: {vmax}");
+    // Track lasts the duration, starting at the trajectory's first point.
+    let track: Vec<_> = f
+        .steps
+        .iter()
+        .filter(|x| x.1.phase == Phase::Track)
+        .collect();
+    let dur = track.last().unwrap().0 - track[0].0;
+    assert!((dur - 10.0).abs() < 2.0 * TICK, "track for {dur} s");
+    assert!((track[0].2 - FigureEight::default().position(0.0)).norm() < 1e-6);
+    // The load touched down before the sidestep, and the vehicle ends ≥ l/2 away from it.
+    let side_start = f
+        .steps
+        .iter()
+        .find(|x| x.1.phase == Phase::Sidestep)
+        .unwrap();
+    assert_eq!(
+        side_start.3.z, 0.0,
+        "load on the ground before moving sideways"
+    );
+    let last = f.steps.last().unwrap();
+    let d = ((last.2.x - last.3.x).powi(2) + (last.2.y - last.3.y).powi(2)).sqrt();
+    assert!(
+        d >= 0.5 * p.cable_length,
+        "vehicle lands {d} m from the load"
+    );
+    assert!(-last.2.z <= cfg.land_height_m + 1e-6);
+    // The final request was the autopilot's land mode.
+    let ho = f.steps.iter().rev().find_map(|x| x.1.request).unwrap();
+    assert_eq!(ho, Request::HandOver(Handover::Land));
+    assert_eq!(last.1.control, ControlSource::Stop);
+}
+
+#[test]
+fn airborne_start_skips_takeoff_and_ramps_from_the_vehicle() {
+    let start = Vector3::new(1.0, 1.0, -2.0);
+    let f = fly(start, 5.0, 200.0, &mut |_, _| {});
+    assert_eq!(
+        &f.phases[..4],
+        &[Phase::WaitState, Phase::Engage, Phase::Ramp, Phase::Track]
+    );
+    let ramp = f.steps.iter().find(|x| x.1.phase == Phase::Ramp).unwrap();
+    assert!(
+        (ramp.2 - start).norm() < 0.5 * TICK + 1e-9,
+        "ramp starts at the vehicle"
+    );
+    // Airborne while engaging: the controller holds (not idle thrust).
+    let eng = f.steps.iter().find(|x| x.1.phase == Phase::Engage).unwrap();
+    assert_eq!(eng.1.control, ControlSource::Primary);
+}
+
+#[test]
+fn waits_for_fresh_state_of_both_bodies() {
+    let f = fly(Vector3::new(0.0, 0.0, 0.0), 5.0, 3.0, &mut |_, o| {
+        o.load_age_s = 1.0;
+    });
+    assert_eq!(f.phases, vec![Phase::WaitState]);
+    let f = fly(Vector3::new(0.0, 0.0, 0.0), 5.0, 3.0, &mut |_, o| {
+        o.load_position = None;
+    });
+    assert_eq!(f.phases, vec![Phase::WaitState]);
+}
+
+fn track_with_fault(fault: &mut dyn FnMut(f64, &mut Observation)) -> Flight {
+    // Airborne start: engaged at ~1.5 s, ramp of < 1 s, track from ~3 s.
+    fly(Vector3::new(0.0, 0.0, -1.5), 20.0, 20.0, &mut |t, o| {
+        if t >= 5.0 {
+            fault(t, o)
+        }
+    })
+}
+
+fn fired(f: &Flight) -> Vec<(f64, FailsafeReason)> {
+    f.steps
+        .iter()
+        .filter_map(|x| x.1.failsafe.clone().map(|r| (x.0, r)))
+        .collect()
+}
+
+fn requests(f: &Flight) -> Vec<(f64, Request)> {
+    f.steps
+        .iter()
+        .filter_map(|x| x.1.request.map(|r| (x.0, r)))
+        .filter(|x| x.1 != Request::Engage)
+        .collect()
+}
+
+#[test]
+fn stale_mocap_holds_then_lands() {
+    let cfg = FlyConfig::default();
+    let f = track_with_fault(&mut |t, o| {
+        o.vehicle_age_s = t - 5.0 + 0.005;
+    });
+    let fs = fired(&f);
+    assert_eq!(fs.len(), 1);
+    let (t_fire, r) = &fs[0];
+    assert!(matches!(
+        r,
+        FailsafeReason::StaleMocap {
+            body: "vehicle",
+            ..
+        }
+    ));
+    assert!(
+        (*t_fire - 5.0 - cfg.mocap_max_age_s).abs() < 2.0 * TICK,
+        "fires when the sample is older than mocap_max_age_s: {t_fire}"
+    );
+    let rq = requests(&f);
+    assert_eq!(rq[0].1, Request::HandOver(Handover::Hold));
+    assert_eq!(rq[1].1, Request::HandOver(Handover::Land));
+    assert!((rq[1].0 - rq[0].0 - cfg.failsafe_hold_s).abs() < 2.0 * TICK);
+    assert!(f.phases.contains(&Phase::FailsafeHold) && f.phases.contains(&Phase::FailsafeLand));
+    assert_eq!(*f.phases.last().unwrap(), Phase::Done);
+}
+
+#[test]
+fn link_loss_requests_land() {
+    let f = track_with_fault(&mut |t, o| {
+        o.session.heartbeat_age_s = t - 5.0 + 0.1;
+    });
+    let fs = fired(&f);
+    assert!(matches!(fs[0].1, FailsafeReason::LinkLost { .. }), "{fs:?}");
+    assert!((fs[0].0 - (5.0 + 1.5 - 0.1)).abs() < 2.0 * TICK);
+    assert_eq!(requests(&f)[0].1, Request::HandOver(Handover::Land));
+    assert!(f.phases.contains(&Phase::FailsafeLand));
+    // Commands keep streaming (LQR hold) until the hand-over is confirmed.
+    let after = f
+        .steps
+        .iter()
+        .find(|x| x.1.phase == Phase::FailsafeLand)
+        .unwrap();
+    assert_eq!(after.1.control, ControlSource::Lqr);
+}
+
+#[test]
+fn repeated_solver_fallbacks_hold_with_the_lqr_then_land() {
+    let cfg = FlyConfig::default();
+    let n = cfg.max_consecutive_fallbacks as usize;
+    // N − 1 consecutive fallbacks, then a good tick, repeatedly: never fires.
+    let mut k = 0usize;
+    let f = track_with_fault(&mut |_, o| {
+        o.fallback = k % n != n - 1;
+        k += 1;
+    });
+    assert!(fired(&f).is_empty(), "{:?}", fired(&f));
+    // N consecutive: fires.
+    let f = track_with_fault(&mut |_, o| o.fallback = true);
+    let fs = fired(&f);
+    assert_eq!(fs[0].1, FailsafeReason::SolverFallbacks { n: n as u32 });
+    assert!((fs[0].0 - (5.0 + (n - 1) as f64 * TICK)).abs() < 1e-6);
+    let hold = f
+        .steps
+        .iter()
+        .find(|x| x.1.phase == Phase::FailsafeHold)
+        .unwrap();
+    assert_eq!(hold.1.control, ControlSource::Lqr, "hold via the LQR");
+    let rq = requests(&f);
+    assert_eq!(rq[0].1, Request::HandOver(Handover::Land), "then land");
+    assert!((rq[0].0 - fs[0].0 - cfg.failsafe_hold_s).abs() < 2.0 * TICK);
+}
+
+#[test]
+fn geofence_holds_then_lands() {
+    let f = track_with_fault(&mut |_, o| {
+        if let Some(x) = o.x.as_mut() {
+            x[idx::X] = 3.6;
+        }
+    });
+    let fs = fired(&f);
+    assert!(
+        matches!(&fs[0].1, FailsafeReason::Geofence { rule, .. } if rule.contains("geofence_x_m")),
+        "{fs:?}"
+    );
+    assert_eq!(requests(&f)[0].1, Request::HandOver(Handover::Hold));
+    // Table 1 z bound: higher than 4 m.
+    let f = track_with_fault(&mut |_, o| {
+        if let Some(x) = o.x.as_mut() {
+            x[idx::Z] = -4.1;
+        }
+    });
+    assert!(
+        matches!(&fired(&f)[0].1, FailsafeReason::Geofence { rule, .. } if rule.contains("z_min"))
+    );
+}
+
+#[test]
+fn shutdown_hands_over_to_the_configured_mode() {
+    let p = Params::default();
+    let traj = Hover::default();
+    let mut seq = Sequencer::new(FlyConfig::default(), p, Limits::default(), &traj, 10.0);
+    assert_eq!(
+        seq.shutdown(0.0, &traj),
+        None,
+        "nothing to hand over before engaging"
+    );
+    let mut seq = Sequencer::new(FlyConfig::default(), p, Limits::default(), &traj, 10.0);
+    let (x, load) = kinematic(&p, Vector3::new(0.0, 0.0, -1.5), None);
+    let o = Observation {
+        t: 0.0,
+        x: Some(x),
+        load_position: Some(load),
+        vehicle_age_s: 0.0,
+        load_age_s: 0.0,
+        fallback: false,
+        session: session(false, false),
+    };
+    seq.step(&o, &traj);
+    assert_eq!(seq.phase(), Phase::Engage);
+    assert_eq!(
+        seq.shutdown(0.1, &traj),
+        Some(Request::HandOver(Handover::Hold))
+    );
+    assert_eq!(seq.phase(), Phase::Handover);
+}
+
+#[test]
+fn slack_cable_feeds_the_load_below_the_vehicle() {
+    let p = Params::default();
+    let cfg = FlyConfig::default();
+    let mut x = model::hover_state(Vector3::new(1.0, 2.0, -0.5));
+    x[idx::U] = 0.3;
+    x[idx::XL] = 1.4;
+    x[idx::YL] = 2.0;
+    x[idx::UL] = -0.2;
+    let load = Vector3::new(1.4, 2.0, 0.0);
+    assert!(cable_slack(&cfg, &p, &x, &load), "load on the ground");
+    let xc = controller_state(&x, true);
+    assert_eq!((xc[idx::XL], xc[idx::YL]), (1.0, 2.0));
+    assert!((xc[idx::UL] - 0.3).abs() < 1e-12 && xc[idx::VL].abs() < 1e-12);
+    // Taut: hanging l below.
+    let x = model::hover_state(Vector3::new(0.0, 0.0, -1.5));
+    assert!(!cable_slack(&cfg, &p, &x, &Vector3::new(0.0, 0.0, -0.5)));
+    assert_eq!(controller_state(&x, false), x);
+}
+
+// ---------------------------------------------------------------------------------------
+// z integrator
+// ---------------------------------------------------------------------------------------
+
+/// Hover at z* = −1.5 with the LQR for 40 s on the nonlinear model, with the plant's thrust
+/// 10 % below the command (miscalibration). Returns the mean |z − z*| over the last 5 s.
+fn hover_error(integrator: bool) -> f64 {
+    let p = Params::default();
+    let limits = Limits::default();
+    let c = slung::mpc::ControllerConfig::default();
+    let lqr = Lqr::new(&p, &limits, &c.q_x, &c.q_u).unwrap();
+    let mut ctl = LqrController::new(lqr, limits);
+    let reference = Hover::default();
+    let zcfg = ZIntegratorConfig {
+        enabled: integrator,
+        ..Default::default()
+    };
+    let mut zi = ZIntegrator::new();
+    let mut x = model::hover_state(reference.position(0.0));
+    let (mut sum, mut n) = (0.0, 0);
+    let steps = (40.0 / TICK) as usize;
+    for k in 0..steps {
+        let t = k as f64 * TICK;
+        let cmd = ctl.compute(t, &x, &reference);
+        let u = zi.apply(
+            &zcfg,
+            TICK,
+            x[idx::Z] - reference.position(t).z,
+            &cmd.u,
+            &limits,
+            true,
+        );
+        let mut u_plant: Input = u;
+        u_plant[idx::FT] *= 0.9;
+        for _ in 0..5 {
+            x = model::rk4(&p, &x, &u_plant, TICK / 5.0);
+        }
+        if t >= 35.0 {
+            sum += (x[idx::Z] - reference.position(t).z).abs();
+            n += 1;
+        }
+    }
+    sum / n as f64
+}
+
+#[test]
+fn integrator_removes_a_10_percent_thrust_miscalibration() {
+    let with = hover_error(true);
+    let without = hover_error(false);
+    eprintln!("steady hover |z - z*|: with integrator {with:.4} m, without {without:.4} m");
+    assert!(with < 0.02, "with the integrator: {with} m");
+    assert!(without > 0.05, "without: {without} m");
+    assert!(without > 5.0 * with);
+}
+
+#[test]
+fn anti_windup_bounds_the_correction() {
+    let limits = Limits::default();
+    let cfg = ZIntegratorConfig::default();
+    let mut zi = ZIntegrator::new();
+    let u = Input::new(0.0, 0.0, 0.0, 11.0);
+    // A large steady error for 100 s: the correction stays clamped.
+    for _ in 0..8000 {
+        let out = zi.apply(&cfg, TICK, 2.0, &u, &limits, true);
+        assert!(out[idx::FT] <= 11.0 + cfg.max_correction_n + 1e-9);
+    }
+    assert!((zi.correction_n(&cfg) - cfg.max_correction_n).abs() < 1e-9);
+    // Recovery after the error flips: no wound-up integral to unwind beyond the clamp.
+    let mut ticks = 0;
+    while zi.correction_n(&cfg) > 0.0 {
+        zi.apply(&cfg, TICK, -2.0, &u, &limits, true);
+        ticks += 1;
+    }
+    let t_unwind = ticks as f64 * TICK;
+    let expected = cfg.max_correction_n / (cfg.k_i * 2.0);
+    assert!(t_unwind <= expected + 2.0 * TICK, "unwinds in {t_unwind} s");
+    // Conditional integration: with the thrust saturated high, a positive error does not
+    // integrate at all.
+    let mut zi = ZIntegrator::new();
+    let u_max = Input::new(0.0, 0.0, 0.0, limits.thrust_max);
+    for _ in 0..800 {
+        let out = zi.apply(&cfg, TICK, 1.0, &u_max, &limits, true);
+        assert!(out[idx::FT] <= limits.thrust_max);
+    }
+    assert_eq!(zi.correction_n(&cfg), 0.0);
+    // Inactive (ground, takeoff): no integration.
+    let mut zi = ZIntegrator::new();
+    zi.apply(&cfg, 1.0, 1.0, &u, &limits, false);
+    assert_eq!(zi.correction_n(&cfg), 0.0);
+}
+
+// ---------------------------------------------------------------------------------------
+// Output path
+// ---------------------------------------------------------------------------------------
+
+#[test]
+fn hover_thrust_normalises_to_0_79() {
+    let p = Params::default();
+    let sp = to_setpoint(
+        &model::hover_input(&p),
+        &Limits::default(),
+        &ThrustModel::default(),
+    )
+    .unwrap();
+    let expected = (0.93 + 0.2) * 9.81 / 14.0;
+    assert!((sp.thrust() - expected).abs() < 1e-12);
+    assert!((sp.thrust() - 0.792).abs() < 1e-3);
+    let m = sp.to_message(
+        slung::link::messages::Target {
+            system: 1,
+            component: 1,
+        },
+        0,
+    );
+    match m {
+        slung::link::MavMessage::SET_ATTITUDE_TARGET(d) => {
+            assert_eq!(d.type_mask.bits(), 128);
+            assert!((d.thrust - 0.7918).abs() < 1e-4);
+        }
+        _ => panic!("not SET_ATTITUDE_TARGET"),
+    }
+}
+
+#[test]
+fn nan_never_leaves_and_commands_are_clamped() {
+    let l = Limits::default();
+    let tm = ThrustModel::default();
+    for i in 0..4 {
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let mut u = Input::new(0.0, 0.0, 0.0, 11.0);
+            u[i] = bad;
+            assert!(matches!(
+                to_setpoint(&u, &l, &tm),
+                Err(OutputError::NonFinite { .. })
+            ));
+        }
+    }
+    let sp = to_setpoint(&Input::new(10.0, -10.0, 4.0, 30.0), &l, &tm).unwrap();
+    let pi = std::f64::consts::PI;
+    assert_eq!(sp.rates(), [pi, -pi, pi]);
+    assert_eq!(sp.thrust(), 1.0);
+    let sp = to_setpoint(&Input::new(0.0, 0.0, 0.0, -3.0), &l, &tm).unwrap();
+    assert_eq!(sp.thrust(), 0.0);
+}
+
+#[test]
+fn fly_config_validation() {
+    let p = Params::default();
+    let l = Limits::default();
+    FlyConfig::default().validate("fly", &p, &l).unwrap();
+    let c = FlyConfig {
+        sidestep_m: [0.3, 0.0],
+        ..Default::default()
+    };
+    let e = c.validate("fly", &p, &l).unwrap_err();
+    assert_eq!(e.field, "fly.sidestep_m");
+    assert!(e.reason.contains("l/2"));
+    let c = FlyConfig {
+        thrust: ThrustModel::linear(10.0),
+        ..Default::default()
+    };
+    assert_eq!(
+        c.validate("fly", &p, &l).unwrap_err().field,
+        "fly.thrust.max_thrust_n"
+    );
+    let e = toml::from_str::<FlyConfig>("ramp_speed = 1.0").unwrap_err();
+    assert!(e.to_string().contains("ramp_speed"));
+    let c: FlyConfig = toml::from_str("ramp_speed_m_s = 0.3\n[z_integrator]\nk_i = 2.0").unwrap();
+    assert_eq!(c.ramp_speed_m_s, 0.3);
+    assert_eq!(c.z_integrator.k_i, 2.0);
+}
