@@ -95,11 +95,14 @@ async fn second_sender_cannot_redirect_the_command_stream() {
         .unwrap();
     let mocap = m::att_pos_mocap(1, [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0]).unwrap();
     rogue.send_to(&frame(200, 1, 2, &mocap), addr).unwrap();
+    let mut got = Vec::new();
     for _ in 0..2 {
         let r = timeout(T, gcs.recv()).await.unwrap().unwrap();
         assert!(!r.from_peer);
         assert_eq!(r.addr, Some(rogue.local_addr().unwrap()));
+        got.push(r.inbound().unwrap().unwrap());
     }
+    assert!(matches!(got[1], m::Inbound::Mocap(s) if (s.sysid, s.compid) == (200, 1)));
     assert_eq!(gcs.peer(), Some(vehicle.local_addr().unwrap()));
 
     // Commands go to the vehicle only.
@@ -197,6 +200,10 @@ async fn garbage_does_not_kill_the_reader() {
     assert!(s.unknown_msg >= 1, "{s:?}");
     assert_eq!(s.parse_errors, 1, "{s:?}");
     assert!(s.garbage_bytes >= 300, "{s:?}");
+    assert_eq!(
+        s.rejected(),
+        s.bad_crc + s.truncated + s.unknown_msg + s.parse_errors + s.oversize + s.bad_flags
+    );
 
     // And it still works after all that.
     vehicle
@@ -358,4 +365,93 @@ fn addresses_parse_or_say_why_not() {
     assert!(e.contains("baud"), "{e}");
     let e = Address::parse("nonsense").unwrap_err().to_string();
     assert!(e.contains("missing scheme"), "{e}");
+}
+
+#[test]
+fn signing_keys_parse_from_hex_and_files_and_are_not_printed() {
+    let hex = "00112233445566778899aabbccddeeff00112233445566778899AABBCCDDEEFF";
+    let k = SigningKey::from_hex(hex).unwrap();
+    assert_eq!(k.0[1], 0x11);
+    assert_eq!(k.0[31], 0xFF);
+    assert_eq!(format!("{k:?}"), "SigningKey(<redacted>)");
+    let e = SigningKey::from_hex("abcd").unwrap_err();
+    assert!(e.contains("64 hex digits"), "{e}");
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("key");
+    std::fs::write(&p, format!("{hex}\n")).unwrap();
+    assert_eq!(SigningKey::from_file(&p).unwrap(), k);
+    let e = SigningKey::from_file(&dir.path().join("missing")).unwrap_err();
+    assert!(e.contains("cannot read signing key file"), "{e}");
+}
+
+#[tokio::test]
+async fn opening_a_missing_serial_port_says_which() {
+    let e = Link::open("serial:/dev/slung-no-such-tty:57600")
+        .await
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("/dev/slung-no-such-tty") && e.contains("57600"),
+        "{e}"
+    );
+}
+
+#[cfg(unix)]
+#[tokio::test]
+async fn serial_link_over_a_pseudo_terminal() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    use tokio_serial::SerialPort;
+    let (mut master, slave) = tokio_serial::SerialStream::pair().expect("pty pair");
+    let path = slave.name().expect("pty name");
+    let link = Link::open(&format!("serial:{path}:57600")).await.unwrap();
+    let mut bytes = vec![0x00, 0xFD, 0x13];
+    bytes.extend_from_slice(&frame(1, 1, 3, &px4_heartbeat()));
+    master.write_all(&bytes).await.unwrap();
+    let r = timeout(T, link.recv()).await.unwrap().unwrap();
+    assert_eq!(r.header.sequence, 3);
+    assert!(r.addr.is_none());
+    let sent = link.send(255, 190, &m::gcs_heartbeat()).await.unwrap();
+    let mut got = vec![0u8; sent.len()];
+    timeout(T, master.read_exact(&mut got))
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(got, sent);
+    drop(slave);
+}
+
+// Multi-threaded: the fake vehicle's blocking reads must not stall the heartbeat task.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn periodic_heartbeat_starts_once_the_peer_is_pinned() {
+    let (gcs, addr) = gcs_link().await;
+    let gcs = std::sync::Arc::new(gcs);
+    let task = slung::link::conn::spawn_periodic(
+        gcs.clone(),
+        255,
+        190,
+        m::gcs_heartbeat(),
+        Duration::from_millis(20),
+        None,
+    );
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    assert_eq!(gcs.stats().tx, 0, "no peer, nothing sent");
+    let vehicle = peer_socket();
+    vehicle
+        .send_to(&frame(1, 1, 0, &px4_heartbeat()), addr)
+        .unwrap();
+    timeout(T, gcs.recv()).await.unwrap().unwrap();
+    let mut buf = [0u8; 300];
+    let mut seqs = Vec::new();
+    for _ in 0..3 {
+        let (n, _) = vehicle.recv_from(&mut buf).unwrap();
+        let f = slung::link::frame::parse_frame(&buf[..n]).unwrap();
+        assert!(matches!(f.decode().unwrap(), MavMessage::HEARTBEAT(_)));
+        assert_eq!((f.header.system_id, f.header.component_id), (255, 190));
+        seqs.push(f.header.sequence);
+    }
+    assert!(
+        seqs.windows(2).all(|w| w[1] == w[0].wrapping_add(1)),
+        "{seqs:?}"
+    );
+    task.abort();
 }
