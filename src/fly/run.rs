@@ -1,0 +1,729 @@
+//! The task adapter of `slung fly` (mini-redis style: `run(settings, options, shutdown)`).
+//! It only moves data between the sockets and the pure pieces:
+//!
+//! - one reader task per link (vehicle link, optional mocap link): receive, record to the
+//!   tlog, hand the frame to the I/O loop;
+//! - the I/O loop (async): decodes, feeds the [`Session`] and the estimator, sends what the
+//!   session and the control thread produce, NAMED_VALUE_FLOAT telemetry at
+//!   `telemetry_rate_hz`, the status line at `status_rate_hz`, ODOMETRY forwarding;
+//! - the control thread (a dedicated OS thread, never an async task): every 1/80 s it takes
+//!   the estimate, steps the [`Sequencer`], runs the controller (the MPC solve), the z
+//!   integrator and the output path, and queues the setpoint. A slow solve delays only this
+//!   thread: heartbeats and packet reading go on.
+//!
+//! Shutdown (Ctrl-C): the control thread hands the vehicle to the `on_shutdown` mode and
+//! keeps streaming until the autopilot confirms it (or `shutdown_timeout_s` passes); only
+//! then does the stream stop.
+//!
+//! Time: seconds since the start of `run` on the monotonic clock, read only here.
+
+use super::config::FlyConfig;
+use super::integrator::ZIntegrator;
+use super::output::to_setpoint;
+use super::sequencer::{
+    controller_state, ControlSource, Observation, Phase, Request, Sequencer, SessionView,
+};
+use crate::config::Config;
+use crate::estimator::{Estimator, EstimatorConfig, LoadSample, VehicleSample};
+use crate::link::conn::{Link, LinkError, LinkOptions, LinkStats, PinPolicy, Received};
+use crate::link::messages::{self, Inbound, PoseOut, RateThrustCommand};
+use crate::link::session::{Session, SessionEvent, SessionOptions, SessionState};
+use crate::link::tlog::{unix_time_us_now, TlogRecorder, TlogSink};
+use crate::link::MavMessage;
+use crate::model::{self, idx, Input};
+use crate::mpc::{Controller, Fallback, Reference};
+use crate::sim::metrics::Tick;
+use crate::validate::ConfigError;
+use nalgebra::Vector3;
+use std::future::Future;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use thiserror::Error;
+use tokio::sync::mpsc;
+
+/// Everything `fly` is configured with.
+#[derive(Debug, Clone, Default)]
+pub struct FlySettings {
+    /// Model, limits, controller, references.
+    pub config: Config,
+    /// `[fly]`.
+    pub fly: FlyConfig,
+    /// `[estimator]`.
+    pub estimator: EstimatorConfig,
+}
+
+impl FlySettings {
+    /// Validate every section.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.config.validate()?;
+        self.fly
+            .validate("fly", &self.config.model, &self.config.limits)?;
+        self.estimator.validate("estimator")
+    }
+}
+
+/// The run's options (command line) and the objects built from them.
+pub struct FlyOptions {
+    /// Vehicle link address (`udpin:0.0.0.0:14540`, `udpout:…`, `tcpout:…`, `serial:…`).
+    pub connect: String,
+    /// Optional separate mocap link.
+    pub mocap: Option<String>,
+    /// Arm the vehicle (never without it).
+    pub arm: bool,
+    /// How long the trajectory is flown [s].
+    pub duration_s: f64,
+    /// Record every packet in and out to this tlog.
+    pub record: Option<PathBuf>,
+    /// Forward the vehicle's mocap pose to the autopilot as ODOMETRY.
+    pub forward_mocap: bool,
+    /// Print the status line on stderr.
+    pub status_line: bool,
+    /// The controller (MPC or LQR).
+    pub controller: Box<dyn Controller>,
+    /// The LQR used by the solver failsafe.
+    pub lqr: Box<dyn Controller>,
+    /// The trajectory.
+    pub trajectory: Box<dyn Reference>,
+}
+
+/// What a run did.
+#[derive(Debug, Clone)]
+pub struct FlyReport {
+    /// Phase changes (time [s], phase).
+    pub phases: Vec<(f64, Phase)>,
+    /// The failsafe that fired, in words.
+    pub failsafe: Option<String>,
+    /// The session's final state, in words.
+    pub session: String,
+    /// Session events in words, in order.
+    pub events: Vec<String>,
+    /// Setpoints sent.
+    pub setpoints_sent: u64,
+    /// Commands refused by the output path (NaN) or with no state to act on.
+    pub commands_refused: u64,
+    /// Control ticks that started later than their slot.
+    pub overruns: u64,
+    /// Per control tick while the controller flew (Primary or LQR).
+    pub ticks: Vec<Tick>,
+    /// Phase of each tick in `ticks`.
+    pub tick_phases: Vec<Phase>,
+    /// Vehicle link counters at the end.
+    pub link: LinkStats,
+    /// Records written to the tlog.
+    pub tlog_records: Option<u64>,
+}
+
+/// Why `fly` could not run.
+#[derive(Debug, Error)]
+pub enum FlyError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("vehicle link: {0}")]
+    Link(#[from] LinkError),
+    #[error("cannot create {path}: {source}")]
+    Record {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("control thread: {0}")]
+    Thread(String),
+}
+
+/// From the control thread to the I/O loop.
+enum ToIo {
+    Setpoint(f64, RateThrustCommand),
+    Request(Request),
+    Telemetry(Telemetry),
+    Done(Box<ControlOutcome>),
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Telemetry {
+    phase: Option<Phase>,
+    swing_deg: f64,
+    solve_ms: f64,
+    track_err_m: f64,
+    fallback: bool,
+}
+
+struct ControlOutcome {
+    phases: Vec<(f64, Phase)>,
+    failsafe: Option<String>,
+    refused: u64,
+    overruns: u64,
+    ticks: Vec<Tick>,
+    tick_phases: Vec<Phase>,
+}
+
+/// What the I/O loop shares with the control thread.
+#[derive(Debug, Clone, Copy, Default)]
+struct SharedView {
+    session: SessionView,
+    shutdown: bool,
+}
+
+/// Maps mocap `time_usec` onto the ground clock: offset = min(t_arrival − stamp), so the
+/// stamp keeps the time the pose was true and transport jitter does not enter it.
+#[derive(Debug, Default)]
+struct ClockMap {
+    offset: Option<f64>,
+}
+
+impl ClockMap {
+    fn map(&mut self, stamp_us: u64, t_arrival: f64) -> Option<f64> {
+        if stamp_us == 0 {
+            return None;
+        }
+        let s = stamp_us as f64 * 1e-6;
+        let o = t_arrival - s;
+        let off = match self.offset {
+            Some(prev) if prev <= o => prev,
+            _ => o,
+        };
+        self.offset = Some(off);
+        Some(s + off)
+    }
+}
+
+fn now_s(t0: Instant) -> f64 {
+    t0.elapsed().as_secs_f64()
+}
+
+/// Fly until the sequence ends (or a failsafe ends it), or until `shutdown` completes, in
+/// which case the vehicle is handed to the `on_shutdown` mode first.
+pub async fn run(
+    settings: FlySettings,
+    opts: FlyOptions,
+    shutdown: impl Future<Output = ()>,
+) -> Result<FlyReport, FlyError> {
+    settings.validate()?;
+    let t0 = Instant::now();
+    let fly = settings.fly.clone();
+    let link_opts = LinkOptions {
+        pin: PinPolicy::FirstAutopilotHeartbeat,
+        drop_unpinned: false,
+        signing: None,
+    };
+    let link = Arc::new(Link::open_with(&opts.connect, link_opts.clone()).await?);
+    let mocap_link = match &opts.mocap {
+        Some(a) => Some(Arc::new(
+            Link::open_with(
+                a,
+                LinkOptions {
+                    pin: PinPolicy::FirstFrame,
+                    ..link_opts.clone()
+                },
+            )
+            .await?,
+        )),
+        None => None,
+    };
+    let recorder = match &opts.record {
+        Some(p) => Some(TlogRecorder::create(p).map_err(|source| FlyError::Record {
+            path: p.display().to_string(),
+            source,
+        })?),
+        None => None,
+    };
+    let sink = recorder.as_ref().map(|r| r.sink());
+    tracing::info!(
+        "fly: listening on {} ({}), trajectory {}, duration {} s, arm {}",
+        opts.connect,
+        link.local_addr()
+            .map(|a| a.to_string())
+            .unwrap_or_else(|| "-".into()),
+        opts.trajectory.name(),
+        opts.duration_s,
+        opts.arm
+    );
+
+    // Readers.
+    let (rx_tx, mut rx_rx) = mpsc::channel::<(bool, Received)>(4096);
+    let mut readers = Vec::new();
+    for (is_mocap_link, l) in [(false, Some(link.clone())), (true, mocap_link.clone())] {
+        let Some(l) = l else { continue };
+        let tx = rx_tx.clone();
+        let sink = sink.clone();
+        readers.push(tokio::spawn(async move {
+            loop {
+                match l.recv().await {
+                    Ok(r) => {
+                        if let Some(s) = &sink {
+                            s.record(unix_time_us_now(), &r.raw);
+                        }
+                        if tx.send((is_mocap_link, r)).await.is_err() {
+                            break;
+                        }
+                    }
+                    Err(e) => {
+                        tracing::error!("link {}: {e}", l.name());
+                        break;
+                    }
+                }
+            }
+        }));
+    }
+    drop(rx_tx);
+
+    // Estimator shared with the control thread.
+    let estimator = Arc::new(Mutex::new(Estimator::new(
+        settings.estimator.clone(),
+        settings.config.model,
+    )?));
+    let shared = Arc::new(Mutex::new(SharedView::default()));
+    let (ctl_tx, mut ctl_rx) = mpsc::unbounded_channel::<ToIo>();
+    let control = {
+        let estimator = estimator.clone();
+        let shared = shared.clone();
+        let settings = settings.clone();
+        let duration = opts.duration_s;
+        let controller = opts.controller;
+        let lqr = opts.lqr;
+        let trajectory = opts.trajectory;
+        std::thread::Builder::new()
+            .name("fly-control".into())
+            .spawn(move || {
+                control_loop(
+                    t0, settings, duration, controller, lqr, trajectory, estimator, shared, ctl_tx,
+                )
+            })
+            .map_err(|e| FlyError::Thread(e.to_string()))?
+    };
+
+    let mut session = Session::new(
+        fly.session.clone(),
+        SessionOptions { arm: opts.arm },
+        now_s(t0),
+    );
+    let (gs, gc) = (fly.session.gcs_system_id, fly.session.gcs_component_id);
+    let send = |msg: MavMessage, link: Arc<Link>, sink: Option<TlogSink>| async move {
+        match link.send(gs, gc, &msg).await {
+            Ok(bytes) => {
+                if let Some(s) = &sink {
+                    s.record(unix_time_us_now(), &bytes);
+                }
+                true
+            }
+            Err(LinkError::NoPeer(_)) => false,
+            Err(e) => {
+                tracing::warn!("send: {e}");
+                false
+            }
+        }
+    };
+
+    let mut clock_map = ClockMap::default();
+    let mut events = Vec::new();
+    let mut setpoints_sent = 0u64;
+    let mut telemetry = Telemetry::default();
+    let mut next_telemetry = 0.0;
+    let mut next_status = 0.0;
+    let mut shutdown_seen = false;
+    let mut outcome: Option<ControlOutcome> = None;
+    let mut tick = tokio::time::interval(Duration::from_millis(10));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    tokio::pin!(shutdown);
+
+    loop {
+        tokio::select! {
+            _ = &mut shutdown, if !shutdown_seen => {
+                shutdown_seen = true;
+                tracing::warn!("shutdown requested: handing the vehicle to {:?}", fly.on_shutdown);
+                shared.lock().map(|mut s| s.shutdown = true).ok();
+            }
+            Some((from_mocap_link, r)) = rx_rx.recv() => {
+                let t = now_s(t0);
+                let inbound = match messages::decode(&r.header, &r.msg) {
+                    Ok(Some(i)) => i,
+                    Ok(None) => continue,
+                    Err(e) => {
+                        tracing::debug!("dropped: {e}");
+                        continue;
+                    }
+                };
+                let sysid = r.header.system_id as u8;
+                match &inbound {
+                    Inbound::Mocap(m) if m.sysid == fly.mocap_system_id => {
+                        let ts = clock_map.map(m.time_usec, t);
+                        let p = Vector3::from(m.position_ned);
+                        if m.compid == fly.vehicle_component_id {
+                            if let Ok(mut e) = estimator.lock() {
+                                e.push_vehicle(&VehicleSample {
+                                    t_stamp: ts,
+                                    t_arrival: t,
+                                    position: p,
+                                    quaternion: m.q,
+                                });
+                            }
+                            if opts.forward_mocap && session.target().is_some() {
+                                let pose = PoseOut {
+                                    time_usec: m.time_usec,
+                                    position_ned: m.position_ned,
+                                    q: m.q,
+                                    velocity_ned: None,
+                                    reset_counter: 0,
+                                };
+                                if let Ok(msg) = messages::odometry(&pose) {
+                                    send(msg, link.clone(), sink.clone()).await;
+                                }
+                            }
+                        } else if m.compid == fly.load_component_id {
+                            if let Ok(mut e) = estimator.lock() {
+                                e.push_load(&LoadSample { t_stamp: ts, t_arrival: t, position: p });
+                            }
+                        }
+                    }
+                    Inbound::Odometry(o) if o.sysid == fly.mocap_system_id
+                        && o.compid == fly.vehicle_component_id =>
+                    {
+                        let ts = clock_map.map(o.time_usec, t);
+                        if let Ok(mut e) = estimator.lock() {
+                            e.push_vehicle(&VehicleSample {
+                                t_stamp: ts,
+                                t_arrival: t,
+                                position: Vector3::from(o.position),
+                                quaternion: o.q,
+                            });
+                        }
+                    }
+                    Inbound::Vision(v) if v.sysid == fly.mocap_system_id
+                        && v.compid == fly.vehicle_component_id =>
+                    {
+                        let ts = clock_map.map(v.time_usec, t);
+                        if let Ok(mut e) = estimator.lock() {
+                            e.push_vehicle(&VehicleSample {
+                                t_stamp: ts,
+                                t_arrival: t,
+                                position: Vector3::from(v.position_ned),
+                                quaternion: v.q,
+                            });
+                        }
+                    }
+                    Inbound::Attitude(a) if Some(a.sysid) == session.target().map(|x| x.system) => {
+                        if let Ok(mut e) = estimator.lock() {
+                            e.note_attitude_rates(t, Vector3::from(a.body_rates));
+                        }
+                    }
+                    _ if !from_mocap_link && r.from_peer => session.handle_from(t, sysid, &inbound),
+                    _ => {}
+                }
+            }
+            msg = ctl_rx.recv() => {
+                let t = now_s(t0);
+                match msg {
+                    Some(ToIo::Setpoint(ts, sp)) => {
+                        if let Some(target) = session.target() {
+                            let ms = (ts * 1e3) as u32;
+                            if send(sp.to_message(target, ms), link.clone(), sink.clone()).await {
+                                setpoints_sent += 1;
+                                session.note_setpoint_sent(t);
+                            }
+                        }
+                    }
+                    Some(ToIo::Request(Request::Engage)) => session.engage(t),
+                    Some(ToIo::Request(Request::HandOver(h))) => session.hand_over(t, h),
+                    Some(ToIo::Telemetry(tm)) => telemetry = tm,
+                    Some(ToIo::Done(o)) => {
+                        outcome = Some(*o);
+                        break;
+                    }
+                    None => break,
+                }
+            }
+            _ = tick.tick() => {
+                let t = now_s(t0);
+                for m in session.poll(t) {
+                    send(m, link.clone(), sink.clone()).await;
+                }
+                for e in session.take_events() {
+                    let s = match &e {
+                        SessionEvent::Discovered { autopilot, target } => format!(
+                            "discovered {autopilot:?} autopilot, system {} component {}",
+                            target.system, target.component
+                        ),
+                        SessionEvent::Info(s) => s.clone(),
+                        SessionEvent::LinkLost { silent_s } => {
+                            format!("link lost: no heartbeat for {silent_s:.2} s")
+                        }
+                        SessionEvent::LinkRestored => "link restored".into(),
+                        SessionEvent::Failed(s) => format!("session failed: {s}"),
+                    };
+                    if matches!(e, SessionEvent::Failed(_) | SessionEvent::LinkLost { .. }) {
+                        tracing::warn!("{s}");
+                    } else {
+                        tracing::info!("{s}");
+                    }
+                    events.push(s);
+                }
+                let view = SessionView {
+                    active: session.is_active(),
+                    handed_over: matches!(session.state(), SessionState::HandedOver(_)),
+                    lost: matches!(
+                        session.state(),
+                        SessionState::LostControl(_) | SessionState::Failed(_)
+                    ),
+                    heartbeat_age_s: if session.target().is_some() {
+                        session.heartbeat_age(t)
+                    } else {
+                        0.0
+                    },
+                    link_timeout_s: fly.session.link_timeout_s,
+                };
+                if let Ok(mut s) = shared.lock() {
+                    s.session = view;
+                }
+                if t >= next_telemetry && session.target().is_some() {
+                    next_telemetry = t + 1.0 / fly.telemetry_rate_hz;
+                    let ms = (t * 1e3) as u32;
+                    for (name, v) in [
+                        ("swing_deg", telemetry.swing_deg),
+                        ("solve_ms", telemetry.solve_ms),
+                        ("track_err", telemetry.track_err_m),
+                    ] {
+                        if let Ok(m) = messages::named_value_float(ms, name, v) {
+                            send(m, link.clone(), sink.clone()).await;
+                        }
+                    }
+                }
+                if opts.status_line && t >= next_status {
+                    next_status = t + 1.0 / fly.status_rate_hz;
+                    let st = link.stats();
+                    eprintln!(
+                        "t {:6.1} s | {:<13} | {:<12} | {} | err {:5.3} m | swing {:4.1} deg | solve {:5.2} ms{} | link hb {:.1} s, rx {} tx {}",
+                        t,
+                        telemetry.phase.map(|p| p.as_str()).unwrap_or("-"),
+                        session.mode_name(),
+                        if session.armed() { "ARMED   " } else { "disarmed" },
+                        telemetry.track_err_m,
+                        telemetry.swing_deg,
+                        telemetry.solve_ms,
+                        if telemetry.fallback { " FB" } else { "" },
+                        session.heartbeat_age(t),
+                        st.rx_ok,
+                        st.tx,
+                    );
+                }
+            }
+        }
+    }
+
+    // The controller is done (sequence ended, or handed over after shutdown).
+    let t = now_s(t0);
+    for m in session.poll(t) {
+        send(m, link.clone(), sink.clone()).await;
+    }
+    let joined = tokio::task::spawn_blocking(move || control.join())
+        .await
+        .map_err(|e| FlyError::Thread(e.to_string()))?;
+    if joined.is_err() {
+        return Err(FlyError::Thread("the control thread panicked".into()));
+    }
+    for r in readers {
+        r.abort();
+    }
+    let outcome = outcome.unwrap_or(ControlOutcome {
+        phases: Vec::new(),
+        failsafe: None,
+        refused: 0,
+        overruns: 0,
+        ticks: Vec::new(),
+        tick_phases: Vec::new(),
+    });
+    drop(sink);
+    let tlog_records = match recorder {
+        Some(r) => Some(r.finish().map_err(|source| {
+            FlyError::Record {
+                path: opts
+                    .record
+                    .as_ref()
+                    .map(|p| p.display().to_string())
+                    .unwrap_or_default(),
+                source,
+            }
+        })?),
+        None => None,
+    };
+    Ok(FlyReport {
+        phases: outcome.phases,
+        failsafe: outcome.failsafe,
+        session: format!("{:?}", session.state()),
+        events,
+        setpoints_sent,
+        commands_refused: outcome.refused,
+        overruns: outcome.overruns,
+        ticks: outcome.ticks,
+        tick_phases: outcome.tick_phases,
+        link: link.stats(),
+        tlog_records,
+    })
+}
+
+/// The control thread: one tick per 1/update_rate, pure pieces only, time from `t0`.
+#[allow(clippy::too_many_arguments)]
+fn control_loop(
+    t0: Instant,
+    settings: FlySettings,
+    duration_s: f64,
+    mut controller: Box<dyn Controller>,
+    mut lqr: Box<dyn Controller>,
+    trajectory: Box<dyn Reference>,
+    estimator: Arc<Mutex<Estimator>>,
+    shared: Arc<Mutex<SharedView>>,
+    tx: mpsc::UnboundedSender<ToIo>,
+) {
+    let cfg = &settings.config;
+    let fly = &settings.fly;
+    let p = cfg.model;
+    let limits = cfg.limits;
+    let period = cfg.controller.tick_s();
+    let mut seq = Sequencer::new(fly.clone(), p, limits, trajectory.as_ref(), duration_s);
+    let mut zi = ZIntegrator::new();
+    let mut next = now_s(t0);
+    let mut last_fallback = false;
+    let mut shutdown_at: Option<f64> = None;
+    let mut out = ControlOutcome {
+        phases: vec![(next, seq.phase())],
+        failsafe: None,
+        refused: 0,
+        overruns: 0,
+        ticks: Vec::new(),
+        tick_phases: Vec::new(),
+    };
+    let mut last_t = next;
+    loop {
+        let now = now_s(t0);
+        if next > now {
+            std::thread::sleep(Duration::from_secs_f64(next - now));
+        }
+        let t = now_s(t0);
+        next += period;
+        if next < t {
+            // More than a period late (a slow solve): run the next tick at once, keep the
+            // rate, and count it.
+            out.overruns += 1;
+            next = t;
+        }
+        let dt = (t - last_t).clamp(0.0, 0.1);
+        last_t = t;
+        let view = shared.lock().map(|s| *s).unwrap_or_default();
+        if view.shutdown && shutdown_at.is_none() {
+            shutdown_at = Some(t);
+            if let Some(r) = seq.shutdown(t, trajectory.as_ref()) {
+                let _ = tx.send(ToIo::Request(r));
+            }
+            out.phases.push((t, seq.phase()));
+        }
+        if shutdown_at.is_some_and(|s| t - s > fly.shutdown_timeout_s) {
+            tracing::error!(
+                "shutdown: the autopilot did not confirm the hand-over within {} s; stopping the stream",
+                fly.shutdown_timeout_s
+            );
+            break;
+        }
+        let est = estimator
+            .lock()
+            .ok()
+            .and_then(|e| e.estimate(t, e.apply_time(t)));
+        let obs = Observation {
+            t,
+            x: est.map(|e| e.x),
+            load_position: est.map(|e| e.load_position),
+            vehicle_age_s: est.map(|e| e.vehicle_age).unwrap_or(f64::INFINITY),
+            load_age_s: est.map(|e| e.load_age).unwrap_or(f64::INFINITY),
+            fallback: last_fallback,
+            session: view.session,
+        };
+        let step = seq.step(&obs, trajectory.as_ref());
+        if out.phases.last().map(|x| x.1) != Some(step.phase) {
+            out.phases.push((t, step.phase));
+        }
+        if let Some(r) = step.request {
+            let _ = tx.send(ToIo::Request(r));
+        }
+        if let Some(f) = &step.failsafe {
+            out.failsafe = Some(f.to_string());
+        }
+        let reference = seq.reference(trajectory.as_ref());
+        let mut tm = Telemetry {
+            phase: Some(step.phase),
+            ..Default::default()
+        };
+        let u: Option<Input> = match (step.control, obs.x) {
+            (ControlSource::Stop, _) => {
+                if step.phase == Phase::Done {
+                    break;
+                }
+                None
+            }
+            (ControlSource::Idle, _) => Some(Input::new(0.0, 0.0, 0.0, fly.ground_idle_thrust_n)),
+            (c, Some(x)) => {
+                let xc = controller_state(&x, step.slack);
+                let started = Instant::now();
+                let cmd = if c == ControlSource::Lqr {
+                    lqr.compute(t, &xc, &reference)
+                } else {
+                    controller.compute(t, &xc, &reference)
+                };
+                let solve_ms = started.elapsed().as_secs_f64() * 1e3;
+                last_fallback = cmd.fallback != Fallback::None;
+                let z_err = x[idx::Z] - reference.position(t).z;
+                let u = zi.apply(
+                    &fly.z_integrator,
+                    dt,
+                    z_err,
+                    &cmd.u,
+                    &limits,
+                    step.integrate,
+                );
+                let x_ref = reference.state(t);
+                let z_load = model::load_position(&p, &x).z;
+                let swing = model::swing_angle(&p, &x);
+                tm.swing_deg = swing.to_degrees();
+                tm.solve_ms = solve_ms;
+                tm.track_err_m = ((x[idx::XL] - x_ref[idx::XL]).powi(2)
+                    + (x[idx::YL] - x_ref[idx::YL]).powi(2))
+                .sqrt();
+                tm.fallback = last_fallback;
+                out.ticks.push(Tick {
+                    t,
+                    x,
+                    x_ref,
+                    z_load,
+                    swing,
+                    tension: model::tension(&p, &x, &u),
+                    u,
+                    solve_ms,
+                    iterations: cmd.iterations,
+                    status: cmd.status.as_str(),
+                    fallback: last_fallback,
+                });
+                out.tick_phases.push(step.phase);
+                Some(u)
+            }
+            (_, None) => {
+                // No state to act on: nothing is sent; counts towards the solver failsafe.
+                last_fallback = true;
+                out.refused += 1;
+                None
+            }
+        };
+        if let Some(u) = u {
+            match to_setpoint(&u, &limits, &fly.thrust) {
+                Ok(sp) => {
+                    if let Ok(mut e) = estimator.lock() {
+                        e.note_command(t, &u);
+                    }
+                    let _ = tx.send(ToIo::Setpoint(t, sp));
+                }
+                Err(e) => {
+                    tracing::error!("{e}");
+                    last_fallback = true;
+                    out.refused += 1;
+                }
+            }
+        }
+        let _ = tx.send(ToIo::Telemetry(tm));
+    }
+    let _ = tx.send(ToIo::Done(Box::new(out)));
+}

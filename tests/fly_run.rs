@@ -1,0 +1,205 @@
+//! `slung fly`'s task adapter over real UDP on ephemeral ports, against the built-in SITL
+//! (PX4 personality): the setpoints on the wire (type_mask 128, hover thrust ≈ 0.79 under
+//! the linear 14 N model), the setpoint rate with the MPC solver in the loop, Ctrl-C (the
+//! shutdown future) handing over to a safe mode before the stream stops, and no arming
+//! without `--arm`. Each test runs a few seconds of real time.
+
+use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage};
+use slung::cli::build_controller;
+use slung::config::Config;
+use slung::fly::run::{run, FlyOptions, FlyReport, FlySettings};
+use slung::fly::Phase;
+use slung::link::session::Handover;
+use slung::link::tlog::{TlogReader, TlogRecord};
+use slung::mpc::{ControllerKind, Hover};
+use slung::sitl::server::{Server, ServerOptions};
+use slung::sitl::{FlightMode, SitlConfig, Snapshot};
+use std::path::Path;
+use std::time::Duration;
+
+struct Flown {
+    report: FlyReport,
+    last: Snapshot,
+    records: Vec<TlogRecord>,
+}
+
+async fn fly_against_sitl(
+    sitl: SitlConfig,
+    controller: ControllerKind,
+    arm: bool,
+    stop_after_s: f64,
+    tlog: &Path,
+) -> Flown {
+    let server = Server::bind(
+        sitl,
+        ServerOptions {
+            link: "udpin:127.0.0.1:0".into(),
+            ..ServerOptions::default()
+        },
+    )
+    .await
+    .unwrap();
+    let port = server.local_addr().unwrap().port();
+    let snap = server.subscribe();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let sitl_task = tokio::spawn(server.run(async {
+        let _ = stop_rx.await;
+    }));
+    let settings = FlySettings::default();
+    let cfg = Config::default();
+    let opts = FlyOptions {
+        connect: format!("udpout:127.0.0.1:{port}"),
+        mocap: None,
+        arm,
+        duration_s: 60.0,
+        record: Some(tlog.to_path_buf()),
+        forward_mocap: false,
+        status_line: false,
+        controller: build_controller(&cfg, controller, "clarabel").unwrap(),
+        lqr: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
+        trajectory: Box::new(Hover::default()),
+    };
+    let report = tokio::time::timeout(
+        Duration::from_secs_f64(stop_after_s + 10.0),
+        run(
+            settings,
+            opts,
+            tokio::time::sleep(Duration::from_secs_f64(stop_after_s)),
+        ),
+    )
+    .await
+    .expect("fly ends after the shutdown")
+    .expect("fly runs");
+    // Let the SITL show where the vehicle went after the stream stopped.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let last = *snap.borrow();
+    let _ = stop_tx.send(());
+    let _ = sitl_task.await;
+    let (records, counts) = TlogReader::open(tlog).unwrap().read_all();
+    assert!(counts.is_clean(), "tlog reads back clean: {counts:?}");
+    Flown {
+        report,
+        last,
+        records,
+    }
+}
+
+fn setpoints(records: &[TlogRecord]) -> Vec<(f64, u8, f32)> {
+    records
+        .iter()
+        .filter_map(|r| match &r.msg {
+            MavMessage::SET_ATTITUDE_TARGET(d) => {
+                Some((r.timestamp_us as f64 * 1e-6, d.type_mask.bits(), d.thrust))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn px4_airborne_mpc_on_the_wire_and_ctrl_c_hands_over_to_loiter() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("fly.tlog");
+    let sitl = SitlConfig {
+        start_airborne: true,
+        ..SitlConfig::default()
+    };
+    let f = fly_against_sitl(sitl, ControllerKind::Mpc, false, 7.0, &tlog).await;
+    let r = &f.report;
+    eprintln!(
+        "phases {:?}\nevents {:#?}\nsession {}",
+        r.phases, r.events, r.session
+    );
+    let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
+    for p in [Phase::Engage, Phase::Track, Phase::Handover, Phase::Done] {
+        assert!(phases.contains(&p), "phase {p:?} in {phases:?}");
+    }
+    assert!(!phases.contains(&Phase::Takeoff), "airborne: no takeoff");
+    assert!(r.failsafe.is_none(), "no failsafe: {:?}", r.failsafe);
+    // Ctrl-C handed over to AUTO.LOITER, confirmed, before the stream stopped.
+    assert_eq!(
+        r.session,
+        format!(
+            "{:?}",
+            slung::link::session::SessionState::HandedOver(Handover::Hold)
+        )
+    );
+    assert_eq!(f.last.mode, FlightMode::Hold, "the SITL holds");
+    assert!(f.last.armed);
+    assert!(!f.last.failsafe, "no offboard-loss failsafe on the vehicle");
+    // On the wire: every setpoint has type_mask 128 (ATTITUDE_IGNORE).
+    let sp = setpoints(&f.records);
+    assert!(sp.len() > 200);
+    assert!(
+        sp.iter().all(|s| s.1 == 128),
+        "type_mask 128 on every setpoint"
+    );
+    // Hover thrust under the linear model: (m_F + m_L) g / 14 N = 0.7918.
+    let t_end = sp.last().unwrap().0;
+    let late: Vec<f64> = sp
+        .iter()
+        .filter(|s| s.0 > t_end - 2.5 && s.0 < t_end - 0.5)
+        .map(|s| s.2 as f64)
+        .collect();
+    let mean = late.iter().sum::<f64>() / late.len() as f64;
+    eprintln!("mean hover thrust on the wire {mean:.4}");
+    assert!((mean - 0.7918).abs() < 0.01, "hover thrust {mean}");
+    // Setpoint rate with the MPC in the loop: within 5 % of 80 Hz over 3 s of tracking.
+    let t_track = r
+        .phases
+        .iter()
+        .find(|p| p.1 == Phase::Track)
+        .map(|p| p.0)
+        .unwrap();
+    let first = sp[0].0;
+    let t_a = first + (t_track - r.phases[0].0).max(0.0) + 0.5;
+    let t_b = t_a + 3.0;
+    let n = sp.iter().filter(|s| s.0 >= t_a && s.0 < t_b).count();
+    let rate = n as f64 / 3.0;
+    eprintln!("setpoint rate {rate:.1} Hz, overruns {}", r.overruns);
+    assert!((rate - 80.0).abs() <= 4.0, "setpoint rate {rate} Hz");
+    let mpc_solved = r.ticks.iter().filter(|t| t.status == "solved").count();
+    assert!(
+        mpc_solved as f64 > 0.95 * r.ticks.len() as f64,
+        "the MPC solved {mpc_solved} of {} ticks",
+        r.ticks.len()
+    );
+    // Never an ARM command (no --arm).
+    assert!(!f.records.iter().any(|rec| matches!(&rec.msg,
+        MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM && d.param1 == 1.0)));
+    // Telemetry for QGC / MAVExplorer.
+    let nvf = f
+        .records
+        .iter()
+        .filter(|rec| matches!(&rec.msg, MavMessage::NAMED_VALUE_FLOAT(_)))
+        .count();
+    assert!(
+        nvf >= 3 * 5 * 10 / 2,
+        "NAMED_VALUE_FLOAT at about 10 Hz: {nvf}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn on_the_ground_without_arm_it_never_arms() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("ground.tlog");
+    let f = fly_against_sitl(
+        SitlConfig::default(),
+        ControllerKind::Lqr,
+        false,
+        4.0,
+        &tlog,
+    )
+    .await;
+    let r = &f.report;
+    eprintln!("phases {:?}\nevents {:#?}", r.phases, r.events);
+    assert!(r
+        .events
+        .iter()
+        .any(|e| e.contains("waiting for the pilot to arm")));
+    assert!(!f.last.armed, "the SITL is still disarmed");
+    assert!(!f.records.iter().any(|rec| matches!(&rec.msg,
+        MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM)));
+    let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
+    assert!(!phases.contains(&Phase::Takeoff));
+}
