@@ -24,6 +24,47 @@ pub enum Command {
     Sim(SimArgs),
     /// Evaluate the controller once at a given state and time, for diagnosis.
     Control(ControlArgs),
+    /// Fly a PX4 or ArduPilot vehicle with the slung load over MAVLink (offboard control).
+    Fly(FlyArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct FlyArgs {
+    /// Vehicle link: `udpin:HOST:PORT`, `udpout:HOST:PORT`, `tcpout:HOST:PORT` or
+    /// `serial:PORT:BAUD`.
+    #[arg(long, default_value = "udpin:0.0.0.0:14540")]
+    pub connect: String,
+    /// Separate motion-capture link (ATT_POS_MOCAP); mocap may also arrive on the vehicle link.
+    #[arg(long)]
+    pub mocap: Option<String>,
+    /// Arm the vehicle (MAV_CMD_COMPONENT_ARM_DISARM). Without it slung never arms: the
+    /// pilot arms.
+    #[arg(long)]
+    pub arm: bool,
+    /// Reference: `figure8` (eq. 39), `hover`, or a CSV file of `t,x,y,z[,yaw]` rows.
+    #[arg(long, default_value = "figure8")]
+    pub trajectory: String,
+    /// How long the trajectory is flown [s].
+    #[arg(long, default_value_t = 35.0)]
+    pub duration: f64,
+    /// Controller: the constrained MPC (section 3) or the LQR baseline (section 4.1).
+    #[arg(long, value_enum, default_value = "mpc")]
+    pub controller: ControllerKind,
+    /// QP solver backend for the MPC.
+    #[arg(long, default_value = "clarabel")]
+    pub solver: String,
+    /// TOML configuration: the sections of config/default.toml plus `[fly]` and `[estimator]`.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Record every packet in and out to this .tlog (pymavlink / MAVExplorer readable).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Forward the vehicle's mocap pose to the autopilot as ODOMETRY (for PX4's EKF2).
+    #[arg(long)]
+    pub forward_mocap: bool,
+    /// No status line on stderr.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// Options shared by the commands that build a controller.
@@ -81,6 +122,8 @@ pub enum CliError {
     Usage(String),
     #[error("{0}")]
     Controller(String),
+    #[error("fly: {0}")]
+    Fly(String),
     #[error(transparent)]
     Plot(#[from] sim::plots::PlotError),
     #[error("cannot write {path}: {source}")]
@@ -258,12 +301,75 @@ fn run_control(a: ControlArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+fn run_fly(a: FlyArgs) -> Result<(), CliError> {
+    use crate::fly::run::{FlyOptions, FlySettings};
+    let settings = FlySettings::load(a.config.as_deref())?;
+    if !(a.duration.is_finite() && a.duration > 0.0 && a.duration <= 3600.0) {
+        return Err(CliError::Usage(format!(
+            "--duration {}: must be within (0, 3600] s",
+            a.duration
+        )));
+    }
+    let cfg = &settings.config;
+    let trajectory = reference::from_name(&a.trajectory, &cfg.figure8, &cfg.hover)?;
+    let controller = build_controller(cfg, a.controller, &a.solver)?;
+    let lqr = build_controller(cfg, ControllerKind::Lqr, &a.solver)?;
+    let _ = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .try_init();
+    let opts = FlyOptions {
+        connect: a.connect,
+        mocap: a.mocap,
+        arm: a.arm,
+        duration_s: a.duration,
+        record: a.record.clone(),
+        forward_mocap: a.forward_mocap,
+        status_line: !a.quiet,
+        controller,
+        lqr,
+        trajectory,
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::Fly(e.to_string()))?;
+    let report = rt
+        .block_on(crate::fly::run::run(settings, opts, async {
+            let _ = tokio::signal::ctrl_c().await;
+        }))
+        .map_err(|e| CliError::Fly(e.to_string()))?;
+    let phases: Vec<String> = report
+        .phases
+        .iter()
+        .map(|(t, p)| format!("{} @ {t:.1} s", p.as_str()))
+        .collect();
+    println!("phases: {}", phases.join(" -> "));
+    println!("session: {}", report.session);
+    if let Some(f) = &report.failsafe {
+        println!("failsafe: {f}");
+    }
+    println!(
+        "setpoints sent: {}, refused: {}, control overruns: {}",
+        report.setpoints_sent, report.commands_refused, report.overruns
+    );
+    if let (Some(p), Some(n)) = (&a.record, report.tlog_records) {
+        println!("wrote {} ({n} packets)", p.display());
+    }
+    Ok(())
+}
+
 /// Entry point of the binary.
 pub fn main() -> Result<(), CliError> {
     let cli = Cli::parse();
     match cli.command {
         Some(Command::Sim(a)) => run_sim(a),
         Some(Command::Control(a)) => run_control(a),
+        Some(Command::Fly(a)) => run_fly(a),
         // Until the SITL demo exists, the main job is the paper's MPC simulation.
         None => run_sim(SimArgs {
             common: ControllerArgs {

@@ -568,3 +568,25 @@ fn fly_config_validation() {
     assert_eq!(c.ramp_speed_m_s, 0.3);
     assert_eq!(c.z_integrator.k_i, 2.0);
 }
+
+#[test]
+fn fly_settings_file_sections() {
+    use slung::fly::run::FlySettings;
+    let s = FlySettings::from_toml_str(
+        "[model]\nm_l = 0.25\n[fly]\nramp_speed_m_s = 0.4\n[estimator]\nstale_after = 0.3\n",
+        "t.toml",
+    )
+    .unwrap();
+    assert_eq!(s.config.model.m_l, 0.25);
+    assert_eq!(s.fly.ramp_speed_m_s, 0.4);
+    assert_eq!(s.estimator.stale_after, 0.3);
+    let e = FlySettings::from_toml_str("[fly]\nbogus = 1\n", "t.toml").unwrap_err();
+    assert!(
+        e.to_string().contains("bogus") && e.to_string().contains("[fly]"),
+        "{e}"
+    );
+    let e = FlySettings::from_toml_str("[fly]\nsidestep_m = [0.1, 0.1]\n", "t.toml").unwrap_err();
+    assert!(e.to_string().contains("fly.sidestep_m"), "{e}");
+    let e = FlySettings::from_toml_str("[limits]\nbogus = 1\n", "t.toml").unwrap_err();
+    assert!(e.to_string().contains("bogus"), "{e}");
+}

@@ -23,7 +23,7 @@ use super::output::to_setpoint;
 use super::sequencer::{
     controller_state, ControlSource, Observation, Phase, Request, Sequencer, SessionView,
 };
-use crate::config::Config;
+use crate::config::{Config, LoadError};
 use crate::estimator::{Estimator, EstimatorConfig, LoadSample, VehicleSample};
 use crate::link::conn::{Link, LinkError, LinkOptions, LinkStats, PinPolicy, Received};
 use crate::link::messages::{self, Inbound, PoseOut, RateThrustCommand};
@@ -54,6 +54,60 @@ pub struct FlySettings {
 }
 
 impl FlySettings {
+    /// Load a TOML file holding the sections of [`Config`] plus `[fly]` and `[estimator]`
+    /// (each optional, unknown keys rejected), or the defaults; validated either way.
+    pub fn load(path: Option<&std::path::Path>) -> Result<FlySettings, LoadError> {
+        let Some(path) = path else {
+            let s = FlySettings::default();
+            s.validate().map_err(|source| LoadError::Invalid {
+                path: "<defaults>".into(),
+                source,
+            })?;
+            return Ok(s);
+        };
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| LoadError::Io {
+            path: name.clone(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &name)
+    }
+
+    /// Parse and validate TOML text; `name` labels error messages.
+    pub fn from_toml_str(text: &str, name: &str) -> Result<FlySettings, LoadError> {
+        let syntax = |message: String| LoadError::Syntax {
+            path: name.to_string(),
+            message,
+        };
+        let mut table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| syntax(e.to_string()))?;
+        let fly: FlyConfig = match table.remove("fly") {
+            Some(v) => v
+                .try_into()
+                .map_err(|e: toml::de::Error| syntax(format!("[fly]: {e}")))?,
+            None => FlyConfig::default(),
+        };
+        let estimator: EstimatorConfig = match table.remove("estimator") {
+            Some(v) => v
+                .try_into()
+                .map_err(|e: toml::de::Error| syntax(format!("[estimator]: {e}")))?,
+            None => EstimatorConfig::default(),
+        };
+        let rest = toml::to_string(&table).map_err(|e| syntax(e.to_string()))?;
+        let config = Config::from_toml_str(&rest, name)?;
+        let s = FlySettings {
+            config,
+            fly,
+            estimator,
+        };
+        s.validate().map_err(|source| LoadError::Invalid {
+            path: name.to_string(),
+            source,
+        })?;
+        Ok(s)
+    }
+
     /// Validate every section.
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.config.validate()?;
