@@ -30,6 +30,30 @@ async fn fly_against_sitl(
     stop_after_s: f64,
     tlog: &Path,
 ) -> Flown {
+    fly_with(
+        sitl,
+        FlySettings::default(),
+        controller,
+        arm,
+        Box::new(Hover::default()),
+        60.0,
+        stop_after_s,
+        tlog,
+    )
+    .await
+}
+
+#[allow(clippy::too_many_arguments)]
+async fn fly_with(
+    sitl: SitlConfig,
+    settings: FlySettings,
+    controller: ControllerKind,
+    arm: bool,
+    trajectory: Box<dyn slung::mpc::Reference>,
+    duration_s: f64,
+    stop_after_s: f64,
+    tlog: &Path,
+) -> Flown {
     let server = Server::bind(
         sitl,
         ServerOptions {
@@ -45,19 +69,18 @@ async fn fly_against_sitl(
     let sitl_task = tokio::spawn(server.run(async {
         let _ = stop_rx.await;
     }));
-    let settings = FlySettings::default();
     let cfg = Config::default();
     let opts = FlyOptions {
         connect: format!("udpout:127.0.0.1:{port}"),
         mocap: None,
         arm,
-        duration_s: 60.0,
+        duration_s,
         record: Some(tlog.to_path_buf()),
         forward_mocap: false,
         status_line: false,
         controller: build_controller(&cfg, controller, "clarabel").unwrap(),
         lqr: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
-        trajectory: Box::new(Hover::default()),
+        trajectory,
     };
     let report = tokio::time::timeout(
         Duration::from_secs_f64(stop_after_s + 10.0),
@@ -202,4 +225,62 @@ async fn on_the_ground_without_arm_it_never_arms() {
         MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM)));
     let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
     assert!(!phases.contains(&Phase::Takeoff));
+}
+
+fn ardupilot(guid_options: u32) -> SitlConfig {
+    let mut c = SitlConfig {
+        start_airborne: true,
+        ..SitlConfig::default()
+    };
+    c.autopilot.personality = slung::sitl::Personality::Ardupilot;
+    c.autopilot.guid_options = guid_options;
+    c
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ardupilot_without_guid_options_bit_3_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("ap0.tlog");
+    let f = fly_against_sitl(ardupilot(0), ControllerKind::Lqr, false, 8.0, &tlog).await;
+    let r = &f.report;
+    eprintln!("events {:#?}", r.events);
+    assert!(
+        r.session.contains("GUID_OPTIONS = 0 lacks bit 3"),
+        "refused in words: {}",
+        r.session
+    );
+    assert_eq!(
+        r.phases.last().unwrap().1,
+        Phase::Done,
+        "fly gives up at once"
+    );
+    assert!(r.phases.last().unwrap().0 < 6.0, "before the shutdown");
+    assert!(f.records.iter().any(|rec| matches!(&rec.msg,
+        MavMessage::PARAM_REQUEST_READ(d) if d.param_id.to_str().unwrap() == "GUID_OPTIONS")));
+    assert!(
+        !f.records.iter().any(|rec| matches!(&rec.msg,
+        MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_DO_SET_MODE)),
+        "no mode switch"
+    );
+    assert_ne!(f.last.mode, FlightMode::Offboard);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ardupilot_with_bit_3_flies_guided_nogps_and_hands_over_to_loiter() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("ap8.tlog");
+    let f = fly_against_sitl(ardupilot(8), ControllerKind::Lqr, false, 6.0, &tlog).await;
+    let r = &f.report;
+    eprintln!("phases {:?}\nevents {:#?}", r.phases, r.events);
+    assert!(r
+        .events
+        .iter()
+        .any(|e| e.contains("confirmed GUIDED_NOGPS")));
+    let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
+    assert!(phases.contains(&Phase::Track));
+    assert!(r.session.contains("HandedOver(Hold)"), "{}", r.session);
+    // ArduPilot LOITER (5): the SITL's position hold.
+    assert_eq!(f.last.mode, FlightMode::Position);
+    assert!(f.records.iter().any(|rec| matches!(&rec.msg,
+        MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_DO_SET_MODE && d.param2 == 20.0)));
 }
