@@ -284,3 +284,67 @@ async fn ardupilot_with_bit_3_flies_guided_nogps_and_hands_over_to_loiter() {
     assert!(f.records.iter().any(|rec| matches!(&rec.msg,
         MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_DO_SET_MODE && d.param2 == 20.0)));
 }
+
+/// The whole sequence from the ground with `--arm`: take off with the load resting on the
+/// ground, hover, lower the load until it touches down, move sideways, land. About 30 s of
+/// real time, so ignored by default: `cargo test --release --test fly_run -- --ignored`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore]
+async fn px4_full_sequence_from_the_ground_with_the_load() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("full.tlog");
+    let mut settings = FlySettings::default();
+    settings.fly.hover_s = 1.0;
+    let f = fly_with(
+        SitlConfig::default(),
+        settings,
+        ControllerKind::Mpc,
+        true,
+        Box::new(Hover::default()),
+        4.0,
+        55.0,
+        &tlog,
+    )
+    .await;
+    let r = &f.report;
+    eprintln!(
+        "phases {:?}\nevents {:#?}\nfailsafe {:?}",
+        r.phases, r.events, r.failsafe
+    );
+    let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
+    assert_eq!(
+        phases,
+        vec![
+            Phase::WaitState,
+            Phase::Engage,
+            Phase::Takeoff,
+            Phase::Ramp,
+            Phase::Track,
+            Phase::Hover,
+            Phase::Lower,
+            Phase::Sidestep,
+            Phase::Land,
+            Phase::Handover,
+            Phase::Done
+        ]
+    );
+    // The load was lifted: during tracking it hangs about l below the vehicle.
+    let track: Vec<_> = r
+        .ticks
+        .iter()
+        .zip(&r.tick_phases)
+        .filter(|(_, p)| **p == Phase::Track)
+        .map(|(t, _)| t)
+        .collect();
+    let lifted = track.iter().filter(|t| t.z_load < -0.3).count();
+    assert!(lifted as f64 > 0.9 * track.len() as f64, "load lifted");
+    let zerr = track
+        .iter()
+        .map(|t| (t.x[2] - t.x_ref[2]).abs())
+        .fold(0.0, f64::max);
+    assert!(zerr < 0.15, "z error while hovering {zerr}");
+    // After the hand-over to AUTO.LAND, the vehicle descends.
+    assert_eq!(f.last.mode, FlightMode::Land);
+    let d = (f.last.state.r.xy() - f.last.state.r_load.xy()).norm();
+    assert!(d >= 0.5, "the vehicle lands {d} m from the load");
+}

@@ -72,7 +72,8 @@ pub struct FlyConfig {
     pub ground_idle_thrust_n: f64,
     /// Failsafe: a vehicle or load mocap sample older than this is stale [s].
     pub mocap_max_age_s: f64,
-    /// Failsafe: this many consecutive solver fallbacks trigger the LQR hold [-].
+    /// Failsafe: this many consecutive ticks on a solver fallback trigger the LQR hold [-]
+    /// (40 = 0.5 s at 80 Hz, the MPC's own `fallback_plan_s` ride-through).
     pub max_consecutive_fallbacks: u32,
     /// Failsafe: how long a hold lasts before the land [s].
     pub failsafe_hold_s: f64,
@@ -118,7 +119,7 @@ impl Default for FlyConfig {
             hover_s: 3.0,
             ground_idle_thrust_n: 0.0,
             mocap_max_age_s: 0.2,
-            max_consecutive_fallbacks: 8,
+            max_consecutive_fallbacks: 40,
             failsafe_hold_s: 3.0,
             geofence_x_m: [-3.5, 3.5],
             geofence_y_m: [-3.5, 3.5],
