@@ -16,6 +16,7 @@ pub mod conn;
 pub mod frame;
 pub mod messages;
 pub mod seq;
+pub mod session;
 pub mod signing;
 pub mod thrust;
 pub mod tlog;

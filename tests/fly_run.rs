@@ -1,0 +1,350 @@
+//! `slung fly`'s task adapter over real UDP on ephemeral ports, against the built-in SITL
+//! (PX4 personality): the setpoints on the wire (type_mask 128, hover thrust ≈ 0.79 under
+//! the linear 14 N model), the setpoint rate with the MPC solver in the loop, Ctrl-C (the
+//! shutdown future) handing over to a safe mode before the stream stops, and no arming
+//! without `--arm`. Each test runs a few seconds of real time.
+
+use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage};
+use slung::cli::build_controller;
+use slung::config::Config;
+use slung::fly::run::{run, FlyOptions, FlyReport, FlySettings};
+use slung::fly::Phase;
+use slung::link::session::Handover;
+use slung::link::tlog::{TlogReader, TlogRecord};
+use slung::mpc::{ControllerKind, Hover};
+use slung::sitl::server::{Server, ServerOptions};
+use slung::sitl::{FlightMode, SitlConfig, Snapshot};
+use std::path::Path;
+use std::time::Duration;
+
+struct Flown {
+    report: FlyReport,
+    last: Snapshot,
+    records: Vec<TlogRecord>,
+}
+
+async fn fly_against_sitl(
+    sitl: SitlConfig,
+    controller: ControllerKind,
+    arm: bool,
+    stop_after_s: f64,
+    tlog: &Path,
+) -> Flown {
+    fly_with(
+        sitl,
+        FlySettings::default(),
+        controller,
+        arm,
+        Box::new(Hover::default()),
+        60.0,
+        stop_after_s,
+        tlog,
+    )
+    .await
+}
+
+#[allow(clippy::too_many_arguments)]
+async fn fly_with(
+    sitl: SitlConfig,
+    settings: FlySettings,
+    controller: ControllerKind,
+    arm: bool,
+    trajectory: Box<dyn slung::mpc::Reference>,
+    duration_s: f64,
+    stop_after_s: f64,
+    tlog: &Path,
+) -> Flown {
+    let server = Server::bind(
+        sitl,
+        ServerOptions {
+            link: "udpin:127.0.0.1:0".into(),
+            ..ServerOptions::default()
+        },
+    )
+    .await
+    .unwrap();
+    let port = server.local_addr().unwrap().port();
+    let snap = server.subscribe();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let sitl_task = tokio::spawn(server.run(async {
+        let _ = stop_rx.await;
+    }));
+    let cfg = Config::default();
+    let opts = FlyOptions {
+        connect: format!("udpout:127.0.0.1:{port}"),
+        mocap: None,
+        arm,
+        duration_s,
+        record: Some(tlog.to_path_buf()),
+        forward_mocap: false,
+        status_line: false,
+        controller: build_controller(&cfg, controller, "clarabel").unwrap(),
+        lqr: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
+        trajectory,
+    };
+    let report = tokio::time::timeout(
+        Duration::from_secs_f64(stop_after_s + 10.0),
+        run(
+            settings,
+            opts,
+            tokio::time::sleep(Duration::from_secs_f64(stop_after_s)),
+        ),
+    )
+    .await
+    .expect("fly ends after the shutdown")
+    .expect("fly runs");
+    // Let the SITL show where the vehicle went after the stream stopped.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let last = *snap.borrow();
+    let _ = stop_tx.send(());
+    let _ = sitl_task.await;
+    let (records, counts) = TlogReader::open(tlog).unwrap().read_all();
+    assert!(counts.is_clean(), "tlog reads back clean: {counts:?}");
+    Flown {
+        report,
+        last,
+        records,
+    }
+}
+
+fn setpoints(records: &[TlogRecord]) -> Vec<(f64, u8, f32)> {
+    records
+        .iter()
+        .filter_map(|r| match &r.msg {
+            MavMessage::SET_ATTITUDE_TARGET(d) => {
+                Some((r.timestamp_us as f64 * 1e-6, d.type_mask.bits(), d.thrust))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn px4_airborne_mpc_on_the_wire_and_ctrl_c_hands_over_to_loiter() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("fly.tlog");
+    let sitl = SitlConfig {
+        start_airborne: true,
+        ..SitlConfig::default()
+    };
+    let f = fly_against_sitl(sitl, ControllerKind::Mpc, false, 7.0, &tlog).await;
+    let r = &f.report;
+    eprintln!(
+        "phases {:?}\nevents {:#?}\nsession {}",
+        r.phases, r.events, r.session
+    );
+    let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
+    for p in [Phase::Engage, Phase::Track, Phase::Handover, Phase::Done] {
+        assert!(phases.contains(&p), "phase {p:?} in {phases:?}");
+    }
+    assert!(!phases.contains(&Phase::Takeoff), "airborne: no takeoff");
+    assert!(r.failsafe.is_none(), "no failsafe: {:?}", r.failsafe);
+    // Ctrl-C handed over to AUTO.LOITER, confirmed, before the stream stopped.
+    assert_eq!(
+        r.session,
+        format!(
+            "{:?}",
+            slung::link::session::SessionState::HandedOver(Handover::Hold)
+        )
+    );
+    assert_eq!(f.last.mode, FlightMode::Hold, "the SITL holds");
+    assert!(f.last.armed);
+    assert!(!f.last.failsafe, "no offboard-loss failsafe on the vehicle");
+    // On the wire: every setpoint has type_mask 128 (ATTITUDE_IGNORE).
+    let sp = setpoints(&f.records);
+    assert!(sp.len() > 200);
+    assert!(
+        sp.iter().all(|s| s.1 == 128),
+        "type_mask 128 on every setpoint"
+    );
+    // Hover thrust under the linear model: (m_F + m_L) g / 14 N = 0.7918.
+    let t_end = sp.last().unwrap().0;
+    let late: Vec<f64> = sp
+        .iter()
+        .filter(|s| s.0 > t_end - 2.5 && s.0 < t_end - 0.5)
+        .map(|s| s.2 as f64)
+        .collect();
+    let mean = late.iter().sum::<f64>() / late.len() as f64;
+    eprintln!("mean hover thrust on the wire {mean:.4}");
+    assert!((mean - 0.7918).abs() < 0.01, "hover thrust {mean}");
+    // Setpoint rate with the MPC in the loop: within 5 % of 80 Hz over 3 s of tracking.
+    let t_track = r
+        .phases
+        .iter()
+        .find(|p| p.1 == Phase::Track)
+        .map(|p| p.0)
+        .unwrap();
+    let first = sp[0].0;
+    let t_a = first + (t_track - r.phases[0].0).max(0.0) + 0.5;
+    let t_b = t_a + 3.0;
+    let n = sp.iter().filter(|s| s.0 >= t_a && s.0 < t_b).count();
+    let rate = n as f64 / 3.0;
+    eprintln!("setpoint rate {rate:.1} Hz, overruns {}", r.overruns);
+    assert!((rate - 80.0).abs() <= 4.0, "setpoint rate {rate} Hz");
+    let mpc_solved = r.ticks.iter().filter(|t| t.status == "solved").count();
+    assert!(
+        mpc_solved as f64 > 0.95 * r.ticks.len() as f64,
+        "the MPC solved {mpc_solved} of {} ticks",
+        r.ticks.len()
+    );
+    // Never an ARM command (no --arm).
+    assert!(!f.records.iter().any(|rec| matches!(&rec.msg,
+        MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM && d.param1 == 1.0)));
+    // Telemetry for QGC / MAVExplorer.
+    let nvf = f
+        .records
+        .iter()
+        .filter(|rec| matches!(&rec.msg, MavMessage::NAMED_VALUE_FLOAT(_)))
+        .count();
+    assert!(
+        nvf >= 3 * 5 * 10 / 2,
+        "NAMED_VALUE_FLOAT at about 10 Hz: {nvf}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn on_the_ground_without_arm_it_never_arms() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("ground.tlog");
+    let f = fly_against_sitl(
+        SitlConfig::default(),
+        ControllerKind::Lqr,
+        false,
+        4.0,
+        &tlog,
+    )
+    .await;
+    let r = &f.report;
+    eprintln!("phases {:?}\nevents {:#?}", r.phases, r.events);
+    assert!(r
+        .events
+        .iter()
+        .any(|e| e.contains("waiting for the pilot to arm")));
+    assert!(!f.last.armed, "the SITL is still disarmed");
+    assert!(!f.records.iter().any(|rec| matches!(&rec.msg,
+        MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM)));
+    let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
+    assert!(!phases.contains(&Phase::Takeoff));
+}
+
+fn ardupilot(guid_options: u32) -> SitlConfig {
+    let mut c = SitlConfig {
+        start_airborne: true,
+        ..SitlConfig::default()
+    };
+    c.autopilot.personality = slung::sitl::Personality::Ardupilot;
+    c.autopilot.guid_options = guid_options;
+    c
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ardupilot_without_guid_options_bit_3_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("ap0.tlog");
+    let f = fly_against_sitl(ardupilot(0), ControllerKind::Lqr, false, 8.0, &tlog).await;
+    let r = &f.report;
+    eprintln!("events {:#?}", r.events);
+    assert!(
+        r.session.contains("GUID_OPTIONS = 0 lacks bit 3"),
+        "refused in words: {}",
+        r.session
+    );
+    assert_eq!(
+        r.phases.last().unwrap().1,
+        Phase::Done,
+        "fly gives up at once"
+    );
+    assert!(r.phases.last().unwrap().0 < 6.0, "before the shutdown");
+    assert!(f.records.iter().any(|rec| matches!(&rec.msg,
+        MavMessage::PARAM_REQUEST_READ(d) if d.param_id.to_str().unwrap() == "GUID_OPTIONS")));
+    assert!(
+        !f.records.iter().any(|rec| matches!(&rec.msg,
+        MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_DO_SET_MODE)),
+        "no mode switch"
+    );
+    assert_ne!(f.last.mode, FlightMode::Offboard);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ardupilot_with_bit_3_flies_guided_nogps_and_hands_over_to_loiter() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("ap8.tlog");
+    let f = fly_against_sitl(ardupilot(8), ControllerKind::Lqr, false, 6.0, &tlog).await;
+    let r = &f.report;
+    eprintln!("phases {:?}\nevents {:#?}", r.phases, r.events);
+    assert!(r
+        .events
+        .iter()
+        .any(|e| e.contains("confirmed GUIDED_NOGPS")));
+    let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
+    assert!(phases.contains(&Phase::Track));
+    assert!(r.session.contains("HandedOver(Hold)"), "{}", r.session);
+    // ArduPilot LOITER (5): the SITL's position hold.
+    assert_eq!(f.last.mode, FlightMode::Position);
+    assert!(f.records.iter().any(|rec| matches!(&rec.msg,
+        MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_DO_SET_MODE && d.param2 == 20.0)));
+}
+
+/// The whole sequence from the ground with `--arm`: take off with the load resting on the
+/// ground, hover, lower the load until it touches down, move sideways, land. About 30 s of
+/// real time, so ignored by default: `cargo test --release --test fly_run -- --ignored`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore]
+async fn px4_full_sequence_from_the_ground_with_the_load() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("full.tlog");
+    let mut settings = FlySettings::default();
+    settings.fly.hover_s = 1.0;
+    let f = fly_with(
+        SitlConfig::default(),
+        settings,
+        ControllerKind::Mpc,
+        true,
+        Box::new(Hover::default()),
+        4.0,
+        55.0,
+        &tlog,
+    )
+    .await;
+    let r = &f.report;
+    eprintln!(
+        "phases {:?}\nevents {:#?}\nfailsafe {:?}",
+        r.phases, r.events, r.failsafe
+    );
+    let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
+    assert_eq!(
+        phases,
+        vec![
+            Phase::WaitState,
+            Phase::Engage,
+            Phase::Takeoff,
+            Phase::Ramp,
+            Phase::Track,
+            Phase::Hover,
+            Phase::Lower,
+            Phase::Sidestep,
+            Phase::Land,
+            Phase::Handover,
+            Phase::Done
+        ]
+    );
+    // The load was lifted: during tracking it hangs about l below the vehicle.
+    let track: Vec<_> = r
+        .ticks
+        .iter()
+        .zip(&r.tick_phases)
+        .filter(|(_, p)| **p == Phase::Track)
+        .map(|(t, _)| t)
+        .collect();
+    let lifted = track.iter().filter(|t| t.z_load < -0.3).count();
+    assert!(lifted as f64 > 0.9 * track.len() as f64, "load lifted");
+    let zerr = track
+        .iter()
+        .map(|t| (t.x[2] - t.x_ref[2]).abs())
+        .fold(0.0, f64::max);
+    assert!(zerr < 0.15, "z error while hovering {zerr}");
+    // After the hand-over to AUTO.LAND, the vehicle descends.
+    assert_eq!(f.last.mode, FlightMode::Land);
+    let d = (f.last.state.r.xy() - f.last.state.r_load.xy()).norm();
+    assert!(d >= 0.5, "the vehicle lands {d} m from the load");
+}
