@@ -16,6 +16,10 @@ STRUCTS = {
     "sitl.mocap": ("src/sitl/mocap.rs", "MocapConfig"),
     "sitl.downlink": ("src/sitl/netsim.rs", "LinkFaults"),
     "sitl.uplink": ("src/sitl/netsim.rs", "LinkFaults"),
+    "fly": ("src/fly/config.rs", "FlyConfig"),
+    "fly.z_integrator": ("src/fly/config.rs", "ZIntegratorConfig"),
+    "fly.thrust": ("src/link/thrust.rs", "ThrustModel"),
+    "fly.session": ("src/link/session.rs", "SessionConfig"),
 }
 
 def docs(path, name):

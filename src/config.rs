@@ -4,6 +4,7 @@
 //! documented copy of `Config::default()`.
 
 use crate::estimator::EstimatorConfig;
+use crate::fly::config::FlyConfig;
 use crate::model::{Limits, Params};
 use crate::mpc::{ControllerConfig, FigureEight, Hover};
 use crate::sitl::mocap::MocapConfig;
@@ -53,6 +54,8 @@ pub struct Config {
     /// The simulated vehicle of `slung sitl` and `slung demo` (its own plant parameters,
     /// faults, autopilot and mocap).
     pub sitl: SitlConfig,
+    /// `slung fly`: sequencer, failsafes, z integrator, thrust model.
+    pub fly: FlyConfig,
 }
 
 /// A configuration file that could not be used.
@@ -105,6 +108,7 @@ impl Config {
         self.estimator.validate("estimator")?;
         self.mocap.validate("mocap")?;
         self.sitl.validate("sitl")?;
+        self.fly.validate("fly", &self.model, &self.limits)?;
         Ok(())
     }
 

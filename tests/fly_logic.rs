@@ -582,7 +582,7 @@ fn fly_settings_file_sections() {
     assert_eq!(s.estimator.stale_after, 0.3);
     let e = FlySettings::from_toml_str("[fly]\nbogus = 1\n", "t.toml").unwrap_err();
     assert!(
-        e.to_string().contains("bogus") && e.to_string().contains("[fly]"),
+        e.to_string().contains("unknown field `bogus`") && e.to_string().contains("line 2"),
         "{e}"
     );
     let e = FlySettings::from_toml_str("[fly]\nsidestep_m = [0.1, 0.1]\n", "t.toml").unwrap_err();

@@ -73,33 +73,14 @@ impl FlySettings {
         Self::from_toml_str(&text, &name)
     }
 
-    /// Parse and validate TOML text; `name` labels error messages.
+    /// Parse and validate TOML text; `name` labels error messages. `[fly]` and
+    /// `[estimator]` are sections of the one [`Config`].
     pub fn from_toml_str(text: &str, name: &str) -> Result<FlySettings, LoadError> {
-        let syntax = |message: String| LoadError::Syntax {
-            path: name.to_string(),
-            message,
-        };
-        let mut table: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| syntax(e.to_string()))?;
-        let fly: FlyConfig = match table.remove("fly") {
-            Some(v) => v
-                .try_into()
-                .map_err(|e: toml::de::Error| syntax(format!("[fly]: {e}")))?,
-            None => FlyConfig::default(),
-        };
-        let estimator: EstimatorConfig = match table.remove("estimator") {
-            Some(v) => v
-                .try_into()
-                .map_err(|e: toml::de::Error| syntax(format!("[estimator]: {e}")))?,
-            None => EstimatorConfig::default(),
-        };
-        let rest = toml::to_string(&table).map_err(|e| syntax(e.to_string()))?;
-        let config = Config::from_toml_str(&rest, name)?;
+        let config = Config::from_toml_str(text, name)?;
         let s = FlySettings {
+            fly: config.fly.clone(),
+            estimator: config.estimator.clone(),
             config,
-            fly,
-            estimator,
         };
         s.validate().map_err(|source| LoadError::Invalid {
             path: name.to_string(),
