@@ -136,7 +136,7 @@ pub fn build_controller(
 }
 
 /// The QP backends `--solver` accepts.
-pub const SOLVERS: [&str; 1] = ["clarabel"];
+pub const SOLVERS: [&str; 2] = ["clarabel", "riccati"];
 
 /// Build the QP backend named by `--solver`.
 pub fn build_solver(
@@ -148,6 +148,7 @@ pub fn build_solver(
             mpc::clarabel_qp::ClarabelQp::new(problem)
                 .map_err(|e| CliError::Controller(e.to_string()))?,
         )),
+        "riccati" => Ok(Box::new(mpc::riccati::RiccatiQp::new(problem))),
         other => Err(CliError::Usage(format!(
             "--solver {other}: unknown QP solver; available: {}",
             SOLVERS.join(", ")

@@ -231,6 +231,14 @@ impl QpSolver for ClarabelQp {
                 iterations: 0,
             };
         }
+        // Clarabel resets only its "solve" timer per call, but checks the time limit
+        // against the sum of all its root timers: "post-process" accumulates over every
+        // solve, and after enough ticks each solve starts past the limit and returns
+        // MaxTime after one iteration. Reset it so the limit covers this solve alone
+        // (the key exists after the first solve, so this does not allocate).
+        if let Some(t) = self.solver.timers.as_mut() {
+            t.reset_timer("post-process");
+        }
         self.solver.solve();
         let sol = &self.solver.solution;
         let status = map_status(sol.status);

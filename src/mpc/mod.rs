@@ -10,6 +10,7 @@ pub mod lqr;
 pub mod mpc_controller;
 pub mod problem;
 pub mod reference;
+pub mod riccati;
 
 pub use config::ControllerConfig;
 pub use controller::{Command, Controller, ControllerKind, Fallback, LqrController, SolveStatus};
