@@ -41,7 +41,12 @@ fn record(cfg: &Config) -> Vec<(State, Vec<State>)> {
     );
     let fig = FigureEight::default();
     let tick = cfg.controller.tick_s();
-    let run = slung::sim::run(&cfg.clone(), &mut c, &fig, (FIRST_TICK + TICKS) as f64 * tick);
+    let run = slung::sim::run(
+        &cfg.clone(),
+        &mut c,
+        &fig,
+        (FIRST_TICK + TICKS) as f64 * tick,
+    );
     let mut out = Vec::new();
     let mut refs = vec![State::zeros(); p.n + 1];
     for k in &run.ticks[FIRST_TICK..FIRST_TICK + TICKS] {

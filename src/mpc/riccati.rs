@@ -43,6 +43,7 @@
 use super::controller::SolveStatus;
 use super::problem::{MpcProblem, Plan, QpSolver, SolveInfo, BOUNDED};
 use crate::model::{State, NU, NX};
+use nalgebra::{SMatrix, SVector};
 use std::time::{Duration, Instant};
 
 /// Feasibility tolerance (primal and dual, relative as documented above).
@@ -674,126 +675,32 @@ impl Block {
                 pn[i + i * dn] = self.hd[n * nz + i];
             }
         }
-        let mut pa = std::mem::take(&mut self.pa);
-        let mut pb = std::mem::take(&mut self.pb);
-        let mut gm = std::mem::take(&mut self.gm);
         let mut ok = true;
         for j in (0..n).rev() {
             let (at, bt, ni, no, nuj) = self.st.stage(j);
             let (pm_lo, pm_hi) = self.pm.split_at_mut((j + 1) * nz * nz);
-            let pn = &pm_hi[..no * no];
-            // PA = P Ã (no×ni), PB = P B̃ (no×nuj), skipping structural zeros.
-            for c in 0..ni {
-                let col = &mut pa[c * no..c * no + no];
-                col.iter_mut().for_each(|v| *v = 0.0);
-                for l in 0..no {
-                    let alc = at[l + c * no];
-                    if alc != 0.0 {
-                        let pl = &pn[l * no..l * no + no];
-                        for r in 0..no {
-                            col[r] += pl[r] * alc;
-                        }
-                    }
-                }
-            }
-            for c in 0..nuj {
-                let col = &mut pb[c * no..c * no + no];
-                col.iter_mut().for_each(|v| *v = 0.0);
-                for l in 0..no {
-                    let blc = bt[l + c * no];
-                    if blc != 0.0 {
-                        let pl = &pn[l * no..l * no + no];
-                        for r in 0..no {
-                            col[r] += pl[r] * blc;
-                        }
-                    }
-                }
-            }
-            // Re = diag(rd) + B̃ᵀ P B̃ (Cholesky in place, lower), G = B̃ᵀ P Ã (nuj×ni).
-            let lre = &mut self.lre[j * nu * nu..j * nu * nu + nuj * nuj];
-            for c in 0..nuj {
-                for r in c..nuj {
-                    let mut s = 0.0;
-                    for l in 0..no {
-                        let b = bt[l + r * no];
-                        if b != 0.0 {
-                            s += b * pb[l + c * no];
-                        }
-                    }
-                    if r == c {
-                        s += self.rd[j * nu + r];
-                    }
-                    lre[r + c * nuj] = s;
-                }
-            }
-            for c in 0..nuj {
-                let mut d = lre[c + c * nuj];
-                for l in 0..c {
-                    d -= lre[c + l * nuj] * lre[c + l * nuj];
-                }
-                if !(d > 0.0) {
-                    ok = false;
-                    break;
-                }
-                let d = d.sqrt();
-                lre[c + c * nuj] = d;
-                for r in c + 1..nuj {
-                    let mut s = lre[r + c * nuj];
-                    for l in 0..c {
-                        s -= lre[r + l * nuj] * lre[c + l * nuj];
-                    }
-                    lre[r + c * nuj] = s / d;
-                }
-            }
-            if !ok {
-                break;
-            }
-            // G = B̃ᵀ P Ã (nuj×ni), then K = −Re⁻¹ G column by column.
+            let s = StageFactor {
+                pn: &pm_hi[..no * no],
+                at,
+                bt,
+                rd: &self.rd[urange(j, nu, nuj)],
+                hd: &self.hd[j * nz..j * nz + ni],
+                ni,
+                no,
+                nuj,
+            };
+            let pj = if j > 0 {
+                Some(&mut pm_lo[j * nz * nz..j * nz * nz + ni * ni])
+            } else {
+                None
+            };
             let km = &mut self.km[j * nu * nz..j * nu * nz + nuj * ni];
-            for c in 0..ni {
-                let gc = &mut gm[c * nuj..c * nuj + nuj];
-                for r in 0..nuj {
-                    let mut s = 0.0;
-                    for l in 0..no {
-                        let b = bt[l + r * no];
-                        if b != 0.0 {
-                            s += b * pa[l + c * no];
-                        }
-                    }
-                    gc[r] = s;
-                }
-                let kc = &mut km[c * nuj..c * nuj + nuj];
-                kc.copy_from_slice(gc);
-                chol_solve_neg(lre, nuj, kc);
-            }
-            if j == 0 {
+            let lre = &mut self.lre[j * nu * nu..j * nu * nu + nuj * nuj];
+            if !factor_stage(&s, pj, km, lre, &mut self.pa, &mut self.pb, &mut self.gm) {
+                ok = false;
                 break;
-            }
-            // P_j = diag(hd_j) + ÃᵀPÃ + GᵀK, upper triangle then mirrored.
-            let pj = &mut pm_lo[j * nz * nz..j * nz * nz + ni * ni];
-            for c in 0..ni {
-                for r in 0..=c {
-                    let mut s = 0.0;
-                    for l in 0..no {
-                        let alr = at[l + r * no];
-                        if alr != 0.0 {
-                            s += alr * pa[l + c * no];
-                        }
-                    }
-                    for l in 0..nuj {
-                        s += gm[l + r * nuj] * km[l + c * nuj];
-                    }
-                    if r == c {
-                        s += self.hd[j * nz + r];
-                    }
-                    pj[r + c * ni] = s;
-                    pj[c + r * ni] = s;
-                }
             }
         }
-        self.pa = pa;
-        self.pb = pb;
-        self.gm = gm;
         ok
     }
 
@@ -848,90 +755,60 @@ impl Block {
         // Backward vector pass.
         let dn = self.dim(n);
         self.pv[n * nz..n * nz + dn].copy_from_slice(&self.hg[n * nz..n * nz + dn]);
-        let mut wv = std::mem::take(&mut self.wv);
-        let mut ge = std::mem::take(&mut self.ge);
         for j in (0..n).rev() {
             let (at, bt, ni, no, nuj) = self.st.stage(j);
-            let pn = &self.pm[(j + 1) * nz * nz..(j + 1) * nz * nz + no * no];
-            let pnv = &self.pv[(j + 1) * nz..(j + 1) * nz + no];
-            let bj = &self.bv[j * nz..j * nz + no];
-            // w = P b + p.
-            wv[..no].copy_from_slice(pnv);
-            for c in 0..no {
-                let bc = bj[c];
-                if bc != 0.0 {
-                    for r in 0..no {
-                        wv[r] += pn[r + c * no] * bc;
-                    }
-                }
-            }
-            // g = r̃ + B̃ᵀ w; k = −Re⁻¹ g.
-            for r in 0..nuj {
-                let mut s = self.rg[j * nu + r];
-                for l in 0..no {
-                    s += bt[l + r * no] * wv[l];
-                }
-                ge[r] = s;
-            }
-            let kv = &mut self.kv[j * nu..j * nu + nuj];
-            kv.copy_from_slice(&ge[..nuj]);
-            chol_solve_neg(&self.lre[j * nu * nu..j * nu * nu + nuj * nuj], nuj, kv);
-            if j == 0 {
-                break;
-            }
-            // p_j = q̃ + Ãᵀ w + Kᵀ g.
-            let km = &self.km[j * nu * nz..j * nu * nz + nuj * ni];
-            for r in 0..ni {
-                let mut s = self.hg[j * nz + r];
-                for l in 0..no {
-                    s += at[l + r * no] * wv[l];
-                }
-                for l in 0..nuj {
-                    s += km[l + r * nuj] * ge[l];
-                }
-                self.pv[j * nz + r] = s;
-            }
+            let (pv_lo, pv_hi) = self.pv.split_at_mut((j + 1) * nz);
+            let s = StageVec {
+                pn: &self.pm[(j + 1) * nz * nz..(j + 1) * nz * nz + no * no],
+                pnv: &pv_hi[..no],
+                bj: &self.bv[j * nz..j * nz + no],
+                at,
+                bt,
+                rg: &self.rg[urange(j, nu, nuj)],
+                hg: &self.hg[j * nz..j * nz + ni],
+                lre: &self.lre[j * nu * nu..j * nu * nu + nuj * nuj],
+                km: &self.km[j * nu * nz..j * nu * nz + nuj * ni],
+                ni,
+                no,
+                nuj,
+            };
+            let pj = if j > 0 {
+                Some(&mut pv_lo[j * nz..j * nz + ni])
+            } else {
+                None
+            };
+            vec_stage_any(
+                &s,
+                &mut self.kv[j * nu..j * nu + nuj],
+                pj,
+                &mut self.wv,
+                &mut self.ge,
+            );
         }
-        self.wv = wv;
-        self.ge = ge;
         // Forward pass: Δu, Δz, new costates π⁺ = −(P Δz + p) (x-part).
         self.dz[..nx].iter_mut().for_each(|v| *v = 0.0);
         for j in 0..n {
             let (at, bt, ni, no, nuj) = self.st.stage(j);
             let (dz_lo, dz_hi) = self.dz.split_at_mut((j + 1) * nz);
-            let dzj = &dz_lo[j * nz..j * nz + ni];
-            let km = &self.km[j * nu * nz..j * nu * nz + nuj * ni];
-            for r in 0..nuj {
-                let mut s = self.kv[j * nu + r];
-                for c in 0..ni {
-                    s += km[r + c * nuj] * dzj[c];
-                }
-                self.du[j * nu + r] = s;
-            }
-            let dzn = &mut dz_hi[..no];
-            dzn.copy_from_slice(&self.bv[j * nz..j * nz + no]);
-            for c in 0..ni {
-                let v = dzj[c];
-                if v != 0.0 {
-                    for r in 0..no {
-                        dzn[r] += at[r + c * no] * v;
-                    }
-                }
-            }
-            for c in 0..nuj {
-                let v = self.du[j * nu + c];
-                for r in 0..no {
-                    dzn[r] += bt[r + c * no] * v;
-                }
-            }
-            let pn = &self.pm[(j + 1) * nz * nz..(j + 1) * nz * nz + no * no];
-            for r in 0..nx {
-                let mut s = self.pv[(j + 1) * nz + r];
-                for c in 0..no {
-                    s += pn[r + c * no] * dzn[c];
-                }
-                self.pin[j * nx + r] = -s;
-            }
+            let s = StageFwd {
+                at,
+                bt,
+                km: &self.km[j * nu * nz..j * nu * nz + nuj * ni],
+                kv: &self.kv[j * nu..j * nu + nuj],
+                dzj: &dz_lo[j * nz..j * nz + ni],
+                bj: &self.bv[j * nz..j * nz + no],
+                pn: &self.pm[(j + 1) * nz * nz..(j + 1) * nz * nz + no * no],
+                pnv: &self.pv[(j + 1) * nz..(j + 1) * nz + no],
+                ni,
+                no,
+                nuj,
+            };
+            fwd_stage_any(
+                &s,
+                &mut self.du[urange(j, nu, nuj)],
+                &mut dz_hi[..no],
+                &mut self.pin[j * nx..j * nx + nx],
+            );
         }
         // Recover Δσ, Δs, Δλ.
         for i in 0..m {
@@ -1087,6 +964,422 @@ impl Block {
     }
 }
 
+/// Inputs of one stage of the Riccati factorisation (column-major slices).
+struct StageFactor<'a> {
+    /// P_{j+1} (no×no).
+    pn: &'a [f64],
+    /// Ã (no×ni), B̃ (no×nuj).
+    at: &'a [f64],
+    bt: &'a [f64],
+    /// Input and state Hessian diagonals (nuj, ni).
+    rd: &'a [f64],
+    hd: &'a [f64],
+    ni: usize,
+    no: usize,
+    nuj: usize,
+}
+
+/// One factorisation stage: K_j into `km`, the Cholesky factor of Re into `lre`, and
+/// P_j into `pj` (skipped at stage 0). Fixed-size kernels for the block sizes of the
+/// hover model (and of a fully coupled one), a runtime-size kernel otherwise.
+fn factor_stage(
+    s: &StageFactor,
+    pj: Option<&mut [f64]>,
+    km: &mut [f64],
+    lre: &mut [f64],
+    pa: &mut [f64],
+    pb: &mut [f64],
+    gm: &mut [f64],
+) -> bool {
+    macro_rules! fixed {
+        ($(($no:literal, $ni:literal, $nu:literal)),*) => {
+            match (s.no, s.ni, s.nuj) {
+                $(($no, $ni, $nu) => return factor_fixed::<$no, $ni, $nu>(s, pj, km, lre),)*
+                (no, ni, 0) if no == ni => {}
+                _ => {}
+            }
+        };
+    }
+    fixed!(
+        (5, 5, 1),
+        (2, 2, 1),
+        (1, 1, 1),
+        (6, 5, 1),
+        (3, 2, 1),
+        (2, 1, 1),
+        (13, 13, 4),
+        (17, 13, 4)
+    );
+    macro_rules! tail {
+        ($($no:literal),*) => {
+            match (s.no, s.nuj) {
+                $(($no, 0) => return factor_tail::<$no>(s, pj),)*
+                _ => {}
+            }
+        };
+    }
+    tail!(6, 3, 2, 17);
+    factor_dyn(s, pj, km, lre, pa, pb, gm)
+}
+
+fn factor_fixed<const NO: usize, const NI: usize, const NUJ: usize>(
+    s: &StageFactor,
+    pj: Option<&mut [f64]>,
+    km: &mut [f64],
+    lre: &mut [f64],
+) -> bool {
+    let p = SMatrix::<f64, NO, NO>::from_column_slice(s.pn);
+    let a = SMatrix::<f64, NO, NI>::from_column_slice(s.at);
+    let b = SMatrix::<f64, NO, NUJ>::from_column_slice(s.bt);
+    let pa = p * a;
+    let pb = p * b;
+    let mut re = b.transpose() * pb;
+    for i in 0..NUJ {
+        re[(i, i)] += s.rd[i];
+    }
+    let g = b.transpose() * pa;
+    let Some(ch) = re.cholesky() else {
+        return false;
+    };
+    let k = -ch.solve(&g);
+    lre.copy_from_slice(ch.l_dirty().as_slice());
+    km.copy_from_slice(k.as_slice());
+    if let Some(pj) = pj {
+        let mut pn = a.transpose() * pa + g.transpose() * k;
+        for i in 0..NI {
+            pn[(i, i)] += s.hd[i];
+        }
+        pn = (pn + pn.transpose()) * 0.5;
+        pj.copy_from_slice(pn.as_slice());
+    }
+    true
+}
+
+fn factor_tail<const NO: usize>(s: &StageFactor, pj: Option<&mut [f64]>) -> bool {
+    let p = SMatrix::<f64, NO, NO>::from_column_slice(s.pn);
+    let a = SMatrix::<f64, NO, NO>::from_column_slice(s.at);
+    if let Some(pj) = pj {
+        let mut pn = a.transpose() * (p * a);
+        for i in 0..NO {
+            pn[(i, i)] += s.hd[i];
+        }
+        pn = (pn + pn.transpose()) * 0.5;
+        pj.copy_from_slice(pn.as_slice());
+    }
+    true
+}
+
+/// Runtime-size factorisation stage, skipping the structural zeros of Ã and B̃.
+fn factor_dyn(
+    s: &StageFactor,
+    pj: Option<&mut [f64]>,
+    km: &mut [f64],
+    lre: &mut [f64],
+    pa: &mut [f64],
+    pb: &mut [f64],
+    gm: &mut [f64],
+) -> bool {
+    let (ni, no, nuj) = (s.ni, s.no, s.nuj);
+    let (at, bt, pn) = (s.at, s.bt, s.pn);
+    // PA = P Ã (no×ni), PB = P B̃ (no×nuj).
+    for c in 0..ni {
+        let col = &mut pa[c * no..c * no + no];
+        col.iter_mut().for_each(|v| *v = 0.0);
+        for l in 0..no {
+            let alc = at[l + c * no];
+            if alc != 0.0 {
+                for (r, v) in col.iter_mut().enumerate() {
+                    *v += pn[r + l * no] * alc;
+                }
+            }
+        }
+    }
+    for c in 0..nuj {
+        let col = &mut pb[c * no..c * no + no];
+        col.iter_mut().for_each(|v| *v = 0.0);
+        for l in 0..no {
+            let blc = bt[l + c * no];
+            if blc != 0.0 {
+                for (r, v) in col.iter_mut().enumerate() {
+                    *v += pn[r + l * no] * blc;
+                }
+            }
+        }
+    }
+    // Re = diag(rd) + B̃ᵀ P B̃, Cholesky in place (lower).
+    for c in 0..nuj {
+        for r in c..nuj {
+            let mut v = 0.0;
+            for l in 0..no {
+                v += bt[l + r * no] * pb[l + c * no];
+            }
+            if r == c {
+                v += s.rd[r];
+            }
+            lre[r + c * nuj] = v;
+        }
+    }
+    for c in 0..nuj {
+        let mut d = lre[c + c * nuj];
+        for l in 0..c {
+            d -= lre[c + l * nuj] * lre[c + l * nuj];
+        }
+        if d.is_nan() || d <= 0.0 {
+            return false;
+        }
+        let d = d.sqrt();
+        lre[c + c * nuj] = d;
+        for r in c + 1..nuj {
+            let mut v = lre[r + c * nuj];
+            for l in 0..c {
+                v -= lre[r + l * nuj] * lre[c + l * nuj];
+            }
+            lre[r + c * nuj] = v / d;
+        }
+        for r in 0..c {
+            lre[r + c * nuj] = 0.0;
+        }
+    }
+    // G = B̃ᵀ P Ã (nuj×ni), K = −Re⁻¹ G.
+    for c in 0..ni {
+        for r in 0..nuj {
+            let mut v = 0.0;
+            for l in 0..no {
+                v += bt[l + r * no] * pa[l + c * no];
+            }
+            gm[r + c * nuj] = v;
+        }
+        let kc = &mut km[c * nuj..c * nuj + nuj];
+        kc.copy_from_slice(&gm[c * nuj..c * nuj + nuj]);
+        chol_solve_neg(lre, nuj, kc);
+    }
+    // P_j = diag(hd) + ÃᵀPÃ + GᵀK.
+    if let Some(pj) = pj {
+        for c in 0..ni {
+            for r in 0..=c {
+                let mut v = 0.0;
+                for l in 0..no {
+                    let alr = at[l + r * no];
+                    if alr != 0.0 {
+                        v += alr * pa[l + c * no];
+                    }
+                }
+                for l in 0..nuj {
+                    v += gm[l + r * nuj] * km[l + c * nuj];
+                }
+                if r == c {
+                    v += s.hd[r];
+                }
+                pj[r + c * ni] = v;
+                pj[c + r * ni] = v;
+            }
+        }
+    }
+    true
+}
+
+/// Inputs of one stage of the backward vector pass.
+struct StageVec<'a> {
+    pn: &'a [f64],
+    pnv: &'a [f64],
+    bj: &'a [f64],
+    at: &'a [f64],
+    bt: &'a [f64],
+    rg: &'a [f64],
+    hg: &'a [f64],
+    lre: &'a [f64],
+    km: &'a [f64],
+    ni: usize,
+    no: usize,
+    nuj: usize,
+}
+
+/// w = P b + p, g = r̃ + B̃ᵀw, k = −Re⁻¹g, p_j = q̃ + Ãᵀw + Kᵀg (p_j skipped at stage 0).
+fn vec_stage(s: &StageVec, kv: &mut [f64], pj: Option<&mut [f64]>, wv: &mut [f64], ge: &mut [f64]) {
+    let (ni, no, nuj) = (s.ni, s.no, s.nuj);
+    let wv = &mut wv[..no];
+    wv.copy_from_slice(s.pnv);
+    for c in 0..no {
+        let bc = s.bj[c];
+        if bc != 0.0 {
+            for (r, w) in wv.iter_mut().enumerate() {
+                *w += s.pn[r + c * no] * bc;
+            }
+        }
+    }
+    for r in 0..nuj {
+        let mut v = s.rg[r];
+        for l in 0..no {
+            v += s.bt[l + r * no] * wv[l];
+        }
+        ge[r] = v;
+    }
+    kv.copy_from_slice(&ge[..nuj]);
+    chol_solve_neg(s.lre, nuj, kv);
+    if let Some(pj) = pj {
+        for r in 0..ni {
+            let mut v = s.hg[r];
+            for l in 0..no {
+                v += s.at[l + r * no] * wv[l];
+            }
+            for l in 0..nuj {
+                v += s.km[l + r * nuj] * ge[l];
+            }
+            pj[r] = v;
+        }
+    }
+}
+
+/// Inputs of one stage of the forward pass.
+struct StageFwd<'a> {
+    at: &'a [f64],
+    bt: &'a [f64],
+    km: &'a [f64],
+    kv: &'a [f64],
+    dzj: &'a [f64],
+    bj: &'a [f64],
+    pn: &'a [f64],
+    pnv: &'a [f64],
+    ni: usize,
+    no: usize,
+    nuj: usize,
+}
+
+/// Δu = KΔz + k, Δz⁺ = ÃΔz + B̃Δu + b, π⁺ = −(P⁺Δz⁺ + p⁺) on the first nx rows.
+fn fwd_stage(s: &StageFwd, du: &mut [f64], dzn: &mut [f64], pin: &mut [f64]) {
+    let (ni, no, nuj) = (s.ni, s.no, s.nuj);
+    for r in 0..nuj {
+        let mut v = s.kv[r];
+        for c in 0..ni {
+            v += s.km[r + c * nuj] * s.dzj[c];
+        }
+        du[r] = v;
+    }
+    dzn.copy_from_slice(s.bj);
+    for c in 0..ni {
+        let v = s.dzj[c];
+        if v != 0.0 {
+            for (r, d) in dzn.iter_mut().enumerate() {
+                *d += s.at[r + c * no] * v;
+            }
+        }
+    }
+    for c in 0..nuj {
+        let v = du[c];
+        for (r, d) in dzn.iter_mut().enumerate() {
+            *d += s.bt[r + c * no] * v;
+        }
+    }
+    for (r, p) in pin.iter_mut().enumerate() {
+        let mut v = s.pnv[r];
+        for c in 0..no {
+            v += s.pn[r + c * no] * dzn[c];
+        }
+        *p = -v;
+    }
+}
+
+/// Fixed-size [`vec_stage`] for the common block sizes, runtime-size otherwise.
+fn vec_stage_any(
+    s: &StageVec,
+    kv: &mut [f64],
+    pj: Option<&mut [f64]>,
+    wv: &mut [f64],
+    ge: &mut [f64],
+) {
+    macro_rules! fixed {
+        ($(($no:literal, $ni:literal, $nu:literal)),*) => {
+            match (s.no, s.ni, s.nuj) {
+                $(($no, $ni, $nu) => return vec_fixed::<$no, $ni, $nu>(s, kv, pj),)*
+                _ => {}
+            }
+        };
+    }
+    fixed!(
+        (5, 5, 1),
+        (2, 2, 1),
+        (1, 1, 1),
+        (6, 5, 1),
+        (3, 2, 1),
+        (2, 1, 1),
+        (6, 6, 0),
+        (3, 3, 0),
+        (2, 2, 0),
+        (13, 13, 4),
+        (17, 13, 4),
+        (17, 17, 0)
+    );
+    vec_stage(s, kv, pj, wv, ge)
+}
+
+fn vec_fixed<const NO: usize, const NI: usize, const NUJ: usize>(
+    s: &StageVec,
+    kv: &mut [f64],
+    pj: Option<&mut [f64]>,
+) {
+    let p = SMatrix::<f64, NO, NO>::from_column_slice(s.pn);
+    let w = p * SVector::<f64, NO>::from_column_slice(s.bj)
+        + SVector::<f64, NO>::from_column_slice(s.pnv);
+    let b = SMatrix::<f64, NO, NUJ>::from_column_slice(s.bt);
+    let g = SVector::<f64, NUJ>::from_column_slice(s.rg) + b.transpose() * w;
+    kv.copy_from_slice(g.as_slice());
+    chol_solve_neg(s.lre, NUJ, kv);
+    if let Some(pj) = pj {
+        let a = SMatrix::<f64, NO, NI>::from_column_slice(s.at);
+        let k = SMatrix::<f64, NUJ, NI>::from_column_slice(s.km);
+        let v = SVector::<f64, NI>::from_column_slice(s.hg) + a.transpose() * w + k.transpose() * g;
+        pj.copy_from_slice(v.as_slice());
+    }
+}
+
+/// Fixed-size [`fwd_stage`] for the common block sizes, runtime-size otherwise.
+fn fwd_stage_any(s: &StageFwd, du: &mut [f64], dzn: &mut [f64], pin: &mut [f64]) {
+    macro_rules! fixed {
+        ($(($no:literal, $ni:literal, $nu:literal)),*) => {
+            match (s.no, s.ni, s.nuj) {
+                $(($no, $ni, $nu) => return fwd_fixed::<$no, $ni, $nu>(s, du, dzn, pin),)*
+                _ => {}
+            }
+        };
+    }
+    fixed!(
+        (5, 5, 1),
+        (2, 2, 1),
+        (1, 1, 1),
+        (6, 5, 1),
+        (3, 2, 1),
+        (2, 1, 1),
+        (6, 6, 0),
+        (3, 3, 0),
+        (2, 2, 0),
+        (13, 13, 4),
+        (17, 13, 4),
+        (17, 17, 0)
+    );
+    fwd_stage(s, du, dzn, pin)
+}
+
+fn fwd_fixed<const NO: usize, const NI: usize, const NUJ: usize>(
+    s: &StageFwd,
+    du: &mut [f64],
+    dzn: &mut [f64],
+    pin: &mut [f64],
+) {
+    let dz = SVector::<f64, NI>::from_column_slice(s.dzj);
+    let k = SMatrix::<f64, NUJ, NI>::from_column_slice(s.km);
+    let u = k * dz + SVector::<f64, NUJ>::from_column_slice(s.kv);
+    let a = SMatrix::<f64, NO, NI>::from_column_slice(s.at);
+    let b = SMatrix::<f64, NO, NUJ>::from_column_slice(s.bt);
+    let zn = a * dz + b * u + SVector::<f64, NO>::from_column_slice(s.bj);
+    let p = SMatrix::<f64, NO, NO>::from_column_slice(s.pn);
+    let c = p * zn + SVector::<f64, NO>::from_column_slice(s.pnv);
+    du.copy_from_slice(u.as_slice());
+    dzn.copy_from_slice(zn.as_slice());
+    for (r, v) in pin.iter_mut().enumerate() {
+        *v = -c[r];
+    }
+}
+
 /// Solve L Lᵀ y = −y in place (L lower, column-major n×n).
 #[inline]
 fn chol_solve_neg(l: &[f64], n: usize, y: &mut [f64]) {
@@ -1150,5 +1443,15 @@ impl QpSolver for RiccatiQp {
         }
         plan.objective = pr.objective(x0, refs, &plan.u);
         SolveInfo { status, iterations }
+    }
+}
+
+/// The input slice of stage j (empty for the tail stages, which have no input).
+#[inline]
+fn urange(j: usize, nu: usize, nuj: usize) -> std::ops::Range<usize> {
+    if nuj == 0 {
+        0..0
+    } else {
+        j * nu..j * nu + nuj
     }
 }
