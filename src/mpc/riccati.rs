@@ -40,6 +40,9 @@
 //!
 //! Units SI; frames NED/FRD as in [`crate::model::State`].
 
+// Dense small-matrix kernels index several arrays by the same subscripts.
+#![allow(clippy::needless_range_loop)]
+
 use super::controller::SolveStatus;
 use super::problem::{MpcProblem, Plan, QpSolver, SolveInfo, BOUNDED};
 use crate::model::{State, NU, NX};
