@@ -502,7 +502,7 @@ impl Block {
                 let y = self.x[j * nx + self.bidx[k]];
                 let (lo, hi) = (self.blo[k], self.bhi[k]);
                 let viol = (y - hi).max(lo - y).max(0.0);
-                let s = viol + 0.1 * (hi - lo).max(1e-3);
+                let s = viol + 1e-4 * (hi - lo).max(1e-3);
                 let idx = (j - 1) * nb + k;
                 self.sg[idx] = s;
                 let c = idx * 3;
@@ -569,6 +569,20 @@ impl Block {
                 scale_p = scale_p.max(self.bhi[k].abs()).max(self.blo[k].abs());
             }
         }
+        let mut gap = 0.0;
+        for (s, l) in self.us.iter().zip(&self.ul) {
+            gap += s * l;
+        }
+        for (s, l) in self.bs.iter().zip(&self.bl) {
+            gap += s * l;
+        }
+        let n_ineq = self.us.len() + self.bs.len();
+        let mu = if n_ineq > 0 { gap / n_ineq as f64 } else { 0.0 };
+        let f = self.objective();
+        // The dual residual is only needed once the primal and gap tests pass.
+        if !(rp <= EPS_FEAS * (1.0 + scale_p) && gap <= EPS_GAP * (1.0 + f.abs())) {
+            return (false, mu);
+        }
         // Dual residual ∇f + Eᵀπ + Cᵀλ.
         let mut rd: f64 = 0.0;
         let mut scale_d: f64 = 0.0;
@@ -618,19 +632,7 @@ impl Block {
                 rd = rd.max(g.abs());
             }
         }
-        let mut gap = 0.0;
-        for (s, l) in self.us.iter().zip(&self.ul) {
-            gap += s * l;
-        }
-        for (s, l) in self.bs.iter().zip(&self.bl) {
-            gap += s * l;
-        }
-        let n_ineq = self.us.len() + self.bs.len();
-        let mu = if n_ineq > 0 { gap / n_ineq as f64 } else { 0.0 };
-        let f = self.objective();
-        let ok = rp <= EPS_FEAS * (1.0 + scale_p)
-            && rd <= EPS_FEAS * (1.0 + scale_d)
-            && gap <= EPS_GAP * (1.0 + f.abs());
+        let ok = rd <= EPS_FEAS * (1.0 + scale_d);
         (ok, mu)
     }
 
