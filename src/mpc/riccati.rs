@@ -103,6 +103,9 @@ struct Block {
     /// Soft-bound slacks and multipliers, [((j−1)·nb + k)·3 + {0: upper, 1: lower, 2: σ ≥ 0}].
     bs: Vec<f64>,
     bl: Vec<f64>,
+    /// 1/s of the current iterate (input boxes, soft bounds).
+    uis: Vec<f64>,
+    bis: Vec<f64>,
     // Residuals and targets.
     urp: Vec<f64>,
     brp: Vec<f64>,
@@ -367,6 +370,8 @@ impl Block {
             ul: z(m * nu * 2),
             bs: z(n * nb * 3),
             bl: z(n * nb * 3),
+            uis: z(m * nu * 2),
+            bis: z(n * nb * 3),
             urp: z(m * nu * 2),
             brp: z(n * nb * 3),
             urc: z(m * nu * 2),
@@ -640,6 +645,12 @@ impl Block {
     /// Returns false if a Cholesky factor fails.
     fn factor(&mut self) -> bool {
         let (n, m, nx, nu, nb, nz) = (self.n, self.m, self.nx, self.nu, self.nb, self.nz);
+        for (i, s) in self.uis.iter_mut().zip(&self.us) {
+            *i = 1.0 / s;
+        }
+        for (i, s) in self.bis.iter_mut().zip(&self.bs) {
+            *i = 1.0 / s;
+        }
         // State diagonals.
         for j in 1..=n {
             let w = if j == n { &self.p2 } else { &self.w2 };
@@ -653,9 +664,9 @@ impl Block {
             for k in 0..nb {
                 let idx = (j - 1) * nb + k;
                 let c = idx * 3;
-                let d0 = self.bl[c] / self.bs[c];
-                let d1 = self.bl[c + 1] / self.bs[c + 1];
-                let d2 = self.bl[c + 2] / self.bs[c + 2];
+                let d0 = self.bl[c] * self.bis[c];
+                let d1 = self.bl[c + 1] * self.bis[c + 1];
+                let d2 = self.bl[c + 2] * self.bis[c + 2];
                 let hyy = d0 + d1;
                 let hys = d1 - d0;
                 let hss = 2.0 * self.l2 + d0 + d1 + d2;
@@ -668,7 +679,7 @@ impl Block {
             for k in 0..nu {
                 let c = (i * nu + k) * 2;
                 self.rd[i * nu + k] =
-                    self.r2[k] + self.ul[c] / self.us[c] + self.ul[c + 1] / self.us[c + 1];
+                    self.r2[k] + self.ul[c] * self.uis[c] + self.ul[c + 1] * self.uis[c + 1];
             }
         }
         // Terminal P_N = diag(hd_N).
@@ -734,7 +745,7 @@ impl Block {
                 let c = idx * 3;
                 let mut wv = [0.0; 3];
                 for t in 0..3 {
-                    wv[t] = (self.bl[c + t] * self.brp[c + t] - self.brc[c + t]) / self.bs[c + t];
+                    wv[t] = (self.bl[c + t] * self.brp[c + t] - self.brc[c + t]) * self.bis[c + t];
                 }
                 let gy = self.bl[c] - self.bl[c + 1] + wv[0] - wv[1];
                 let gs = 2.0 * self.l2 * self.sg[idx] + self.l1
@@ -751,8 +762,8 @@ impl Block {
         for i in 0..m {
             for k in 0..nu {
                 let c = (i * nu + k) * 2;
-                let w0 = (self.ul[c] * self.urp[c] - self.urc[c]) / self.us[c];
-                let w1 = (self.ul[c + 1] * self.urp[c + 1] - self.urc[c + 1]) / self.us[c + 1];
+                let w0 = (self.ul[c] * self.urp[c] - self.urc[c]) * self.uis[c];
+                let w1 = (self.ul[c + 1] * self.urp[c + 1] - self.urc[c + 1]) * self.uis[c + 1];
                 self.rg[i * nu + k] =
                     self.r2[k] * self.u[i * nu + k] + self.ul[c] - self.ul[c + 1] + w0 - w1;
             }
@@ -824,7 +835,7 @@ impl Block {
                 self.dus[c + 1] = -self.urp[c + 1] + dy;
                 for t in 0..2 {
                     self.dul[c + t] =
-                        (-self.urc[c + t] - self.ul[c + t] * self.dus[c + t]) / self.us[c + t];
+                        (-self.urc[c + t] - self.ul[c + t] * self.dus[c + t]) * self.uis[c + t];
                 }
             }
         }
@@ -840,7 +851,7 @@ impl Block {
                 self.dbs[c + 2] = -self.brp[c + 2] + ds;
                 for t in 0..3 {
                     self.dbl[c + t] =
-                        (-self.brc[c + t] - self.bl[c + t] * self.dbs[c + t]) / self.bs[c + t];
+                        (-self.brc[c + t] - self.bl[c + t] * self.dbs[c + t]) * self.bis[c + t];
                 }
             }
         }
@@ -848,19 +859,11 @@ impl Block {
 
     /// Largest α ≤ 1 keeping s + αΔs ≥ 0 and λ + αΔλ ≥ 0.
     fn max_step(&self) -> f64 {
-        let mut a: f64 = 1.0;
-        let mut f = |v: &[f64], d: &[f64]| {
-            for (x, dx) in v.iter().zip(d) {
-                if *dx < 0.0 {
-                    a = a.min(-x / dx);
-                }
-            }
-        };
-        f(&self.us, &self.dus);
-        f(&self.ul, &self.dul);
-        f(&self.bs, &self.dbs);
-        f(&self.bl, &self.dbl);
-        a
+        min_ratio(&self.us, &self.dus)
+            .min(min_ratio(&self.ul, &self.dul))
+            .min(min_ratio(&self.bs, &self.dbs))
+            .min(min_ratio(&self.bl, &self.dbl))
+            .min(1.0)
     }
 
     fn solve(&mut self, deadline: Option<Instant>, max_iter: u32) -> BlockResult {
@@ -1383,6 +1386,25 @@ fn fwd_fixed<const NO: usize, const NI: usize, const NUJ: usize>(
     for (r, v) in pin.iter_mut().enumerate() {
         *v = -c[r];
     }
+}
+
+/// min over dᵢ < 0 of −vᵢ/dᵢ (∞ if none), with four independent accumulators so the
+/// loop is not one long dependency chain.
+fn min_ratio(v: &[f64], d: &[f64]) -> f64 {
+    let mut acc = [f64::INFINITY; 4];
+    let (vc, dc) = (v.chunks_exact(4), d.chunks_exact(4));
+    let (vr, dr) = (vc.remainder(), dc.remainder());
+    for (x, dx) in vc.zip(dc) {
+        for l in 0..4 {
+            let r = if dx[l] < 0.0 { -x[l] / dx[l] } else { f64::INFINITY };
+            acc[l] = if r < acc[l] { r } else { acc[l] };
+        }
+    }
+    for (x, dx) in vr.iter().zip(dr) {
+        let r = if *dx < 0.0 { -x / dx } else { f64::INFINITY };
+        acc[0] = if r < acc[0] { r } else { acc[0] };
+    }
+    acc[0].min(acc[1]).min(acc[2].min(acc[3]))
 }
 
 /// Solve L Lᵀ y = −y in place (L lower, column-major n×n).
