@@ -46,7 +46,7 @@
 use super::controller::SolveStatus;
 use super::problem::{MpcProblem, Plan, QpSolver, SolveInfo, BOUNDED};
 use crate::model::{State, NU, NX};
-use nalgebra::{SMatrix, SVector};
+use nalgebra::{SMatrixView, SVectorView};
 use std::time::{Duration, Instant};
 
 /// Feasibility tolerance (primal and dual, relative as documented above).
@@ -1036,9 +1036,9 @@ fn factor_fixed<const NO: usize, const NI: usize, const NUJ: usize>(
     km: &mut [f64],
     lre: &mut [f64],
 ) -> bool {
-    let p = SMatrix::<f64, NO, NO>::from_column_slice(s.pn);
-    let a = SMatrix::<f64, NO, NI>::from_column_slice(s.at);
-    let b = SMatrix::<f64, NO, NUJ>::from_column_slice(s.bt);
+    let p = SMatrixView::<f64, NO, NO>::from_slice(s.pn);
+    let a = SMatrixView::<f64, NO, NI>::from_slice(s.at);
+    let b = SMatrixView::<f64, NO, NUJ>::from_slice(s.bt);
     let pa = p * a;
     let pb = p * b;
     let mut re = b.transpose() * pb;
@@ -1064,8 +1064,8 @@ fn factor_fixed<const NO: usize, const NI: usize, const NUJ: usize>(
 }
 
 fn factor_tail<const NO: usize>(s: &StageFactor, pj: Option<&mut [f64]>) -> bool {
-    let p = SMatrix::<f64, NO, NO>::from_column_slice(s.pn);
-    let a = SMatrix::<f64, NO, NO>::from_column_slice(s.at);
+    let p = SMatrixView::<f64, NO, NO>::from_slice(s.pn);
+    let a = SMatrixView::<f64, NO, NO>::from_slice(s.at);
     if let Some(pj) = pj {
         let mut pn = a.transpose() * (p * a);
         for i in 0..NO {
@@ -1325,17 +1325,17 @@ fn vec_fixed<const NO: usize, const NI: usize, const NUJ: usize>(
     kv: &mut [f64],
     pj: Option<&mut [f64]>,
 ) {
-    let p = SMatrix::<f64, NO, NO>::from_column_slice(s.pn);
-    let w = p * SVector::<f64, NO>::from_column_slice(s.bj)
-        + SVector::<f64, NO>::from_column_slice(s.pnv);
-    let b = SMatrix::<f64, NO, NUJ>::from_column_slice(s.bt);
-    let g = SVector::<f64, NUJ>::from_column_slice(s.rg) + b.transpose() * w;
+    let p = SMatrixView::<f64, NO, NO>::from_slice(s.pn);
+    let w = p * SVectorView::<f64, NO>::from_slice(s.bj)
+        + SVectorView::<f64, NO>::from_slice(s.pnv);
+    let b = SMatrixView::<f64, NO, NUJ>::from_slice(s.bt);
+    let g = SVectorView::<f64, NUJ>::from_slice(s.rg) + b.transpose() * w;
     kv.copy_from_slice(g.as_slice());
     chol_solve_neg(s.lre, NUJ, kv);
     if let Some(pj) = pj {
-        let a = SMatrix::<f64, NO, NI>::from_column_slice(s.at);
-        let k = SMatrix::<f64, NUJ, NI>::from_column_slice(s.km);
-        let v = SVector::<f64, NI>::from_column_slice(s.hg) + a.transpose() * w + k.transpose() * g;
+        let a = SMatrixView::<f64, NO, NI>::from_slice(s.at);
+        let k = SMatrixView::<f64, NUJ, NI>::from_slice(s.km);
+        let v = SVectorView::<f64, NI>::from_slice(s.hg) + a.transpose() * w + k.transpose() * g;
         pj.copy_from_slice(v.as_slice());
     }
 }
@@ -1373,14 +1373,14 @@ fn fwd_fixed<const NO: usize, const NI: usize, const NUJ: usize>(
     dzn: &mut [f64],
     pin: &mut [f64],
 ) {
-    let dz = SVector::<f64, NI>::from_column_slice(s.dzj);
-    let k = SMatrix::<f64, NUJ, NI>::from_column_slice(s.km);
-    let u = k * dz + SVector::<f64, NUJ>::from_column_slice(s.kv);
-    let a = SMatrix::<f64, NO, NI>::from_column_slice(s.at);
-    let b = SMatrix::<f64, NO, NUJ>::from_column_slice(s.bt);
-    let zn = a * dz + b * u + SVector::<f64, NO>::from_column_slice(s.bj);
-    let p = SMatrix::<f64, NO, NO>::from_column_slice(s.pn);
-    let c = p * zn + SVector::<f64, NO>::from_column_slice(s.pnv);
+    let dz = SVectorView::<f64, NI>::from_slice(s.dzj);
+    let k = SMatrixView::<f64, NUJ, NI>::from_slice(s.km);
+    let u = k * dz + SVectorView::<f64, NUJ>::from_slice(s.kv);
+    let a = SMatrixView::<f64, NO, NI>::from_slice(s.at);
+    let b = SMatrixView::<f64, NO, NUJ>::from_slice(s.bt);
+    let zn = a * dz + b * u + SVectorView::<f64, NO>::from_slice(s.bj);
+    let p = SMatrixView::<f64, NO, NO>::from_slice(s.pn);
+    let c = p * zn + SVectorView::<f64, NO>::from_slice(s.pnv);
     du.copy_from_slice(u.as_slice());
     dzn.copy_from_slice(zn.as_slice());
     for (r, v) in pin.iter_mut().enumerate() {
@@ -1410,6 +1410,10 @@ fn min_ratio(v: &[f64], d: &[f64]) -> f64 {
 /// Solve L Lᵀ y = −y in place (L lower, column-major n×n).
 #[inline]
 fn chol_solve_neg(l: &[f64], n: usize, y: &mut [f64]) {
+    if n == 1 {
+        y[0] = -y[0] / (l[0] * l[0]);
+        return;
+    }
     for r in 0..n {
         let mut s = -y[r];
         for c in 0..r {
