@@ -32,8 +32,9 @@ pub struct ControllerArgs {
     /// Controller: the LQR baseline (section 4.1) or the constrained MPC (section 3).
     #[arg(long, value_enum, default_value = "lqr")]
     pub controller: ControllerKind,
-    /// QP solver backend for the MPC.
-    #[arg(long, default_value = "clarabel")]
+    /// QP solver backend for the MPC: `riccati` (structure-exploiting interior point,
+    /// the default) or `clarabel` (general sparse interior point).
+    #[arg(long, default_value = "riccati")]
     pub solver: String,
     /// Reference: `figure8` (eq. 39), `hover`, or a CSV file of `t,x,y,z[,yaw]` rows.
     #[arg(long, default_value = "figure8")]
