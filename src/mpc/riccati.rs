@@ -36,6 +36,16 @@
 //! started (instrumentation, checked once per iteration). A failed Cholesky or a
 //! non-finite iterate gives `NumericalError`. Only `Solved` is applied by the controller.
 //!
+//! **Start.** δū = 0 (u₀, strictly inside the boxes), x̄ by rolling the dynamics out
+//! (so the iterates satisfy the dynamics from the start, and every step keeps them), σ at
+//! the violation plus 10⁻⁴ of the bound's width, λ = 1 except ρ₁ on σ ≥ 0. Step length:
+//! 0.995 of the distance to the boundary, one length for primal and dual.
+//!
+//! **Kernels.** Stage products run on fixed-size `nalgebra` views for the block sizes of
+//! the hover model (5×5/1, 2×2/1, 1×1/1, their M < N augmentations, and 13×13/4 for a
+//! coupled model); other sizes use a runtime-size kernel that skips the structural zeros
+//! of Ã and B̃. [`RiccatiQp::flops_per_iteration`] counts the work of one iteration.
+//!
 //! No allocation per solve: every buffer is sized at construction.
 //!
 //! Units SI; frames NED/FRD as in [`crate::model::State`].
@@ -1326,8 +1336,8 @@ fn vec_fixed<const NO: usize, const NI: usize, const NUJ: usize>(
     pj: Option<&mut [f64]>,
 ) {
     let p = SMatrixView::<f64, NO, NO>::from_slice(s.pn);
-    let w = p * SVectorView::<f64, NO>::from_slice(s.bj)
-        + SVectorView::<f64, NO>::from_slice(s.pnv);
+    let w =
+        p * SVectorView::<f64, NO>::from_slice(s.bj) + SVectorView::<f64, NO>::from_slice(s.pnv);
     let b = SMatrixView::<f64, NO, NUJ>::from_slice(s.bt);
     let g = SVectorView::<f64, NUJ>::from_slice(s.rg) + b.transpose() * w;
     kv.copy_from_slice(g.as_slice());
@@ -1396,7 +1406,11 @@ fn min_ratio(v: &[f64], d: &[f64]) -> f64 {
     let (vr, dr) = (vc.remainder(), dc.remainder());
     for (x, dx) in vc.zip(dc) {
         for l in 0..4 {
-            let r = if dx[l] < 0.0 { -x[l] / dx[l] } else { f64::INFINITY };
+            let r = if dx[l] < 0.0 {
+                -x[l] / dx[l]
+            } else {
+                f64::INFINITY
+            };
             acc[l] = if r < acc[l] { r } else { acc[l] };
         }
     }
