@@ -106,8 +106,9 @@ pub struct ControllerArgs {
     /// Controller: the LQR baseline (section 4.1) or the constrained MPC (section 3).
     #[arg(long, value_enum, default_value = "lqr")]
     pub controller: ControllerKind,
-    /// QP solver backend for the MPC.
-    #[arg(long, default_value = "clarabel")]
+    /// QP solver backend for the MPC: `riccati` (structure-exploiting interior point,
+    /// the default) or `clarabel` (general sparse interior point).
+    #[arg(long, default_value = "riccati")]
     pub solver: String,
     /// Reference: `figure8` (eq. 39), `hover`, or a CSV file of `t,x,y,z[,yaw]` rows.
     #[arg(long, default_value = "figure8")]
@@ -216,7 +217,7 @@ pub fn build_controller(
 }
 
 /// The QP backends `--solver` accepts.
-pub const SOLVERS: [&str; 1] = ["clarabel"];
+pub const SOLVERS: [&str; 2] = ["clarabel", "riccati"];
 
 /// Build the QP backend named by `--solver`.
 pub fn build_solver(
@@ -228,6 +229,7 @@ pub fn build_solver(
             mpc::clarabel_qp::ClarabelQp::new(problem)
                 .map_err(|e| CliError::Controller(e.to_string()))?,
         )),
+        "riccati" => Ok(Box::new(mpc::riccati::RiccatiQp::new(problem))),
         other => Err(CliError::Usage(format!(
             "--solver {other}: unknown QP solver; available: {}",
             SOLVERS.join(", ")
