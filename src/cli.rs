@@ -26,8 +26,50 @@ pub enum Command {
     Control(ControlArgs),
     /// Serve the built-in simulated vehicle (plant + PX4/ArduPilot autopilot) over MAVLink.
     Sitl(SitlArgs),
+    /// The built-in demo (the default): SITL and `fly` in one process over loopback
+    /// MAVLink, flying take-off with the load, the figure-eight, lowering and landing.
+    Demo(DemoArgs),
     /// Fly a PX4 or ArduPilot vehicle with the slung load over MAVLink (offboard control).
     Fly(FlyArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Controller: the constrained MPC (section 3) or the LQR baseline (section 4.1).
+    #[arg(long, value_enum, default_value = "mpc")]
+    pub controller: ControllerKind,
+    /// QP solver backend for the MPC.
+    #[arg(long, default_value = "riccati")]
+    pub solver: String,
+    /// Reference of the tracking phase: `figure8`, `hover`, or a CSV file.
+    #[arg(long, default_value = "figure8")]
+    pub trajectory: String,
+    /// Length of the tracking phase [s].
+    #[arg(long, default_value_t = 35.0)]
+    pub duration: f64,
+    /// TOML configuration (`[sitl]` configures the simulated vehicle, `[fly]` the flight).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Run folder for the tlog, trajectory.csv and the figures.
+    #[arg(long, default_value = "runs/demo")]
+    pub out: PathBuf,
+    /// Print exactly one line of JSON (the `slung sim` keys, on the tracking phase).
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl Default for DemoArgs {
+    fn default() -> Self {
+        DemoArgs {
+            controller: ControllerKind::Mpc,
+            solver: "riccati".into(),
+            trajectory: "figure8".into(),
+            duration: 35.0,
+            config: None,
+            out: PathBuf::from("runs/demo"),
+            json: false,
+        }
+    }
 }
 
 /// Autopilot personality of the SITL.
@@ -84,7 +126,7 @@ pub struct FlyArgs {
     #[arg(long, value_enum, default_value = "mpc")]
     pub controller: ControllerKind,
     /// QP solver backend for the MPC.
-    #[arg(long, default_value = "clarabel")]
+    #[arg(long, default_value = "riccati")]
     pub solver: String,
     /// TOML configuration: the sections of config/default.toml plus `[fly]` and `[estimator]`.
     #[arg(long)]
@@ -467,6 +509,131 @@ fn run_fly(a: FlyArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+fn run_demo(a: DemoArgs) -> Result<(), CliError> {
+    let cfg = Config::load(a.config.as_deref())?;
+    if !(a.duration.is_finite() && a.duration > 0.0 && a.duration <= 3600.0) {
+        return Err(CliError::Usage(format!(
+            "--duration {}: must be within (0, 3600] s",
+            a.duration
+        )));
+    }
+    let trajectory = reference::from_name(&a.trajectory, &cfg.figure8, &cfg.hover)?;
+    let controller = build_controller(&cfg, a.controller, &a.solver)?;
+    let lqr = build_controller(&cfg, ControllerKind::Lqr, &a.solver)?;
+    if !a.json {
+        let _ = tracing_subscriber::fmt()
+            .with_writer(std::io::stderr)
+            .with_env_filter(
+                tracing_subscriber::EnvFilter::try_from_default_env()
+                    .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+            )
+            .try_init();
+        eprintln!(
+            "slung demo: SITL + fly over loopback MAVLink; take-off with the load, {} for {} s, lower, land. Ctrl-C hands over to the autopilot.",
+            a.trajectory, a.duration
+        );
+    }
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::Fly(e.to_string()))?;
+    let opts = crate::demo::DemoOptions {
+        controller,
+        lqr,
+        trajectory,
+        duration_s: a.duration,
+        out_dir: a.out.clone(),
+        status_line: !a.json,
+    };
+    let r = rt
+        .block_on(crate::demo::run(&cfg, opts, async {
+            let _ = tokio::signal::ctrl_c().await;
+        }))
+        .map_err(|e| CliError::Fly(e.to_string()))?;
+    let phases: Vec<String> = r
+        .report
+        .phases
+        .iter()
+        .map(|(t, p)| format!("{} @ {t:.1} s", p.as_str()))
+        .collect();
+    if a.json {
+        let mut v = serde_json::to_value(&r.metrics).expect("metrics serialise");
+        v["max_load_height_m"] = r.max_load_height_m.into();
+        v["load_lowered"] = r.load_lowered.into();
+        v["disarmed"] = r.disarmed.into();
+        v["failsafe"] = r.report.failsafe.clone().into();
+        v["setpoints_sent"] = r.report.setpoints_sent.into();
+        v["phases"] = phases.into();
+        println!("{v}");
+    } else {
+        let m = &r.metrics;
+        println!("phases: {}", phases.join(" -> "));
+        if let Some(f) = &r.report.failsafe {
+            println!("failsafe: {f}");
+        }
+        println!("session: {}", r.report.session);
+        println!(
+            "figure-eight phase over MAVLink ({} s, {} / {}):",
+            m.duration_s, m.controller, m.solver
+        );
+        println!(
+            "  {:<34} {:>10}",
+            "mean |x - x*| vehicle",
+            format!("{:.1} mm", m.mean_abs_x_err_vehicle_mm)
+        );
+        println!(
+            "  {:<34} {:>10}",
+            "mean |x_L - x*| load",
+            format!("{:.1} mm", m.mean_abs_x_err_load_mm)
+        );
+        println!(
+            "  {:<34} {:>10}",
+            "lag vehicle / load",
+            format!("{:.2} / {:.2} s", m.lag_vehicle_s, m.lag_load_s)
+        );
+        println!(
+            "  {:<34} {:>10}",
+            "max roll / pitch",
+            format!("{:.1} / {:.1} deg", m.max_roll_deg, m.max_pitch_deg)
+        );
+        println!(
+            "  {:<34} {:>10}",
+            "max swing",
+            format!("{:.1} deg", m.max_swing_deg)
+        );
+        println!(
+            "  {:<34} {:>10}",
+            "constraint violations", m.constraint_violations
+        );
+        println!(
+            "  {:<34} {:>10}",
+            "solve median / p99",
+            format!("{:.2} / {:.2} ms", m.solve_ms_median, m.solve_ms_p99)
+        );
+        println!("  {:<34} {:>10}", "deadline misses", m.deadline_misses);
+        println!("  {:<34} {:>10}", "setpoints sent", r.report.setpoints_sent);
+        println!(
+            "  {:<34} {:>10}",
+            "load lifted to / lowered",
+            format!(
+                "{:.2} m / {}",
+                r.max_load_height_m,
+                if r.load_lowered { "yes" } else { "no" }
+            )
+        );
+        println!(
+            "  {:<34} {:>10}",
+            "disarmed at the end",
+            if r.disarmed { "yes" } else { "no" }
+        );
+        for f in &r.files {
+            println!("wrote {}", f.display());
+        }
+    }
+    Ok(())
+}
+
 /// Entry point of the binary.
 pub fn main() -> Result<(), CliError> {
     let cli = Cli::parse();
@@ -475,18 +642,7 @@ pub fn main() -> Result<(), CliError> {
         Some(Command::Control(a)) => run_control(a),
         Some(Command::Sitl(a)) => run_sitl(a),
         Some(Command::Fly(a)) => run_fly(a),
-        // Until the SITL demo exists, the main job is the paper's MPC simulation.
-        None => run_sim(SimArgs {
-            common: ControllerArgs {
-                controller: ControllerKind::Mpc,
-                solver: "clarabel".into(),
-                trajectory: "figure8".into(),
-                config: None,
-            },
-            duration: 35.0,
-            out: None,
-            json: false,
-            sensors: sim::Sensors::Ideal,
-        }),
+        Some(Command::Demo(a)) => run_demo(a),
+        None => run_demo(DemoArgs::default()),
     }
 }

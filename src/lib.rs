@@ -7,6 +7,7 @@
 
 pub mod cli;
 pub mod config;
+pub mod demo;
 pub mod estimator;
 pub mod fly;
 pub mod link;
