@@ -179,7 +179,15 @@ async fn px4_airborne_mpc_on_the_wire_and_ctrl_c_hands_over_to_loiter() {
     let t_b = t_a + 3.0;
     let n = sp.iter().filter(|s| s.0 >= t_a && s.0 < t_b).count();
     let rate = n as f64 / 3.0;
-    eprintln!("setpoint rate {rate:.1} Hz, overruns {}", r.overruns);
+    let mut solve: Vec<f64> = r.ticks.iter().map(|t| t.solve_ms).collect();
+    solve.sort_by(f64::total_cmp);
+    eprintln!(
+        "setpoint rate {rate:.1} Hz, overruns {}, solve median {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        r.overruns,
+        solve[solve.len() / 2],
+        solve[solve.len() * 99 / 100],
+        solve[solve.len() - 1]
+    );
     assert!((rate - 80.0).abs() <= 4.0, "setpoint rate {rate} Hz");
     let mpc_solved = r.ticks.iter().filter(|t| t.status == "solved").count();
     assert!(

@@ -653,10 +653,13 @@ fn control_loop(
         let t = now_s(t0);
         next += period;
         if next < t {
-            // More than a period late (a slow solve): run the next tick at once, keep the
-            // rate, and count it.
+            // Late (a slow solve, a busy machine): the next ticks run at once until the
+            // schedule is caught up, so the rate holds; more than two periods behind, the
+            // schedule restarts from now (no burst).
             out.overruns += 1;
-            next = t;
+            if next < t - 2.0 * period {
+                next = t;
+            }
         }
         let dt = (t - last_t).clamp(0.0, 0.1);
         last_t = t;
