@@ -356,3 +356,84 @@ async fn px4_full_sequence_from_the_ground_with_the_load() {
     let d = (f.last.state.r.xy() - f.last.state.r_load.xy()).norm();
     assert!(d >= 0.5, "the vehicle lands {d} m from the load");
 }
+
+/// The vehicle goes silent mid-flight (the SITL stops): the link-loss failsafe fires, fly
+/// records it, asks for the autopilot's land mode, reports that it went unacknowledged,
+/// and ends on its own.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn link_loss_mid_flight_is_recorded_and_land_is_requested() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("lost.tlog");
+    let server = Server::bind(
+        SitlConfig {
+            start_airborne: true,
+            ..SitlConfig::default()
+        },
+        ServerOptions {
+            link: "udpin:127.0.0.1:0".into(),
+            ..ServerOptions::default()
+        },
+    )
+    .await
+    .unwrap();
+    let port = server.local_addr().unwrap().port();
+    let sitl_task = tokio::spawn(server.run(tokio::time::sleep(Duration::from_secs(5))));
+    let cfg = Config::default();
+    let mut settings = FlySettings::default();
+    settings.fly.session.link_timeout_s = 1.0;
+    settings.fly.session.ack_timeout_s = 0.3;
+    settings.fly.session.max_tries = 2;
+    let opts = FlyOptions {
+        connect: format!("udpout:127.0.0.1:{port}"),
+        mocap: None,
+        arm: false,
+        duration_s: 60.0,
+        record: Some(tlog.clone()),
+        forward_mocap: false,
+        status_line: false,
+        controller: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
+        lqr: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
+        trajectory: Box::new(Hover::default()),
+    };
+    let r = tokio::time::timeout(
+        Duration::from_secs(20),
+        run(settings, opts, std::future::pending::<()>()),
+    )
+    .await
+    .expect("fly ends by itself after the link loss")
+    .unwrap();
+    let _ = sitl_task.await;
+    eprintln!(
+        "phases {:?}\nevents {:#?}\nfailsafe {:?}",
+        r.phases, r.events, r.failsafe
+    );
+    let f = r.failsafe.as_deref().unwrap_or("");
+    assert!(f.starts_with("link lost"), "failsafe: {f}");
+    let t_fs = r
+        .phases
+        .iter()
+        .find(|p| p.1 == Phase::FailsafeLand)
+        .expect("failsafe land")
+        .0;
+    assert!(
+        t_fs > 5.0 && t_fs < 5.0 + 1.0 + 0.5,
+        "fires ~1 s after silence: {t_fs}"
+    );
+    assert!(r.events.iter().any(|e| e.starts_with("link lost")));
+    assert!(
+        r.events
+            .iter()
+            .any(|e| e.contains("did not acknowledge AUTO.LAND after 2 tries")),
+        "the unacknowledged land request is reported"
+    );
+    let (records, _) = TlogReader::open(&tlog).unwrap().read_all();
+    let lands = records
+        .iter()
+        .filter(|rec| {
+            matches!(&rec.msg,
+            MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_DO_SET_MODE
+                && d.param2 == 4.0 && d.param3 == 6.0)
+        })
+        .count();
+    assert_eq!(lands, 2, "AUTO.LAND requested, and retried once");
+}
