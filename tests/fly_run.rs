@@ -11,7 +11,7 @@ use slung::fly::run::{run, FlyOptions, FlyReport, FlySettings};
 use slung::fly::Phase;
 use slung::link::session::Handover;
 use slung::link::tlog::{TlogReader, TlogRecord};
-use slung::mpc::{ControllerKind, Hover};
+use slung::mpc::{ControllerKind, Hover, Reference};
 use slung::sitl::server::{Server, ServerOptions};
 use slung::sitl::{FlightMode, SitlConfig, Snapshot};
 use std::path::Path;
@@ -436,4 +436,98 @@ async fn link_loss_mid_flight_is_recorded_and_land_is_requested() {
         })
         .count();
     assert_eq!(lands, 2, "AUTO.LAND requested, and retried once");
+}
+
+fn airborne_with_dropout(start: f64, duration: f64) -> SitlConfig {
+    let mut c = SitlConfig {
+        start_airborne: true,
+        ..SitlConfig::default()
+    };
+    c.mocap.dropout_windows = vec![slung::sitl::mocap::DropoutWindow {
+        start,
+        duration,
+        vehicle: true,
+        load: true,
+    }];
+    c
+}
+
+/// Mocap stops mid-flight: after `mocap_max_age_s` the stale-mocap failsafe hands the
+/// vehicle to AUTO.LOITER, and `failsafe_hold_s` later to AUTO.LAND.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stale_mocap_over_udp_holds_then_lands() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("stale.tlog");
+    let mut settings = FlySettings::default();
+    settings.fly.failsafe_hold_s = 1.0;
+    let f = fly_with(
+        airborne_with_dropout(4.5, 30.0),
+        settings.clone(),
+        ControllerKind::Lqr,
+        false,
+        Box::new(Hover::default()),
+        60.0,
+        12.0,
+        &tlog,
+    )
+    .await;
+    let r = &f.report;
+    eprintln!(
+        "phases {:?}\nevents {:#?}\nfailsafe {:?}",
+        r.phases, r.events, r.failsafe
+    );
+    assert!(
+        r.failsafe
+            .as_deref()
+            .unwrap_or("")
+            .starts_with("stale mocap"),
+        "{:?}",
+        r.failsafe
+    );
+    let at = |p: Phase| r.phases.iter().find(|x| x.1 == p).map(|x| x.0);
+    let hold = at(Phase::FailsafeHold).expect("hold");
+    let land = at(Phase::FailsafeLand).expect("land");
+    assert!(
+        (hold - 4.5 - settings.fly.mocap_max_age_s).abs() < 0.3,
+        "hold when the newest sample is mocap_max_age_s old: {hold}"
+    );
+    assert!(
+        (land - hold - 1.0).abs() < 0.1,
+        "land failsafe_hold_s later"
+    );
+    assert!(r.events.iter().any(|e| e.contains("AUTO.LOITER")));
+    assert!(r.session.contains("HandedOver(Land)"), "{}", r.session);
+    assert_eq!(f.last.mode, FlightMode::Land);
+    assert!(r.phases.last().unwrap().0 < 11.0, "fly ends on its own");
+}
+
+/// A 300 ms mocap dropout is coasted through on the estimator's prediction: no failsafe, no
+/// crash, no fly-away.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_300_ms_mocap_dropout_is_coasted_through() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("drop.tlog");
+    let f = fly_with(
+        airborne_with_dropout(4.5, 0.3),
+        FlySettings::default(),
+        ControllerKind::Lqr,
+        false,
+        Box::new(Hover::default()),
+        60.0,
+        7.0,
+        &tlog,
+    )
+    .await;
+    let r = &f.report;
+    assert!(r.failsafe.is_none(), "{:?}", r.failsafe);
+    let worst = r
+        .ticks
+        .iter()
+        .filter(|t| t.t > 4.0)
+        .map(|t| (t.x.fixed_rows::<3>(0) - t.x_ref.fixed_rows::<3>(0)).norm())
+        .fold(0.0, f64::max);
+    let truth = (f.last.state.r - Hover::default().position(0.0)).norm();
+    eprintln!("worst estimated error after the dropout {worst:.3} m, true {truth:.3} m");
+    assert!(worst < 0.1, "estimated position error {worst} m");
+    assert!(truth < 0.1, "true position error at the end {truth} m");
 }

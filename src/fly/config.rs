@@ -70,7 +70,8 @@ pub struct FlyConfig {
     pub hover_s: f64,
     /// Thrust commanded on the ground before takeoff, while waiting for arming [N].
     pub ground_idle_thrust_n: f64,
-    /// Failsafe: a vehicle or load mocap sample older than this is stale [s].
+    /// Failsafe: a vehicle or load mocap sample older than this is stale [s]; shorter gaps
+    /// are coasted through on the estimator's model prediction.
     pub mocap_max_age_s: f64,
     /// Failsafe: this many consecutive ticks on a solver fallback trigger the LQR hold [-]
     /// (40 = 0.5 s at 80 Hz, the MPC's own `fallback_plan_s` ride-through).
@@ -118,7 +119,7 @@ impl Default for FlyConfig {
             land_height_m: 0.25,
             hover_s: 3.0,
             ground_idle_thrust_n: 0.0,
-            mocap_max_age_s: 0.2,
+            mocap_max_age_s: 0.5,
             max_consecutive_fallbacks: 40,
             failsafe_hold_s: 3.0,
             geofence_x_m: [-3.5, 3.5],
