@@ -360,6 +360,11 @@ fn run_fly(a: FlyArgs) -> Result<(), CliError> {
     if let (Some(p), Some(n)) = (&a.record, report.tlog_records) {
         println!("wrote {} ({n} packets)", p.display());
     }
+    if let Some(m) = report.session.strip_prefix("Failed(") {
+        return Err(CliError::Fly(
+            m.trim_end_matches(')').trim_matches('"').to_string(),
+        ));
+    }
     Ok(())
 }
 

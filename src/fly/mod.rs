@@ -8,6 +8,40 @@
 //! adapter that moves packets is [`run`].
 //!
 //! Units are SI. Frames: NED inertial (z down, height = −z), FRD body.
+//!
+//! # Real-vehicle quick start
+//!
+//! Mocap conventions: each body arrives as `ATT_POS_MOCAP` (position NED [m], quaternion
+//! w, x, y, z rotating FRD body vectors into NED), told apart by the sender's ids: system
+//! 200, component 1 = vehicle, 2 = load (`[fly] mocap_system_id`, `vehicle_component_id`,
+//! `load_component_id`). `ODOMETRY` / `VISION_POSITION_ESTIMATE` from the mocap system id
+//! are accepted for the vehicle. The mocap's `time_usec` dates each sample (mapped onto the
+//! ground clock by the smallest arrival − stamp offset); mocap may come on the vehicle link
+//! or on `--mocap ADDR`.
+//!
+//! **PX4** (`slung fly --connect udpin:0.0.0.0:14540 --mocap udpin:0.0.0.0:14550
+//! --forward-mocap --record run.tlog`): set `COM_OF_LOSS_T` (offboard-loss timeout, e.g.
+//! 0.5 s) and `COM_OBL_RC_ACT` (its action, e.g. land), `EKF2_EV_CTRL` = 15 with
+//! `EKF2_HGT_REF` = vision so EKF2 fuses the forwarded mocap ODOMETRY, and a thrust curve
+//! consistent with `[fly.thrust]` (`MPC_THR_HOVER` ≈ 0.79 for the default linear 14 N
+//! model). slung streams setpoints for ≥ 1 s, then requests OFFBOARD (retrying
+//! TEMPORARILY_REJECTED), and only with `--arm` sends the arm command; otherwise the pilot
+//! arms with the RC or QGroundControl.
+//!
+//! **ArduPilot** (Copter): set `GUID_OPTIONS` bit 3 (value 8, "thrust as thrust"); without
+//! it slung refuses GUIDED_NOGPS, because ArduPilot would read the thrust as a climb rate.
+//! Set `GUID_TIMEOUT` (the setpoint-loss timeout), and feed the EKF from mocap
+//! (`VISO_TYPE`, `EK3_SRC1_*` = external nav) if LOITER is the hold mode
+//! (`[fly.session] ardupilot_hold = "loiter"`, or `"brake"`).
+//!
+//! Safety behaviour: never arms without `--arm`; every command is clamped to Table 1 and a
+//! NaN is refused before the wire; stale mocap (`mocap_max_age_s`) → autopilot hold, then
+//! land after `failsafe_hold_s`; no heartbeat for `session.link_timeout_s` → autopilot
+//! land requested (the autopilot's own `COM_OF_LOSS_T`/`GUID_TIMEOUT` backs it up);
+//! `max_consecutive_fallbacks` solver fallbacks → LQR hold, then land; outside the
+//! geofence (Table 1 z, `geofence_x_m`/`geofence_y_m`) → hold, then land; Ctrl-C → the
+//! `on_shutdown` mode (hold by default), confirmed by the autopilot before the stream
+//! stops; a pilot taking over (mode change) ends offboard control at once.
 
 pub mod config;
 pub mod failsafe;
