@@ -18,6 +18,7 @@ const TICK: f64 = 1.0 / 80.0;
 fn session(active: bool, handed_over: bool) -> SessionView {
     SessionView {
         active,
+        offboard: active,
         handed_over,
         lost: false,
         heartbeat_age_s: 0.1,
@@ -589,4 +590,43 @@ fn fly_settings_file_sections() {
     assert!(e.to_string().contains("fly.sidestep_m"), "{e}");
     let e = FlySettings::from_toml_str("[limits]\nbogus = 1\n", "t.toml").unwrap_err();
     assert!(e.to_string().contains("bogus"), "{e}");
+}
+
+#[test]
+fn airborne_while_engaging_never_idles_even_when_the_load_touches_down() {
+    // The autopilot's own hold lets the vehicle sink (say a thrust miscalibration) until the
+    // load rests on the ground: the vehicle is still flying, so the command stays the
+    // controller's (never idle thrust), and once the session is active it climbs (takeoff).
+    let p = Params::default();
+    let traj = Hover::default();
+    let mut seq = Sequencer::new(FlyConfig::default(), p, Limits::default(), &traj, 10.0);
+    let mut t = 0.0;
+    let mut z = -1.5;
+    let mut last = None;
+    while t < 4.0 {
+        z = (z + 0.25 * TICK).min(-0.95); // sinks to 0.95 m height: load on the ground
+        let (x, load) = kinematic(&p, Vector3::new(0.0, 0.0, z), None);
+        let o = Observation {
+            t,
+            x: Some(x),
+            load_position: Some(load),
+            vehicle_age_s: 0.0,
+            load_age_s: 0.0,
+            fallback: false,
+            session: session(t > 3.0, false),
+        };
+        let s = seq.step(&o, &traj);
+        if s.phase == Phase::Engage {
+            assert_eq!(s.control, ControlSource::Primary, "at t = {t}, z = {z}");
+        }
+        last = Some(s);
+        t += TICK;
+    }
+    let s = last.unwrap();
+    assert_eq!(
+        s.phase,
+        Phase::Takeoff,
+        "slack at engage: climbs to lift the load"
+    );
+    assert!(s.slack);
 }

@@ -531,3 +531,65 @@ async fn a_300_ms_mocap_dropout_is_coasted_through() {
     assert!(worst < 0.1, "estimated position error {worst} m");
     assert!(truth < 0.1, "true position error at the end {truth} m");
 }
+
+/// The plant makes 10 % less thrust than commanded (SITL `plant.thrust_factor` = 0.9): with
+/// the z integrator (on by default in fly) the steady hover z error is < 2 cm; without it,
+/// measurably larger. Two 12 s flights, so ignored by default.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore]
+async fn z_integrator_absorbs_a_10_percent_thrust_miscalibration_over_mavlink() {
+    let mut errs = Vec::new();
+    for enabled in [true, false] {
+        let dir = tempfile::tempdir().unwrap();
+        let tlog = dir.path().join("zi.tlog");
+        let mut sitl = SitlConfig {
+            start_airborne: true,
+            ..SitlConfig::default()
+        };
+        sitl.plant.thrust_factor = 0.9;
+        let mut settings = FlySettings::default();
+        settings.fly.z_integrator.enabled = enabled;
+        let f = fly_with(
+            sitl,
+            settings,
+            ControllerKind::Mpc,
+            false,
+            Box::new(Hover::default()),
+            60.0,
+            14.0,
+            &tlog,
+        )
+        .await;
+        let r = &f.report;
+        if std::env::var_os("FLY_DEBUG").is_some() {
+            eprintln!("phases {:?}\nevents {:#?}", r.phases, r.events);
+            eprintln!(
+                "sitl end: r {:?} rL {:?} mode {:?} armed {}",
+                f.last.state.r, f.last.state.r_load, f.last.mode, f.last.armed
+            );
+            for (t, p) in r.ticks.iter().zip(&r.tick_phases).step_by(20) {
+                eprintln!(
+                    "t {:.2} {:?} z {:.3} zref {:.3} fT {:.2} status {} fb {}",
+                    t.t, p, t.x[2], t.x_ref[2], t.u[3], t.status, t.fallback
+                );
+            }
+        }
+        assert!(r.failsafe.is_none(), "{:?}", r.failsafe);
+        let t_end = r.ticks.last().unwrap().t;
+        let late: Vec<f64> = r
+            .ticks
+            .iter()
+            .filter(|t| t.t > t_end - 3.0)
+            .map(|t| (t.x[2] - t.x_ref[2]).abs())
+            .collect();
+        let e = late.iter().sum::<f64>() / late.len() as f64;
+        eprintln!("integrator {enabled}: steady |z - z*| {e:.4} m");
+        errs.push(e);
+    }
+    assert!(errs[0] < 0.02, "with the integrator {} m", errs[0]);
+    assert!(
+        errs[1] > 3.0 * errs[0] && errs[1] > 0.03,
+        "without {} m",
+        errs[1]
+    );
+}

@@ -512,6 +512,7 @@ pub async fn run(
                 }
                 let view = SessionView {
                     active: session.is_active(),
+                    offboard: session.in_offboard(),
                     handed_over: matches!(session.state(), SessionState::HandedOver(_)),
                     lost: matches!(
                         session.state(),

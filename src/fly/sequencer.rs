@@ -199,6 +199,8 @@ pub enum Request {
 pub struct SessionView {
     /// Offboard confirmed and armed.
     pub active: bool,
+    /// The autopilot's heartbeat reports the offboard mode (our setpoints act), armed or not.
+    pub offboard: bool,
     /// The hand-over was confirmed by the autopilot.
     pub handed_over: bool,
     /// Control was lost (pilot take-over) or the session failed.
@@ -286,6 +288,8 @@ pub struct Sequencer {
     lqr_hold: bool,
     touched_down: bool,
     arrived_at: Option<f64>,
+    airborne_at_engage: bool,
+    engage_hold: Option<Vector3<f64>>,
 }
 
 impl Sequencer {
@@ -317,6 +321,8 @@ impl Sequencer {
             lqr_hold: false,
             touched_down: false,
             arrived_at: None,
+            airborne_at_engage: false,
+            engage_hold: None,
         }
     }
 
@@ -470,6 +476,8 @@ impl Sequencer {
         match self.phase {
             Phase::WaitState => {
                 if fresh {
+                    self.airborne_at_engage = -pos.z > self.cfg.airborne_height_m;
+                    self.engage_hold = None;
                     self.enter(
                         t,
                         Phase::Engage,
@@ -484,9 +492,12 @@ impl Sequencer {
             }
             Phase::Engage => {
                 request = Some(Request::Engage);
+                // Flying (or taken off by the pilot meanwhile): never idle thrust again.
+                if -pos.z > self.cfg.airborne_height_m {
+                    self.airborne_at_engage = true;
+                }
                 if o.session.active && fresh {
-                    let airborne = -pos.z > self.cfg.airborne_height_m && !slack;
-                    if airborne {
+                    if self.airborne_at_engage && !slack {
                         let seg = self.line(t, pos, self.start, self.cfg.ramp_speed_m_s);
                         self.enter(t, Phase::Ramp, seg, &mut log);
                     } else {
@@ -499,8 +510,16 @@ impl Sequencer {
                         self.enter(t, Phase::Takeoff, seg, &mut log);
                     }
                 } else {
+                    // Before the autopilot obeys us, hold wherever it holds the vehicle; from
+                    // the moment it reports offboard, hold that point (our commands act).
+                    let p = if o.session.offboard {
+                        *self.engage_hold.get_or_insert(pos)
+                    } else {
+                        self.engage_hold = None;
+                        pos
+                    };
                     self.segment = Segment::Hold {
-                        p: pos,
+                        p,
                         yaw: self.start_yaw,
                     };
                 }
@@ -594,14 +613,8 @@ impl Sequencer {
         let control = match self.phase {
             Phase::Done => ControlSource::Stop,
             Phase::WaitState => ControlSource::Idle,
-            Phase::Engage => {
-                let airborne = -pos.z > self.cfg.airborne_height_m && !slack;
-                if airborne {
-                    ControlSource::Primary
-                } else {
-                    ControlSource::Idle
-                }
-            }
+            Phase::Engage if self.airborne_at_engage => ControlSource::Primary,
+            Phase::Engage => ControlSource::Idle,
             Phase::FailsafeHold | Phase::FailsafeLand | Phase::Handover
                 if o.session.handed_over =>
             {

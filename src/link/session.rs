@@ -585,6 +585,12 @@ impl Session {
         self.check_confirmations(t);
     }
 
+    /// True when the last heartbeat reports the offboard mode of the family (PX4 OFFBOARD,
+    /// ArduPilot GUIDED_NOGPS): setpoints act, whether or not the session confirmed it.
+    pub fn in_offboard(&self) -> bool {
+        self.in_offboard_mode()
+    }
+
     fn in_offboard_mode(&self) -> bool {
         match (&self.last_hb, self.autopilot) {
             (Some(h), Some(AutopilotKind::Px4)) => h.px4_main_mode() == PX4_MAIN_MODE_OFFBOARD,
