@@ -534,7 +534,8 @@ async fn a_300_ms_mocap_dropout_is_coasted_through() {
 
 /// The plant makes 10 % less thrust than commanded (SITL `plant.thrust_factor` = 0.9): with
 /// the z integrator (on by default in fly) the steady hover z error is < 2 cm; without it,
-/// measurably larger. Two 12 s flights, so ignored by default.
+/// measurably larger. Two 14 s flights, so ignored by default. The LQR keeps the solver's
+/// timing on a busy machine out of this test of the integrator.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore]
 async fn z_integrator_absorbs_a_10_percent_thrust_miscalibration_over_mavlink() {
@@ -552,7 +553,7 @@ async fn z_integrator_absorbs_a_10_percent_thrust_miscalibration_over_mavlink() 
         let f = fly_with(
             sitl,
             settings,
-            ControllerKind::Mpc,
+            ControllerKind::Lqr,
             false,
             Box::new(Hover::default()),
             60.0,
@@ -575,9 +576,15 @@ async fn z_integrator_absorbs_a_10_percent_thrust_miscalibration_over_mavlink() 
             }
         }
         assert!(r.failsafe.is_none(), "{:?}", r.failsafe);
-        let t_end = r.ticks.last().unwrap().t;
-        let late: Vec<f64> = r
+        let track: Vec<_> = r
             .ticks
+            .iter()
+            .zip(&r.tick_phases)
+            .filter(|(_, p)| **p == Phase::Track)
+            .map(|(t, _)| t)
+            .collect();
+        let t_end = track.last().unwrap().t;
+        let late: Vec<f64> = track
             .iter()
             .filter(|t| t.t > t_end - 3.0)
             .map(|t| (t.x[2] - t.x_ref[2]).abs())
