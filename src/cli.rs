@@ -26,6 +26,34 @@ pub enum Command {
     Control(ControlArgs),
     /// Fly a PX4 or ArduPilot vehicle with the slung load over MAVLink (offboard control).
     Fly(FlyArgs),
+    /// The built-in SITL and `fly` in one process over loopback UDP: take off with the load,
+    /// fly the figure-eight, lower the load, land. The default command.
+    Demo(DemoArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// How long the figure-eight is flown [s].
+    #[arg(long, default_value_t = 35.0)]
+    pub duration: f64,
+    /// Controller: the constrained MPC or the LQR baseline.
+    #[arg(long, value_enum, default_value = "mpc")]
+    pub controller: ControllerKind,
+    /// QP solver backend for the MPC.
+    #[arg(long, default_value = "clarabel")]
+    pub solver: String,
+    /// Simulated autopilot: `px4` or `ardupilot` (with GUID_OPTIONS = 8).
+    #[arg(long, default_value = "px4")]
+    pub autopilot: String,
+    /// TOML configuration (sections of config/default.toml plus `[fly]`, `[estimator]`).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Run folder: demo.tlog, trajectory.csv and the figures.
+    #[arg(long, default_value = "runs/demo")]
+    pub out: PathBuf,
+    /// Print exactly one line of JSON with the metrics of the figure-eight phase.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -368,6 +396,165 @@ fn run_fly(a: FlyArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+fn run_demo(a: DemoArgs) -> Result<(), CliError> {
+    use crate::fly::run::{FlyOptions, FlySettings};
+    use crate::fly::Phase;
+    use crate::sitl::server::{Server, ServerOptions};
+    let settings = FlySettings::load(a.config.as_deref())?;
+    if !(a.duration.is_finite() && a.duration > 0.0 && a.duration <= 600.0) {
+        return Err(CliError::Usage(format!(
+            "--duration {}: must be within (0, 600] s",
+            a.duration
+        )));
+    }
+    let mut sitl = crate::sitl::SitlConfig {
+        params: settings.config.model,
+        ..Default::default()
+    };
+    sitl.autopilot.personality = match a.autopilot.as_str() {
+        "px4" => crate::sitl::Personality::Px4,
+        "ardupilot" => {
+            sitl.autopilot.guid_options = 8;
+            crate::sitl::Personality::Ardupilot
+        }
+        other => {
+            return Err(CliError::Usage(format!(
+                "--autopilot {other}: expected px4 or ardupilot"
+            )))
+        }
+    };
+    let cfg = settings.config.clone();
+    let trajectory = reference::from_name("figure8", &cfg.figure8, &cfg.hover)?;
+    let traj_name = trajectory.name();
+    let controller = build_controller(&cfg, a.controller, &a.solver)?;
+    let controller_name = controller.name();
+    let solver_name = controller.solver_name();
+    let lqr = build_controller(&cfg, ControllerKind::Lqr, &a.solver)?;
+    std::fs::create_dir_all(&a.out).map_err(io_err(&a.out))?;
+    let tlog = a.out.join("demo.tlog");
+    if !a.json {
+        let _ = tracing_subscriber::fmt()
+            .with_writer(std::io::stderr)
+            .with_env_filter(
+                tracing_subscriber::EnvFilter::try_from_default_env()
+                    .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+            )
+            .try_init();
+    }
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::Fly(e.to_string()))?;
+    let duration = a.duration;
+    let json = a.json;
+    let tlog_fly = tlog.clone();
+    let wall = std::time::Instant::now();
+    let report = rt.block_on(async move {
+        let server = Server::bind(
+            sitl,
+            ServerOptions {
+                link: "udpin:127.0.0.1:0".into(),
+                ..ServerOptions::default()
+            },
+        )
+        .await
+        .map_err(|e| CliError::Fly(e.to_string()))?;
+        let port = server
+            .local_addr()
+            .map(|a| a.port())
+            .ok_or_else(|| CliError::Fly("SITL has no local address".into()))?;
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let sitl_task = tokio::spawn(server.run(async {
+            let _ = stop_rx.await;
+        }));
+        let opts = FlyOptions {
+            connect: format!("udpout:127.0.0.1:{port}"),
+            mocap: None,
+            // A simulation: arming is what the demo is for.
+            arm: true,
+            duration_s: duration,
+            record: Some(tlog_fly),
+            forward_mocap: false,
+            status_line: !json,
+            controller,
+            lqr,
+            trajectory,
+        };
+        let r = crate::fly::run::run(settings, opts, async {
+            let _ = tokio::signal::ctrl_c().await;
+        })
+        .await
+        .map_err(|e| CliError::Fly(e.to_string()));
+        // Let the autopilot's land mode finish before the SITL stops.
+        tokio::time::sleep(std::time::Duration::from_secs(2)).await;
+        let _ = stop_tx.send(());
+        let _ = sitl_task.await;
+        r
+    })?;
+    // The figure-eight phase, with time from its start.
+    let t0 = report
+        .phases
+        .iter()
+        .find(|p| p.1 == Phase::Track)
+        .map(|p| p.0);
+    let Some(t0) = t0 else {
+        return Err(CliError::Fly(format!(
+            "the demo never reached the figure-eight: phases {:?}, session {}, failsafe {:?}",
+            report.phases, report.session, report.failsafe
+        )));
+    };
+    let ticks: Vec<sim::metrics::Tick> = report
+        .ticks
+        .iter()
+        .zip(&report.tick_phases)
+        .filter(|(_, p)| **p == Phase::Track)
+        .map(|(t, _)| sim::metrics::Tick { t: t.t - t0, ..*t })
+        .collect();
+    let metrics = sim::metrics::compute(
+        &ticks,
+        &cfg.limits,
+        &sim::metrics::RunInfo {
+            controller: controller_name,
+            solver: solver_name,
+            trajectory: &traj_name,
+            tick_s: cfg.controller.tick_s(),
+            wall_s: wall.elapsed().as_secs_f64(),
+        },
+    );
+    let csv = a.out.join("trajectory.csv");
+    sim::output::write_csv(&csv, &ticks).map_err(io_err(&csv))?;
+    let title = format!(
+        "{} over MAVLink on {}",
+        controller_name.to_uppercase(),
+        traj_name
+    );
+    let mut written = vec![tlog, csv];
+    written.extend(sim::plots::ground_track(&a.out, &ticks, &title)?);
+    written.extend(sim::plots::x_of_t(&a.out, &ticks, &title)?);
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string(&metrics).expect("metrics serialise")
+        );
+    } else {
+        let phases: Vec<String> = report
+            .phases
+            .iter()
+            .map(|(t, p)| format!("{} @ {t:.1} s", p.as_str()))
+            .collect();
+        println!("phases: {}", phases.join(" -> "));
+        if let Some(f) = &report.failsafe {
+            println!("failsafe: {f}");
+        }
+        println!("{}", sim::output::summary(&metrics));
+        for p in written {
+            println!("wrote {}", p.display());
+        }
+    }
+    Ok(())
+}
+
 /// Entry point of the binary.
 pub fn main() -> Result<(), CliError> {
     let cli = Cli::parse();
@@ -375,6 +562,7 @@ pub fn main() -> Result<(), CliError> {
         Some(Command::Sim(a)) => run_sim(a),
         Some(Command::Control(a)) => run_control(a),
         Some(Command::Fly(a)) => run_fly(a),
+        Some(Command::Demo(a)) => run_demo(a),
         // Until the SITL demo exists, the main job is the paper's MPC simulation.
         None => run_sim(SimArgs {
             common: ControllerArgs {

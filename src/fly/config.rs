@@ -73,8 +73,9 @@ pub struct FlyConfig {
     /// Failsafe: a vehicle or load mocap sample older than this is stale [s]; shorter gaps
     /// are coasted through on the estimator's model prediction.
     pub mocap_max_age_s: f64,
-    /// Failsafe: this many consecutive ticks on a solver fallback trigger the LQR hold [-]
-    /// (40 = 0.5 s at 80 Hz, the MPC's own `fallback_plan_s` ride-through).
+    /// Failsafe: this many consecutive ticks on the last-resort fallback (the MPC's LQR,
+    /// after its shifted plan ran out: `controller.fallback_plan_s` of failed solves), or
+    /// with no command at all, trigger the LQR hold [-].
     pub max_consecutive_fallbacks: u32,
     /// Failsafe: how long a hold lasts before the land [s].
     pub failsafe_hold_s: f64,
@@ -120,7 +121,7 @@ impl Default for FlyConfig {
             hover_s: 3.0,
             ground_idle_thrust_n: 0.0,
             mocap_max_age_s: 0.5,
-            max_consecutive_fallbacks: 40,
+            max_consecutive_fallbacks: 8,
             failsafe_hold_s: 3.0,
             geofence_x_m: [-3.5, 3.5],
             geofence_y_m: [-3.5, 3.5],

@@ -4,7 +4,7 @@
 //! |---|---|---|
 //! | stale mocap | newest vehicle or load sample older than `mocap_max_age_s` | autopilot hold, then land after `failsafe_hold_s` |
 //! | link lost | no autopilot HEARTBEAT within `session.link_timeout_s` | recorded; autopilot land requested (and repeated) |
-//! | solver | `max_consecutive_fallbacks` consecutive ticks on a fallback | hold via the LQR at the current position, then autopilot land |
+//! | solver | `max_consecutive_fallbacks` consecutive ticks on the last-resort fallback (the MPC's LQR, after `fallback_plan_s` of failed solves) or without a command | hold via the LQR at the current position, then autopilot land |
 //! | geofence | vehicle outside Table 1 z bounds or the configured xy box | autopilot hold, then land |
 //!
 //! Positions NED [m]; ages [s].
@@ -59,7 +59,7 @@ pub struct FailsafeInput {
     pub heartbeat_age_s: f64,
     /// The link timeout [s].
     pub link_timeout_s: f64,
-    /// The last tick applied a solver fallback (or its command was refused).
+    /// The last tick ran on the last-resort fallback (or had no command).
     pub fallback: bool,
     /// Vehicle position, NED [m].
     pub position: Vector3<f64>,

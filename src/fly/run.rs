@@ -724,7 +724,10 @@ fn control_loop(
                     controller.compute(t, &xc, &reference)
                 };
                 let solve_ms = started.elapsed().as_secs_f64() * 1e3;
-                last_fallback = cmd.fallback != Fallback::None;
+                // The failsafe counts the last resort only: the MPC rides through failed
+                // solves on its shifted plan for `fallback_plan_s`, then falls to the LQR.
+                last_fallback = cmd.fallback == Fallback::Lqr;
+                let any_fallback = cmd.fallback != Fallback::None;
                 let z_err = x[idx::Z] - reference.position(t).z;
                 let u = zi.apply(
                     &fly.z_integrator,
@@ -742,7 +745,7 @@ fn control_loop(
                 tm.track_err_m = ((x[idx::XL] - x_ref[idx::XL]).powi(2)
                     + (x[idx::YL] - x_ref[idx::YL]).powi(2))
                 .sqrt();
-                tm.fallback = last_fallback;
+                tm.fallback = any_fallback;
                 out.ticks.push(Tick {
                     t,
                     x,
@@ -754,7 +757,7 @@ fn control_loop(
                     solve_ms,
                     iterations: cmd.iterations,
                     status: cmd.status.as_str(),
-                    fallback: last_fallback,
+                    fallback: any_fallback,
                 });
                 out.tick_phases.push(step.phase);
                 Some(u)

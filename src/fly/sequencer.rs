@@ -224,7 +224,8 @@ pub struct Observation {
     pub vehicle_age_s: f64,
     /// Age of the newest load sample [s].
     pub load_age_s: f64,
-    /// The previous tick applied a solver fallback (or its command was refused).
+    /// The previous tick ran on the controller's last-resort fallback (the MPC's LQR, after
+    /// its shifted plan ran out), or had no command (refused, or no state).
     pub fallback: bool,
     /// The session.
     pub session: SessionView,
