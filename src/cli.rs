@@ -24,6 +24,8 @@ pub enum Command {
     Sim(SimArgs),
     /// Evaluate the controller once at a given state and time, for diagnosis.
     Control(ControlArgs),
+    /// Serve the built-in simulated vehicle (plant + PX4/ArduPilot autopilot) over MAVLink.
+    Sitl(SitlArgs),
     /// Fly a PX4 or ArduPilot vehicle with the slung load over MAVLink (offboard control).
     Fly(FlyArgs),
     /// The built-in SITL and `fly` in one process over loopback UDP: take off with the load,
@@ -54,6 +56,37 @@ pub struct DemoArgs {
     /// Print exactly one line of JSON with the metrics of the figure-eight phase.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Autopilot personality of the SITL.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum AutopilotArg {
+    Px4,
+    Ardupilot,
+}
+
+#[derive(Debug, Args)]
+pub struct SitlArgs {
+    /// Vehicle link, in the mavlink address syntax (`udpout:HOST:PORT`, `udpin:HOST:PORT`).
+    /// The default is where PX4's own SITL sends, and where `slung fly` listens.
+    #[arg(long, default_value = crate::sitl::server::DEFAULT_LINK)]
+    pub connect: String,
+    /// Behave like PX4 (default) or ArduPilot.
+    #[arg(long, value_enum)]
+    pub autopilot: Option<AutopilotArg>,
+    /// TOML configuration file; the `[sitl]` section configures the vehicle.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Send the mocap stream (ATT_POS_MOCAP) to this address instead of the vehicle link.
+    #[arg(long)]
+    pub mocap_out: Option<String>,
+    /// Start hovering at the figure-eight's first point with the load hanging still.
+    #[arg(long)]
+    pub start_airborne: bool,
+    /// Run the plant clock K times faster than real time (the peer must honour the same
+    /// clock; `slung demo` does).
+    #[arg(long)]
+    pub speed: Option<f64>,
 }
 
 #[derive(Debug, Args)]
@@ -125,6 +158,10 @@ pub struct SimArgs {
     /// Print exactly one line of JSON with the metrics, and nothing else on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Feedback: the ideal plant state (paper section 4), or the truth through the
+    /// simulated mocap (`[mocap]`) and the estimator (`[estimator]`).
+    #[arg(long, value_enum, default_value = "ideal")]
+    pub sensors: sim::Sensors,
 }
 
 #[derive(Debug, Args)]
@@ -236,7 +273,14 @@ fn run_sim(a: SimArgs) -> Result<(), CliError> {
     }
     let reference = reference::from_name(&a.common.trajectory, &cfg.figure8, &cfg.hover)?;
     let mut controller = build_controller(&cfg, a.common.controller, &a.common.solver)?;
-    let result = sim::run(&cfg, controller.as_mut(), reference.as_ref(), a.duration);
+    let result = sim::run_with(
+        &cfg,
+        controller.as_mut(),
+        reference.as_ref(),
+        a.duration,
+        a.sensors,
+    )
+    .map_err(|e| CliError::Controller(e.to_string()))?;
     let out = match (&a.out, a.json) {
         (Some(d), _) => Some(d.clone()),
         (None, false) => Some(PathBuf::from("runs/sim")),
@@ -257,12 +301,22 @@ fn run_sim(a: SimArgs) -> Result<(), CliError> {
         written.extend(sim::plots::x_of_t(dir, &result.ticks, &title)?);
     }
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string(&result.metrics).expect("metrics serialise")
-        );
+        let mut v = serde_json::to_value(&result.metrics).expect("metrics serialise");
+        v["sensors"] = serde_json::to_value(a.sensors).expect("serialise");
+        if let Some(s) = &result.sensors {
+            v["estimator"] = serde_json::to_value(s).expect("serialise");
+        }
+        println!("{v}");
     } else {
         println!("{}", sim::output::summary(&result.metrics));
+        if let Some(s) = &result.sensors {
+            println!(
+                "estimator: velocity RMS vehicle {:.1} cm/s, load {:.1} cm/s; {} samples rejected",
+                s.vel_rms_vehicle * 100.0,
+                s.vel_rms_load * 100.0,
+                s.rejected
+            );
+        }
         for p in written {
             println!("wrote {}", p.display());
         }
@@ -327,6 +381,54 @@ fn run_control(a: ControlArgs) -> Result<(), CliError> {
     });
     println!("{out}");
     Ok(())
+}
+
+fn run_sitl(a: SitlArgs) -> Result<(), CliError> {
+    let cfg = Config::load(a.config.as_deref())?;
+    let mut sc = cfg.sitl.clone();
+    if let Some(p) = a.autopilot {
+        sc.autopilot.personality = match p {
+            AutopilotArg::Px4 => crate::sitl::autopilot::Personality::Px4,
+            AutopilotArg::Ardupilot => crate::sitl::autopilot::Personality::Ardupilot,
+        };
+    }
+    if a.start_airborne {
+        sc.start_airborne = true;
+    }
+    if let Some(k) = a.speed {
+        sc.speed = k;
+    }
+    sc.validate("sitl")
+        .map_err(|e| CliError::Usage(e.to_string()))?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::Controller(format!("cannot start the async runtime: {e}")))?;
+    rt.block_on(async move {
+        let opts = crate::sitl::server::ServerOptions {
+            link: a.connect.clone(),
+            mocap_out: a.mocap_out.clone(),
+            ..Default::default()
+        };
+        let server = crate::sitl::server::Server::bind(sc, opts)
+            .await
+            .map_err(|e| CliError::Controller(e.to_string()))?;
+        eprintln!(
+            "slung sitl: serving on {} (local {}); Ctrl-C to stop",
+            a.connect,
+            server
+                .local_addr()
+                .map(|x| x.to_string())
+                .unwrap_or_else(|| "?".into())
+        );
+        server
+            .run(async {
+                let _ = tokio::signal::ctrl_c().await;
+            })
+            .await
+            .map(|_| ())
+            .map_err(|e| CliError::Controller(e.to_string()))
+    })
 }
 
 fn run_fly(a: FlyArgs) -> Result<(), CliError> {
@@ -561,6 +663,7 @@ pub fn main() -> Result<(), CliError> {
     match cli.command {
         Some(Command::Sim(a)) => run_sim(a),
         Some(Command::Control(a)) => run_control(a),
+        Some(Command::Sitl(a)) => run_sitl(a),
         Some(Command::Fly(a)) => run_fly(a),
         Some(Command::Demo(a)) => run_demo(a),
         // Until the SITL demo exists, the main job is the paper's MPC simulation.
@@ -574,6 +677,7 @@ pub fn main() -> Result<(), CliError> {
             duration: 35.0,
             out: None,
             json: false,
+            sensors: sim::Sensors::Ideal,
         }),
     }
 }

@@ -3,8 +3,12 @@
 //! an error that names the field, the value and the rule. `config/default.toml` is the
 //! documented copy of `Config::default()`.
 
+use crate::estimator::EstimatorConfig;
+use crate::fly::config::FlyConfig;
 use crate::model::{Limits, Params};
 use crate::mpc::{ControllerConfig, FigureEight, Hover};
+use crate::sitl::mocap::MocapConfig;
+use crate::sitl::vehicle::SitlConfig;
 use crate::validate::{self, ConfigError};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -43,6 +47,15 @@ pub struct Config {
     pub hover: Hover,
     /// The in-process simulation.
     pub sim: SimConfig,
+    /// The mocap estimator.
+    pub estimator: EstimatorConfig,
+    /// The simulated motion capture of `slung sim --sensors mocap`.
+    pub mocap: MocapConfig,
+    /// The simulated vehicle of `slung sitl` and `slung demo` (its own plant parameters,
+    /// faults, autopilot and mocap).
+    pub sitl: SitlConfig,
+    /// `slung fly`: sequencer, failsafes, z integrator, thrust model.
+    pub fly: FlyConfig,
 }
 
 /// A configuration file that could not be used.
@@ -92,6 +105,10 @@ impl Config {
             self.limits.z_max,
         )?;
         validate::finite("hover.yaw", self.hover.yaw)?;
+        self.estimator.validate("estimator")?;
+        self.mocap.validate("mocap")?;
+        self.sitl.validate("sitl")?;
+        self.fly.validate("fly", &self.model, &self.limits)?;
         Ok(())
     }
 
