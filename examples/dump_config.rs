@@ -1,4 +1,7 @@
 //! Print `Config::default()` as TOML (used to refresh config/default.toml's later sections).
 fn main() {
-    print!("{}", toml::to_string(&slung::config::Config::default()).unwrap());
+    print!(
+        "{}",
+        toml::to_string(&slung::config::Config::default()).unwrap()
+    );
 }

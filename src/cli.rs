@@ -509,10 +509,8 @@ fn run_demo(a: DemoArgs) -> Result<(), CliError> {
             a.duration
         )));
     }
-    let mut sitl = crate::sitl::SitlConfig {
-        params: settings.config.model,
-        ..Default::default()
-    };
+    // The simulated vehicle of `[sitl]` (its own "true" parameters, faults and mocap).
+    let mut sitl = settings.config.sitl.clone();
     sitl.autopilot.personality = match a.autopilot.as_str() {
         "px4" => crate::sitl::Personality::Px4,
         "ardupilot" => {
