@@ -462,6 +462,7 @@ fn run_fly(a: FlyArgs) -> Result<(), CliError> {
         controller,
         lqr,
         trajectory,
+        bound: None,
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -580,6 +581,7 @@ fn run_demo(a: DemoArgs) -> Result<(), CliError> {
             controller,
             lqr,
             trajectory,
+            bound: None,
         };
         let r = crate::fly::run::run(settings, opts, async {
             let _ = tokio::signal::ctrl_c().await;

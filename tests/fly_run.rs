@@ -81,6 +81,7 @@ async fn fly_with(
         controller: build_controller(&cfg, controller, "clarabel").unwrap(),
         lqr: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
         trajectory,
+        bound: None,
     };
     let report = tokio::time::timeout(
         Duration::from_secs_f64(stop_after_s + 10.0),
@@ -394,6 +395,7 @@ async fn link_loss_mid_flight_is_recorded_and_land_is_requested() {
         controller: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
         lqr: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
         trajectory: Box::new(Hover::default()),
+        bound: None,
     };
     let r = tokio::time::timeout(
         Duration::from_secs(20),
@@ -599,4 +601,104 @@ async fn z_integrator_absorbs_a_10_percent_thrust_miscalibration_over_mavlink() 
         "without {} m",
         errs[1]
     );
+}
+
+/// The real PX4-SITL topology: fly listens (`udpin`, here on an ephemeral port), the vehicle
+/// sends to it, fly pins the vehicle's address and answers there; a datagram from another
+/// address (a second "vehicle" claiming the same system id and OFFBOARD) does not redirect
+/// or confuse the session.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn udpin_pins_the_vehicle_and_ignores_a_rogue_sender() {
+    let _ = tracing_subscriber::fmt().with_test_writer().try_init();
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("udpin.tlog");
+    let cfg = Config::default();
+    let (bound_tx, bound_rx) = tokio::sync::oneshot::channel();
+    let opts = FlyOptions {
+        connect: "udpin:127.0.0.1:0".into(),
+        mocap: None,
+        arm: false,
+        duration_s: 60.0,
+        record: Some(tlog.clone()),
+        forward_mocap: false,
+        status_line: false,
+        controller: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
+        lqr: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
+        trajectory: Box::new(Hover::default()),
+        bound: Some(bound_tx),
+    };
+    let fly = tokio::spawn(run(
+        FlySettings::default(),
+        opts,
+        tokio::time::sleep(Duration::from_secs(6)),
+    ));
+    let fly_addr = bound_rx.await.unwrap().expect("a UDP address");
+    let server = Server::bind(
+        SitlConfig {
+            start_airborne: true,
+            ..SitlConfig::default()
+        },
+        ServerOptions {
+            link: format!("udpout:127.0.0.1:{}", fly_addr.port()),
+            ..ServerOptions::default()
+        },
+    )
+    .await
+    .unwrap();
+    let snap = server.subscribe();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let sitl_task = tokio::spawn(server.run(async {
+        let _ = stop_rx.await;
+    }));
+    // A rogue sender: heartbeats from sysid 1 (the vehicle's id) claiming POSCTL, armed,
+    // every 100 ms from another socket.
+    let rogue = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let hb = slung::link::messages::autopilot_heartbeat(&slung::link::messages::AutopilotStatus {
+        autopilot: slung::link::messages::AutopilotKind::Px4,
+        vehicle_type: mavlink::dialects::ardupilotmega::MavType::MAV_TYPE_QUADROTOR,
+        armed: true,
+        custom_mode: 3 << 16,
+        system_status: mavlink::dialects::ardupilotmega::MavState::MAV_STATE_ACTIVE,
+    });
+    let header = mavlink::MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: 0,
+    };
+    let bytes = slung::link::frame::encode_v2(&header, &hb);
+    let rogue_task = tokio::spawn(async move {
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        let mut buf = [0u8; 512];
+        let mut got = 0usize;
+        for _ in 0..40 {
+            let _ = rogue.send_to(&bytes, fly_addr).await;
+            while let Ok(Ok(_)) =
+                tokio::time::timeout(Duration::from_millis(1), rogue.recv_from(&mut buf)).await
+            {
+                got += 1;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        got
+    });
+    let r = tokio::time::timeout(Duration::from_secs(20), fly)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    let rogue_got = rogue_task.await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let last = *snap.borrow();
+    let _ = stop_tx.send(());
+    let _ = sitl_task.await;
+    eprintln!("phases {:?}\nevents {:#?}", r.phases, r.events);
+    assert_eq!(rogue_got, 0, "nothing was sent to the rogue address");
+    assert!(
+        r.link.from_unpinned > 0,
+        "the rogue frames arrived and were counted"
+    );
+    let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
+    assert!(phases.contains(&Phase::Track), "{phases:?}");
+    assert!(r.session.contains("HandedOver(Hold)"), "{}", r.session);
+    assert_eq!(last.mode, FlightMode::Hold);
 }

@@ -120,6 +120,9 @@ pub struct FlyOptions {
     pub lqr: Box<dyn Controller>,
     /// The trajectory.
     pub trajectory: Box<dyn Reference>,
+    /// Told the vehicle link's local address once it is bound (e.g. `udpin:127.0.0.1:0`
+    /// for a SITL that is started next and sends to it).
+    pub bound: Option<tokio::sync::oneshot::Sender<Option<std::net::SocketAddr>>>,
 }
 
 /// What a run did.
@@ -254,6 +257,9 @@ pub async fn run(
         )),
         None => None,
     };
+    if let Some(tx) = opts.bound {
+        let _ = tx.send(link.local_addr());
+    }
     let recorder = match &opts.record {
         Some(p) => Some(TlogRecorder::create(p).map_err(|source| FlyError::Record {
             path: p.display().to_string(),
@@ -555,8 +561,13 @@ pub async fn run(
     if joined.is_err() {
         return Err(FlyError::Thread("the control thread panicked".into()));
     }
-    for r in readers {
+    // Stop the readers and wait until they are gone: they hold tlog sinks, and the recorder
+    // finishes only when every sink is dropped.
+    for r in &readers {
         r.abort();
+    }
+    for r in readers {
+        let _ = r.await;
     }
     let outcome = outcome.unwrap_or(ControlOutcome {
         phases: Vec::new(),
@@ -568,16 +579,19 @@ pub async fn run(
     });
     drop(sink);
     let tlog_records = match recorder {
-        Some(r) => Some(r.finish().map_err(|source| {
-            FlyError::Record {
-                path: opts
-                    .record
-                    .as_ref()
-                    .map(|p| p.display().to_string())
-                    .unwrap_or_default(),
-                source,
-            }
-        })?),
+        Some(r) => Some(
+            tokio::task::spawn_blocking(move || r.finish())
+                .await
+                .map_err(|e| FlyError::Thread(e.to_string()))?
+                .map_err(|source| FlyError::Record {
+                    path: opts
+                        .record
+                        .as_ref()
+                        .map(|p| p.display().to_string())
+                        .unwrap_or_default(),
+                    source,
+                })?,
+        ),
         None => None,
     };
     Ok(FlyReport {
