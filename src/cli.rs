@@ -666,18 +666,15 @@ pub fn main() -> Result<(), CliError> {
         Some(Command::Sitl(a)) => run_sitl(a),
         Some(Command::Fly(a)) => run_fly(a),
         Some(Command::Demo(a)) => run_demo(a),
-        // Until the SITL demo exists, the main job is the paper's MPC simulation.
-        None => run_sim(SimArgs {
-            common: ControllerArgs {
-                controller: ControllerKind::Mpc,
-                solver: "clarabel".into(),
-                trajectory: "figure8".into(),
-                config: None,
-            },
+        // The default: the loopback demo (SITL + fly over UDP), as the README's quick start.
+        None => run_demo(DemoArgs {
             duration: 35.0,
-            out: None,
+            controller: ControllerKind::Mpc,
+            solver: "clarabel".into(),
+            autopilot: "px4".into(),
+            config: None,
+            out: PathBuf::from("runs/demo"),
             json: false,
-            sensors: sim::Sensors::Ideal,
         }),
     }
 }
