@@ -635,10 +635,10 @@ fn run_demo(a: DemoArgs) -> Result<(), CliError> {
     written.extend(sim::plots::ground_track(&a.out, &ticks, &title)?);
     written.extend(sim::plots::x_of_t(&a.out, &ticks, &title)?);
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string(&metrics).expect("metrics serialise")
-        );
+        let mut v = serde_json::to_value(&metrics).expect("metrics serialise");
+        // The controller saw the SITL's mocap through the estimator, over MAVLink.
+        v["sensors"] = serde_json::to_value(sim::Sensors::Mocap).expect("serialise");
+        println!("{v}");
     } else {
         let phases: Vec<String> = report
             .phases

@@ -58,3 +58,42 @@ fn fly_refuses_a_bad_fly_section() {
     assert!(!ok);
     assert!(err.contains("ramp_speed"), "{err}");
 }
+
+/// `slung demo --json` flies the whole sequence against the built-in SITL and prints one
+/// line of JSON with the same metrics keys as `slung sim --json`, measured on the
+/// figure-eight. About 35 s of real time: ignored by default.
+#[test]
+#[ignore]
+fn demo_json_has_the_sim_metrics_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let (ok, stdout, err) = slung(&[
+        "demo",
+        "--duration",
+        "8",
+        "--json",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let demo: serde_json::Value = serde_json::from_str(stdout.trim()).expect("one JSON line");
+    let (ok, stdout, err) = slung(&["sim", "--duration", "2", "--json"]);
+    assert!(ok, "{err}");
+    let sim: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let keys = |v: &serde_json::Value| {
+        v.as_object()
+            .unwrap()
+            .keys()
+            .cloned()
+            .collect::<std::collections::BTreeSet<_>>()
+    };
+    assert_eq!(keys(&demo), keys(&sim));
+    for f in [
+        "demo.tlog",
+        "trajectory.csv",
+        "ground_track.svg",
+        "x_of_t.png",
+    ] {
+        assert!(out.join(f).exists(), "{f} written");
+    }
+}
