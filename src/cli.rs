@@ -56,6 +56,10 @@ pub struct DemoArgs {
     /// Print exactly one line of JSON (the `slung sim` keys, on the tracking phase).
     #[arg(long)]
     pub json: bool,
+    /// Simulated autopilot: PX4 (default) or ArduPilot (with GUID_OPTIONS = 8, thrust as
+    /// thrust, so that `fly` accepts it).
+    #[arg(long, value_enum, default_value = "px4")]
+    pub autopilot: AutopilotArg,
 }
 
 impl Default for DemoArgs {
@@ -68,6 +72,7 @@ impl Default for DemoArgs {
             config: None,
             out: PathBuf::from("runs/demo"),
             json: false,
+            autopilot: AutopilotArg::Px4,
         }
     }
 }
@@ -478,6 +483,7 @@ fn run_fly(a: FlyArgs) -> Result<(), CliError> {
         controller,
         lqr,
         trajectory,
+        bound: None,
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -506,11 +512,20 @@ fn run_fly(a: FlyArgs) -> Result<(), CliError> {
     if let (Some(p), Some(n)) = (&a.record, report.tlog_records) {
         println!("wrote {} ({n} packets)", p.display());
     }
+    if let Some(m) = report.session.strip_prefix("Failed(") {
+        return Err(CliError::Fly(
+            m.trim_end_matches(')').trim_matches('"').to_string(),
+        ));
+    }
     Ok(())
 }
 
 fn run_demo(a: DemoArgs) -> Result<(), CliError> {
-    let cfg = Config::load(a.config.as_deref())?;
+    let mut cfg = Config::load(a.config.as_deref())?;
+    if a.autopilot == AutopilotArg::Ardupilot {
+        cfg.sitl.autopilot.personality = crate::sitl::autopilot::Personality::Ardupilot;
+        cfg.sitl.autopilot.guid_options |= 8;
+    }
     if !(a.duration.is_finite() && a.duration > 0.0 && a.duration <= 3600.0) {
         return Err(CliError::Usage(format!(
             "--duration {}: must be within (0, 3600] s",
@@ -565,6 +580,7 @@ fn run_demo(a: DemoArgs) -> Result<(), CliError> {
         v["failsafe"] = r.report.failsafe.clone().into();
         v["setpoints_sent"] = r.report.setpoints_sent.into();
         v["phases"] = phases.into();
+        v["sensors"] = "mocap".into();
         println!("{v}");
     } else {
         let m = &r.metrics;

@@ -120,6 +120,9 @@ pub struct FlyOptions {
     pub lqr: Box<dyn Controller>,
     /// The trajectory.
     pub trajectory: Box<dyn Reference>,
+    /// Told the vehicle link's local address once it is bound (e.g. `udpin:127.0.0.1:0`
+    /// for a SITL that is started next and sends to it).
+    pub bound: Option<tokio::sync::oneshot::Sender<Option<std::net::SocketAddr>>>,
 }
 
 /// What a run did.
@@ -254,6 +257,9 @@ pub async fn run(
         )),
         None => None,
     };
+    if let Some(tx) = opts.bound {
+        let _ = tx.send(link.local_addr());
+    }
     let recorder = match &opts.record {
         Some(p) => Some(TlogRecorder::create(p).map_err(|source| FlyError::Record {
             path: p.display().to_string(),
@@ -493,6 +499,7 @@ pub async fn run(
                 }
                 let view = SessionView {
                     active: session.is_active(),
+                    offboard: session.in_offboard(),
                     handed_over: matches!(session.state(), SessionState::HandedOver(_)),
                     lost: matches!(
                         session.state(),
@@ -554,8 +561,13 @@ pub async fn run(
     if joined.is_err() {
         return Err(FlyError::Thread("the control thread panicked".into()));
     }
-    for r in readers {
+    // Stop the readers and wait until they are gone: they hold tlog sinks, and the recorder
+    // finishes only when every sink is dropped.
+    for r in &readers {
         r.abort();
+    }
+    for r in readers {
+        let _ = r.await;
     }
     let outcome = outcome.unwrap_or(ControlOutcome {
         phases: Vec::new(),
@@ -567,16 +579,19 @@ pub async fn run(
     });
     drop(sink);
     let tlog_records = match recorder {
-        Some(r) => Some(r.finish().map_err(|source| {
-            FlyError::Record {
-                path: opts
-                    .record
-                    .as_ref()
-                    .map(|p| p.display().to_string())
-                    .unwrap_or_default(),
-                source,
-            }
-        })?),
+        Some(r) => Some(
+            tokio::task::spawn_blocking(move || r.finish())
+                .await
+                .map_err(|e| FlyError::Thread(e.to_string()))?
+                .map_err(|source| FlyError::Record {
+                    path: opts
+                        .record
+                        .as_ref()
+                        .map(|p| p.display().to_string())
+                        .unwrap_or_default(),
+                    source,
+                })?,
+        ),
         None => None,
     };
     Ok(FlyReport {
@@ -634,10 +649,13 @@ fn control_loop(
         let t = now_s(t0);
         next += period;
         if next < t {
-            // More than a period late (a slow solve): run the next tick at once, keep the
-            // rate, and count it.
+            // Late (a slow solve, a busy machine): the next ticks run at once until the
+            // schedule is caught up, so the rate holds; more than two periods behind, the
+            // schedule restarts from now (no burst).
             out.overruns += 1;
-            next = t;
+            if next < t - 2.0 * period {
+                next = t;
+            }
         }
         let dt = (t - last_t).clamp(0.0, 0.1);
         last_t = t;
@@ -701,7 +719,10 @@ fn control_loop(
                     controller.compute(t, &xc, &reference)
                 };
                 let solve_ms = started.elapsed().as_secs_f64() * 1e3;
-                last_fallback = cmd.fallback != Fallback::None;
+                // The failsafe counts the last resort only: the MPC rides through failed
+                // solves on its shifted plan for `fallback_plan_s`, then falls to the LQR.
+                last_fallback = cmd.fallback == Fallback::Lqr;
+                let any_fallback = cmd.fallback != Fallback::None;
                 let z_err = x[idx::Z] - reference.position(t).z;
                 let u = zi.apply(
                     &fly.z_integrator,
@@ -719,7 +740,7 @@ fn control_loop(
                 tm.track_err_m = ((x[idx::XL] - x_ref[idx::XL]).powi(2)
                     + (x[idx::YL] - x_ref[idx::YL]).powi(2))
                 .sqrt();
-                tm.fallback = last_fallback;
+                tm.fallback = any_fallback;
                 out.ticks.push(Tick {
                     t,
                     x,
@@ -731,7 +752,7 @@ fn control_loop(
                     solve_ms,
                     iterations: cmd.iterations,
                     status: cmd.status.as_str(),
-                    fallback: last_fallback,
+                    fallback: any_fallback,
                 });
                 out.tick_phases.push(step.phase);
                 Some(u)
