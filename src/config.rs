@@ -4,7 +4,7 @@
 //! documented copy of `Config::default()`.
 
 use crate::estimator::EstimatorConfig;
-use crate::fly::config::FlyConfig;
+use crate::fly::config::{FlyConfig, ZIntegratorConfig};
 use crate::model::{Limits, Params};
 use crate::mpc::{ControllerConfig, FigureEight, Hover};
 use crate::sitl::mocap::MocapConfig;
@@ -21,12 +21,23 @@ pub struct SimConfig {
     /// Integration rate of the nonlinear plant [Hz] (≥ 400; rounded up to a whole number of
     /// RK4 steps per controller tick).
     pub plant_rate_hz: f64,
+    /// Thrust miscalibration of the simulated plant: it produces this factor times the
+    /// commanded thrust [-] (1 = calibrated, as in the paper's simulation).
+    pub thrust_factor: f64,
+    /// The z integrator of section 5.1 in parallel to the controller; off by default in
+    /// `sim`, as in the paper's simulation (on by default in `fly`).
+    pub z_integrator: ZIntegratorConfig,
 }
 
 impl Default for SimConfig {
     fn default() -> Self {
         SimConfig {
             plant_rate_hz: 400.0,
+            thrust_factor: 1.0,
+            z_integrator: ZIntegratorConfig {
+                enabled: false,
+                ..ZIntegratorConfig::default()
+            },
         }
     }
 }

@@ -70,3 +70,41 @@ fn latency_compensation_keeps_mpc_tracking_within_20_percent() {
     assert_eq!(s.ticks_stale, 0);
     assert!(s.ticks_without_estimate <= 4, "{s:?}");
 }
+
+#[test]
+fn z_integrator_absorbs_a_thrust_miscalibration_in_sim() {
+    // The plant makes 10 % less thrust than commanded; hover at the figure-eight's point.
+    let hover = slung::mpc::Hover::default();
+    let mut errs = Vec::new();
+    for on in [false, true] {
+        let mut cfg = Config::default();
+        cfg.sim.thrust_factor = 0.9;
+        cfg.sim.z_integrator.enabled = on;
+        let lqr = mpc::Lqr::new(
+            &cfg.model,
+            &cfg.limits,
+            &cfg.controller.q_x,
+            &cfg.controller.q_u,
+        )
+        .unwrap();
+        let mut c = mpc::LqrController::new(lqr, cfg.limits);
+        let r = sim::run_with(&cfg, &mut c, &hover, 20.0, Sensors::Ideal).unwrap();
+        // Steady z error over the last 5 s.
+        let tail = &r.ticks[r.ticks.len() - 400..];
+        let e = tail
+            .iter()
+            .map(|k| (k.x[2] - k.x_ref[2]).abs())
+            .fold(0.0, f64::max);
+        errs.push(e);
+    }
+    println!(
+        "steady hover z error, thrust -10 %: integrator off {:.3} m, on {:.4} m",
+        errs[0], errs[1]
+    );
+    assert!(errs[1] < 0.02, "with the integrator: {} m", errs[1]);
+    assert!(
+        errs[0] > 5.0 * errs[1] && errs[0] > 0.05,
+        "without: {} m",
+        errs[0]
+    );
+}

@@ -155,6 +155,7 @@ pub fn run_with(
         }
     };
     let u0 = model::hover_input(p);
+    let mut zi = crate::fly::ZIntegrator::new();
     for k in 0..n_ticks {
         let t = k as f64 * tick;
         let started = Instant::now();
@@ -177,11 +178,23 @@ pub fn run_with(
                 }
             }
         };
+        // The z integrator of section 5.1, in parallel to the controller (off by default).
+        let z_fb = feedback.map(|xf| xf[idx::Z]).unwrap_or(f64::NAN);
+        let u: Input = zi.apply(
+            &cfg.sim.z_integrator,
+            tick,
+            z_fb - reference.position(t).z,
+            &cmd.u,
+            &cfg.limits,
+            feedback.is_some(),
+        );
         let solve_ms = started.elapsed().as_secs_f64() * 1e3;
-        let u: Input = cmd.u;
         if let Some(m) = sens.as_mut() {
             m.est.note_command(t, &u);
         }
+        // The plant's thrust miscalibration.
+        let mut u_plant = u;
+        u_plant[idx::FT] *= cfg.sim.thrust_factor;
         ticks.push(Tick {
             t,
             x,
@@ -196,7 +209,7 @@ pub fn run_with(
             fallback: cmd.fallback != crate::mpc::Fallback::None,
         });
         for s in 0..substeps {
-            x = model::rk4(p, &x, &u, dt);
+            x = model::rk4(p, &x, &u_plant, dt);
             if let Some(m) = sens.as_mut() {
                 m.mocap.observe_state(t + (s + 1) as f64 * dt, &x, p);
             }
