@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Create (or refresh) the Python venv at <repo>/.venv with the MAVLink peers that the test
-# suite uses: pymavlink (golden vectors, tlog cross-checks) and mavsdk. Idempotent and quiet:
+# suite uses: pymavlink (golden vectors, tlog cross-checks) and MAVSDK v4, the native binding
+# (tests/mavsdk_interop.rs flies the SITL with it). Idempotent and quiet:
 # a second run with everything present does nothing but check the imports.
 #   Usage: scripts/setup-venv.sh            (from anywhere)
 #   Env:   PYTHON=python3.x to pick the interpreter that creates the venv.
@@ -16,10 +17,11 @@ vpy="$venv/bin/python"
 
 need=()
 "$vpy" -c 'import pymavlink' 2>/dev/null || need+=("pymavlink")
-"$vpy" -c 'import mavsdk' 2>/dev/null || need+=("mavsdk")
+# `mavsdk.asyncio` exists only since v4; an older gRPC-based mavsdk (<4) gets upgraded.
+"$vpy" -c 'from mavsdk.asyncio import Mavsdk' 2>/dev/null || need+=("mavsdk>=4,<5")
 if [ "${#need[@]}" -gt 0 ]; then
     "$vpy" -m pip install --quiet --disable-pip-version-check "${need[@]}"
 fi
 # Fail loudly if the install did not give working modules.
 MAVLINK20=1 "$vpy" -c 'from pymavlink import mavutil; from pymavlink.dialects.v20 import ardupilotmega'
-"$vpy" -c 'import mavsdk'
+"$vpy" -c 'from mavsdk.asyncio import Mavsdk'
