@@ -222,10 +222,21 @@ async fn mavsdk_arms_enters_offboard_and_flies_attitude_rates() {
     let last = trace.last().unwrap();
     assert_eq!(last.mode, FlightMode::Hold, "offboard.stop() → PX4 Hold");
     assert!(last.armed);
-    // Every MAVSDK setpoint had a type_mask and fields we accept; it streams at 20 Hz.
+    // Every MAVSDK setpoint had a type_mask and fields we accept, and MAVSDK kept streaming
+    // them at its 20 Hz through the whole offboard phase.
     let c = last.counters;
     assert_eq!(c.rejected_setpoint, 0, "{c:?}");
-    assert!(c.setpoints_obeyed > 60, "{c:?}");
+    let t_offboard = trace
+        .iter()
+        .filter(|s| s.mode == FlightMode::Offboard)
+        .map(|s| s.t)
+        .fold(f64::NEG_INFINITY, f64::max)
+        - trace[first_offboard].t;
+    assert!(
+        c.setpoints_obeyed as f64 > 0.8 * 20.0 * t_offboard,
+        "{} setpoints obeyed in {t_offboard:.2} s of offboard: {c:?}",
+        c.setpoints_obeyed
+    );
 
     // Climb: the plant saw thrust = climb_thrust × f_max (MAVSDK's thrust_value is PX4's
     // normalised thrust). Bounds for the window's duration T from the vertical dynamics,
@@ -262,14 +273,15 @@ async fn mavsdk_arms_enters_offboard_and_flies_attitude_rates() {
         "load still on the ground: {}",
         c1.state.r_load.z
     );
-    // MAVSDK's height gain (read ~0.1 s after the climb ended) agrees with the truth.
+    // MAVSDK's height gain (read ~0.1 s after the climb ended) agrees with the truth; the
+    // slack below allows ~0.15 s of telemetry staleness at the ~3 m/s climb rate.
     let dh_mavsdk = num(&r, &["climb", "dh_m"]);
     let h_max = trace
         .iter()
         .map(|s| -s.state.r.z)
         .fold(f64::NEG_INFINITY, f64::max);
     assert!(
-        dh_mavsdk > dh - 0.3 && dh_mavsdk < h_max + 0.05,
+        dh_mavsdk > dh - 0.5 && dh_mavsdk < h_max + 0.05,
         "MAVSDK saw a climb of {dh_mavsdk:.3} m; truth {dh:.3} m in the window, peak {h_max:.3} m"
     );
     // Hover thrust after the climb reached the plant too.
@@ -323,10 +335,11 @@ async fn mavsdk_arms_enters_offboard_and_flies_attitude_rates() {
         dtheta.to_degrees(),
         c.setpoints_obeyed
     );
-    // MAVSDK's attitude_euler (ATTITUDE, degrees) saw the same pitch change.
+    // MAVSDK's attitude_euler (ATTITUDE, degrees) saw the same pitch change (read 0.1 s
+    // after the pulse, while the pitch holds; 1.5° = 75 ms of pulse).
     let dp_mavsdk = num(&r, &["pitch", "dp_deg"]);
     assert!(
-        (dp_mavsdk - dtheta.to_degrees()).abs() < 1.0,
+        (dp_mavsdk - dtheta.to_degrees()).abs() < 1.5,
         "MAVSDK saw {dp_mavsdk:.2}°, truth {:.2}°",
         dtheta.to_degrees()
     );
