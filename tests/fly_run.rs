@@ -702,3 +702,40 @@ async fn udpin_pins_the_vehicle_and_ignores_a_rogue_sender() {
     assert!(r.session.contains("HandedOver(Hold)"), "{}", r.session);
     assert_eq!(last.mode, FlightMode::Hold);
 }
+
+/// `[fly] vehicle_source = "autopilot"`: the vehicle pose comes from the autopilot's
+/// LOCAL_POSITION_NED + ATTITUDE (the load still from mocap), and the vehicle hovers on it.
+/// To show the mocap vehicle stream is not used, the SITL drops the vehicle's mocap entirely
+/// (a dropout over the whole flight): with the mocap source that would be the stale-mocap
+/// failsafe.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_vehicle_state_can_come_from_the_autopilot() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("ap.tlog");
+    let mut sitl = SitlConfig {
+        start_airborne: true,
+        ..SitlConfig::default()
+    };
+    // The vehicle's mocap samples never arrive: its component is not the one fly listens to.
+    sitl.autopilot.mocap_vehicle_component = 9;
+    let mut settings = FlySettings::default();
+    settings.fly.vehicle_source = slung::fly::config::VehicleSource::Autopilot;
+    let f = fly_with(
+        sitl,
+        settings,
+        ControllerKind::Lqr,
+        false,
+        Box::new(Hover::default()),
+        60.0,
+        5.0,
+        &tlog,
+    )
+    .await;
+    let r = &f.report;
+    let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
+    assert!(phases.contains(&Phase::Track), "{phases:?}");
+    assert!(r.failsafe.is_none(), "{:?}", r.failsafe);
+    let truth = (f.last.state.r - Hover::default().position(0.0)).norm();
+    assert!(truth < 0.1, "true position error at the end {truth} m");
+    assert!(r.ticks.len() > 200, "{} control ticks", r.ticks.len());
+}

@@ -39,6 +39,16 @@ impl ZIntegratorConfig {
     }
 }
 
+/// Source of the vehicle's pose in `slung fly`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum VehicleSource {
+    /// The motion-capture stream (paper section 5.1).
+    Mocap,
+    /// The autopilot's own estimate: LOCAL_POSITION_NED with ATTITUDE, or ODOMETRY.
+    Autopilot,
+}
+
 /// Settings of `slung fly`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -93,6 +103,11 @@ pub struct FlyConfig {
     pub vehicle_component_id: u8,
     /// Mocap component id of the load [-].
     pub load_component_id: u8,
+    /// Where the vehicle's pose comes from: `mocap` (ATT_POS_MOCAP / ODOMETRY /
+    /// VISION_POSITION_ESTIMATE from the mocap ids, default) or `autopilot` (the
+    /// autopilot's LOCAL_POSITION_NED + ATTITUDE, or its ODOMETRY). The load always comes
+    /// from mocap [-].
+    pub vehicle_source: VehicleSource,
     /// NAMED_VALUE_FLOAT telemetry rate (swing angle, solve time, tracking error) [Hz].
     pub telemetry_rate_hz: f64,
     /// Terminal status line rate [Hz].
@@ -130,6 +145,7 @@ impl Default for FlyConfig {
             mocap_system_id: 200,
             vehicle_component_id: 1,
             load_component_id: 2,
+            vehicle_source: VehicleSource::Mocap,
             telemetry_rate_hz: 10.0,
             status_rate_hz: 2.0,
             z_integrator: ZIntegratorConfig::default(),

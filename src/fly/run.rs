@@ -355,6 +355,11 @@ pub async fn run(
     };
 
     let mut clock_map = ClockMap::default();
+    // With `vehicle_source = autopilot`: the autopilot's boot clock mapped onto ours, and
+    // its newest attitude, joined to each LOCAL_POSITION_NED.
+    let mut ap_clock = ClockMap::default();
+    let mut ap_attitude: Option<(u32, [f64; 4])> = None;
+    let from_autopilot = fly.vehicle_source == crate::fly::config::VehicleSource::Autopilot;
     let mut events = Vec::new();
     let mut setpoints_sent = 0u64;
     let mut telemetry = Telemetry::default();
@@ -388,7 +393,7 @@ pub async fn run(
                     Inbound::Mocap(m) if m.sysid == fly.mocap_system_id => {
                         let ts = clock_map.map(m.time_usec, t);
                         let p = Vector3::from(m.position_ned);
-                        if m.compid == fly.vehicle_component_id {
+                        if m.compid == fly.vehicle_component_id && !from_autopilot {
                             if let Ok(mut e) = estimator.lock() {
                                 e.push_vehicle(&VehicleSample {
                                     t_stamp: ts,
@@ -416,7 +421,8 @@ pub async fn run(
                         }
                     }
                     Inbound::Odometry(o) if o.sysid == fly.mocap_system_id
-                        && o.compid == fly.vehicle_component_id =>
+                        && o.compid == fly.vehicle_component_id
+                        && !from_autopilot =>
                     {
                         let ts = clock_map.map(o.time_usec, t);
                         if let Ok(mut e) = estimator.lock() {
@@ -429,7 +435,8 @@ pub async fn run(
                         }
                     }
                     Inbound::Vision(v) if v.sysid == fly.mocap_system_id
-                        && v.compid == fly.vehicle_component_id =>
+                        && v.compid == fly.vehicle_component_id
+                        && !from_autopilot =>
                     {
                         let ts = clock_map.map(v.time_usec, t);
                         if let Ok(mut e) = estimator.lock() {
@@ -444,6 +451,39 @@ pub async fn run(
                     Inbound::Attitude(a) if Some(a.sysid) == session.target().map(|x| x.system) => {
                         if let Ok(mut e) = estimator.lock() {
                             e.note_attitude_rates(t, Vector3::from(a.body_rates));
+                        }
+                        ap_attitude = Some((a.time_boot_ms, a.q));
+                    }
+                    Inbound::LocalPosition(lp) if from_autopilot
+                        && Some(lp.sysid) == session.target().map(|x| x.system) =>
+                    {
+                        // Join with an attitude no older than 50 ms of autopilot time.
+                        if let Some((ta, q)) = ap_attitude {
+                            if lp.time_boot_ms.abs_diff(ta) <= 50 {
+                                let ts = ap_clock.map(u64::from(lp.time_boot_ms) * 1000, t);
+                                if let Ok(mut e) = estimator.lock() {
+                                    e.push_vehicle(&VehicleSample {
+                                        t_stamp: ts,
+                                        t_arrival: t,
+                                        position: Vector3::from(lp.position_ned),
+                                        quaternion: q,
+                                    });
+                                }
+                            }
+                        }
+                    }
+                    Inbound::Odometry(o) if from_autopilot
+                        && Some(o.sysid) == session.target().map(|x| x.system)
+                        && o.frame == messages::PoseFrame::LocalNed =>
+                    {
+                        let ts = ap_clock.map(o.time_usec, t);
+                        if let Ok(mut e) = estimator.lock() {
+                            e.push_vehicle(&VehicleSample {
+                                t_stamp: ts,
+                                t_arrival: t,
+                                position: Vector3::from(o.position),
+                                quaternion: o.q,
+                            });
                         }
                     }
                     _ if !from_mocap_link && r.from_peer => session.handle_from(t, sysid, &inbound),
