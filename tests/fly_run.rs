@@ -536,10 +536,9 @@ async fn a_300_ms_mocap_dropout_is_coasted_through() {
 
 /// The plant makes 10 % less thrust than commanded (SITL `plant.thrust_factor` = 0.9): with
 /// the z integrator (on by default in fly) the steady hover z error is < 2 cm; without it,
-/// measurably larger. Two 14 s flights, so ignored by default. The LQR keeps the solver's
+/// measurably larger. Two 14 s flights. The LQR keeps the solver's
 /// timing on a busy machine out of this test of the integrator.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore]
 async fn z_integrator_absorbs_a_10_percent_thrust_miscalibration_over_mavlink() {
     let mut errs = Vec::new();
     for enabled in [true, false] {
@@ -738,4 +737,95 @@ async fn the_vehicle_state_can_come_from_the_autopilot() {
     let truth = (f.last.state.r - Hover::default().position(0.0)).norm();
     assert!(truth < 0.1, "true position error at the end {truth} m");
     assert!(r.ticks.len() > 200, "{} control ticks", r.ticks.len());
+}
+
+/// The controller dies mid-flight (its task is aborted: no hand-over, the setpoint stream
+/// just stops). The SITL's offboard-loss failsafe takes over after COM_OF_LOSS_T (1 s):
+/// hold, then land, with no fly-away.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn offboard_loss_failsafe_when_the_controller_stops() {
+    let dir = tempfile::tempdir().unwrap();
+    let sitl = SitlConfig {
+        start_airborne: true,
+        ..SitlConfig::default()
+    };
+    let server = Server::bind(
+        sitl,
+        ServerOptions {
+            link: "udpin:127.0.0.1:0".into(),
+            ..ServerOptions::default()
+        },
+    )
+    .await
+    .unwrap();
+    let port = server.local_addr().unwrap().port();
+    let mut snap = server.subscribe();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let sitl_task = tokio::spawn(server.run(async {
+        let _ = stop_rx.await;
+    }));
+    let cfg = Config::default();
+    let opts = FlyOptions {
+        connect: format!("udpout:127.0.0.1:{port}"),
+        mocap: None,
+        arm: false,
+        duration_s: 60.0,
+        record: Some(dir.path().join("loss.tlog")),
+        forward_mocap: false,
+        status_line: false,
+        controller: build_controller(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
+        lqr: build_controller(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
+        trajectory: Box::new(Hover::default()),
+        bound: None,
+    };
+    let fly = tokio::spawn(run(FlySettings::default(), opts, std::future::pending()));
+    // Wait until the vehicle flies offboard, then a little more.
+    let t_off = tokio::time::timeout(Duration::from_secs(10), async {
+        loop {
+            if snap.borrow_and_update().mode == FlightMode::Offboard {
+                break;
+            }
+            snap.changed().await.unwrap();
+        }
+    })
+    .await;
+    assert!(t_off.is_ok(), "never reached offboard");
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    fly.abort();
+    let _ = fly.await;
+    let killed = std::time::Instant::now();
+    let start = snap.borrow().state.r;
+    // Hold within COM_OF_LOSS_T (1 s) plus margin.
+    let held = tokio::time::timeout(Duration::from_secs(3), async {
+        loop {
+            let s = *snap.borrow_and_update();
+            if s.failsafe && s.mode == FlightMode::Hold {
+                break;
+            }
+            snap.changed().await.unwrap();
+        }
+    })
+    .await;
+    assert!(held.is_ok(), "no failsafe hold after the stream stopped");
+    let dt = killed.elapsed().as_secs_f64();
+    assert!((0.8..2.5).contains(&dt), "hold after {dt} s");
+    // Then land, without flying away.
+    let landed = tokio::time::timeout(Duration::from_secs(10), async {
+        loop {
+            let s = *snap.borrow_and_update();
+            let d = s.state.r - start;
+            assert!(
+                (d.x * d.x + d.y * d.y).sqrt() < 0.5,
+                "drifted {d:?} during the failsafe"
+            );
+            if s.mode == FlightMode::Land {
+                break;
+            }
+            snap.changed().await.unwrap();
+        }
+    })
+    .await;
+    assert!(landed.is_ok(), "the failsafe never landed");
+    let _ = stop_tx.send(());
+    let _ = sitl_task.await;
 }
