@@ -54,6 +54,9 @@ async fn fly_with(
     stop_after_s: f64,
     tlog: &Path,
 ) -> Flown {
+    // These short flights start the trajectory as soon as the ramp ends.
+    let mut settings = settings;
+    settings.fly.settle_s = 0.0;
     let server = Server::bind(
         sitl,
         ServerOptions {
@@ -778,7 +781,9 @@ async fn offboard_loss_failsafe_when_the_controller_stops() {
         trajectory: Box::new(Hover::default()),
         bound: None,
     };
-    let fly = tokio::spawn(run(FlySettings::default(), opts, std::future::pending()));
+    let mut settings = FlySettings::default();
+    settings.fly.settle_s = 0.0;
+    let fly = tokio::spawn(run(settings, opts, std::future::pending()));
     // Wait until the vehicle flies offboard, then a little more.
     let t_off = tokio::time::timeout(Duration::from_secs(10), async {
         loop {
@@ -809,13 +814,15 @@ async fn offboard_loss_failsafe_when_the_controller_stops() {
     assert!(held.is_ok(), "no failsafe hold after the stream stopped");
     let dt = killed.elapsed().as_secs_f64();
     assert!((0.8..2.5).contains(&dt), "hold after {dt} s");
-    // Then land, without flying away.
+    // Then land, without flying away: PX4 keeps the last rate setpoint for COM_OF_LOSS_T
+    // before its failsafe, so some drift is expected (up to ≈ ½ g tan(Δθ) t² ≈ 1 m for a
+    // last pitch-rate command of 0.2 rad/s); a fly-away would leave this bound fast.
     let landed = tokio::time::timeout(Duration::from_secs(10), async {
         loop {
             let s = *snap.borrow_and_update();
             let d = s.state.r - start;
             assert!(
-                (d.x * d.x + d.y * d.y).sqrt() < 0.5,
+                (d.x * d.x + d.y * d.y).sqrt() < 2.0,
                 "drifted {d:?} during the failsafe"
             );
             if s.mode == FlightMode::Land {

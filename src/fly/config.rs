@@ -78,6 +78,10 @@ pub struct FlyConfig {
     pub land_height_m: f64,
     /// Hover at the trajectory's first point after the trajectory, before lowering [s].
     pub hover_s: f64,
+    /// Hover at the trajectory's first point before starting it, so that the load's swing
+    /// from the take-off and the ramp has died out and the trajectory starts from rest, as
+    /// the paper's simulation does [s].
+    pub settle_s: f64,
     /// Thrust commanded on the ground before takeoff, while waiting for arming [N].
     pub ground_idle_thrust_n: f64,
     /// Failsafe: a vehicle or load mocap sample older than this is stale [s]; shorter gaps
@@ -134,6 +138,7 @@ impl Default for FlyConfig {
             sidestep_m: [0.0, 0.7],
             land_height_m: 0.25,
             hover_s: 3.0,
+            settle_s: 3.0,
             ground_idle_thrust_n: 0.0,
             mocap_max_age_s: 0.5,
             max_consecutive_fallbacks: 8,
@@ -198,6 +203,7 @@ impl FlyConfig {
         }
         validate::within(&f("land_height_m"), self.land_height_m, 0.05, 2.0)?;
         validate::non_negative(&f("hover_s"), self.hover_s)?;
+        validate::within(&f("settle_s"), self.settle_s, 0.0, 60.0)?;
         validate::within(
             &f("ground_idle_thrust_n"),
             self.ground_idle_thrust_n,

@@ -533,8 +533,12 @@ impl Sequencer {
                 }
             }
             Phase::Ramp => {
+                // Arrived: hover `settle_s` at the first point, then start the trajectory.
                 if seg_done {
-                    self.enter(t, Phase::Track, Segment::Trajectory { t0: t }, &mut log);
+                    let at = *self.arrived_at.get_or_insert(t);
+                    if t - at >= self.cfg.settle_s {
+                        self.enter(t, Phase::Track, Segment::Trajectory { t0: t }, &mut log);
+                    }
                 }
             }
             Phase::Track => {
