@@ -13,6 +13,7 @@ pub mod config;
 pub mod failsafe;
 pub mod integrator;
 pub mod output;
+pub mod record;
 pub mod run;
 pub mod sequencer;
 

@@ -15,7 +15,9 @@
 //! keeps streaming until the autopilot confirms it (or `shutdown_timeout_s` passes); only
 //! then does the stream stop.
 //!
-//! Time: seconds since the start of `run` on the monotonic clock, read only here.
+//! Time: seconds since the start of `run` on the monotonic clock, read only here, in whole
+//! microseconds (so the tick time recorded in the tlog's tick record, see
+//! [`super::record`], is bit-identical to the one the controller used).
 
 use super::config::FlyConfig;
 use super::integrator::ZIntegrator;
@@ -170,6 +172,8 @@ enum ToIo {
     Setpoint(f64, RateThrustCommand),
     Request(Request),
     Telemetry(Telemetry),
+    /// Write this message to the tlog only (tick record, reference): not sent.
+    Record(MavMessage),
     Done(Box<ControlOutcome>),
 }
 
@@ -222,7 +226,7 @@ impl ClockMap {
 }
 
 fn now_s(t0: Instant) -> f64 {
-    t0.elapsed().as_secs_f64()
+    t0.elapsed().as_micros() as f64 * 1e-6
 }
 
 /// Fly until the sequence ends (or a failsafe ends it), or until `shutdown` completes, in
@@ -459,6 +463,16 @@ pub async fn run(
                     Some(ToIo::Request(Request::Engage)) => session.engage(t),
                     Some(ToIo::Request(Request::HandOver(h))) => session.hand_over(t, h),
                     Some(ToIo::Telemetry(tm)) => telemetry = tm,
+                    Some(ToIo::Record(m)) => {
+                        if let Some(s) = &sink {
+                            let h = crate::link::MavHeader {
+                                system_id: gs as u32,
+                                component_id: gc,
+                                sequence: 0,
+                            };
+                            s.record(unix_time_us_now(), &crate::link::frame::encode_v2(&h, &m));
+                        }
+                    }
                     Some(ToIo::Done(o)) => {
                         outcome = Some(*o);
                         break;
@@ -626,6 +640,7 @@ fn control_loop(
         tick_phases: Vec::new(),
     };
     let mut last_t = next;
+    let mut n_ticks = 0u64;
     loop {
         let now = now_s(t0);
         if next > now {
@@ -734,6 +749,26 @@ fn control_loop(
                     fallback: last_fallback,
                 });
                 out.tick_phases.push(step.phase);
+                // For replay: the tick record, and the reference at 10 Hz.
+                let rec = super::record::TickRecord {
+                    time_us: (t * 1e6).round() as u64,
+                    xc,
+                    dt,
+                    source: c,
+                    integrate: step.integrate,
+                    slack: step.slack,
+                    phase: step.phase,
+                    failsafe: seq.failsafe().is_some(),
+                    segment: reference.segment,
+                    solve_ms,
+                };
+                let _ = tx.send(ToIo::Record(rec.to_message()));
+                if n_ticks % 8 == 0 {
+                    if let Some(m) = super::record::reference_message(&reference, t) {
+                        let _ = tx.send(ToIo::Record(m));
+                    }
+                }
+                n_ticks += 1;
                 Some(u)
             }
             (_, None) => {

@@ -1,0 +1,220 @@
+//! The per-tick record `slung fly` writes into its tlog so that `slung replay` can re-run
+//! the controller exactly: a DEBUG_FLOAT_ARRAY named [`TICK_NAME`] (recorded only, never
+//! sent on the wire), `time_usec` = the tick time [µs since the start of `fly`], carrying
+//! the controller state x_c (NED/FRD, SI, after the slack substitution), the z-integrator's
+//! dt, the control source, the phase, and the reference segment. Every f64 is stored as a
+//! (hi, lo) pair of f32 (hi = x as f32, lo = (x − hi) as f32: about 48 bits, relative error
+//! ≈ 1e-14), so the recomputed commands match the recorded ones far below 1e-5.
+//!
+//! Also the reference published at 10 Hz as POSITION_TARGET_LOCAL_NED (NED [m], [m/s], yaw
+//! [rad]), for QGroundControl's tlog player and for replay's metrics.
+
+use super::sequencer::{ControlSource, Phase, Segment};
+use crate::link::MavMessage;
+use crate::model::{State, NX};
+use mavlink::dialects::ardupilotmega as apm;
+use nalgebra::Vector3;
+
+/// DEBUG_FLOAT_ARRAY name of the tick record.
+pub const TICK_NAME: &str = "slung_tick";
+/// DEBUG_FLOAT_ARRAY array_id of the tick record.
+pub const TICK_ARRAY_ID: u16 = 0x5117;
+
+/// One controller tick of `fly`, as recorded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickRecord {
+    /// Tick time [µs since the start of `fly`]; t = time_us · 1e-6 s exactly as fly used it.
+    pub time_us: u64,
+    /// State handed to the controller (after the slack substitution), NED/FRD, SI.
+    pub xc: State,
+    /// The z integrator's dt this tick [s].
+    pub dt: f64,
+    /// Primary or LQR.
+    pub source: ControlSource,
+    /// Whether the z integrator integrated this tick.
+    pub integrate: bool,
+    /// Whether the cable was taken as slack.
+    pub slack: bool,
+    /// The phase.
+    pub phase: Phase,
+    /// Whether a failsafe has fired (sticky).
+    pub failsafe: bool,
+    /// The reference segment.
+    pub segment: Segment,
+    /// Controller compute time measured by fly [ms] (wall clock; informational).
+    pub solve_ms: f64,
+}
+
+/// All phases, in the order of their record index.
+pub const PHASES: [Phase; 13] = [
+    Phase::WaitState,
+    Phase::Engage,
+    Phase::Takeoff,
+    Phase::Ramp,
+    Phase::Track,
+    Phase::Hover,
+    Phase::Lower,
+    Phase::Sidestep,
+    Phase::Land,
+    Phase::Handover,
+    Phase::FailsafeHold,
+    Phase::FailsafeLand,
+    Phase::Done,
+];
+
+fn split(v: f64) -> (f32, f32) {
+    let hi = v as f32;
+    (hi, (v - hi as f64) as f32)
+}
+
+fn join(hi: f32, lo: f32) -> f64 {
+    hi as f64 + lo as f64
+}
+
+const SEG: usize = 32;
+
+impl TickRecord {
+    /// The tick time [s], bit-identical to the time fly used.
+    pub fn t(&self) -> f64 {
+        self.time_us as f64 * 1e-6
+    }
+
+    /// Encode as a DEBUG_FLOAT_ARRAY.
+    pub fn to_message(&self) -> MavMessage {
+        let mut d = [0f32; 58];
+        let mut put = |i: usize, v: f64| {
+            let (h, l) = split(v);
+            d[i] = h;
+            d[i + 1] = l;
+        };
+        for k in 0..NX {
+            put(2 * k, self.xc[k]);
+        }
+        put(26, self.dt);
+        let mut seg = [0f64; 9];
+        let kind = match self.segment {
+            Segment::Hold { p, yaw } => {
+                seg[..3].copy_from_slice(p.as_slice());
+                seg[3] = yaw;
+                0.0
+            }
+            Segment::Line {
+                from,
+                to,
+                t0,
+                speed,
+                yaw,
+            } => {
+                seg[..3].copy_from_slice(from.as_slice());
+                seg[3..6].copy_from_slice(to.as_slice());
+                seg[6] = t0;
+                seg[7] = speed;
+                seg[8] = yaw;
+                1.0
+            }
+            Segment::Trajectory { t0 } => {
+                seg[0] = t0;
+                2.0
+            }
+        };
+        for (k, v) in seg.iter().enumerate() {
+            put(SEG + 2 * k, *v);
+        }
+        put(50, self.solve_ms);
+        d[28] = match self.source {
+            ControlSource::Lqr => 2.0,
+            _ => 1.0,
+        };
+        d[29] = self.integrate as u8 as f32;
+        d[30] = PHASES.iter().position(|p| *p == self.phase).unwrap_or(0) as f32;
+        d[31] = (self.failsafe as u8 | (self.slack as u8) << 1) as f32;
+        d[52] = kind;
+        let mut name = [0u8; 10];
+        name.copy_from_slice(TICK_NAME.as_bytes());
+        MavMessage::DEBUG_FLOAT_ARRAY(apm::DEBUG_FLOAT_ARRAY_DATA {
+            time_usec: self.time_us,
+            array_id: TICK_ARRAY_ID,
+            name: name.into(),
+            data: d,
+        })
+    }
+
+    /// Decode a DEBUG_FLOAT_ARRAY written by [`TickRecord::to_message`]; `None` for any
+    /// other array or an inconsistent one (untrusted file input: never panics).
+    pub fn from_message(m: &apm::DEBUG_FLOAT_ARRAY_DATA) -> Option<TickRecord> {
+        if m.array_id != TICK_ARRAY_ID || m.name.to_str().ok()? != TICK_NAME {
+            return None;
+        }
+        let d = &m.data;
+        let get = |i: usize| join(d[i], d[i + 1]);
+        let mut xc = State::zeros();
+        for k in 0..NX {
+            xc[k] = get(2 * k);
+        }
+        let seg: Vec<f64> = (0..9).map(|k| get(SEG + 2 * k)).collect();
+        let segment = match d[52] as u8 {
+            0 => Segment::Hold {
+                p: Vector3::new(seg[0], seg[1], seg[2]),
+                yaw: seg[3],
+            },
+            1 => Segment::Line {
+                from: Vector3::new(seg[0], seg[1], seg[2]),
+                to: Vector3::new(seg[3], seg[4], seg[5]),
+                t0: seg[6],
+                speed: seg[7],
+                yaw: seg[8],
+            },
+            2 => Segment::Trajectory { t0: seg[0] },
+            _ => return None,
+        };
+        let source = match d[28] as u8 {
+            1 => ControlSource::Primary,
+            2 => ControlSource::Lqr,
+            _ => return None,
+        };
+        let flags = d[31] as u8;
+        let r = TickRecord {
+            time_us: m.time_usec,
+            xc,
+            dt: get(26),
+            source,
+            integrate: d[29] != 0.0,
+            slack: flags & 2 != 0,
+            phase: *PHASES.get(d[30] as usize)?,
+            failsafe: flags & 1 != 0,
+            segment,
+            solve_ms: get(50),
+        };
+        (r.xc.iter().all(|v| v.is_finite()) && r.dt.is_finite() && seg.iter().all(|v| v.is_finite()))
+            .then_some(r)
+    }
+}
+
+/// The reference at `t` as POSITION_TARGET_LOCAL_NED (position, velocity by central
+/// difference, yaw), `time_boot_ms` = t in ms. Non-finite values are refused (`None`).
+pub fn reference_message(reference: &dyn crate::mpc::Reference, t: f64) -> Option<MavMessage> {
+    let p = reference.position(t);
+    let h = 1e-3;
+    let v = (reference.position(t + h) - reference.position(t - h)) / (2.0 * h);
+    let yaw = reference.yaw(t);
+    let all = [p.x, p.y, p.z, v.x, v.y, v.z, yaw];
+    if !all.iter().all(|c| c.is_finite() && c.abs() < f32::MAX as f64) {
+        return None;
+    }
+    Some(MavMessage::POSITION_TARGET_LOCAL_NED(
+        apm::POSITION_TARGET_LOCAL_NED_DATA {
+            time_boot_ms: (t * 1e3) as u32,
+            x: p.x as f32,
+            y: p.y as f32,
+            z: p.z as f32,
+            vx: v.x as f32,
+            vy: v.y as f32,
+            vz: v.z as f32,
+            yaw: yaw as f32,
+            // Acceleration and yaw rate are not published.
+            type_mask: apm::PositionTargetTypemask::from_bits_truncate(0x01C0 | 0x0800),
+            coordinate_frame: apm::MavFrame::MAV_FRAME_LOCAL_NED,
+            ..Default::default()
+        },
+    ))
+}
