@@ -31,6 +31,43 @@ pub enum Command {
     Demo(DemoArgs),
     /// Fly a PX4 or ArduPilot vehicle with the slung load over MAVLink (offboard control).
     Fly(FlyArgs),
+    /// Re-run the estimator and a controller on a recorded flight (.tlog), open loop, and
+    /// report tracking, recomputed vs recorded commands, phases, failsafes and the link.
+    Replay(ReplayArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The tlog (from `slung fly --record`, pymavlink, MAVProxy, QGroundControl).
+    pub file: PathBuf,
+    /// Controller re-run on the data.
+    #[arg(long, value_enum, default_value = "mpc")]
+    pub controller: ControllerKind,
+    /// QP solver backend for the MPC.
+    #[arg(long, default_value = "riccati")]
+    pub solver: String,
+    /// TOML configuration (the one flown, or other weights to compare).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The trajectory flown: `figure8`, `hover`, or a CSV file (fly's tick records give its
+    /// start; for other tlogs it is aligned by --t0 or by best fit).
+    #[arg(long, default_value = "figure8")]
+    pub trajectory: String,
+    /// Start of the trajectory on the replay clock [s] (tlogs without fly's tick records).
+    #[arg(long, allow_hyphen_values = true)]
+    pub t0: Option<f64>,
+    /// Feed the controller the re-run estimator's state instead of the recorded one.
+    #[arg(long)]
+    pub reestimate: bool,
+    /// Print exactly one line of JSON (the `slung sim` keys plus replay's sections).
+    #[arg(long)]
+    pub json: bool,
+    /// Write trajectory.csv and the figures here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Write one CSV per message type here.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -634,6 +671,126 @@ fn run_demo(a: DemoArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
+    use crate::replay::{self, Alignment, ReplayOptions};
+    let cfg = Config::load(a.config.as_deref())?;
+    let trajectory = reference::from_name(&a.trajectory, &cfg.figure8, &cfg.hover)?;
+    if let Some(t0) = a.t0 {
+        if !t0.is_finite() {
+            return Err(CliError::Usage(format!("--t0 {t0}: must be finite")));
+        }
+    }
+    let controller = build_controller(&cfg, a.controller, &a.solver)?;
+    let lqr = build_controller(&cfg, ControllerKind::Lqr, &a.solver)?;
+    let started = std::time::Instant::now();
+    let reader = crate::link::tlog::TlogReader::open(&a.file).map_err(io_err(&a.file))?;
+    let (records, counts) = reader.read_all();
+    let r = replay::replay(
+        &records,
+        counts,
+        ReplayOptions {
+            config: cfg.clone(),
+            controller,
+            lqr,
+            trajectory,
+            alignment: a.t0.map(Alignment::Given).unwrap_or(Alignment::BestFit),
+            reestimate: a.reestimate,
+        },
+    );
+    let wall = started.elapsed().as_secs_f64();
+    let mut files = Vec::new();
+    if let Some(dir) = &a.out {
+        files.extend(
+            replay::write_outputs(&r, dir, &format!("replay of {}", a.file.display()))
+                .map_err(CliError::Controller)?,
+        );
+    }
+    if let Some(dir) = &a.csv {
+        files.extend(replay::csv::export(&records, dir).map_err(io_err(dir))?);
+    }
+    // Wall-clock figures go to stderr only: the JSON stays byte-identical.
+    eprintln!(
+        "replay: {} ticks of a {:.1} s flight in {:.3} s ({:.0}x real time)",
+        r.ticks.len(),
+        r.link.span_s,
+        wall,
+        r.link.span_s / wall.max(1e-9)
+    );
+    if a.json {
+        println!("{}", r.to_json());
+        return Ok(());
+    }
+    let m = &r.metrics;
+    let c = &r.commands;
+    println!("reference: {}", r.reference);
+    println!("state: {}", r.state_source);
+    println!(
+        "tracking ({} s, {} / {}): mean |x - x*| vehicle {:.1} mm, load {:.1} mm; lag {:.2} / {:.2} s; max roll {:.1} pitch {:.1} swing {:.1} deg; violations {}",
+        m.duration_s, m.controller, m.solver, m.mean_abs_x_err_vehicle_mm, m.mean_abs_x_err_load_mm,
+        m.lag_vehicle_s, m.lag_load_s, m.max_roll_deg, m.max_pitch_deg, m.max_swing_deg,
+        m.constraint_violations
+    );
+    println!(
+        "commands: {} compared, {} without a recorded one; max |d| p {:.2e} q {:.2e} r {:.2e} rad/s, thrust {:.2e}; mean {:.2e} {:.2e} {:.2e} {:.2e}",
+        c.compared, c.unmatched, c.max_abs[0], c.max_abs[1], c.max_abs[2], c.max_abs[3],
+        c.mean_abs[0], c.mean_abs[1], c.mean_abs[2], c.mean_abs[3]
+    );
+    let ph: Vec<String> = r
+        .phases
+        .iter()
+        .map(|e| format!("{} @ {:.1} s", e.what, e.t))
+        .collect();
+    println!(
+        "phases: {}",
+        if ph.is_empty() {
+            "- (no tick records)".into()
+        } else {
+            ph.join(" -> ")
+        }
+    );
+    for e in &r.modes {
+        println!("mode @ {:.1} s: {}", e.t, e.what);
+    }
+    if r.failsafes.is_empty() {
+        println!("failsafes: none");
+    }
+    for e in &r.failsafes {
+        println!("failsafe @ {:.1} s: {}", e.t, e.what);
+    }
+    println!(
+        "estimator re-run vs recorded state: {} ticks, max |dp| vehicle {:.4} m, load {:.4} m",
+        r.estimator.ticks, r.estimator.max_vehicle_position_m, r.estimator.max_load_position_m
+    );
+    println!(
+        "link: {:.1} s, lost {} ({:.2} %)",
+        r.link.span_s,
+        r.link.lost,
+        100.0 * r.link.loss_ratio
+    );
+    for (name, s) in &r.link.per_message {
+        println!(
+            "  {name:<28} {:>7} msgs {:>8.1} Hz  max gap {:.3} s  gaps {}",
+            s.count, s.rate_hz, s.max_gap_s, s.gaps
+        );
+    }
+    for s in &r.link.senders {
+        println!(
+            "  sender {}/{}: received {}, lost {}, duplicates {}, resets {}",
+            s.sysid, s.compid, s.received, s.lost, s.duplicates, s.resets
+        );
+    }
+    let k = &r.counts;
+    println!(
+        "tlog: {} records, bad CRC {}, unknown {}, undecodable {}, garbage {} bytes in {} resyncs, little-endian {}, implausible timestamps {}, truncated tail {}",
+        k.records, k.bad_crc, k.unknown_msg, k.parse_errors, k.garbage_bytes, k.resyncs,
+        k.little_endian, k.implausible_timestamps, k.truncated_tail
+    );
+    for f in files {
+        println!("wrote {}", f.display());
+    }
+    Ok(())
+}
+
 /// Entry point of the binary.
 pub fn main() -> Result<(), CliError> {
     let cli = Cli::parse();
@@ -643,6 +800,7 @@ pub fn main() -> Result<(), CliError> {
         Some(Command::Sitl(a)) => run_sitl(a),
         Some(Command::Fly(a)) => run_fly(a),
         Some(Command::Demo(a)) => run_demo(a),
+        Some(Command::Replay(a)) => run_replay(a),
         None => run_demo(DemoArgs::default()),
     }
 }

@@ -13,6 +13,7 @@ pub mod fly;
 pub mod link;
 pub mod model;
 pub mod mpc;
+pub mod replay;
 pub mod sim;
 pub mod sitl;
 pub mod validate;

@@ -185,8 +185,10 @@ impl TickRecord {
             segment,
             solve_ms: get(50),
         };
-        (r.xc.iter().all(|v| v.is_finite()) && r.dt.is_finite() && seg.iter().all(|v| v.is_finite()))
-            .then_some(r)
+        (r.xc.iter().all(|v| v.is_finite())
+            && r.dt.is_finite()
+            && seg.iter().all(|v| v.is_finite()))
+        .then_some(r)
     }
 }
 
@@ -198,7 +200,10 @@ pub fn reference_message(reference: &dyn crate::mpc::Reference, t: f64) -> Optio
     let v = (reference.position(t + h) - reference.position(t - h)) / (2.0 * h);
     let yaw = reference.yaw(t);
     let all = [p.x, p.y, p.z, v.x, v.y, v.z, yaw];
-    if !all.iter().all(|c| c.is_finite() && c.abs() < f32::MAX as f64) {
+    if !all
+        .iter()
+        .all(|c| c.is_finite() && c.abs() < f32::MAX as f64)
+    {
         return None;
     }
     Some(MavMessage::POSITION_TARGET_LOCAL_NED(

@@ -1,0 +1,655 @@
+//! `slung replay`: re-runs a recorded flight offline. Owns the rebuilding of the streams of
+//! a tlog (mocap, attitude, commands, `fly`'s tick records) in timestamp order, the
+//! open-loop re-run of the estimator and a controller at the recorded tick times, and the
+//! report: tracking metrics (the keys of `slung sim --json`), recomputed against recorded
+//! commands, phases and failsafe events, link statistics. Pure: the recorded times are the
+//! only clock, so the same file and configuration give the same report, byte for byte.
+//!
+//! Time: seconds since the start of `fly` ([`crate::fly::record`]) when the file carries
+//! tick records, else since the first record. Frames: NED inertial, FRD body.
+
+pub mod csv;
+pub mod link_stats;
+
+use crate::config::Config;
+use crate::estimator::{Estimator, LoadSample, VehicleSample};
+use crate::fly::record::TickRecord;
+use crate::fly::sequencer::{controller_state, ControlSource, PhaseReference, Segment};
+use crate::fly::{to_setpoint, ZIntegrator};
+use crate::link::messages::{self, Inbound};
+use crate::link::tlog::{TlogCounts, TlogRecord};
+use crate::link::MavMessage;
+use crate::model::{self, idx};
+use crate::mpc::{Controller, Fallback, Reference};
+use crate::sim::metrics::{self, Metrics, RunInfo, Tick};
+use nalgebra::Vector3;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+pub use link_stats::LinkReport;
+
+/// How the reference was obtained.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Alignment {
+    /// The trajectory starts at this time [s] on the replay clock (`--t0`).
+    Given(f64),
+    /// Find the start that best fits the vehicle's estimated positions.
+    BestFit,
+}
+
+/// What a replay runs.
+pub struct ReplayOptions {
+    /// Model, limits, controller settings, `[fly]` (ids, thrust model, z integrator) and
+    /// `[estimator]`.
+    pub config: Config,
+    /// The controller re-run on the data (Primary ticks).
+    pub controller: Box<dyn Controller>,
+    /// The LQR re-run on the ticks where `fly` used its solver failsafe.
+    pub lqr: Box<dyn Controller>,
+    /// The trajectory `fly` flew (the tick records give its start), or, for files without
+    /// tick records, the reference to align.
+    pub trajectory: Box<dyn Reference>,
+    /// Alignment of `trajectory` when the file has no tick records.
+    pub alignment: Alignment,
+    /// Feed the controller the re-run estimator's state even when tick records carry the
+    /// state `fly` used (to try estimator changes on real data).
+    pub reestimate: bool,
+}
+
+/// Recomputed against recorded commands, per axis.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct CommandDiff {
+    /// Ticks with both a recomputed and a recorded command.
+    pub compared: usize,
+    /// Recomputed ticks without a recorded SET_ATTITUDE_TARGET (not sent, or lost).
+    pub unmatched: usize,
+    /// max |Δ| of p, q, r [rad/s] and of the normalised thrust.
+    pub max_abs: [f64; 4],
+    /// mean |Δ|, same order.
+    pub mean_abs: [f64; 4],
+}
+
+/// One event of the flight (phase change, mode change, failsafe, autopilot message).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Event {
+    /// Replay clock [s].
+    pub t: f64,
+    /// What happened.
+    pub what: String,
+}
+
+/// The estimator re-run against the state `fly` used (tick records only).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct EstimatorCheck {
+    /// Ticks compared.
+    pub ticks: usize,
+    /// max over ticks of |Δ position| of the vehicle [m].
+    pub max_vehicle_position_m: f64,
+    /// max over ticks of |Δ position| of the load [m].
+    pub max_load_position_m: f64,
+}
+
+/// The result of a replay.
+pub struct ReplayResult {
+    /// Tracking metrics (keys of `slung sim --json`) on the tracked part of the flight.
+    pub metrics: Metrics,
+    /// Where the reference came from, in words.
+    pub reference: String,
+    /// Where the controller's state came from, in words.
+    pub state_source: String,
+    /// Recomputed vs recorded SET_ATTITUDE_TARGET.
+    pub commands: CommandDiff,
+    /// Phase changes (from the tick records).
+    pub phases: Vec<Event>,
+    /// Autopilot mode and arming changes (heartbeats).
+    pub modes: Vec<Event>,
+    /// Failsafes and autopilot warnings (STATUSTEXT severity ≤ WARNING).
+    pub failsafes: Vec<Event>,
+    /// Estimator re-run vs recorded state.
+    pub estimator: EstimatorCheck,
+    /// Link statistics.
+    pub link: LinkReport,
+    /// Every replayed tick (replay clock), for CSV and figures.
+    pub ticks: Vec<Tick>,
+    /// Ticks of the tracking phase, trajectory time, as used for `metrics`.
+    pub track: Vec<Tick>,
+    /// The reader's counts.
+    pub counts: TlogCounts,
+    /// Records with tick records (`fly` files).
+    pub tick_records: usize,
+}
+
+impl ReplayResult {
+    /// The JSON report: the `slung sim` keys plus replay's sections. Deterministic (no
+    /// wall-clock values: solve times are the ones `fly` recorded).
+    pub fn to_json(&self) -> serde_json::Value {
+        let mut v = serde_json::to_value(&self.metrics).expect("metrics serialise");
+        v["reference"] = self.reference.clone().into();
+        v["state_source"] = self.state_source.clone().into();
+        v["ticks"] = self.ticks.len().into();
+        v["tick_records"] = self.tick_records.into();
+        v["commands"] = serde_json::to_value(&self.commands).expect("serialise");
+        v["phases"] = serde_json::to_value(&self.phases).expect("serialise");
+        v["modes"] = serde_json::to_value(&self.modes).expect("serialise");
+        v["failsafes"] = serde_json::to_value(&self.failsafes).expect("serialise");
+        v["estimator"] = serde_json::to_value(&self.estimator).expect("serialise");
+        v["link"] = serde_json::to_value(&self.link).expect("serialise");
+        v["tlog"] = counts_json(&self.counts);
+        v
+    }
+}
+
+/// The reader's counts as JSON.
+pub fn counts_json(c: &TlogCounts) -> serde_json::Value {
+    serde_json::json!({
+        "records": c.records,
+        "per_message": c.per_message,
+        "little_endian": c.little_endian,
+        "implausible_timestamps": c.implausible_timestamps,
+        "bad_crc": c.bad_crc,
+        "unknown_msg": c.unknown_msg,
+        "parse_errors": c.parse_errors,
+        "garbage_bytes": c.garbage_bytes,
+        "resyncs": c.resyncs,
+        "truncated_tail": c.truncated_tail,
+    })
+}
+
+/// Maps mocap `time_usec` onto the replay clock as `fly` does: offset = min(arrival − stamp).
+#[derive(Debug, Default)]
+struct ClockMap {
+    offset: Option<f64>,
+}
+
+impl ClockMap {
+    fn map(&mut self, stamp_us: u64, t_arrival: f64) -> Option<f64> {
+        if stamp_us == 0 {
+            return None;
+        }
+        let s = stamp_us as f64 * 1e-6;
+        let o = t_arrival - s;
+        let off = match self.offset {
+            Some(prev) if prev <= o => prev,
+            _ => o,
+        };
+        self.offset = Some(off);
+        Some(s + off)
+    }
+}
+
+/// The estimator fed from the records, as `fly`'s I/O loop feeds it.
+struct Feed<'a> {
+    cfg: &'a Config,
+    est: Estimator,
+    clock: ClockMap,
+    target: Option<u8>,
+}
+
+impl Feed<'_> {
+    fn push(&mut self, t: f64, r: &TlogRecord) {
+        let fly = &self.cfg.fly;
+        if r.header.system_id as u8 == fly.session.gcs_system_id {
+            return;
+        }
+        let Ok(Some(inbound)) = messages::decode(&r.header, &r.msg) else {
+            return;
+        };
+        let vehicle = |ts: Option<f64>, p: [f64; 3], q: [f64; 4]| VehicleSample {
+            t_stamp: ts,
+            t_arrival: t,
+            position: Vector3::from(p),
+            quaternion: q,
+        };
+        match &inbound {
+            Inbound::Mocap(m) if m.sysid == fly.mocap_system_id => {
+                let ts = self.clock.map(m.time_usec, t);
+                if m.compid == fly.vehicle_component_id {
+                    self.est.push_vehicle(&vehicle(ts, m.position_ned, m.q));
+                } else if m.compid == fly.load_component_id {
+                    self.est.push_load(&LoadSample {
+                        t_stamp: ts,
+                        t_arrival: t,
+                        position: Vector3::from(m.position_ned),
+                    });
+                }
+            }
+            Inbound::Odometry(o)
+                if o.sysid == fly.mocap_system_id && o.compid == fly.vehicle_component_id =>
+            {
+                let ts = self.clock.map(o.time_usec, t);
+                self.est.push_vehicle(&vehicle(ts, o.position, o.q));
+            }
+            Inbound::Vision(v)
+                if v.sysid == fly.mocap_system_id && v.compid == fly.vehicle_component_id =>
+            {
+                let ts = self.clock.map(v.time_usec, t);
+                self.est.push_vehicle(&vehicle(ts, v.position_ned, v.q));
+            }
+            Inbound::Heartbeat(h)
+                if self.target.is_none()
+                    && !matches!(h.autopilot, messages::AutopilotKind::NotAnAutopilot) =>
+            {
+                self.target = Some(h.sysid);
+            }
+            Inbound::Attitude(a) if Some(a.sysid) == self.target => {
+                self.est.note_attitude_rates(t, Vector3::from(a.body_rates));
+            }
+            _ => {}
+        }
+    }
+}
+
+/// A recorded SET_ATTITUDE_TARGET: rates [rad/s] and normalised thrust.
+#[derive(Debug, Clone, Copy)]
+struct Recorded {
+    t: f64,
+    rates: [f64; 3],
+    thrust: f64,
+}
+
+/// The tick the controller runs at.
+struct TickIn {
+    t: f64,
+    rec: Option<TickRecord>,
+}
+
+/// Replay `records` (any order; sorted here by timestamp, file order breaking ties).
+pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOptions) -> ReplayResult {
+    let cfg = opts.config.clone();
+    let mut order: Vec<usize> = (0..records.len()).collect();
+    order.sort_by_key(|&i| records[i].timestamp_us);
+    let gcs = cfg.fly.session.gcs_system_id;
+
+    let mut ticks_in: Vec<TickRecord> = Vec::new();
+    let mut recorded: BTreeMap<u32, Recorded> = BTreeMap::new();
+    // Replay clock origin: from the tick records (recorded after their tick), else the
+    // first record.
+    let mut base: Option<i128> = None;
+    for &i in &order {
+        let r = &records[i];
+        if let MavMessage::DEBUG_FLOAT_ARRAY(d) = &r.msg {
+            if let Some(tr) = TickRecord::from_message(d) {
+                let b = r.timestamp_us as i128 - tr.time_us as i128;
+                base = Some(base.map_or(b, |x: i128| x.min(b)));
+                ticks_in.push(tr);
+            }
+        }
+    }
+    let has_ticks = !ticks_in.is_empty();
+    let base = base.unwrap_or_else(|| {
+        order
+            .first()
+            .map(|&i| records[i].timestamp_us as i128)
+            .unwrap_or(0)
+    });
+    let rel = |r: &TlogRecord| (r.timestamp_us as i128 - base) as f64 * 1e-6;
+    for &i in &order {
+        let r = &records[i];
+        if let MavMessage::SET_ATTITUDE_TARGET(d) = &r.msg {
+            if r.header.system_id as u8 != gcs {
+                continue;
+            }
+            if let Ok(a) = messages::decode_attitude_target(&r.header, d) {
+                recorded.entry(a.time_boot_ms).or_insert(Recorded {
+                    t: rel(r),
+                    rates: a.rates,
+                    thrust: a.thrust,
+                });
+            }
+        }
+    }
+
+    // The tick times.
+    let tick_s = cfg.controller.tick_s();
+    let mut ticks: Vec<TickIn> = if has_ticks {
+        ticks_in
+            .iter()
+            .map(|tr| TickIn {
+                t: tr.t(),
+                rec: Some(*tr),
+            })
+            .collect()
+    } else if !recorded.is_empty() {
+        recorded
+            .values()
+            .map(|r| TickIn { t: r.t, rec: None })
+            .collect()
+    } else {
+        // No commands at all: tick over the span of the file.
+        let end = order.last().map(|&i| rel(&records[i])).unwrap_or(0.0);
+        (0..((end / tick_s).floor() as usize).min(10_000_000))
+            .map(|k| TickIn {
+                t: k as f64 * tick_s,
+                rec: None,
+            })
+            .collect()
+    };
+    ticks.sort_by(|a, b| a.t.total_cmp(&b.t));
+
+    let new_feed = || Feed {
+        cfg: &cfg,
+        est: Estimator::new(cfg.estimator.clone(), cfg.model).unwrap_or_else(|_| {
+            Estimator::new(Default::default(), cfg.model).expect("default estimator")
+        }),
+        clock: ClockMap::default(),
+        target: None,
+    };
+
+    // Reference.
+    let (reference_t0, reference_desc) = if has_ticks {
+        (
+            0.0,
+            format!(
+                "tlog: fly's tick records (phase segments) with trajectory {}",
+                opts.trajectory.name()
+            ),
+        )
+    } else {
+        match opts.alignment {
+            Alignment::Given(t0) => (
+                t0,
+                format!(
+                    "--trajectory {} with its start aligned by --t0 = {t0:.3} s",
+                    opts.trajectory.name()
+                ),
+            ),
+            Alignment::BestFit => {
+                // A first pass of the estimator (without commands) for the positions.
+                let mut f = new_feed();
+                let mut next = 0usize;
+                let mut pts = Vec::with_capacity(ticks.len());
+                for tk in &ticks {
+                    while next < order.len() && rel(&records[order[next]]) <= tk.t {
+                        f.push(rel(&records[order[next]]), &records[order[next]]);
+                        next += 1;
+                    }
+                    if let Some(e) = f.est.estimate(tk.t, f.est.apply_time(tk.t)) {
+                        pts.push((tk.t, Vector3::new(e.x[idx::X], e.x[idx::Y], 0.0)));
+                    }
+                }
+                let t0 = best_fit(&pts, opts.trajectory.as_ref());
+                (
+                    t0,
+                    format!(
+                        "--trajectory {} with its start aligned by best fit: t0 = {t0:.3} s",
+                        opts.trajectory.name()
+                    ),
+                )
+            }
+        }
+    };
+    let state_source = if has_ticks && !opts.reestimate {
+        "tlog: the state fly fed its controller (tick records)".to_string()
+    } else {
+        "the estimator re-run on the recorded mocap stream".to_string()
+    };
+
+    // Re-run the controller, the z integrator and the output path.
+    let p = cfg.model;
+    let limits = cfg.limits;
+    let fly = &cfg.fly;
+    let mut zi = ZIntegrator::new();
+    let mut out_ticks: Vec<Tick> = Vec::new();
+    let mut track: Vec<Tick> = Vec::new();
+    let mut diff = CommandDiff::default();
+    let mut sums = [0.0f64; 4];
+    let mut phases: Vec<Event> = Vec::new();
+    let mut failsafes: Vec<Event> = Vec::new();
+    let mut check = EstimatorCheck::default();
+    let mut last_t: Option<f64> = None;
+    let mut track_t0: Option<f64> = None;
+    // The estimator is fed every record up to each tick, and the recomputed commands, as
+    // fly's I/O loop and control thread feed it.
+    let mut feed = new_feed();
+    let mut next = 0usize;
+    for tk in &ticks {
+        let t = tk.t;
+        while next < order.len() && rel(&records[order[next]]) <= t {
+            feed.push(rel(&records[order[next]]), &records[order[next]]);
+            next += 1;
+        }
+        let est = &feed
+            .est
+            .estimate(t, feed.est.apply_time(t))
+            .map(|e| (e.x, e.load_position));
+        let segment = match &tk.rec {
+            Some(r) => r.segment,
+            None => Segment::Trajectory { t0: reference_t0 },
+        };
+        let reference = PhaseReference {
+            segment,
+            trajectory: opts.trajectory.as_ref(),
+        };
+        if let Some(r) = &tk.rec {
+            let name = r.phase.as_str();
+            if phases.last().map(|e| e.what.as_str()) != Some(name) {
+                phases.push(Event {
+                    t,
+                    what: name.to_string(),
+                });
+            }
+            if r.failsafe && failsafes.is_empty() {
+                failsafes.push(Event {
+                    t,
+                    what: format!("failsafe fired (phase {name})"),
+                });
+            }
+            if let Some((x, l)) = est {
+                check.ticks += 1;
+                let dv = (Vector3::new(x[idx::X], x[idx::Y], x[idx::Z])
+                    - Vector3::new(r.xc[idx::X], r.xc[idx::Y], r.xc[idx::Z]))
+                .norm();
+                check.max_vehicle_position_m = check.max_vehicle_position_m.max(dv);
+                if !r.slack {
+                    let lr = model::load_position(&p, &r.xc);
+                    check.max_load_position_m = check.max_load_position_m.max((l - lr).norm());
+                }
+            }
+        }
+        let xc = match (&tk.rec, est) {
+            (Some(r), _) if !opts.reestimate => r.xc,
+            (Some(r), Some((x, _))) => controller_state(x, r.slack),
+            (None, Some((x, _))) => *x,
+            _ => continue,
+        };
+        let source = tk.rec.map(|r| r.source).unwrap_or(ControlSource::Primary);
+        let cmd = if source == ControlSource::Lqr {
+            opts.lqr.compute(t, &xc, &reference)
+        } else {
+            opts.controller.compute(t, &xc, &reference)
+        };
+        let dt = match &tk.rec {
+            Some(r) => r.dt,
+            None => last_t.map(|l| (t - l).clamp(0.0, 0.1)).unwrap_or(0.0),
+        };
+        last_t = Some(t);
+        let integrate = tk.rec.map(|r| r.integrate).unwrap_or(true);
+        let z_err = xc[idx::Z] - reference.position(t).z;
+        let u = zi.apply(&fly.z_integrator, dt, z_err, &cmd.u, &limits, integrate);
+        if let (Ok(sp), Some(rc)) = (
+            to_setpoint(&u, &limits, &fly.thrust),
+            recorded.get(&((t * 1e3) as u32)),
+        ) {
+            let r = sp.rates();
+            let d = [
+                (r[0] - rc.rates[0]).abs(),
+                (r[1] - rc.rates[1]).abs(),
+                (r[2] - rc.rates[2]).abs(),
+                (sp.thrust() - rc.thrust).abs(),
+            ];
+            for k in 0..4 {
+                diff.max_abs[k] = diff.max_abs[k].max(d[k]);
+                sums[k] += d[k];
+            }
+            diff.compared += 1;
+        } else {
+            diff.unmatched += 1;
+        }
+        if to_setpoint(&u, &limits, &fly.thrust).is_ok() {
+            feed.est.note_command(t, &u);
+        }
+        let x = xc;
+        let fallback = cmd.fallback != Fallback::None;
+        let tick = Tick {
+            t,
+            x,
+            x_ref: reference.state(t),
+            z_load: model::load_position(&p, &x).z,
+            swing: model::swing_angle(&p, &x),
+            tension: model::tension(&p, &x, &u),
+            u,
+            solve_ms: tk.rec.map(|r| r.solve_ms).unwrap_or(0.0),
+            iterations: cmd.iterations,
+            status: cmd.status.as_str(),
+            fallback,
+        };
+        out_ticks.push(tick);
+        let tracking = match &tk.rec {
+            Some(r) => r.phase == crate::fly::Phase::Track,
+            None => t >= reference_t0,
+        };
+        if tracking {
+            let t0 = *track_t0.get_or_insert(match (&tk.rec, segment) {
+                (Some(_), Segment::Trajectory { t0 }) => t0,
+                (Some(_), _) => t,
+                (None, _) => reference_t0,
+            });
+            track.push(Tick { t: t - t0, ..tick });
+        }
+    }
+    if diff.compared > 0 {
+        for k in 0..4 {
+            diff.mean_abs[k] = sums[k] / diff.compared as f64;
+        }
+    }
+
+    let (modes, warnings) = link_stats::modes_and_warnings(records, &order, base, gcs);
+    failsafes.extend(warnings);
+    failsafes.sort_by(|a, b| a.t.total_cmp(&b.t));
+    let link = link_stats::compute(records, &order, gcs);
+    let span = ticks.last().map(|k| k.t).unwrap_or(0.0) - ticks.first().map(|k| k.t).unwrap_or(0.0);
+    let tname = opts.trajectory.name();
+    let info = RunInfo {
+        controller: opts.controller.name(),
+        solver: opts.controller.solver_name(),
+        trajectory: &tname,
+        tick_s,
+        wall_s: (span * 1e6).round() / 1e6,
+    };
+    let metrics = metrics::compute(&track, &limits, &info);
+    ReplayResult {
+        metrics,
+        reference: reference_desc,
+        state_source,
+        commands: diff,
+        phases,
+        modes,
+        failsafes,
+        estimator: check,
+        link,
+        ticks: out_ticks,
+        track,
+        counts,
+        tick_records: ticks_in.len(),
+    }
+}
+
+/// The start t0 [s] of the trajectory that minimises the mean squared horizontal distance
+/// between the estimated vehicle positions and the trajectory at t − t0 (grid of 0.05 s
+/// over the ticks' span, then refined to 1 ms).
+fn best_fit(pts: &[(f64, Vector3<f64>)], trajectory: &dyn Reference) -> f64 {
+    let (Some(first), Some(last)) = (pts.first(), pts.last()) else {
+        return 0.0;
+    };
+    // Subsample to at most 2000 points for speed.
+    let stride = (pts.len() / 2000).max(1);
+    let cost = |t0: f64| -> f64 {
+        let mut s = 0.0;
+        let mut n = 0.0f64;
+        for (t, p) in pts.iter().step_by(stride) {
+            let r = trajectory.position((t - t0).max(0.0));
+            s += (p - Vector3::new(r.x, r.y, 0.0)).norm_squared();
+            n += 1.0;
+        }
+        s / n.max(1.0)
+    };
+    let mut best = (first.0, f64::INFINITY);
+    let mut t0 = first.0;
+    while t0 <= last.0 {
+        let c = cost(t0);
+        if c < best.1 {
+            best = (t0, c);
+        }
+        t0 += 0.05;
+    }
+    let mut lo = best.0 - 0.05;
+    let mut bt = best;
+    while lo <= best.0 + 0.05 {
+        let c = cost(lo);
+        if c < bt.1 {
+            bt = (lo, c);
+        }
+        lo += 0.001;
+    }
+    (bt.0 * 1e3).round() / 1e3
+}
+
+/// Write `trajectory.csv` (every replayed tick) and the figures (ground track and x(t) of
+/// the tracking phase, swing angle and solve time over the flight) into `dir` (created).
+pub fn write_outputs(
+    r: &ReplayResult,
+    dir: &std::path::Path,
+    title: &str,
+) -> Result<Vec<std::path::PathBuf>, String> {
+    use crate::sim::plots::{self, Series};
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let mut files = Vec::new();
+    let csv = dir.join("trajectory.csv");
+    crate::sim::output::write_csv(&csv, &r.ticks).map_err(|e| format!("{}: {e}", csv.display()))?;
+    files.push(csv);
+    let figures = if r.track.is_empty() {
+        &r.ticks
+    } else {
+        &r.track
+    };
+    let e = |e: plots::PlotError| e.to_string();
+    files.extend(plots::ground_track(dir, figures, title).map_err(e)?);
+    files.extend(plots::x_of_t(dir, figures, title).map_err(e)?);
+    let swing = [Series {
+        label: "swing angle".into(),
+        color: plots::LOAD_COLOR,
+        points: r
+            .ticks
+            .iter()
+            .map(|k| (k.t, k.swing.to_degrees()))
+            .collect(),
+    }];
+    files.extend(
+        plots::line_plot(
+            &dir.join("swing"),
+            &format!("swing angle: {title}"),
+            "t [s]",
+            "swing [deg]",
+            &swing,
+            false,
+        )
+        .map_err(e)?,
+    );
+    let solve = [Series {
+        label: "solve time (recorded)".into(),
+        color: plots::VEHICLE_COLOR,
+        points: r.ticks.iter().map(|k| (k.t, k.solve_ms)).collect(),
+    }];
+    files.extend(
+        plots::line_plot(
+            &dir.join("solve_time"),
+            &format!("solve time: {title}"),
+            "t [s]",
+            "solve [ms]",
+            &solve,
+            false,
+        )
+        .map_err(e)?,
+    );
+    Ok(files)
+}
