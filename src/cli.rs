@@ -295,6 +295,35 @@ pub fn build_controller(
     }
 }
 
+/// As [`build_controller`], without the solver's wall-clock limit: for `slung replay`,
+/// whose results must depend on the data only.
+pub fn build_controller_untimed(
+    cfg: &Config,
+    kind: ControllerKind,
+    solver: &str,
+) -> Result<Box<dyn Controller>, CliError> {
+    if kind == ControllerKind::Lqr {
+        return build_controller(cfg, kind, solver);
+    }
+    let lqr = mpc::Lqr::new(
+        &cfg.model,
+        &cfg.limits,
+        &cfg.controller.q_x,
+        &cfg.controller.q_u,
+    )
+    .map_err(|e| CliError::Controller(e.to_string()))?;
+    let mut problem = mpc::config::mpc_problem(&cfg.model, &cfg.limits, &cfg.controller);
+    problem.time_limit_s = f64::INFINITY;
+    let backend = build_solver(&problem, solver)?;
+    Ok(Box::new(mpc::MpcController::new(
+        problem,
+        backend,
+        lqr,
+        cfg.limits,
+        cfg.controller.fallback_plan_s,
+    )))
+}
+
 /// The QP backends `--solver` accepts.
 pub const SOLVERS: [&str; 2] = ["clarabel", "riccati"];
 
@@ -680,8 +709,8 @@ fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
             return Err(CliError::Usage(format!("--t0 {t0}: must be finite")));
         }
     }
-    let controller = build_controller(&cfg, a.controller, &a.solver)?;
-    let lqr = build_controller(&cfg, ControllerKind::Lqr, &a.solver)?;
+    let controller = build_controller_untimed(&cfg, a.controller, &a.solver)?;
+    let lqr = build_controller_untimed(&cfg, ControllerKind::Lqr, &a.solver)?;
     let started = std::time::Instant::now();
     let reader = crate::link::tlog::TlogReader::open(&a.file).map_err(io_err(&a.file))?;
     let (records, counts) = reader.read_all();
@@ -735,6 +764,14 @@ fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
         c.compared, c.unmatched, c.max_abs[0], c.max_abs[1], c.max_abs[2], c.max_abs[3],
         c.mean_abs[0], c.mean_abs[1], c.mean_abs[2], c.mean_abs[3]
     );
+    match c.first_fly_fallback_t {
+        Some(t) => println!(
+            "  fly's controller fell back on {} ticks (first at {t:.2} s: its solve hit the wall-clock limit or failed; replay solves untimed); before that, {} ticks: max |d| {:.2e} {:.2e} {:.2e} {:.2e}",
+            c.fly_fallback_ticks, c.compared_before_fallback, c.max_abs_before_fallback[0],
+            c.max_abs_before_fallback[1], c.max_abs_before_fallback[2], c.max_abs_before_fallback[3]
+        ),
+        None => println!("  fly's controller never fell back: every tick is comparable"),
+    }
     let ph: Vec<String> = r
         .phases
         .iter()

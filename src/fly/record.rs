@@ -3,8 +3,10 @@
 //! sent on the wire), `time_usec` = the tick time [µs since the start of `fly`], carrying
 //! the controller state x_c (NED/FRD, SI, after the slack substitution), the z-integrator's
 //! dt, the control source, the phase, and the reference segment. Every f64 is stored as a
-//! (hi, lo) pair of f32 (hi = x as f32, lo = (x − hi) as f32: about 48 bits, relative error
-//! ≈ 1e-14), so the recomputed commands match the recorded ones far below 1e-5.
+//! pair of f32 slots holding its high and low 32 bits (raw bits: not meant to be plotted;
+//! exact), so the controller sees bit-identical inputs. (An interior-point solve's
+//! iteration count, hence its answer within tolerance, can change with a last-bit change
+//! of its input: an approximate encoding is not enough.)
 //!
 //! Also the reference published at 10 Hz as POSITION_TARGET_LOCAL_NED (NED [m], [m/s], yaw
 //! [rad]), for QGroundControl's tlog player and for replay's metrics.
@@ -43,6 +45,9 @@ pub struct TickRecord {
     pub segment: Segment,
     /// Controller compute time measured by fly [ms] (wall clock; informational).
     pub solve_ms: f64,
+    /// Whether fly's controller fell back this tick (e.g. the solve hit its wall-clock
+    /// limit): the one input of the controller that depends on the machine, not the data.
+    pub fallback: bool,
 }
 
 /// All phases, in the order of their record index.
@@ -63,12 +68,12 @@ pub const PHASES: [Phase; 13] = [
 ];
 
 fn split(v: f64) -> (f32, f32) {
-    let hi = v as f32;
-    (hi, (v - hi as f64) as f32)
+    let b = v.to_bits();
+    (f32::from_bits((b >> 32) as u32), f32::from_bits(b as u32))
 }
 
 fn join(hi: f32, lo: f32) -> f64 {
-    hi as f64 + lo as f64
+    f64::from_bits((hi.to_bits() as u64) << 32 | lo.to_bits() as u64)
 }
 
 const SEG: usize = 32;
@@ -127,7 +132,7 @@ impl TickRecord {
         };
         d[29] = self.integrate as u8 as f32;
         d[30] = PHASES.iter().position(|p| *p == self.phase).unwrap_or(0) as f32;
-        d[31] = (self.failsafe as u8 | (self.slack as u8) << 1) as f32;
+        d[31] = (self.failsafe as u8 | (self.slack as u8) << 1 | (self.fallback as u8) << 2) as f32;
         d[52] = kind;
         let mut name = [0u8; 10];
         name.copy_from_slice(TICK_NAME.as_bytes());
@@ -184,6 +189,7 @@ impl TickRecord {
             failsafe: flags & 1 != 0,
             segment,
             solve_ms: get(50),
+            fallback: flags & 4 != 0,
         };
         (r.xc.iter().all(|v| v.is_finite())
             && r.dt.is_finite()

@@ -173,7 +173,7 @@ enum ToIo {
     Request(Request),
     Telemetry(Telemetry),
     /// Write this message to the tlog only (tick record, reference): not sent.
-    Record(MavMessage),
+    Record(Box<MavMessage>),
     Done(Box<ControlOutcome>),
 }
 
@@ -761,11 +761,12 @@ fn control_loop(
                     failsafe: seq.failsafe().is_some(),
                     segment: reference.segment,
                     solve_ms,
+                    fallback: last_fallback,
                 };
-                let _ = tx.send(ToIo::Record(rec.to_message()));
-                if n_ticks % 8 == 0 {
+                let _ = tx.send(ToIo::Record(Box::new(rec.to_message())));
+                if n_ticks.is_multiple_of(8) {
                     if let Some(m) = super::record::reference_message(&reference, t) {
-                        let _ = tx.send(ToIo::Record(m));
+                        let _ = tx.send(ToIo::Record(Box::new(m)));
                     }
                 }
                 n_ticks += 1;

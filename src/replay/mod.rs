@@ -24,7 +24,6 @@ use crate::mpc::{Controller, Fallback, Reference};
 use crate::sim::metrics::{self, Metrics, RunInfo, Tick};
 use nalgebra::Vector3;
 use serde::Serialize;
-use std::collections::BTreeMap;
 
 pub use link_stats::LinkReport;
 
@@ -67,6 +66,16 @@ pub struct CommandDiff {
     pub max_abs: [f64; 4],
     /// mean |Δ|, same order.
     pub mean_abs: [f64; 4],
+    /// Ticks where fly's controller fell back (its solve hit the wall-clock limit, or
+    /// failed); replay solves those without a time limit, so they, and the warm-started
+    /// solves after them, differ by design.
+    pub fly_fallback_ticks: usize,
+    /// Replay time of fly's first fallback [s] (None: there was none).
+    pub first_fly_fallback_t: Option<f64>,
+    /// Ticks compared before fly's first fallback.
+    pub compared_before_fallback: usize,
+    /// max |Δ| per axis over those ticks (the controller is deterministic there).
+    pub max_abs_before_fallback: [f64; 4],
 }
 
 /// One event of the flight (phase change, mode change, failsafe, autopilot message).
@@ -251,6 +260,8 @@ struct Recorded {
 struct TickIn {
     t: f64,
     rec: Option<TickRecord>,
+    /// The command sent at this tick, if recorded.
+    sent: Option<Recorded>,
 }
 
 /// Replay `records` (any order; sorted here by timestamp, file order breaking ties).
@@ -260,19 +271,39 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
     order.sort_by_key(|&i| records[i].timestamp_us);
     let gcs = cfg.fly.session.gcs_system_id;
 
-    let mut ticks_in: Vec<TickRecord> = Vec::new();
-    let mut recorded: BTreeMap<u32, Recorded> = BTreeMap::new();
-    // Replay clock origin: from the tick records (recorded after their tick), else the
-    // first record.
+    // Tick records and their SET_ATTITUDE_TARGET, paired in file order (fly's I/O loop
+    // writes each tick record before that tick's setpoint; two ticks can share a
+    // millisecond after an overrun, so time_boot_ms alone does not pair them).
+    let mut ticks_in: Vec<(TickRecord, Option<Recorded>)> = Vec::new();
+    let mut sent: Vec<(u32, Recorded)> = Vec::new();
     let mut base: Option<i128> = None;
-    for &i in &order {
-        let r = &records[i];
-        if let MavMessage::DEBUG_FLOAT_ARRAY(d) = &r.msg {
-            if let Some(tr) = TickRecord::from_message(d) {
-                let b = r.timestamp_us as i128 - tr.time_us as i128;
-                base = Some(base.map_or(b, |x: i128| x.min(b)));
-                ticks_in.push(tr);
+    for r in records {
+        match &r.msg {
+            MavMessage::DEBUG_FLOAT_ARRAY(d) => {
+                if let Some(tr) = TickRecord::from_message(d) {
+                    // The record is written after its tick: the smallest difference is
+                    // the clock origin.
+                    let b = r.timestamp_us as i128 - tr.time_us as i128;
+                    base = Some(base.map_or(b, |x: i128| x.min(b)));
+                    ticks_in.push((tr, None));
+                }
             }
+            MavMessage::SET_ATTITUDE_TARGET(d) if r.header.system_id as u8 == gcs => {
+                if let Ok(a) = messages::decode_attitude_target(&r.header, d) {
+                    let rec = Recorded {
+                        t: r.timestamp_us as f64,
+                        rates: a.rates,
+                        thrust: a.thrust,
+                    };
+                    sent.push((a.time_boot_ms, rec));
+                    if let Some(last) = ticks_in.last_mut() {
+                        if last.1.is_none() && (last.0.t() * 1e3) as u32 == a.time_boot_ms {
+                            last.1 = Some(rec);
+                        }
+                    }
+                }
+            }
+            _ => {}
         }
     }
     let has_ticks = !ticks_in.is_empty();
@@ -283,20 +314,8 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
             .unwrap_or(0)
     });
     let rel = |r: &TlogRecord| (r.timestamp_us as i128 - base) as f64 * 1e-6;
-    for &i in &order {
-        let r = &records[i];
-        if let MavMessage::SET_ATTITUDE_TARGET(d) = &r.msg {
-            if r.header.system_id as u8 != gcs {
-                continue;
-            }
-            if let Ok(a) = messages::decode_attitude_target(&r.header, d) {
-                recorded.entry(a.time_boot_ms).or_insert(Recorded {
-                    t: rel(r),
-                    rates: a.rates,
-                    thrust: a.thrust,
-                });
-            }
-        }
+    for (_, s) in sent.iter_mut() {
+        s.t = (s.t as i128 - base) as f64 * 1e-6;
     }
 
     // The tick times.
@@ -304,15 +323,19 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
     let mut ticks: Vec<TickIn> = if has_ticks {
         ticks_in
             .iter()
-            .map(|tr| TickIn {
+            .map(|(tr, sp)| TickIn {
                 t: tr.t(),
                 rec: Some(*tr),
+                sent: *sp,
             })
             .collect()
-    } else if !recorded.is_empty() {
-        recorded
-            .values()
-            .map(|r| TickIn { t: r.t, rec: None })
+    } else if !sent.is_empty() {
+        sent.iter()
+            .map(|(_, r)| TickIn {
+                t: r.t,
+                rec: None,
+                sent: Some(*r),
+            })
             .collect()
     } else {
         // No commands at all: tick over the span of the file.
@@ -321,6 +344,7 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
             .map(|k| TickIn {
                 t: k as f64 * tick_s,
                 rec: None,
+                sent: None,
             })
             .collect()
     };
@@ -466,10 +490,11 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         let integrate = tk.rec.map(|r| r.integrate).unwrap_or(true);
         let z_err = xc[idx::Z] - reference.position(t).z;
         let u = zi.apply(&fly.z_integrator, dt, z_err, &cmd.u, &limits, integrate);
-        if let (Ok(sp), Some(rc)) = (
-            to_setpoint(&u, &limits, &fly.thrust),
-            recorded.get(&((t * 1e3) as u32)),
-        ) {
+        if tk.rec.is_some_and(|r| r.fallback) {
+            diff.fly_fallback_ticks += 1;
+            diff.first_fly_fallback_t.get_or_insert(t);
+        }
+        if let (Ok(sp), Some(rc)) = (to_setpoint(&u, &limits, &fly.thrust), tk.sent.as_ref()) {
             let r = sp.rates();
             let d = [
                 (r[0] - rc.rates[0]).abs(),
@@ -477,11 +502,17 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
                 (r[2] - rc.rates[2]).abs(),
                 (sp.thrust() - rc.thrust).abs(),
             ];
-            for k in 0..4 {
-                diff.max_abs[k] = diff.max_abs[k].max(d[k]);
-                sums[k] += d[k];
+            for ((m, sum), v) in diff.max_abs.iter_mut().zip(sums.iter_mut()).zip(d) {
+                *m = m.max(v);
+                *sum += v;
             }
             diff.compared += 1;
+            if diff.first_fly_fallback_t.is_none() {
+                diff.compared_before_fallback += 1;
+                for (m, v) in diff.max_abs_before_fallback.iter_mut().zip(d) {
+                    *m = m.max(v);
+                }
+            }
         } else {
             diff.unmatched += 1;
         }
@@ -518,8 +549,8 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         }
     }
     if diff.compared > 0 {
-        for k in 0..4 {
-            diff.mean_abs[k] = sums[k] / diff.compared as f64;
+        for (m, sum) in diff.mean_abs.iter_mut().zip(sums) {
+            *m = sum / diff.compared as f64;
         }
     }
 
