@@ -1,0 +1,168 @@
+//! `slung replay` (issue 7): a SITL flight recorded by `fly --record` replays to the same
+//! commands; a corrupted copy is read with its damage counted; a pymavlink tlog is read
+//! with pymavlink's own message counts.
+
+use slung::cli::build_controller_untimed;
+use slung::config::Config;
+use slung::demo::{self, DemoOptions};
+use slung::link::tlog::{TlogCounts, TlogReader, TlogRecord};
+use slung::mpc::{ControllerKind, FigureEight};
+use slung::replay::{self, Alignment, ReplayOptions, ReplayResult};
+use std::path::PathBuf;
+
+fn run_replay(cfg: &Config, records: &[TlogRecord], counts: TlogCounts) -> ReplayResult {
+    replay::replay(
+        records,
+        counts,
+        ReplayOptions {
+            config: cfg.clone(),
+            controller: build_controller_untimed(cfg, ControllerKind::Mpc, "riccati").unwrap(),
+            lqr: build_controller_untimed(cfg, ControllerKind::Lqr, "riccati").unwrap(),
+            trajectory: Box::new(FigureEight::default()),
+            alignment: Alignment::BestFit,
+            reestimate: false,
+        },
+    )
+}
+
+/// One SITL flight (the demo sequence with a 2 s figure-eight, about 22 s of real time)
+/// serves the reproduction, determinism and corruption checks.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn recorded_sitl_flight_replays_to_the_recorded_commands() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = Config::default();
+    let opts = DemoOptions {
+        controller: slung::cli::build_controller(&cfg, ControllerKind::Mpc, "riccati").unwrap(),
+        lqr: slung::cli::build_controller(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
+        trajectory: Box::new(FigureEight::default()),
+        duration_s: 2.0,
+        out_dir: dir.path().to_path_buf(),
+        status_line: false,
+    };
+    let flown = demo::run(&cfg, opts, std::future::pending()).await.unwrap();
+    let tlog = dir.path().join("flight.tlog");
+    let bytes = std::fs::read(&tlog).unwrap();
+    let (records, counts) = TlogReader::from_bytes(bytes.clone()).read_all();
+    assert!(counts.is_clean(), "{counts:?}");
+
+    let r = run_replay(&cfg, &records, counts.clone());
+    let c = &r.commands;
+    eprintln!("commands {c:?}");
+    // Every controller tick fly ran is in the file and was re-run.
+    assert_eq!(r.tick_records, flown.report.ticks.len());
+    assert_eq!(r.ticks.len(), flown.report.ticks.len());
+    // Each has its setpoint (fly streams one per tick once the vehicle is discovered).
+    assert_eq!(c.compared, flown.report.ticks.len(), "{c:?}");
+    // The controller is deterministic: equal to 1e-5 (the wire's f32 rounding is ~1e-7),
+    // on every tick up to fly's first fallback (a solve that hit its wall-clock limit on
+    // this loaded machine: the one input not in the data); fly rarely falls back here.
+    assert!(c.compared_before_fallback >= c.compared / 2, "{c:?}");
+    for (axis, d) in ["p", "q", "r", "thrust"]
+        .iter()
+        .zip(c.max_abs_before_fallback)
+    {
+        assert!(d <= 1e-5, "{axis}: recomputed differs by {d}: {c:?}");
+    }
+    if c.fly_fallback_ticks == 0 {
+        for d in c.max_abs {
+            assert!(d <= 1e-5, "{c:?}");
+        }
+    }
+    // The phases fly went through, from its tick records.
+    let phases: Vec<&str> = r.phases.iter().map(|e| e.what.as_str()).collect();
+    for p in ["takeoff", "track", "land"] {
+        assert!(phases.contains(&p), "{p} missing from {phases:?}");
+    }
+    assert_eq!(
+        r.metrics.constraint_violations,
+        flown.metrics.constraint_violations
+    );
+    // Tracking from the recorded states equals what fly measured on the same ticks.
+    assert!(
+        (r.metrics.mean_abs_x_err_load_mm - flown.metrics.mean_abs_x_err_load_mm).abs() < 1e-6,
+        "replay {:?} fly {:?}",
+        r.metrics,
+        flown.metrics
+    );
+    assert!(r.reference.starts_with("tlog"), "{}", r.reference);
+    // Link statistics: the SITL's mocap at its configured rate, nothing lost on loopback.
+    let mocap = &r.link.per_message["ATT_POS_MOCAP"];
+    assert!(mocap.rate_hz > 100.0, "{mocap:?}");
+    assert_eq!(r.link.lost, 0, "{:?}", r.link);
+
+    // Deterministic: the same file and config give byte-identical JSON.
+    let a = r.to_json().to_string();
+    let b = run_replay(&cfg, &records, counts).to_json().to_string();
+    assert_eq!(a, b);
+
+    // A corrupted copy: bytes flipped in the middle, garbage inserted, the tail cut.
+    let mut bad = bytes.clone();
+    for k in 1..20 {
+        let at = k * bad.len() / 23;
+        bad[at] ^= 0x5A;
+    }
+    let at = bad.len() / 3;
+    bad.splice(at..at, (0..777u32).map(|i| (i * 31 % 251) as u8));
+    bad.truncate(bad.len() - 7);
+    let (bad_records, bad_counts) = TlogReader::from_bytes(bad).read_all();
+    eprintln!("corrupted: {bad_counts:?}");
+    assert!(bad_counts.truncated_tail || bad_counts.garbage_bytes > 0);
+    assert!(
+        bad_counts.bad_crc + bad_counts.resyncs > 0,
+        "{bad_counts:?}"
+    );
+    assert!(bad_counts.garbage_bytes >= 777, "{bad_counts:?}");
+    assert!(bad_records.len() < records.len());
+    assert!(bad_records.len() > records.len() * 9 / 10);
+    let rb = run_replay(&cfg, &bad_records, bad_counts.clone());
+    let j = rb.to_json();
+    assert_eq!(j["tlog"]["garbage_bytes"], bad_counts.garbage_bytes);
+    assert!(rb.ticks.len() > r.ticks.len() * 9 / 10);
+}
+
+fn python() -> Option<PathBuf> {
+    let p = std::env::var_os("SLUNG_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"));
+    p.exists().then_some(p)
+}
+
+#[test]
+fn pymavlink_tlog_is_read_with_pymavlinks_counts() {
+    let Some(py) = python() else {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI is set but no python with pymavlink (SLUNG_PYTHON or .venv/bin/python)"
+        );
+        eprintln!("SKIPPED: no python venv (set SLUNG_PYTHON)");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("py.tlog");
+    let out = std::process::Command::new(py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scripts/replay_pymavlink_tlog.py"))
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let theirs: std::collections::BTreeMap<String, u64> =
+        serde_json::from_slice(out.stdout.trim_ascii()).unwrap();
+    let (records, counts) = TlogReader::open(&path).unwrap().read_all();
+    assert!(counts.is_clean(), "{counts:?}");
+    assert_eq!(counts.per_message, theirs);
+    assert_eq!(counts.records, theirs.values().sum::<u64>());
+    // Replay works on it: no tick records, so the reference is aligned by best fit, and
+    // the commands come from the estimator's state.
+    let cfg = Config::default();
+    let r = run_replay(&cfg, &records, counts);
+    assert!(r.reference.contains("best fit"), "{}", r.reference);
+    assert_eq!(r.tick_records, 0);
+    assert!(r.ticks.len() >= 45, "{}", r.ticks.len());
+    assert_eq!(r.link.per_message["ATT_POS_MOCAP"].count, 800);
+    assert!((r.link.per_message["ATT_POS_MOCAP"].rate_hz - 200.0).abs() < 1.0);
+    assert_eq!(r.link.lost, 0);
+}
