@@ -712,7 +712,8 @@ fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
     let controller = build_controller_untimed(&cfg, a.controller, &a.solver)?;
     let lqr = build_controller_untimed(&cfg, ControllerKind::Lqr, &a.solver)?;
     let started = std::time::Instant::now();
-    let reader = crate::link::tlog::TlogReader::open(&a.file).map_err(io_err(&a.file))?;
+    let reader = crate::link::tlog::TlogReader::open(&a.file)
+        .map_err(|e| CliError::Usage(format!("cannot read {}: {e}", a.file.display())))?;
     let (records, counts) = reader.read_all();
     let r = replay::replay(
         &records,
@@ -765,6 +766,9 @@ fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
         c.mean_abs[0], c.mean_abs[1], c.mean_abs[2], c.mean_abs[3]
     );
     match c.first_fly_fallback_t {
+        _ if r.tick_records == 0 => println!(
+            "  (no tick records from slung fly: the commands were recomputed from the estimator's state, against another controller's)"
+        ),
         Some(t) => println!(
             "  fly's controller fell back on {} ticks (first at {t:.2} s: its solve hit the wall-clock limit or failed; replay solves untimed); before that, {} ticks: max |d| {:.2e} {:.2e} {:.2e} {:.2e}",
             c.fly_fallback_ticks, c.compared_before_fallback, c.max_abs_before_fallback[0],
