@@ -166,3 +166,60 @@ fn pymavlink_tlog_is_read_with_pymavlinks_counts() {
     assert!((r.link.per_message["ATT_POS_MOCAP"].rate_hz - 200.0).abs() < 1.0);
     assert_eq!(r.link.lost, 0);
 }
+
+#[test]
+fn tick_record_round_trips_bit_exact_through_the_wire() {
+    use slung::fly::record::TickRecord;
+    use slung::fly::sequencer::{ControlSource, Segment};
+    use slung::fly::Phase;
+    use slung::link::frame;
+    let mut xc = slung::model::State::zeros();
+    for k in 0..13 {
+        // Values whose low mantissa bits an f32 pair (hi + lo) would not keep.
+        xc[k] = (k as f64 + 0.1).sin() * 1.234_567_890_123_456_7e-3 + 1.0 / 3.0;
+    }
+    xc[4] = -0.0;
+    let rec = TickRecord {
+        time_us: 12_345_678,
+        xc,
+        dt: 0.012_500_000_000_000_001,
+        source: ControlSource::Lqr,
+        integrate: true,
+        slack: false,
+        phase: Phase::Sidestep,
+        failsafe: false,
+        segment: Segment::Line {
+            from: nalgebra::Vector3::new(0.1, -0.2, -1.5),
+            to: nalgebra::Vector3::new(0.1, 1.0 / 7.0, -1.5),
+            t0: 21.512_345_678_9,
+            speed: 0.3,
+            yaw: std::f64::consts::FRAC_PI_3,
+        },
+        solve_ms: 0.278,
+        fallback: true,
+    };
+    let h = slung::link::MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    let bytes = frame::encode_v2(&h, &rec.to_message());
+    // MAVLink 2, message id 350 (DEBUG_FLOAT_ARRAY), from 255/190.
+    assert_eq!(&bytes[..1], &[0xFD]);
+    assert_eq!(&bytes[5..10], &[255, 190, 0x5E, 0x01, 0x00]);
+    let f = frame::parse_frame(&bytes).unwrap();
+    let slung::link::MavMessage::DEBUG_FLOAT_ARRAY(d) = f.decode().unwrap() else {
+        panic!("not a DEBUG_FLOAT_ARRAY")
+    };
+    let back = TickRecord::from_message(&d).unwrap();
+    assert_eq!(back.time_us, rec.time_us);
+    for k in 0..13 {
+        assert_eq!(back.xc[k].to_bits(), rec.xc[k].to_bits(), "x[{k}]");
+    }
+    assert_eq!(back.dt.to_bits(), rec.dt.to_bits());
+    assert_eq!(back, rec);
+    // Another tool's DEBUG_FLOAT_ARRAY is not a tick record.
+    let mut other = d.clone();
+    other.array_id = 1;
+    assert!(TickRecord::from_message(&other).is_none());
+}
