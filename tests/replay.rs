@@ -176,13 +176,13 @@ fn tick_record_round_trips_bit_exact_through_the_wire() {
     let mut xc = slung::model::State::zeros();
     for k in 0..13 {
         // Values whose low mantissa bits an f32 pair (hi + lo) would not keep.
-        xc[k] = (k as f64 + 0.1).sin() * 1.234_567_890_123_456_7e-3 + 1.0 / 3.0;
+        xc[k] = (k as f64 + 0.1).sin() * 1.234_567_890_123_456e-3 + 1.0 / 3.0;
     }
     xc[4] = -0.0;
     let rec = TickRecord {
         time_us: 12_345_678,
         xc,
-        dt: 0.012_500_000_000_000_001,
+        dt: 0.0125 + f64::EPSILON * 0.0125,
         source: ControlSource::Lqr,
         integrate: true,
         slack: false,
