@@ -223,3 +223,50 @@ fn tick_record_round_trips_bit_exact_through_the_wire() {
     other.array_id = 1;
     assert!(TickRecord::from_message(&other).is_none());
 }
+
+#[test]
+fn csv_export_writes_one_file_per_message_with_field_names() {
+    use mavlink::dialects::ardupilotmega as apm;
+    use slung::link::frame;
+    use slung::link::tlog::TlogWriter;
+    let mut w = TlogWriter::new(Vec::new());
+    let h = slung::link::MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: 0,
+    };
+    let t0 = 1_700_000_000_000_000u64;
+    for k in 0..3u32 {
+        let hb = slung::link::MavMessage::HEARTBEAT(apm::HEARTBEAT_DATA {
+            custom_mode: 6 << 16,
+            ..Default::default()
+        });
+        w.write(t0 + k as u64 * 1_000_000, &frame::encode_v2(&h, &hb))
+            .unwrap();
+        let nv = slung::link::messages::named_value_float(k, "swing_deg", 1.5).unwrap();
+        w.write(t0 + k as u64 * 1_000_000 + 10, &frame::encode_v2(&h, &nv))
+            .unwrap();
+    }
+    let (records, _) = TlogReader::from_bytes(w.into_inner().unwrap()).read_all();
+    let dir = tempfile::tempdir().unwrap();
+    let files = replay::csv::export(&records, dir.path()).unwrap();
+    assert_eq!(files.len(), 2);
+    let hb = std::fs::read_to_string(dir.path().join("HEARTBEAT.csv")).unwrap();
+    let lines: Vec<&str> = hb.lines().collect();
+    assert_eq!(lines.len(), 4);
+    assert!(
+        lines[0].starts_with("timestamp_us,sysid,compid,seq,custom_mode,"),
+        "{}",
+        lines[0]
+    );
+    assert!(
+        lines[1].starts_with("1700000000000000,1,1,0,393216,"),
+        "{}",
+        lines[1]
+    );
+    let nv = std::fs::read_to_string(dir.path().join("NAMED_VALUE_FLOAT.csv")).unwrap();
+    assert_eq!(
+        nv.lines().nth(2).unwrap(),
+        "1700000001000010,1,1,0,1,1.5,swing_deg"
+    );
+}

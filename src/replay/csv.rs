@@ -17,7 +17,11 @@ fn fields(body: &str) -> Vec<(String, String)> {
     let bytes = body.as_bytes();
     let mut push = |s: &str| {
         if let Some((k, v)) = s.split_once(':') {
-            out.push((k.trim().to_string(), v.trim().to_string()));
+            let v = v.trim();
+            out.push((
+                k.trim().to_string(),
+                char_array(v).unwrap_or_else(|| v.to_string()),
+            ));
         }
     };
     let mut i = 0;
@@ -37,6 +41,27 @@ fn fields(body: &str) -> Vec<(String, String)> {
     }
     push(&body[start..]);
     out
+}
+
+/// `CharArray { data: [104, 105, 0], str_len: 2 }` (the dialect's char[] fields) as text.
+fn char_array(v: &str) -> Option<String> {
+    let rest = v.strip_prefix("CharArray {")?;
+    let (a, b) = (rest.find('[')?, rest.find(']')?);
+    let bytes: Vec<u8> = rest
+        .get(a + 1..b)?
+        .split(',')
+        .filter_map(|x| x.trim().parse::<u8>().ok())
+        .collect();
+    let len: usize = rest
+        .get(b..)?
+        .split("str_len:")
+        .nth(1)?
+        .trim()
+        .trim_end_matches('}')
+        .trim()
+        .parse()
+        .ok()?;
+    Some(String::from_utf8_lossy(bytes.get(..len.min(bytes.len()))?).into_owned())
 }
 
 /// The fields of a message, by name, in the dialect's order.
