@@ -128,6 +128,7 @@ pub async fn run(
         controller: opts.controller,
         lqr: opts.lqr,
         trajectory: opts.trajectory,
+        bound: None,
     };
     let report = crate::fly::run::run(settings, fly_opts, shutdown)
         .await

@@ -11,7 +11,7 @@ use slung::fly::run::{run, FlyOptions, FlyReport, FlySettings};
 use slung::fly::Phase;
 use slung::link::session::Handover;
 use slung::link::tlog::{TlogReader, TlogRecord};
-use slung::mpc::{ControllerKind, Hover};
+use slung::mpc::{ControllerKind, Hover, Reference};
 use slung::sitl::server::{Server, ServerOptions};
 use slung::sitl::{FlightMode, SitlConfig, Snapshot};
 use std::path::Path;
@@ -81,6 +81,7 @@ async fn fly_with(
         controller: build_controller(&cfg, controller, "clarabel").unwrap(),
         lqr: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
         trajectory,
+        bound: None,
     };
     let report = tokio::time::timeout(
         Duration::from_secs_f64(stop_after_s + 10.0),
@@ -179,7 +180,15 @@ async fn px4_airborne_mpc_on_the_wire_and_ctrl_c_hands_over_to_loiter() {
     let t_b = t_a + 3.0;
     let n = sp.iter().filter(|s| s.0 >= t_a && s.0 < t_b).count();
     let rate = n as f64 / 3.0;
-    eprintln!("setpoint rate {rate:.1} Hz, overruns {}", r.overruns);
+    let mut solve: Vec<f64> = r.ticks.iter().map(|t| t.solve_ms).collect();
+    solve.sort_by(f64::total_cmp);
+    eprintln!(
+        "setpoint rate {rate:.1} Hz, overruns {}, solve median {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        r.overruns,
+        solve[solve.len() / 2],
+        solve[solve.len() * 99 / 100],
+        solve[solve.len() - 1]
+    );
     assert!((rate - 80.0).abs() <= 4.0, "setpoint rate {rate} Hz");
     let mpc_solved = r.ticks.iter().filter(|t| t.status == "solved").count();
     assert!(
@@ -347,4 +356,349 @@ async fn px4_full_sequence_from_the_ground_with_the_load() {
     assert_eq!(f.last.mode, FlightMode::Land);
     let d = (f.last.state.r.xy() - f.last.state.r_load.xy()).norm();
     assert!(d >= 0.5, "the vehicle lands {d} m from the load");
+}
+
+/// The vehicle goes silent mid-flight (the SITL stops): the link-loss failsafe fires, fly
+/// records it, asks for the autopilot's land mode, reports that it went unacknowledged,
+/// and ends on its own.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn link_loss_mid_flight_is_recorded_and_land_is_requested() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("lost.tlog");
+    let server = Server::bind(
+        SitlConfig {
+            start_airborne: true,
+            ..SitlConfig::default()
+        },
+        ServerOptions {
+            link: "udpin:127.0.0.1:0".into(),
+            ..ServerOptions::default()
+        },
+    )
+    .await
+    .unwrap();
+    let port = server.local_addr().unwrap().port();
+    let sitl_task = tokio::spawn(server.run(tokio::time::sleep(Duration::from_secs(5))));
+    let cfg = Config::default();
+    let mut settings = FlySettings::default();
+    settings.fly.session.link_timeout_s = 1.0;
+    settings.fly.session.ack_timeout_s = 0.3;
+    settings.fly.session.max_tries = 2;
+    let opts = FlyOptions {
+        connect: format!("udpout:127.0.0.1:{port}"),
+        mocap: None,
+        arm: false,
+        duration_s: 60.0,
+        record: Some(tlog.clone()),
+        forward_mocap: false,
+        status_line: false,
+        controller: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
+        lqr: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
+        trajectory: Box::new(Hover::default()),
+        bound: None,
+    };
+    let r = tokio::time::timeout(
+        Duration::from_secs(20),
+        run(settings, opts, std::future::pending::<()>()),
+    )
+    .await
+    .expect("fly ends by itself after the link loss")
+    .unwrap();
+    let _ = sitl_task.await;
+    eprintln!(
+        "phases {:?}\nevents {:#?}\nfailsafe {:?}",
+        r.phases, r.events, r.failsafe
+    );
+    let f = r.failsafe.as_deref().unwrap_or("");
+    assert!(f.starts_with("link lost"), "failsafe: {f}");
+    let t_fs = r
+        .phases
+        .iter()
+        .find(|p| p.1 == Phase::FailsafeLand)
+        .expect("failsafe land")
+        .0;
+    assert!(
+        t_fs > 5.0 && t_fs < 5.0 + 1.0 + 0.5,
+        "fires ~1 s after silence: {t_fs}"
+    );
+    assert!(r.events.iter().any(|e| e.starts_with("link lost")));
+    assert!(
+        r.events
+            .iter()
+            .any(|e| e.contains("did not acknowledge AUTO.LAND after 2 tries")),
+        "the unacknowledged land request is reported"
+    );
+    let (records, _) = TlogReader::open(&tlog).unwrap().read_all();
+    let lands = records
+        .iter()
+        .filter(|rec| {
+            matches!(&rec.msg,
+            MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_DO_SET_MODE
+                && d.param2 == 4.0 && d.param3 == 6.0)
+        })
+        .count();
+    assert_eq!(lands, 2, "AUTO.LAND requested, and retried once");
+}
+
+fn airborne_with_dropout(start: f64, duration: f64) -> SitlConfig {
+    let mut c = SitlConfig {
+        start_airborne: true,
+        ..SitlConfig::default()
+    };
+    c.mocap.dropout_windows = vec![slung::sitl::mocap::DropoutWindow {
+        start,
+        duration,
+        vehicle: true,
+        load: true,
+    }];
+    c
+}
+
+/// Mocap stops mid-flight: after `mocap_max_age_s` the stale-mocap failsafe hands the
+/// vehicle to AUTO.LOITER, and `failsafe_hold_s` later to AUTO.LAND.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stale_mocap_over_udp_holds_then_lands() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("stale.tlog");
+    let mut settings = FlySettings::default();
+    settings.fly.failsafe_hold_s = 1.0;
+    let f = fly_with(
+        airborne_with_dropout(4.5, 30.0),
+        settings.clone(),
+        ControllerKind::Lqr,
+        false,
+        Box::new(Hover::default()),
+        60.0,
+        12.0,
+        &tlog,
+    )
+    .await;
+    let r = &f.report;
+    eprintln!(
+        "phases {:?}\nevents {:#?}\nfailsafe {:?}",
+        r.phases, r.events, r.failsafe
+    );
+    assert!(
+        r.failsafe
+            .as_deref()
+            .unwrap_or("")
+            .starts_with("stale mocap"),
+        "{:?}",
+        r.failsafe
+    );
+    let at = |p: Phase| r.phases.iter().find(|x| x.1 == p).map(|x| x.0);
+    let hold = at(Phase::FailsafeHold).expect("hold");
+    let land = at(Phase::FailsafeLand).expect("land");
+    assert!(
+        (hold - 4.5 - settings.fly.mocap_max_age_s).abs() < 0.3,
+        "hold when the newest sample is mocap_max_age_s old: {hold}"
+    );
+    assert!(
+        (land - hold - 1.0).abs() < 0.1,
+        "land failsafe_hold_s later"
+    );
+    assert!(r.events.iter().any(|e| e.contains("AUTO.LOITER")));
+    assert!(r.session.contains("HandedOver(Land)"), "{}", r.session);
+    assert_eq!(f.last.mode, FlightMode::Land);
+    assert!(r.phases.last().unwrap().0 < 11.0, "fly ends on its own");
+}
+
+/// A 300 ms mocap dropout is coasted through on the estimator's prediction: no failsafe, no
+/// crash, no fly-away.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_300_ms_mocap_dropout_is_coasted_through() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("drop.tlog");
+    let f = fly_with(
+        airborne_with_dropout(4.5, 0.3),
+        FlySettings::default(),
+        ControllerKind::Lqr,
+        false,
+        Box::new(Hover::default()),
+        60.0,
+        7.0,
+        &tlog,
+    )
+    .await;
+    let r = &f.report;
+    assert!(r.failsafe.is_none(), "{:?}", r.failsafe);
+    let worst = r
+        .ticks
+        .iter()
+        .filter(|t| t.t > 4.0)
+        .map(|t| (t.x.fixed_rows::<3>(0) - t.x_ref.fixed_rows::<3>(0)).norm())
+        .fold(0.0, f64::max);
+    let truth = (f.last.state.r - Hover::default().position(0.0)).norm();
+    eprintln!("worst estimated error after the dropout {worst:.3} m, true {truth:.3} m");
+    assert!(worst < 0.1, "estimated position error {worst} m");
+    assert!(truth < 0.1, "true position error at the end {truth} m");
+}
+
+/// The plant makes 10 % less thrust than commanded (SITL `plant.thrust_factor` = 0.9): with
+/// the z integrator (on by default in fly) the steady hover z error is < 2 cm; without it,
+/// measurably larger. Two 14 s flights, so ignored by default. The LQR keeps the solver's
+/// timing on a busy machine out of this test of the integrator.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore]
+async fn z_integrator_absorbs_a_10_percent_thrust_miscalibration_over_mavlink() {
+    let mut errs = Vec::new();
+    for enabled in [true, false] {
+        let dir = tempfile::tempdir().unwrap();
+        let tlog = dir.path().join("zi.tlog");
+        let mut sitl = SitlConfig {
+            start_airborne: true,
+            ..SitlConfig::default()
+        };
+        sitl.plant.thrust_factor = 0.9;
+        let mut settings = FlySettings::default();
+        settings.fly.z_integrator.enabled = enabled;
+        let f = fly_with(
+            sitl,
+            settings,
+            ControllerKind::Lqr,
+            false,
+            Box::new(Hover::default()),
+            60.0,
+            14.0,
+            &tlog,
+        )
+        .await;
+        let r = &f.report;
+        if std::env::var_os("FLY_DEBUG").is_some() {
+            eprintln!("phases {:?}\nevents {:#?}", r.phases, r.events);
+            eprintln!(
+                "sitl end: r {:?} rL {:?} mode {:?} armed {}",
+                f.last.state.r, f.last.state.r_load, f.last.mode, f.last.armed
+            );
+            for (t, p) in r.ticks.iter().zip(&r.tick_phases).step_by(20) {
+                eprintln!(
+                    "t {:.2} {:?} z {:.3} zref {:.3} fT {:.2} status {} fb {}",
+                    t.t, p, t.x[2], t.x_ref[2], t.u[3], t.status, t.fallback
+                );
+            }
+        }
+        assert!(r.failsafe.is_none(), "{:?}", r.failsafe);
+        let track: Vec<_> = r
+            .ticks
+            .iter()
+            .zip(&r.tick_phases)
+            .filter(|(_, p)| **p == Phase::Track)
+            .map(|(t, _)| t)
+            .collect();
+        let t_end = track.last().unwrap().t;
+        let late: Vec<f64> = track
+            .iter()
+            .filter(|t| t.t > t_end - 3.0)
+            .map(|t| (t.x[2] - t.x_ref[2]).abs())
+            .collect();
+        let e = late.iter().sum::<f64>() / late.len() as f64;
+        eprintln!("integrator {enabled}: steady |z - z*| {e:.4} m");
+        errs.push(e);
+    }
+    assert!(errs[0] < 0.02, "with the integrator {} m", errs[0]);
+    assert!(
+        errs[1] > 3.0 * errs[0] && errs[1] > 0.03,
+        "without {} m",
+        errs[1]
+    );
+}
+
+/// The real PX4-SITL topology: fly listens (`udpin`, here on an ephemeral port), the vehicle
+/// sends to it, fly pins the vehicle's address and answers there; a datagram from another
+/// address (a second "vehicle" claiming the same system id and OFFBOARD) does not redirect
+/// or confuse the session.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn udpin_pins_the_vehicle_and_ignores_a_rogue_sender() {
+    let _ = tracing_subscriber::fmt().with_test_writer().try_init();
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("udpin.tlog");
+    let cfg = Config::default();
+    let (bound_tx, bound_rx) = tokio::sync::oneshot::channel();
+    let opts = FlyOptions {
+        connect: "udpin:127.0.0.1:0".into(),
+        mocap: None,
+        arm: false,
+        duration_s: 60.0,
+        record: Some(tlog.clone()),
+        forward_mocap: false,
+        status_line: false,
+        controller: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
+        lqr: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
+        trajectory: Box::new(Hover::default()),
+        bound: Some(bound_tx),
+    };
+    let fly = tokio::spawn(run(
+        FlySettings::default(),
+        opts,
+        tokio::time::sleep(Duration::from_secs(6)),
+    ));
+    let fly_addr = bound_rx.await.unwrap().expect("a UDP address");
+    let server = Server::bind(
+        SitlConfig {
+            start_airborne: true,
+            ..SitlConfig::default()
+        },
+        ServerOptions {
+            link: format!("udpout:127.0.0.1:{}", fly_addr.port()),
+            ..ServerOptions::default()
+        },
+    )
+    .await
+    .unwrap();
+    let snap = server.subscribe();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let sitl_task = tokio::spawn(server.run(async {
+        let _ = stop_rx.await;
+    }));
+    // A rogue sender: heartbeats from sysid 1 (the vehicle's id) claiming POSCTL, armed,
+    // every 100 ms from another socket.
+    let rogue = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let hb = slung::link::messages::autopilot_heartbeat(&slung::link::messages::AutopilotStatus {
+        autopilot: slung::link::messages::AutopilotKind::Px4,
+        vehicle_type: mavlink::dialects::ardupilotmega::MavType::MAV_TYPE_QUADROTOR,
+        armed: true,
+        custom_mode: 3 << 16,
+        system_status: mavlink::dialects::ardupilotmega::MavState::MAV_STATE_ACTIVE,
+    });
+    let header = mavlink::MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: 0,
+    };
+    let bytes = slung::link::frame::encode_v2(&header, &hb);
+    let rogue_task = tokio::spawn(async move {
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        let mut buf = [0u8; 512];
+        let mut got = 0usize;
+        for _ in 0..40 {
+            let _ = rogue.send_to(&bytes, fly_addr).await;
+            while let Ok(Ok(_)) =
+                tokio::time::timeout(Duration::from_millis(1), rogue.recv_from(&mut buf)).await
+            {
+                got += 1;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        got
+    });
+    let r = tokio::time::timeout(Duration::from_secs(20), fly)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    let rogue_got = rogue_task.await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let last = *snap.borrow();
+    let _ = stop_tx.send(());
+    let _ = sitl_task.await;
+    eprintln!("phases {:?}\nevents {:#?}", r.phases, r.events);
+    assert_eq!(rogue_got, 0, "nothing was sent to the rogue address");
+    assert!(
+        r.link.from_unpinned > 0,
+        "the rogue frames arrived and were counted"
+    );
+    let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
+    assert!(phases.contains(&Phase::Track), "{phases:?}");
+    assert!(r.session.contains("HandedOver(Hold)"), "{}", r.session);
+    assert_eq!(last.mode, FlightMode::Hold);
 }
