@@ -15,7 +15,9 @@
 //! keeps streaming until the autopilot confirms it (or `shutdown_timeout_s` passes); only
 //! then does the stream stop.
 //!
-//! Time: seconds since the start of `run` on the monotonic clock, read only here.
+//! Time: seconds since the start of `run` on the monotonic clock, read only here, in whole
+//! microseconds (so the tick time recorded in the tlog's tick record, see
+//! [`super::record`], is bit-identical to the one the controller used).
 
 use super::config::FlyConfig;
 use super::integrator::ZIntegrator;
@@ -173,6 +175,8 @@ enum ToIo {
     Setpoint(f64, RateThrustCommand),
     Request(Request),
     Telemetry(Telemetry),
+    /// Write this message to the tlog only (tick record, reference): not sent.
+    Record(Box<MavMessage>),
     Done(Box<ControlOutcome>),
 }
 
@@ -225,7 +229,7 @@ impl ClockMap {
 }
 
 fn now_s(t0: Instant) -> f64 {
-    t0.elapsed().as_secs_f64()
+    t0.elapsed().as_micros() as f64 * 1e-6
 }
 
 /// Fly until the sequence ends (or a failsafe ends it), or until `shutdown` completes, in
@@ -505,6 +509,16 @@ pub async fn run(
                     Some(ToIo::Request(Request::Engage)) => session.engage(t),
                     Some(ToIo::Request(Request::HandOver(h))) => session.hand_over(t, h),
                     Some(ToIo::Telemetry(tm)) => telemetry = tm,
+                    Some(ToIo::Record(m)) => {
+                        if let Some(s) = &sink {
+                            let h = crate::link::MavHeader {
+                                system_id: gs as u32,
+                                component_id: gc,
+                                sequence: 0,
+                            };
+                            s.record(unix_time_us_now(), &crate::link::frame::encode_v2(&h, &m));
+                        }
+                    }
                     Some(ToIo::Done(o)) => {
                         outcome = Some(*o);
                         break;
@@ -681,6 +695,7 @@ fn control_loop(
         tick_phases: Vec::new(),
     };
     let mut last_t = next;
+    let mut n_ticks = 0u64;
     loop {
         let now = now_s(t0);
         if next > now {
@@ -795,6 +810,27 @@ fn control_loop(
                     fallback: any_fallback,
                 });
                 out.tick_phases.push(step.phase);
+                // For replay: the tick record, and the reference at 10 Hz.
+                let rec = super::record::TickRecord {
+                    time_us: (t * 1e6).round() as u64,
+                    xc,
+                    dt,
+                    source: c,
+                    integrate: step.integrate,
+                    slack: step.slack,
+                    phase: step.phase,
+                    failsafe: seq.failsafe().is_some(),
+                    segment: reference.segment,
+                    solve_ms,
+                    fallback: any_fallback,
+                };
+                let _ = tx.send(ToIo::Record(Box::new(rec.to_message())));
+                if n_ticks.is_multiple_of(8) {
+                    if let Some(m) = super::record::reference_message(&reference, t) {
+                        let _ = tx.send(ToIo::Record(Box::new(m)));
+                    }
+                }
+                n_ticks += 1;
                 Some(u)
             }
             (_, None) => {

@@ -1,0 +1,272 @@
+//! `slung replay` (issue 7): a SITL flight recorded by `fly --record` replays to the same
+//! commands; a corrupted copy is read with its damage counted; a pymavlink tlog is read
+//! with pymavlink's own message counts.
+
+use slung::cli::build_controller_untimed;
+use slung::config::Config;
+use slung::demo::{self, DemoOptions};
+use slung::link::tlog::{TlogCounts, TlogReader, TlogRecord};
+use slung::mpc::{ControllerKind, FigureEight};
+use slung::replay::{self, Alignment, ReplayOptions, ReplayResult};
+use std::path::PathBuf;
+
+fn run_replay(cfg: &Config, records: &[TlogRecord], counts: TlogCounts) -> ReplayResult {
+    replay::replay(
+        records,
+        counts,
+        ReplayOptions {
+            config: cfg.clone(),
+            controller: build_controller_untimed(cfg, ControllerKind::Mpc, "riccati").unwrap(),
+            lqr: build_controller_untimed(cfg, ControllerKind::Lqr, "riccati").unwrap(),
+            trajectory: Box::new(FigureEight::default()),
+            alignment: Alignment::BestFit,
+            reestimate: false,
+        },
+    )
+}
+
+/// One SITL flight (the demo sequence with a 2 s figure-eight, about 22 s of real time)
+/// serves the reproduction, determinism and corruption checks.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn recorded_sitl_flight_replays_to_the_recorded_commands() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = Config::default();
+    let opts = DemoOptions {
+        controller: slung::cli::build_controller(&cfg, ControllerKind::Mpc, "riccati").unwrap(),
+        lqr: slung::cli::build_controller(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
+        trajectory: Box::new(FigureEight::default()),
+        duration_s: 2.0,
+        out_dir: dir.path().to_path_buf(),
+        status_line: false,
+    };
+    let flown = demo::run(&cfg, opts, std::future::pending()).await.unwrap();
+    let tlog = dir.path().join("flight.tlog");
+    let bytes = std::fs::read(&tlog).unwrap();
+    let (records, counts) = TlogReader::from_bytes(bytes.clone()).read_all();
+    assert!(counts.is_clean(), "{counts:?}");
+
+    let r = run_replay(&cfg, &records, counts.clone());
+    let c = &r.commands;
+    eprintln!("commands {c:?}");
+    // Every controller tick fly ran is in the file and was re-run.
+    assert_eq!(r.tick_records, flown.report.ticks.len());
+    assert_eq!(r.ticks.len(), flown.report.ticks.len());
+    // Each has its setpoint (fly streams one per tick once the vehicle is discovered).
+    assert_eq!(c.compared, flown.report.ticks.len(), "{c:?}");
+    // The controller is deterministic: equal to 1e-5 (the wire's f32 rounding is ~1e-7),
+    // on every tick up to fly's first fallback (a solve that hit its wall-clock limit on
+    // this loaded machine: the one input not in the data); fly rarely falls back here.
+    assert!(c.compared_before_fallback >= c.compared / 2, "{c:?}");
+    for (axis, d) in ["p", "q", "r", "thrust"]
+        .iter()
+        .zip(c.max_abs_before_fallback)
+    {
+        assert!(d <= 1e-5, "{axis}: recomputed differs by {d}: {c:?}");
+    }
+    if c.fly_fallback_ticks == 0 {
+        for d in c.max_abs {
+            assert!(d <= 1e-5, "{c:?}");
+        }
+    }
+    // The phases fly went through, from its tick records.
+    let phases: Vec<&str> = r.phases.iter().map(|e| e.what.as_str()).collect();
+    for p in ["takeoff", "track", "land"] {
+        assert!(phases.contains(&p), "{p} missing from {phases:?}");
+    }
+    assert_eq!(
+        r.metrics.constraint_violations,
+        flown.metrics.constraint_violations
+    );
+    // Tracking from the recorded states equals what fly measured on the same ticks.
+    assert!(
+        (r.metrics.mean_abs_x_err_load_mm - flown.metrics.mean_abs_x_err_load_mm).abs() < 1e-6,
+        "replay {:?} fly {:?}",
+        r.metrics,
+        flown.metrics
+    );
+    assert!(r.reference.starts_with("tlog"), "{}", r.reference);
+    // Link statistics: the SITL's mocap at its configured rate, nothing lost on loopback.
+    let mocap = &r.link.per_message["ATT_POS_MOCAP"];
+    assert!(mocap.rate_hz > 100.0, "{mocap:?}");
+    assert_eq!(r.link.lost, 0, "{:?}", r.link);
+
+    // Deterministic: the same file and config give byte-identical JSON.
+    let a = r.to_json().to_string();
+    let b = run_replay(&cfg, &records, counts).to_json().to_string();
+    assert_eq!(a, b);
+
+    // A corrupted copy: bytes flipped in the middle, garbage inserted, the tail cut.
+    let mut bad = bytes.clone();
+    for k in 1..20 {
+        let at = k * bad.len() / 23;
+        bad[at] ^= 0x5A;
+    }
+    let at = bad.len() / 3;
+    bad.splice(at..at, (0..777u32).map(|i| (i * 31 % 251) as u8));
+    bad.truncate(bad.len() - 7);
+    let (bad_records, bad_counts) = TlogReader::from_bytes(bad).read_all();
+    eprintln!("corrupted: {bad_counts:?}");
+    assert!(bad_counts.truncated_tail || bad_counts.garbage_bytes > 0);
+    assert!(
+        bad_counts.bad_crc + bad_counts.resyncs > 0,
+        "{bad_counts:?}"
+    );
+    assert!(bad_counts.garbage_bytes >= 777, "{bad_counts:?}");
+    assert!(bad_records.len() < records.len());
+    assert!(bad_records.len() > records.len() * 9 / 10);
+    let rb = run_replay(&cfg, &bad_records, bad_counts.clone());
+    let j = rb.to_json();
+    assert_eq!(j["tlog"]["garbage_bytes"], bad_counts.garbage_bytes);
+    assert!(rb.ticks.len() > r.ticks.len() * 9 / 10);
+}
+
+fn python() -> Option<PathBuf> {
+    let p = std::env::var_os("SLUNG_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"));
+    p.exists().then_some(p)
+}
+
+#[test]
+fn pymavlink_tlog_is_read_with_pymavlinks_counts() {
+    let Some(py) = python() else {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI is set but no python with pymavlink (SLUNG_PYTHON or .venv/bin/python)"
+        );
+        eprintln!("SKIPPED: no python venv (set SLUNG_PYTHON)");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("py.tlog");
+    let out = std::process::Command::new(py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scripts/replay_pymavlink_tlog.py"))
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let theirs: std::collections::BTreeMap<String, u64> =
+        serde_json::from_slice(out.stdout.trim_ascii()).unwrap();
+    let (records, counts) = TlogReader::open(&path).unwrap().read_all();
+    assert!(counts.is_clean(), "{counts:?}");
+    assert_eq!(counts.per_message, theirs);
+    assert_eq!(counts.records, theirs.values().sum::<u64>());
+    // Replay works on it: no tick records, so the reference is aligned by best fit, and
+    // the commands come from the estimator's state.
+    let cfg = Config::default();
+    let r = run_replay(&cfg, &records, counts);
+    assert!(r.reference.contains("best fit"), "{}", r.reference);
+    assert_eq!(r.tick_records, 0);
+    assert!(r.ticks.len() >= 45, "{}", r.ticks.len());
+    assert_eq!(r.link.per_message["ATT_POS_MOCAP"].count, 800);
+    assert!((r.link.per_message["ATT_POS_MOCAP"].rate_hz - 200.0).abs() < 1.0);
+    assert_eq!(r.link.lost, 0);
+}
+
+#[test]
+fn tick_record_round_trips_bit_exact_through_the_wire() {
+    use slung::fly::record::TickRecord;
+    use slung::fly::sequencer::{ControlSource, Segment};
+    use slung::fly::Phase;
+    use slung::link::frame;
+    let mut xc = slung::model::State::zeros();
+    for k in 0..13 {
+        // Values whose low mantissa bits an f32 pair (hi + lo) would not keep.
+        xc[k] = (k as f64 + 0.1).sin() * 1.234_567_890_123_456e-3 + 1.0 / 3.0;
+    }
+    xc[4] = -0.0;
+    let rec = TickRecord {
+        time_us: 12_345_678,
+        xc,
+        dt: 0.0125 + f64::EPSILON * 0.0125,
+        source: ControlSource::Lqr,
+        integrate: true,
+        slack: false,
+        phase: Phase::Sidestep,
+        failsafe: false,
+        segment: Segment::Line {
+            from: nalgebra::Vector3::new(0.1, -0.2, -1.5),
+            to: nalgebra::Vector3::new(0.1, 1.0 / 7.0, -1.5),
+            t0: 21.512_345_678_9,
+            speed: 0.3,
+            yaw: std::f64::consts::FRAC_PI_3,
+        },
+        solve_ms: 0.278,
+        fallback: true,
+    };
+    let h = slung::link::MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    let bytes = frame::encode_v2(&h, &rec.to_message());
+    // MAVLink 2, message id 350 (DEBUG_FLOAT_ARRAY), from 255/190.
+    assert_eq!(&bytes[..1], &[0xFD]);
+    assert_eq!(&bytes[5..10], &[255, 190, 0x5E, 0x01, 0x00]);
+    let f = frame::parse_frame(&bytes).unwrap();
+    let slung::link::MavMessage::DEBUG_FLOAT_ARRAY(d) = f.decode().unwrap() else {
+        panic!("not a DEBUG_FLOAT_ARRAY")
+    };
+    let back = TickRecord::from_message(&d).unwrap();
+    assert_eq!(back.time_us, rec.time_us);
+    for k in 0..13 {
+        assert_eq!(back.xc[k].to_bits(), rec.xc[k].to_bits(), "x[{k}]");
+    }
+    assert_eq!(back.dt.to_bits(), rec.dt.to_bits());
+    assert_eq!(back, rec);
+    // Another tool's DEBUG_FLOAT_ARRAY is not a tick record.
+    let mut other = d.clone();
+    other.array_id = 1;
+    assert!(TickRecord::from_message(&other).is_none());
+}
+
+#[test]
+fn csv_export_writes_one_file_per_message_with_field_names() {
+    use mavlink::dialects::ardupilotmega as apm;
+    use slung::link::frame;
+    use slung::link::tlog::TlogWriter;
+    let mut w = TlogWriter::new(Vec::new());
+    let h = slung::link::MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: 0,
+    };
+    let t0 = 1_700_000_000_000_000u64;
+    for k in 0..3u32 {
+        let hb = slung::link::MavMessage::HEARTBEAT(apm::HEARTBEAT_DATA {
+            custom_mode: 6 << 16,
+            ..Default::default()
+        });
+        w.write(t0 + k as u64 * 1_000_000, &frame::encode_v2(&h, &hb))
+            .unwrap();
+        let nv = slung::link::messages::named_value_float(k, "swing_deg", 1.5).unwrap();
+        w.write(t0 + k as u64 * 1_000_000 + 10, &frame::encode_v2(&h, &nv))
+            .unwrap();
+    }
+    let (records, _) = TlogReader::from_bytes(w.into_inner().unwrap()).read_all();
+    let dir = tempfile::tempdir().unwrap();
+    let files = replay::csv::export(&records, dir.path()).unwrap();
+    assert_eq!(files.len(), 2);
+    let hb = std::fs::read_to_string(dir.path().join("HEARTBEAT.csv")).unwrap();
+    let lines: Vec<&str> = hb.lines().collect();
+    assert_eq!(lines.len(), 4);
+    assert!(
+        lines[0].starts_with("timestamp_us,sysid,compid,seq,custom_mode,"),
+        "{}",
+        lines[0]
+    );
+    assert!(
+        lines[1].starts_with("1700000000000000,1,1,0,393216,"),
+        "{}",
+        lines[1]
+    );
+    let nv = std::fs::read_to_string(dir.path().join("NAMED_VALUE_FLOAT.csv")).unwrap();
+    assert_eq!(
+        nv.lines().nth(2).unwrap(),
+        "1700000001000010,1,1,0,1,1.5,swing_deg"
+    );
+}
