@@ -518,6 +518,27 @@ fn run_sitl(a: SitlArgs) -> Result<(), CliError> {
     })
 }
 
+/// `tracing` logs on stderr, filtered by `RUST_LOG` (default `info`).
+fn init_logging() {
+    let _ = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .try_init();
+}
+
+/// The runtime of `fly` and `demo`: two workers for the I/O tasks (the solve has its own
+/// thread).
+fn flight_runtime() -> Result<tokio::runtime::Runtime, CliError> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::Fly(e.to_string()))
+}
+
 fn run_fly(a: FlyArgs) -> Result<(), CliError> {
     use crate::fly::run::{FlyOptions, FlySettings};
     let settings = FlySettings::load(a.config.as_deref())?;
@@ -531,13 +552,7 @@ fn run_fly(a: FlyArgs) -> Result<(), CliError> {
     let trajectory = reference::from_name(&a.trajectory, &cfg.figure8, &cfg.hover)?;
     let controller = build_controller(cfg, a.controller, &a.solver)?;
     let lqr = build_controller(cfg, ControllerKind::Lqr, &a.solver)?;
-    let _ = tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .try_init();
+    init_logging();
     let opts = FlyOptions {
         connect: a.connect,
         mocap: a.mocap,
@@ -551,11 +566,7 @@ fn run_fly(a: FlyArgs) -> Result<(), CliError> {
         trajectory,
         bound: None,
     };
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .map_err(|e| CliError::Fly(e.to_string()))?;
+    let rt = flight_runtime()?;
     let report = rt
         .block_on(crate::fly::run::run(settings, opts, async {
             let _ = tokio::signal::ctrl_c().await;
@@ -602,23 +613,13 @@ fn run_demo(a: DemoArgs) -> Result<(), CliError> {
     let controller = build_controller(&cfg, a.controller, &a.solver)?;
     let lqr = build_controller(&cfg, ControllerKind::Lqr, &a.solver)?;
     if !a.json {
-        let _ = tracing_subscriber::fmt()
-            .with_writer(std::io::stderr)
-            .with_env_filter(
-                tracing_subscriber::EnvFilter::try_from_default_env()
-                    .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-            )
-            .try_init();
+        init_logging();
         eprintln!(
             "slung demo: SITL + fly over loopback MAVLink; take-off with the load, {} for {} s, lower, land. Ctrl-C hands over to the autopilot.",
             a.trajectory, a.duration
         );
     }
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .map_err(|e| CliError::Fly(e.to_string()))?;
+    let rt = flight_runtime()?;
     let opts = crate::demo::DemoOptions {
         controller,
         lqr,

@@ -236,32 +236,11 @@ fn mavlink1_records_are_read() {
 
 // ----- pymavlink cross-checks -----------------------------------------------------------
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+mod common;
+use common::repo;
 
-/// Python with pymavlink, or `None` (after printing why) when absent outside CI.
 fn python() -> Option<PathBuf> {
-    let py = std::env::var_os("SLUNG_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| repo().join(".venv/bin/python"));
-    let ok = Command::new(&py)
-        .args(["-c", "import pymavlink"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if ok {
-        return Some(py);
-    }
-    let msg = format!(
-        "python with pymavlink not found at {} (set SLUNG_PYTHON or run scripts/setup-venv.sh)",
-        py.display()
-    );
-    if std::env::var_os("CI").is_some() {
-        panic!("{msg}; CI is set, so this is a failure");
-    }
-    eprintln!("SKIPPED: {msg}");
-    None
+    common::python_with("import pymavlink", "pymavlink")
 }
 
 fn run_script(py: &Path, args: &[&str]) -> serde_json::Value {

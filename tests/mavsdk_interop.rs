@@ -19,33 +19,12 @@ use std::time::{Duration, Instant};
 use slung::sitl::server::{Server, ServerOptions};
 use slung::sitl::{FlightMode, SitlConfig, Snapshot};
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+mod common;
+use common::repo;
 
-/// Python with MAVSDK v4 (`mavsdk.asyncio` exists only since v4), or `None` (after printing
-/// why) when absent outside CI.
+/// Python with MAVSDK v4 (`mavsdk.asyncio` exists only since v4).
 fn python() -> Option<PathBuf> {
-    let py = std::env::var_os("SLUNG_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| repo().join(".venv/bin/python"));
-    let ok = Command::new(&py)
-        .args(["-c", "from mavsdk.asyncio import Mavsdk"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if ok {
-        return Some(py);
-    }
-    let msg = format!(
-        "python with MAVSDK v4 (mavsdk>=4) not found at {} (set SLUNG_PYTHON or run scripts/setup-venv.sh)",
-        py.display()
-    );
-    if std::env::var_os("CI").is_some() {
-        panic!("{msg}; CI is set, so this is a failure");
-    }
-    eprintln!("SKIPPED: {msg}");
-    None
+    common::python_with("from mavsdk.asyncio import Mavsdk", "MAVSDK v4 (mavsdk>=4)")
 }
 
 /// Kills the client if the test ends before it does.

@@ -2,6 +2,7 @@
 //! commands; a corrupted copy is read with its damage counted; a pymavlink tlog is read
 //! with pymavlink's own message counts.
 
+mod common;
 use slung::cli::build_controller_untimed;
 use slung::config::Config;
 use slung::demo::{self, DemoOptions};
@@ -120,21 +121,9 @@ async fn recorded_sitl_flight_replays_to_the_recorded_commands() {
     assert!(rb.ticks.len() > r.ticks.len() * 9 / 10);
 }
 
-fn python() -> Option<PathBuf> {
-    let p = std::env::var_os("SLUNG_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"));
-    p.exists().then_some(p)
-}
-
 #[test]
 fn pymavlink_tlog_is_read_with_pymavlinks_counts() {
-    let Some(py) = python() else {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI is set but no python with pymavlink (SLUNG_PYTHON or .venv/bin/python)"
-        );
-        eprintln!("SKIPPED: no python venv (set SLUNG_PYTHON)");
+    let Some(py) = common::python_with("import pymavlink", "pymavlink") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();

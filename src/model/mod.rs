@@ -6,6 +6,7 @@
 //!
 //! Units are SI. Frames: NED inertial (z down, height = −z), FRD body.
 
+pub mod attitude;
 pub mod dynamics;
 pub mod integrate;
 pub mod linear;

@@ -195,15 +195,7 @@ pub fn state_error(x: &State, x_ref: &State) -> State {
     e
 }
 
-/// Wrap an angle to (−π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    let tau = std::f64::consts::TAU;
-    let mut w = a.rem_euclid(tau);
-    if w > std::f64::consts::PI {
-        w -= tau;
-    }
-    w
-}
+pub use crate::model::attitude::wrap_angle;
 
 /// Clip to the input bounds of Table 1. A non-finite component becomes its safe value
 /// (zero rate; the thrust falls back to `u_safe`'s, normally the hover thrust), so NaN can

@@ -433,16 +433,9 @@ pub fn time_boot_ms(t: f64) -> u32 {
 }
 
 /// Quaternion (w, x, y, z) of ZYX Euler angles (φ, θ, ψ) [rad], body FRD → NED.
+/// (MAVLink's f32 fields; the conversion is [`crate::model::attitude::quaternion_from_euler`].)
 pub fn quaternion(phi: f64, theta: f64, psi: f64) -> [f32; 4] {
-    let (sf, cf) = (0.5 * phi).sin_cos();
-    let (st, ct) = (0.5 * theta).sin_cos();
-    let (sp, cp) = (0.5 * psi).sin_cos();
-    [
-        (cf * ct * cp + sf * st * sp) as f32,
-        (sf * ct * cp - cf * st * sp) as f32,
-        (cf * st * cp + sf * ct * sp) as f32,
-        (cf * ct * sp - sf * st * cp) as f32,
-    ]
+    crate::model::attitude::quaternion_from_euler(phi, theta, psi).map(|v| v as f32)
 }
 
 fn param_name(id: &[u8]) -> String {

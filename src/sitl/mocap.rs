@@ -274,18 +274,7 @@ pub struct Mocap {
     pending: Vec<MocapFrame>,
 }
 
-/// The quaternion (w, x, y, z) of ZYX Euler angles (φ, θ, ψ) [rad], eq. (1).
-pub fn quaternion_from_euler(phi: f64, theta: f64, psi: f64) -> [f64; 4] {
-    let (sf, cf) = (0.5 * phi).sin_cos();
-    let (st, ct) = (0.5 * theta).sin_cos();
-    let (sp, cp) = (0.5 * psi).sin_cos();
-    [
-        cf * ct * cp + sf * st * sp,
-        sf * ct * cp - cf * st * sp,
-        cf * st * cp + sf * ct * sp,
-        cf * ct * sp - sf * st * cp,
-    ]
-}
+pub use crate::model::attitude::quaternion_from_euler;
 
 /// q ⊗ δq for a small rotation vector `e` [rad] in body axes.
 fn perturb(q: &[f64; 4], e: &Vector3<f64>) -> [f64; 4] {
