@@ -49,10 +49,11 @@ pub struct ReplayArgs {
     /// TOML configuration (the one flown, or other weights to compare).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// The trajectory flown: `figure8`, `hover`, or a CSV file (fly's tick records give its
-    /// start; for other tlogs it is aligned by --t0 or by best fit).
-    #[arg(long, default_value = "figure8")]
-    pub trajectory: String,
+    /// The reference: `figure8`, `hover`, or a CSV file. Default: the trajectory that
+    /// `slung fly` recorded in the tlog, else the config's figure8. fly's tick records give
+    /// its start; for other tlogs it is aligned by --t0 or by best fit.
+    #[arg(long)]
+    pub trajectory: Option<String>,
     /// Start of the trajectory on the replay clock [s] (tlogs without fly's tick records).
     #[arg(long, allow_hyphen_values = true)]
     pub t0: Option<f64>,
@@ -720,7 +721,10 @@ fn run_demo(a: DemoArgs) -> Result<(), CliError> {
 fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
     use crate::replay::{self, Alignment, ReplayOptions};
     let cfg = Config::load(a.config.as_deref())?;
-    let trajectory = reference::from_name(&a.trajectory, &cfg.figure8, &cfg.hover)?;
+    let trajectory = match &a.trajectory {
+        Some(name) => Some(reference::from_name(name, &cfg.figure8, &cfg.hover)?),
+        None => None,
+    };
     if let Some(t0) = a.t0 {
         if !t0.is_finite() {
             return Err(CliError::Usage(format!("--t0 {t0}: must be finite")));

@@ -504,6 +504,34 @@ async fn stale_mocap_over_udp_holds_then_lands() {
     assert!(r.session.contains("HandedOver(Land)"), "{}", r.session);
     assert_eq!(f.last.mode, FlightMode::Land);
     assert!(r.phases.last().unwrap().0 < 11.0, "fly ends on its own");
+    // The tlog carries the failsafe and its reason, and replay reports them.
+    let (records, counts) = TlogReader::open(&tlog).unwrap().read_all();
+    let cfg = Config::default();
+    let rep = slung::replay::replay(
+        &records,
+        counts,
+        slung::replay::ReplayOptions {
+            config: cfg.clone(),
+            controller: slung::cli::build_controller_untimed(&cfg, ControllerKind::Lqr, "riccati")
+                .unwrap(),
+            lqr: slung::cli::build_controller_untimed(&cfg, ControllerKind::Lqr, "riccati")
+                .unwrap(),
+            trajectory: None,
+            alignment: slung::replay::Alignment::BestFit,
+            reestimate: false,
+        },
+    );
+    let fs: Vec<&str> = rep.failsafes.iter().map(|e| e.what.as_str()).collect();
+    assert!(
+        fs.iter()
+            .any(|w| w.starts_with("fly failsafe: stale mocap")),
+        "{fs:?}"
+    );
+    assert!(
+        rep.reference.contains("recorded trajectory hover"),
+        "{}",
+        rep.reference
+    );
 }
 
 /// A 300 ms mocap dropout is coasted through on the estimator's prediction: no failsafe, no

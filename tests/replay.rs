@@ -1,5 +1,5 @@
 //! `slung replay` (issue 7): a SITL flight recorded by `fly --record` replays to the same
-//! commands; a corrupted copy is read with its damage counted; a pymavlink tlog is read
+//! commands, from the recorded state and from the re-run estimator; a corrupted copy is read with its damage counted; a pymavlink tlog is read
 //! with pymavlink's own message counts.
 
 mod common;
@@ -12,6 +12,22 @@ use slung::replay::{self, Alignment, ReplayOptions, ReplayResult};
 use std::path::PathBuf;
 
 fn run_replay(cfg: &Config, records: &[TlogRecord], counts: TlogCounts) -> ReplayResult {
+    run_replay_with(
+        cfg,
+        records,
+        counts,
+        Some(Box::new(FigureEight::default())),
+        false,
+    )
+}
+
+fn run_replay_with(
+    cfg: &Config,
+    records: &[TlogRecord],
+    counts: TlogCounts,
+    trajectory: Option<Box<dyn slung::mpc::Reference>>,
+    reestimate: bool,
+) -> ReplayResult {
     replay::replay(
         records,
         counts,
@@ -19,9 +35,9 @@ fn run_replay(cfg: &Config, records: &[TlogRecord], counts: TlogCounts) -> Repla
             config: cfg.clone(),
             controller: build_controller_untimed(cfg, ControllerKind::Mpc, "riccati").unwrap(),
             lqr: build_controller_untimed(cfg, ControllerKind::Lqr, "riccati").unwrap(),
-            trajectory: Box::new(FigureEight::default()),
+            trajectory,
             alignment: Alignment::BestFit,
-            reestimate: false,
+            reestimate,
         },
     )
 }
@@ -90,6 +106,53 @@ async fn recorded_sitl_flight_replays_to_the_recorded_commands() {
     let mocap = &r.link.per_message["ATT_POS_MOCAP"];
     assert!(mocap.rate_hz > 100.0, "{mocap:?}");
     assert_eq!(r.link.lost, 0, "{:?}", r.link);
+
+    // Without --trajectory the reference is the one fly recorded (its spec in the tlog):
+    // the same report.
+    let own = run_replay_with(&cfg, &records, counts.clone(), None, false);
+    assert!(
+        own.reference
+            .contains("the tlog's recorded trajectory figure8"),
+        "{}",
+        own.reference
+    );
+    assert_eq!(own.commands, r.commands);
+    // --trajectory hover overrides it, and says what the tlog had.
+    let hover = run_replay_with(
+        &cfg,
+        &records,
+        counts.clone(),
+        Some(Box::new(slung::mpc::Hover::default())),
+        false,
+    );
+    assert!(
+        hover
+            .reference
+            .contains("--trajectory hover (the tlog records `figure8"),
+        "{}",
+        hover.reference
+    );
+
+    // Re-estimation: fly records each arrival on its own clock and, with every tick, how
+    // many samples its estimator had been offered, so the re-run estimator is fed exactly
+    // what fly's was and reproduces the state fly's controller used.
+    let re = run_replay_with(&cfg, &records, counts.clone(), None, true);
+    eprintln!(
+        "re-estimated: {:?} commands {:?}",
+        re.estimator, re.commands
+    );
+    assert_eq!(re.estimator.ticks, flown.report.ticks.len());
+    // Bit for bit: the same samples at the same times, in the same order, with the same
+    // commands (idle ticks included) give the same state.
+    assert_eq!(re.estimator.max_state_abs, 0.0, "{:?}", re.estimator);
+    assert_eq!(
+        re.estimator.max_vehicle_position_m, 0.0,
+        "{:?}",
+        re.estimator
+    );
+    for d in re.commands.max_abs_before_fallback {
+        assert!(d <= 1e-5, "{:?}", re.commands);
+    }
 
     // Deterministic: the same file and config give byte-identical JSON.
     let a = r.to_json().to_string();
@@ -186,6 +249,7 @@ fn tick_record_round_trips_bit_exact_through_the_wire() {
         },
         solve_ms: 0.278,
         fallback: true,
+        intakes: 1_234_567_890_123,
     };
     let h = slung::link::MavHeader {
         system_id: 255,
@@ -207,6 +271,7 @@ fn tick_record_round_trips_bit_exact_through_the_wire() {
     }
     assert_eq!(back.dt.to_bits(), rec.dt.to_bits());
     assert_eq!(back, rec);
+    assert_eq!(back.intakes, 1_234_567_890_123);
     // Another tool's DEBUG_FLOAT_ARRAY is not a tick record.
     let mut other = d.clone();
     other.array_id = 1;
@@ -258,4 +323,65 @@ fn csv_export_writes_one_file_per_message_with_field_names() {
         nv.lines().nth(2).unwrap(),
         "1700000001000010,1,1,0,1,1.5,swing_deg"
     );
+}
+
+/// fly's recorded texts (trajectory spec, failsafe reason) are STATUSTEXT chunks of 50 bytes
+/// with an id; they reassemble byte for byte, and each trajectory's spec rebuilds it.
+#[test]
+fn recorded_texts_and_trajectory_specs_round_trip() {
+    use slung::fly::record::{text_messages, TextAssembler};
+    use slung::link::MavMessage;
+    use slung::mpc::reference::{from_spec, CsvTrajectory, Reference};
+    let sev = mavlink::dialects::ardupilotmega::MavSeverity::MAV_SEVERITY_INFO;
+    for text in [
+        String::new(),
+        "x".repeat(49),
+        "y".repeat(50),
+        "z".repeat(101),
+        "ünïcødé split across chunks ".repeat(5),
+    ] {
+        let msgs = text_messages(7, sev, &text);
+        assert_eq!(msgs.len(), text.len() / 50 + 1, "{text}");
+        let mut asm = TextAssembler::default();
+        let mut got = None;
+        for m in &msgs {
+            let MavMessage::STATUSTEXT(d) = m else {
+                panic!()
+            };
+            assert!(got.is_none(), "completed early");
+            got = asm.push(d);
+        }
+        assert_eq!(got, Some((7, text.clone())));
+    }
+    let csv = CsvTrajectory::parse("t,x,y,z,yaw\n0,0,0,-1,0\n2,2,0,-2,1\n", "a.csv").unwrap();
+    let refs: Vec<Box<dyn Reference>> = vec![
+        Box::new(FigureEight {
+            amplitude: 1.25,
+            omega: 0.3,
+            ..FigureEight::default()
+        }),
+        Box::new(slung::mpc::Hover {
+            position: [1.0, -2.0, -3.0],
+            yaw: 0.5,
+        }),
+        Box::new(csv),
+    ];
+    for r in refs {
+        let back = from_spec(&r.spec()).unwrap();
+        for t in [0.0, 0.7, 3.3, 12.0] {
+            assert_eq!(back.position(t), r.position(t), "{} at {t}", r.name());
+            assert_eq!(back.yaw(t), r.yaw(t));
+        }
+    }
+    // Untrusted specs: a clear error, never a panic.
+    for bad in [
+        "figure8 {\"ramp_s\": -1}",
+        "figure8 {",
+        "hover {\"position\": [1, 2]}",
+        "csv {\"name\": \"a\", \"t\": [1, 0], \"p\": [[0,0,0,0],[0,0,0,0]]}",
+        "mystery",
+    ] {
+        let e = from_spec(bad).err().unwrap();
+        assert!(e.contains("trajectory"), "{bad}: {e}");
+    }
 }

@@ -561,6 +561,8 @@ pub struct Estimator {
     rates: Option<(f64, Vector3<f64>)>,
     delay: Option<f64>,
     commands_rejected: u64,
+    /// Calls of push_vehicle, push_load and note_attitude_rates, accepted or not.
+    intakes: u64,
 }
 
 impl Estimator {
@@ -577,6 +579,7 @@ impl Estimator {
             rates: None,
             delay: None,
             commands_rejected: 0,
+            intakes: 0,
         })
     }
 
@@ -596,7 +599,16 @@ impl Estimator {
             rates: None,
             delay: None,
             commands_rejected: 0,
+            intakes: self.intakes,
         };
+    }
+
+    /// How many samples have been offered so far (calls of [`Self::push_vehicle`],
+    /// [`Self::push_load`] and [`Self::note_attitude_rates`], accepted or not; not reset by
+    /// [`Self::reset`]). `fly` records it with every tick so that `slung replay` can feed a
+    /// re-run estimator exactly the samples the controller's estimate had seen.
+    pub fn intakes(&self) -> u64 {
+        self.intakes
     }
 
     /// The time at which a command sent at `t_now` takes effect: `t_now + command_delay` [s].
@@ -636,6 +648,7 @@ impl Estimator {
 
     /// Feed one vehicle sample.
     pub fn push_vehicle(&mut self, s: &VehicleSample) -> Intake {
+        self.intakes += 1;
         let pos = [s.position.x, s.position.y, s.position.z];
         let ok =
             pos.iter().all(|c| c.is_finite()) && euler_from_quaternion(&s.quaternion).is_some();
@@ -663,6 +676,7 @@ impl Estimator {
 
     /// Feed one load sample.
     pub fn push_load(&mut self, s: &LoadSample) -> Intake {
+        self.intakes += 1;
         let pos = [s.position.x, s.position.y, s.position.z];
         let t = if pos.iter().all(|c| c.is_finite()) {
             self.sample_time(s.t_stamp, s.t_arrival)
@@ -721,6 +735,7 @@ impl Estimator {
     /// Record the body rates (p, q, r) FRD [rad/s] reported by the autopilot's ATTITUDE at
     /// `t` [s]; preferred over the commanded rates while younger than `rates_max_age`.
     pub fn note_attitude_rates(&mut self, t: f64, omega: Vector3<f64>) -> bool {
+        self.intakes += 1;
         if !t.is_finite() || !omega.iter().all(|c| c.is_finite()) {
             return false;
         }

@@ -31,7 +31,8 @@ pub struct TickRecord {
     pub xc: State,
     /// The z integrator's dt this tick [s].
     pub dt: f64,
-    /// Primary or LQR.
+    /// Primary or LQR; Idle for a ground-idle tick (no controller ran: `xc` is zero, the
+    /// command was zero rates and `ground_idle_thrust_n`, noted by the estimator).
     pub source: ControlSource,
     /// Whether the z integrator integrated this tick.
     pub integrate: bool,
@@ -48,6 +49,10 @@ pub struct TickRecord {
     /// Whether fly's controller fell back this tick (e.g. the solve hit its wall-clock
     /// limit): the one input of the controller that depends on the machine, not the data.
     pub fallback: bool,
+    /// [`crate::estimator::Estimator::intakes`] when the tick took its estimate: replay
+    /// feeds its re-run estimator exactly that many samples before this tick (0 in files
+    /// written before the field existed: replay then feeds by time).
+    pub intakes: u64,
 }
 
 /// All phases, in the order of their record index.
@@ -126,8 +131,10 @@ impl TickRecord {
             put(SEG + 2 * k, *v);
         }
         put(50, self.solve_ms);
+        put(53, self.intakes as f64);
         d[28] = match self.source {
             ControlSource::Lqr => 2.0,
+            ControlSource::Idle => 3.0,
             _ => 1.0,
         };
         d[29] = self.integrate as u8 as f32;
@@ -175,6 +182,7 @@ impl TickRecord {
         let source = match d[28] as u8 {
             1 => ControlSource::Primary,
             2 => ControlSource::Lqr,
+            3 => ControlSource::Idle,
             _ => return None,
         };
         let flags = d[31] as u8;
@@ -190,11 +198,90 @@ impl TickRecord {
             segment,
             solve_ms: get(50),
             fallback: flags & 4 != 0,
+            intakes: {
+                let n = get(53);
+                if n.is_finite() && (0.0..9.0e15).contains(&n) {
+                    n as u64
+                } else {
+                    0
+                }
+            },
         };
         (r.xc.iter().all(|v| v.is_finite())
             && r.dt.is_finite()
             && seg.iter().all(|v| v.is_finite()))
         .then_some(r)
+    }
+}
+
+/// STATUSTEXT prefix of the trajectory `fly` flew ([`crate::mpc::Reference::spec`]).
+pub const TRAJECTORY_PREFIX: &str = "slung trajectory: ";
+/// STATUSTEXT prefix of a failsafe and its reason.
+pub const FAILSAFE_PREFIX: &str = "slung failsafe: ";
+/// STATUSTEXT `id` of the trajectory record.
+pub const TRAJECTORY_TEXT_ID: u16 = 0x5117;
+/// STATUSTEXT `id` of the failsafe record.
+pub const FAILSAFE_TEXT_ID: u16 = 0x5118;
+
+/// `text` as STATUSTEXT chunks of 50 bytes (MAVLink 2 `id` and `chunk_seq`): a chunk shorter
+/// than 50 bytes (an empty one after an exact multiple) ends the text; at most 255 chunks.
+/// Chunks split bytes, not characters: [`TextAssembler`] joins the bytes back.
+pub fn text_messages(id: u16, severity: apm::MavSeverity, text: &str) -> Vec<MavMessage> {
+    let bytes = text.as_bytes();
+    let mut out = Vec::new();
+    let mut pos = 0;
+    loop {
+        let n = (bytes.len() - pos).min(50);
+        let mut chunk = [0u8; 50];
+        chunk[..n].copy_from_slice(&bytes[pos..pos + n]);
+        out.push(MavMessage::STATUSTEXT(apm::STATUSTEXT_DATA {
+            severity,
+            text: mavlink::types::CharArray::new(chunk),
+            id,
+            chunk_seq: out.len() as u8,
+        }));
+        pos += n;
+        if n < 50 || out.len() == 255 {
+            break;
+        }
+    }
+    out
+}
+
+/// Reassembles [`text_messages`] chunks (untrusted input: bounded, never panics).
+#[derive(Debug, Default)]
+pub struct TextAssembler {
+    parts: std::collections::BTreeMap<u16, (u8, Vec<u8>)>,
+}
+
+impl TextAssembler {
+    /// Feed one STATUSTEXT; returns (id, text) when it completes a text (id 0: a text of
+    /// one chunk). Chunks must come in order; an out-of-order chunk drops that id's text.
+    pub fn push(&mut self, d: &apm::STATUSTEXT_DATA) -> Option<(u16, String)> {
+        let raw: &[u8; 50] = &d.text;
+        let len = raw.iter().position(|b| *b == 0).unwrap_or(50);
+        let chunk = &raw[..len];
+        if d.id == 0 {
+            return Some((0, String::from_utf8_lossy(chunk).into_owned()));
+        }
+        if self.parts.len() > 64 && !self.parts.contains_key(&d.id) {
+            return None;
+        }
+        let entry = self.parts.entry(d.id).or_insert((0, Vec::new()));
+        if d.chunk_seq != entry.0 {
+            *entry = (0, Vec::new());
+            if d.chunk_seq != 0 {
+                self.parts.remove(&d.id);
+                return None;
+            }
+        }
+        entry.1.extend_from_slice(chunk);
+        entry.0 = entry.0.wrapping_add(1);
+        if len < 50 || entry.0 == 255 {
+            let (_, s) = self.parts.remove(&d.id).unwrap_or_default();
+            return Some((d.id, String::from_utf8_lossy(&s).into_owned()));
+        }
+        None
     }
 }
 

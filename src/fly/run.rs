@@ -175,8 +175,11 @@ enum ToIo {
     Setpoint(f64, RateThrustCommand),
     Request(Request),
     Telemetry(Telemetry),
-    /// Write this message to the tlog only (tick record, reference): not sent.
-    Record(Box<MavMessage>),
+    /// Write this message to the tlog only (tick record, reference), stamped with this
+    /// time [s]: not sent.
+    Record(f64, Box<MavMessage>),
+    /// Write this text to the tlog only (a failsafe and its reason), as STATUSTEXT.
+    Text(f64, String),
     Done(Box<ControlOutcome>),
 }
 
@@ -241,6 +244,10 @@ pub async fn run(
 ) -> Result<FlyReport, FlyError> {
     settings.validate()?;
     let t0 = Instant::now();
+    // The tlog's clock: Unix µs at t0 plus fly's own clock, so that replay recovers every
+    // arrival and tick time bit for bit (`(stamp − origin) µs · 1e-6 s`).
+    let unix_t0 = unix_time_us_now();
+    let stamp = move |t: f64| unix_t0 + (t * 1e6).round().max(0.0) as u64;
     let fly = settings.fly.clone();
     let link_opts = LinkOptions {
         pin: PinPolicy::FirstAutopilotHeartbeat,
@@ -272,6 +279,23 @@ pub async fn run(
         None => None,
     };
     let sink = recorder.as_ref().map(|r| r.sink());
+    if let Some(s) = &sink {
+        // The trajectory flown, for replay (recorded only).
+        let spec = format!(
+            "{}{}",
+            super::record::TRAJECTORY_PREFIX,
+            opts.trajectory.spec()
+        );
+        let sev = mavlink::dialects::ardupilotmega::MavSeverity::MAV_SEVERITY_INFO;
+        record_texts(
+            s,
+            stamp(0.0),
+            &fly,
+            super::record::TRAJECTORY_TEXT_ID,
+            sev,
+            &spec,
+        );
+    }
     tracing::info!(
         "fly: listening on {} ({}), trajectory {}, duration {} s, arm {}",
         opts.connect,
@@ -289,14 +313,11 @@ pub async fn run(
     for (is_mocap_link, l) in [(false, Some(link.clone())), (true, mocap_link.clone())] {
         let Some(l) = l else { continue };
         let tx = rx_tx.clone();
-        let sink = sink.clone();
         readers.push(tokio::spawn(async move {
             loop {
                 match l.recv().await {
                     Ok(r) => {
-                        if let Some(s) = &sink {
-                            s.record(unix_time_us_now(), &r.raw);
-                        }
+                        // Recorded by the I/O loop, stamped with the arrival time it uses.
                         if tx.send((is_mocap_link, r)).await.is_err() {
                             break;
                         }
@@ -346,7 +367,7 @@ pub async fn run(
         match link.send(gs, gc, &msg).await {
             Ok(bytes) => {
                 if let Some(s) = &sink {
-                    s.record(unix_time_us_now(), &bytes);
+                    s.record(stamp(now_s(t0)), &bytes);
                 }
                 true
             }
@@ -384,6 +405,9 @@ pub async fn run(
             }
             Some((from_mocap_link, r)) = rx_rx.recv() => {
                 let t = now_s(t0);
+                if let Some(s) = &sink {
+                    s.record(stamp(t), &r.raw);
+                }
                 let inbound = match messages::decode(&r.header, &r.msg) {
                     Ok(Some(i)) => i,
                     Ok(None) => continue,
@@ -509,14 +533,20 @@ pub async fn run(
                     Some(ToIo::Request(Request::Engage)) => session.engage(t),
                     Some(ToIo::Request(Request::HandOver(h))) => session.hand_over(t, h),
                     Some(ToIo::Telemetry(tm)) => telemetry = tm,
-                    Some(ToIo::Record(m)) => {
+                    Some(ToIo::Record(tr, m)) => {
                         if let Some(s) = &sink {
                             let h = crate::link::MavHeader {
                                 system_id: gs as u32,
                                 component_id: gc,
                                 sequence: 0,
                             };
-                            s.record(unix_time_us_now(), &crate::link::frame::encode_v2(&h, &m));
+                            s.record(stamp(tr), &crate::link::frame::encode_v2(&h, &m));
+                        }
+                    }
+                    Some(ToIo::Text(tr, text)) => {
+                        if let Some(s) = &sink {
+                            let sev = mavlink::dialects::ardupilotmega::MavSeverity::MAV_SEVERITY_WARNING;
+                            record_texts(s, stamp(tr), &fly, super::record::FAILSAFE_TEXT_ID, sev, &text);
                         }
                     }
                     Some(ToIo::Done(o)) => {
@@ -663,6 +693,25 @@ pub async fn run(
     })
 }
 
+/// Record `text` as STATUSTEXT chunks from fly's GCS ids (tlog only, never sent).
+fn record_texts(
+    sink: &TlogSink,
+    stamp_us: u64,
+    fly: &FlyConfig,
+    id: u16,
+    sev: mavlink::dialects::ardupilotmega::MavSeverity,
+    text: &str,
+) {
+    let h = crate::link::MavHeader {
+        system_id: fly.session.gcs_system_id as u32,
+        component_id: fly.session.gcs_component_id,
+        sequence: 0,
+    };
+    for m in super::record::text_messages(id, sev, text) {
+        sink.record(stamp_us, &crate::link::frame::encode_v2(&h, &m));
+    }
+}
+
 /// The control thread: one tick per 1/update_rate, pure pieces only, time from `t0`.
 #[allow(clippy::too_many_arguments)]
 fn control_loop(
@@ -729,10 +778,10 @@ fn control_loop(
             );
             break;
         }
-        let est = estimator
+        let (est, intakes) = estimator
             .lock()
-            .ok()
-            .and_then(|e| e.estimate(t, e.apply_time(t)));
+            .map(|e| (e.estimate(t, e.apply_time(t)), e.intakes()))
+            .unwrap_or((None, 0));
         let obs = Observation {
             t,
             x: est.map(|e| e.x),
@@ -750,7 +799,12 @@ fn control_loop(
             let _ = tx.send(ToIo::Request(r));
         }
         if let Some(f) = &step.failsafe {
-            out.failsafe = Some(f.to_string());
+            let reason = f.to_string();
+            if out.failsafe.as_deref() != Some(reason.as_str()) {
+                let text = format!("{}{reason}", super::record::FAILSAFE_PREFIX);
+                let _ = tx.send(ToIo::Text(t, text));
+            }
+            out.failsafe = Some(reason);
         }
         let reference = seq.reference(trajectory.as_ref());
         let mut tm = Telemetry {
@@ -764,7 +818,25 @@ fn control_loop(
                 }
                 None
             }
-            (ControlSource::Idle, _) => Some(Input::new(0.0, 0.0, 0.0, fly.ground_idle_thrust_n)),
+            (ControlSource::Idle, _) => {
+                // Recorded too: the idle command enters the estimator's prediction.
+                let rec = super::record::TickRecord {
+                    time_us: (t * 1e6).round() as u64,
+                    xc: model::State::zeros(),
+                    dt,
+                    source: ControlSource::Idle,
+                    integrate: false,
+                    slack: step.slack,
+                    phase: step.phase,
+                    failsafe: seq.failsafe().is_some(),
+                    segment: reference.segment,
+                    solve_ms: 0.0,
+                    fallback: false,
+                    intakes,
+                };
+                let _ = tx.send(ToIo::Record(rec.t(), Box::new(rec.to_message())));
+                Some(Input::new(0.0, 0.0, 0.0, fly.ground_idle_thrust_n))
+            }
             (c, Some(x)) => {
                 let xc = controller_state(&x, step.slack);
                 let started = Instant::now();
@@ -823,11 +895,12 @@ fn control_loop(
                     segment: reference.segment,
                     solve_ms,
                     fallback: any_fallback,
+                    intakes,
                 };
-                let _ = tx.send(ToIo::Record(Box::new(rec.to_message())));
+                let _ = tx.send(ToIo::Record(rec.t(), Box::new(rec.to_message())));
                 if n_ticks.is_multiple_of(8) {
                     if let Some(m) = super::record::reference_message(&reference, t) {
-                        let _ = tx.send(ToIo::Record(Box::new(m)));
+                        let _ = tx.send(ToIo::Record(t, Box::new(m)));
                     }
                 }
                 n_ticks += 1;

@@ -25,6 +25,13 @@ pub trait Reference: Send + Sync {
     /// A short name for reports.
     fn name(&self) -> String;
 
+    /// A self-contained description, `KIND JSON`, that [`from_spec`] turns back into this
+    /// reference: `fly` records it in its tlog so that `slung replay` rebuilds the reference
+    /// it flew. The default (just the name) is not rebuildable.
+    fn spec(&self) -> String {
+        self.name()
+    }
+
     /// The full 13-state reference x\*(t) (section 4.2).
     fn state(&self, t: f64) -> State {
         let r = self.position(t);
@@ -100,6 +107,12 @@ impl Reference for FigureEight {
     fn name(&self) -> String {
         "figure8".into()
     }
+    fn spec(&self) -> String {
+        format!(
+            "figure8 {}",
+            serde_json::to_string(self).unwrap_or_default()
+        )
+    }
 }
 
 /// Hover at a fixed point (default (0, 0, −1.5) m NED, the figure-eight's first point).
@@ -130,6 +143,9 @@ impl Reference for Hover {
     }
     fn name(&self) -> String {
         "hover".into()
+    }
+    fn spec(&self) -> String {
+        format!("hover {}", serde_json::to_string(self).unwrap_or_default())
     }
 }
 
@@ -266,6 +282,74 @@ impl Reference for CsvTrajectory {
     }
     fn name(&self) -> String {
         self.name.clone()
+    }
+    fn spec(&self) -> String {
+        let j = serde_json::json!({ "name": self.name, "t": self.t, "p": self.p });
+        let s = format!("csv {j}");
+        // STATUSTEXT chunking carries at most 255 × 50 bytes.
+        if s.len() < MAX_SPEC_BYTES {
+            s
+        } else {
+            format!("csv-file {}", self.name)
+        }
+    }
+}
+
+/// The longest spec `fly` can record (255 STATUSTEXT chunks of 50 bytes, less one).
+pub const MAX_SPEC_BYTES: usize = 255 * 50 - 1;
+
+/// Rebuild a reference from [`Reference::spec`] (untrusted text from a tlog: every value is
+/// checked; the error says what is wrong). `csv-file PATH` loads the file, which must still
+/// exist.
+pub fn from_spec(spec: &str) -> Result<Box<dyn Reference>, String> {
+    let (kind, body) = spec.split_once(' ').unwrap_or((spec, ""));
+    let bad = |e: &dyn std::fmt::Display| format!("trajectory spec `{kind}`: {e}");
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    match kind {
+        "figure8" => {
+            let f: FigureEight = serde_json::from_str(body).map_err(|e| bad(&e))?;
+            if !finite(&[f.amplitude, f.omega, f.ramp_s, f.z, f.centre[0], f.centre[1]])
+                || f.ramp_s <= 0.0
+            {
+                return Err(bad(&"non-finite value or ramp_s <= 0"));
+            }
+            Ok(Box::new(f))
+        }
+        "hover" => {
+            let h: Hover = serde_json::from_str(body).map_err(|e| bad(&e))?;
+            if !finite(&h.position) || !h.yaw.is_finite() {
+                return Err(bad(&"non-finite value"));
+            }
+            Ok(Box::new(h))
+        }
+        "csv" => {
+            #[derive(Deserialize)]
+            struct Csv {
+                name: String,
+                t: Vec<f64>,
+                p: Vec<[f64; 4]>,
+            }
+            let c: Csv = serde_json::from_str(body).map_err(|e| bad(&e))?;
+            let ok = !c.t.is_empty()
+                && c.t.len() == c.p.len()
+                && finite(&c.t)
+                && c.p.iter().all(|r| finite(r))
+                && c.t.windows(2).all(|w| w[1] > w[0]);
+            if !ok {
+                return Err(bad(&"times must be finite and increasing, one row per time"));
+            }
+            Ok(Box::new(CsvTrajectory {
+                name: c.name,
+                t: c.t,
+                p: c.p,
+            }))
+        }
+        "csv-file" => CsvTrajectory::from_file(Path::new(body))
+            .map(|c| Box::new(c) as Box<dyn Reference>)
+            .map_err(|e| bad(&e)),
+        other => Err(format!(
+            "trajectory `{other}` was recorded by name only and cannot be rebuilt: pass --trajectory"
+        )),
     }
 }
 

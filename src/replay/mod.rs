@@ -13,13 +13,13 @@ pub mod link_stats;
 
 use crate::config::Config;
 use crate::estimator::{Estimator, LoadSample, VehicleSample};
-use crate::fly::record::TickRecord;
+use crate::fly::record::{self, TickRecord};
 use crate::fly::sequencer::{controller_state, ControlSource, PhaseReference, Segment};
 use crate::fly::{to_setpoint, ZIntegrator};
 use crate::link::messages::{self, Inbound};
 use crate::link::tlog::{TlogCounts, TlogRecord};
 use crate::link::MavMessage;
-use crate::model::{self, idx};
+use crate::model::{self, idx, Input};
 use crate::mpc::{Controller, Fallback, Reference};
 use crate::sim::metrics::{self, Metrics, RunInfo, Tick};
 use nalgebra::Vector3;
@@ -45,9 +45,10 @@ pub struct ReplayOptions {
     pub controller: Box<dyn Controller>,
     /// The LQR re-run on the ticks where `fly` used its solver failsafe.
     pub lqr: Box<dyn Controller>,
-    /// The trajectory `fly` flew (the tick records give its start), or, for files without
-    /// tick records, the reference to align.
-    pub trajectory: Box<dyn Reference>,
+    /// The reference: `None` takes the trajectory `fly` recorded in the file (its spec, and
+    /// the tick records give its start), else the config's figure-eight; `Some` overrides
+    /// it (and, for files without tick records, is the reference to align).
+    pub trajectory: Option<Box<dyn Reference>>,
     /// Alignment of `trajectory` when the file has no tick records.
     pub alignment: Alignment,
     /// Feed the controller the re-run estimator's state even when tick records carry the
@@ -94,8 +95,10 @@ pub struct EstimatorCheck {
     pub ticks: usize,
     /// max over ticks of |Δ position| of the vehicle [m].
     pub max_vehicle_position_m: f64,
-    /// max over ticks of |Δ position| of the load [m].
+    /// max over ticks of |Δ (x_L, y_L)| of the load, NED [m] (ticks with a taut cable).
     pub max_load_position_m: f64,
+    /// max over ticks and the 13 components of |Δ x_c| (SI units of each component).
+    pub max_state_abs: f64,
 }
 
 /// The result of a replay.
@@ -271,6 +274,46 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
     order.sort_by_key(|&i| records[i].timestamp_us);
     let gcs = cfg.fly.session.gcs_system_id;
 
+    // fly's own texts (recorded only): the trajectory it flew, and its failsafes.
+    let texts = fly_texts(records, gcs);
+    let recorded_spec = texts.iter().find_map(|(_, id, s)| {
+        (*id == record::TRAJECTORY_TEXT_ID)
+            .then(|| s.strip_prefix(record::TRAJECTORY_PREFIX))
+            .flatten()
+    });
+    let (trajectory, trajectory_note): (Box<dyn Reference>, String) =
+        match (opts.trajectory.take(), recorded_spec) {
+            (Some(t), Some(spec)) => {
+                let note = format!(
+                    "--trajectory {} (the tlog records `{}`)",
+                    t.name(),
+                    short(spec)
+                );
+                (t, note)
+            }
+            (Some(t), None) => {
+                let note = format!("--trajectory {}", t.name());
+                (t, note)
+            }
+            (None, Some(spec)) => match crate::mpc::reference::from_spec(spec) {
+                Ok(t) => {
+                    let note = format!("the tlog's recorded trajectory {}", t.name());
+                    (t, note)
+                }
+                Err(e) => {
+                    let note = format!(
+                        "the config's figure8 ({e}; pass --trajectory to choose the reference)"
+                    );
+                    (Box::new(cfg.figure8), note)
+                }
+            },
+            (None, None) => (
+                Box::new(cfg.figure8),
+                "the config's figure8 (the tlog records no trajectory; --trajectory chooses)"
+                    .to_string(),
+            ),
+        };
+
     // Tick records and their SET_ATTITUDE_TARGET, paired in file order (fly's I/O loop
     // writes each tick record before that tick's setpoint; two ticks can share a
     // millisecond after an overrun, so time_boot_ms alone does not pair them).
@@ -363,19 +406,13 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
     let (reference_t0, reference_desc) = if has_ticks {
         (
             0.0,
-            format!(
-                "tlog: fly's tick records (phase segments) with trajectory {}",
-                opts.trajectory.name()
-            ),
+            format!("tlog: fly's tick records (phase segments) with {trajectory_note}"),
         )
     } else {
         match opts.alignment {
             Alignment::Given(t0) => (
                 t0,
-                format!(
-                    "--trajectory {} with its start aligned by --t0 = {t0:.3} s",
-                    opts.trajectory.name()
-                ),
+                format!("{trajectory_note}, its start aligned by --t0 = {t0:.3} s"),
             ),
             Alignment::BestFit => {
                 // A first pass of the estimator (without commands) for the positions.
@@ -391,13 +428,10 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
                         pts.push((tk.t, Vector3::new(e.x[idx::X], e.x[idx::Y], 0.0)));
                     }
                 }
-                let t0 = best_fit(&pts, opts.trajectory.as_ref());
+                let t0 = best_fit(&pts, trajectory.as_ref());
                 (
                     t0,
-                    format!(
-                        "--trajectory {} with its start aligned by best fit: t0 = {t0:.3} s",
-                        opts.trajectory.name()
-                    ),
+                    format!("{trajectory_note}, its start aligned by best fit: t0 = {t0:.3} s"),
                 )
             }
         }
@@ -424,13 +458,26 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
     let mut track_t0: Option<f64> = None;
     // The estimator is fed every record up to each tick, and the recomputed commands, as
     // fly's I/O loop and control thread feed it.
+    // Files from this version of fly carry, with every tick, how many samples its
+    // estimator had been offered: those are fed in file order (the I/O loop's order, each
+    // at its recorded arrival time), so the re-run estimator sees exactly what fly's did.
+    // Other files are fed by time.
+    let by_intakes = has_ticks && ticks.iter().any(|k| k.rec.is_some_and(|r| r.intakes > 0));
     let mut feed = new_feed();
     let mut next = 0usize;
     for tk in &ticks {
         let t = tk.t;
-        while next < order.len() && rel(&records[order[next]]) <= t {
-            feed.push(rel(&records[order[next]]), &records[order[next]]);
-            next += 1;
+        if by_intakes {
+            let want = tk.rec.map(|r| r.intakes).unwrap_or(0);
+            while next < records.len() && feed.est.intakes() < want {
+                feed.push(rel(&records[next]), &records[next]);
+                next += 1;
+            }
+        } else {
+            while next < order.len() && rel(&records[order[next]]) <= t {
+                feed.push(rel(&records[order[next]]), &records[order[next]]);
+                next += 1;
+            }
         }
         let est = &feed
             .est
@@ -442,7 +489,7 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         };
         let reference = PhaseReference {
             segment,
-            trajectory: opts.trajectory.as_ref(),
+            trajectory: trajectory.as_ref(),
         };
         if let Some(r) = &tk.rec {
             let name = r.phase.as_str();
@@ -452,22 +499,34 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
                     what: name.to_string(),
                 });
             }
-            if r.failsafe && failsafes.is_empty() {
+            if r.failsafe
+                && failsafes.is_empty()
+                && !texts.iter().any(|x| x.1 == record::FAILSAFE_TEXT_ID)
+            {
+                // A file without fly's failsafe texts: the tick records only say when.
                 failsafes.push(Event {
                     t,
                     what: format!("failsafe fired (phase {name})"),
                 });
             }
-            if let Some((x, l)) = est {
+            if r.source == ControlSource::Idle {
+                // A ground-idle tick: no controller ran; its command enters the estimator.
+                let idle = Input::new(0.0, 0.0, 0.0, fly.ground_idle_thrust_n);
+                feed.est.note_command(t, &idle);
+                continue;
+            }
+            if let Some((x, _)) = est {
                 check.ticks += 1;
                 let dv = (Vector3::new(x[idx::X], x[idx::Y], x[idx::Z])
                     - Vector3::new(r.xc[idx::X], r.xc[idx::Y], r.xc[idx::Z]))
                 .norm();
                 check.max_vehicle_position_m = check.max_vehicle_position_m.max(dv);
                 if !r.slack {
-                    let lr = model::load_position(&p, &r.xc);
-                    check.max_load_position_m = check.max_load_position_m.max((l - lr).norm());
+                    let dl = (x[idx::XL] - r.xc[idx::XL]).hypot(x[idx::YL] - r.xc[idx::YL]);
+                    check.max_load_position_m = check.max_load_position_m.max(dl);
                 }
+                let dx = controller_state(x, r.slack) - r.xc;
+                check.max_state_abs = check.max_state_abs.max(dx.amax());
             }
         }
         let xc = match (&tk.rec, est) {
@@ -556,10 +615,20 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
 
     let (modes, warnings) = link_stats::modes_and_warnings(records, &order, base, gcs);
     failsafes.extend(warnings);
+    for (ts, id, text) in &texts {
+        if *id == record::FAILSAFE_TEXT_ID {
+            failsafes.push(Event {
+                t: (*ts as i128 - base) as f64 * 1e-6,
+                what: text
+                    .strip_prefix(record::FAILSAFE_PREFIX)
+                    .map_or_else(|| text.clone(), |reason| format!("fly failsafe: {reason}")),
+            });
+        }
+    }
     failsafes.sort_by(|a, b| a.t.total_cmp(&b.t));
     let link = link_stats::compute(records, &order, gcs);
     let span = ticks.last().map(|k| k.t).unwrap_or(0.0) - ticks.first().map(|k| k.t).unwrap_or(0.0);
-    let tname = opts.trajectory.name();
+    let tname = trajectory.name();
     let info = RunInfo {
         controller: opts.controller.name(),
         solver: opts.controller.solver_name(),
@@ -581,7 +650,35 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         ticks: out_ticks,
         track,
         counts,
-        tick_records: ticks_in.len(),
+        tick_records: ticks_in
+            .iter()
+            .filter(|(r, _)| r.source != ControlSource::Idle)
+            .count(),
+    }
+}
+
+/// fly's recorded texts (STATUSTEXT from the ground station's system id, reassembled):
+/// (tlog timestamp µs, STATUSTEXT id, text), in file order.
+fn fly_texts(records: &[TlogRecord], gcs: u8) -> Vec<(u64, u16, String)> {
+    let mut asm = record::TextAssembler::default();
+    let mut out = Vec::new();
+    for r in records {
+        if let MavMessage::STATUSTEXT(d) = &r.msg {
+            if r.header.system_id as u8 == gcs {
+                if let Some((id, text)) = asm.push(d) {
+                    out.push((r.timestamp_us, id, text));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// At most 80 characters of `s`, for messages.
+fn short(s: &str) -> String {
+    match s.char_indices().nth(80) {
+        Some((i, _)) => format!("{}…", &s[..i]),
+        None => s.to_string(),
     }
 }
 
