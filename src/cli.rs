@@ -143,6 +143,56 @@ pub struct SitlArgs {
     /// clock; `slung demo` does).
     #[arg(long)]
     pub speed: Option<f64>,
+    /// Obey commands and setpoints only from this GCS system id (repeat for several;
+    /// default: `[sitl.autopilot] gcs_sysids`, empty = any). Others are counted and logged.
+    #[arg(long = "gcs-sysid", value_name = "ID")]
+    pub gcs_sysid: Vec<u8>,
+    #[command(flatten)]
+    pub signing: SigningArgs,
+}
+
+/// MAVLink 2 signing options of `fly` and `sitl`. The key is never given on the command
+/// line itself: it is read from a file or from the environment.
+#[derive(Debug, Args, Clone, Default)]
+pub struct SigningArgs {
+    /// Sign our frames and verify incoming ones with the key in this file: 64 hex digits
+    /// (32 bytes), readable by the owner only. Without it the key comes from the
+    /// environment variable SLUNG_SIGNING_KEY (64 hex digits), else from `[signing]
+    /// key_file`; no key at all: unsigned.
+    #[arg(long, value_name = "PATH")]
+    pub signing_key_file: Option<PathBuf>,
+    /// Link id stamped on our signed frames [default: 1 for fly, 0 for sitl, or `[signing]
+    /// link_id`].
+    #[arg(long, value_name = "N")]
+    pub signing_link_id: Option<u8>,
+    /// With a key: accept unsigned frames too. Default: reject every unsigned frame except
+    /// RADIO_STATUS, as the MAVLink signing spec allows.
+    #[arg(long)]
+    pub accept_unsigned: bool,
+}
+
+impl SigningArgs {
+    /// The signing configuration (flags over SLUNG_SIGNING_KEY over `[signing]`); logs a
+    /// warning for a key file readable by others.
+    pub fn resolve(
+        &self,
+        section: &crate::link::signing::SigningSettings,
+        default_link_id: u8,
+    ) -> Result<Option<crate::link::signing::SigningConfig>, CliError> {
+        let (cfg, warnings) = crate::link::signing::resolve(
+            self.signing_key_file.as_deref(),
+            self.signing_link_id,
+            self.accept_unsigned,
+            section,
+            default_link_id,
+        )
+        .map_err(CliError::Usage)?;
+        for w in warnings {
+            tracing::warn!("{w}");
+            eprintln!("warning: {w}");
+        }
+        Ok(cfg)
+    }
 }
 
 #[derive(Debug, Args)]
@@ -182,6 +232,8 @@ pub struct FlyArgs {
     /// No status line on stderr.
     #[arg(long)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub signing: SigningArgs,
 }
 
 /// Options shared by the commands that build a controller.
@@ -485,28 +537,47 @@ fn run_sitl(a: SitlArgs) -> Result<(), CliError> {
     if let Some(k) = a.speed {
         sc.speed = k;
     }
+    if !a.gcs_sysid.is_empty() {
+        sc.autopilot.gcs_sysids = a.gcs_sysid.clone();
+    }
     sc.validate("sitl")
         .map_err(|e| CliError::Usage(e.to_string()))?;
+    let signing = a
+        .signing
+        .resolve(&cfg.signing, crate::link::signing::SITL_DEFAULT_LINK_ID)?;
+    init_logging();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .map_err(|e| CliError::Controller(format!("cannot start the async runtime: {e}")))?;
     rt.block_on(async move {
-        let opts = crate::sitl::server::ServerOptions {
+        let mut opts = crate::sitl::server::ServerOptions {
             link: a.connect.clone(),
             mocap_out: a.mocap_out.clone(),
             ..Default::default()
         };
+        opts.link_options.signing = signing.clone();
         let server = crate::sitl::server::Server::bind(sc, opts)
             .await
             .map_err(|e| CliError::Controller(e.to_string()))?;
         eprintln!(
-            "slung sitl: serving on {} (local {}); Ctrl-C to stop",
+            "slung sitl: serving on {} (local {}){}; Ctrl-C to stop",
             a.connect,
             server
                 .local_addr()
                 .map(|x| x.to_string())
-                .unwrap_or_else(|| "?".into())
+                .unwrap_or_else(|| "?".into()),
+            match &signing {
+                Some(s) => format!(
+                    ", signed (link id {}, unsigned frames {})",
+                    s.link_id,
+                    match s.unsigned {
+                        crate::link::signing::UnsignedPolicy::Reject => "rejected",
+                        crate::link::signing::UnsignedPolicy::Accept => "accepted",
+                    }
+                ),
+                None => ", unsigned".into(),
+            }
         );
         server
             .run(async {
@@ -553,6 +624,9 @@ fn run_fly(a: FlyArgs) -> Result<(), CliError> {
     let controller = build_controller(cfg, a.controller, &a.solver)?;
     let lqr = build_controller(cfg, ControllerKind::Lqr, &a.solver)?;
     init_logging();
+    let signing = a
+        .signing
+        .resolve(&cfg.signing, crate::link::signing::FLY_DEFAULT_LINK_ID)?;
     let opts = FlyOptions {
         connect: a.connect,
         mocap: a.mocap,
@@ -565,6 +639,7 @@ fn run_fly(a: FlyArgs) -> Result<(), CliError> {
         lqr,
         trajectory,
         bound: None,
+        signing,
     };
     let rt = flight_runtime()?;
     let report = rt
@@ -586,6 +661,7 @@ fn run_fly(a: FlyArgs) -> Result<(), CliError> {
         "setpoints sent: {}, refused: {}, control overruns: {}",
         report.setpoints_sent, report.commands_refused, report.overruns
     );
+    println!("{}", report.rejected.summary());
     if let (Some(p), Some(n)) = (&a.record, report.tlog_records) {
         println!("wrote {} ({n} packets)", p.display());
     }

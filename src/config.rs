@@ -67,6 +67,8 @@ pub struct Config {
     pub sitl: SitlConfig,
     /// `slung fly`: sequencer, failsafes, z integrator, thrust model.
     pub fly: FlyConfig,
+    /// MAVLink 2 signing of `slung fly` and `slung sitl` (key file, link id, unsigned policy).
+    pub signing: crate::link::signing::SigningSettings,
 }
 
 /// A configuration file that could not be used.
@@ -120,6 +122,7 @@ impl Config {
         self.mocap.validate("mocap")?;
         self.sitl.validate("sitl")?;
         self.fly.validate("fly", &self.model, &self.limits)?;
+        self.signing.validate("signing")?;
         Ok(())
     }
 

@@ -129,6 +129,7 @@ pub async fn run(
         lqr: opts.lqr,
         trajectory: opts.trajectory,
         bound: None,
+        signing: None,
     };
     let report = crate::fly::run::run(settings, fly_opts, shutdown)
         .await

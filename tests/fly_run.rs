@@ -85,6 +85,7 @@ async fn fly_with(
         lqr: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
         trajectory,
         bound: None,
+        signing: None,
     };
     let report = tokio::time::timeout(
         Duration::from_secs_f64(stop_after_s + 10.0),
@@ -399,6 +400,7 @@ async fn link_loss_mid_flight_is_recorded_and_land_is_requested() {
         lqr: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
         trajectory: Box::new(Hover::default()),
         bound: None,
+        signing: None,
     };
     let r = tokio::time::timeout(
         Duration::from_secs(20),
@@ -628,6 +630,7 @@ async fn udpin_pins_the_vehicle_and_ignores_a_rogue_sender() {
         lqr: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
         trajectory: Box::new(Hover::default()),
         bound: Some(bound_tx),
+        signing: None,
     };
     let fly = tokio::spawn(run(
         FlySettings::default(),
@@ -780,6 +783,7 @@ async fn offboard_loss_failsafe_when_the_controller_stops() {
         lqr: build_controller(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
         trajectory: Box::new(Hover::default()),
         bound: None,
+        signing: None,
     };
     let mut settings = FlySettings::default();
     settings.fly.settle_s = 0.0;

@@ -4,8 +4,9 @@
 //!
 //! Pure pieces, time as input: [`sequencer`] (phases of the flight), [`failsafe`] (the
 //! rules), [`integrator`] (the z integrator of section 5.1), [`output`] (clamp, NaN
-//! refusal, newtons → normalised thrust), [`config`] (`[fly]` settings). The thin async
-//! adapter that moves packets is [`run`].
+//! refusal, newtons → normalised thrust), [`clock`] (sample stamps onto the ground clock),
+//! [`rejects`] (sender allow-lists and rejection counters), [`config`] (`[fly]` settings).
+//! The thin async adapter that moves packets is [`run`].
 //!
 //! Units are SI. Frames: NED inertial (z down, height = −z), FRD body.
 //!
@@ -43,11 +44,13 @@
 //! `on_shutdown` mode (hold by default), confirmed by the autopilot before the stream
 //! stops; a pilot taking over (mode change) ends offboard control at once.
 
+pub mod clock;
 pub mod config;
 pub mod failsafe;
 pub mod integrator;
 pub mod output;
 pub mod record;
+pub mod rejects;
 pub mod run;
 pub mod sequencer;
 

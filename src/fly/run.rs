@@ -19,9 +19,11 @@
 //! microseconds (so the tick time recorded in the tlog's tick record, see
 //! [`super::record`], is bit-identical to the one the controller used).
 
+use super::clock::ClockMap;
 use super::config::FlyConfig;
 use super::integrator::ZIntegrator;
 use super::output::to_setpoint;
+use super::rejects::{screen, AllowList, Reject, Rejections};
 use super::sequencer::{
     controller_state, ControlSource, Observation, Phase, Request, Sequencer, SessionView,
 };
@@ -29,7 +31,9 @@ use crate::config::{Config, LoadError};
 use crate::estimator::{Estimator, EstimatorConfig, LoadSample, VehicleSample};
 use crate::link::conn::{Link, LinkError, LinkOptions, LinkStats, PinPolicy, Received};
 use crate::link::messages::{self, Inbound, PoseOut, RateThrustCommand};
+use crate::link::reject::RejectLog;
 use crate::link::session::{Session, SessionEvent, SessionOptions, SessionState};
+use crate::link::signing::SigningConfig;
 use crate::link::tlog::{unix_time_us_now, TlogRecorder, TlogSink};
 use crate::link::MavMessage;
 use crate::model::{self, idx, Input};
@@ -125,6 +129,9 @@ pub struct FlyOptions {
     /// Told the vehicle link's local address once it is bound (e.g. `udpin:127.0.0.1:0`
     /// for a SITL that is started next and sends to it).
     pub bound: Option<tokio::sync::oneshot::Sender<Option<std::net::SocketAddr>>>,
+    /// MAVLink 2 signing of the vehicle and mocap links (`--signing-key-file`); `None`:
+    /// unsigned, and unsigned frames accepted.
+    pub signing: Option<SigningConfig>,
 }
 
 /// What a run did.
@@ -150,6 +157,10 @@ pub struct FlyReport {
     pub tick_phases: Vec<Phase>,
     /// Vehicle link counters at the end.
     pub link: LinkStats,
+    /// Mocap link counters at the end (with `--mocap`).
+    pub mocap_link: Option<LinkStats>,
+    /// Messages refused by the allow-lists, the field checks and signing, by reason.
+    pub rejected: Rejections,
     /// Records written to the tlog.
     pub tlog_records: Option<u64>,
 }
@@ -205,29 +216,6 @@ struct SharedView {
     shutdown: bool,
 }
 
-/// Maps mocap `time_usec` onto the ground clock: offset = min(t_arrival − stamp), so the
-/// stamp keeps the time the pose was true and transport jitter does not enter it.
-#[derive(Debug, Default)]
-struct ClockMap {
-    offset: Option<f64>,
-}
-
-impl ClockMap {
-    fn map(&mut self, stamp_us: u64, t_arrival: f64) -> Option<f64> {
-        if stamp_us == 0 {
-            return None;
-        }
-        let s = stamp_us as f64 * 1e-6;
-        let o = t_arrival - s;
-        let off = match self.offset {
-            Some(prev) if prev <= o => prev,
-            _ => o,
-        };
-        self.offset = Some(off);
-        Some(s + off)
-    }
-}
-
 fn now_s(t0: Instant) -> f64 {
     t0.elapsed().as_micros() as f64 * 1e-6
 }
@@ -245,7 +233,7 @@ pub async fn run(
     let link_opts = LinkOptions {
         pin: PinPolicy::FirstAutopilotHeartbeat,
         drop_unpinned: false,
-        signing: None,
+        signing: opts.signing.clone(),
     };
     let link = Arc::new(Link::open_with(&opts.connect, link_opts.clone()).await?);
     let mocap_link = match &opts.mocap {
@@ -359,6 +347,9 @@ pub async fn run(
     };
 
     let mut clock_map = ClockMap::default();
+    // Allow-lists (see `super::rejects`): what was refused, and its rate-limited log.
+    let mut rejects = Rejections::default();
+    let mut reject_log = RejectLog::default();
     // With `vehicle_source = autopilot`: the autopilot's boot clock mapped onto ours, and
     // its newest attitude, joined to each LOCAL_POSITION_NED.
     let mut ap_clock = ClockMap::default();
@@ -384,18 +375,36 @@ pub async fn run(
             }
             Some((from_mocap_link, r)) = rx_rx.recv() => {
                 let t = now_s(t0);
+                if !r.from_peer {
+                    rejects.count(Reject::Unpinned);
+                    continue;
+                }
                 let inbound = match messages::decode(&r.header, &r.msg) {
                     Ok(Some(i)) => i,
                     Ok(None) => continue,
                     Err(e) => {
                         tracing::debug!("dropped: {e}");
+                        rejects.count(Reject::InvalidFields);
                         continue;
                     }
                 };
                 let sysid = r.header.system_id as u8;
+                let allow = AllowList {
+                    mocap_system: fly.mocap_system_id,
+                    vehicle_component: fly.vehicle_component_id,
+                    load_component: fly.load_component_id,
+                    autopilot_system: session.target().map(|x| x.system),
+                };
+                if let Err(why) = screen(&allow, sysid, &inbound) {
+                    rejects.count(why);
+                    continue;
+                }
                 match &inbound {
                     Inbound::Mocap(m) if m.sysid == fly.mocap_system_id => {
-                        let ts = clock_map.map(m.time_usec, t);
+                        let Ok(ts) = clock_map.map(m.time_usec, t) else {
+                            rejects.count(Reject::ImplausibleTime);
+                            continue;
+                        };
                         let p = Vector3::from(m.position_ned);
                         if m.compid == fly.vehicle_component_id && !from_autopilot {
                             if let Ok(mut e) = estimator.lock() {
@@ -428,7 +437,10 @@ pub async fn run(
                         && o.compid == fly.vehicle_component_id
                         && !from_autopilot =>
                     {
-                        let ts = clock_map.map(o.time_usec, t);
+                        let Ok(ts) = clock_map.map(o.time_usec, t) else {
+                            rejects.count(Reject::ImplausibleTime);
+                            continue;
+                        };
                         if let Ok(mut e) = estimator.lock() {
                             e.push_vehicle(&VehicleSample {
                                 t_stamp: ts,
@@ -442,7 +454,10 @@ pub async fn run(
                         && v.compid == fly.vehicle_component_id
                         && !from_autopilot =>
                     {
-                        let ts = clock_map.map(v.time_usec, t);
+                        let Ok(ts) = clock_map.map(v.time_usec, t) else {
+                            rejects.count(Reject::ImplausibleTime);
+                            continue;
+                        };
                         if let Ok(mut e) = estimator.lock() {
                             e.push_vehicle(&VehicleSample {
                                 t_stamp: ts,
@@ -464,7 +479,10 @@ pub async fn run(
                         // Join with an attitude no older than 50 ms of autopilot time.
                         if let Some((ta, q)) = ap_attitude {
                             if lp.time_boot_ms.abs_diff(ta) <= 50 {
-                                let ts = ap_clock.map(u64::from(lp.time_boot_ms) * 1000, t);
+                                let Ok(ts) = ap_clock.map(u64::from(lp.time_boot_ms) * 1000, t) else {
+                                    rejects.count(Reject::ImplausibleTime);
+                                    continue;
+                                };
                                 if let Ok(mut e) = estimator.lock() {
                                     e.push_vehicle(&VehicleSample {
                                         t_stamp: ts,
@@ -480,7 +498,10 @@ pub async fn run(
                         && Some(o.sysid) == session.target().map(|x| x.system)
                         && o.frame == messages::PoseFrame::LocalNed =>
                     {
-                        let ts = ap_clock.map(o.time_usec, t);
+                        let Ok(ts) = ap_clock.map(o.time_usec, t) else {
+                            rejects.count(Reject::ImplausibleTime);
+                            continue;
+                        };
                         if let Ok(mut e) = estimator.lock() {
                             e.push_vehicle(&VehicleSample {
                                 t_stamp: ts,
@@ -528,6 +549,20 @@ pub async fn run(
             }
             _ = tick.tick() => {
                 let t = now_s(t0);
+                let stats: Vec<LinkStats> = std::iter::once(&link)
+                    .chain(mocap_link.as_ref())
+                    .map(|l| l.stats())
+                    .collect();
+                for (reason, n) in rejects
+                    .with_links(&stats)
+                    .by_reason()
+                    .into_iter()
+                    .chain(link_rejections(&stats))
+                {
+                    if let Some(line) = reject_log.update(reason, n, t) {
+                        tracing::warn!("fly: {line}");
+                    }
+                }
                 for m in session.poll(t) {
                     send(m, link.clone(), sink.clone()).await;
                 }
@@ -659,8 +694,28 @@ pub async fn run(
         ticks: outcome.ticks,
         tick_phases: outcome.tick_phases,
         link: link.stats(),
+        mocap_link: mocap_link.as_ref().map(|l| l.stats()),
+        rejected: rejects.with_links(
+            &std::iter::once(&link)
+                .chain(mocap_link.as_ref())
+                .map(|l| l.stats())
+                .collect::<Vec<_>>(),
+        ),
         tlog_records,
     })
+}
+
+/// The links' framing rejections summed over `stats`, by reason (for the rate-limited log).
+fn link_rejections(stats: &[LinkStats]) -> [(&'static str, u64); 6] {
+    let sum = |f: fn(&LinkStats) -> u64| stats.iter().map(f).sum::<u64>();
+    [
+        ("frame with a bad CRC", sum(|s| s.bad_crc)),
+        ("truncated frame", sum(|s| s.truncated)),
+        ("frame with an unknown message id", sum(|s| s.unknown_msg)),
+        ("frame with an undecodable payload", sum(|s| s.parse_errors)),
+        ("oversize datagram", sum(|s| s.oversize)),
+        ("frame with unsupported flags", sum(|s| s.bad_flags)),
+    ]
 }
 
 /// The control thread: one tick per 1/update_rate, pure pieces only, time from `t0`.

@@ -9,12 +9,14 @@
 //! - [`conn`]: async connections (`udpin:`, `udpout:`, `tcpout:`, `serial:`) with stats.
 //! - [`tlog`]: `.tlog` writer, tolerant reader, and a recorder thread.
 //! - [`seq`]: packet loss from sequence numbers, per sender.
+//! - [`reject`]: rate-limited reporting of rejected input (counters in, log lines out).
 //!
 //! The dialect is ardupilotmega (which includes common), re-exported as [`dialect`].
 
 pub mod conn;
 pub mod frame;
 pub mod messages;
+pub mod reject;
 pub mod seq;
 pub mod session;
 pub mod signing;

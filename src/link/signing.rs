@@ -33,13 +33,20 @@ impl std::fmt::Debug for SigningKey {
 }
 
 impl SigningKey {
-    /// Parse 64 hex digits (surrounding whitespace allowed).
+    /// Parse 64 hex digits (surrounding whitespace allowed). The error says what is wrong
+    /// (length, or the position of a non-hex character) without echoing the key.
     pub fn from_hex(s: &str) -> Result<Self, String> {
         let s = s.trim();
-        if s.len() != 64 || !s.bytes().all(|b| b.is_ascii_hexdigit()) {
+        if s.len() != 64 {
             return Err(format!(
                 "signing key must be 64 hex digits (32 bytes); got {} characters",
-                s.len()
+                s.chars().count()
+            ));
+        }
+        if let Some(i) = s.bytes().position(|b| !b.is_ascii_hexdigit()) {
+            return Err(format!(
+                "signing key must be 64 hex digits (32 bytes); character {} is not a hex digit",
+                i + 1
             ));
         }
         let mut k = [0u8; 32];
@@ -49,12 +56,154 @@ impl SigningKey {
         Ok(SigningKey(k))
     }
 
-    /// Read a key file holding 64 hex digits.
+    /// Read a key file holding 64 hex digits. Errors name the file.
     pub fn from_file(path: &std::path::Path) -> Result<Self, String> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| format!("cannot read signing key file {}: {e}", path.display()))?;
-        Self::from_hex(&text).map_err(|e| format!("{}: {e}", path.display()))
+        Self::from_hex(&text).map_err(|e| format!("signing key file {}: {e}", path.display()))
     }
+
+    /// Read the key as 64 hex digits from environment variable `var`. Errors name the
+    /// variable; an unset variable is `Ok(None)`.
+    pub fn from_env(var: &str) -> Result<Option<Self>, String> {
+        match std::env::var(var) {
+            Ok(v) => Self::from_hex(&v)
+                .map(Some)
+                .map_err(|e| format!("environment variable {var}: {e}")),
+            Err(std::env::VarError::NotPresent) => Ok(None),
+            Err(std::env::VarError::NotUnicode(_)) => Err(format!(
+                "environment variable {var}: signing key must be 64 hex digits (32 bytes); got non-UTF-8 bytes"
+            )),
+        }
+    }
+}
+
+/// A warning when the key file at `path` can be read by its group or by others (Unix mode
+/// bits 0o077); `None` when only the owner can, or on platforms without mode bits.
+pub fn key_file_permission_warning(path: &std::path::Path) -> Option<String> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(path).ok()?.permissions().mode();
+        if mode & 0o077 != 0 {
+            return Some(format!(
+                "signing key file {} is readable or writable by group or others (mode {:03o}); `chmod 600` it",
+                path.display(),
+                mode & 0o777
+            ));
+        }
+    }
+    #[cfg(not(unix))]
+    let _ = path;
+    None
+}
+
+/// The environment variable holding the signing key as hex, when no key file is given.
+pub const KEY_ENV_VAR: &str = "SLUNG_SIGNING_KEY";
+
+/// Link id that `slung fly` stamps on its signed frames unless told otherwise.
+pub const FLY_DEFAULT_LINK_ID: u8 = 1;
+/// Link id that `slung sitl` stamps on its signed frames unless told otherwise.
+pub const SITL_DEFAULT_LINK_ID: u8 = 0;
+
+/// The `[signing]` section of the configuration file: MAVLink 2 signing of `slung fly`'s
+/// and `slung sitl`'s links. The command line (`--signing-key-file`, `--signing-link-id`,
+/// `--accept-unsigned`) and the environment variable [`KEY_ENV_VAR`] override it. Without
+/// a key, links are unsigned and accept unsigned frames.
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SigningSettings {
+    /// File holding the 32-byte key as 64 hex digits (mode 600); none = no signing unless
+    /// the command line or the environment gives a key [-].
+    pub key_file: Option<std::path::PathBuf>,
+    /// Link id stamped on our signed frames (default 1 for fly, 0 for sitl) [-].
+    pub link_id: Option<u8>,
+    /// Accept unsigned frames while signing ours (default false: with a key, unsigned
+    /// frames are rejected, except RADIO_STATUS as the spec allows) [-].
+    pub accept_unsigned: bool,
+}
+
+impl SigningSettings {
+    /// Check the fields; `prefix` is the TOML section name.
+    pub fn validate(&self, prefix: &str) -> Result<(), crate::validate::ConfigError> {
+        if let Some(p) = &self.key_file {
+            if p.as_os_str().is_empty() {
+                return Err(crate::validate::ConfigError::new(
+                    format!("{prefix}.key_file"),
+                    "\"\"",
+                    "must be a path to a file of 64 hex digits",
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Where the key comes from, in order of precedence.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum KeySource {
+    /// `--signing-key-file PATH`.
+    CommandLineFile(std::path::PathBuf),
+    /// Environment variable [`KEY_ENV_VAR`].
+    Environment,
+    /// `[signing] key_file`.
+    ConfigFile(std::path::PathBuf),
+}
+
+/// The signing configuration of one process, from the command line (`key_file`,
+/// `link_id`, `accept_unsigned`), the environment ([`KEY_ENV_VAR`]) and the `[signing]`
+/// section, in that order of precedence; `default_link_id` is the subcommand's default.
+/// Returns `None` without a key; warnings (a key file readable by others) are returned for
+/// the caller to log. Errors name the source of a bad key, and refuse signing options that
+/// would do nothing without a key.
+pub fn resolve(
+    key_file: Option<&std::path::Path>,
+    link_id: Option<u8>,
+    accept_unsigned: bool,
+    section: &SigningSettings,
+    default_link_id: u8,
+) -> Result<(Option<SigningConfig>, Vec<String>), String> {
+    let mut warnings = Vec::new();
+    let source = match (key_file, std::env::var_os(KEY_ENV_VAR), &section.key_file) {
+        (Some(p), _, _) => Some(KeySource::CommandLineFile(p.to_path_buf())),
+        (None, Some(_), _) => Some(KeySource::Environment),
+        (None, None, Some(p)) => Some(KeySource::ConfigFile(p.clone())),
+        (None, None, None) => None,
+    };
+    let key = match &source {
+        None => None,
+        Some(KeySource::CommandLineFile(p)) | Some(KeySource::ConfigFile(p)) => {
+            let k = SigningKey::from_file(p)?;
+            warnings.extend(key_file_permission_warning(p));
+            Some(k)
+        }
+        Some(KeySource::Environment) => SigningKey::from_env(KEY_ENV_VAR)?,
+    };
+    let Some(key) = key else {
+        if link_id.is_some() {
+            return Err(format!(
+                "--signing-link-id needs a signing key (--signing-key-file, {KEY_ENV_VAR} or [signing] key_file)"
+            ));
+        }
+        if accept_unsigned {
+            return Err(format!(
+                "--accept-unsigned needs a signing key (--signing-key-file, {KEY_ENV_VAR} or [signing] key_file); without one every frame is accepted anyway"
+            ));
+        }
+        return Ok((None, warnings));
+    };
+    Ok((
+        Some(SigningConfig {
+            key,
+            link_id: link_id.or(section.link_id).unwrap_or(default_link_id),
+            unsigned: if accept_unsigned || section.accept_unsigned {
+                UnsignedPolicy::Accept
+            } else {
+                UnsignedPolicy::Reject
+            },
+        }),
+        warnings,
+    ))
 }
 
 /// What to do with unsigned frames when a key is set.

@@ -241,6 +241,13 @@ impl AutopilotSettings {
         if self.system_id == 0 {
             return Err(ConfigError::new(f("system_id"), 0, "must be 1..=255"));
         }
+        if self.gcs_sysids.contains(&0) {
+            return Err(ConfigError::new(
+                f("gcs_sysids"),
+                format!("{:?}", self.gcs_sysids),
+                "system ids must be 1..=255 (0 is the broadcast id, never a sender)",
+            ));
+        }
         self.thrust.validate(&f("thrust"))?;
         validate::positive(&f("rate_max"), self.rate_max)?;
         validate::within(

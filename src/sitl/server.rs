@@ -6,6 +6,11 @@
 //! 1/rate_hz; everything a step emits is stamped with that step's plant time, so scheduling
 //! jitter here delays packets but never corrupts stamps. With `speed` K ≠ 1 the peer must
 //! run on the same [`SimClock`] (pass a clone to both sides).
+//!
+//! Rejected input is logged at a rate limit ([`crate::link::reject::RejectLog`]: the first
+//! of each reason at once, then at most one line per 5 s per reason): the autopilot's
+//! allow-list and field checks ([`super::autopilot::Counters`]) and the link's signing,
+//! pinning and framing counters.
 
 use super::autopilot::{Channel, Outgoing};
 use super::vehicle::{Sim, SitlConfig, Snapshot};
@@ -182,6 +187,9 @@ impl Server {
         let mut tick = tokio::time::interval(Duration::from_millis(1));
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let mut send_errors: u64 = 0;
+        let started = Instant::now();
+        let mut reject_log = crate::link::reject::RejectLog::default();
+        let mut n_ticks: u64 = 0;
         tokio::pin!(shutdown);
         loop {
             // Incoming messages are drained at each tick (at most 1 ms late), so that a
@@ -212,6 +220,15 @@ impl Server {
                         }
                     }
                     let snap = sim.snapshot();
+                    n_ticks += 1;
+                    if n_ticks % 100 == 0 {
+                        let t = started.elapsed().as_secs_f64();
+                        for (reason, n) in rejections(&snap, &link) {
+                            if let Some(line) = reject_log.update(reason, n, t) {
+                                tracing::warn!("sitl: {line}");
+                            }
+                        }
+                    }
                     state.send_replace(snap);
                     if let Some(t) = &trace {
                         let _ = t.send(snap);
@@ -222,6 +239,40 @@ impl Server {
         reader.abort();
         Ok(sim)
     }
+}
+
+/// What the SITL refused so far, by reason: the autopilot's counters and the vehicle link's.
+pub fn rejections(snap: &Snapshot, link: &Link) -> [(&'static str, u64); 11] {
+    let c = &snap.counters;
+    let l = link.stats();
+    [
+        (
+            "command or setpoint from a system not in gcs_sysids",
+            c.rejected_sender,
+        ),
+        (
+            "command or setpoint addressed to another system or component",
+            c.rejected_target,
+        ),
+        (
+            "setpoint with an unsupported type_mask or non-finite fields",
+            c.rejected_setpoint,
+        ),
+        ("unsigned frame (signing on)", l.unsigned_rejected),
+        ("frame with a bad signature", l.bad_signature),
+        ("replayed signed frame (old timestamp)", l.replayed),
+        (
+            "frame from an address other than the pinned GCS",
+            l.dropped_unpinned,
+        ),
+        ("frame with a bad CRC", l.bad_crc),
+        ("truncated frame", l.truncated),
+        (
+            "frame with an undecodable payload",
+            l.parse_errors + l.unknown_msg + l.bad_flags,
+        ),
+        ("oversize datagram", l.oversize),
+    ]
 }
 
 async fn send(link: &Link, seq: &mut HashMap<(u8, u8), u8>, o: &Outgoing) -> Result<(), LinkError> {
