@@ -148,7 +148,9 @@ pub fn screen(allow: &AllowList, sysid: u8, msg: &Inbound) -> Result<(), Reject>
     match msg {
         Inbound::Mocap(m) if mocap_body(m.sysid, m.compid) => Ok(()),
         Inbound::Mocap(_) => Err(Reject::MocapSender),
-        Inbound::Odometry(_) if from_autopilot => Ok(()),
+        // The autopilot's own ODOMETRY (used with `vehicle_source = autopilot`); before the
+        // autopilot is discovered nobody's vehicle state is used, so nothing is refused.
+        Inbound::Odometry(_) if from_autopilot || allow.autopilot_system.is_none() => Ok(()),
         Inbound::Odometry(o)
             if o.sysid == allow.mocap_system && o.compid == allow.vehicle_component =>
         {
