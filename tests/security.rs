@@ -31,6 +31,10 @@ use tokio::net::UdpSocket;
 use tokio::sync::{mpsc, oneshot, watch};
 
 const KEY: [u8; 32] = [0x5a; 32];
+
+/// The soak takes this exclusively and the other real-time tests shared, so that the soak's
+/// setpoint-rate bound is not measured while other flights load the two cores.
+static REAL_TIME: tokio::sync::RwLock<()> = tokio::sync::RwLock::const_new(());
 const WRONG_KEY: [u8; 32] = [0xa5; 32];
 
 fn signing(key: [u8; 32], link_id: u8) -> SigningConfig {
@@ -260,6 +264,7 @@ fn pymavlink_unsigned_or_wrongly_signed_setpoints_are_ignored_and_signed_ones_ob
         .build()
         .unwrap();
     rt.block_on(async move {
+        let _shared = REAL_TIME.read().await;
         let (trace_tx, mut trace) = mpsc::unbounded_channel();
         let mut opts = ServerOptions {
             link: "udpin:127.0.0.1:0".into(),
@@ -363,6 +368,7 @@ fn resign(frame: &[u8], key: &[u8; 32], link_id: u8, ts: u64) -> Vec<u8> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_replayed_or_stale_signed_frame_is_refused_and_counted() {
+    let _shared = REAL_TIME.read().await;
     let (trace_tx, mut trace) = mpsc::unbounded_channel();
     let mut opts = ServerOptions {
         link: "udpin:127.0.0.1:0".into(),
@@ -441,6 +447,7 @@ async fn a_replayed_or_stale_signed_frame_is_refused_and_counted() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn fly_ignores_a_rogue_mocap_sender_and_foreign_ids() {
+    let _shared = REAL_TIME.read().await;
     let rig = rig(airborne(), None).await;
     let rogue = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let proxy = rig.proxy.clone();
@@ -514,6 +521,7 @@ async fn fly_ignores_a_rogue_mocap_sender_and_foreign_ids() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_signed_flight_refuses_unsigned_and_forged_frames_on_both_sides() {
+    let _shared = REAL_TIME.read().await;
     let rig = rig(airborne(), Some(signing(KEY, 0))).await;
     let proxy = rig.proxy.clone();
     let sitl_addr = rig.sitl_addr;
@@ -942,11 +950,16 @@ async fn pour(
     garbage
 }
 
-/// The soak. About 35 s of wall time (a 30 s flight), so ignored by default:
-/// `cargo test --release --test security -- --ignored soak`.
+/// The soak: fly (MPC, riccati) hovers the airborne SITL for 30 s through the proxy; from
+/// 4 s to 26 s each process gets 10⁵ hostile datagrams (88 000 steady, shuffled, about 4
+/// per ms from the pinned address; 12 000 in six floods from another address). Both stay
+/// alive and fly on: the setpoint rate at the SITL stays within 5 % of 80 Hz, the hover
+/// within 5 cm (estimated and true), and every kind is counted. About 31 s of wall time;
+/// it runs alone in this binary (see [`REAL_TIME`]). Run it by itself with
+/// `cargo test --release --test security -- --nocapture soak`.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore]
 async fn soak_1e5_hostile_datagrams_to_each_process_while_flying() {
+    let _alone = REAL_TIME.write().await;
     let started = Instant::now();
     let mut sitl = airborne();
     sitl.autopilot.gcs_sysids = vec![255];
@@ -1045,47 +1058,78 @@ async fn soak_1e5_hostile_datagrams_to_each_process_while_flying() {
     assert!((rate - 80.0).abs() <= 4.0, "setpoint rate {rate} Hz");
     assert!(worst < 0.05, "estimated tracking error {worst} m");
     assert!(truth < 0.05, "true position error at the end {truth} m");
-    // Rejections counted, by kind where the kind maps onto one counter (the loopback may
-    // drop a little of the flood, so that one is a lower bound).
+    // Rejections counted, by kind where the kind maps onto one counter: at least 95 % of
+    // what was sent (the loopback drops a little while a flood fills the socket buffer),
+    // and for one-to-one counters no more than was sent. Bad-CRC and truncated frames may
+    // count more than once (a start marker inside the payload is scanned as a new
+    // candidate); garbage bytes also come from those scans.
     let k = |m: &std::collections::BTreeMap<Kind, u64>, x: Kind| m[&x];
-    assert!(f.garbage_bytes >= g_fly, "{} < {g_fly}", f.garbage_bytes);
-    assert!(sitl_stats.garbage_bytes >= g_sitl);
-    assert!(f.truncated >= k(&n_fly, Kind::Truncated));
-    assert!(sitl_stats.truncated >= k(&n_sitl, Kind::Truncated));
-    assert!(f.bad_crc >= k(&n_fly, Kind::BadCrc));
-    assert!(sitl_stats.bad_crc >= k(&n_sitl, Kind::BadCrc));
-    assert_eq!(f.oversize, k(&n_fly, Kind::Oversize));
-    assert_eq!(sitl_stats.oversize, k(&n_sitl, Kind::Oversize));
-    assert_eq!(
+    let at_least = |got: u64, sent: u64, what: &str| {
+        assert!(
+            got as f64 >= 0.95 * sent as f64,
+            "{what}: {got} counted of {sent} sent"
+        );
+    };
+    let about = |got: u64, sent: u64, what: &str| {
+        at_least(got, sent, what);
+        assert!(got <= sent, "{what}: {got} counted of {sent} sent");
+    };
+    at_least(f.garbage_bytes, g_fly, "garbage bytes to fly");
+    at_least(
+        sitl_stats.garbage_bytes,
+        g_sitl,
+        "garbage bytes to the SITL",
+    );
+    at_least(f.truncated, k(&n_fly, Kind::Truncated), "truncated to fly");
+    at_least(
+        sitl_stats.truncated,
+        k(&n_sitl, Kind::Truncated),
+        "truncated to the SITL",
+    );
+    at_least(f.bad_crc, k(&n_fly, Kind::BadCrc), "bad CRC to fly");
+    at_least(
+        sitl_stats.bad_crc,
+        k(&n_sitl, Kind::BadCrc),
+        "bad CRC to the SITL",
+    );
+    about(f.oversize, k(&n_fly, Kind::Oversize), "oversize to fly");
+    about(
+        sitl_stats.oversize,
+        k(&n_sitl, Kind::Oversize),
+        "oversize to the SITL",
+    );
+    about(
         j.mocap_sender + j.vehicle_sender,
         k(&n_fly, Kind::WrongIds),
-        "wrong ids to fly"
+        "wrong ids to fly",
     );
-    assert_eq!(
+    about(
         c.rejected_sender + c.rejected_target,
         k(&n_sitl, Kind::WrongIds),
-        "wrong ids to the SITL"
+        "wrong ids to the SITL",
     );
-    assert_eq!(
+    about(
         j.invalid_fields,
         k(&n_fly, Kind::NonFinite),
-        "NaN/inf to fly"
+        "NaN/inf to fly",
     );
-    assert_eq!(
+    about(
         j.implausible_time,
         k(&n_fly, Kind::AbsurdTime),
-        "absurd stamps"
+        "absurd stamps to fly",
     );
-    assert_eq!(
+    about(
         c.rejected_setpoint,
         k(&n_sitl, Kind::NonFinite) + k(&n_sitl, Kind::AbsurdTime),
-        "NaN/inf and absurd setpoints to the SITL"
+        "NaN/inf and absurd setpoints to the SITL",
     );
-    assert!(j.unpinned > n_fly_flood / 2 && j.unpinned <= n_fly_flood);
-    assert!(
-        sitl_stats.dropped_unpinned > n_sitl_flood / 2
-            && sitl_stats.dropped_unpinned <= n_sitl_flood
-    );
+    // The flood: the kernel drops what does not fit the socket buffer; everything that got
+    // through was counted (fly refuses each delivered unpinned frame; the SITL's link drops
+    // each one).
+    assert!(j.unpinned > 0 && j.unpinned <= n_fly_flood);
+    assert_eq!(j.unpinned, f.from_unpinned);
+    assert!(sitl_stats.dropped_unpinned > 0 && sitl_stats.dropped_unpinned <= n_sitl_flood);
+    assert_eq!(sitl_stats.dropped_unpinned, sitl_stats.from_unpinned);
     eprintln!(
         "flood received: fly {} of {n_fly_flood}, sitl {} of {n_sitl_flood}",
         j.unpinned, sitl_stats.dropped_unpinned
