@@ -887,7 +887,11 @@ fn hostile(rng: &mut Rng, kind: Kind, to_fly: bool) -> Vec<u8> {
     }
 }
 
-fn schedule(seed: u64, to_fly: bool) -> (Vec<(Kind, Vec<u8>)>, Vec<Vec<u8>>) {
+/// Hostile datagrams, each with its kind.
+type Datagrams = Vec<(Kind, Vec<u8>)>;
+
+/// The steady datagrams (shuffled) and the flood for fly (`to_fly`) or the SITL.
+fn schedule(seed: u64, to_fly: bool) -> (Datagrams, Vec<Vec<u8>>) {
     let mut rng = Rng(seed);
     let mut steady = Vec::new();
     let mut flood = Vec::new();
@@ -915,7 +919,7 @@ async fn pour(
     sock: Arc<UdpSocket>,
     rogue: UdpSocket,
     to: SocketAddr,
-    steady: Vec<(Kind, Vec<u8>)>,
+    steady: Datagrams,
     flood: Vec<Vec<u8>>,
     span: Duration,
 ) -> u64 {

@@ -221,7 +221,7 @@ impl Server {
                     }
                     let snap = sim.snapshot();
                     n_ticks += 1;
-                    if n_ticks % 100 == 0 {
+                    if n_ticks.is_multiple_of(100) {
                         let t = started.elapsed().as_secs_f64();
                         for (reason, n) in rejections(&snap, &link) {
                             if let Some(line) = reject_log.update(reason, n, t) {
