@@ -706,7 +706,7 @@ pub async fn run(
 }
 
 /// The links' framing rejections summed over `stats`, by reason (for the rate-limited log).
-fn link_rejections(stats: &[LinkStats]) -> [(&'static str, u64); 6] {
+fn link_rejections(stats: &[LinkStats]) -> [(&'static str, u64); 7] {
     let sum = |f: fn(&LinkStats) -> u64| stats.iter().map(f).sum::<u64>();
     [
         ("frame with a bad CRC", sum(|s| s.bad_crc)),
@@ -715,6 +715,7 @@ fn link_rejections(stats: &[LinkStats]) -> [(&'static str, u64); 6] {
         ("frame with an undecodable payload", sum(|s| s.parse_errors)),
         ("oversize datagram", sum(|s| s.oversize)),
         ("frame with unsupported flags", sum(|s| s.bad_flags)),
+        ("bytes of garbage (no MAVLink start marker)", sum(|s| s.garbage_bytes)),
     ]
 }
 

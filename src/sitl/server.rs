@@ -242,7 +242,7 @@ impl Server {
 }
 
 /// What the SITL refused so far, by reason: the autopilot's counters and the vehicle link's.
-pub fn rejections(snap: &Snapshot, link: &Link) -> [(&'static str, u64); 11] {
+pub fn rejections(snap: &Snapshot, link: &Link) -> [(&'static str, u64); 12] {
     let c = &snap.counters;
     let l = link.stats();
     [
@@ -272,6 +272,7 @@ pub fn rejections(snap: &Snapshot, link: &Link) -> [(&'static str, u64); 11] {
             l.parse_errors + l.unknown_msg + l.bad_flags,
         ),
         ("oversize datagram", l.oversize),
+        ("bytes of garbage (no MAVLink start marker)", l.garbage_bytes),
     ]
 }
 
