@@ -684,6 +684,55 @@ fn bad_signing_keys_are_named_by_their_source() {
         "{e}"
     );
     assert!(!e.contains("g000"), "the key is not echoed: {e}");
+    // Precedence: the key file over the environment (a bad variable is then never read),
+    // the environment over `[signing] key_file`.
+    let good = dir.path().join("good.key");
+    std::fs::write(&good, hex(&KEY)).unwrap();
+    let o = slung_cmd(
+        &[
+            "sitl",
+            "--signing-key-file",
+            good.to_str().unwrap(),
+            "--connect",
+            "udpout:nowhere",
+        ],
+        Some("not a key"),
+    );
+    let e = stderr_of(&o);
+    assert!(
+        e.contains("bad link address") && !e.contains("SLUNG_SIGNING_KEY"),
+        "{e}"
+    );
+    let toml = dir.path().join("signing.toml");
+    std::fs::write(
+        &toml,
+        format!("[signing]\nkey_file = \"{}\"\n", missing.display()),
+    )
+    .unwrap();
+    let o = slung_cmd(&["sitl", "--config", toml.to_str().unwrap()], None);
+    assert!(
+        stderr_of(&o).contains(&format!(
+            "cannot read signing key file {}",
+            missing.display()
+        )),
+        "{}",
+        stderr_of(&o)
+    );
+    let o = slung_cmd(
+        &[
+            "sitl",
+            "--config",
+            toml.to_str().unwrap(),
+            "--connect",
+            "udpout:nowhere",
+        ],
+        Some(&hex(&KEY)),
+    );
+    let e = stderr_of(&o);
+    assert!(
+        e.contains("bad link address") && !e.contains("missing.key"),
+        "{e}"
+    );
     let o = slung_cmd(&["fly", "--accept-unsigned"], None);
     assert!(!o.status.success());
     assert!(

@@ -715,7 +715,10 @@ fn link_rejections(stats: &[LinkStats]) -> [(&'static str, u64); 7] {
         ("frame with an undecodable payload", sum(|s| s.parse_errors)),
         ("oversize datagram", sum(|s| s.oversize)),
         ("frame with unsupported flags", sum(|s| s.bad_flags)),
-        ("bytes of garbage (no MAVLink start marker)", sum(|s| s.garbage_bytes)),
+        (
+            "bytes of garbage (no MAVLink start marker)",
+            sum(|s| s.garbage_bytes),
+        ),
     ]
 }
 

@@ -6,7 +6,7 @@
 //! Why not the crate's `SigningData`: its `sign_message` stamps every frame with the current
 //! time without incrementing, so two frames in the same 10 µs tick carry equal timestamps and
 //! the second is rejected as a replay by a conforming receiver. Here each signed frame's
-//! timestamp is `max(now, last + 1)`.
+//! timestamp is `max(now, last + 1, newest verified timestamp received)`.
 
 use std::collections::HashMap;
 use std::time::{SystemTime, UNIX_EPOCH};
@@ -279,7 +279,11 @@ impl Signer {
         if f.version != mavlink::MavlinkVersion::V2 || f.signed {
             return None;
         }
-        let ts = signing_timestamp_now().max(self.last_tx + 1);
+        // Never behind the newest verified timestamp we received either (as pymavlink
+        // does), so a peer whose clock runs ahead of ours still accepts our new streams.
+        let ts = signing_timestamp_now()
+            .max(self.last_tx + 1)
+            .max(self.newest_seen);
         self.last_tx = ts;
         let plen = f.payload.len();
         let mut out = f.bytes[..10 + plen].to_vec();

@@ -272,7 +272,10 @@ pub fn rejections(snap: &Snapshot, link: &Link) -> [(&'static str, u64); 12] {
             l.parse_errors + l.unknown_msg + l.bad_flags,
         ),
         ("oversize datagram", l.oversize),
-        ("bytes of garbage (no MAVLink start marker)", l.garbage_bytes),
+        (
+            "bytes of garbage (no MAVLink start marker)",
+            l.garbage_bytes,
+        ),
     ]
 }
 
