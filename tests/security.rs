@@ -783,6 +783,58 @@ fn a_key_file_readable_by_others_is_warned_about() {
 // ---------------------------------------------------------------------------------------
 // Soak: 10⁵ hostile datagrams to each process while fly flies the SITL.
 
+/// Warnings of this process, captured (the rejection log lines of fly and the SITL).
+static LOG: std::sync::Mutex<String> = std::sync::Mutex::new(String::new());
+
+#[derive(Clone, Copy)]
+struct Capture;
+
+impl std::io::Write for Capture {
+    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+        LOG.lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push_str(&String::from_utf8_lossy(b));
+        Ok(b.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl<'a> tracing_subscriber::fmt::MakeWriter<'a> for Capture {
+    type Writer = Capture;
+    fn make_writer(&'a self) -> Capture {
+        Capture
+    }
+}
+
+/// Rejection log lines (`fly: rejected …` / `sitl: rejected …`) in `log`, counted by
+/// (process, reason).
+fn rejection_lines(log: &str) -> std::collections::BTreeMap<(String, String), u64> {
+    let mut out = std::collections::BTreeMap::new();
+    for line in log.lines() {
+        for who in ["fly", "sitl"] {
+            let Some(i) = line.find(&format!("{who}: rejected ")) else {
+                continue;
+            };
+            let rest = &line[i..];
+            let Some(j) = rest
+                .find(": ")
+                .and_then(|a| rest[a + 2..].find(": ").map(|b| a + 2 + b + 2))
+            else {
+                continue;
+            };
+            let reason = rest[j..]
+                .rsplit_once(" (")
+                .filter(|(_, t)| t.ends_with(" in total)"))
+                .map_or(&rest[j..], |(r, _)| r);
+            *out.entry((who.to_string(), reason.to_string()))
+                .or_insert(0) += 1;
+        }
+    }
+    out
+}
+
 /// xorshift64*: reproducible noise without a dependency.
 struct Rng(u64);
 impl Rng {
@@ -1013,6 +1065,12 @@ async fn pour(
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn soak_1e5_hostile_datagrams_to_each_process_while_flying() {
     let _alone = REAL_TIME.write().await;
+    let _ = tracing_subscriber::fmt()
+        .with_writer(Capture)
+        .with_ansi(false)
+        .with_max_level(tracing::Level::WARN)
+        .try_init();
+    let log_from = LOG.lock().unwrap().len();
     let started = Instant::now();
     let mut sitl = airborne();
     sitl.autopilot.gcs_sysids = vec![255];
@@ -1187,4 +1245,48 @@ async fn soak_1e5_hostile_datagrams_to_each_process_while_flying() {
         "flood received: fly {} of {n_fly_flood}, sitl {} of {n_sitl_flood}",
         j.unpinned, sitl_stats.dropped_unpinned
     );
+    // Rate-limited logs: every reason was reported, at most once at first and then once
+    // per 5 s (plus one for a period cut by the start): some tens of lines for 2 × 10⁵
+    // rejections.
+    let lines = rejection_lines(&LOG.lock().unwrap()[log_from..]);
+    let total: u64 = lines.values().sum();
+    eprintln!("rejection log: {total} lines\n{lines:#?}");
+    let max_per_reason = 2 + (wall / 5.0).floor() as u64;
+    for ((who, reason), n) in &lines {
+        assert!(
+            *n <= max_per_reason,
+            "{who}: {n} lines for `{reason}` in {wall:.0} s"
+        );
+    }
+    let logged = |who: &str, reason: &str| lines.contains_key(&(who.into(), reason.into()));
+    for reason in [
+        "frame with a bad CRC",
+        "truncated frame",
+        "oversize datagram",
+        "bytes of garbage (no MAVLink start marker)",
+        "pose from a sender other than the configured mocap ids",
+        "vehicle message from a system other than the autopilot",
+        "message with invalid fields (NaN, infinity, out of range)",
+        "mocap sample with an implausible timestamp",
+        "frame from an address other than the pinned peer",
+    ] {
+        assert!(
+            logged("fly", reason),
+            "fly never logged `{reason}`: {lines:?}"
+        );
+    }
+    for reason in [
+        "frame with a bad CRC",
+        "truncated frame",
+        "oversize datagram",
+        "command or setpoint from a system not in gcs_sysids",
+        "command or setpoint addressed to another system or component",
+        "setpoint with an unsupported type_mask or non-finite fields",
+        "frame from an address other than the pinned GCS",
+    ] {
+        assert!(
+            logged("sitl", reason),
+            "the SITL never logged `{reason}`: {lines:?}"
+        );
+    }
 }
