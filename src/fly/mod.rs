@@ -43,6 +43,13 @@
 //! geofence (Table 1 z, `geofence_x_m`/`geofence_y_m`) → hold, then land; Ctrl-C → the
 //! `on_shutdown` mode (hold by default), confirmed by the autopilot before the stream
 //! stops; a pilot taking over (mode change) ends offboard control at once.
+//!
+//! Security (issue 8): with a signing key (`--signing-key-file`, `SLUNG_SIGNING_KEY` or
+//! `[signing] key_file`) both links sign every frame and refuse unsigned (except
+//! RADIO_STATUS), forged and replayed ones; vehicle state is taken only from the discovered
+//! autopilot, mocap only from the mocap ids, both only from the link's pinned address
+//! ([`rejects`]); every refusal is counted by reason in [`run::FlyReport::rejected`] and
+//! logged at a rate limit.
 
 pub mod clock;
 pub mod config;
