@@ -4,8 +4,9 @@
 //!
 //! Pure pieces, time as input: [`sequencer`] (phases of the flight), [`failsafe`] (the
 //! rules), [`integrator`] (the z integrator of section 5.1), [`output`] (clamp, NaN
-//! refusal, newtons → normalised thrust), [`config`] (`[fly]` settings). The thin async
-//! adapter that moves packets is [`run`].
+//! refusal, newtons → normalised thrust), [`clock`] (sample stamps onto the ground clock),
+//! [`rejects`] (sender allow-lists and rejection counters), [`config`] (`[fly]` settings).
+//! The thin async adapter that moves packets is [`run`].
 //!
 //! Units are SI. Frames: NED inertial (z down, height = −z), FRD body.
 //!
@@ -42,12 +43,21 @@
 //! geofence (Table 1 z, `geofence_x_m`/`geofence_y_m`) → hold, then land; Ctrl-C → the
 //! `on_shutdown` mode (hold by default), confirmed by the autopilot before the stream
 //! stops; a pilot taking over (mode change) ends offboard control at once.
+//!
+//! Security (issue 8): with a signing key (`--signing-key-file`, `SLUNG_SIGNING_KEY` or
+//! `[signing] key_file`) both links sign every frame and refuse unsigned (except
+//! RADIO_STATUS), forged and replayed ones; vehicle state is taken only from the discovered
+//! autopilot, mocap only from the mocap ids, both only from the link's pinned address
+//! ([`rejects`]); every refusal is counted by reason in [`run::FlyReport::rejected`] and
+//! logged at a rate limit.
 
+pub mod clock;
 pub mod config;
 pub mod failsafe;
 pub mod integrator;
 pub mod output;
 pub mod record;
+pub mod rejects;
 pub mod run;
 pub mod sequencer;
 

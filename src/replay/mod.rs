@@ -13,7 +13,9 @@ pub mod link_stats;
 
 use crate::config::Config;
 use crate::estimator::{Estimator, LoadSample, VehicleSample};
+use crate::fly::clock::ClockMap;
 use crate::fly::record::{self, TickRecord};
+use crate::fly::rejects::{screen, AllowList};
 use crate::fly::sequencer::{controller_state, ControlSource, PhaseReference, Segment};
 use crate::fly::{to_setpoint, ZIntegrator};
 use crate::link::messages::{self, Inbound};
@@ -167,28 +169,6 @@ pub fn counts_json(c: &TlogCounts) -> serde_json::Value {
     })
 }
 
-/// Maps mocap `time_usec` onto the replay clock as `fly` does: offset = min(arrival − stamp).
-#[derive(Debug, Default)]
-struct ClockMap {
-    offset: Option<f64>,
-}
-
-impl ClockMap {
-    fn map(&mut self, stamp_us: u64, t_arrival: f64) -> Option<f64> {
-        if stamp_us == 0 {
-            return None;
-        }
-        let s = stamp_us as f64 * 1e-6;
-        let o = t_arrival - s;
-        let off = match self.offset {
-            Some(prev) if prev <= o => prev,
-            _ => o,
-        };
-        self.offset = Some(off);
-        Some(s + off)
-    }
-}
-
 /// The estimator fed from the records, as `fly`'s I/O loop feeds it.
 struct Feed<'a> {
     cfg: &'a Config,
@@ -206,6 +186,16 @@ impl Feed<'_> {
         let Ok(Some(inbound)) = messages::decode(&r.header, &r.msg) else {
             return;
         };
+        // fly's allow-lists and mocap clock: the same samples are refused here.
+        let allow = AllowList {
+            mocap_system: fly.mocap_system_id,
+            vehicle_component: fly.vehicle_component_id,
+            load_component: fly.load_component_id,
+            autopilot_system: self.target,
+        };
+        if screen(&allow, r.header.system_id as u8, &inbound).is_err() {
+            return;
+        }
         let vehicle = |ts: Option<f64>, p: [f64; 3], q: [f64; 4]| VehicleSample {
             t_stamp: ts,
             t_arrival: t,
@@ -214,7 +204,9 @@ impl Feed<'_> {
         };
         match &inbound {
             Inbound::Mocap(m) if m.sysid == fly.mocap_system_id => {
-                let ts = self.clock.map(m.time_usec, t);
+                let Ok(ts) = self.clock.map(m.time_usec, t) else {
+                    return;
+                };
                 if m.compid == fly.vehicle_component_id {
                     self.est.push_vehicle(&vehicle(ts, m.position_ned, m.q));
                 } else if m.compid == fly.load_component_id {
@@ -228,13 +220,17 @@ impl Feed<'_> {
             Inbound::Odometry(o)
                 if o.sysid == fly.mocap_system_id && o.compid == fly.vehicle_component_id =>
             {
-                let ts = self.clock.map(o.time_usec, t);
+                let Ok(ts) = self.clock.map(o.time_usec, t) else {
+                    return;
+                };
                 self.est.push_vehicle(&vehicle(ts, o.position, o.q));
             }
             Inbound::Vision(v)
                 if v.sysid == fly.mocap_system_id && v.compid == fly.vehicle_component_id =>
             {
-                let ts = self.clock.map(v.time_usec, t);
+                let Ok(ts) = self.clock.map(v.time_usec, t) else {
+                    return;
+                };
                 self.est.push_vehicle(&vehicle(ts, v.position_ned, v.q));
             }
             Inbound::Heartbeat(h)
