@@ -120,6 +120,133 @@ impl Config {
         self.mocap.validate("mocap")?;
         self.sitl.validate("sitl")?;
         self.fly.validate("fly", &self.model, &self.limits)?;
+        self.validate_consistency()
+    }
+
+    /// The rules between sections (each section is valid on its own by now). Every error
+    /// names the field, its value, the other setting it conflicts with and that limit.
+    fn validate_consistency(&self) -> Result<(), ConfigError> {
+        let fence_x = self.fly.geofence_x_m;
+        let fence_y = self.fly.geofence_y_m;
+        let l = self.model.cable_length;
+        // The references must lie inside fly's geofence, or flying them is a geofence
+        // failsafe by construction. Eq. (39): x* spans c_x ± a, y* = a sin s cos s spans
+        // c_y ± a/2.
+        let f8 = &self.figure8;
+        let (a, [cx, cy]) = (f8.amplitude, f8.centre);
+        if cx - a <= fence_x[0] || cx + a >= fence_x[1] {
+            return Err(ConfigError::new(
+                "figure8.amplitude",
+                a,
+                format!(
+                    "the figure-eight spans x = [{}, {}] m (centre[0] ± amplitude), which must lie inside fly.geofence_x_m = {fence_x:?}",
+                    cx - a,
+                    cx + a
+                ),
+            ));
+        }
+        if cy - a / 2.0 <= fence_y[0] || cy + a / 2.0 >= fence_y[1] {
+            return Err(ConfigError::new(
+                "figure8.amplitude",
+                a,
+                format!(
+                    "the figure-eight spans y = [{}, {}] m (centre[1] ± amplitude/2), which must lie inside fly.geofence_y_m = {fence_y:?}",
+                    cy - a / 2.0,
+                    cy + a / 2.0
+                ),
+            ));
+        }
+        let hp = self.hover.position;
+        for (i, fence) in [(0, fence_x), (1, fence_y)] {
+            if hp[i] <= fence[0] || hp[i] >= fence[1] {
+                return Err(ConfigError::new(
+                    format!("hover.position[{i}]"),
+                    hp[i],
+                    format!(
+                        "must lie inside fly.geofence_{}_m = {fence:?}",
+                        ["x", "y"][i]
+                    ),
+                ));
+            }
+        }
+        // At a height of l or less the load rests on the ground: the references are flown
+        // with the load hanging (the sequencer lowers it on purpose, later).
+        for (field, z) in [("figure8.z", f8.z), ("hover.position[2]", hp[2])] {
+            if z >= -l {
+                return Err(ConfigError::new(
+                    field,
+                    z,
+                    format!(
+                        "must be < -model.cable_length = {} m, or the load rests on the ground",
+                        -l
+                    ),
+                ));
+            }
+        }
+        // Mocap rates vs the estimator and fly: a sample period at or beyond
+        // `estimator.stale_after` makes the estimate stale between any two samples, and one
+        // at or beyond `fly.mocap_max_age_s` trips the stale-mocap failsafe.
+        let est = &self.estimator;
+        for (field, rate) in [
+            ("mocap.rate_hz", self.mocap.rate_hz),
+            ("sitl.mocap.rate_hz", self.sitl.mocap.rate_hz),
+        ] {
+            let period = 1.0 / rate;
+            for (other, limit) in [
+                ("estimator.stale_after", est.stale_after),
+                ("fly.mocap_max_age_s", self.fly.mocap_max_age_s),
+            ] {
+                if period >= limit {
+                    return Err(ConfigError::new(
+                        field,
+                        rate,
+                        format!(
+                            "its sample period {period} s must be shorter than {other} = {limit} s (rate > {} Hz)",
+                            1.0 / limit
+                        ),
+                    ));
+                }
+            }
+        }
+        // The simulated mocap's samples arrive `latency` + up to `latency_jitter` after their
+        // stamp (`slung sim --sensors mocap`); the estimator refuses samples older than
+        // `max_sample_age` on arrival, so a longer delay refuses every sample.
+        let worst = self.mocap.latency + self.mocap.latency_jitter;
+        if worst >= est.max_sample_age {
+            return Err(ConfigError::new(
+                "mocap.latency",
+                self.mocap.latency,
+                format!(
+                    "latency + latency_jitter = {worst} s must be below estimator.max_sample_age = {} s, or every sample is refused as too old",
+                    est.max_sample_age
+                ),
+            ));
+        }
+        // Through a dropout the estimator predicts the state forward by at most
+        // `max_prediction`; fly coasting longer than that would fly on a frozen state.
+        if self.fly.mocap_max_age_s > est.max_prediction {
+            return Err(ConfigError::new(
+                "fly.mocap_max_age_s",
+                self.fly.mocap_max_age_s,
+                format!(
+                    "must not exceed estimator.max_prediction = {} s: beyond it the estimate is no longer predicted forward and the controller would act on a frozen state",
+                    est.max_prediction
+                ),
+            ));
+        }
+        // The link is lost after `link_timeout_s` without a heartbeat: it must be longer
+        // than the autopilot's heartbeat period, or the link is "lost" between any two.
+        let hb = 1.0 / self.sitl.autopilot.rates.heartbeat_hz;
+        let lt = self.fly.session.link_timeout_s;
+        if lt <= hb {
+            return Err(ConfigError::new(
+                "fly.session.link_timeout_s",
+                lt,
+                format!(
+                    "must exceed the autopilot's heartbeat period 1/sitl.autopilot.rates.heartbeat_hz = {hb} s"
+                ),
+            ));
+        }
         Ok(())
     }
 

@@ -651,10 +651,12 @@ impl Estimator {
                 return why;
             }
         };
-        self.note_delay(s.t_stamp, s.t_arrival);
         if let Some(r) = self.vehicle.screen_time(t) {
             return r;
         }
+        // Only after the screen: a duplicate or out-of-order sample (e.g. a stamp jumping
+        // back within max_sample_age) must not enter the measured transport delay.
+        self.note_delay(s.t_stamp, s.t_arrival);
         let q = attitude::normalised(&s.quaternion);
         let l = self.params.cable_length;
         self.vehicle
@@ -676,10 +678,11 @@ impl Estimator {
                 return why;
             }
         };
-        self.note_delay(s.t_stamp, s.t_arrival);
         if let Some(r) = self.load.screen_time(t) {
             return r;
         }
+        // As for the vehicle: screened samples only.
+        self.note_delay(s.t_stamp, s.t_arrival);
         // The vehicle's position at the load sample's time, if the vehicle is tracked there.
         let vehicle = (self.vehicle.tracking
             && (t - self.vehicle.last_accepted).abs() <= self.cfg.coast_after)

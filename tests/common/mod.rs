@@ -12,6 +12,7 @@ pub fn repo() -> PathBuf {
 /// The venv's Python (`SLUNG_PYTHON`, default `<repo>/.venv/bin/python`) if it runs the
 /// Python statement `probe` (e.g. `import pymavlink`); otherwise `None` after printing
 /// `SKIPPED: …` — or a panic when `CI` is set, where a missing peer is a failure.
+#[allow(dead_code)]
 pub fn python_with(probe: &str, what: &str) -> Option<PathBuf> {
     let py = std::env::var_os("SLUNG_PYTHON")
         .map(PathBuf::from)
@@ -34,3 +35,5 @@ pub fn python_with(probe: &str, what: &str) -> Option<PathBuf> {
     eprintln!("SKIPPED: {msg}");
     None
 }
+
+pub mod fly;

@@ -1,0 +1,684 @@
+//! Fault injection over real loopback UDP: `slung fly`'s `run()` against the built-in SITL
+//! `Server` with the faults in the SITL's settings (link loss and latency, thrust and drag
+//! miscalibration, a gust, mocap dropouts), a controller killed and restarted mid-flight,
+//! and the SITL itself restarted mid-flight. Each test asserts either "still tracks
+//! within X" (X derived in a comment from the nominal figures below plus the physics of the
+//! fault) or "clean failsafe, no fly-away" (the expected failsafe and hand-over happened,
+//! the vehicle stayed near where it was, within Table 1, and nothing was NaN).
+//!
+//! Nominal figures (measured with `nominal_hover_and_sidestep` on a loaded 2-core machine,
+//! true state from the SITL): hover (LQR), worst true 3-D error from the hover point during
+//! tracking 0.15–1.2 cm; the 1 m sidestep in 2 s at 0.5 m/s (MPC/riccati), worst true
+//! vehicle error from the reference 11.3 cm (the vehicle leads its load to accelerate it:
+//! Q_x weighs the load's position 10× the vehicle's). Bounds below add the fault's physics
+//! to these and leave margin for scheduling on a busy machine.
+//!
+//! Each flight is ≤ 12 s of real time. The controllers are the LQR and the MPC with the
+//! riccati solver, so solver timing does not enter.
+
+mod common;
+
+use common::fly::{
+    check_envelope, check_setpoints_on_the_wire, error_from, fly_options, fly_with,
+    run_retrying_bind, start_sitl, Flown,
+};
+use nalgebra::Vector3;
+use slung::fly::run::FlySettings;
+use slung::fly::Phase;
+use slung::model::Limits;
+use slung::mpc::{ControllerKind, CsvTrajectory, Hover, Reference};
+use slung::sitl::netsim::LinkFaults;
+use slung::sitl::{FlightMode, SitlConfig};
+use std::time::{Duration, Instant};
+
+const HOVER: [f64; 3] = [0.0, 0.0, -1.5];
+
+fn airborne() -> SitlConfig {
+    SitlConfig {
+        start_airborne: true,
+        ..SitlConfig::default()
+    }
+}
+
+fn limits() -> Limits {
+    Limits::default()
+}
+
+/// Truth during the tracking phase, from `skip_s` after it started to its end.
+fn tracking_truth(f: &Flown, skip_s: f64) -> Vec<slung::sitl::Snapshot> {
+    let a = f.phase_at(Phase::Track).expect("tracked") + skip_s;
+    let b = f
+        .phase_at(Phase::Handover)
+        .or(f.phase_at(Phase::Done))
+        .unwrap_or(f64::INFINITY);
+    f.truth_between(a, b)
+}
+
+/// A 1 m sidestep east at 0.5 m/s from the hover point, then hold: 1 s still, 2 s moving,
+/// held to the end.
+fn sidestep() -> Box<dyn Reference> {
+    Box::new(
+        CsvTrajectory::parse(
+            "t,x,y,z\n0,0,0,-1.5\n1,0,0,-1.5\n3,0,1,-1.5\n",
+            "sidestep.csv",
+        )
+        .unwrap(),
+    )
+}
+
+/// The sidestep's reference at fly time `t` given the time the track started.
+fn sidestep_ref(t_track: f64, t: f64) -> [f64; 3] {
+    let s = t - t_track;
+    let y = ((s - 1.0) / 2.0).clamp(0.0, 1.0);
+    [0.0, y, -1.5]
+}
+
+/// Worst true 3-D error from the sidestep reference during tracking.
+fn sidestep_error(f: &Flown) -> f64 {
+    let t_track = f.phase_at(Phase::Track).expect("tracked");
+    // The trajectory's end: then the sequencer returns to its first point (Hover).
+    let end = f
+        .phase_at(Phase::Hover)
+        .or(f.phase_at(Phase::Handover))
+        .unwrap_or(f64::INFINITY);
+    f.trace
+        .iter()
+        .filter(|s| {
+            let t = s.wall - f.fly_start;
+            t >= t_track + 0.5 && t <= end
+        })
+        .map(|s| {
+            let r = sidestep_ref(t_track, s.wall - f.fly_start);
+            (s.snap.state.r - Vector3::from(r)).norm()
+        })
+        .fold(0.0, f64::max)
+}
+
+fn no_failsafe_and_tracked(f: &Flown) {
+    let r = &f.report;
+    eprintln!(
+        "phases {:?}\nfailsafe {:?}\nevents {:#?}",
+        r.phases, r.failsafe, r.events
+    );
+    assert!(r.failsafe.is_none(), "no failsafe: {:?}", r.failsafe);
+    assert!(f.phases().contains(&Phase::Track), "{:?}", f.phases());
+    assert!(r.session.contains("HandedOver(Hold)"), "{}", r.session);
+}
+
+/// The figures the bounds of this file are derived from: hover and the sidestep with no
+/// fault. Two flights of 9 s: `cargo test --release --test fly_faults -- --ignored nominal`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore]
+async fn nominal_hover_and_sidestep() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = fly_with(
+        airborne(),
+        FlySettings::default(),
+        ControllerKind::Lqr,
+        Box::new(Hover::default()),
+        60.0,
+        9.0,
+        &dir.path().join("hover.tlog"),
+    )
+    .await;
+    no_failsafe_and_tracked(&f);
+    let (worst, mean) = error_from(&tracking_truth(&f, 1.0), HOVER);
+    eprintln!("nominal hover (LQR): worst {worst:.4} m, mean {mean:.4} m");
+    assert!(worst < 0.03, "{worst}");
+    let f = fly_with(
+        airborne(),
+        FlySettings::default(),
+        ControllerKind::Mpc,
+        sidestep(),
+        4.5,
+        9.0,
+        &dir.path().join("side.tlog"),
+    )
+    .await;
+    eprintln!("phases {:?}", f.report.phases);
+    let e = sidestep_error(&f);
+    eprintln!("nominal sidestep (MPC/riccati): worst {e:.4} m");
+    assert!(e < 0.2, "{e}");
+}
+
+/// Settings for a lossy link. At 30 % loss a 1 Hz heartbeat is missed twice in a row every
+/// ≈ 11 s (1/0.3²), so the default `link_timeout_s` = 1.5 s (which tolerates not one
+/// missed heartbeat) would declare the link lost; 5 s tolerates four in a row (p = 0.3⁵ =
+/// 0.24 % per heartbeat). A command and its ack both get through with p = 0.7² = 0.49, so
+/// ten tries fail with p = 0.51¹⁰ ≈ 0.1 %. The Ctrl-C hand-over needs the mode command,
+/// its ack and then a heartbeat showing the mode: 6 s instead of 3 s for that.
+fn lossy_link_settings() -> FlySettings {
+    let mut s = FlySettings::default();
+    s.fly.session.link_timeout_s = 5.0;
+    s.fly.session.max_tries = 10;
+    s.fly.shutdown_timeout_s = 6.0;
+    s
+}
+
+fn lossy(loss: f64) -> SitlConfig {
+    let mut c = airborne();
+    c.uplink = LinkFaults {
+        loss,
+        seed: 11,
+        ..LinkFaults::default()
+    };
+    c.downlink = LinkFaults {
+        loss,
+        seed: 12,
+        ..LinkFaults::default()
+    };
+    // The mocap is its own system in the SITL (not behind the vehicle downlink): lose its
+    // samples at the same rate.
+    c.mocap.dropout_probability = loss;
+    c
+}
+
+async fn hover_with_loss(loss: f64) -> (f64, Flown) {
+    let dir = tempfile::tempdir().unwrap();
+    let f = fly_with(
+        lossy(loss),
+        lossy_link_settings(),
+        ControllerKind::Mpc,
+        Box::new(Hover::default()),
+        60.0,
+        10.0,
+        &dir.path().join("loss.tlog"),
+    )
+    .await;
+    no_failsafe_and_tracked(&f);
+    let truth = tracking_truth(&f, 1.0);
+    let (worst, mean) = error_from(&truth, HOVER);
+    let env = check_envelope(&truth, &limits(), 0.0, HOVER);
+    let n = check_setpoints_on_the_wire(&f.records, &limits());
+    let (down, up) = f.last.dropped;
+    eprintln!(
+        "loss {loss}: worst {worst:.4} m, mean {mean:.4} m, dropped down {down} up {up}, {n} setpoints, {env:?}"
+    );
+    // The fault really was applied: of the ≈ 80 setpoints/s up and ≈ 85 telemetry
+    // messages/s down (heartbeat, SYS_STATUS, ATTITUDE 50 Hz, LOCAL_POSITION_NED 30 Hz…)
+    // over ≥ 6 s, about `loss` were dropped.
+    assert!(
+        down as f64 > 0.5 * loss * 6.0 * 80.0 && up as f64 > 0.5 * loss * 6.0 * 80.0,
+        "dropped {down} down, {up} up"
+    );
+    (worst, f)
+}
+
+/// 10 % loss on both vehicle links and of the mocap samples: a lost setpoint leaves the
+/// previous one acting 12.5 ms longer, a lost mocap sample is bridged by the estimator's
+/// 1/200 s prediction (the effective mocap rate is still 180 Hz); neither moves a hovering
+/// vehicle measurably. Bound: the
+/// nominal hover's worst 1.2 cm, with margin, 5 cm.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ten_percent_loss_on_both_links_still_hovers_within_5_cm() {
+    let (worst, _) = hover_with_loss(0.10).await;
+    assert!(worst < 0.05, "worst true error {worst} m");
+}
+
+/// 30 % loss on both links: the same argument (setpoints still arrive at 56 Hz, mocap at
+/// 140 Hz); a run of k lost setpoints holds a rate command k × 12.5 ms longer, and runs of
+/// 4 (p = 0.8 %) hold it 50 ms: at the hover's rate commands (≲ 0.05 rad/s) that tilts
+/// 2.5 mrad, i.e. < 1 mm of drift. Bound as for 10 %: 5 cm.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn thirty_percent_loss_on_both_links_still_hovers_within_5_cm() {
+    let (worst, _) = hover_with_loss(0.30).await;
+    assert!(worst < 0.05, "worst true error {worst} m");
+}
+
+/// 50 ms added one-way latency on both vehicle links (setpoints reach the autopilot 50 ms
+/// late; heartbeats and ATTITUDE, whose body rates the estimator uses, arrive 50 ms late;
+/// the mocap is its own system and not delayed). Nothing compensates it by default
+/// (`estimator.command_delay` = 0), so the commands act τ = 50 ms late and on the
+/// 0.5 m/s sidestep the vehicle can lag by up to v τ = 2.5 cm more than nominally. Bound:
+/// nominal worst 11.3 cm + 4 × 2.5 cm = 21 cm, within Table 1 on the truth, no failsafe.
+///
+/// Measured beyond this test (figures in the branch report): 50 ms of mocap latency on
+/// top (100 ms around the loop) takes the true roll to 0.91 rad on this sidestep, past
+/// Table 1's π/6, because fly's clock map absorbs a constant mocap latency into its
+/// offset and so cannot compensate it; with `estimator.command_delay` = 0.05 it is
+/// 0.55 rad, still past π/6.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn fifty_ms_latency_on_both_links_still_tracks_the_sidestep() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = airborne();
+    c.uplink.latency = 0.05;
+    c.downlink.latency = 0.05;
+    let f = fly_with(
+        c,
+        FlySettings::default(),
+        ControllerKind::Mpc,
+        sidestep(),
+        4.5,
+        9.0,
+        &dir.path().join("lat.tlog"),
+    )
+    .await;
+    no_failsafe_and_tracked(&f);
+    let e = sidestep_error(&f);
+    let env = check_envelope(&tracking_truth(&f, 0.0), &limits(), 0.0, HOVER);
+    check_setpoints_on_the_wire(&f.records, &limits());
+    eprintln!("latency 50 ms up and down: worst sidestep error {e:.4} m, {env:?}");
+    assert!(e < 0.21, "worst true error {e} m");
+    assert!(f.last.dropped == (0, 0), "latency only, no loss");
+}
+
+/// 2× the model's load drag (`plant.load_drag_factor` = 2) on the sidestep: the drag on
+/// the load is k v² with k = ½ C_D ρ A_L = 0.0101 kg/m, at 0.5 m/s 2.5 mN; doubling it
+/// adds 2.5 mN, which deflects the load by l ΔF/(m_L g) = 1.3 mm. Bound: the nominal
+/// worst 11.3 cm + 1.3 mm, with 3.5 cm of margin for run-to-run scatter: 15 cm.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn double_load_drag_still_tracks_the_sidestep() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = airborne();
+    c.plant.load_drag_factor = 2.0;
+    let f = fly_with(
+        c,
+        FlySettings::default(),
+        ControllerKind::Mpc,
+        sidestep(),
+        4.5,
+        9.0,
+        &dir.path().join("drag.tlog"),
+    )
+    .await;
+    no_failsafe_and_tracked(&f);
+    let e = sidestep_error(&f);
+    check_envelope(&tracking_truth(&f, 0.0), &limits(), 0.0, HOVER);
+    eprintln!("load drag x2: worst sidestep error {e:.4} m");
+    assert!(e < 0.15, "worst true error {e} m");
+}
+
+/// The plant makes 15 % less thrust than commanded (`plant.thrust_factor` = 0.85). Hover
+/// then needs f_T = (m_F + m_L) g / 0.85 = 13.04 N commanded (within Table 1's 14 N and the
+/// integrator's 3 N clamp: 1.96 N of correction). The z integrator (k_i = 4 N/(m s)) must
+/// find it: in the last 3 s of a 12 s flight the mean commanded thrust is within 2 % of
+/// 13.04 N and the mean |z − z*| below 2 cm (the 10 % test's bound in fly_run).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn fifteen_percent_thrust_loss_is_integrated_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = airborne();
+    c.plant.thrust_factor = 0.85;
+    let f = fly_with(
+        c,
+        FlySettings::default(),
+        ControllerKind::Lqr,
+        Box::new(Hover::default()),
+        60.0,
+        12.0,
+        &dir.path().join("thrust.tlog"),
+    )
+    .await;
+    no_failsafe_and_tracked(&f);
+    let r = &f.report;
+    let t_end = r
+        .ticks
+        .iter()
+        .zip(&r.tick_phases)
+        .filter(|(_, p)| **p == Phase::Track)
+        .map(|(t, _)| t.t)
+        .fold(0.0, f64::max);
+    let late: Vec<_> = r
+        .ticks
+        .iter()
+        .zip(&r.tick_phases)
+        .filter(|(t, p)| **p == Phase::Track && t.t > t_end - 3.0)
+        .map(|(t, _)| t)
+        .collect();
+    let f_t = late.iter().map(|t| t.u[3]).sum::<f64>() / late.len() as f64;
+    let z_err = late
+        .iter()
+        .map(|t| (t.x[2] - t.x_ref[2]).abs())
+        .sum::<f64>()
+        / late.len() as f64;
+    let want = slung::model::Params::default().hover_thrust() / 0.85;
+    let max_f = r.ticks.iter().map(|t| t.u[3]).fold(0.0, f64::max);
+    let env = check_envelope(&tracking_truth(&f, 0.0), &limits(), 0.0, HOVER);
+    check_setpoints_on_the_wire(&f.records, &limits());
+    eprintln!(
+        "thrust x0.85: late mean f_T {f_t:.3} N (want {want:.3}), max {max_f:.3} N, late mean |z - z*| {z_err:.4} m, {env:?}"
+    );
+    assert!((f_t - want).abs() < 0.02 * want, "f_T {f_t} N vs {want} N");
+    assert!(z_err < 0.02, "z error {z_err} m");
+}
+
+/// A 3 m/s 1−cos gust from the south (NED +x), 2 s long, starting at plant time 5 s, with a
+/// vehicle drag of k_F = ½ ρ C_D A = ½ · 1.184 · 1.0 · 0.05 m² = 0.03 kg/m (a 330 mm frame;
+/// the controller's model has none) on top of the load's 0.0101 kg/m. Peak force
+/// (k_F + k_L) w² = 0.36 N on 1.13 kg. Left alone, the gust would carry the vehicle
+/// x(D) = ∫₀ᴰ (D − s) a(s) ds ≈ 0.24 m by its end (computed below) and keep drifting; the
+/// controller must keep the worst error below half of that, and be back within the nominal
+/// hover bound (5 cm, with margin) 2 s after the gust.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_three_m_s_gust_is_rejected() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = airborne();
+    let (w, start, dur) = (3.0, 5.0, 2.0);
+    c.plant.vehicle_drag = 0.5 * 1.184 * 1.0 * 0.05;
+    c.plant.gust_ned = [w, 0.0, 0.0];
+    c.plant.gust_start = start;
+    c.plant.gust_duration = dur;
+    let k = c.plant.vehicle_drag + c.params.drag_factor();
+    let m = c.params.m_f + c.params.m_l;
+    // Open-loop displacement at the gust's end, by quadrature.
+    let n = 2000;
+    let h = dur / n as f64;
+    let open_loop: f64 = (0..n)
+        .map(|i| {
+            let s = (i as f64 + 0.5) * h;
+            let g = w * 0.5 * (1.0 - (2.0 * std::f64::consts::PI * s / dur).cos());
+            (dur - s) * k * g * g / m * h
+        })
+        .sum();
+    let f = fly_with(
+        c,
+        FlySettings::default(),
+        ControllerKind::Mpc,
+        Box::new(Hover::default()),
+        60.0,
+        11.0,
+        &dir.path().join("gust.tlog"),
+    )
+    .await;
+    no_failsafe_and_tracked(&f);
+    // The plant clock started with the SITL, just before fly: plant time ≈ fly time.
+    let during: Vec<_> = f
+        .trace
+        .iter()
+        .filter(|s| s.snap.t >= start && s.snap.t <= start + dur + 2.0)
+        .map(|s| s.snap)
+        .collect();
+    let after: Vec<_> = f
+        .trace
+        .iter()
+        .filter(|s| s.snap.t >= start + dur + 2.0 && s.wall - f.fly_start < 10.9)
+        .map(|s| s.snap)
+        .collect();
+    assert!(
+        f.phase_at(Phase::Track).unwrap() < start - 0.5,
+        "tracking before the gust"
+    );
+    let (worst, _) = error_from(&during, HOVER);
+    let (after_worst, _) = error_from(&after, HOVER);
+    let env = check_envelope(&during, &limits(), 0.0, HOVER);
+    eprintln!(
+        "gust {w} m/s: open-loop {open_loop:.3} m, worst {worst:.4} m, 2 s after {after_worst:.4} m, {env:?}"
+    );
+    assert!(open_loop > 0.2, "the gust matters: {open_loop} m");
+    assert!(worst < 0.5 * open_loop, "worst {worst} m");
+    assert!(after_worst < 0.05, "after {after_worst} m");
+}
+
+fn airborne_with_dropout(start: f64, duration: f64) -> SitlConfig {
+    let mut c = airborne();
+    c.mocap.dropout_windows = vec![slung::sitl::mocap::DropoutWindow {
+        start,
+        duration,
+        vehicle: true,
+        load: true,
+    }];
+    c
+}
+
+/// A 2 s mocap dropout (both bodies) from plant time 4.5 s: after `mocap_max_age_s`
+/// (0.5 s) the stale-mocap failsafe hands the vehicle to AUTO.LOITER, and the mocap coming
+/// back at 6.5 s does not undo it: `failsafe_hold_s` (3 s) after the hold, AUTO.LAND. While
+/// the SITL holds and lands the vehicle stays within 0.3 m horizontally of where it was
+/// when the failsafe fired (its hold controller holds the position of the switch; 0.3 m
+/// is ≈ 5 × the hover's worst error), within Table 1 and finite.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_two_second_mocap_dropout_trips_the_stale_mocap_failsafe() {
+    let dir = tempfile::tempdir().unwrap();
+    let settings = FlySettings::default();
+    let f = fly_with(
+        airborne_with_dropout(4.5, 2.0),
+        settings.clone(),
+        ControllerKind::Lqr,
+        Box::new(Hover::default()),
+        60.0,
+        12.0,
+        &dir.path().join("drop2.tlog"),
+    )
+    .await;
+    let r = &f.report;
+    eprintln!(
+        "phases {:?}\nevents {:#?}\nfailsafe {:?}",
+        r.phases, r.events, r.failsafe
+    );
+    assert!(
+        r.failsafe
+            .as_deref()
+            .unwrap_or("")
+            .starts_with("stale mocap"),
+        "{:?}",
+        r.failsafe
+    );
+    let hold = f.phase_at(Phase::FailsafeHold).expect("hold");
+    let land = f.phase_at(Phase::FailsafeLand).expect("land");
+    // The plant clock runs ≈ 10–30 ms ahead of fly's (the SITL starts first).
+    assert!(
+        (hold - 4.5 - settings.fly.mocap_max_age_s).abs() < 0.3,
+        "hold when the newest sample is mocap_max_age_s old: {hold}"
+    );
+    assert!(
+        (land - hold - settings.fly.failsafe_hold_s).abs() < 0.1,
+        "land failsafe_hold_s later: {land}"
+    );
+    assert!(!f.phases().contains(&Phase::Ramp) || f.phase_at(Phase::Ramp).unwrap() < hold);
+    assert!(r.session.contains("HandedOver(Land)"), "{}", r.session);
+    assert_eq!(f.last.mode, FlightMode::Land);
+    let at_hold = f
+        .truth_between(hold - 0.02, hold + 0.02)
+        .first()
+        .expect("truth at the hold")
+        .state
+        .r;
+    let after = f.truth_between(hold, 13.0);
+    let env = check_envelope(&after, &limits(), 0.0, [at_hold.x, at_hold.y, at_hold.z]);
+    eprintln!("2 s dropout: hold at {hold:.3} s, land at {land:.3} s, {env:?}");
+    assert!(env.max_horizontal < 0.3, "{env:?}");
+}
+
+/// The controller dies mid-flight (its task is dropped: no hand-over, the stream stops)
+/// and is started again 1.5 s later on the same port (fly listening, `udpin`, the SITL
+/// sending to it as PX4's SITL does to 14540). In between the SITL's offboard-loss failsafe
+/// must take over (HOLD within COM_OF_LOSS_T = 1 s + margin). The new run finds the vehicle
+/// airborne with its load hanging: it skips the takeoff, re-engages OFFBOARD and hovers at
+/// the hover point, within the nominal bound (5 cm with margin) 2 s into tracking; and the
+/// vehicle never leaves 1 m of the hover point (the offboard-loss test's drift bound).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_killed_and_restarted_controller_re_engages() {
+    let dir = tempfile::tempdir().unwrap();
+    let epoch = Instant::now();
+    // Fly #1 listens on an ephemeral port; the SITL is told to send there.
+    let (bound_tx, bound_rx) = tokio::sync::oneshot::channel();
+    let mut opts = fly_options(
+        "udpin:127.0.0.1:0".into(),
+        ControllerKind::Lqr,
+        Box::new(Hover::default()),
+        60.0,
+        &dir.path().join("one.tlog"),
+    );
+    opts.bound = Some(bound_tx);
+    let mut settings = FlySettings::default();
+    settings.fly.settle_s = 0.0;
+    let fly1 = tokio::spawn(slung::fly::run::run(
+        settings.clone(),
+        opts,
+        std::future::pending(),
+    ));
+    let fly_port = bound_rx.await.unwrap().expect("bound").port();
+    let mut sitl = start_sitl(airborne(), &format!("udpout:127.0.0.1:{fly_port}"), epoch).await;
+    assert!(
+        sitl.wait_for(Duration::from_secs(10), |s| s.mode == FlightMode::Offboard)
+            .await
+            .is_some(),
+        "fly #1 never reached offboard"
+    );
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    fly1.abort();
+    let _ = fly1.await;
+    let killed = Instant::now();
+    let held = sitl
+        .wait_for(Duration::from_secs(3), |s| {
+            s.failsafe && s.mode == FlightMode::Hold
+        })
+        .await
+        .expect("the SITL's offboard-loss failsafe holds");
+    eprintln!(
+        "offboard-loss hold {:.3} s after the kill",
+        held.as_secs_f64()
+    );
+    assert!((0.8..2.5).contains(&held.as_secs_f64()), "{held:?}");
+    tokio::time::sleep(Duration::from_millis(1500).saturating_sub(killed.elapsed())).await;
+    // Fly #2 on the same port.
+    let t2 = epoch.elapsed().as_secs_f64();
+    let tlog2 = dir.path().join("two.tlog");
+    let report = run_retrying_bind(
+        settings,
+        || {
+            fly_options(
+                format!("udpin:127.0.0.1:{fly_port}"),
+                ControllerKind::Lqr,
+                Box::new(Hover::default()),
+                60.0,
+                &tlog2,
+            )
+        },
+        tokio::time::sleep(Duration::from_secs(8)),
+    )
+    .await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let last = sitl.last();
+    let trace = sitl.stop().await;
+    eprintln!(
+        "fly #2 phases {:?}\nevents {:#?}\nfailsafe {:?}",
+        report.phases, report.events, report.failsafe
+    );
+    let phases: Vec<Phase> = report.phases.iter().map(|p| p.1).collect();
+    assert!(!phases.contains(&Phase::Takeoff), "airborne: no takeoff");
+    assert!(phases.contains(&Phase::Track), "re-engaged: {phases:?}");
+    assert!(report.failsafe.is_none(), "{:?}", report.failsafe);
+    assert!(
+        report.session.contains("HandedOver(Hold)"),
+        "{}",
+        report.session
+    );
+    assert_eq!(last.mode, FlightMode::Hold);
+    let t_track = report
+        .phases
+        .iter()
+        .find(|p| p.1 == Phase::Track)
+        .unwrap()
+        .0;
+    let all: Vec<_> = trace.iter().map(|s| s.snap).collect();
+    let env = check_envelope(&all, &limits(), 0.0, HOVER);
+    let settled: Vec<_> = trace
+        .iter()
+        .filter(|s| s.wall >= t2 + t_track + 2.0 && s.wall <= t2 + 7.9)
+        .map(|s| s.snap)
+        .collect();
+    let (worst, _) = error_from(&settled, HOVER);
+    eprintln!("restart: track at {t_track:.2} s of run #2, settled worst {worst:.4} m, {env:?}");
+    assert!(env.max_horizontal < 1.0, "{env:?}");
+    assert!(worst < 0.05, "{worst} m");
+    check_setpoints_on_the_wire(&common::fly::read_tlog(&tlog2), &limits());
+}
+
+/// The SITL is stopped mid-flight and a new one bound on the same port 1 s later (a new
+/// vehicle process: its plant clock and mocap stamps start again from 0). Fly must fail
+/// safe in two steps and not panic: `mocap_max_age_s` (0.5 s) after the stop the
+/// stale-mocap hold, `link_timeout_s` (1.5 s) after it the link-lost land, which the new
+/// vehicle is told and confirms. Fly never takes the new vehicle into OFFBOARD (its mocap
+/// stamps restarted, so fly's clock map puts them far in the past and the estimator refuses
+/// them: the state stays stale), and the new vehicle, which starts holding at the hover
+/// point, stays within 0.3 m of it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restarted_sitl_fails_safe_without_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let epoch = Instant::now();
+    let mut sitl = start_sitl(airborne(), "udpin:127.0.0.1:0", epoch).await;
+    let port = sitl.port;
+    let mut settings = FlySettings::default();
+    settings.fly.settle_s = 0.0;
+    let tlog = dir.path().join("restart.tlog");
+    let opts = fly_options(
+        format!("udpout:127.0.0.1:{port}"),
+        ControllerKind::Lqr,
+        Box::new(Hover::default()),
+        60.0,
+        &tlog,
+    );
+    let fly_start = epoch.elapsed().as_secs_f64();
+    let fly = tokio::spawn(slung::fly::run::run(
+        settings.clone(),
+        opts,
+        tokio::time::sleep(Duration::from_secs(11)),
+    ));
+    assert!(sitl
+        .wait_for(Duration::from_secs(10), |s| s.mode == FlightMode::Offboard)
+        .await
+        .is_some());
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let stopped = epoch.elapsed().as_secs_f64() - fly_start;
+    let old = sitl.stop().await;
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let sitl2 = start_sitl(airborne(), &format!("udpin:127.0.0.1:{port}"), epoch).await;
+    let report = tokio::time::timeout(Duration::from_secs(25), fly)
+        .await
+        .expect("fly ends")
+        .expect("fly does not panic")
+        .expect("fly runs");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let last = sitl2.last();
+    let new = sitl2.stop().await;
+    eprintln!(
+        "phases {:?}\nevents {:#?}\nfailsafe {:?}\nsession {}",
+        report.phases, report.events, report.failsafe, report.session
+    );
+    let at = |p: Phase| report.phases.iter().find(|x| x.1 == p).map(|x| x.0);
+    let hold = at(Phase::FailsafeHold).expect("stale-mocap hold");
+    let land = at(Phase::FailsafeLand).expect("link-lost land");
+    eprintln!(
+        "SITL stopped at {stopped:.3} s: hold {:.3} s later, land {:.3} s later",
+        hold - stopped,
+        land - stopped
+    );
+    assert!(
+        (hold - stopped - settings.fly.mocap_max_age_s).abs() < 0.3,
+        "hold {hold}"
+    );
+    assert!(
+        (land - stopped - settings.fly.session.link_timeout_s).abs() < 0.3,
+        "land {land}"
+    );
+    assert!(
+        report
+            .failsafe
+            .as_deref()
+            .unwrap_or("")
+            .starts_with("link lost"),
+        "{:?}",
+        report.failsafe
+    );
+    assert!(
+        report.session.contains("HandedOver(Land)"),
+        "{}",
+        report.session
+    );
+    let old_truth: Vec<_> = old.iter().map(|s| s.snap).collect();
+    let new_truth: Vec<_> = new.iter().map(|s| s.snap).collect();
+    let e_old = check_envelope(&old_truth, &limits(), 0.0, HOVER);
+    let e_new = check_envelope(&new_truth, &limits(), 0.0, HOVER);
+    eprintln!(
+        "old SITL {e_old:?}\nnew SITL {e_new:?}\nnew SITL ends {:?}",
+        last.mode
+    );
+    assert!(e_old.max_horizontal < 0.05, "{e_old:?}");
+    assert!(e_new.max_horizontal < 0.3, "{e_new:?}");
+    assert!(
+        new_truth.iter().all(|s| s.mode != FlightMode::Offboard),
+        "fly took the new vehicle into OFFBOARD"
+    );
+    assert_eq!(last.mode, FlightMode::Land);
+    check_setpoints_on_the_wire(&common::fly::read_tlog(&tlog), &limits());
+}
