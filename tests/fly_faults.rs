@@ -584,14 +584,15 @@ async fn a_killed_and_restarted_controller_re_engages() {
     check_setpoints_on_the_wire(&common::fly::read_tlog(&tlog2), &limits());
 }
 
-/// The SITL is stopped mid-flight and a new one bound on the same port 1 s later (a new
+/// The SITL is stopped mid-flight and a new one bound on the same port 2.5 s later (a new
 /// vehicle process: its plant clock and mocap stamps start again from 0). Fly must fail
 /// safe in two steps and not panic: `mocap_max_age_s` (0.5 s) after the stop the
 /// stale-mocap hold, `link_timeout_s` (1.5 s) after it the link-lost land, which the new
-/// vehicle is told and confirms. Fly never takes the new vehicle into OFFBOARD (its mocap
-/// stamps restarted, so fly's clock map puts them far in the past and the estimator refuses
-/// them: the state stays stale), and the new vehicle, which starts holding at the hover
-/// point, stays within 0.3 m of it.
+/// vehicle is told (fly repeats the land request) and confirms. Fly never takes the new
+/// vehicle into OFFBOARD (the failsafe is latched; also, today, the new mocap stamps
+/// restart from 0, so fly's clock map puts them far in the past and the estimator refuses
+/// them), and the new vehicle, which starts holding at the hover point, stays within 0.3 m
+/// of it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_restarted_sitl_fails_safe_without_a_panic() {
     let dir = tempfile::tempdir().unwrap();
@@ -621,7 +622,9 @@ async fn a_restarted_sitl_fails_safe_without_a_panic() {
     tokio::time::sleep(Duration::from_secs(1)).await;
     let stopped = epoch.elapsed().as_secs_f64() - fly_start;
     let old = sitl.stop().await;
-    tokio::time::sleep(Duration::from_secs(1)).await;
+    // Longer than link_timeout_s (1.5 s), so the link is lost before the new SITL's first
+    // heartbeat whatever its phase: the failsafe sequence does not depend on timing.
+    tokio::time::sleep(Duration::from_millis(2500)).await;
     let sitl2 = start_sitl(airborne(), &format!("udpin:127.0.0.1:{port}"), epoch).await;
     let report = tokio::time::timeout(Duration::from_secs(25), fly)
         .await
@@ -681,4 +684,179 @@ async fn a_restarted_sitl_fails_safe_without_a_panic() {
     );
     assert_eq!(last.mode, FlightMode::Land);
     check_setpoints_on_the_wire(&common::fly::read_tlog(&tlog), &limits());
+}
+
+/// A hostile sender on the network: fly's vehicle link accepts mocap from any address
+/// (the mocap may come from another host), so send it, while it hovers, 50 frames/s each of
+/// (a) ATT_POS_MOCAP / ODOMETRY / VISION_POSITION_ESTIMATE / ATTITUDE with a NaN or ±∞
+/// field, (b) mocap of the vehicle at the hover point stamped 0 (no stamp: dated by
+/// arrival) or jumping 10 s backwards. Every one must be dropped (decoder, clock map,
+/// estimator) without effect: no failsafe, the hover within the nominal bound (5 cm), and
+/// every setpoint finite and within Table 1.
+async fn hover_with_hostile_sender(frames: Vec<Vec<u8>>, fly_s: f64) -> Flown {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("hostile.tlog");
+    let epoch = Instant::now();
+    let sitl = start_sitl(airborne(), "udpin:127.0.0.1:0", epoch).await;
+    let (bound_tx, bound_rx) = tokio::sync::oneshot::channel();
+    let mut opts = fly_options(
+        format!("udpout:127.0.0.1:{}", sitl.port),
+        ControllerKind::Lqr,
+        Box::new(Hover::default()),
+        60.0,
+        &tlog,
+    );
+    opts.bound = Some(bound_tx);
+    let mut settings = FlySettings::default();
+    settings.fly.settle_s = 0.0;
+    let fly_start = epoch.elapsed().as_secs_f64();
+    let fly = tokio::spawn(slung::fly::run::run(
+        settings,
+        opts,
+        tokio::time::sleep(Duration::from_secs_f64(fly_s)),
+    ));
+    let fly_addr = bound_rx.await.unwrap().expect("fly's address");
+    let rogue = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let sender = tokio::spawn(async move {
+        // Start once fly tracks (≈ 3 s), stop 1 s before the shutdown.
+        tokio::time::sleep(Duration::from_secs(4)).await;
+        let mut sent = 0u64;
+        let t_end = Instant::now() + Duration::from_secs_f64(fly_s - 5.0);
+        while Instant::now() < t_end {
+            for f in &frames {
+                let _ = rogue.send_to(f, fly_addr).await;
+                sent += 1;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        sent
+    });
+    let report = tokio::time::timeout(Duration::from_secs_f64(fly_s + 10.0), fly)
+        .await
+        .expect("fly ends")
+        .expect("no panic")
+        .expect("fly runs");
+    let sent = sender.await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let last = sitl.last();
+    let trace = sitl.stop().await;
+    eprintln!(
+        "hostile frames sent: {sent}; fly counted {} from unpinned addresses",
+        report.link.from_unpinned
+    );
+    assert!(report.link.from_unpinned as f64 > 0.9 * sent as f64);
+    Flown {
+        report,
+        last,
+        trace,
+        fly_start,
+        records: common::fly::read_tlog(&tlog),
+    }
+}
+
+fn frame(sys: u8, comp: u8, msg: &mavlink::dialects::ardupilotmega::MavMessage) -> Vec<u8> {
+    let h = mavlink::MavHeader {
+        system_id: sys as u32,
+        component_id: comp,
+        sequence: 0,
+    };
+    slung::link::frame::encode_v2(&h, msg)
+}
+
+fn mocap_at_hover(time_usec: u64) -> mavlink::dialects::ardupilotmega::ATT_POS_MOCAP_DATA {
+    mavlink::dialects::ardupilotmega::ATT_POS_MOCAP_DATA {
+        time_usec,
+        q: [1.0, 0.0, 0.0, 0.0],
+        x: 0.0,
+        y: 0.0,
+        z: -1.5,
+        covariance: [0.0; 21],
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hostile_frames_over_udp_never_command() {
+    use mavlink::dialects::ardupilotmega::{
+        MavFrame, MavMessage as M, ATTITUDE_DATA, ODOMETRY_DATA, VISION_POSITION_ESTIMATE_DATA,
+    };
+    let mut frames = Vec::new();
+    for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+        let mut m = mocap_at_hover(5_000_000);
+        m.y = bad;
+        frames.push(frame(200, 1, &M::ATT_POS_MOCAP(m)));
+        let mut m = mocap_at_hover(5_000_000);
+        m.q[1] = bad;
+        frames.push(frame(200, 2, &M::ATT_POS_MOCAP(m)));
+        frames.push(frame(
+            200,
+            1,
+            &M::ODOMETRY(ODOMETRY_DATA {
+                time_usec: 5_000_000,
+                z: bad,
+                q: [1.0, 0.0, 0.0, 0.0],
+                frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
+                child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+                ..ODOMETRY_DATA::default()
+            }),
+        ));
+        frames.push(frame(
+            200,
+            1,
+            &M::VISION_POSITION_ESTIMATE(VISION_POSITION_ESTIMATE_DATA {
+                usec: 5_000_000,
+                z: -1.5,
+                roll: bad,
+                ..VISION_POSITION_ESTIMATE_DATA::default()
+            }),
+        ));
+        // Telemetry claiming to be the autopilot (system 1).
+        frames.push(frame(
+            1,
+            1,
+            &M::ATTITUDE(ATTITUDE_DATA {
+                time_boot_ms: 5000,
+                pitchspeed: bad,
+                ..ATTITUDE_DATA::default()
+            }),
+        ));
+    }
+    // Absurd stamps with a plausible pose: 0 (unstamped), and 10 s behind the SITL's clock
+    // (1 µs after its start).
+    frames.push(frame(200, 1, &M::ATT_POS_MOCAP(mocap_at_hover(0))));
+    frames.push(frame(200, 2, &M::ATT_POS_MOCAP(mocap_at_hover(0))));
+    frames.push(frame(200, 1, &M::ATT_POS_MOCAP(mocap_at_hover(1))));
+    let f = hover_with_hostile_sender(frames, 10.0).await;
+    no_failsafe_and_tracked(&f);
+    let truth = tracking_truth(&f, 1.0);
+    let (worst, mean) = error_from(&truth, HOVER);
+    check_envelope(&truth, &limits(), 0.0, HOVER);
+    let n = check_setpoints_on_the_wire(&f.records, &limits());
+    eprintln!("hostile frames: worst {worst:.4} m, mean {mean:.4} m, {n} setpoints");
+    assert!(worst < 0.05, "{worst} m");
+    assert_eq!(f.report.commands_refused, 0);
+}
+
+/// Mocap frames stamped far in the future (a corrupt `time_usec` = 10¹⁵ µs, 31 years), 50
+/// a second from a hostile sender, with a plausible pose, must be dropped without effect, as the estimator does on its own
+/// (tests/hostile_input.rs). FAILS today: fly's clock map (src/fly/run.rs `ClockMap`)
+/// takes offset = min(arrival − stamp), so this one frame moves the offset 31 years back;
+/// every later genuine sample then maps 31 years into the past, the estimator refuses them
+/// all as too old, and 0.5 s later the stale-mocap failsafe lands the vehicle. A denial of
+/// service by one datagram. Proposed fix in the branch report (ignore the jump; re-anchor
+/// only when many consecutive samples agree on a new offset). Run:
+/// `cargo test --release --test fly_faults -- --ignored far_future`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore]
+async fn a_far_future_mocap_stamp_does_not_poison_the_clock_map() {
+    use mavlink::dialects::ardupilotmega::MavMessage as M;
+    let frames = vec![frame(
+        200,
+        1,
+        &M::ATT_POS_MOCAP(mocap_at_hover(1_000_000_000_000_000)),
+    )];
+    let f = hover_with_hostile_sender(frames, 9.0).await;
+    no_failsafe_and_tracked(&f);
+    let (worst, _) = error_from(&tracking_truth(&f, 1.0), HOVER);
+    eprintln!("far-future stamp: worst {worst:.4} m");
+    assert!(worst < 0.05, "{worst} m");
 }
