@@ -483,8 +483,15 @@ async fn a_two_second_mocap_dropout_trips_the_stale_mocap_failsafe() {
 /// sending to it as PX4's SITL does to 14540). In between the SITL's offboard-loss failsafe
 /// must take over (HOLD within COM_OF_LOSS_T = 1 s + margin). The new run finds the vehicle
 /// airborne with its load hanging: it skips the takeoff, re-engages OFFBOARD and hovers at
-/// the hover point, within the nominal bound (5 cm with margin) 2 s into tracking; and the
-/// vehicle never leaves 1 m of the hover point (the offboard-loss test's drift bound).
+/// the hover point, within the nominal bound (5 cm with margin) 2 s into tracking. Until
+/// the SITL's failsafe acts, PX4 keeps flying the last rate setpoint for COM_OF_LOSS_T, so
+/// some drift is expected (up to ≈ g q t³/6 + braking ≈ 0.4 m for a last rate command of
+/// q = 0.2 rad/s; measured 0.24–0.92 m): the bound is fly_run's offboard-loss bound, 2 m;
+/// a fly-away leaves it fast.
+///
+/// Also printed: the `fly-control` threads still alive after the kill. Dropping the `run`
+/// future does not stop its control thread (it runs on, its sends going nowhere, until
+/// the process exits): 1 here, a leak reported with the branch.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_killed_and_restarted_controller_re_engages() {
     let dir = tempfile::tempdir().unwrap();
@@ -530,6 +537,10 @@ async fn a_killed_and_restarted_controller_re_engages() {
     );
     assert!((0.8..2.5).contains(&held.as_secs_f64()), "{held:?}");
     tokio::time::sleep(Duration::from_millis(1500).saturating_sub(killed.elapsed())).await;
+    eprintln!(
+        "fly-control threads alive 1.5 s after the kill: {}",
+        common::fly::threads_named("fly-control")
+    );
     // Fly #2 on the same port.
     let t2 = epoch.elapsed().as_secs_f64();
     let tlog2 = dir.path().join("two.tlog");
@@ -579,7 +590,7 @@ async fn a_killed_and_restarted_controller_re_engages() {
         .collect();
     let (worst, _) = error_from(&settled, HOVER);
     eprintln!("restart: track at {t_track:.2} s of run #2, settled worst {worst:.4} m, {env:?}");
-    assert!(env.max_horizontal < 1.0, "{env:?}");
+    assert!(env.max_horizontal < 2.0, "{env:?}");
     assert!(worst < 0.05, "{worst} m");
     check_setpoints_on_the_wire(&common::fly::read_tlog(&tlog2), &limits());
 }

@@ -41,12 +41,10 @@ fn rejected(msg: &MavMessage) -> DecodeError {
     direct
 }
 
-fn check_fields<T: Clone>(
-    message: &str,
-    base: T,
-    fields: &[(&str, fn(&mut T, f32))],
-    wrap: fn(T) -> MavMessage,
-) {
+/// A field's name and how to set it.
+type Field<T> = (&'static str, fn(&mut T, f32));
+
+fn check_fields<T: Clone>(message: &str, base: T, fields: &[Field<T>], wrap: fn(T) -> MavMessage) {
     // The base message decodes: the rejections below are the field's doing.
     assert!(decode(&mocap_header(), &wrap(base.clone()))
         .unwrap()

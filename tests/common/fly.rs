@@ -395,3 +395,18 @@ pub fn error_from(truth: &[Snapshot], p: [f64; 3]) -> (f64, f64) {
     let mean = errs.iter().sum::<f64>() / errs.len().max(1) as f64;
     (worst, mean)
 }
+
+/// Threads of this process named `name` (Linux: /proc/self/task/*/comm); 0 elsewhere.
+pub fn threads_named(name: &str) -> usize {
+    std::fs::read_dir("/proc/self/task")
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .filter(|e| {
+                    std::fs::read_to_string(e.path().join("comm"))
+                        .map(|c| c.trim() == name)
+                        .unwrap_or(false)
+                })
+                .count()
+        })
+        .unwrap_or(0)
+}
