@@ -185,7 +185,26 @@ async fn hover_with_loss(loss: f64) -> (f64, Flown) {
         &dir.path().join("loss.tlog"),
     )
     .await;
-    no_failsafe_and_tracked(&f);
+    let r = &f.report;
+    eprintln!(
+        "phases {:?}\nfailsafe {:?}\nevents {:#?}",
+        r.phases, r.failsafe, r.events
+    );
+    assert!(r.failsafe.is_none(), "no failsafe: {:?}", r.failsafe);
+    assert!(f.phases().contains(&Phase::Track), "{:?}", f.phases());
+    // The Ctrl-C hand-over needs the command, its ack and a heartbeat showing the mode to
+    // get through: on a lossy link its confirmation may time out (then fly falls back to
+    // land). Either way the vehicle is the autopilot's, holding or landing, at the end.
+    assert!(
+        r.session.contains("Handed") || r.session.contains("Handing"),
+        "{}",
+        r.session
+    );
+    assert!(
+        matches!(f.last.mode, FlightMode::Hold | FlightMode::Land),
+        "{:?}",
+        f.last.mode
+    );
     let truth = tracking_truth(&f, 1.0);
     let (worst, mean) = error_from(&truth, HOVER);
     let env = check_envelope(&truth, &limits(), 0.0, HOVER);
