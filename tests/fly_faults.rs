@@ -510,7 +510,8 @@ async fn a_two_second_mocap_dropout_trips_the_stale_mocap_failsafe() {
 ///
 /// Also printed: the `fly-control` threads still alive after the kill. Dropping the `run`
 /// future does not stop its control thread (it runs on, its sends going nowhere, until
-/// the process exits): 1 here, a leak reported with the branch.
+/// the process exits): 1 when this test runs alone (the count is process-wide, so tests
+/// running in parallel add theirs); a leak reported with the branch.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_killed_and_restarted_controller_re_engages() {
     let dir = tempfile::tempdir().unwrap();
