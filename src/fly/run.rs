@@ -807,6 +807,11 @@ fn control_loop(
     let mut last_t = next;
     let mut n_ticks = 0u64;
     loop {
+        if tx.is_closed() {
+            // The I/O loop is gone (the `run` future was dropped): nothing can reach the
+            // vehicle any more, so stop rather than compute for no one.
+            break;
+        }
         let now = now_s(t0);
         if next > now {
             std::thread::sleep(Duration::from_secs_f64(next - now));

@@ -72,7 +72,8 @@ pub struct SessionConfig {
     pub stream_gap_s: f64,
     /// After an accepted mode or arm command, how long the heartbeat has to confirm it [s].
     pub confirm_timeout_s: f64,
-    /// No autopilot heartbeat for this long means the link is lost [s].
+    /// No autopilot heartbeat for this long means the link is lost [s] (3.5 s: three
+    /// heartbeats of a 1 Hz autopilot lost in a row, so one lost packet is not a landing).
     pub link_timeout_s: f64,
     /// ArduPilot hold mode for a hand-over: `loiter` (5) or `brake` (17).
     pub ardupilot_hold: ArduPilotHold,
@@ -90,7 +91,7 @@ impl Default for SessionConfig {
             px4_prestream_s: 1.0,
             stream_gap_s: 0.25,
             confirm_timeout_s: 2.5,
-            link_timeout_s: 1.5,
+            link_timeout_s: 3.5,
             ardupilot_hold: ArduPilotHold::Loiter,
         }
     }
