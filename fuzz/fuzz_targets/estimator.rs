@@ -72,36 +72,57 @@ impl F {
     }
 }
 
+/// One operation. `None` fields take the nominal value: the running clock for times, the
+/// hover pose for positions, identity for the attitude, zero rates, hover thrust; so a run
+/// of plain samples is a stationary vehicle and load that the tracks initialise on.
 #[derive(Arbitrary, Debug)]
 enum Op {
+    /// A vehicle sample, after advancing the clock by `advance` ms.
+    Vehicle {
+        advance: u8,
+        stamp: Option<F>,
+        arrival: Option<F>,
+        pos: Option<[F; 3]>,
+        q: Option<[F; 4]>,
+    },
+    /// A load sample, after advancing the clock by `advance` ms.
+    Load {
+        advance: u8,
+        stamp: Option<F>,
+        arrival: Option<F>,
+        pos: Option<[F; 3]>,
+    },
+    /// An estimate at `now` (default: the clock) for `apply` (default: `apply_time(now)`).
+    Estimate {
+        now: Option<F>,
+        apply: Option<F>,
+    },
+    /// A command sent at `t`.
+    Command {
+        t: Option<F>,
+        u: Option<[F; 4]>,
+    },
+    /// Attitude rates reported at `t`.
+    Rates {
+        t: Option<F>,
+        w: Option<[F; 3]>,
+    },
     /// Advance the running clock by k · 1e-4 s.
     Tick(u16),
-    /// Set the running clock.
+    /// Set the running clock (to 2^45 s, 1e300, … via `F::Special`).
     Jump(F),
-    Vehicle {
-        stamp: Option<F>,
-        arrival: F,
-        pos: [F; 3],
-        q: [F; 4],
-    },
-    Load {
-        stamp: Option<F>,
-        arrival: F,
-        pos: [F; 3],
-    },
-    Command {
-        t: F,
-        u: [F; 4],
-    },
-    Rates {
-        t: F,
-        w: [F; 3],
-    },
-    Estimate {
-        now: F,
-        apply: F,
-    },
     Reset,
+}
+
+fn or_at(f: Option<F>, reference: f64) -> f64 {
+    f.map_or(reference, |f| f.at(reference))
+}
+
+fn vec_at<const N: usize>(f: Option<[F; N]>, reference: [f64; N]) -> [f64; N] {
+    match f {
+        Some(v) => std::array::from_fn(|i| v[i].at(reference[i])),
+        None => reference,
+    }
 }
 
 #[derive(Arbitrary, Debug)]
@@ -238,60 +259,52 @@ fuzz_target!(|case: Case| {
                 }
             }
             Op::Vehicle {
+                advance,
                 stamp,
                 arrival,
                 pos,
                 q,
             } => {
+                clock += advance as f64 * 1e-3;
+                let p = vec_at(pos, hover);
                 let s = VehicleSample {
                     t_stamp: stamp.map(|f| f.at(clock)),
-                    t_arrival: arrival.at(clock),
-                    position: Vector3::new(
-                        pos[0].at(hover[0]),
-                        pos[1].at(hover[1]),
-                        pos[2].at(hover[2]),
-                    ),
-                    quaternion: [q[0].at(1.0), q[1].at(0.0), q[2].at(0.0), q[3].at(0.0)],
+                    t_arrival: or_at(arrival, clock),
+                    position: Vector3::from(p),
+                    quaternion: vec_at(q, [1.0, 0.0, 0.0, 0.0]),
                 };
                 tv.add(est.push_vehicle(&s));
             }
             Op::Load {
+                advance,
                 stamp,
                 arrival,
                 pos,
             } => {
+                clock += advance as f64 * 1e-3;
                 let s = LoadSample {
                     t_stamp: stamp.map(|f| f.at(clock)),
-                    t_arrival: arrival.at(clock),
-                    position: Vector3::new(
-                        pos[0].at(hover[0]),
-                        pos[1].at(hover[1]),
-                        pos[2].at(hover[2] + l),
-                    ),
+                    t_arrival: or_at(arrival, clock),
+                    position: Vector3::from(vec_at(pos, [hover[0], hover[1], hover[2] + l])),
                 };
                 tl.add(est.push_load(&s));
             }
             Op::Command { t, u } => {
-                let hover_thrust = params.hover_thrust();
-                let u = Input::new(
-                    u[0].at(0.0),
-                    u[1].at(0.0),
-                    u[2].at(0.0),
-                    u[3].at(hover_thrust),
-                );
-                if !est.note_command(t.at(clock), &u) {
+                let u = vec_at(u, [0.0, 0.0, 0.0, params.hover_thrust()]);
+                let u = Input::new(u[0], u[1], u[2], u[3]);
+                if !est.note_command(or_at(t, clock), &u) {
                     refused_commands += 1;
                 }
             }
             Op::Rates { t, w } => {
-                let t = t.at(clock);
-                let w = Vector3::new(w[0].at(0.0), w[1].at(0.0), w[2].at(0.0));
+                let t = or_at(t, clock);
+                let w = Vector3::from(vec_at(w, [0.0; 3]));
                 let ok = est.note_attitude_rates(t, w);
                 assert_eq!(ok, t.is_finite() && w.iter().all(|c| c.is_finite()));
             }
             Op::Estimate { now, apply } => {
-                let t_now = now.at(clock);
-                let t_apply = apply.at(est.apply_time(t_now));
+                let t_now = or_at(now, clock);
+                let t_apply = or_at(apply, est.apply_time(t_now));
                 let Some(e) = est.estimate(t_now, t_apply) else {
                     continue;
                 };

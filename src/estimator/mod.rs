@@ -762,12 +762,22 @@ impl Estimator {
     }
 
     /// Integrate the nonlinear model from `t_from` to `t_to` through the command history.
+    ///
+    /// The steps are counted in time elapsed since `t_from` (`s`), not in absolute time:
+    /// where |t| is so large that its resolution is coarser than the step (an ulp above
+    /// 2 · `predict_step`: from |t| ≈ 2^44 s with the default 2.5 ms), `t += h` leaves `t`
+    /// unchanged and the loop never ended (found by fuzzing, fuzz/fuzz_targets/estimator.rs;
+    /// regression test in tests/estimator_fuzz.rs). `s` starts at 0 and keeps full
+    /// resolution over the span, which is at most 2 · `max_prediction`. Absolute time is
+    /// only used to find the command acting at `t_from + s`.
     fn propagate(&self, mut x: State, t_from: f64, t_to: f64) -> State {
         let delay = self.cfg.command_delay;
-        let mut t = t_from;
-        let mut i = self.command_index_at(t);
+        let span = t_to - t_from;
+        let mut s = 0.0;
+        let mut i = self.command_index_at(t_from);
         let mut u = self.command(i);
         loop {
+            let t = t_from + s;
             // Advance to the newest command already acting at t.
             while let Some(k) = i.filter(|&k| k > 0) {
                 let (tc, un) = self.commands.back(k - 1).copied().unwrap_or_default();
@@ -778,16 +788,17 @@ impl Estimator {
                     break;
                 }
             }
-            if t >= t_to - 1e-12 {
+            if s >= span - 1e-12 {
                 break;
             }
-            let mut h = (t_to - t).min(self.cfg.predict_step);
+            // Both bounds are positive and far above the resolution of s, so s advances.
+            let mut h = (span - s).min(self.cfg.predict_step);
             if let Some(k) = i.filter(|&k| k > 0) {
                 let (tc, _) = self.commands.back(k - 1).copied().unwrap_or_default();
                 h = h.min(tc + delay - t);
             }
             x = model::rk4(&self.params, &x, &u, h);
-            t += h;
+            s += h;
         }
         x[idx::PSI] = attitude::wrap_angle(x[idx::PSI]);
         x

@@ -1,0 +1,152 @@
+//! Regression tests for what the `estimator` fuzz target (fuzz/fuzz_targets/estimator.rs,
+//! issue 8) found, replayed through the public API.
+//!
+//! Found 2026-12-12: `Estimator::estimate` never returned when the newest sample's time
+//! was so large that its floating-point resolution was coarser than the prediction step
+//! (|t| ≳ 2^44 s with the default 2.5 ms step): the model integration advanced an absolute
+//! `t += h` that no longer changed `t`. The fuzzer's input had a load sample arriving at
+//! t = 1e16 s next to a vehicle tracked near t = 0.
+//!
+//! Each case runs the estimator on a worker thread and fails if no answer comes within
+//! `DEADLINE` (a hang cannot be caught otherwise); the work itself takes microseconds.
+
+use nalgebra::Vector3;
+use slung::estimator::{
+    CableCheck, Differentiator, Estimate, Estimator, EstimatorConfig, Health, Intake, LoadSample,
+    VehicleSample,
+};
+use slung::model::{idx, Params};
+use std::sync::mpsc;
+use std::time::Duration;
+
+const DEADLINE: Duration = Duration::from_secs(20);
+/// Hover position of the vehicle, NED [m]; the load hangs `cable_length` below it.
+const HOVER: [f64; 3] = [0.0, 0.0, -2.0];
+
+fn vehicle(t: f64) -> VehicleSample {
+    VehicleSample {
+        t_stamp: None,
+        t_arrival: t,
+        position: Vector3::from(HOVER),
+        quaternion: [1.0, 0.0, 0.0, 0.0],
+    }
+}
+
+fn load(t: f64, l: f64) -> LoadSample {
+    LoadSample {
+        t_stamp: None,
+        t_arrival: t,
+        position: Vector3::new(HOVER[0], HOVER[1], HOVER[2] + l),
+    }
+}
+
+/// Run `f` on a thread; panic if it does not finish within `DEADLINE`.
+fn within_deadline<T: Send + 'static>(what: &str, f: impl FnOnce() -> T + Send + 'static) -> T {
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(f());
+    });
+    match rx.recv_timeout(DEADLINE) {
+        Ok(v) => v,
+        Err(_) => panic!("{what}: no answer within {DEADLINE:?} (the estimator hangs)"),
+    }
+}
+
+fn assert_finite(e: &Estimate) {
+    let times = [e.t, e.t_meas, e.vehicle_age, e.load_age];
+    let all =
+        e.x.iter()
+            .chain(e.x_meas.iter())
+            .chain(e.omega.iter())
+            .chain(e.load_position.iter())
+            .chain(times.iter());
+    for v in all {
+        assert!(v.is_finite(), "non-finite value in {e:?}");
+    }
+}
+
+/// The fuzzer's input, minimised by hand: a vehicle tracked near t = 0.3 s, then a load
+/// whose two samples (0.2 s, then 1e16 s) initialise its track, then an estimate.
+#[test]
+fn estimate_returns_with_a_load_sample_at_1e16_s() {
+    let cfg = EstimatorConfig {
+        differentiator: Differentiator::SavitzkyGolay,
+        cable_check: CableCheck::Taut,
+        init_samples: 2,
+        transport_delay: 0.0,
+        max_prediction: 221.0 / 255.0 * 2.0,
+        predict_step: 1e-4 + 5.0 / 255.0 * (0.05 - 1e-4),
+        ..EstimatorConfig::default()
+    };
+    let p = Params::default();
+    let mut est = Estimator::new(cfg, p).unwrap();
+    assert_eq!(est.push_load(&load(0.2, p.cable_length)), Intake::Pending);
+    assert_eq!(est.push_vehicle(&vehicle(0.25)), Intake::Pending);
+    assert_eq!(est.push_vehicle(&vehicle(0.3)), Intake::Initialised);
+    // Two samples 1e16 s apart are "consistent" for the initialisation (10 m/s · 1e16 s).
+    assert_eq!(
+        est.push_load(&load(1e16, p.cable_length)),
+        Intake::Initialised
+    );
+    let e = within_deadline("estimate at t = 1e16 s", move || {
+        est.estimate(1e16, est.apply_time(1e16))
+    });
+    if let Some(e) = e {
+        assert_finite(&e);
+        assert_eq!(e.t_meas, 1e16);
+    }
+}
+
+/// Both bodies hovering at t ≈ 2^45 s (an ulp of 1/128 s, coarser than the 2.5 ms step):
+/// the estimate comes back, predicted 0.1 s ahead as at any other time, and a vehicle
+/// hovering on the hover thrust stays where it was.
+#[test]
+fn estimate_predicts_at_2_pow_45_s() {
+    let cfg = EstimatorConfig::default();
+    assert_eq!(cfg.predict_step, 0.0025);
+    let p = Params::default();
+    let mut est = Estimator::new(cfg.clone(), p).unwrap();
+    let t0 = 2f64.powi(45);
+    // One ulp (2^-7 s) apart, the finest step at this magnitude.
+    let times: Vec<f64> = (0..5).map(|k| t0 + k as f64 * 0.0078125).collect();
+    let want = [
+        Intake::Pending,
+        Intake::Pending,
+        Intake::Initialised,
+        Intake::Accepted,
+        Intake::Accepted,
+    ];
+    for (&t, &w) in times.iter().zip(&want) {
+        assert_eq!(
+            est.push_vehicle(&vehicle(t)),
+            w,
+            "vehicle at t0 + {}",
+            t - t0
+        );
+        assert_eq!(
+            est.push_load(&load(t, p.cable_length)),
+            w,
+            "load at t0 + {}",
+            t - t0
+        );
+    }
+    let t_now = times[4];
+    let t_apply = t_now + 0.1;
+    assert!(t_apply > t_now, "0.1 s is resolved at 2^45 s");
+    let e = within_deadline("estimate at t = 2^45 s", move || {
+        est.estimate(t_now, t_apply)
+    })
+    .expect("both bodies are tracked");
+    assert_finite(&e);
+    assert_eq!(e.t_meas, t_now);
+    assert_eq!(e.t, t_apply, "predicted to the apply time");
+    assert_eq!(e.health, Health::Fresh);
+    // Hovering on the hover thrust for 0.1 s: the vehicle moves < 1 mm.
+    for (a, want) in [(idx::X, HOVER[0]), (idx::Y, HOVER[1]), (idx::Z, HOVER[2])] {
+        assert!(
+            (e.x[a] - want).abs() < 1e-3,
+            "state {a}: {} after prediction, hover at {want}",
+            e.x[a]
+        );
+    }
+}
