@@ -1,0 +1,105 @@
+#!/usr/bin/env bash
+# Fuzz smoke test (issue 8): build the cargo-fuzz targets in fuzz/ and run each one for a
+# bounded time, starting from the committed seeds (fuzz/seeds/<target>) plus whatever
+# fuzz/corpus/<target> already holds. Exits non-zero when a target crashes: a panic (a
+# broken invariant), a sanitizer report, a timeout (a hang) or running out of memory; the
+# crashing input is left in fuzz/artifacts/<target>/ and its path printed.
+#
+# Toolchain: nightly with AddressSanitizer when a nightly toolchain is installed; else the
+# stable toolchain with RUSTC_BOOTSTRAP=1 and `--sanitizer none` (coverage-guided, panics
+# and hangs still caught; no ASan, which safe Rust rarely needs). cargo-fuzz is installed
+# with `cargo install` when missing.
+#
+# Environment:
+#   FUZZ_SECONDS    run time per target [s] (default 30)
+#   FUZZ_TARGETS    space-separated targets (default: all, from `cargo fuzz list`)
+#   FUZZ_TOOLCHAIN  auto (default), nightly or stable
+#   FUZZ_TIMEOUT    per-input time limit [s] before libFuzzer reports a hang (default 10)
+#   FUZZ_TARGET_DIR build directory (default fuzz/target, fuzz/target-stable for stable)
+#   FUZZ_CORPUS     corpus root, one folder per target (default fuzz/corpus)
+set -euo pipefail
+
+cd "$(dirname "$0")/.."
+
+seconds="${FUZZ_SECONDS:-30}"
+timeout_s="${FUZZ_TIMEOUT:-10}"
+toolchain="${FUZZ_TOOLCHAIN:-auto}"
+corpus="${FUZZ_CORPUS:-fuzz/corpus}"
+
+if ! cargo fuzz --version >/dev/null 2>&1; then
+    echo "fuzz-smoke: cargo-fuzz missing, installing it"
+    cargo install cargo-fuzz --locked || cargo install cargo-fuzz
+fi
+
+have_nightly=false
+if command -v rustup >/dev/null 2>&1 && rustup toolchain list 2>/dev/null | grep -q '^nightly'; then
+    have_nightly=true
+fi
+case "$toolchain" in
+auto) if $have_nightly; then toolchain=nightly; else toolchain=stable; fi ;;
+nightly | stable) ;;
+*)
+    echo "fuzz-smoke: FUZZ_TOOLCHAIN must be auto, nightly or stable, not '$toolchain'" >&2
+    exit 2
+    ;;
+esac
+if [ "$toolchain" = nightly ]; then
+    cargo=(cargo +nightly fuzz)
+    flags=()
+    # A separate target directory per toolchain, so switching does not rebuild the other.
+    target_dir=fuzz/target
+else
+    export RUSTC_BOOTSTRAP=1
+    cargo=(cargo fuzz)
+    flags=(--sanitizer none)
+    target_dir=fuzz/target-stable
+fi
+target_dir="${FUZZ_TARGET_DIR:-$target_dir}"
+flags+=(--target-dir "$target_dir")
+echo "fuzz-smoke: toolchain $toolchain (${cargo[*]} ${flags[*]}), ${seconds} s per target"
+
+start=$(date +%s)
+if ! "${cargo[@]}" build "${flags[@]}"; then
+    if [ "$toolchain" = stable ]; then
+        echo "fuzz-smoke: SKIPPED: the fuzz targets do not build on stable with RUSTC_BOOTSTRAP=1;" \
+            "install a nightly toolchain (rustup toolchain install nightly) to run them"
+        exit 0
+    fi
+    echo "fuzz-smoke: FAILED to build the fuzz targets" >&2
+    exit 1
+fi
+echo "fuzz-smoke: built in $(($(date +%s) - start)) s"
+
+if [ -n "${FUZZ_TARGETS:-}" ]; then
+    read -r -a targets <<<"$FUZZ_TARGETS"
+else
+    mapfile -t targets < <("${cargo[@]}" list)
+fi
+
+failed=()
+for t in "${targets[@]}"; do
+    mkdir -p "$corpus/$t" "fuzz/artifacts/$t"
+    dirs=("$corpus/$t")
+    [ -d "fuzz/seeds/$t" ] && dirs+=("fuzz/seeds/$t")
+    extra=()
+    [ -f "fuzz/$t.dict" ] && extra+=("-dict=fuzz/$t.dict")
+    log="fuzz/artifacts/$t/smoke.log"
+    echo "fuzz-smoke: $t for ${seconds} s"
+    if "${cargo[@]}" run "${flags[@]}" "$t" "${dirs[@]}" -- \
+        -max_total_time="$seconds" -timeout="$timeout_s" -rss_limit_mb=2048 \
+        -print_final_stats=1 "${extra[@]}" >"$log" 2>&1; then
+        # The last status line: executions, coverage, features, corpus.
+        grep -E '^#[0-9]+' "$log" | tail -n 1 | sed "s/^/fuzz-smoke: $t: /"
+    else
+        echo "fuzz-smoke: $t CRASHED; last lines of $log:" >&2
+        tail -n 40 "$log" >&2
+        failed+=("$t")
+    fi
+done
+
+echo "fuzz-smoke: done in $(($(date +%s) - start)) s"
+if [ ${#failed[@]} -gt 0 ]; then
+    echo "fuzz-smoke: FAILED: ${failed[*]} (inputs in fuzz/artifacts/<target>/)" >&2
+    exit 1
+fi
+echo "fuzz-smoke: ${#targets[@]} targets passed"
