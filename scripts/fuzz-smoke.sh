@@ -59,13 +59,18 @@ flags+=(--target-dir "$target_dir")
 echo "fuzz-smoke: toolchain $toolchain (${cargo[*]} ${flags[*]}), ${seconds} s per target"
 
 start=$(date +%s)
-if ! "${cargo[@]}" build "${flags[@]}"; then
-    if [ "$toolchain" = stable ]; then
-        echo "fuzz-smoke: SKIPPED: the fuzz targets do not build on stable with RUSTC_BOOTSTRAP=1;" \
-            "install a nightly toolchain (rustup toolchain install nightly) to run them"
+mkdir -p fuzz/artifacts
+build_log=fuzz/artifacts/smoke-build.log
+if ! "${cargo[@]}" build "${flags[@]}" 2>&1 | tee "$build_log"; then
+    # Only a toolchain that refuses the unstable flags is a reason to skip; a target that
+    # does not compile is a failure like any other.
+    if [ "$toolchain" = stable ] &&
+        grep -qiE 'only (be used|accepted) on the nightly|unstable|RUSTC_BOOTSTRAP' "$build_log"; then
+        echo "fuzz-smoke: SKIPPED: this stable toolchain refuses cargo-fuzz's unstable flags even" \
+            "with RUSTC_BOOTSTRAP=1; install a nightly toolchain (rustup toolchain install nightly)"
         exit 0
     fi
-    echo "fuzz-smoke: FAILED to build the fuzz targets" >&2
+    echo "fuzz-smoke: FAILED to build the fuzz targets (log: $build_log)" >&2
     exit 1
 fi
 echo "fuzz-smoke: built in $(($(date +%s) - start)) s"
