@@ -143,13 +143,18 @@ async fn recorded_sitl_flight_replays_to_the_recorded_commands() {
     );
     assert_eq!(re.estimator.ticks, flown.report.ticks.len());
     // Bit for bit: the same samples at the same times, in the same order, with the same
-    // commands (idle ticks included) give the same state.
-    assert_eq!(re.estimator.max_state_abs, 0.0, "{:?}", re.estimator);
-    assert_eq!(
-        re.estimator.max_vehicle_position_m, 0.0,
-        "{:?}",
-        re.estimator
-    );
+    // commands (idle ticks included) give the same state. On a loaded machine fly's solve
+    // can hit its wall-clock limit and fall back: replay then notes fly's command as the
+    // wire has it (f32), and the state agrees to the f32 rounding of that command only.
+    if c.fly_fallback_ticks == 0 {
+        assert_eq!(re.estimator.max_state_abs, 0.0, "{:?}", re.estimator);
+    } else {
+        assert!(
+            re.estimator.max_vehicle_position_m < 1e-4,
+            "{:?}",
+            re.estimator
+        );
+    }
     for d in re.commands.max_abs_before_fallback {
         assert!(d <= 1e-5, "{:?}", re.commands);
     }

@@ -572,7 +572,20 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
             diff.unmatched += 1;
         }
         if to_setpoint(&u, &limits, &fly.thrust).is_ok() {
-            feed.est.note_command(t, &u);
+            // The estimator predicts with what the vehicle was sent: on a tick where fly's
+            // solve fell back (its wall-clock limit), that is fly's recorded command (as
+            // the wire has it, f32), not the untimed solve's; elsewhere the two are equal
+            // and the recomputed one is bit-identical to fly's.
+            let sent = match (tk.rec, tk.sent) {
+                (Some(r), Some(c)) if r.fallback => Input::new(
+                    c.rates[0],
+                    c.rates[1],
+                    c.rates[2],
+                    fly.thrust.thrust_n(c.thrust),
+                ),
+                _ => u,
+            };
+            feed.est.note_command(t, &sent);
         }
         let x = xc;
         let fallback = cmd.fallback != Fallback::None;
