@@ -875,3 +875,53 @@ async fn hostile_frames_over_udp_never_command() {
 // A far-future mocap stamp from the pinned address is refused by fly's clock map without
 // moving it (src/fly/clock.rs unit tests; the soak in tests/security.rs sends 10⁴ absurd
 // stamps through the pinned address while flying).
+
+/// 50 ms of mocap latency (`sitl.mocap.latency`: poses arrive 50 ms after the time they
+/// carry). fly maps the mocap clock by the smallest delay seen, which folds a constant
+/// latency into the clock offset: without `[fly] mocap_latency_s` every pose is dated
+/// 50 ms late and the controller acts on where the vehicle was. Given the latency, the
+/// estimator predicts over it. The same sidestep flown both ways: with the latency given
+/// it tracks like the nominal flight (worst 11.3 cm, bound 15 cm) within Table 1, and
+/// better than without.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_known_mocap_latency_is_compensated() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = airborne();
+    c.mocap.latency = 0.05;
+    let mut worst = Vec::new();
+    for known in [0.0, 0.05] {
+        let mut settings = FlySettings::default();
+        settings.fly.mocap_latency_s = known;
+        let f = fly_with(
+            c.clone(),
+            settings,
+            ControllerKind::Mpc,
+            sidestep(),
+            4.5,
+            9.0,
+            &dir.path().join(format!("mocap_lat_{known}.tlog")),
+        )
+        .await;
+        no_failsafe_and_tracked(&f);
+        let e = sidestep_error(&f);
+        let truth = tracking_truth(&f, 0.0);
+        let roll = truth
+            .iter()
+            .map(|s| s.state.euler.x.abs())
+            .fold(0.0, f64::max);
+        eprintln!(
+            "mocap latency 50 ms, mocap_latency_s {known}: worst {e:.4} m, max roll {roll:.3} rad"
+        );
+        if known > 0.0 {
+            check_envelope(&truth, &limits(), 0.0, HOVER);
+            assert!(e < 0.15, "worst true error {e} m");
+        }
+        worst.push(e);
+    }
+    assert!(
+        worst[1] < worst[0],
+        "compensated {} vs not {}",
+        worst[1],
+        worst[0]
+    );
+}

@@ -10,6 +10,11 @@
 //! [`CLOCK_JUMP_S`] behind it, unless [`RESEAT_AFTER`] such samples come in a row, which
 //! means the sender's clock really moved (or the first sample was the absurd one): then
 //! the clock is re-seated on them.
+//!
+//! A constant transport latency cannot be told from a clock offset: the minimum folds it
+//! in, and a mapped stamp lands at the sample's arrival (less jitter), not when its pose
+//! was true. A sender's known smallest latency ([`ClockMap::with_latency`], `[fly]
+//! mocap_latency_s`) is subtracted back, so the estimator predicts over it.
 
 /// A stamp further than this from the mapped clock is implausible [s].
 pub const CLOCK_JUMP_S: f64 = 1.0;
@@ -29,9 +34,23 @@ pub struct ClockMap {
     offset: Option<f64>,
     late_run: u32,
     late_min: f64,
+    latency_s: f64,
 }
 
 impl ClockMap {
+    /// A map for a sender whose smallest stamp-to-arrival latency is `latency_s` [s]
+    /// (0 = [`ClockMap::default`]): mapped times are that much earlier.
+    pub fn with_latency(latency_s: f64) -> Self {
+        ClockMap {
+            latency_s: if latency_s.is_finite() {
+                latency_s.max(0.0)
+            } else {
+                0.0
+            },
+            ..ClockMap::default()
+        }
+    }
+
     /// Ground time [s] of a sample stamped `stamp_us` [µs] that arrived at `t_arrival` [s];
     /// `Ok(None)` for an unstamped sample (stamp 0).
     pub fn map(&mut self, stamp_us: u64, t_arrival: f64) -> Result<Option<f64>, Implausible> {
@@ -64,7 +83,7 @@ impl ClockMap {
             }
         };
         self.offset = Some(off);
-        Ok(Some(s + off))
+        Ok(Some(s + off - self.latency_s))
     }
 }
 
@@ -111,5 +130,21 @@ mod tests {
         let (k, m, t) = first_ok.expect("re-seated");
         assert_eq!(k as u32, RESEAT_AFTER - 1);
         assert!((m - t).abs() < 1e-9, "mapped {m} at arrival {t}");
+    }
+
+    #[test]
+    fn a_known_latency_is_subtracted_from_every_mapped_stamp() {
+        let mut plain = ClockMap::default();
+        let mut known = ClockMap::with_latency(0.03);
+        for k in 0..50u64 {
+            let stamp = 1_000_000 + k * 5_000;
+            // 30 ms latency plus up to 2 ms jitter, on a ground clock 100 s ahead.
+            let arrival = 100.0 + stamp as f64 * 1e-6 + 0.03 + (k % 3) as f64 * 1e-3;
+            let a = plain.map(stamp, arrival).unwrap().unwrap();
+            let b = known.map(stamp, arrival).unwrap().unwrap();
+            assert!((a - b - 0.03).abs() < 1e-12);
+            // The true time of the pose is stamp + 100 s.
+            assert!((b - (100.0 + stamp as f64 * 1e-6)).abs() < 1e-9, "{b}");
+        }
     }
 }

@@ -87,6 +87,11 @@ pub struct FlyConfig {
     /// Failsafe: a vehicle or load mocap sample older than this is stale [s]; shorter gaps
     /// are coasted through on the estimator's model prediction.
     pub mocap_max_age_s: f64,
+    /// The mocap system's smallest latency from a pose's `time_usec` to its arrival here
+    /// (camera exposure, processing, network) [s]. Mapping the mocap clock onto ours cannot
+    /// see a constant latency, so it is subtracted from every mapped stamp and the
+    /// estimator predicts over it (0: none known).
+    pub mocap_latency_s: f64,
     /// Failsafe: this many consecutive ticks on the last-resort fallback (the MPC's LQR,
     /// after its shifted plan ran out: `controller.fallback_plan_s` of failed solves), or
     /// with no command at all, trigger the LQR hold [-].
@@ -141,6 +146,7 @@ impl Default for FlyConfig {
             settle_s: 3.0,
             ground_idle_thrust_n: 0.0,
             mocap_max_age_s: 0.5,
+            mocap_latency_s: 0.0,
             max_consecutive_fallbacks: 8,
             failsafe_hold_s: 3.0,
             geofence_x_m: [-3.5, 3.5],
@@ -211,6 +217,7 @@ impl FlyConfig {
             0.5 * params.hover_thrust(),
         )?;
         validate::within(&f("mocap_max_age_s"), self.mocap_max_age_s, 0.01, 5.0)?;
+        validate::within(&f("mocap_latency_s"), self.mocap_latency_s, 0.0, 0.5)?;
         if self.max_consecutive_fallbacks == 0 {
             return Err(ConfigError::new(
                 f("max_consecutive_fallbacks"),

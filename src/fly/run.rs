@@ -367,7 +367,7 @@ pub async fn run(
         }
     };
 
-    let mut clock_map = ClockMap::default();
+    let mut clock_map = ClockMap::with_latency(fly.mocap_latency_s);
     // Allow-lists (see `super::rejects`): what was refused, and its rate-limited log.
     let mut rejects = Rejections::default();
     let mut reject_log = RejectLog::default();

@@ -394,7 +394,7 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         est: Estimator::new(cfg.estimator.clone(), cfg.model).unwrap_or_else(|_| {
             Estimator::new(Default::default(), cfg.model).expect("default estimator")
         }),
-        clock: ClockMap::default(),
+        clock: ClockMap::with_latency(cfg.fly.mocap_latency_s),
         target: None,
     };
 
