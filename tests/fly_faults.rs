@@ -880,15 +880,16 @@ async fn hostile_frames_over_udp_never_command() {
 /// carry). fly maps the mocap clock by the smallest delay seen, which folds a constant
 /// latency into the clock offset: without `[fly] mocap_latency_s` every pose is dated
 /// 50 ms late and the controller acts on where the vehicle was. Given the latency, the
-/// estimator predicts over it. The same sidestep flown both ways: with the latency given
-/// it tracks like the nominal flight (worst 11.3 cm, bound 15 cm) within Table 1, and
-/// better than without.
+/// estimator predicts over it. The same sidestep flown both ways (measured: without,
+/// worst 13.1 cm and roll up to 0.33 rad; with, 11.5 cm and 0.23 rad, the nominal flight's
+/// 11.3 cm): with the latency given it tracks like the nominal flight (bound 15 cm) within
+/// Table 1, and swings the vehicle less than without.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_known_mocap_latency_is_compensated() {
     let dir = tempfile::tempdir().unwrap();
     let mut c = airborne();
     c.mocap.latency = 0.05;
-    let mut worst = Vec::new();
+    let mut rolls = Vec::new();
     for known in [0.0, 0.05] {
         let mut settings = FlySettings::default();
         settings.fly.mocap_latency_s = known;
@@ -916,12 +917,12 @@ async fn a_known_mocap_latency_is_compensated() {
             check_envelope(&truth, &limits(), 0.0, HOVER);
             assert!(e < 0.15, "worst true error {e} m");
         }
-        worst.push(e);
+        rolls.push(roll);
     }
     assert!(
-        worst[1] < worst[0],
-        "compensated {} vs not {}",
-        worst[1],
-        worst[0]
+        rolls[1] < rolls[0],
+        "max roll compensated {} vs not {}",
+        rolls[1],
+        rolls[0]
     );
 }
