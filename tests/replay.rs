@@ -49,8 +49,11 @@ async fn recorded_sitl_flight_replays_to_the_recorded_commands() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = Config::default();
     let opts = DemoOptions {
-        controller: slung::cli::build_controller(&cfg, ControllerKind::Mpc, "riccati").unwrap(),
-        lqr: slung::cli::build_controller(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
+        // fly's solver without its wall-clock limit: on a loaded CI machine a timed solve
+        // can fall back (the one input of the controller that is not in the data), which
+        // replay accounts for but cannot reproduce; untimed, every tick is reproducible.
+        controller: build_controller_untimed(&cfg, ControllerKind::Mpc, "riccati").unwrap(),
+        lqr: build_controller_untimed(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
         trajectory: Box::new(FigureEight::default()),
         duration_s: 2.0,
         out_dir: dir.path().to_path_buf(),
@@ -70,10 +73,10 @@ async fn recorded_sitl_flight_replays_to_the_recorded_commands() {
     assert_eq!(r.ticks.len(), flown.report.ticks.len());
     // Each has its setpoint (fly streams one per tick once the vehicle is discovered).
     assert_eq!(c.compared, flown.report.ticks.len(), "{c:?}");
-    // The controller is deterministic: equal to 1e-5 (the wire's f32 rounding is ~1e-7),
-    // on every tick up to fly's first fallback (a solve that hit its wall-clock limit on
-    // this loaded machine: the one input not in the data); fly rarely falls back here.
-    assert!(c.compared_before_fallback >= c.compared / 2, "{c:?}");
+    // The controller is deterministic: equal to 1e-5 (the wire's f32 rounding is ~1e-7)
+    // on every tick (fly's solver was untimed, so it never fell back).
+    assert_eq!(c.fly_fallback_ticks, 0, "{c:?}");
+    assert_eq!(c.compared_before_fallback, c.compared, "{c:?}");
     for (axis, d) in ["p", "q", "r", "thrust"]
         .iter()
         .zip(c.max_abs_before_fallback)
