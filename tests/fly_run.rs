@@ -1,6 +1,7 @@
 //! `slung fly`'s task adapter over real UDP on ephemeral ports, against the built-in SITL
 //! (PX4 personality): the setpoints on the wire (type_mask 128, hover thrust ≈ 0.79 under
-//! the linear 14 N model), the setpoint rate with the MPC solver in the loop, Ctrl-C (the
+//! the linear 14 N model), the setpoint rate with the MPC (default riccati solver) in the
+//! loop, Ctrl-C (the
 //! shutdown future) handing over to a safe mode before the stream stops, and no arming
 //! without `--arm`. Each test runs a few seconds of real time.
 
@@ -81,8 +82,10 @@ async fn fly_with(
         record: Some(tlog.to_path_buf()),
         forward_mocap: false,
         status_line: false,
-        controller: build_controller(&cfg, controller, "clarabel").unwrap(),
-        lqr: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
+        // fly's default solver: the setpoint-rate checks are then about fly's loop, not
+        // about a 3 ms Clarabel solve preempted on a 2-core machine flying two tests.
+        controller: build_controller(&cfg, controller, "riccati").unwrap(),
+        lqr: build_controller(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
         trajectory,
         bound: None,
         signing: None,
