@@ -60,6 +60,11 @@ pub struct ReplayArgs {
     /// Feed the controller the re-run estimator's state instead of the recorded one.
     #[arg(long)]
     pub reestimate: bool,
+    /// Threads that solve the recorded ticks (default: one per core; 1 = this thread).
+    /// The report is the same, byte for byte, for any number. Files with fly's tick
+    /// records only, without --reestimate (otherwise each command feeds the next state).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=256))]
+    pub jobs: Option<u16>,
     /// Print exactly one line of JSON (the `slung sim` keys plus replay's sections).
     #[arg(long)]
     pub json: bool,
@@ -795,7 +800,7 @@ fn run_demo(a: DemoArgs) -> Result<(), CliError> {
 }
 
 fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
-    use crate::replay::{self, Alignment, ReplayOptions};
+    use crate::replay::{self, Alignment, Parallel, ReplayOptions};
     let cfg = Config::load(a.config.as_deref())?;
     let trajectory = match &a.trajectory {
         Some(name) => Some(reference::from_name(name, &cfg.figure8, &cfg.hover)?),
@@ -808,6 +813,11 @@ fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
     }
     let controller = build_controller_untimed(&cfg, a.controller, &a.solver)?;
     let lqr = build_controller_untimed(&cfg, ControllerKind::Lqr, &a.solver)?;
+    let jobs = match a.jobs {
+        Some(j) => usize::from(j),
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let (kind, solver, worker_cfg) = (a.controller, a.solver.clone(), cfg.clone());
     let started = std::time::Instant::now();
     let reader = crate::link::tlog::TlogReader::open(&a.file)
         .map_err(|e| CliError::Usage(format!("cannot read {}: {e}", a.file.display())))?;
@@ -822,6 +832,17 @@ fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
             trajectory,
             alignment: a.t0.map(Alignment::Given).unwrap_or(Alignment::BestFit),
             reestimate: a.reestimate,
+            parallel: (jobs > 1).then(|| Parallel {
+                jobs,
+                build: Box::new(move || {
+                    // Built once above from the same config and names: cannot fail here.
+                    let build = |kind| {
+                        build_controller_untimed(&worker_cfg, kind, &solver)
+                            .expect("controller built once already")
+                    };
+                    (build(kind), build(ControllerKind::Lqr))
+                }),
+            }),
         },
     );
     let wall = started.elapsed().as_secs_f64();

@@ -524,6 +524,7 @@ async fn stale_mocap_over_udp_holds_then_lands() {
             trajectory: None,
             alignment: slung::replay::Alignment::BestFit,
             reestimate: false,
+            parallel: None,
         },
     );
     let fs: Vec<&str> = rep.failsafes.iter().map(|e| e.what.as_str()).collect();

@@ -8,7 +8,7 @@ use slung::config::Config;
 use slung::demo::{self, DemoOptions};
 use slung::link::tlog::{TlogCounts, TlogReader, TlogRecord};
 use slung::mpc::{ControllerKind, FigureEight};
-use slung::replay::{self, Alignment, ReplayOptions, ReplayResult};
+use slung::replay::{self, Alignment, Parallel, ReplayOptions, ReplayResult};
 use std::path::PathBuf;
 
 fn run_replay(cfg: &Config, records: &[TlogRecord], counts: TlogCounts) -> ReplayResult {
@@ -28,6 +28,19 @@ fn run_replay_with(
     trajectory: Option<Box<dyn slung::mpc::Reference>>,
     reestimate: bool,
 ) -> ReplayResult {
+    run_replay_jobs(cfg, records, counts, trajectory, reestimate, 1)
+}
+
+/// Replay with the riccati MPC, solved on `jobs` threads (1: sequentially).
+fn run_replay_jobs(
+    cfg: &Config,
+    records: &[TlogRecord],
+    counts: TlogCounts,
+    trajectory: Option<Box<dyn slung::mpc::Reference>>,
+    reestimate: bool,
+    jobs: usize,
+) -> ReplayResult {
+    let worker_cfg = cfg.clone();
     replay::replay(
         records,
         counts,
@@ -38,8 +51,28 @@ fn run_replay_with(
             trajectory,
             alignment: Alignment::BestFit,
             reestimate,
+            parallel: (jobs > 1).then(|| Parallel {
+                jobs,
+                build: Box::new(move || {
+                    let b = |k| build_controller_untimed(&worker_cfg, k, "riccati").unwrap();
+                    (b(ControllerKind::Mpc), b(ControllerKind::Lqr))
+                }),
+            }),
         },
     )
+}
+
+/// The first tick where two replays differ (index, the two ticks), if any.
+fn first_difference(
+    a: &ReplayResult,
+    b: &ReplayResult,
+) -> Option<(usize, slung::sim::metrics::Tick, slung::sim::metrics::Tick)> {
+    if a.ticks.len() != b.ticks.len() {
+        return Some((a.ticks.len().min(b.ticks.len()), a.ticks[0], b.ticks[0]));
+    }
+    (0..a.ticks.len())
+        .find(|&i| a.ticks[i] != b.ticks[i])
+        .map(|i| (i, a.ticks[i], b.ticks[i]))
 }
 
 /// One SITL flight (the demo sequence with a 2 s figure-eight, about 22 s of real time)
@@ -164,8 +197,42 @@ async fn recorded_sitl_flight_replays_to_the_recorded_commands() {
 
     // Deterministic: the same file and config give byte-identical JSON.
     let a = r.to_json().to_string();
-    let b = run_replay(&cfg, &records, counts).to_json().to_string();
+    let b = run_replay(&cfg, &records, counts.clone())
+        .to_json()
+        .to_string();
     assert_eq!(a, b);
+    // Solved on several threads: the same report, byte for byte. Also when solves fail
+    // (an iteration limit of 6, the typical count: about 40 % of the ticks fall back on the
+    // last good plan or the LQR, the one state a controller carries from tick to tick).
+    let figure8 =
+        || -> Option<Box<dyn slung::mpc::Reference>> { Some(Box::new(FigureEight::default())) };
+    for jobs in [2, 3, 7] {
+        let p = run_replay_jobs(&cfg, &records, counts.clone(), figure8(), false, jobs);
+        assert_eq!(p.to_json().to_string(), a, "jobs {jobs}");
+        assert_eq!(first_difference(&p, &r), None, "jobs {jobs}");
+    }
+    let mut starved = cfg.clone();
+    starved.controller.max_iterations = 6;
+    let seq = run_replay_jobs(&starved, &records, counts.clone(), figure8(), false, 1);
+    let fell_back = seq.ticks.iter().filter(|k| k.fallback).count();
+    let solved = seq.ticks.iter().filter(|k| k.status == "solved").count();
+    eprintln!(
+        "6 iterations: {fell_back} fallbacks, {solved} solved of {}",
+        seq.ticks.len()
+    );
+    assert!(
+        fell_back > seq.ticks.len() / 10 && solved > seq.ticks.len() / 10,
+        "{fell_back} {solved}"
+    );
+    for jobs in 2..=9 {
+        let p = run_replay_jobs(&starved, &records, counts.clone(), figure8(), false, jobs);
+        assert_eq!(
+            first_difference(&p, &seq),
+            None,
+            "jobs {jobs}, 6 iterations"
+        );
+        assert_eq!(p.to_json().to_string(), seq.to_json().to_string());
+    }
 
     // A corrupted copy: bytes flipped in the middle, garbage inserted, the tail cut.
     let mut bad = bytes.clone();

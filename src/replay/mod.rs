@@ -22,7 +22,7 @@ use crate::link::messages::{self, Inbound};
 use crate::link::tlog::{TlogCounts, TlogRecord};
 use crate::link::MavMessage;
 use crate::model::{self, idx, Input};
-use crate::mpc::{Controller, Fallback, Reference};
+use crate::mpc::{Command, Controller, Fallback, Reference};
 use crate::sim::metrics::{self, Metrics, RunInfo, Tick};
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -56,6 +56,22 @@ pub struct ReplayOptions {
     /// Feed the controller the re-run estimator's state even when tick records carry the
     /// state `fly` used (to try estimator changes on real data).
     pub reestimate: bool,
+    /// Solve on several threads (None: on this one). Used when the controller's inputs
+    /// are all known up front: tick records, without `reestimate`.
+    pub parallel: Option<Parallel>,
+}
+
+/// Builds one (controller, LQR) pair, configured as [`ReplayOptions::controller`] and
+/// [`ReplayOptions::lqr`], for a worker thread.
+pub type ControllerFactory = dyn Fn() -> (Box<dyn Controller>, Box<dyn Controller>) + Sync;
+
+/// Solving the recorded ticks on several threads. The result is the same, bit for bit,
+/// as a sequential replay's ([`solve_chunks`]); only the wall-clock time changes.
+pub struct Parallel {
+    /// Worker threads (1: one worker, no speed-up).
+    pub jobs: usize,
+    /// Builds each worker's controllers.
+    pub build: Box<ControllerFactory>,
 }
 
 /// Recomputed against recorded commands, per axis.
@@ -263,6 +279,78 @@ struct TickIn {
     sent: Option<Recorded>,
 }
 
+/// The commands of every tick that runs a controller on its recorded state, solved in
+/// `par.jobs` contiguous chunks on as many threads (index = tick index; None for ground-idle
+/// ticks).
+///
+/// Exact: a controller's command at a tick is a function of the state, the reference and
+/// the time (the QP backends start every solve afresh), except that a failed solve falls
+/// back on the last good plan of the `fallback_plan_s` before it
+/// ([`crate::mpc::MpcController`]). So each chunk first re-runs the ticks of the
+/// `warmup_s` (> `fallback_plan_s`) before its first one, and its commands equal a
+/// sequential run's.
+fn solve_chunks(
+    ticks: &[TickIn],
+    trajectory: &dyn Reference,
+    par: &Parallel,
+    warmup_s: f64,
+) -> Vec<Option<Command>> {
+    let work: Vec<usize> = ticks
+        .iter()
+        .enumerate()
+        .filter(|(_, k)| k.rec.is_some_and(|r| r.source != ControlSource::Idle))
+        .map(|(i, _)| i)
+        .collect();
+    let mut out: Vec<Option<Command>> = vec![None; ticks.len()];
+    if work.is_empty() {
+        return out;
+    }
+    let chunk = work.len().div_ceil(par.jobs.clamp(1, work.len()));
+    let work = &work;
+    let solved: Vec<Vec<(usize, Command)>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..work.len())
+            .step_by(chunk)
+            .map(|start| {
+                s.spawn(move || {
+                    let (mut controller, mut lqr) = (par.build)();
+                    let end = (start + chunk).min(work.len());
+                    let t_first = ticks[work[start]].t;
+                    let mut from = start;
+                    while from > 0 && ticks[work[from - 1]].t >= t_first - warmup_s {
+                        from -= 1;
+                    }
+                    let mut res = Vec::with_capacity(end - start);
+                    for (pos, &i) in work.iter().enumerate().take(end).skip(from) {
+                        let tk = &ticks[i];
+                        let Some(r) = tk.rec else { continue };
+                        let reference = PhaseReference {
+                            segment: r.segment,
+                            trajectory,
+                        };
+                        let cmd = if r.source == ControlSource::Lqr {
+                            lqr.compute(tk.t, &r.xc, &reference)
+                        } else {
+                            controller.compute(tk.t, &r.xc, &reference)
+                        };
+                        if pos >= start {
+                            res.push((i, cmd));
+                        }
+                    }
+                    res
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
+    });
+    for (i, cmd) in solved.into_iter().flatten() {
+        out[i] = Some(cmd);
+    }
+    out
+}
+
 /// Replay `records` (any order; sorted here by timestamp, file order breaking ties).
 pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOptions) -> ReplayResult {
     let cfg = opts.config.clone();
@@ -459,9 +547,18 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
     // at its recorded arrival time), so the re-run estimator sees exactly what fly's did.
     // Other files are fed by time.
     let by_intakes = has_ticks && ticks.iter().any(|k| k.rec.is_some_and(|r| r.intakes > 0));
+    let solved = match &opts.parallel {
+        Some(par) if has_ticks && !opts.reestimate => Some(solve_chunks(
+            &ticks,
+            trajectory.as_ref(),
+            par,
+            cfg.controller.fallback_plan_s + 0.1,
+        )),
+        _ => None,
+    };
     let mut feed = new_feed();
     let mut next = 0usize;
-    for tk in &ticks {
+    for (i, tk) in ticks.iter().enumerate() {
         let t = tk.t;
         if by_intakes {
             let want = tk.rec.map(|r| r.intakes).unwrap_or(0);
@@ -532,7 +629,9 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
             _ => continue,
         };
         let source = tk.rec.map(|r| r.source).unwrap_or(ControlSource::Primary);
-        let cmd = if source == ControlSource::Lqr {
+        let cmd = if let Some(cmd) = solved.as_ref().and_then(|c| c[i]) {
+            cmd
+        } else if source == ControlSource::Lqr {
             opts.lqr.compute(t, &xc, &reference)
         } else {
             opts.controller.compute(t, &xc, &reference)
