@@ -757,6 +757,10 @@ async fn the_vehicle_state_can_come_from_the_autopilot() {
     sitl.autopilot.mocap_vehicle_component = 9;
     let mut settings = FlySettings::default();
     settings.fly.vehicle_source = slung::fly::config::VehicleSource::Autopilot;
+    let cfg = Config {
+        fly: settings.fly.clone(),
+        ..Config::default()
+    };
     let f = fly_with(
         sitl,
         settings,
@@ -775,6 +779,29 @@ async fn the_vehicle_state_can_come_from_the_autopilot() {
     let truth = (f.last.state.r - Hover::default().position(0.0)).norm();
     assert!(truth < 0.1, "true position error at the end {truth} m");
     assert!(r.ticks.len() > 200, "{} control ticks", r.ticks.len());
+    // Replay routes the recorded autopilot pose as fly did (the same `fly::intake`), so the
+    // re-run estimator gives, bit for bit, the state fly's controller used on every tick.
+    let (records, counts) = TlogReader::open(&tlog).unwrap().read_all();
+    let lqr =
+        || slung::cli::build_controller_untimed(&cfg, ControllerKind::Lqr, "riccati").unwrap();
+    let rep = slung::replay::replay(
+        &records,
+        counts,
+        slung::replay::ReplayOptions {
+            config: cfg.clone(),
+            controller: lqr(),
+            lqr: lqr(),
+            trajectory: None,
+            alignment: slung::replay::Alignment::BestFit,
+            reestimate: true,
+            parallel: None,
+        },
+    );
+    assert_eq!(rep.estimator.ticks, r.ticks.len(), "{:?}", rep.estimator);
+    assert_eq!(rep.estimator.max_state_abs, 0.0, "{:?}", rep.estimator);
+    for d in rep.commands.max_abs {
+        assert!(d <= 1e-5, "{:?}", rep.commands);
+    }
 }
 
 /// The controller dies mid-flight (its task is aborted: no hand-over, the setpoint stream

@@ -5,7 +5,8 @@
 //! Pure pieces, time as input: [`sequencer`] (phases of the flight), [`failsafe`] (the
 //! rules), [`integrator`] (the z integrator of section 5.1), [`output`] (clamp, NaN
 //! refusal, newtons → normalised thrust), [`clock`] (sample stamps onto the ground clock),
-//! [`rejects`] (sender allow-lists and rejection counters), [`config`] (`[fly]` settings).
+//! [`rejects`] (sender allow-lists and rejection counters), [`intake`] (what the estimator
+//! takes from each message), [`config`] (`[fly]` settings).
 //! The thin async adapter that moves packets is [`run`].
 //!
 //! Units are SI. Frames: NED inertial (z down, height = −z), FRD body.
@@ -54,6 +55,7 @@
 pub mod clock;
 pub mod config;
 pub mod failsafe;
+pub mod intake;
 pub mod integrator;
 pub mod output;
 pub mod record;

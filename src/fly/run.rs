@@ -19,8 +19,8 @@
 //! microseconds (so the tick time recorded in the tlog's tick record, see
 //! [`super::record`], is bit-identical to the one the controller used).
 
-use super::clock::ClockMap;
 use super::config::FlyConfig;
+use super::intake::{Router, Taken};
 use super::integrator::ZIntegrator;
 use super::output::to_setpoint;
 use super::rejects::{screen, AllowList, Reject, Rejections};
@@ -28,7 +28,7 @@ use super::sequencer::{
     controller_state, ControlSource, Observation, Phase, Request, Sequencer, SessionView,
 };
 use crate::config::{Config, LoadError};
-use crate::estimator::{Estimator, EstimatorConfig, LoadSample, VehicleSample};
+use crate::estimator::{Estimator, EstimatorConfig};
 use crate::link::conn::{Link, LinkError, LinkOptions, LinkStats, PinPolicy, Received};
 use crate::link::messages::{self, Inbound, PoseOut, RateThrustCommand};
 use crate::link::reject::RejectLog;
@@ -40,7 +40,6 @@ use crate::model::{self, idx, Input};
 use crate::mpc::{Controller, Fallback, Reference};
 use crate::sim::metrics::Tick;
 use crate::validate::ConfigError;
-use nalgebra::Vector3;
 use std::future::Future;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
@@ -367,15 +366,11 @@ pub async fn run(
         }
     };
 
-    let mut clock_map = ClockMap::with_latency(fly.mocap_latency_s);
+    // What the estimator takes from each message, with the mocap and autopilot clocks.
+    let mut intake = Router::new(&fly);
     // Allow-lists (see `super::rejects`): what was refused, and its rate-limited log.
     let mut rejects = Rejections::default();
     let mut reject_log = RejectLog::default();
-    // With `vehicle_source = autopilot`: the autopilot's boot clock mapped onto ours, and
-    // its newest attitude, joined to each LOCAL_POSITION_NED.
-    let mut ap_clock = ClockMap::default();
-    let mut ap_attitude: Option<(u32, [f64; 4])> = None;
-    let from_autopilot = fly.vehicle_source == crate::fly::config::VehicleSource::Autopilot;
     let mut events = Vec::new();
     let mut setpoints_sent = 0u64;
     let mut telemetry = Telemetry::default();
@@ -425,22 +420,12 @@ pub async fn run(
                     rejects.count(why);
                     continue;
                 }
-                match &inbound {
-                    Inbound::Mocap(m) if m.sysid == fly.mocap_system_id => {
-                        let Ok(ts) = clock_map.map(m.time_usec, t) else {
-                            rejects.count(Reject::ImplausibleTime);
-                            continue;
-                        };
-                        let p = Vector3::from(m.position_ned);
-                        if m.compid == fly.vehicle_component_id && !from_autopilot {
-                            if let Ok(mut e) = estimator.lock() {
-                                e.push_vehicle(&VehicleSample {
-                                    t_stamp: ts,
-                                    t_arrival: t,
-                                    position: p,
-                                    quaternion: m.q,
-                                });
-                            }
+                match intake.take(t, &inbound, session.target().map(|x| x.system)) {
+                    Ok(Some(taken)) => {
+                        if let Ok(mut e) = estimator.lock() {
+                            taken.apply(&mut e);
+                        }
+                        if let (Taken::Vehicle(_), Inbound::Mocap(m)) = (&taken, &inbound) {
                             if opts.forward_mocap && session.target().is_some() {
                                 let pose = PoseOut {
                                     time_usec: m.time_usec,
@@ -453,92 +438,13 @@ pub async fn run(
                                     send(msg, link.clone(), sink.clone()).await;
                                 }
                             }
-                        } else if m.compid == fly.load_component_id {
-                            if let Ok(mut e) = estimator.lock() {
-                                e.push_load(&LoadSample { t_stamp: ts, t_arrival: t, position: p });
-                            }
                         }
                     }
-                    Inbound::Odometry(o) if o.sysid == fly.mocap_system_id
-                        && o.compid == fly.vehicle_component_id
-                        && !from_autopilot =>
-                    {
-                        let Ok(ts) = clock_map.map(o.time_usec, t) else {
-                            rejects.count(Reject::ImplausibleTime);
-                            continue;
-                        };
-                        if let Ok(mut e) = estimator.lock() {
-                            e.push_vehicle(&VehicleSample {
-                                t_stamp: ts,
-                                t_arrival: t,
-                                position: Vector3::from(o.position),
-                                quaternion: o.q,
-                            });
-                        }
-                    }
-                    Inbound::Vision(v) if v.sysid == fly.mocap_system_id
-                        && v.compid == fly.vehicle_component_id
-                        && !from_autopilot =>
-                    {
-                        let Ok(ts) = clock_map.map(v.time_usec, t) else {
-                            rejects.count(Reject::ImplausibleTime);
-                            continue;
-                        };
-                        if let Ok(mut e) = estimator.lock() {
-                            e.push_vehicle(&VehicleSample {
-                                t_stamp: ts,
-                                t_arrival: t,
-                                position: Vector3::from(v.position_ned),
-                                quaternion: v.q,
-                            });
-                        }
-                    }
-                    Inbound::Attitude(a) if Some(a.sysid) == session.target().map(|x| x.system) => {
-                        if let Ok(mut e) = estimator.lock() {
-                            e.note_attitude_rates(t, Vector3::from(a.body_rates));
-                        }
-                        ap_attitude = Some((a.time_boot_ms, a.q));
-                    }
-                    Inbound::LocalPosition(lp) if from_autopilot
-                        && Some(lp.sysid) == session.target().map(|x| x.system) =>
-                    {
-                        // Join with an attitude no older than 50 ms of autopilot time.
-                        if let Some((ta, q)) = ap_attitude {
-                            if lp.time_boot_ms.abs_diff(ta) <= 50 {
-                                let Ok(ts) = ap_clock.map(u64::from(lp.time_boot_ms) * 1000, t) else {
-                                    rejects.count(Reject::ImplausibleTime);
-                                    continue;
-                                };
-                                if let Ok(mut e) = estimator.lock() {
-                                    e.push_vehicle(&VehicleSample {
-                                        t_stamp: ts,
-                                        t_arrival: t,
-                                        position: Vector3::from(lp.position_ned),
-                                        quaternion: q,
-                                    });
-                                }
-                            }
-                        }
-                    }
-                    Inbound::Odometry(o) if from_autopilot
-                        && Some(o.sysid) == session.target().map(|x| x.system)
-                        && o.frame == messages::PoseFrame::LocalNed =>
-                    {
-                        let Ok(ts) = ap_clock.map(o.time_usec, t) else {
-                            rejects.count(Reject::ImplausibleTime);
-                            continue;
-                        };
-                        if let Ok(mut e) = estimator.lock() {
-                            e.push_vehicle(&VehicleSample {
-                                t_stamp: ts,
-                                t_arrival: t,
-                                position: Vector3::from(o.position),
-                                quaternion: o.q,
-                            });
-                        }
-                    }
-                    _ if !from_mocap_link && r.from_peer => session.handle_from(t, sysid, &inbound),
-                    _ => {}
+                    Ok(None) => {}
+                    Err(why) => rejects.count(why),
+                }
+                if !from_mocap_link {
+                    session.handle_from(t, sysid, &inbound);
                 }
             }
             msg = ctl_rx.recv() => {

@@ -12,8 +12,8 @@ pub mod csv;
 pub mod link_stats;
 
 use crate::config::Config;
-use crate::estimator::{Estimator, LoadSample, VehicleSample};
-use crate::fly::clock::ClockMap;
+use crate::estimator::Estimator;
+use crate::fly::intake::Router;
 use crate::fly::record::{self, TickRecord};
 use crate::fly::rejects::{screen, AllowList};
 use crate::fly::sequencer::{controller_state, ControlSource, PhaseReference, Segment};
@@ -185,11 +185,13 @@ pub fn counts_json(c: &TlogCounts) -> serde_json::Value {
     })
 }
 
-/// The estimator fed from the records, as `fly`'s I/O loop feeds it.
+/// The estimator fed from the records, as `fly`'s I/O loop feeds it: the same allow-lists
+/// ([`screen`]) and the same routing and clocks ([`Router`]).
 struct Feed<'a> {
     cfg: &'a Config,
     est: Estimator,
-    clock: ClockMap,
+    router: Router,
+    /// The autopilot's system id, from its first heartbeat (as fly's session finds it).
     target: Option<u8>,
 }
 
@@ -202,7 +204,6 @@ impl Feed<'_> {
         let Ok(Some(inbound)) = messages::decode(&r.header, &r.msg) else {
             return;
         };
-        // fly's allow-lists and mocap clock: the same samples are refused here.
         let allow = AllowList {
             mocap_system: fly.mocap_system_id,
             vehicle_component: fly.vehicle_component_id,
@@ -212,53 +213,15 @@ impl Feed<'_> {
         if screen(&allow, r.header.system_id as u8, &inbound).is_err() {
             return;
         }
-        let vehicle = |ts: Option<f64>, p: [f64; 3], q: [f64; 4]| VehicleSample {
-            t_stamp: ts,
-            t_arrival: t,
-            position: Vector3::from(p),
-            quaternion: q,
-        };
-        match &inbound {
-            Inbound::Mocap(m) if m.sysid == fly.mocap_system_id => {
-                let Ok(ts) = self.clock.map(m.time_usec, t) else {
-                    return;
-                };
-                if m.compid == fly.vehicle_component_id {
-                    self.est.push_vehicle(&vehicle(ts, m.position_ned, m.q));
-                } else if m.compid == fly.load_component_id {
-                    self.est.push_load(&LoadSample {
-                        t_stamp: ts,
-                        t_arrival: t,
-                        position: Vector3::from(m.position_ned),
-                    });
-                }
-            }
-            Inbound::Odometry(o)
-                if o.sysid == fly.mocap_system_id && o.compid == fly.vehicle_component_id =>
-            {
-                let Ok(ts) = self.clock.map(o.time_usec, t) else {
-                    return;
-                };
-                self.est.push_vehicle(&vehicle(ts, o.position, o.q));
-            }
-            Inbound::Vision(v)
-                if v.sysid == fly.mocap_system_id && v.compid == fly.vehicle_component_id =>
-            {
-                let Ok(ts) = self.clock.map(v.time_usec, t) else {
-                    return;
-                };
-                self.est.push_vehicle(&vehicle(ts, v.position_ned, v.q));
-            }
-            Inbound::Heartbeat(h)
-                if self.target.is_none()
-                    && !matches!(h.autopilot, messages::AutopilotKind::NotAnAutopilot) =>
+        if let Ok(Some(taken)) = self.router.take(t, &inbound, self.target) {
+            taken.apply(&mut self.est);
+        }
+        if let Inbound::Heartbeat(h) = &inbound {
+            if self.target.is_none()
+                && !matches!(h.autopilot, messages::AutopilotKind::NotAnAutopilot)
             {
                 self.target = Some(h.sysid);
             }
-            Inbound::Attitude(a) if Some(a.sysid) == self.target => {
-                self.est.note_attitude_rates(t, Vector3::from(a.body_rates));
-            }
-            _ => {}
         }
     }
 }
@@ -482,7 +445,7 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         est: Estimator::new(cfg.estimator.clone(), cfg.model).unwrap_or_else(|_| {
             Estimator::new(Default::default(), cfg.model).expect("default estimator")
         }),
-        clock: ClockMap::with_latency(cfg.fly.mocap_latency_s),
+        router: Router::new(&cfg.fly),
         target: None,
     };
 

@@ -1,0 +1,162 @@
+//! What `slung fly` takes from a received message for its estimator, pure: the routing of
+//! mocap poses (ATT_POS_MOCAP, ODOMETRY, VISION_POSITION_ESTIMATE from the mocap ids) or,
+//! with `vehicle_source = "autopilot"`, of the autopilot's own pose (LOCAL_POSITION_NED
+//! joined with ATTITUDE, or its ODOMETRY), the mapping of their stamps onto the ground
+//! clock ([`ClockMap`]), and the body rates of ATTITUDE. `fly`'s I/O loop and `slung
+//! replay` share it, so a replay feeds its estimator exactly what `fly`'s was fed.
+//!
+//! Input: a message already decoded and screened by [`super::rejects::screen`], with its
+//! arrival time on the ground clock [s]. Frames: NED inertial, FRD body.
+
+use super::clock::ClockMap;
+use super::config::{FlyConfig, VehicleSource};
+use super::rejects::Reject;
+use crate::estimator::{Estimator, LoadSample, VehicleSample};
+use crate::link::messages::{Inbound, PoseFrame};
+use nalgebra::Vector3;
+
+/// One thing for the estimator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Taken {
+    /// A pose of the vehicle (NED position, FRD→NED quaternion).
+    Vehicle(VehicleSample),
+    /// A position of the load (NED).
+    Load(LoadSample),
+    /// Body rates measured by the autopilot (FRD) [rad/s], at the arrival time [s].
+    Rates(f64, Vector3<f64>),
+}
+
+impl Taken {
+    /// Hand it to the estimator.
+    pub fn apply(&self, est: &mut Estimator) {
+        match self {
+            Taken::Vehicle(v) => {
+                est.push_vehicle(v);
+            }
+            Taken::Load(l) => {
+                est.push_load(l);
+            }
+            Taken::Rates(t, w) => {
+                est.note_attitude_rates(*t, *w);
+            }
+        }
+    }
+}
+
+/// The routing state: the mocap clock, the autopilot's boot clock and its last attitude.
+#[derive(Debug, Clone)]
+pub struct Router {
+    mocap_system: u8,
+    vehicle_component: u8,
+    load_component: u8,
+    /// `vehicle_source = "autopilot"`: the vehicle's pose is the autopilot's, not mocap's.
+    from_autopilot: bool,
+    /// Mocap stamps onto the ground clock (with `[fly] mocap_latency_s`).
+    mocap_clock: ClockMap,
+    /// The autopilot's boot clock onto the ground clock.
+    autopilot_clock: ClockMap,
+    /// The autopilot's last ATTITUDE: time_boot_ms and quaternion.
+    attitude: Option<(u32, [f64; 4])>,
+}
+
+/// How far apart a LOCAL_POSITION_NED and the ATTITUDE it is joined with may be, in
+/// autopilot time [ms].
+const JOIN_MS: u32 = 50;
+
+impl Router {
+    /// The routing of `[fly]`.
+    pub fn new(fly: &FlyConfig) -> Self {
+        Router {
+            mocap_system: fly.mocap_system_id,
+            vehicle_component: fly.vehicle_component_id,
+            load_component: fly.load_component_id,
+            from_autopilot: fly.vehicle_source == VehicleSource::Autopilot,
+            mocap_clock: ClockMap::with_latency(fly.mocap_latency_s),
+            autopilot_clock: ClockMap::default(),
+            attitude: None,
+        }
+    }
+
+    /// What `inbound`, arrived at `t` [s], gives the estimator (`Ok(None)`: nothing), or
+    /// why it was refused (a stamp the clock map finds implausible). `autopilot` is the
+    /// discovered autopilot's system id.
+    pub fn take(
+        &mut self,
+        t: f64,
+        inbound: &Inbound,
+        autopilot: Option<u8>,
+    ) -> Result<Option<Taken>, Reject> {
+        let vehicle = |ts: Option<f64>, p: [f64; 3], q: [f64; 4]| {
+            Some(Taken::Vehicle(VehicleSample {
+                t_stamp: ts,
+                t_arrival: t,
+                position: Vector3::from(p),
+                quaternion: q,
+            }))
+        };
+        let mocap_vehicle = |sysid: u8, compid: u8| {
+            sysid == self.mocap_system && compid == self.vehicle_component && !self.from_autopilot
+        };
+        Ok(match inbound {
+            Inbound::Mocap(m) if m.sysid == self.mocap_system => {
+                // Every sample of the mocap's clock teaches the clock map, also the
+                // vehicle's when the vehicle's pose comes from the autopilot.
+                let ts = self.mocap_time(m.time_usec, t)?;
+                if m.compid == self.vehicle_component {
+                    if self.from_autopilot {
+                        None
+                    } else {
+                        vehicle(ts, m.position_ned, m.q)
+                    }
+                } else if m.compid == self.load_component {
+                    Some(Taken::Load(LoadSample {
+                        t_stamp: ts,
+                        t_arrival: t,
+                        position: Vector3::from(m.position_ned),
+                    }))
+                } else {
+                    None
+                }
+            }
+            Inbound::Odometry(o) if mocap_vehicle(o.sysid, o.compid) => {
+                vehicle(self.mocap_time(o.time_usec, t)?, o.position, o.q)
+            }
+            Inbound::Vision(v) if mocap_vehicle(v.sysid, v.compid) => {
+                vehicle(self.mocap_time(v.time_usec, t)?, v.position_ned, v.q)
+            }
+            Inbound::Attitude(a) if Some(a.sysid) == autopilot => {
+                self.attitude = Some((a.time_boot_ms, a.q));
+                Some(Taken::Rates(t, Vector3::from(a.body_rates)))
+            }
+            Inbound::LocalPosition(lp) if self.from_autopilot && Some(lp.sysid) == autopilot => {
+                match self.attitude {
+                    Some((ta, q)) if lp.time_boot_ms.abs_diff(ta) <= JOIN_MS => {
+                        let ts = self.autopilot_time(u64::from(lp.time_boot_ms) * 1000, t)?;
+                        vehicle(ts, lp.position_ned, q)
+                    }
+                    _ => None,
+                }
+            }
+            Inbound::Odometry(o)
+                if self.from_autopilot
+                    && Some(o.sysid) == autopilot
+                    && o.frame == PoseFrame::LocalNed =>
+            {
+                vehicle(self.autopilot_time(o.time_usec, t)?, o.position, o.q)
+            }
+            _ => None,
+        })
+    }
+
+    fn mocap_time(&mut self, stamp_us: u64, t: f64) -> Result<Option<f64>, Reject> {
+        self.mocap_clock
+            .map(stamp_us, t)
+            .map_err(|_| Reject::ImplausibleTime)
+    }
+
+    fn autopilot_time(&mut self, stamp_us: u64, t: f64) -> Result<Option<f64>, Reject> {
+        self.autopilot_clock
+            .map(stamp_us, t)
+            .map_err(|_| Reject::ImplausibleTime)
+    }
+}
