@@ -1,6 +1,7 @@
 //! `slung replay` (issue 7): a SITL flight recorded by `fly --record` replays to the same
-//! commands, from the recorded state and from the re-run estimator; a corrupted copy is read with its damage counted; a pymavlink tlog is read
-//! with pymavlink's own message counts.
+//! commands, from the recorded state and from the re-run estimator, on one thread or
+//! several; a corrupted copy is read with its damage counted; tlogs written by pymavlink
+//! and by MAVProxy are read with pymavlink's own message counts.
 
 mod common;
 use slung::cli::build_controller_untimed;
@@ -459,4 +460,84 @@ fn recorded_texts_and_trajectory_specs_round_trip() {
         let e = from_spec(bad).err().unwrap();
         assert!(e.contains("trajectory"), "{bad}: {e}");
     }
+}
+
+/// A tlog written by MAVProxy itself (from PyPI, in the venv), as the GCS of the built-in
+/// SITL for about 3 s: read with the per-message counts pymavlink reads from the same file,
+/// and replayed (no tick records: the commands come from the re-run estimator's state).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn mavproxy_tlog_is_read_with_pymavlinks_counts() {
+    let Some(py) = common::python_with("import MAVProxy, pymavlink", "MAVProxy") else {
+        return;
+    };
+    let server = slung::sitl::server::Server::bind(
+        slung::sitl::SitlConfig {
+            start_airborne: true,
+            ..Default::default()
+        },
+        slung::sitl::server::ServerOptions {
+            link: "udpin:127.0.0.1:0".into(),
+            ..Default::default()
+        },
+    )
+    .await
+    .unwrap();
+    let port = server.local_addr().unwrap().port();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let sitl = tokio::spawn(server.run(async {
+        let _ = stop_rx.await;
+    }));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("mavproxy.tlog");
+    // MAVProxy sends its GCS heartbeat first; the SITL then streams to it.
+    let mut mavproxy = std::process::Command::new(&py)
+        .args(["-m", "MAVProxy.mavproxy", "--daemon", "--non-interactive"])
+        .arg("--default-modules=link")
+        .arg(format!("--master=udpout:127.0.0.1:{port}"))
+        .arg(format!("--logfile={}", path.display()))
+        .current_dir(dir.path())
+        .env("MAVLINK20", "1")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    tokio::time::sleep(std::time::Duration::from_secs(3)).await;
+    // SIGTERM lets MAVProxy close its log; a packet cut by the kill would be a truncated tail.
+    let _ = std::process::Command::new("kill")
+        .arg(mavproxy.id().to_string())
+        .status();
+    let _ = tokio::task::spawn_blocking(move || mavproxy.wait()).await;
+    let _ = stop_tx.send(());
+    let _ = sitl.await;
+
+    let out = std::process::Command::new(&py)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scripts/tlog_pymavlink.py"))
+        .arg("read")
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let theirs: serde_json::Value = serde_json::from_slice(out.stdout.trim_ascii()).unwrap();
+    let theirs: std::collections::BTreeMap<String, u64> =
+        serde_json::from_value(theirs["counts"].clone()).unwrap();
+    let (records, counts) = TlogReader::open(&path).unwrap().read_all();
+    eprintln!("MAVProxy tlog: {counts:?}");
+    assert_eq!(counts.bad_crc + counts.garbage_bytes, 0, "{counts:?}");
+    assert_eq!(counts.per_message, theirs, "{counts:?}");
+    // About 3 s of the SITL's streams (mocap at 200 Hz) went through MAVProxy.
+    assert!(
+        theirs.get("ATT_POS_MOCAP").copied().unwrap_or(0) > 300,
+        "{theirs:?}"
+    );
+    let cfg = Config::default();
+    let r = run_replay(&cfg, &records, counts);
+    assert_eq!(r.tick_records, 0);
+    // Two bodies (vehicle and load) at the SITL's 200 Hz each, dated by MAVProxy's clock.
+    let mocap = &r.link.per_message["ATT_POS_MOCAP"];
+    assert!((mocap.rate_hz - 400.0).abs() < 20.0, "{mocap:?}");
+    assert!(!r.ticks.is_empty());
 }
