@@ -4,6 +4,10 @@
 //! Layering: `model` and `link` are the ground floor; `mpc`, `estimator` and `sitl` build
 //! on `model` (and `sitl` on `link`); `sim`, `fly` and `replay` compose them; `cli` sits on
 //! top. Units are SI. Frames: NED inertial (z down, height = −z), FRD body.
+//!
+//! Docs give units in brackets (`[s]`, `[m]`, `[rad/s]`, `[N]`), which rustdoc would take
+//! for links to items named `s`, `m`, …; the lint is off for that reason alone.
+#![allow(rustdoc::broken_intra_doc_links)]
 
 pub mod cli;
 pub mod config;

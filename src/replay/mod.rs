@@ -66,7 +66,7 @@ pub struct ReplayOptions {
 pub type ControllerFactory = dyn Fn() -> (Box<dyn Controller>, Box<dyn Controller>) + Sync;
 
 /// Solving the recorded ticks on several threads. The result is the same, bit for bit,
-/// as a sequential replay's ([`solve_chunks`]); only the wall-clock time changes.
+/// as a sequential replay's (see `solve_chunks`); only the wall-clock time changes.
 pub struct Parallel {
     /// Worker threads (1: one worker, no speed-up).
     pub jobs: usize,
