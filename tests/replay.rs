@@ -63,6 +63,25 @@ fn run_replay_jobs(
     )
 }
 
+/// Run `scripts/NAME` with the venv's Python; it must succeed. Its standard output.
+fn run_script(py: &std::path::Path, name: &str, args: &[&std::ffi::OsStr]) -> Vec<u8> {
+    let out = std::process::Command::new(py)
+        .arg(
+            PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                .join("scripts")
+                .join(name),
+        )
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{name}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out.stdout
+}
+
 /// The first tick where two replays differ (index, the two ticks), if any.
 fn first_difference(
     a: &ReplayResult,
@@ -267,18 +286,9 @@ fn pymavlink_tlog_is_read_with_pymavlinks_counts() {
     };
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("py.tlog");
-    let out = std::process::Command::new(py)
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scripts/replay_pymavlink_tlog.py"))
-        .arg(&path)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = run_script(&py, "replay_pymavlink_tlog.py", &[path.as_os_str()]);
     let theirs: std::collections::BTreeMap<String, u64> =
-        serde_json::from_slice(out.stdout.trim_ascii()).unwrap();
+        serde_json::from_slice(out.trim_ascii()).unwrap();
     let (records, counts) = TlogReader::open(&path).unwrap().read_all();
     assert!(counts.is_clean(), "{counts:?}");
     assert_eq!(counts.per_message, theirs);
@@ -510,18 +520,12 @@ async fn mavproxy_tlog_is_read_with_pymavlinks_counts() {
     let _ = stop_tx.send(());
     let _ = sitl.await;
 
-    let out = std::process::Command::new(&py)
-        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scripts/tlog_pymavlink.py"))
-        .arg("read")
-        .arg(&path)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = run_script(
+        &py,
+        "tlog_pymavlink.py",
+        &["read".as_ref(), path.as_os_str()],
     );
-    let theirs: serde_json::Value = serde_json::from_slice(out.stdout.trim_ascii()).unwrap();
+    let theirs: serde_json::Value = serde_json::from_slice(out.trim_ascii()).unwrap();
     let theirs: std::collections::BTreeMap<String, u64> =
         serde_json::from_value(theirs["counts"].clone()).unwrap();
     let (records, counts) = TlogReader::open(&path).unwrap().read_all();
