@@ -19,8 +19,9 @@
 mod common;
 
 use common::fly::{
-    check_envelope, check_setpoints_on_the_wire, error_from, fly_options, fly_with,
-    run_retrying_bind, start_sitl, Flown,
+    airborne, airborne_with_dropout, check_envelope, check_setpoints_on_the_wire,
+    check_stale_mocap_failsafe, error_from, fly_options, fly_with, run_retrying_bind, start_sitl,
+    Flown,
 };
 use nalgebra::Vector3;
 use slung::fly::run::FlySettings;
@@ -32,13 +33,6 @@ use slung::sitl::{FlightMode, SitlConfig};
 use std::time::{Duration, Instant};
 
 const HOVER: [f64; 3] = [0.0, 0.0, -1.5];
-
-fn airborne() -> SitlConfig {
-    SitlConfig {
-        start_airborne: true,
-        ..SitlConfig::default()
-    }
-}
 
 fn limits() -> Limits {
     Limits::default()
@@ -427,17 +421,6 @@ async fn a_three_m_s_gust_is_rejected() {
     assert!(after_worst < 0.05, "after {after_worst} m");
 }
 
-fn airborne_with_dropout(start: f64, duration: f64) -> SitlConfig {
-    let mut c = airborne();
-    c.mocap.dropout_windows = vec![slung::sitl::mocap::DropoutWindow {
-        start,
-        duration,
-        vehicle: true,
-        load: true,
-    }];
-    c
-}
-
 /// A 2 s mocap dropout (both bodies) from plant time 4.5 s: after `mocap_max_age_s`
 /// (0.5 s) the stale-mocap failsafe hands the vehicle to AUTO.LOITER, and the mocap coming
 /// back at 6.5 s does not undo it: `failsafe_hold_s` (3 s) after the hold, AUTO.LAND. While
@@ -463,25 +446,7 @@ async fn a_two_second_mocap_dropout_trips_the_stale_mocap_failsafe() {
         "phases {:?}\nevents {:#?}\nfailsafe {:?}",
         r.phases, r.events, r.failsafe
     );
-    assert!(
-        r.failsafe
-            .as_deref()
-            .unwrap_or("")
-            .starts_with("stale mocap"),
-        "{:?}",
-        r.failsafe
-    );
-    let hold = f.phase_at(Phase::FailsafeHold).expect("hold");
-    let land = f.phase_at(Phase::FailsafeLand).expect("land");
-    // The plant clock runs ≈ 10–30 ms ahead of fly's (the SITL starts first).
-    assert!(
-        (hold - 4.5 - settings.fly.mocap_max_age_s).abs() < 0.3,
-        "hold when the newest sample is mocap_max_age_s old: {hold}"
-    );
-    assert!(
-        (land - hold - settings.fly.failsafe_hold_s).abs() < 0.1,
-        "land failsafe_hold_s later: {land}"
-    );
+    let (hold, land) = check_stale_mocap_failsafe(&f, &settings, 4.5);
     assert!(!f.phases().contains(&Phase::Ramp) || f.phase_at(Phase::Ramp).unwrap() < hold);
     assert!(r.session.contains("HandedOver(Land)"), "{}", r.session);
     assert_eq!(f.last.mode, FlightMode::Land);

@@ -15,7 +15,8 @@ use slung::fly::run::{run, FlyError, FlyOptions, FlyReport, FlySettings};
 use slung::fly::Phase;
 use slung::link::tlog::{TlogReader, TlogRecord};
 use slung::model::Limits;
-use slung::mpc::{ControllerKind, Reference};
+use slung::mpc::{ControllerKind, Hover, Reference};
+use slung::sim::metrics::Tick;
 use slung::sitl::server::{Server, ServerOptions, SitlError};
 use slung::sitl::{Sim, SitlConfig, Snapshot};
 use std::path::Path;
@@ -137,6 +138,28 @@ impl Sitl {
     }
 }
 
+/// A SITL that starts hovering at its start position with the load hanging still (armed,
+/// holding position: `start_airborne`).
+pub fn airborne() -> SitlConfig {
+    SitlConfig {
+        start_airborne: true,
+        ..SitlConfig::default()
+    }
+}
+
+/// [`airborne`], with the mocap samples of both bodies lost from plant time `start` for
+/// `duration` [s].
+pub fn airborne_with_dropout(start: f64, duration: f64) -> SitlConfig {
+    let mut c = airborne();
+    c.mocap.dropout_windows = vec![slung::sitl::mocap::DropoutWindow {
+        start,
+        duration,
+        vehicle: true,
+        load: true,
+    }];
+    c
+}
+
 /// Fly options for `connect` with the given controller; the riccati solver for the MPC and
 /// the LQR baseline as the solver failsafe, so solver timing on a loaded 2-core machine does
 /// not enter these tests.
@@ -164,6 +187,18 @@ pub fn fly_options(
     }
 }
 
+/// [`fly_options`] for `connect` with the LQR hovering (fly's default trajectory) for up to
+/// 60 s, recording `tlog`.
+pub fn hover_options(connect: String, tlog: &Path) -> FlyOptions {
+    fly_options(
+        connect,
+        ControllerKind::Lqr,
+        Box::new(Hover::default()),
+        60.0,
+        tlog,
+    )
+}
+
 /// A finished flight against one SITL.
 pub struct Flown {
     pub report: FlyReport,
@@ -177,19 +212,36 @@ pub struct Flown {
     pub records: Vec<TlogRecord>,
 }
 
+/// The fly time [s] at which `report` first entered `phase`.
+pub fn phase_at(report: &FlyReport, phase: Phase) -> Option<f64> {
+    report.phases.iter().find(|p| p.1 == phase).map(|p| p.0)
+}
+
+/// The phases of `report` in order.
+pub fn phases(report: &FlyReport) -> Vec<Phase> {
+    report.phases.iter().map(|p| p.1).collect()
+}
+
 impl Flown {
     /// The fly time [s] at which `phase` was first entered.
     pub fn phase_at(&self, phase: Phase) -> Option<f64> {
-        self.report
-            .phases
-            .iter()
-            .find(|p| p.1 == phase)
-            .map(|p| p.0)
+        phase_at(&self.report, phase)
     }
 
     /// The phases in order.
     pub fn phases(&self) -> Vec<Phase> {
-        self.report.phases.iter().map(|p| p.1).collect()
+        phases(&self.report)
+    }
+
+    /// The control ticks flown in `phase`, in order.
+    pub fn ticks_in(&self, phase: Phase) -> Vec<&Tick> {
+        self.report
+            .ticks
+            .iter()
+            .zip(&self.report.tick_phases)
+            .filter(|(_, p)| **p == phase)
+            .map(|(t, _)| t)
+            .collect()
     }
 
     /// Truth samples within fly times [a, b].
@@ -202,28 +254,22 @@ impl Flown {
     }
 }
 
-/// Fly `opts` against a fresh SITL running `sitl`, Ctrl-C after `stop_after_s`. The
-/// trajectory starts as soon as the ramp ends (`settle_s` = 0).
-pub async fn fly_with(
+/// Fly with `settings` and the options `opts` builds for `connect` against a fresh SITL
+/// running `sitl` (it listens on an ephemeral port; `connect` is `udpout:127.0.0.1:PORT`;
+/// the options must record a tlog), Ctrl-C after `stop_after_s`. The trajectory starts as
+/// soon as the ramp ends (`settle_s` = 0).
+pub async fn fly_against(
     sitl: SitlConfig,
     settings: FlySettings,
-    controller: ControllerKind,
-    trajectory: Box<dyn Reference>,
-    duration_s: f64,
     stop_after_s: f64,
-    tlog: &Path,
+    opts: impl FnOnce(String) -> FlyOptions,
 ) -> Flown {
     let mut settings = settings;
     settings.fly.settle_s = 0.0;
     let epoch = Instant::now();
     let server = start_sitl(sitl, "udpin:127.0.0.1:0", epoch).await;
-    let opts = fly_options(
-        format!("udpout:127.0.0.1:{}", server.port),
-        controller,
-        trajectory,
-        duration_s,
-        tlog,
-    );
+    let opts = opts(format!("udpout:127.0.0.1:{}", server.port));
+    let tlog = opts.record.clone().expect("the options record a tlog");
     let fly_start = epoch.elapsed().as_secs_f64();
     let report = tokio::time::timeout(
         Duration::from_secs_f64(stop_after_s + 10.0),
@@ -236,6 +282,7 @@ pub async fn fly_with(
     .await
     .expect("fly ends after the shutdown")
     .expect("fly runs");
+    // Let the SITL show where the vehicle went after the stream stopped.
     tokio::time::sleep(Duration::from_millis(300)).await;
     let last = server.last();
     let trace = server.stop().await;
@@ -244,8 +291,61 @@ pub async fn fly_with(
         last,
         trace,
         fly_start,
-        records: read_tlog(tlog),
+        records: read_tlog(&tlog),
     }
+}
+
+/// [`fly_against`] a fresh SITL running `sitl` with the [`fly_options`] for `controller`,
+/// `trajectory`, `duration_s` and `tlog`, Ctrl-C after `stop_after_s`.
+pub async fn fly_with(
+    sitl: SitlConfig,
+    settings: FlySettings,
+    controller: ControllerKind,
+    trajectory: Box<dyn Reference>,
+    duration_s: f64,
+    stop_after_s: f64,
+    tlog: &Path,
+) -> Flown {
+    fly_against(sitl, settings, stop_after_s, |connect| {
+        fly_options(connect, controller, trajectory, duration_s, tlog)
+    })
+    .await
+}
+
+/// Print `report`'s phases, events, failsafe and session (shown when a test fails).
+pub fn print_report(report: &FlyReport) {
+    eprintln!(
+        "phases {:?}\nevents {:#?}\nfailsafe {:?}\nsession {}",
+        report.phases, report.events, report.failsafe, report.session
+    );
+}
+
+/// Check the stale-mocap failsafe of `f`, flown with `settings`, whose mocap stopped at plant
+/// time `dropout_s` [s]: the failsafe is "stale mocap …", the hold came `mocap_max_age_s`
+/// after the dropout (± 0.3 s; the plant clock runs ≈ 10–30 ms ahead of fly's, the SITL
+/// starting first) and the land `failsafe_hold_s` after the hold (± 0.1 s). Returns the fly
+/// times [s] of the hold and the land.
+pub fn check_stale_mocap_failsafe(f: &Flown, settings: &FlySettings, dropout_s: f64) -> (f64, f64) {
+    let r = &f.report;
+    assert!(
+        r.failsafe
+            .as_deref()
+            .unwrap_or("")
+            .starts_with("stale mocap"),
+        "{:?}",
+        r.failsafe
+    );
+    let hold = f.phase_at(Phase::FailsafeHold).expect("hold");
+    let land = f.phase_at(Phase::FailsafeLand).expect("land");
+    assert!(
+        (hold - dropout_s - settings.fly.mocap_max_age_s).abs() < 0.3,
+        "hold when the newest sample is mocap_max_age_s old: {hold}"
+    );
+    assert!(
+        (land - hold - settings.fly.failsafe_hold_s).abs() < 0.1,
+        "land failsafe_hold_s later: {land}"
+    );
+    (hold, land)
 }
 
 /// Read a tlog back; it must read clean.
