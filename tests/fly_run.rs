@@ -5,37 +5,38 @@
 //! shutdown future) handing over to a safe mode before the stream stops, and no arming
 //! without `--arm`. Each test runs a few seconds of real time.
 
-use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage};
-use slung::cli::build_controller;
+mod common;
+
+use common::fly::{
+    airborne, airborne_with_dropout, check_stale_mocap_failsafe, fly_against, fly_options,
+    fly_with, hover_options, phase_at, phases, print_report, start_sitl, Flown,
+};
+use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage, COMMAND_LONG_DATA};
+use slung::cli::build_controller_untimed;
 use slung::config::Config;
-use slung::fly::run::{run, FlyOptions, FlyReport, FlySettings};
+use slung::fly::run::{run, FlyOptions, FlySettings};
 use slung::fly::Phase;
-use slung::link::session::Handover;
+use slung::link::session::{Handover, SessionState};
 use slung::link::tlog::{TlogReader, TlogRecord};
 use slung::mpc::{ControllerKind, Hover, Reference};
-use slung::sitl::server::{Server, ServerOptions};
-use slung::sitl::{FlightMode, SitlConfig, Snapshot};
+use slung::replay::{replay, Alignment, ReplayOptions, ReplayResult};
+use slung::sitl::{FlightMode, SitlConfig};
 use std::path::Path;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-struct Flown {
-    report: FlyReport,
-    last: Snapshot,
-    records: Vec<TlogRecord>,
-}
-
-async fn fly_against_sitl(
+/// Hover (fly's default trajectory, for up to 60 s) against a fresh SITL running `sitl`
+/// with `settings` and `controller`, Ctrl-C after `stop_after_s`; no `--arm`.
+async fn hover_with(
     sitl: SitlConfig,
+    settings: FlySettings,
     controller: ControllerKind,
-    arm: bool,
     stop_after_s: f64,
     tlog: &Path,
 ) -> Flown {
     fly_with(
         sitl,
-        FlySettings::default(),
+        settings,
         controller,
-        arm,
         Box::new(Hover::default()),
         60.0,
         stop_after_s,
@@ -44,77 +45,17 @@ async fn fly_against_sitl(
     .await
 }
 
-#[allow(clippy::too_many_arguments)]
-async fn fly_with(
+/// [`hover_with`] with the default settings.
+async fn hover(
     sitl: SitlConfig,
-    settings: FlySettings,
     controller: ControllerKind,
-    arm: bool,
-    trajectory: Box<dyn slung::mpc::Reference>,
-    duration_s: f64,
     stop_after_s: f64,
     tlog: &Path,
 ) -> Flown {
-    // These short flights start the trajectory as soon as the ramp ends.
-    let mut settings = settings;
-    settings.fly.settle_s = 0.0;
-    let server = Server::bind(
-        sitl,
-        ServerOptions {
-            link: "udpin:127.0.0.1:0".into(),
-            ..ServerOptions::default()
-        },
-    )
-    .await
-    .unwrap();
-    let port = server.local_addr().unwrap().port();
-    let snap = server.subscribe();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let sitl_task = tokio::spawn(server.run(async {
-        let _ = stop_rx.await;
-    }));
-    let cfg = Config::default();
-    let opts = FlyOptions {
-        connect: format!("udpout:127.0.0.1:{port}"),
-        mocap: None,
-        arm,
-        duration_s,
-        record: Some(tlog.to_path_buf()),
-        forward_mocap: false,
-        status_line: false,
-        // fly's default solver: the setpoint-rate checks are then about fly's loop, not
-        // about a 3 ms Clarabel solve preempted on a 2-core machine flying two tests.
-        controller: build_controller(&cfg, controller, "riccati").unwrap(),
-        lqr: build_controller(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
-        trajectory,
-        bound: None,
-        signing: None,
-    };
-    let report = tokio::time::timeout(
-        Duration::from_secs_f64(stop_after_s + 10.0),
-        run(
-            settings,
-            opts,
-            tokio::time::sleep(Duration::from_secs_f64(stop_after_s)),
-        ),
-    )
-    .await
-    .expect("fly ends after the shutdown")
-    .expect("fly runs");
-    // Let the SITL show where the vehicle went after the stream stopped.
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let last = *snap.borrow();
-    let _ = stop_tx.send(());
-    let _ = sitl_task.await;
-    let (records, counts) = TlogReader::open(tlog).unwrap().read_all();
-    assert!(counts.is_clean(), "tlog reads back clean: {counts:?}");
-    Flown {
-        report,
-        last,
-        records,
-    }
+    hover_with(sitl, FlySettings::default(), controller, stop_after_s, tlog).await
 }
 
+/// Every SET_ATTITUDE_TARGET in `records`: (tlog time [s], type_mask, normalised thrust).
 fn setpoints(records: &[TlogRecord]) -> Vec<(f64, u8, f32)> {
     records
         .iter()
@@ -127,21 +68,42 @@ fn setpoints(records: &[TlogRecord]) -> Vec<(f64, u8, f32)> {
         .collect()
 }
 
+/// How many COMMAND_LONGs in `records` satisfy `pred`.
+fn commands(records: &[TlogRecord], pred: impl Fn(&COMMAND_LONG_DATA) -> bool) -> usize {
+    records
+        .iter()
+        .filter(|rec| matches!(&rec.msg, MavMessage::COMMAND_LONG(d) if pred(d)))
+        .count()
+}
+
+/// `slung replay` of the flight recorded in `tlog` under `cfg`, with the (untimed) LQR as
+/// controller and failsafe, aligned by best fit; `reestimate` re-runs the estimator.
+fn replay_lqr(tlog: &Path, cfg: &Config, reestimate: bool) -> ReplayResult {
+    let (records, counts) = TlogReader::open(tlog).unwrap().read_all();
+    let lqr = || build_controller_untimed(cfg, ControllerKind::Lqr, "riccati").unwrap();
+    replay(
+        &records,
+        counts,
+        ReplayOptions {
+            config: cfg.clone(),
+            controller: lqr(),
+            lqr: lqr(),
+            trajectory: None,
+            alignment: Alignment::BestFit,
+            reestimate,
+            parallel: None,
+        },
+    )
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn px4_airborne_mpc_on_the_wire_and_ctrl_c_hands_over_to_loiter() {
     let dir = tempfile::tempdir().unwrap();
     let tlog = dir.path().join("fly.tlog");
-    let sitl = SitlConfig {
-        start_airborne: true,
-        ..SitlConfig::default()
-    };
-    let f = fly_against_sitl(sitl, ControllerKind::Mpc, false, 7.0, &tlog).await;
+    let f = hover(airborne(), ControllerKind::Mpc, 7.0, &tlog).await;
     let r = &f.report;
-    eprintln!(
-        "phases {:?}\nevents {:#?}\nsession {}",
-        r.phases, r.events, r.session
-    );
-    let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
+    print_report(r);
+    let phases = f.phases();
     for p in [Phase::Engage, Phase::Track, Phase::Handover, Phase::Done] {
         assert!(phases.contains(&p), "phase {p:?} in {phases:?}");
     }
@@ -150,10 +112,7 @@ async fn px4_airborne_mpc_on_the_wire_and_ctrl_c_hands_over_to_loiter() {
     // Ctrl-C handed over to AUTO.LOITER, confirmed, before the stream stopped.
     assert_eq!(
         r.session,
-        format!(
-            "{:?}",
-            slung::link::session::SessionState::HandedOver(Handover::Hold)
-        )
+        format!("{:?}", SessionState::HandedOver(Handover::Hold))
     );
     assert_eq!(f.last.mode, FlightMode::Hold, "the SITL holds");
     assert!(f.last.armed);
@@ -176,12 +135,7 @@ async fn px4_airborne_mpc_on_the_wire_and_ctrl_c_hands_over_to_loiter() {
     eprintln!("mean hover thrust on the wire {mean:.4}");
     assert!((mean - 0.7918).abs() < 0.01, "hover thrust {mean}");
     // Setpoint rate with the MPC in the loop: within 5 % of 80 Hz over 3 s of tracking.
-    let t_track = r
-        .phases
-        .iter()
-        .find(|p| p.1 == Phase::Track)
-        .map(|p| p.0)
-        .unwrap();
+    let t_track = f.phase_at(Phase::Track).unwrap();
     let first = sp[0].0;
     let t_a = first + (t_track - r.phases[0].0).max(0.0) + 0.5;
     let t_b = t_a + 3.0;
@@ -204,8 +158,10 @@ async fn px4_airborne_mpc_on_the_wire_and_ctrl_c_hands_over_to_loiter() {
         r.ticks.len()
     );
     // Never an ARM command (no --arm).
-    assert!(!f.records.iter().any(|rec| matches!(&rec.msg,
-        MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM && d.param1 == 1.0)));
+    let arms = commands(&f.records, |d| {
+        d.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM && d.param1 == 1.0
+    });
+    assert_eq!(arms, 0, "no ARM command");
     // Telemetry for QGC / MAVExplorer.
     let nvf = f
         .records
@@ -222,32 +178,23 @@ async fn px4_airborne_mpc_on_the_wire_and_ctrl_c_hands_over_to_loiter() {
 async fn on_the_ground_without_arm_it_never_arms() {
     let dir = tempfile::tempdir().unwrap();
     let tlog = dir.path().join("ground.tlog");
-    let f = fly_against_sitl(
-        SitlConfig::default(),
-        ControllerKind::Lqr,
-        false,
-        4.0,
-        &tlog,
-    )
-    .await;
+    let f = hover(SitlConfig::default(), ControllerKind::Lqr, 4.0, &tlog).await;
     let r = &f.report;
-    eprintln!("phases {:?}\nevents {:#?}", r.phases, r.events);
+    print_report(r);
     assert!(r
         .events
         .iter()
         .any(|e| e.contains("waiting for the pilot to arm")));
     assert!(!f.last.armed, "the SITL is still disarmed");
-    assert!(!f.records.iter().any(|rec| matches!(&rec.msg,
-        MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM)));
-    let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
-    assert!(!phases.contains(&Phase::Takeoff));
+    let arm_disarm = commands(&f.records, |d| {
+        d.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM
+    });
+    assert_eq!(arm_disarm, 0, "no arm or disarm command");
+    assert!(!f.phases().contains(&Phase::Takeoff));
 }
 
 fn ardupilot(guid_options: u32) -> SitlConfig {
-    let mut c = SitlConfig {
-        start_airborne: true,
-        ..SitlConfig::default()
-    };
+    let mut c = airborne();
     c.autopilot.personality = slung::sitl::Personality::Ardupilot;
     c.autopilot.guid_options = guid_options;
     c
@@ -257,9 +204,9 @@ fn ardupilot(guid_options: u32) -> SitlConfig {
 async fn ardupilot_without_guid_options_bit_3_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let tlog = dir.path().join("ap0.tlog");
-    let f = fly_against_sitl(ardupilot(0), ControllerKind::Lqr, false, 8.0, &tlog).await;
+    let f = hover(ardupilot(0), ControllerKind::Lqr, 8.0, &tlog).await;
     let r = &f.report;
-    eprintln!("events {:#?}", r.events);
+    print_report(r);
     assert!(
         r.session.contains("GUID_OPTIONS = 0 lacks bit 3"),
         "refused in words: {}",
@@ -273,11 +220,8 @@ async fn ardupilot_without_guid_options_bit_3_is_refused() {
     assert!(r.phases.last().unwrap().0 < 6.0, "before the shutdown");
     assert!(f.records.iter().any(|rec| matches!(&rec.msg,
         MavMessage::PARAM_REQUEST_READ(d) if d.param_id.to_str().unwrap() == "GUID_OPTIONS")));
-    assert!(
-        !f.records.iter().any(|rec| matches!(&rec.msg,
-        MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_DO_SET_MODE)),
-        "no mode switch"
-    );
+    let mode_switches = commands(&f.records, |d| d.command == MavCmd::MAV_CMD_DO_SET_MODE);
+    assert_eq!(mode_switches, 0, "no mode switch");
     assert_ne!(f.last.mode, FlightMode::Offboard);
 }
 
@@ -285,20 +229,21 @@ async fn ardupilot_without_guid_options_bit_3_is_refused() {
 async fn ardupilot_with_bit_3_flies_guided_nogps_and_hands_over_to_loiter() {
     let dir = tempfile::tempdir().unwrap();
     let tlog = dir.path().join("ap8.tlog");
-    let f = fly_against_sitl(ardupilot(8), ControllerKind::Lqr, false, 6.0, &tlog).await;
+    let f = hover(ardupilot(8), ControllerKind::Lqr, 6.0, &tlog).await;
     let r = &f.report;
-    eprintln!("phases {:?}\nevents {:#?}", r.phases, r.events);
+    print_report(r);
     assert!(r
         .events
         .iter()
         .any(|e| e.contains("confirmed GUIDED_NOGPS")));
-    let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
-    assert!(phases.contains(&Phase::Track));
+    assert!(f.phases().contains(&Phase::Track));
     assert!(r.session.contains("HandedOver(Hold)"), "{}", r.session);
     // ArduPilot LOITER (5): the SITL's position hold.
     assert_eq!(f.last.mode, FlightMode::Position);
-    assert!(f.records.iter().any(|rec| matches!(&rec.msg,
-        MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_DO_SET_MODE && d.param2 == 20.0)));
+    let guided_nogps = commands(&f.records, |d| {
+        d.command == MavCmd::MAV_CMD_DO_SET_MODE && d.param2 == 20.0
+    });
+    assert!(guided_nogps > 0, "GUIDED_NOGPS (20) requested");
 }
 
 /// The whole sequence from the ground with `--arm`: take off with the load resting on the
@@ -311,25 +256,23 @@ async fn px4_full_sequence_from_the_ground_with_the_load() {
     let tlog = dir.path().join("full.tlog");
     let mut settings = FlySettings::default();
     settings.fly.hover_s = 1.0;
-    let f = fly_with(
-        SitlConfig::default(),
-        settings,
-        ControllerKind::Mpc,
-        true,
-        Box::new(Hover::default()),
-        4.0,
-        55.0,
-        &tlog,
-    )
+    let f = fly_against(SitlConfig::default(), settings, 55.0, |connect| {
+        FlyOptions {
+            arm: true,
+            ..fly_options(
+                connect,
+                ControllerKind::Mpc,
+                Box::new(Hover::default()),
+                4.0,
+                &tlog,
+            )
+        }
+    })
     .await;
     let r = &f.report;
-    eprintln!(
-        "phases {:?}\nevents {:#?}\nfailsafe {:?}",
-        r.phases, r.events, r.failsafe
-    );
-    let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
+    print_report(r);
     assert_eq!(
-        phases,
+        f.phases(),
         vec![
             Phase::WaitState,
             Phase::Engage,
@@ -345,13 +288,7 @@ async fn px4_full_sequence_from_the_ground_with_the_load() {
         ]
     );
     // The load was lifted: during tracking it hangs about l below the vehicle.
-    let track: Vec<_> = r
-        .ticks
-        .iter()
-        .zip(&r.tick_phases)
-        .filter(|(_, p)| **p == Phase::Track)
-        .map(|(t, _)| t)
-        .collect();
+    let track = f.ticks_in(Phase::Track);
     let lifted = track.iter().filter(|t| t.z_load < -0.3).count();
     assert!(lifted as f64 > 0.9 * track.len() as f64, "load lifted");
     let zerr = track
@@ -372,39 +309,18 @@ async fn px4_full_sequence_from_the_ground_with_the_load() {
 async fn link_loss_mid_flight_is_recorded_and_land_is_requested() {
     let dir = tempfile::tempdir().unwrap();
     let tlog = dir.path().join("lost.tlog");
-    let server = Server::bind(
-        SitlConfig {
-            start_airborne: true,
-            ..SitlConfig::default()
-        },
-        ServerOptions {
-            link: "udpin:127.0.0.1:0".into(),
-            ..ServerOptions::default()
-        },
-    )
-    .await
-    .unwrap();
-    let port = server.local_addr().unwrap().port();
-    let sitl_task = tokio::spawn(server.run(tokio::time::sleep(Duration::from_secs(5))));
-    let cfg = Config::default();
+    let sitl = start_sitl(airborne(), "udpin:127.0.0.1:0", Instant::now()).await;
+    let port = sitl.port;
+    // The SITL stops 5 s after it started.
+    let sitl_task = tokio::spawn(async move {
+        tokio::time::sleep(Duration::from_secs(5)).await;
+        sitl.stop().await
+    });
     let mut settings = FlySettings::default();
     settings.fly.session.link_timeout_s = 1.0;
     settings.fly.session.ack_timeout_s = 0.3;
     settings.fly.session.max_tries = 2;
-    let opts = FlyOptions {
-        connect: format!("udpout:127.0.0.1:{port}"),
-        mocap: None,
-        arm: false,
-        duration_s: 60.0,
-        record: Some(tlog.clone()),
-        forward_mocap: false,
-        status_line: false,
-        controller: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
-        lqr: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
-        trajectory: Box::new(Hover::default()),
-        bound: None,
-        signing: None,
-    };
+    let opts = hover_options(format!("udpout:127.0.0.1:{port}"), &tlog);
     let r = tokio::time::timeout(
         Duration::from_secs(20),
         run(settings, opts, std::future::pending::<()>()),
@@ -413,18 +329,10 @@ async fn link_loss_mid_flight_is_recorded_and_land_is_requested() {
     .expect("fly ends by itself after the link loss")
     .unwrap();
     let _ = sitl_task.await;
-    eprintln!(
-        "phases {:?}\nevents {:#?}\nfailsafe {:?}",
-        r.phases, r.events, r.failsafe
-    );
+    print_report(&r);
     let f = r.failsafe.as_deref().unwrap_or("");
     assert!(f.starts_with("link lost"), "failsafe: {f}");
-    let t_fs = r
-        .phases
-        .iter()
-        .find(|p| p.1 == Phase::FailsafeLand)
-        .expect("failsafe land")
-        .0;
+    let t_fs = phase_at(&r, Phase::FailsafeLand).expect("failsafe land");
     assert!(
         t_fs > 5.0 && t_fs < 5.0 + 1.0 + 0.5,
         "fires ~1 s after silence: {t_fs}"
@@ -437,29 +345,10 @@ async fn link_loss_mid_flight_is_recorded_and_land_is_requested() {
         "the unacknowledged land request is reported"
     );
     let (records, _) = TlogReader::open(&tlog).unwrap().read_all();
-    let lands = records
-        .iter()
-        .filter(|rec| {
-            matches!(&rec.msg,
-            MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_DO_SET_MODE
-                && d.param2 == 4.0 && d.param3 == 6.0)
-        })
-        .count();
+    let lands = commands(&records, |d| {
+        d.command == MavCmd::MAV_CMD_DO_SET_MODE && d.param2 == 4.0 && d.param3 == 6.0
+    });
     assert_eq!(lands, 2, "AUTO.LAND requested, and retried once");
-}
-
-fn airborne_with_dropout(start: f64, duration: f64) -> SitlConfig {
-    let mut c = SitlConfig {
-        start_airborne: true,
-        ..SitlConfig::default()
-    };
-    c.mocap.dropout_windows = vec![slung::sitl::mocap::DropoutWindow {
-        start,
-        duration,
-        vehicle: true,
-        load: true,
-    }];
-    c
 }
 
 /// Mocap stops mid-flight: after `mocap_max_age_s` the stale-mocap failsafe hands the
@@ -470,63 +359,23 @@ async fn stale_mocap_over_udp_holds_then_lands() {
     let tlog = dir.path().join("stale.tlog");
     let mut settings = FlySettings::default();
     settings.fly.failsafe_hold_s = 1.0;
-    let f = fly_with(
+    let f = hover_with(
         airborne_with_dropout(4.5, 30.0),
         settings.clone(),
         ControllerKind::Lqr,
-        false,
-        Box::new(Hover::default()),
-        60.0,
         12.0,
         &tlog,
     )
     .await;
     let r = &f.report;
-    eprintln!(
-        "phases {:?}\nevents {:#?}\nfailsafe {:?}",
-        r.phases, r.events, r.failsafe
-    );
-    assert!(
-        r.failsafe
-            .as_deref()
-            .unwrap_or("")
-            .starts_with("stale mocap"),
-        "{:?}",
-        r.failsafe
-    );
-    let at = |p: Phase| r.phases.iter().find(|x| x.1 == p).map(|x| x.0);
-    let hold = at(Phase::FailsafeHold).expect("hold");
-    let land = at(Phase::FailsafeLand).expect("land");
-    assert!(
-        (hold - 4.5 - settings.fly.mocap_max_age_s).abs() < 0.3,
-        "hold when the newest sample is mocap_max_age_s old: {hold}"
-    );
-    assert!(
-        (land - hold - 1.0).abs() < 0.1,
-        "land failsafe_hold_s later"
-    );
+    print_report(r);
+    check_stale_mocap_failsafe(&f, &settings, 4.5);
     assert!(r.events.iter().any(|e| e.contains("AUTO.LOITER")));
     assert!(r.session.contains("HandedOver(Land)"), "{}", r.session);
     assert_eq!(f.last.mode, FlightMode::Land);
     assert!(r.phases.last().unwrap().0 < 11.0, "fly ends on its own");
     // The tlog carries the failsafe and its reason, and replay reports them.
-    let (records, counts) = TlogReader::open(&tlog).unwrap().read_all();
-    let cfg = Config::default();
-    let rep = slung::replay::replay(
-        &records,
-        counts,
-        slung::replay::ReplayOptions {
-            config: cfg.clone(),
-            controller: slung::cli::build_controller_untimed(&cfg, ControllerKind::Lqr, "riccati")
-                .unwrap(),
-            lqr: slung::cli::build_controller_untimed(&cfg, ControllerKind::Lqr, "riccati")
-                .unwrap(),
-            trajectory: None,
-            alignment: slung::replay::Alignment::BestFit,
-            reestimate: false,
-            parallel: None,
-        },
-    );
+    let rep = replay_lqr(&tlog, &Config::default(), false);
     let fs: Vec<&str> = rep.failsafes.iter().map(|e| e.what.as_str()).collect();
     assert!(
         fs.iter()
@@ -546,13 +395,9 @@ async fn stale_mocap_over_udp_holds_then_lands() {
 async fn a_300_ms_mocap_dropout_is_coasted_through() {
     let dir = tempfile::tempdir().unwrap();
     let tlog = dir.path().join("drop.tlog");
-    let f = fly_with(
+    let f = hover(
         airborne_with_dropout(4.5, 0.3),
-        FlySettings::default(),
         ControllerKind::Lqr,
-        false,
-        Box::new(Hover::default()),
-        60.0,
         7.0,
         &tlog,
     )
@@ -581,27 +426,14 @@ async fn z_integrator_absorbs_a_10_percent_thrust_miscalibration_over_mavlink() 
     for enabled in [true, false] {
         let dir = tempfile::tempdir().unwrap();
         let tlog = dir.path().join("zi.tlog");
-        let mut sitl = SitlConfig {
-            start_airborne: true,
-            ..SitlConfig::default()
-        };
+        let mut sitl = airborne();
         sitl.plant.thrust_factor = 0.9;
         let mut settings = FlySettings::default();
         settings.fly.z_integrator.enabled = enabled;
-        let f = fly_with(
-            sitl,
-            settings,
-            ControllerKind::Lqr,
-            false,
-            Box::new(Hover::default()),
-            60.0,
-            14.0,
-            &tlog,
-        )
-        .await;
+        let f = hover_with(sitl, settings, ControllerKind::Lqr, 14.0, &tlog).await;
         let r = &f.report;
         if std::env::var_os("FLY_DEBUG").is_some() {
-            eprintln!("phases {:?}\nevents {:#?}", r.phases, r.events);
+            print_report(r);
             eprintln!(
                 "sitl end: r {:?} rL {:?} mode {:?} armed {}",
                 f.last.state.r, f.last.state.r_load, f.last.mode, f.last.armed
@@ -614,13 +446,7 @@ async fn z_integrator_absorbs_a_10_percent_thrust_miscalibration_over_mavlink() 
             }
         }
         assert!(r.failsafe.is_none(), "{:?}", r.failsafe);
-        let track: Vec<_> = r
-            .ticks
-            .iter()
-            .zip(&r.tick_phases)
-            .filter(|(_, p)| **p == Phase::Track)
-            .map(|(t, _)| t)
-            .collect();
+        let track = f.ticks_in(Phase::Track);
         let t_end = track.last().unwrap().t;
         let late: Vec<f64> = track
             .iter()
@@ -648,45 +474,21 @@ async fn udpin_pins_the_vehicle_and_ignores_a_rogue_sender() {
     let _ = tracing_subscriber::fmt().with_test_writer().try_init();
     let dir = tempfile::tempdir().unwrap();
     let tlog = dir.path().join("udpin.tlog");
-    let cfg = Config::default();
     let (bound_tx, bound_rx) = tokio::sync::oneshot::channel();
-    let opts = FlyOptions {
-        connect: "udpin:127.0.0.1:0".into(),
-        mocap: None,
-        arm: false,
-        duration_s: 60.0,
-        record: Some(tlog.clone()),
-        forward_mocap: false,
-        status_line: false,
-        controller: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
-        lqr: build_controller(&cfg, ControllerKind::Lqr, "clarabel").unwrap(),
-        trajectory: Box::new(Hover::default()),
-        bound: Some(bound_tx),
-        signing: None,
-    };
+    let mut opts = hover_options("udpin:127.0.0.1:0".into(), &tlog);
+    opts.bound = Some(bound_tx);
     let fly = tokio::spawn(run(
         FlySettings::default(),
         opts,
         tokio::time::sleep(Duration::from_secs(6)),
     ));
     let fly_addr = bound_rx.await.unwrap().expect("a UDP address");
-    let server = Server::bind(
-        SitlConfig {
-            start_airborne: true,
-            ..SitlConfig::default()
-        },
-        ServerOptions {
-            link: format!("udpout:127.0.0.1:{}", fly_addr.port()),
-            ..ServerOptions::default()
-        },
+    let sitl = start_sitl(
+        airborne(),
+        &format!("udpout:127.0.0.1:{}", fly_addr.port()),
+        Instant::now(),
     )
-    .await
-    .unwrap();
-    let snap = server.subscribe();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let sitl_task = tokio::spawn(server.run(async {
-        let _ = stop_rx.await;
-    }));
+    .await;
     // A rogue sender: heartbeats from sysid 1 (the vehicle's id) claiming POSCTL, armed,
     // every 100 ms from another socket.
     let rogue = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
@@ -725,16 +527,15 @@ async fn udpin_pins_the_vehicle_and_ignores_a_rogue_sender() {
         .unwrap();
     let rogue_got = rogue_task.await.unwrap();
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let last = *snap.borrow();
-    let _ = stop_tx.send(());
-    let _ = sitl_task.await;
-    eprintln!("phases {:?}\nevents {:#?}", r.phases, r.events);
+    let last = sitl.last();
+    sitl.stop().await;
+    print_report(&r);
     assert_eq!(rogue_got, 0, "nothing was sent to the rogue address");
     assert!(
         r.link.from_unpinned > 0,
         "the rogue frames arrived and were counted"
     );
-    let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
+    let phases = phases(&r);
     assert!(phases.contains(&Phase::Track), "{phases:?}");
     assert!(r.session.contains("HandedOver(Hold)"), "{}", r.session);
     assert_eq!(last.mode, FlightMode::Hold);
@@ -749,10 +550,7 @@ async fn udpin_pins_the_vehicle_and_ignores_a_rogue_sender() {
 async fn the_vehicle_state_can_come_from_the_autopilot() {
     let dir = tempfile::tempdir().unwrap();
     let tlog = dir.path().join("ap.tlog");
-    let mut sitl = SitlConfig {
-        start_airborne: true,
-        ..SitlConfig::default()
-    };
+    let mut sitl = airborne();
     // The vehicle's mocap samples never arrive: its component is not the one fly listens to.
     sitl.autopilot.mocap_vehicle_component = 9;
     let mut settings = FlySettings::default();
@@ -761,19 +559,9 @@ async fn the_vehicle_state_can_come_from_the_autopilot() {
         fly: settings.fly.clone(),
         ..Config::default()
     };
-    let f = fly_with(
-        sitl,
-        settings,
-        ControllerKind::Lqr,
-        false,
-        Box::new(Hover::default()),
-        60.0,
-        5.0,
-        &tlog,
-    )
-    .await;
+    let f = hover_with(sitl, settings, ControllerKind::Lqr, 5.0, &tlog).await;
     let r = &f.report;
-    let phases: Vec<Phase> = r.phases.iter().map(|p| p.1).collect();
+    let phases = f.phases();
     assert!(phases.contains(&Phase::Track), "{phases:?}");
     assert!(r.failsafe.is_none(), "{:?}", r.failsafe);
     let truth = (f.last.state.r - Hover::default().position(0.0)).norm();
@@ -781,22 +569,7 @@ async fn the_vehicle_state_can_come_from_the_autopilot() {
     assert!(r.ticks.len() > 200, "{} control ticks", r.ticks.len());
     // Replay routes the recorded autopilot pose as fly did (the same `fly::intake`), so the
     // re-run estimator gives, bit for bit, the state fly's controller used on every tick.
-    let (records, counts) = TlogReader::open(&tlog).unwrap().read_all();
-    let lqr =
-        || slung::cli::build_controller_untimed(&cfg, ControllerKind::Lqr, "riccati").unwrap();
-    let rep = slung::replay::replay(
-        &records,
-        counts,
-        slung::replay::ReplayOptions {
-            config: cfg.clone(),
-            controller: lqr(),
-            lqr: lqr(),
-            trajectory: None,
-            alignment: slung::replay::Alignment::BestFit,
-            reestimate: true,
-            parallel: None,
-        },
-    );
+    let rep = replay_lqr(&tlog, &cfg, true);
     assert_eq!(rep.estimator.ticks, r.ticks.len(), "{:?}", rep.estimator);
     assert_eq!(rep.estimator.max_state_abs, 0.0, "{:?}", rep.estimator);
     for d in rep.commands.max_abs {
@@ -810,92 +583,46 @@ async fn the_vehicle_state_can_come_from_the_autopilot() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn offboard_loss_failsafe_when_the_controller_stops() {
     let dir = tempfile::tempdir().unwrap();
-    let sitl = SitlConfig {
-        start_airborne: true,
-        ..SitlConfig::default()
-    };
-    let server = Server::bind(
-        sitl,
-        ServerOptions {
-            link: "udpin:127.0.0.1:0".into(),
-            ..ServerOptions::default()
-        },
-    )
-    .await
-    .unwrap();
-    let port = server.local_addr().unwrap().port();
-    let mut snap = server.subscribe();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let sitl_task = tokio::spawn(server.run(async {
-        let _ = stop_rx.await;
-    }));
-    let cfg = Config::default();
-    let opts = FlyOptions {
-        connect: format!("udpout:127.0.0.1:{port}"),
-        mocap: None,
-        arm: false,
-        duration_s: 60.0,
-        record: Some(dir.path().join("loss.tlog")),
-        forward_mocap: false,
-        status_line: false,
-        controller: build_controller(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
-        lqr: build_controller(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
-        trajectory: Box::new(Hover::default()),
-        bound: None,
-        signing: None,
-    };
+    let mut sitl = start_sitl(airborne(), "udpin:127.0.0.1:0", Instant::now()).await;
+    let opts = hover_options(
+        format!("udpout:127.0.0.1:{}", sitl.port),
+        &dir.path().join("loss.tlog"),
+    );
     let mut settings = FlySettings::default();
     settings.fly.settle_s = 0.0;
     let fly = tokio::spawn(run(settings, opts, std::future::pending()));
     // Wait until the vehicle flies offboard, then a little more.
-    let t_off = tokio::time::timeout(Duration::from_secs(10), async {
-        loop {
-            if snap.borrow_and_update().mode == FlightMode::Offboard {
-                break;
-            }
-            snap.changed().await.unwrap();
-        }
-    })
-    .await;
-    assert!(t_off.is_ok(), "never reached offboard");
+    let t_off = sitl
+        .wait_for(Duration::from_secs(10), |s| s.mode == FlightMode::Offboard)
+        .await;
+    assert!(t_off.is_some(), "never reached offboard");
     tokio::time::sleep(Duration::from_secs(2)).await;
     fly.abort();
     let _ = fly.await;
-    let killed = std::time::Instant::now();
-    let start = snap.borrow().state.r;
+    let killed = Instant::now();
+    let start = sitl.last().state.r;
     // Hold within COM_OF_LOSS_T (1 s) plus margin.
-    let held = tokio::time::timeout(Duration::from_secs(3), async {
-        loop {
-            let s = *snap.borrow_and_update();
-            if s.failsafe && s.mode == FlightMode::Hold {
-                break;
-            }
-            snap.changed().await.unwrap();
-        }
-    })
-    .await;
-    assert!(held.is_ok(), "no failsafe hold after the stream stopped");
+    let held = sitl
+        .wait_for(Duration::from_secs(3), |s| {
+            s.failsafe && s.mode == FlightMode::Hold
+        })
+        .await;
+    assert!(held.is_some(), "no failsafe hold after the stream stopped");
     let dt = killed.elapsed().as_secs_f64();
     assert!((0.8..2.5).contains(&dt), "hold after {dt} s");
     // Then land, without flying away: PX4 keeps the last rate setpoint for COM_OF_LOSS_T
     // before its failsafe, so some drift is expected (up to ≈ ½ g tan(Δθ) t² ≈ 1 m for a
     // last pitch-rate command of 0.2 rad/s); a fly-away would leave this bound fast.
-    let landed = tokio::time::timeout(Duration::from_secs(10), async {
-        loop {
-            let s = *snap.borrow_and_update();
+    let landed = sitl
+        .wait_for(Duration::from_secs(10), |s| {
             let d = s.state.r - start;
             assert!(
                 (d.x * d.x + d.y * d.y).sqrt() < 2.0,
                 "drifted {d:?} during the failsafe"
             );
-            if s.mode == FlightMode::Land {
-                break;
-            }
-            snap.changed().await.unwrap();
-        }
-    })
-    .await;
-    assert!(landed.is_ok(), "the failsafe never landed");
-    let _ = stop_tx.send(());
-    let _ = sitl_task.await;
+            s.mode == FlightMode::Land
+        })
+        .await;
+    assert!(landed.is_some(), "the failsafe never landed");
+    sitl.stop().await;
 }
