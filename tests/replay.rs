@@ -214,6 +214,35 @@ async fn recorded_sitl_flight_replays_to_the_recorded_commands() {
     for d in re.commands.max_abs_before_fallback {
         assert!(d <= 1e-5, "{:?}", re.commands);
     }
+    // Another controller on the same data (the LQR, open loop, on the re-run estimator's
+    // state): its commands differ from the ones flown, but the estimator still predicts
+    // with what the vehicle was sent (the recorded commands), so its state stays fly's, to
+    // the f32 rounding of those commands on the wire.
+    let other = replay::replay(
+        &records,
+        counts.clone(),
+        ReplayOptions {
+            config: cfg.clone(),
+            controller: build_controller_untimed(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
+            lqr: build_controller_untimed(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
+            trajectory: None,
+            alignment: Alignment::BestFit,
+            reestimate: true,
+            parallel: None,
+        },
+    );
+    eprintln!(
+        "LQR on the same data: {:?} commands {:?}",
+        other.estimator, other.commands
+    );
+    assert!(other.commands.max_abs[1] > 1e-2, "{:?}", other.commands);
+    // Measured: 2.3e-9 (fed the LQR's own commands instead, as before this was fixed:
+    // 1.8e-2, the body rates predicted through commands that were never flown).
+    assert!(
+        other.estimator.max_state_abs < 1e-6,
+        "{:?}",
+        other.estimator
+    );
 
     // Deterministic: the same file and config give byte-identical JSON.
     let a = r.to_json().to_string();

@@ -226,6 +226,10 @@ impl Feed<'_> {
     }
 }
 
+/// A recomputed command within this of the recorded one, per axis (rates [rad/s],
+/// normalised thrust), is the command fly sent: the wire's f32 rounds to ~1e-7.
+const SAME_COMMAND: f64 = 1e-5;
+
 /// A recorded SET_ATTITUDE_TARGET: rates [rad/s] and normalised thrust.
 #[derive(Debug, Clone, Copy)]
 struct Recorded {
@@ -611,7 +615,9 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
             diff.fly_fallback_ticks += 1;
             diff.first_fly_fallback_t.get_or_insert(t);
         }
-        if let (Ok(sp), Some(rc)) = (to_setpoint(&u, &limits, &fly.thrust), tk.sent.as_ref()) {
+        let setpoint = to_setpoint(&u, &limits, &fly.thrust);
+        let mut as_sent = false;
+        if let (Ok(sp), Some(rc)) = (&setpoint, tk.sent.as_ref()) {
             let r = sp.rates();
             let d = [
                 (r[0] - rc.rates[0]).abs(),
@@ -619,6 +625,7 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
                 (r[2] - rc.rates[2]).abs(),
                 (sp.thrust() - rc.thrust).abs(),
             ];
+            as_sent = d.iter().all(|v| *v <= SAME_COMMAND);
             for ((m, sum), v) in diff.max_abs.iter_mut().zip(sums.iter_mut()).zip(d) {
                 *m = m.max(v);
                 *sum += v;
@@ -633,20 +640,23 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         } else {
             diff.unmatched += 1;
         }
-        if to_setpoint(&u, &limits, &fly.thrust).is_ok() {
-            // The estimator predicts with what the vehicle was sent: on a tick where fly's
-            // solve fell back (its wall-clock limit), that is fly's recorded command (as
-            // the wire has it, f32), not the untimed solve's; elsewhere the two are equal
-            // and the recomputed one is bit-identical to fly's.
-            let sent = match (tk.rec, tk.sent) {
-                (Some(r), Some(c)) if r.fallback => Input::new(
-                    c.rates[0],
-                    c.rates[1],
-                    c.rates[2],
-                    fly.thrust.thrust_n(c.thrust),
-                ),
-                _ => u,
-            };
+        // The estimator predicts with what the vehicle was sent. Where the recomputed
+        // command is the one sent (to the wire's f32 rounding) it is taken as computed:
+        // bit-identical to what fly's estimator noted. Otherwise (fly's solve fell back on
+        // its wall-clock limit, another controller or config is replayed, another tool's
+        // file) it is the recorded command, as the wire has it: the mocap in the file
+        // shows the vehicle flying that one.
+        let fly_fell_back = tk.rec.is_some_and(|r| r.fallback);
+        let sent = match tk.sent {
+            Some(c) if fly_fell_back || !as_sent => Some(Input::new(
+                c.rates[0],
+                c.rates[1],
+                c.rates[2],
+                fly.thrust.thrust_n(c.thrust),
+            )),
+            _ => setpoint.is_ok().then_some(u),
+        };
+        if let Some(sent) = sent {
             feed.est.note_command(t, &sent);
         }
         let x = xc;
