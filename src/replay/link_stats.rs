@@ -22,11 +22,13 @@ pub struct MessageStats {
     pub count: u64,
     /// count − 1 over the time between the first and the last [Hz].
     pub rate_hz: f64,
-    /// Median interval [s].
+    /// Median interval of the busiest stream (this message from one sender), bursts
+    /// counted once [s].
     pub median_interval_s: f64,
-    /// Longest interval [s].
+    /// Longest interval of any one stream [s].
     pub max_gap_s: f64,
-    /// Intervals longer than GAP_FACTOR median intervals and GAP_MIN_S.
+    /// Intervals longer than GAP_FACTOR median intervals of their stream and GAP_MIN_S,
+    /// summed over the streams.
     pub gaps: u64,
 }
 
@@ -62,14 +64,33 @@ fn record_only(r: &TlogRecord, gcs: u8) -> bool {
         )
 }
 
-/// Compute the statistics over `records` visited in `order` (timestamp order).
+/// Messages of one stream closer than this are one burst (fly's telemetry sends several
+/// NAMED_VALUE_FLOATs at once) [s]: a burst counts as one arrival for intervals and gaps.
+pub const BURST_S: f64 = 1e-3;
+
+/// The intervals between the bursts of one stream (one message type from one sender),
+/// timestamps in µs in time order [s].
+fn stream_intervals(ts: &[u64]) -> Vec<f64> {
+    ts.windows(2)
+        .map(|w| w[1].saturating_sub(w[0]) as f64 * 1e-6)
+        .filter(|&d| d >= BURST_S)
+        .collect()
+}
+
+/// Compute the statistics over `records` visited in `order` (timestamp order). Rates are
+/// per message type over all senders; intervals and gaps per stream (message type and
+/// sender), so that two senders of HEARTBEAT, or bursts, do not look like gaps.
 pub fn compute(records: &[TlogRecord], order: &[usize], gcs: u8) -> LinkReport {
-    let mut times: BTreeMap<&'static str, Vec<u64>> = BTreeMap::new();
+    // message name → (sysid, compid) → timestamps [µs].
+    type Streams = BTreeMap<(u32, u8), Vec<u64>>;
+    let mut times: BTreeMap<&'static str, Streams> = BTreeMap::new();
     let mut seq = SeqTracker::new();
     for &i in order {
         let r = &records[i];
         times
             .entry(r.msg.message_name())
+            .or_default()
+            .entry((r.header.system_id, r.header.component_id))
             .or_default()
             .push(r.timestamp_us);
         if !record_only(r, gcs) {
@@ -87,24 +108,37 @@ pub fn compute(records: &[TlogRecord], order: &[usize], gcs: u8) -> LinkReport {
     };
     let per_message = times
         .into_iter()
-        .map(|(name, ts)| {
-            let mut iv: Vec<f64> = ts
-                .windows(2)
-                .map(|w| w[1].saturating_sub(w[0]) as f64 * 1e-6)
-                .collect();
-            let total: f64 = iv.iter().sum();
-            let max_gap_s = iv.iter().cloned().fold(0.0, f64::max);
-            let median = crate::sim::metrics::percentile(&mut iv, 50.0);
-            let gaps = iv
-                .iter()
-                .filter(|&&d| d > GAP_MIN_S && d > GAP_FACTOR * median)
-                .count() as u64;
+        .map(|(name, streams)| {
+            let count: usize = streams.values().map(Vec::len).sum();
+            let first = streams.values().filter_map(|t| t.first()).min().copied();
+            let last = streams.values().filter_map(|t| t.last()).max().copied();
+            let total = match (first, last) {
+                (Some(a), Some(b)) => b.saturating_sub(a) as f64 * 1e-6,
+                _ => 0.0,
+            };
+            let (mut max_gap_s, mut gaps) = (0.0f64, 0u64);
+            // The median interval of the busiest stream.
+            let mut median = 0.0;
+            let mut busiest = 0;
+            for ts in streams.values() {
+                let mut iv = stream_intervals(ts);
+                max_gap_s = iv.iter().cloned().fold(max_gap_s, f64::max);
+                let m = crate::sim::metrics::percentile(&mut iv, 50.0);
+                gaps += iv
+                    .iter()
+                    .filter(|&&d| d > GAP_MIN_S && d > GAP_FACTOR * m)
+                    .count() as u64;
+                if ts.len() > busiest {
+                    busiest = ts.len();
+                    median = m;
+                }
+            }
             (
                 name.to_string(),
                 MessageStats {
-                    count: ts.len() as u64,
+                    count: count as u64,
                     rate_hz: if total > 0.0 {
-                        (ts.len() - 1) as f64 / total
+                        (count - 1) as f64 / total
                     } else {
                         0.0
                     },
@@ -190,4 +224,79 @@ pub fn modes_and_warnings(
         }
     }
     (modes, warnings)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::ardupilotmega as apm;
+    use mavlink::{MavHeader, MavlinkVersion};
+
+    fn rec(t_us: u64, sysid: u8, seq: u8, msg: MavMessage) -> TlogRecord {
+        TlogRecord {
+            timestamp_us: t_us,
+            little_endian: false,
+            header: MavHeader {
+                system_id: sysid.into(),
+                component_id: 1,
+                sequence: seq,
+            },
+            version: MavlinkVersion::V2,
+            msg,
+            raw: Vec::new(),
+            offset: 0,
+        }
+    }
+
+    fn stats(mut records: Vec<TlogRecord>) -> LinkReport {
+        records.sort_by_key(|r| r.timestamp_us);
+        let order: Vec<usize> = (0..records.len()).collect();
+        compute(&records, &order, 255)
+    }
+
+    #[test]
+    fn two_heartbeat_senders_and_telemetry_bursts_are_not_gaps() {
+        let hb = || MavMessage::HEARTBEAT(apm::HEARTBEAT_DATA::default());
+        let nvf = || MavMessage::NAMED_VALUE_FLOAT(apm::NAMED_VALUE_FLOAT_DATA::default());
+        let mut r = Vec::new();
+        for k in 0..20u64 {
+            // The vehicle's and the ground station's heartbeats, 2 ms apart, at 1 Hz.
+            r.push(rec(k * 1_000_000, 1, k as u8, hb()));
+            r.push(rec(k * 1_000_000 + 2_000, 255, k as u8, hb()));
+        }
+        for k in 0..100u64 {
+            // Six telemetry values sent at once, at 10 Hz.
+            for j in 0..6u64 {
+                r.push(rec(k * 100_000 + j * 10, 255, (6 * k + j) as u8, nvf()));
+            }
+        }
+        let s = stats(r);
+        let h = &s.per_message["HEARTBEAT"];
+        assert_eq!((h.count, h.gaps), (40, 0), "{h:?}");
+        assert!((h.median_interval_s - 1.0).abs() < 1e-9, "{h:?}");
+        assert!((h.max_gap_s - 1.0).abs() < 1e-9, "{h:?}");
+        let n = &s.per_message["NAMED_VALUE_FLOAT"];
+        assert_eq!((n.count, n.gaps), (600, 0), "{n:?}");
+        assert!((n.median_interval_s - 0.1).abs() < 1e-4, "{n:?}");
+    }
+
+    #[test]
+    fn a_hole_in_one_stream_is_one_gap() {
+        let hb = || MavMessage::HEARTBEAT(apm::HEARTBEAT_DATA::default());
+        // 200 Hz with 0.5 s missing after 1 s; a second sender keeps going through it.
+        let mut r = Vec::new();
+        for k in (0..600u64).filter(|k| !(200..300).contains(k)) {
+            r.push(rec(k * 5_000, 200, k as u8, hb()));
+        }
+        for k in 0..600u64 {
+            r.push(rec(k * 5_000 + 1_000, 201, k as u8, hb()));
+        }
+        let s = stats(r);
+        let h = &s.per_message["HEARTBEAT"];
+        assert_eq!(h.gaps, 1, "{h:?}");
+        assert!((h.max_gap_s - 0.505).abs() < 1e-9, "{h:?}");
+        assert!((h.median_interval_s - 0.005).abs() < 1e-9, "{h:?}");
+        // The sequence numbers show the 100 lost messages of sender 200.
+        assert_eq!(s.lost, 100, "{s:?}");
+    }
 }
