@@ -247,8 +247,8 @@ struct TickIn {
 }
 
 /// The commands of every tick that runs a controller on its recorded state, solved in
-/// `par.jobs` contiguous chunks on as many threads (index = tick index; None for ground-idle
-/// ticks).
+/// `par.jobs` contiguous chunks on as many threads, each at least 2 × `warmup_s` long
+/// (index = tick index; None for ground-idle ticks).
 ///
 /// Exact: a controller's command at a tick is a function of the state, the reference and
 /// the time (the QP backends start every solve afresh), except that a failed solve falls
@@ -272,7 +272,11 @@ fn solve_chunks(
     if work.is_empty() {
         return out;
     }
-    let chunk = work.len().div_ceil(par.jobs.clamp(1, work.len()));
+    // Chunks of at least 2 × warmup_s of flight, so that the re-run ticks stay at most
+    // half of a chunk's work however many threads there are.
+    let span = ticks[work[work.len() - 1]].t - ticks[work[0]].t;
+    let most = ((span / (2.0 * warmup_s)).floor() as usize).max(1);
+    let chunk = work.len().div_ceil(par.jobs.clamp(1, most.min(work.len())));
     let work = &work;
     let solved: Vec<Vec<(usize, Command)>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..work.len())
