@@ -752,11 +752,7 @@ fn run_demo(a: DemoArgs) -> Result<(), CliError> {
             "mean |x_L - x*| load",
             format!("{:.1} mm", m.mean_abs_x_err_load_mm)
         );
-        println!(
-            "  {:<34} {:>10}",
-            "lag vehicle / load",
-            format!("{:.2} / {:.2} s", m.lag_vehicle_s, m.lag_load_s)
-        );
+        println!("  {:<34} {:>10}", "lag vehicle / load", lag_text(m));
         println!(
             "  {:<34} {:>10}",
             "max roll / pitch",
@@ -797,6 +793,16 @@ fn run_demo(a: DemoArgs) -> Result<(), CliError> {
         }
     }
     Ok(())
+}
+
+/// "vehicle / load s" of the lag, or why there is none: it is measured after the first 8 s
+/// of tracking (`sim::metrics::lag`), so a shorter phase has none (null in JSON).
+fn lag_text(m: &crate::sim::metrics::Metrics) -> String {
+    if m.lag_vehicle_s.is_finite() && m.lag_load_s.is_finite() {
+        format!("{:.2} / {:.2} s", m.lag_vehicle_s, m.lag_load_s)
+    } else {
+        "n/a (needs over 8 s of tracking)".to_string()
+    }
 }
 
 fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
@@ -873,9 +879,9 @@ fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
     println!("reference: {}", r.reference);
     println!("state: {}", r.state_source);
     println!(
-        "tracking ({} s, {} / {}): mean |x - x*| vehicle {:.1} mm, load {:.1} mm; lag {:.2} / {:.2} s; max roll {:.1} pitch {:.1} swing {:.1} deg; violations {}",
+        "tracking ({} s, {} / {}): mean |x - x*| vehicle {:.1} mm, load {:.1} mm; lag {}; max roll {:.1} pitch {:.1} swing {:.1} deg; violations {}",
         m.duration_s, m.controller, m.solver, m.mean_abs_x_err_vehicle_mm, m.mean_abs_x_err_load_mm,
-        m.lag_vehicle_s, m.lag_load_s, m.max_roll_deg, m.max_pitch_deg, m.max_swing_deg,
+        lag_text(m), m.max_roll_deg, m.max_pitch_deg, m.max_swing_deg,
         m.constraint_violations
     );
     println!(
