@@ -702,13 +702,17 @@ fn control_loop(
     let mut next = now_s(t0);
     let mut last_fallback = false;
     let mut shutdown_at: Option<f64> = None;
+    // The report's per-tick buffers, sized for the planned flight (the trajectory plus a
+    // minute of take-off, hover and landing; at most an hour), so that the 80 Hz loop does
+    // not reallocate and copy them while flying.
+    let planned = ((duration_s.clamp(0.0, 3600.0) + 60.0) / period).ceil() as usize;
     let mut out = ControlOutcome {
         phases: vec![(next, seq.phase())],
         failsafe: None,
         refused: 0,
         overruns: 0,
-        ticks: Vec::new(),
-        tick_phases: Vec::new(),
+        ticks: Vec::with_capacity(planned),
+        tick_phases: Vec::with_capacity(planned),
     };
     let mut last_t = next;
     let mut n_ticks = 0u64;
