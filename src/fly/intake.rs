@@ -1,16 +1,16 @@
-//! What `slung fly` takes from a received message for its estimator, pure: the routing of
-//! mocap poses (ATT_POS_MOCAP, ODOMETRY, VISION_POSITION_ESTIMATE from the mocap ids) or,
+//! What `slung fly` takes from a received message for its estimator, pure: the sender
+//! allow-lists ([`screen`]), the routing of mocap poses (ATT_POS_MOCAP, ODOMETRY, VISION_POSITION_ESTIMATE from the mocap ids) or,
 //! with `vehicle_source = "autopilot"`, of the autopilot's own pose (LOCAL_POSITION_NED
 //! joined with ATTITUDE, or its ODOMETRY), the mapping of their stamps onto the ground
 //! clock ([`ClockMap`]), and the body rates of ATTITUDE. `fly`'s I/O loop and `slung
 //! replay` share it, so a replay feeds its estimator exactly what `fly`'s was fed.
 //!
-//! Input: a message already decoded and screened by [`super::rejects::screen`], with its
-//! arrival time on the ground clock [s]. Frames: NED inertial, FRD body.
+//! Input: a decoded message, its header's system id and its arrival time on the ground
+//! clock [s]. Frames: NED inertial, FRD body.
 
 use super::clock::ClockMap;
 use super::config::{FlyConfig, VehicleSource};
-use super::rejects::Reject;
+use super::rejects::{screen, AllowList, Reject};
 use crate::estimator::{Estimator, LoadSample, VehicleSample};
 use crate::link::messages::{Inbound, PoseFrame};
 use nalgebra::Vector3;
@@ -43,12 +43,12 @@ impl Taken {
     }
 }
 
-/// The routing state: the mocap clock, the autopilot's boot clock and its last attitude.
+/// The routing state: the ids, the mocap clock, the autopilot's boot clock and its last
+/// attitude.
 #[derive(Debug, Clone)]
 pub struct Router {
-    mocap_system: u8,
-    vehicle_component: u8,
-    load_component: u8,
+    /// The mocap ids (the autopilot's is given with each message).
+    allow: AllowList,
     /// `vehicle_source = "autopilot"`: the vehicle's pose is the autopilot's, not mocap's.
     from_autopilot: bool,
     /// Mocap stamps onto the ground clock (with `[fly] mocap_latency_s`).
@@ -67,9 +67,12 @@ impl Router {
     /// The routing of `[fly]`.
     pub fn new(fly: &FlyConfig) -> Self {
         Router {
-            mocap_system: fly.mocap_system_id,
-            vehicle_component: fly.vehicle_component_id,
-            load_component: fly.load_component_id,
+            allow: AllowList {
+                mocap_system: fly.mocap_system_id,
+                vehicle_component: fly.vehicle_component_id,
+                load_component: fly.load_component_id,
+                autopilot_system: None,
+            },
             from_autopilot: fly.vehicle_source == VehicleSource::Autopilot,
             mocap_clock: ClockMap::with_latency(fly.mocap_latency_s),
             autopilot_clock: ClockMap::default(),
@@ -77,15 +80,24 @@ impl Router {
         }
     }
 
-    /// What `inbound`, arrived at `t` [s], gives the estimator (`Ok(None)`: nothing), or
-    /// why it was refused (a stamp the clock map finds implausible). `autopilot` is the
-    /// discovered autopilot's system id.
+    /// What `inbound` from system `sysid` (its header's), arrived at `t` [s], gives the
+    /// estimator (`Ok(None)`: nothing), or why it was refused: a sender the allow-lists
+    /// refuse, or a stamp the clock map finds implausible. `autopilot` is the discovered
+    /// autopilot's system id.
     pub fn take(
         &mut self,
         t: f64,
+        sysid: u8,
         inbound: &Inbound,
         autopilot: Option<u8>,
     ) -> Result<Option<Taken>, Reject> {
+        self.allow.autopilot_system = autopilot;
+        screen(&self.allow, sysid, inbound)?;
+        let (mocap_system, vehicle_component, load_component) = (
+            self.allow.mocap_system,
+            self.allow.vehicle_component,
+            self.allow.load_component,
+        );
         let vehicle = |ts: Option<f64>, p: [f64; 3], q: [f64; 4]| {
             Some(Taken::Vehicle(VehicleSample {
                 t_stamp: ts,
@@ -95,20 +107,20 @@ impl Router {
             }))
         };
         let mocap_vehicle = |sysid: u8, compid: u8| {
-            sysid == self.mocap_system && compid == self.vehicle_component && !self.from_autopilot
+            sysid == mocap_system && compid == vehicle_component && !self.from_autopilot
         };
         Ok(match inbound {
-            Inbound::Mocap(m) if m.sysid == self.mocap_system => {
+            Inbound::Mocap(m) if m.sysid == mocap_system => {
                 // Every sample of the mocap's clock teaches the clock map, also the
                 // vehicle's when the vehicle's pose comes from the autopilot.
                 let ts = self.mocap_time(m.time_usec, t)?;
-                if m.compid == self.vehicle_component {
+                if m.compid == vehicle_component {
                     if self.from_autopilot {
                         None
                     } else {
                         vehicle(ts, m.position_ned, m.q)
                     }
-                } else if m.compid == self.load_component {
+                } else if m.compid == load_component {
                     Some(Taken::Load(LoadSample {
                         t_stamp: ts,
                         t_arrival: t,

@@ -23,7 +23,7 @@ use super::config::FlyConfig;
 use super::intake::{Router, Taken};
 use super::integrator::ZIntegrator;
 use super::output::to_setpoint;
-use super::rejects::{screen, AllowList, Reject, Rejections};
+use super::rejects::{Reject, Rejections};
 use super::sequencer::{
     controller_state, ControlSource, Observation, Phase, Request, Sequencer, SessionView,
 };
@@ -366,7 +366,8 @@ pub async fn run(
         }
     };
 
-    // What the estimator takes from each message, with the mocap and autopilot clocks.
+    // What the estimator takes from each message: allow-lists, routing, the mocap and
+    // autopilot clocks.
     let mut intake = Router::new(&fly);
     // Allow-lists (see `super::rejects`): what was refused, and its rate-limited log.
     let mut rejects = Rejections::default();
@@ -410,17 +411,7 @@ pub async fn run(
                     }
                 };
                 let sysid = r.header.system_id as u8;
-                let allow = AllowList {
-                    mocap_system: fly.mocap_system_id,
-                    vehicle_component: fly.vehicle_component_id,
-                    load_component: fly.load_component_id,
-                    autopilot_system: session.target().map(|x| x.system),
-                };
-                if let Err(why) = screen(&allow, sysid, &inbound) {
-                    rejects.count(why);
-                    continue;
-                }
-                match intake.take(t, &inbound, session.target().map(|x| x.system)) {
+                match intake.take(t, sysid, &inbound, session.target().map(|x| x.system)) {
                     Ok(Some(taken)) => {
                         if let Ok(mut e) = estimator.lock() {
                             taken.apply(&mut e);
@@ -441,7 +432,10 @@ pub async fn run(
                         }
                     }
                     Ok(None) => {}
-                    Err(why) => rejects.count(why),
+                    Err(why) => {
+                        rejects.count(why);
+                        continue;
+                    }
                 }
                 if !from_mocap_link {
                     session.handle_from(t, sysid, &inbound);

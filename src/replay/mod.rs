@@ -15,7 +15,6 @@ use crate::config::Config;
 use crate::estimator::Estimator;
 use crate::fly::intake::Router;
 use crate::fly::record::{self, TickRecord};
-use crate::fly::rejects::{screen, AllowList};
 use crate::fly::sequencer::{controller_state, ControlSource, PhaseReference, Segment};
 use crate::fly::{to_setpoint, ZIntegrator};
 use crate::link::messages::{self, Inbound};
@@ -185,8 +184,8 @@ pub fn counts_json(c: &TlogCounts) -> serde_json::Value {
     })
 }
 
-/// The estimator fed from the records, as `fly`'s I/O loop feeds it: the same allow-lists
-/// ([`screen`]) and the same routing and clocks ([`Router`]).
+/// The estimator fed from the records, as `fly`'s I/O loop feeds it: the same allow-lists,
+/// routing and clocks ([`Router`]).
 struct Feed<'a> {
     cfg: &'a Config,
     est: Estimator,
@@ -204,17 +203,13 @@ impl Feed<'_> {
         let Ok(Some(inbound)) = messages::decode(&r.header, &r.msg) else {
             return;
         };
-        let allow = AllowList {
-            mocap_system: fly.mocap_system_id,
-            vehicle_component: fly.vehicle_component_id,
-            load_component: fly.load_component_id,
-            autopilot_system: self.target,
-        };
-        if screen(&allow, r.header.system_id as u8, &inbound).is_err() {
-            return;
-        }
-        if let Ok(Some(taken)) = self.router.take(t, &inbound, self.target) {
-            taken.apply(&mut self.est);
+        match self
+            .router
+            .take(t, r.header.system_id as u8, &inbound, self.target)
+        {
+            Ok(Some(taken)) => taken.apply(&mut self.est),
+            Ok(None) => {}
+            Err(_) => return,
         }
         if let Inbound::Heartbeat(h) = &inbound {
             if self.target.is_none()
