@@ -241,6 +241,23 @@ struct TickIn {
     sent: Option<Recorded>,
 }
 
+/// One tick's command from the controller fly used on it: the LQR on its solver-failsafe
+/// ticks, else the configured one. Shared by the sequential and the parallel paths.
+fn compute(
+    controller: &mut dyn Controller,
+    lqr: &mut dyn Controller,
+    source: ControlSource,
+    t: f64,
+    xc: &model::State,
+    reference: &dyn Reference,
+) -> Command {
+    if source == ControlSource::Lqr {
+        lqr.compute(t, xc, reference)
+    } else {
+        controller.compute(t, xc, reference)
+    }
+}
+
 /// The commands of every tick that runs a controller on its recorded state, solved in
 /// `par.jobs` contiguous chunks on as many threads, each at least 2 × `warmup_s` long
 /// (index = tick index; None for ground-idle ticks).
@@ -293,11 +310,14 @@ fn solve_chunks(
                             segment: r.segment,
                             trajectory,
                         };
-                        let cmd = if r.source == ControlSource::Lqr {
-                            lqr.compute(tk.t, &r.xc, &reference)
-                        } else {
-                            controller.compute(tk.t, &r.xc, &reference)
-                        };
+                        let cmd = compute(
+                            controller.as_mut(),
+                            lqr.as_mut(),
+                            r.source,
+                            tk.t,
+                            &r.xc,
+                            &reference,
+                        );
                         if pos >= start {
                             res.push((i, cmd));
                         }
@@ -595,12 +615,16 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
             _ => continue,
         };
         let source = tk.rec.map(|r| r.source).unwrap_or(ControlSource::Primary);
-        let cmd = if let Some(cmd) = solved.as_ref().and_then(|c| c[i]) {
-            cmd
-        } else if source == ControlSource::Lqr {
-            opts.lqr.compute(t, &xc, &reference)
-        } else {
-            opts.controller.compute(t, &xc, &reference)
+        let cmd = match solved.as_ref().and_then(|c| c[i]) {
+            Some(cmd) => cmd,
+            None => compute(
+                opts.controller.as_mut(),
+                opts.lqr.as_mut(),
+                source,
+                t,
+                &xc,
+                &reference,
+            ),
         };
         let dt = match &tk.rec {
             Some(r) => r.dt,
