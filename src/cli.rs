@@ -820,6 +820,12 @@ fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
     let controller = build_controller_untimed(&cfg, a.controller, &a.solver)?;
     let lqr = build_controller_untimed(&cfg, ControllerKind::Lqr, &a.solver)?;
     let jobs = match a.jobs {
+        Some(j) if j == 0 || usize::from(j) > replay::MAX_JOBS => {
+            return Err(CliError::Usage(format!(
+                "--jobs {j}: must be within [1, {}]",
+                replay::MAX_JOBS
+            )))
+        }
         Some(j) => usize::from(j),
         None => std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
@@ -949,6 +955,11 @@ fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
         "tlog: {} records, bad CRC {}, unknown {}, undecodable {}, garbage {} bytes in {} resyncs, little-endian {}, implausible timestamps {}, truncated tail {}",
         k.records, k.bad_crc, k.unknown_msg, k.parse_errors, k.garbage_bytes, k.resyncs,
         k.little_endian, k.implausible_timestamps, k.truncated_tail
+    );
+    let z = &r.rejected_stamps;
+    println!(
+        "timestamps refused (records left out): {} (zero {}, out of range {}, off the neighbours' trend {}); tick records off trend {}",
+        z.total(), z.zero, z.out_of_range, z.off_trend, r.rejected_tick_records
     );
     for f in files {
         println!("wrote {}", f.display());

@@ -10,6 +10,7 @@
 
 pub mod csv;
 pub mod link_stats;
+pub mod stamps;
 
 use crate::config::Config;
 use crate::estimator::Estimator;
@@ -27,6 +28,7 @@ use nalgebra::Vector3;
 use serde::Serialize;
 
 pub use link_stats::LinkReport;
+pub use stamps::StampRejects;
 
 /// How the reference was obtained.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -64,10 +66,13 @@ pub struct ReplayOptions {
 /// [`ReplayOptions::lqr`], for a worker thread.
 pub type ControllerFactory = dyn Fn() -> (Box<dyn Controller>, Box<dyn Controller>) + Sync;
 
+/// The most threads a replay solves on [-] (more are not started, whatever is asked).
+pub const MAX_JOBS: usize = 256;
+
 /// Solving the recorded ticks on several threads. The result is the same, bit for bit,
 /// as a sequential replay's (see `solve_chunks`); only the wall-clock time changes.
 pub struct Parallel {
-    /// Worker threads (1: one worker, no speed-up).
+    /// Worker threads (1: one worker, no speed-up; at most [`MAX_JOBS`]).
     pub jobs: usize,
     /// Builds each worker's controllers.
     pub build: Box<ControllerFactory>,
@@ -144,6 +149,11 @@ pub struct ReplayResult {
     pub track: Vec<Tick>,
     /// The reader's counts.
     pub counts: TlogCounts,
+    /// Records left out for an implausible timestamp, by reason ([`stamps`]).
+    pub rejected_stamps: StampRejects,
+    /// fly's tick records left out because their tick time stood far off the trend of the
+    /// others (see [`stamps`]; the frame's CRC survived damage to the payload).
+    pub rejected_tick_records: u64,
     /// Records with tick records (`fly` files).
     pub tick_records: usize,
 }
@@ -164,6 +174,9 @@ impl ReplayResult {
         v["estimator"] = serde_json::to_value(&self.estimator).expect("serialise");
         v["link"] = serde_json::to_value(&self.link).expect("serialise");
         v["tlog"] = counts_json(&self.counts);
+        v["tlog"]["rejected_stamps"] =
+            serde_json::to_value(self.rejected_stamps).expect("serialise");
+        v["tlog"]["rejected_tick_records"] = self.rejected_tick_records.into();
         v
     }
 }
@@ -220,6 +233,9 @@ impl Feed<'_> {
         }
     }
 }
+
+/// In a file without commands, ticks are replayed at most this long after a record [s].
+const COVER_S: f64 = 1.0;
 
 /// A recomputed command within this of the recorded one, per axis (rates [rad/s],
 /// normalised thrust), is the command fly sent: the wire's f32 rounds to ~1e-7.
@@ -288,7 +304,8 @@ fn solve_chunks(
     // half of a chunk's work however many threads there are.
     let span = ticks[work[work.len() - 1]].t - ticks[work[0]].t;
     let most = ((span / (2.0 * warmup_s)).floor() as usize).max(1);
-    let chunk = work.len().div_ceil(par.jobs.clamp(1, most.min(work.len())));
+    let threads = par.jobs.min(MAX_JOBS).clamp(1, most.min(work.len()));
+    let chunk = work.len().div_ceil(threads);
     let work = &work;
     let solved: Vec<Vec<(usize, Command)>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..work.len())
@@ -338,8 +355,27 @@ fn solve_chunks(
 }
 
 /// Replay `records` (any order; sorted here by timestamp, file order breaking ties).
+///
+/// The records' timestamps are screened first ([`stamps`]): those refused are left out and
+/// counted. Every loop below is bounded by the number of records, whatever their stamps.
 pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOptions) -> ReplayResult {
     let cfg = opts.config.clone();
+    let verdict = stamps::judge(&records.iter().map(|r| r.timestamp_us).collect::<Vec<_>>());
+    let screened: Vec<TlogRecord>;
+    let mut rejected_stamps = StampRejects::default();
+    let records = if verdict.iter().all(Option::is_none) {
+        records
+    } else {
+        let mut kept = Vec::with_capacity(records.len());
+        for (r, v) in records.iter().zip(&verdict) {
+            match v {
+                None => kept.push(r.clone()),
+                Some(why) => rejected_stamps.count(*why),
+            }
+        }
+        screened = kept;
+        &screened[..]
+    };
     let mut order: Vec<usize> = (0..records.len()).collect();
     order.sort_by_key(|&i| records[i].timestamp_us);
     let gcs = cfg.fly.session.gcs_system_id;
@@ -387,13 +423,26 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
     // Tick records and their SET_ATTITUDE_TARGET, paired in file order (fly's I/O loop
     // writes each tick record before that tick's setpoint; two ticks can share a
     // millisecond after an overrun, so time_boot_ms alone does not pair them).
+    // A tick record whose tick time stands far off the others' is left out (its payload
+    // was damaged and the CRC survived): one such time would shift the clock origin.
+    let tick_of = |r: &TlogRecord| match &r.msg {
+        MavMessage::DEBUG_FLOAT_ARRAY(d) => TickRecord::from_message(d),
+        _ => None,
+    };
+    let tick_times: Vec<u64> = records
+        .iter()
+        .filter_map(|r| tick_of(r).map(|tr| tr.time_us))
+        .collect();
+    let tick_off = stamps::off_trend(&tick_times);
+    let rejected_tick_records = tick_off.iter().filter(|off| **off).count() as u64;
+    let mut tick_off = tick_off.into_iter();
     let mut ticks_in: Vec<(TickRecord, Option<Recorded>)> = Vec::new();
     let mut sent: Vec<(u32, Recorded)> = Vec::new();
     let mut base: Option<i128> = None;
     for r in records {
         match &r.msg {
-            MavMessage::DEBUG_FLOAT_ARRAY(d) => {
-                if let Some(tr) = TickRecord::from_message(d) {
+            MavMessage::DEBUG_FLOAT_ARRAY(_) => {
+                if let Some(tr) = tick_of(r).filter(|_| tick_off.next() == Some(false)) {
                     // The record is written after its tick: the smallest difference is
                     // the clock origin.
                     let b = r.timestamp_us as i128 - tr.time_us as i128;
@@ -451,15 +500,25 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
             })
             .collect()
     } else {
-        // No commands at all: tick over the span of the file.
-        let end = order.last().map(|&i| rel(&records[i])).unwrap_or(0.0);
-        (0..((end / tick_s).floor() as usize).min(10_000_000))
-            .map(|k| TickIn {
-                t: k as f64 * tick_s,
-                rec: None,
-                sent: None,
-            })
-            .collect()
+        // No commands at all: tick over the time the file covers, at most COVER_S after
+        // each record (so a gap in the file, of any length, costs no ticks).
+        let times: Vec<f64> = order.iter().map(|&i| rel(&records[i])).collect();
+        let mut out = Vec::new();
+        let mut k = 0u64;
+        for (j, &ta) in times.iter().enumerate() {
+            let Some(&tb) = times.get(j + 1) else { break };
+            let upto = tb.min(ta + COVER_S) / tick_s;
+            k = k.max((ta / tick_s).ceil().max(0.0) as u64);
+            while (k as f64) < upto {
+                out.push(TickIn {
+                    t: k as f64 * tick_s,
+                    rec: None,
+                    sent: None,
+                });
+                k += 1;
+            }
+        }
+        out
     };
     ticks.sort_by(|a, b| a.t.total_cmp(&b.t));
 
@@ -754,6 +813,8 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         ticks: out_ticks,
         track,
         counts,
+        rejected_stamps,
+        rejected_tick_records,
         tick_records: ticks_in
             .iter()
             .filter(|(r, _)| r.source != ControlSource::Idle)
@@ -786,15 +847,24 @@ fn short(s: &str) -> String {
     }
 }
 
+/// Candidate starts of the best fit's coarse pass, at the most [-] (10 minutes of its
+/// 0.05 s grid).
+const BEST_FIT_CANDIDATES: usize = 12_000;
+/// Points the best fit compares, at the most [-].
+const BEST_FIT_POINTS: usize = 2000;
+
 /// The start t0 [s] of the trajectory that minimises the mean squared horizontal distance
-/// between the estimated vehicle positions and the trajectory at t − t0 (grid of 0.05 s
-/// over the ticks' span, then refined to 1 ms).
+/// between the estimated vehicle positions and the trajectory at t − t0.
+///
+/// Coarse to fine, bounded by the number of points whatever their times: a grid of 0.05 s
+/// over the points' span where that is at most [`BEST_FIT_CANDIDATES`] starts (flights of
+/// up to 10 minutes), else that many starts taken among the points' own times; then
+/// refined around the best to 1 ms.
 fn best_fit(pts: &[(f64, Vector3<f64>)], trajectory: &dyn Reference) -> f64 {
     let (Some(first), Some(last)) = (pts.first(), pts.last()) else {
         return 0.0;
     };
-    // Subsample to at most 2000 points for speed.
-    let stride = (pts.len() / 2000).max(1);
+    let stride = (pts.len() / BEST_FIT_POINTS).max(1);
     let cost = |t0: f64| -> f64 {
         let mut s = 0.0;
         let mut n = 0.0f64;
@@ -806,24 +876,49 @@ fn best_fit(pts: &[(f64, Vector3<f64>)], trajectory: &dyn Reference) -> f64 {
         s / n.max(1.0)
     };
     let mut best = (first.0, f64::INFINITY);
-    let mut t0 = first.0;
-    while t0 <= last.0 {
+    let consider = |t0: f64, best: &mut (f64, f64)| {
         let c = cost(t0);
         if c < best.1 {
-            best = (t0, c);
+            *best = (t0, c);
         }
-        t0 += 0.05;
-    }
-    let mut lo = best.0 - 0.05;
-    let mut bt = best;
-    while lo <= best.0 + 0.05 {
-        let c = cost(lo);
-        if c < bt.1 {
-            bt = (lo, c);
+    };
+    let span = last.0 - first.0;
+    if span.is_finite() && span / 0.05 <= BEST_FIT_CANDIDATES as f64 {
+        // The grid, its count bounded also where 0.05 s is below the times' resolution.
+        let mut t0 = first.0;
+        for _ in 0..BEST_FIT_CANDIDATES + 2 {
+            if t0 > last.0 {
+                break;
+            }
+            consider(t0, &mut best);
+            t0 += 0.05;
         }
-        lo += 0.001;
+        let centre = best.0;
+        let mut lo = centre - 0.05;
+        for _ in 0..=101 {
+            if lo > centre + 0.05 {
+                break;
+            }
+            consider(lo, &mut best);
+            lo += 0.001;
+        }
+    } else {
+        let step = (pts.len() / BEST_FIT_CANDIDATES).max(1);
+        for (t, _) in pts.iter().step_by(step) {
+            consider(*t, &mut best);
+        }
+        // Refine by tenths of the candidates' mean spacing, down to 1 ms: at most
+        // log10(span / 1 ms) levels (17 for a century) of 21 starts each.
+        let mut h = span / (pts.len() / step).max(1) as f64;
+        while h.is_finite() && h > 1e-3 {
+            let centre = best.0;
+            for k in -10..=10 {
+                consider(centre + k as f64 * h / 10.0, &mut best);
+            }
+            h /= 10.0;
+        }
     }
-    (bt.0 * 1e3).round() / 1e3
+    (best.0 * 1e3).round() / 1e3
 }
 
 /// Write `trajectory.csv` (every replayed tick) and the figures (ground track and x(t) of
@@ -884,4 +979,39 @@ pub fn write_outputs(
         .map_err(e)?,
     );
     Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mpc::FigureEight;
+
+    /// The figure-eight flown from t0 = 3 s, sampled at 20 Hz for 20 s, plus `extra`.
+    fn flown(extra: &[(f64, Vector3<f64>)]) -> Vec<(f64, Vector3<f64>)> {
+        let f = FigureEight::default();
+        let mut pts: Vec<_> = (0..400)
+            .map(|k| {
+                let t = 3.0 + k as f64 * 0.05;
+                let r = f.position(t - 3.0);
+                (t, Vector3::new(r.x, r.y, 0.0))
+            })
+            .collect();
+        pts.extend_from_slice(extra);
+        pts
+    }
+
+    #[test]
+    fn best_fit_finds_the_start_and_is_bounded_whatever_the_times() {
+        let f = FigureEight::default();
+        assert_eq!(best_fit(&flown(&[]), &f), 3.0);
+        // One point a century later (the times' resolution there is far coarser than the
+        // grid's 0.05 s step): the coarse pass takes the points' own times, the refinement
+        // at most 17 levels; the start is still found.
+        let far = flown(&[(3.2e9, Vector3::zeros())]);
+        let t0 = best_fit(&far, &f);
+        assert!((t0 - 3.0).abs() < 0.01, "{t0}");
+        // Absurd times: an answer, not a hang.
+        let absurd = flown(&[(1e300, Vector3::zeros())]);
+        assert!(best_fit(&absurd, &f).is_finite());
+    }
 }
