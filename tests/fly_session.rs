@@ -422,12 +422,13 @@ fn ardupilot_with_bit_3_goes_to_guided_nogps() {
         vec![(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0, 0.0)],
         "--arm given: ARM"
     );
-    // Hand-over to hold: LOITER (5); DENIED falls back to LAND (9).
+    // Hand-over to hold: BRAKE (17), which holds without RC (LOITER's climb rate is the
+    // RC throttle: without RC it descends into the ground); DENIED falls back to LAND (9).
     s.hand_over(1.0, Handover::Hold);
     let out = s.poll(1.0);
     assert_eq!(
         commands(&out),
-        vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 5.0, 0.0)]
+        vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 17.0, 0.0)]
     );
     s.handle_from(
         1.1,
@@ -515,3 +516,49 @@ fn session_config_validation_names_the_field() {
     let c: Result<SessionConfig, _> = toml::from_str("bogus = 1");
     assert!(c.unwrap_err().to_string().contains("bogus"));
 }
+
+/// LOITER stays available for a pilot with an RC in the loop, but engaging with it says
+/// plainly what it does without one, and the hold then asks for LOITER (5).
+#[test]
+fn ardupilot_loiter_hold_is_warned_about_at_engage() {
+    let cfg = SessionConfig {
+        ardupilot_hold: slung::link::session::ArduPilotHold::Loiter,
+        ..SessionConfig::default()
+    };
+    let mut s = Session::new(cfg, SessionOptions { arm: true }, 0.0);
+    s.handle_from(
+        0.0,
+        AP.system,
+        &heartbeat(AutopilotKind::ArduPilot, 0, false),
+    );
+    s.engage(0.0);
+    let warned: Vec<String> = s
+        .take_events()
+        .into_iter()
+        .filter_map(|e| match e {
+            slung::link::session::SessionEvent::Warning(w) => Some(w),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(warned.len(), 1, "{warned:?}");
+    assert!(warned[0].contains("RC throttle"), "{}", warned[0]);
+    assert!(warned[0].contains("\"brake\""), "{}", warned[0]);
+    s.hand_over(1.0, Handover::Hold);
+    assert_eq!(
+        commands(&s.poll(1.0)),
+        vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 5.0, 0.0)]
+    );
+    // The default is BRAKE, without a warning.
+    let mut s = Session::new(SessionConfig::default(), SessionOptions { arm: true }, 0.0);
+    s.handle_from(
+        0.0,
+        AP.system,
+        &heartbeat(AutopilotKind::ArduPilot, 0, false),
+    );
+    s.engage(0.0);
+    assert!(!s
+        .take_events()
+        .iter()
+        .any(|e| matches!(e, slung::link::session::SessionEvent::Warning(_))));
+}
+

@@ -20,8 +20,13 @@ pub enum Reject {
     /// A pose (mocap, odometry, vision) from ids other than the configured mocap body ids
     /// (and, for ODOMETRY, other than the autopilot's).
     MocapSender,
-    /// Vehicle state from a system other than the discovered autopilot.
+    /// Vehicle state from a system other than the discovered autopilot: on a routed link
+    /// (a payload's own autopilot, a second GCS) that is ordinary traffic, counted but not
+    /// warned about.
     VehicleSender,
+    /// A COMMAND_ACK or PARAM_VALUE from a system other than the autopilot: answers to
+    /// commands fly sends only to the autopilot, so someone else is answering for it.
+    ForeignReply,
     /// Fields that fail validation (NaN, infinity, out of range, bad enum).
     InvalidFields,
     /// A mocap timestamp that jumps ahead of the stream's clock (see `fly::run`'s clock map).
@@ -35,6 +40,9 @@ impl Reject {
             Reject::Unpinned => "frame from an address other than the pinned peer",
             Reject::MocapSender => "pose from a sender other than the configured mocap ids",
             Reject::VehicleSender => "vehicle message from a system other than the autopilot",
+            Reject::ForeignReply => {
+                "COMMAND_ACK or PARAM_VALUE from a system other than the autopilot"
+            }
             Reject::InvalidFields => "message with invalid fields (NaN, infinity, out of range)",
             Reject::ImplausibleTime => "mocap sample with an implausible timestamp",
         }
@@ -48,8 +56,11 @@ pub struct Rejections {
     pub unpinned: u64,
     /// Poses from ids other than the configured mocap ids.
     pub mocap_sender: u64,
-    /// Vehicle messages from a system other than the discovered autopilot.
+    /// Vehicle messages from a system other than the discovered autopilot (routed traffic:
+    /// counted, not warned about).
     pub vehicle_sender: u64,
+    /// COMMAND_ACK / PARAM_VALUE from a system other than the discovered autopilot.
+    pub foreign_reply: u64,
     /// Messages whose fields failed validation.
     pub invalid_fields: u64,
     /// Mocap samples with a timestamp jumping ahead of the stream's clock.
@@ -69,6 +80,7 @@ impl Rejections {
             Reject::Unpinned => &mut self.unpinned,
             Reject::MocapSender => &mut self.mocap_sender,
             Reject::VehicleSender => &mut self.vehicle_sender,
+            Reject::ForeignReply => &mut self.foreign_reply,
             Reject::InvalidFields => &mut self.invalid_fields,
             Reject::ImplausibleTime => &mut self.implausible_time,
         };
@@ -89,18 +101,26 @@ impl Rejections {
         self
     }
 
-    /// Every counter with its reason in words (for the rate-limited log).
-    pub fn by_reason(&self) -> [(&'static str, u64); 8] {
+    /// Every counter with its reason in words.
+    pub fn by_reason(&self) -> [(&'static str, u64); 9] {
         [
+            (Reject::VehicleSender.as_str(), self.vehicle_sender),
             (Reject::Unpinned.as_str(), self.unpinned),
             (Reject::MocapSender.as_str(), self.mocap_sender),
-            (Reject::VehicleSender.as_str(), self.vehicle_sender),
+            (Reject::ForeignReply.as_str(), self.foreign_reply),
             (Reject::InvalidFields.as_str(), self.invalid_fields),
             (Reject::ImplausibleTime.as_str(), self.implausible_time),
             ("unsigned frame (signing on)", self.unsigned),
             ("frame with a bad signature", self.bad_signature),
             ("replayed signed frame (old timestamp)", self.replayed),
         ]
+    }
+
+    /// The counters that are warned about (the rate-limited log): all but the routed
+    /// traffic of other systems on the vehicle link ([`Reject::VehicleSender`]), which is
+    /// normal there and logged once per system instead.
+    pub fn warned(&self) -> impl Iterator<Item = (&'static str, u64)> {
+        self.by_reason().into_iter().skip(1)
     }
 
     /// Sum of all counters.
@@ -111,10 +131,11 @@ impl Rejections {
     /// One line for the end-of-run summary.
     pub fn summary(&self) -> String {
         format!(
-            "rejected: {} unpinned address, {} wrong mocap sender, {} wrong vehicle sender, {} invalid fields, {} implausible mocap time, {} unsigned, {} bad signature, {} replayed",
+            "rejected: {} unpinned address, {} wrong mocap sender, {} from other systems (routed), {} foreign replies, {} invalid fields, {} implausible mocap time, {} unsigned, {} bad signature, {} replayed",
             self.unpinned,
             self.mocap_sender,
             self.vehicle_sender,
+            self.foreign_reply,
             self.invalid_fields,
             self.implausible_time,
             self.unsigned,
@@ -164,7 +185,10 @@ pub fn screen(allow: &AllowList, sysid: u8, msg: &Inbound) -> Result<(), Reject>
         Inbound::Odometry(_) | Inbound::Vision(_) => Err(Reject::MocapSender),
         _ if sysid == allow.mocap_system => Ok(()),
         _ => match allow.autopilot_system {
-            Some(a) if a != sysid => Err(Reject::VehicleSender),
+            Some(a) if a != sysid => Err(match msg {
+                Inbound::CommandAck(_) | Inbound::ParamValue(_) => Reject::ForeignReply,
+                _ => Reject::VehicleSender,
+            }),
             _ => Ok(()),
         },
     }
@@ -232,6 +256,34 @@ mod tests {
             Ok(()),
             "not discovered yet"
         );
+    }
+
+    /// A routed link carries a payload's or a GCS's own traffic: counted, but not among the
+    /// warned reasons; a reply to a command (which fly sends only to the autopilot) from
+    /// another system is an impostor, and warned about.
+    #[test]
+    fn routed_traffic_is_counted_quietly_and_foreign_replies_are_warned() {
+        use crate::link::messages::CommandAckInfo;
+        use mavlink::dialects::ardupilotmega::{MavCmd, MavResult};
+        let a = allow();
+        let ack = Inbound::CommandAck(CommandAckInfo {
+            command: MavCmd::MAV_CMD_DO_SET_MODE,
+            result: MavResult::MAV_RESULT_ACCEPTED,
+            progress: 0,
+            result_param2: 0,
+            target_system: 255,
+            target_component: 190,
+        });
+        assert_eq!(screen(&a, 2, &ack), Err(Reject::ForeignReply));
+        assert_eq!(screen(&a, 1, &ack), Ok(()));
+        let mut r = Rejections::default();
+        for _ in 0..25 {
+            r.count(Reject::VehicleSender);
+        }
+        r.count(Reject::ForeignReply);
+        assert_eq!(r.total(), 26);
+        let warned: Vec<_> = r.warned().filter(|(_, n)| *n > 0).collect();
+        assert_eq!(warned, vec![(Reject::ForeignReply.as_str(), 1)]);
     }
 
     #[test]

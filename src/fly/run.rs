@@ -371,6 +371,8 @@ pub async fn run(
     let mut intake = Router::new(&fly);
     // Allow-lists (see `super::rejects`): what was refused, and its rate-limited log.
     let mut rejects = Rejections::default();
+    // Systems other than the autopilot seen on the vehicle link (at most 256 ids).
+    let mut other_systems = std::collections::BTreeSet::<u8>::new();
     let mut reject_log = RejectLog::default();
     let mut events = Vec::new();
     let mut setpoints_sent = 0u64;
@@ -434,6 +436,12 @@ pub async fn run(
                     Ok(None) => {}
                     Err(why) => {
                         rejects.count(why);
+                        if why == Reject::VehicleSender && other_systems.insert(sysid) {
+                            tracing::info!(
+                                "fly: system {sysid} (component {}) also talks on the vehicle link (routed traffic: a payload, a GCS); its messages are ignored and counted",
+                                r.header.component_id
+                            );
+                        }
                         continue;
                     }
                 }
@@ -487,8 +495,7 @@ pub async fn run(
                     .collect();
                 for (reason, n) in rejects
                     .with_links(&stats)
-                    .by_reason()
-                    .into_iter()
+                    .warned()
                     .chain(link_rejections(&stats))
                 {
                     if let Some(line) = reject_log.update(reason, n, t) {
@@ -505,13 +512,19 @@ pub async fn run(
                             target.system, target.component
                         ),
                         SessionEvent::Info(s) => s.clone(),
+                        SessionEvent::Warning(s) => format!("warning: {s}"),
                         SessionEvent::LinkLost { silent_s } => {
                             format!("link lost: no heartbeat for {silent_s:.2} s")
                         }
                         SessionEvent::LinkRestored => "link restored".into(),
                         SessionEvent::Failed(s) => format!("session failed: {s}"),
                     };
-                    if matches!(e, SessionEvent::Failed(_) | SessionEvent::LinkLost { .. }) {
+                    if matches!(
+                        e,
+                        SessionEvent::Failed(_)
+                            | SessionEvent::LinkLost { .. }
+                            | SessionEvent::Warning(_)
+                    ) {
                         tracing::warn!("{s}");
                     } else {
                         tracing::info!("{s}");

@@ -20,7 +20,8 @@
 //!   [`SessionState::Failed`] with a message in words, e.g. "PX4 rejected OFFBOARD:
 //!   temporarily rejected after 5 tries".
 //! - **Hand-over**: PX4 AUTO.LOITER (main 4, sub 3) / AUTO.LAND (main 4, sub 6); ArduPilot
-//!   LOITER (5) or BRAKE (17) / LAND (9). A refused hold falls back to land.
+//!   BRAKE (17, default) or LOITER (5, only with an RC in the loop: see [`ArduPilotHold`])
+//!   / LAND (9). A refused hold falls back to land.
 //!
 //! Times are seconds on the caller's monotonic clock.
 
@@ -40,13 +41,22 @@ pub const COPTER_MODE_LOITER: u32 = 5;
 pub const GUID_OPTIONS_THRUST_AS_THRUST: i64 = 8;
 
 /// Which hold mode ArduPilot is handed to.
+///
+/// ArduCopter's LOITER and ALT_HOLD take their climb rate from the RC throttle stick: with
+/// no RC in the loop the throttle reads minimum and "holding" descends at the pilot's full
+/// descent rate (measured on ArduCopter 4.7 SITL: 1.9–2.4 m/s, into the ground, three
+/// times out of three). BRAKE holds position and altitude without any stick and stays in
+/// BRAKE until someone changes the mode, so it is the default. Both need a position
+/// estimate (GPS or external navigation in the EKF); where the autopilot refuses the mode,
+/// the session falls back to LAND (a descent at `LAND_SPEED`, 0.5 m/s by default).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum ArduPilotHold {
-    /// LOITER (5): position hold, needs a position estimate (mocap-fed EKF).
-    #[default]
+    /// LOITER (5): position hold whose climb rate is the RC throttle stick. Only with an RC
+    /// transmitter in the loop and its throttle centred; a warning says so at engage.
     Loiter,
-    /// BRAKE (17): stop and hold.
+    /// BRAKE (17): stops and holds position and altitude without RC (the default).
+    #[default]
     Brake,
 }
 
@@ -75,7 +85,8 @@ pub struct SessionConfig {
     /// No autopilot heartbeat for this long means the link is lost [s] (3.5 s: three
     /// heartbeats of a 1 Hz autopilot lost in a row, so one lost packet is not a landing).
     pub link_timeout_s: f64,
-    /// ArduPilot hold mode for a hand-over: `loiter` (5) or `brake` (17).
+    /// ArduPilot hold mode for a hand-over: `brake` (17, the default: holds without RC) or
+    /// `loiter` (5: its climb rate is the RC throttle, so only with an RC in the loop).
     pub ardupilot_hold: ArduPilotHold,
 }
 
@@ -92,7 +103,7 @@ impl Default for SessionConfig {
             stream_gap_s: 0.25,
             confirm_timeout_s: 2.5,
             link_timeout_s: 3.5,
-            ardupilot_hold: ArduPilotHold::Loiter,
+            ardupilot_hold: ArduPilotHold::Brake,
         }
     }
 }
@@ -182,6 +193,9 @@ pub enum SessionEvent {
     },
     /// A message in words (mode confirmed, armed, retry, …).
     Info(String),
+    /// Something the operator must know before flying (a setting that does not hold, or
+    /// an autopilot parameter that works against the controller).
+    Warning(String),
     /// The autopilot heartbeat stopped.
     LinkLost { silent_s: f64 },
     /// The heartbeat came back.
@@ -361,6 +375,15 @@ impl Session {
                 self.info("PX4: streaming setpoints before requesting OFFBOARD".into());
             }
             Some(AutopilotKind::ArduPilot) => {
+                if self.cfg.ardupilot_hold == ArduPilotHold::Loiter {
+                    self.events.push(SessionEvent::Warning(
+                        "[fly.session] ardupilot_hold = \"loiter\": ArduCopter's LOITER takes its \
+                         climb rate from the RC throttle; without an RC transmitter whose throttle \
+                         is centred, every hold descends at full rate into the ground. Use \
+                         \"brake\" unless a pilot is in the loop"
+                            .into(),
+                    ));
+                }
                 self.state = SessionState::CheckingParam;
                 self.param_tries = 0;
                 self.send_param_request(t);
