@@ -398,9 +398,89 @@ fn ardupilot_refuses_without_guid_options_bit_3() {
     assert!(s.failure().unwrap().contains("set GUID_OPTIONS to 15"));
 }
 
+/// The PARAM_REQUEST_READ in `out` (its name), answered with `GUID_TIMEOUT` = `v`.
+fn answer_guid_timeout(s: &mut Session, out: &[MavMessage], t: f64, v: f32) -> Vec<MavMessage> {
+    let names: Vec<String> = out
+        .iter()
+        .filter_map(|m| match m {
+            MavMessage::PARAM_REQUEST_READ(d) => Some(d.param_id.to_str().unwrap().to_string()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(names, vec!["GUID_TIMEOUT".to_string()]);
+    assert!(commands(out).is_empty(), "no mode switch before GUID_TIMEOUT is read");
+    let pv = decode_from(
+        AP.system,
+        AP.component,
+        &messages::param_value(
+            "GUID_TIMEOUT",
+            v,
+            MavParamType::MAV_PARAM_TYPE_REAL32,
+            900,
+            11,
+        )
+        .unwrap(),
+    );
+    s.handle_from(t, AP.system, &pv);
+    s.poll(t)
+}
+
+fn warnings(s: &mut Session) -> Vec<String> {
+    s.take_events()
+        .into_iter()
+        .filter_map(|e| match e {
+            slung::link::session::SessionEvent::Warning(w) => Some(w),
+            _ => None,
+        })
+        .collect()
+}
+
+/// GUID_TIMEOUT is read and reported at engage: ArduCopter's default 3 s means a dead
+/// controller's last body rates act for 3 s (measured on the real SITL), so above 1 s it is
+/// a warning that names the value to set; unanswered, a warning, and the flight goes on.
+#[test]
+fn ardupilot_guid_timeout_is_read_and_warned_above_1_s() {
+    let (mut s, out) = ardupilot_to_param(8.0);
+    let out = answer_guid_timeout(&mut s, &out, 0.15, 3.0);
+    assert_eq!(
+        commands(&out),
+        vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 20.0, 0.0)]
+    );
+    let w = warnings(&mut s);
+    assert_eq!(w.len(), 1, "{w:?}");
+    assert!(w[0].contains("GUID_TIMEOUT = 3.00 s"), "{}", w[0]);
+    assert!(w[0].contains("set GUID_TIMEOUT to 0.5"), "{}", w[0]);
+    assert_eq!(s.guid_timeout_s(), Some(3.0));
+
+    let (mut s, out) = ardupilot_to_param(8.0);
+    let out = answer_guid_timeout(&mut s, &out, 0.15, 0.5);
+    assert_eq!(commands(&out).len(), 1);
+    assert!(warnings(&mut s).is_empty());
+
+    // No answer: after max_tries a warning, then GUIDED_NOGPS all the same.
+    let (mut s, _) = ardupilot_to_param(8.0);
+    let mut t = 0.1;
+    let mut set_mode = Vec::new();
+    for _ in 0..20 {
+        t += SessionConfig::default().ack_timeout_s;
+        set_mode.extend(commands(&s.poll(t)));
+        if !set_mode.is_empty() {
+            break;
+        }
+    }
+    assert_eq!(set_mode, vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 20.0, 0.0)]);
+    let w = warnings(&mut s);
+    assert!(
+        w.iter().any(|w| w.contains("did not answer PARAM_REQUEST_READ GUID_TIMEOUT")),
+        "{w:?}"
+    );
+    assert_eq!(s.guid_timeout_s(), None);
+}
+
 #[test]
 fn ardupilot_with_bit_3_goes_to_guided_nogps() {
     let (mut s, out) = ardupilot_to_param(8.0);
+    let out = answer_guid_timeout(&mut s, &out, 0.15, 0.5);
     assert_eq!(
         commands(&out),
         vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 20.0, 0.0)],

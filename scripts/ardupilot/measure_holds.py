@@ -123,14 +123,14 @@ def main():
         # BRAKE entered from GUIDED_NOGPS (GUID_OPTIONS=8, body-rate hover stream, then BRAKE)
         def brake_from_nogps():
             g.set_param("GUID_OPTIONS", 8)
-            hover = {"thr": 0.47}
+            hover = {"thr": 0.448}  # measured hover thrust (measure_timeout.py)
             st = Streamer(lambda: g.attitude_target(0, 0, 0, hover["thr"], type_mask=7), 80)
             r1 = g.set_mode("GUIDED_NOGPS")
             time.sleep(1.0)
             r2 = g.set_mode("BRAKE")
             st.stop()
             return {"nogps": r1, "brake": r2}
-        run("BRAKE_from_GUIDED_NOGPS", brake_from_nogps, dur=15.0)
+        run("BRAKE_from_GUIDED_NOGPS", brake_from_nogps, dur=30.0)
         run("ALT_HOLD", goto_mode("ALT_HOLD"))
         run("LOITER", goto_mode("LOITER"))
 

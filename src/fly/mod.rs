@@ -32,9 +32,11 @@
 //!
 //! **ArduPilot** (Copter): set `GUID_OPTIONS` bit 3 (value 8, "thrust as thrust"); without
 //! it slung refuses GUIDED_NOGPS, because ArduPilot would read the thrust as a climb rate.
-//! Set `GUID_TIMEOUT` (the setpoint-loss timeout), and feed the EKF from mocap
-//! (`VISO_TYPE`, `EK3_SRC1_*` = external nav) if LOITER is the hold mode
-//! (`[fly.session] ardupilot_hold = "loiter"`, or `"brake"`).
+//! `GUID_TIMEOUT` (the setpoint-loss timeout) is read and reported at engage (a warning
+//! above 1 s). The hold is BRAKE (`[fly.session] ardupilot_hold = "brake"`, the default),
+//! which holds without RC; LOITER's climb rate is the RC throttle (`"loiter"` only with an
+//! RC in the loop). BRAKE needs a position estimate (GPS, or the EKF fed from mocap:
+//! `VISO_TYPE`, `EK3_SRC1_*` = external nav); refused, it falls back to LAND.
 //!
 //! Safety behaviour: never arms without `--arm`; every command is clamped to Table 1 and a
 //! NaN is refused before the wire; stale mocap (`mocap_max_age_s`) → autopilot hold, then

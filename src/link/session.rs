@@ -13,7 +13,8 @@
 //!   TEMPORARILY_REJECTED is retried `max_tries` times with exponential backoff.
 //! - **ArduPilot**: PARAM_REQUEST_READ `GUID_OPTIONS`; unless bit 3 (value 8, "thrust as
 //!   thrust") is set the session refuses (ArduPilot would read our thrust as a climb rate);
-//!   then DO_SET_MODE GUIDED_NOGPS (custom mode 20), confirmed by ACK and heartbeat.
+//!   then `GUID_TIMEOUT`, reported (a warning above [`GUID_TIMEOUT_WARN_S`]); then
+//!   DO_SET_MODE GUIDED_NOGPS (custom mode 20), confirmed by ACK and heartbeat.
 //! - **Arming**: `MAV_CMD_COMPONENT_ARM_DISARM` is sent only when [`SessionOptions::arm`] is
 //!   true. Without it the session waits for someone else (the pilot) to arm.
 //! - **Commands** wait for their ACK with a timeout; failures end in
@@ -37,6 +38,10 @@ use serde::{Deserialize, Serialize};
 
 /// ArduCopter LOITER mode number.
 pub const COPTER_MODE_LOITER: u32 = 5;
+/// A `GUID_TIMEOUT` above this is warned about at engage [s]: until it runs out, the last
+/// body rates of a controller that died keep acting (measured on ArduCopter 4.7 SITL: a
+/// 0.3 rad/s yaw rate went on for the whole 3 s default).
+pub const GUID_TIMEOUT_WARN_S: f64 = 1.0;
 /// The `GUID_OPTIONS` bit that makes ArduPilot read SET_ATTITUDE_TARGET thrust as thrust.
 pub const GUID_OPTIONS_THRUST_AS_THRUST: i64 = 8;
 
@@ -163,7 +168,7 @@ pub enum SessionState {
     Ready,
     /// PX4: streaming setpoints before the OFFBOARD request (stream start time).
     Prestream,
-    /// ArduPilot: waiting for PARAM_VALUE `GUID_OPTIONS`.
+    /// ArduPilot: waiting for PARAM_VALUE `GUID_OPTIONS`, then `GUID_TIMEOUT`.
     CheckingParam,
     /// DO_SET_MODE to the offboard mode sent; waiting for ACK and heartbeat.
     SettingMode,
@@ -245,6 +250,10 @@ pub struct Session {
     pending: Option<(Purpose, Pending)>,
     param_sent_at: f64,
     param_tries: u32,
+    /// The ArduPilot parameter being read at engage.
+    param_name: &'static str,
+    /// ArduPilot `GUID_TIMEOUT` [s], once read.
+    guid_timeout_s: Option<f64>,
     outbox: Vec<MavMessage>,
     events: Vec<SessionEvent>,
     disarm_requested: bool,
@@ -281,6 +290,8 @@ impl Session {
             pending: None,
             param_sent_at: t,
             param_tries: 0,
+            param_name: "GUID_OPTIONS",
+            guid_timeout_s: None,
             outbox: Vec::new(),
             events: Vec::new(),
             disarm_requested: false,
@@ -385,6 +396,7 @@ impl Session {
                     ));
                 }
                 self.state = SessionState::CheckingParam;
+                self.param_name = "GUID_OPTIONS";
                 self.param_tries = 0;
                 self.send_param_request(t);
             }
@@ -473,10 +485,44 @@ impl Session {
         let Some(target) = self.target else { return };
         self.param_tries += 1;
         self.param_sent_at = t;
-        match messages::param_request_read(target, "GUID_OPTIONS") {
+        match messages::param_request_read(target, self.param_name) {
             Ok(m) => self.outbox.push(m),
             Err(e) => self.fail(format!("cannot encode PARAM_REQUEST_READ: {e}")),
         }
+    }
+
+    /// ArduPilot: the parameters are read; switch to GUIDED_NOGPS.
+    fn start_guided_nogps(&mut self, t: f64) {
+        if let Some(target) = self.target {
+            self.state = SessionState::SettingMode;
+            self.start_command(
+                t,
+                Purpose::Offboard,
+                messages::ardupilot_set_mode(target, COPTER_MODE_GUIDED_NOGPS),
+                "GUIDED_NOGPS".into(),
+            );
+        }
+    }
+
+    /// Report ArduPilot's `GUID_TIMEOUT` [s]: what a lost controller means on this vehicle.
+    fn note_guid_timeout(&mut self, v: f64) {
+        self.guid_timeout_s = Some(v);
+        let what = format!(
+            "ArduPilot GUID_TIMEOUT = {v:.2} s: if slung stops, the last body rates and \
+             thrust act for {v:.2} s, then ArduCopter levels and holds altitude in GUIDED_NOGPS"
+        );
+        if v > GUID_TIMEOUT_WARN_S {
+            self.events.push(SessionEvent::Warning(format!(
+                "{what}; above {GUID_TIMEOUT_WARN_S} s: set GUID_TIMEOUT to 0.5"
+            )));
+        } else {
+            self.info(what);
+        }
+    }
+
+    /// ArduPilot's `GUID_TIMEOUT` [s] as read at engage (None: not ArduPilot, or unread).
+    pub fn guid_timeout_s(&self) -> Option<f64> {
+        self.guid_timeout_s
     }
 
     fn start_command(&mut self, t: f64, purpose: Purpose, msg: MavMessage, label: String) {
@@ -525,7 +571,23 @@ impl Session {
                 if Some(p.sysid) != self.target.map(|t| t.system) {
                     return;
                 }
-                if self.state == SessionState::CheckingParam && p.name == "GUID_OPTIONS" {
+                if self.state == SessionState::CheckingParam
+                    && self.param_name == "GUID_TIMEOUT"
+                    && p.name == "GUID_TIMEOUT"
+                {
+                    match p.as_f32().filter(|v| v.is_finite()) {
+                        Some(v) => self.note_guid_timeout(v as f64),
+                        None => self.events.push(SessionEvent::Warning(format!(
+                            "ArduPilot GUID_TIMEOUT has an unreadable value {} (type {:?})",
+                            p.raw_value, p.param_type
+                        ))),
+                    }
+                    self.start_guided_nogps(t);
+                }
+                if self.state == SessionState::CheckingParam
+                    && self.param_name == "GUID_OPTIONS"
+                    && p.name == "GUID_OPTIONS"
+                {
                     let v = p
                         .as_int(ParamEncoding::CCast)
                         .or_else(|| p.as_f32().map(|f| f as i64));
@@ -534,15 +596,9 @@ impl Session {
                             self.info(format!(
                                 "ArduPilot GUID_OPTIONS = {v}: bit 3 (thrust as thrust) is set"
                             ));
-                            if let Some(target) = self.target {
-                                self.state = SessionState::SettingMode;
-                                self.start_command(
-                                    t,
-                                    Purpose::Offboard,
-                                    messages::ardupilot_set_mode(target, COPTER_MODE_GUIDED_NOGPS),
-                                    "GUIDED_NOGPS".into(),
-                                );
-                            }
+                            self.param_name = "GUID_TIMEOUT";
+                            self.param_tries = 0;
+                            self.send_param_request(t);
                         }
                         Some(v) => self.fail(format!(
                             "ArduPilot GUID_OPTIONS = {v} lacks bit 3 (value 8, thrust as thrust): \
@@ -827,9 +883,18 @@ impl Session {
         {
             if self.param_tries >= self.cfg.max_tries {
                 let n = self.param_tries;
-                self.fail(format!(
-                    "ArduPilot did not answer PARAM_REQUEST_READ GUID_OPTIONS after {n} tries"
-                ));
+                if self.param_name == "GUID_OPTIONS" {
+                    self.fail(format!(
+                        "ArduPilot did not answer PARAM_REQUEST_READ GUID_OPTIONS after {n} tries"
+                    ));
+                } else {
+                    self.events.push(SessionEvent::Warning(format!(
+                        "ArduPilot did not answer PARAM_REQUEST_READ {} after {n} tries: its \
+                         setpoint-loss behaviour is unknown",
+                        self.param_name
+                    )));
+                    self.start_guided_nogps(t);
+                }
             } else {
                 self.send_param_request(t);
             }
