@@ -408,7 +408,10 @@ fn answer_guid_timeout(s: &mut Session, out: &[MavMessage], t: f64, v: f32) -> V
         })
         .collect();
     assert_eq!(names, vec!["GUID_TIMEOUT".to_string()]);
-    assert!(commands(out).is_empty(), "no mode switch before GUID_TIMEOUT is read");
+    assert!(
+        commands(out).is_empty(),
+        "no mode switch before GUID_TIMEOUT is read"
+    );
     let pv = decode_from(
         AP.system,
         AP.component,
@@ -468,10 +471,14 @@ fn ardupilot_guid_timeout_is_read_and_warned_above_1_s() {
             break;
         }
     }
-    assert_eq!(set_mode, vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 20.0, 0.0)]);
+    assert_eq!(
+        set_mode,
+        vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 20.0, 0.0)]
+    );
     let w = warnings(&mut s);
     assert!(
-        w.iter().any(|w| w.contains("did not answer PARAM_REQUEST_READ GUID_TIMEOUT")),
+        w.iter()
+            .any(|w| w.contains("did not answer PARAM_REQUEST_READ GUID_TIMEOUT")),
         "{w:?}"
     );
     assert_eq!(s.guid_timeout_s(), None);
@@ -641,4 +648,3 @@ fn ardupilot_loiter_hold_is_warned_about_at_engage() {
         .iter()
         .any(|e| matches!(e, slung::link::session::SessionEvent::Warning(_))));
 }
-
