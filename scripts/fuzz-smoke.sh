@@ -15,6 +15,7 @@
 #   FUZZ_TARGETS    space-separated targets (default: all, from `cargo fuzz list`)
 #   FUZZ_TOOLCHAIN  auto (default), nightly or stable
 #   FUZZ_TIMEOUT    per-input time limit [s] before libFuzzer reports a hang (default 10)
+#   FUZZ_REPLAY_TIMEOUT  the same for the replay target (default 5)
 #   FUZZ_TARGET_DIR build directory (default fuzz/target, fuzz/target-stable for stable)
 #   FUZZ_CORPUS     corpus root, one folder per target (default fuzz/corpus)
 set -euo pipefail
@@ -88,10 +89,19 @@ for t in "${targets[@]}"; do
     [ -d "fuzz/seeds/$t" ] && dirs+=("fuzz/seeds/$t")
     extra=()
     [ -f "fuzz/$t.dict" ] && extra+=("-dict=fuzz/$t.dict")
+    t_timeout="$timeout_s"
+    case "$t" in
+    # The whole replay pipeline (issue 13): every stage is bounded by its input, so a few
+    # seconds per input is plenty and a hang is a failure; inputs of at most 8 KiB.
+    replay)
+        t_timeout="${FUZZ_REPLAY_TIMEOUT:-5}"
+        extra+=("-max_len=8192")
+        ;;
+    esac
     log="fuzz/artifacts/$t/smoke.log"
     echo "fuzz-smoke: $t for ${seconds} s"
     if "${cargo[@]}" run "${flags[@]}" "$t" "${dirs[@]}" -- \
-        -max_total_time="$seconds" -timeout="$timeout_s" -rss_limit_mb=2048 \
+        -max_total_time="$seconds" -timeout="$t_timeout" -rss_limit_mb=2048 \
         -print_final_stats=1 "${extra[@]}" >"$log" 2>&1; then
         # The last status line: executions, coverage, features, corpus.
         grep -E '^#[0-9]+' "$log" | tail -n 1 | sed "s/^/fuzz-smoke: $t: /"

@@ -668,6 +668,8 @@ fn run_fly(a: FlyArgs) -> Result<(), CliError> {
         report.setpoints_sent, report.commands_refused, report.overruns
     );
     println!("{}", report.rejected.summary());
+    println!("vehicle samples: {}", report.estimator.vehicle.summary());
+    println!("load samples: {}", report.estimator.load.summary());
     if let (Some(p), Some(n)) = (&a.record, report.tlog_records) {
         println!("wrote {} ({n} packets)", p.display());
     }

@@ -636,6 +636,53 @@ fn track_reinitialises_when_the_truth_jumps() {
     }
 }
 
+/// At 10 Hz (a payload reporting its own position, as ArduPilot's slung-payload simulation
+/// does) the count of `reinit_after_rejections` rejected samples would take a second,
+/// past the stale-mocap failsafe's 0.5 s: seen on ArduCopter SITL, where a load's track
+/// that rejected a few samples at lift-off starved into the failsafe. The track is declared
+/// lost after `reinit_after_rejected_s` of rejections instead, and is back within 0.3 s.
+#[test]
+fn a_10_hz_track_reinitialises_before_the_stale_failsafe() {
+    let cfg = EstimatorConfig::default();
+    let mut sc = Scenario::new(cfg.clone());
+    sc.mocap.rate_hz = 10.0;
+    let shift = Vector3::new(0.1, 0.0, 0.0);
+    let tj = 10.0;
+    let r = run(&sc, |fr| {
+        if fr.t_true >= tj - 1e-9 {
+            if let Some(p) = fr.load.as_mut() {
+                *p += shift;
+            }
+        }
+    });
+    let accepted: Vec<f64> = r
+        .deliveries
+        .iter()
+        .filter(|d| d.load.is_some_and(|i| i.is_accepted()))
+        .map(|d| d.frame.t_true)
+        .collect();
+    let worst_gap = accepted
+        .windows(2)
+        .filter(|w| w[0] > 1.0)
+        .map(|w| w[1] - w[0])
+        .fold(0.0, f64::max);
+    let back = accepted.iter().find(|&&t| t >= tj).copied().unwrap();
+    println!(
+        "10 Hz: load track back {:.0} ms after the jump; longest gap between accepted samples {:.0} ms",
+        (back - tj) * 1e3,
+        worst_gap * 1e3
+    );
+    assert!(back - tj <= 0.2 + 1e-6, "{back}");
+    assert!(worst_gap <= 0.3 + 1e-6, "{worst_gap}");
+    assert!(worst_gap < fly_mocap_max_age(), "{worst_gap}");
+    assert_eq!(r.est.stats().load.initialisations, 2);
+}
+
+/// `[fly] mocap_max_age_s`: a body without an accepted sample for this long is stale.
+fn fly_mocap_max_age() -> f64 {
+    slung::fly::FlyConfig::default().mocap_max_age_s
+}
+
 /// A synthetic take-off: the vehicle climbs at 0.5 m/s from 0.5 m height while the load
 /// rests on the ground until the cable is taut, then hangs below.
 fn takeoff_samples(k: usize) -> (VehicleSample, LoadSample) {

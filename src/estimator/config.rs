@@ -64,6 +64,11 @@ pub struct EstimatorConfig {
     pub cable_tolerance: f64,
     /// Consecutive rejected samples after which a body's track is declared lost [samples].
     pub reinit_after_rejections: u32,
+    /// Time since the last accepted sample, while samples keep being rejected, after which
+    /// a body's track is declared lost too [s]: at 10 Hz (a payload's own telemetry)
+    /// `reinit_after_rejections` samples would take a second, longer than the stale-mocap
+    /// failsafe; at 200 Hz the count comes first.
+    pub reinit_after_rejected_s: f64,
     /// Gap between accepted samples after which a body's track is re-initialised [s].
     pub reinit_after_gap: f64,
     /// Mutually consistent samples needed to (re)initialise a track [samples].
@@ -110,6 +115,7 @@ impl Default for EstimatorConfig {
             cable_check: CableCheck::Auto,
             cable_tolerance: 0.1,
             reinit_after_rejections: 10,
+            reinit_after_rejected_s: 0.2,
             reinit_after_gap: 0.5,
             init_samples: 3,
             init_max_speed: 10.0,
@@ -172,6 +178,12 @@ impl EstimatorConfig {
                 "must be >= 1",
             ));
         }
+        validate::within(
+            &f("reinit_after_rejected_s"),
+            self.reinit_after_rejected_s,
+            1e-3,
+            10.0,
+        )?;
         validate::positive(&f("reinit_after_gap"), self.reinit_after_gap)?;
         if !(2..=MAX_INIT_SAMPLES).contains(&self.init_samples) {
             return Err(ConfigError::new(

@@ -152,7 +152,57 @@ pub struct BodyStats {
     pub initialisations: u64,
 }
 
+/// The rejection counters of [`BodyStats`] in words, vehicle then load, for the
+/// rate-limited log of `slung fly` (one static line per body and reason).
+const REJECTION_WORDS: [[&str; 6]; 2] = [
+    [
+        "vehicle sample rejected: outside the Mahalanobis or attitude gate",
+        "vehicle sample rejected: inconsistent with the cable length",
+        "vehicle sample rejected: NaN/inf field or zero quaternion",
+        "vehicle sample rejected: implausible time (ahead of its arrival, or too old)",
+        "vehicle sample rejected: older than one already processed",
+        "vehicle sample rejected: duplicate timestamp",
+    ],
+    [
+        "load sample rejected: outside the Mahalanobis gate",
+        "load sample rejected: inconsistent with the cable length",
+        "load sample rejected: NaN/inf field or zero quaternion",
+        "load sample rejected: implausible time (ahead of its arrival, or too old)",
+        "load sample rejected: older than one already processed",
+        "load sample rejected: duplicate timestamp",
+    ],
+];
+
 impl BodyStats {
+    /// Every rejection counter with its reason in words; `load` picks the load's words.
+    pub fn rejections(&self, load: bool) -> [(&'static str, u64); 6] {
+        let w = &REJECTION_WORDS[load as usize];
+        [
+            (w[0], self.rejected_gate),
+            (w[1], self.rejected_cable),
+            (w[2], self.rejected_nonfinite),
+            (w[3], self.rejected_time),
+            (w[4], self.out_of_order),
+            (w[5], self.duplicates),
+        ]
+    }
+
+    /// One line for the end-of-run summary.
+    pub fn summary(&self) -> String {
+        format!(
+            "{} accepted, {} pending, {} initialisations; rejected: {} gate, {} cable, {} non-finite, {} time, {} out of order, {} duplicates",
+            self.accepted,
+            self.pending,
+            self.initialisations,
+            self.rejected_gate,
+            self.rejected_cable,
+            self.rejected_nonfinite,
+            self.rejected_time,
+            self.out_of_order,
+            self.duplicates
+        )
+    }
+
     fn count_refusal(&mut self, why: Intake) {
         match why {
             Intake::RejectedTime => self.rejected_time += 1,
@@ -523,7 +573,9 @@ impl Track {
             Err(why) => {
                 self.rejections_in_row += 1;
                 self.push_candidate(cand, cfg);
-                if self.rejections_in_row >= cfg.reinit_after_rejections {
+                if self.rejections_in_row >= cfg.reinit_after_rejections
+                    || t - self.last_accepted >= cfg.reinit_after_rejected_s
+                {
                     // The truth has moved away from the track: start again from the
                     // rejected samples if they agree with each other.
                     self.tracking = false;

@@ -162,6 +162,9 @@ pub struct FlyReport {
     pub rejected: Rejections,
     /// Records written to the tlog.
     pub tlog_records: Option<u64>,
+    /// The estimator's counters at the end: samples accepted and rejected, by body and
+    /// reason.
+    pub estimator: crate::estimator::Stats,
 }
 
 /// Why `fly` could not run.
@@ -493,10 +496,17 @@ pub async fn run(
                     .chain(mocap_link.as_ref())
                     .map(|l| l.stats())
                     .collect();
+                // Samples the estimator refused, per body and reason (a load starved by
+                // one check shows here long before the stale-mocap failsafe).
+                let est_stats = estimator.lock().map(|e| e.stats()).ok();
+                let samples = est_stats
+                    .iter()
+                    .flat_map(|st| st.vehicle.rejections(false).into_iter().chain(st.load.rejections(true)));
                 for (reason, n) in rejects
                     .with_links(&stats)
                     .warned()
                     .chain(link_rejections(&stats))
+                    .chain(samples)
                 {
                     if let Some(line) = reject_log.update(reason, n, t) {
                         tracing::warn!("fly: {line}");
@@ -647,6 +657,7 @@ pub async fn run(
                 .collect::<Vec<_>>(),
         ),
         tlog_records,
+        estimator: estimator.lock().map(|e| e.stats()).unwrap_or_default(),
     })
 }
 
