@@ -112,3 +112,51 @@ fn lqr_lags_the_figure_eight_as_in_the_paper() {
     }
     assert_eq!(run.ticks.len(), 2800);
 }
+
+/// Yaw is decoupled in the hover linearisation (ψ̇ = r), so the weight on ψ alone sets
+/// the yaw loop: with the paper's 1e-6 its closed-loop pole is at about −0.01 /s (a 100 s
+/// time constant: yaw unheld, which on ArduCopter SITL let a yaw disturbance turn the
+/// vehicle until the ψ = 0 linearisation failed and it flew away). The default 1e-2 puts
+/// it at −1 /s, and leaves every other pole where the paper's weights put it.
+#[test]
+fn the_yaw_loop_has_a_time_constant_of_about_a_second() {
+    let cfg = Config::default();
+    let lin = slung::model::hover_linearisation(&cfg.model);
+    let poles = |q_x: &[f64; 13]| {
+        let lqr = Lqr::new(&cfg.model, &cfg.limits, q_x, &cfg.controller.q_u).unwrap();
+        let acl = lin.a - lin.b * lqr.k;
+        let acl = DMatrix::from_column_slice(13, 13, acl.as_slice());
+        let mut p: Vec<(f64, f64)> = acl
+            .complex_eigenvalues()
+            .iter()
+            .map(|e| (e.re, e.im))
+            .collect();
+        p.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        (p, acl[(8, 8)])
+    };
+    let (ours, yaw) = poles(&cfg.controller.q_x);
+    let mut paper_q = cfg.controller.q_x;
+    paper_q[8] = 1e-6;
+    let (paper, yaw_paper) = poles(&paper_q);
+    println!("yaw pole: {yaw:.3} /s (paper's weights: {yaw_paper:.4} /s)");
+    assert!((-1.5..=-0.7).contains(&yaw), "{yaw}");
+    assert!((-0.02..0.0).contains(&yaw_paper), "{yaw_paper}");
+    // The other twelve poles are the paper's.
+    let others = |p: &[(f64, f64)], y: f64| -> Vec<(f64, f64)> {
+        let i = p
+            .iter()
+            .position(|e| (e.0 - y).abs() < 1e-9 && e.1 == 0.0)
+            .unwrap();
+        p.iter()
+            .enumerate()
+            .filter(|(k, _)| *k != i)
+            .map(|(_, e)| *e)
+            .collect()
+    };
+    for (a, b) in others(&ours, yaw).iter().zip(others(&paper, yaw_paper)) {
+        assert!(
+            (a.0 - b.0).abs() < 1e-6 && (a.1 - b.1).abs() < 1e-6,
+            "{a:?} {b:?}"
+        );
+    }
+}

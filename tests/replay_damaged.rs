@@ -27,10 +27,18 @@ fn data(name: &str) -> PathBuf {
         .join(name)
 }
 
-/// `slung replay FILE` as the CLI runs it by default (riccati MPC, the recorded or the
+/// The configuration the flight was flown with: the defaults of 3263ca5, whose ψ weight
+/// was still the paper's 1e-6 (now 1e-2, see `ControllerConfig::q_x`).
+fn flown_config() -> Config {
+    let mut cfg = Config::default();
+    cfg.controller.q_x[8] = 1e-6;
+    cfg
+}
+
+/// `slung replay FILE --config FLOWN` as the CLI runs it (riccati MPC, the recorded or the
 /// config's trajectory, best fit), on one thread.
 fn replay_bytes(bytes: Vec<u8>) -> ReplayResult {
-    let cfg = Config::default();
+    let cfg = flown_config();
     let (records, counts) = TlogReader::from_bytes(bytes).read_all();
     replay::replay(
         &records,

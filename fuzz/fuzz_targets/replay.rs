@@ -4,7 +4,9 @@
 //! the `--out` figures and `--csv` files, written into a temporary folder.
 //!
 //! The first byte of the input chooses the options, the second the `--t0`; the rest is
-//! the file. Run with libFuzzer's per-input `-timeout` at a few seconds
+//! the file. Inputs are capped at 8 KiB (`-max_len`, set by `scripts/fuzz-smoke.sh`): about
+//! 90 records, enough for every path (tick records, the trajectory text, best fit), and
+//! cheap enough to run many. Run with libFuzzer's per-input `-timeout` at a few seconds
 //! (`scripts/fuzz-smoke.sh` passes FUZZ_TIMEOUT, 10 s by default; CI runs it at 5 s): every
 //! stage must be bounded by the amount of input, so a hang is a failure.
 //!
@@ -38,7 +40,13 @@ fuzz_target!(|data: &[u8]| {
         counts,
         ReplayOptions {
             config: cfg.clone(),
-            controller: build(ControllerKind::Mpc),
+            // The MPC on an eighth of the inputs: a solve costs ~1 ms under the sanitizer,
+            // the LQR microseconds, and every stage before and after is the same.
+            controller: build(if opts & 64 != 0 && opts & 128 != 0 && t0 & 1 != 0 {
+                ControllerKind::Mpc
+            } else {
+                ControllerKind::Lqr
+            }),
             lqr: build(ControllerKind::Lqr),
             trajectory: (opts & 2 != 0).then(|| {
                 Box::new(slung::mpc::Hover::default()) as Box<dyn slung::mpc::Reference>
@@ -53,7 +61,7 @@ fuzz_target!(|data: &[u8]| {
                 jobs: 2,
                 build: Box::new(move || {
                     let b = |k| build_controller_untimed(&worker_cfg, k, "riccati").unwrap();
-                    (b(ControllerKind::Mpc), b(ControllerKind::Lqr))
+                    (b(ControllerKind::Lqr), b(ControllerKind::Lqr))
                 }),
             }),
         },
@@ -65,7 +73,9 @@ fuzz_target!(|data: &[u8]| {
     let back: serde_json::Value = serde_json::from_str(&text).expect("the report is JSON");
     assert_eq!(back["tlog"]["rejected_stamps"]["zero"], r.rejected_stamps.zero);
 
-    if opts & (8 | 32) != 0 {
+    // The writers on about one input in 16 (the figures' raster encoding, a fixed cost
+    // of ~2 s under the sanitizer whatever the input, would otherwise be most of the run).
+    if opts & 128 != 0 && opts & (8 | 32) != 0 && t0 < 32 {
         let dir = std::env::temp_dir().join(format!("slung-fuzz-replay-{}", std::process::id()));
         if opts & 8 != 0 {
             // Figures may refuse data they cannot draw (an error, never a panic).

@@ -19,6 +19,14 @@ pub struct ControllerConfig {
     pub control_horizon_s: f64,
     /// State weight Q_x diagonal, eq. (37), order (x y z u v w φ θ ψ x_L y_L u_L v_L)
     /// [1/m², 1/(m/s)², 1/rad²]. The terminal weight is P = Q_x.
+    ///
+    /// The default is the paper's but for ψ: 1e-2, not 1e-6. In the hover linearisation
+    /// yaw is decoupled (ψ̇ = r), so its weight sets the yaw loop alone: with the paper's
+    /// 1e-6 against Q_u's 1e-2 on r its time constant is about 100 s, i.e. yaw is not
+    /// held at all. On ArduCopter SITL a yaw disturbance then turned the vehicle 190° in
+    /// 10 s, and the ψ = 0 linearisation put roll and pitch on the wrong axes: the vehicle
+    /// flew 9 m out of the geofence. With 1e-2 the time constant is about 1 s and the
+    /// other modes are unchanged (tests/lqr.rs).
     pub q_x: [f64; NX],
     /// Input weight Q_u diagonal, eq. (38), order (p q r f_T − f_T,0) [1/(rad/s)², 1/N²].
     pub q_u: [f64; NU],
@@ -44,8 +52,9 @@ impl Default for ControllerConfig {
             prediction_horizon_s: 5.0,
             step_s: 0.1,
             control_horizon_s: 5.0,
+            // The paper's eq. (37), but ψ weighted 1e-2 instead of 1e-6: see `q_x`.
             q_x: [
-                0.1, 0.1, 1.0, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1.0, 1.0, 1e-6, 1e-6,
+                0.1, 0.1, 1.0, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-2, 1.0, 1.0, 1e-6, 1e-6,
             ],
             q_u: [1e-2; NU],
             soft_l1: 1e4,
