@@ -90,6 +90,15 @@ CASES = [
     ("AUTOPILOT_VERSION_SAMPLE", 1, 1, 24,
      lambda m: m.autopilot_version_encode(139328, 0x010D0000, 0, 0, 0, [0] * 8, [0] * 8,
                                           [0] * 8, 0, 0, 0x0102030405060708, [0] * 18)),
+    # ArduPilot GUIDED targets: a position hold (velocity, acceleration, yaw and yaw rate
+    # ignored: 3576) and a velocity with a heading (position, acceleration, yaw rate
+    # ignored: 2503), LOCAL_NED.
+    ("SET_POSITION_TARGET_LOCAL_NED_POSITION", 255, 190, 25,
+     lambda m: m.set_position_target_local_ned_encode(3000, 1, 1, 1, 3576, 1.5, -2.0, -1.25,
+                                                      0, 0, 0, 0, 0, 0, 0, 0)),
+    ("SET_POSITION_TARGET_LOCAL_NED_VELOCITY", 255, 190, 26,
+     lambda m: m.set_position_target_local_ned_encode(3000, 1, 1, 1, 2503, 0, 0, 0,
+                                                      0.5, -0.25, 0.125, 0, 0, 0, 0.5, 0)),
 ]
 
 

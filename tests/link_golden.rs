@@ -48,6 +48,8 @@ const PARAM_VALUE_GUID_OPTIONS: &str =
     "fd19000017010116000000000041e8032a00475549445f4f5054494f4e5300000000064d98";
 const AUTOPILOT_VERSION_SAMPLE: &str =
     "fd1400001801019400004020020000000000080706050403020100000d017cde";
+const SET_POSITION_TARGET_LOCAL_NED_POSITION: &str = "fd35000019ffbe540000b80b00000000c03f000000c00000a0bf0000000000000000000000000000000000000000000000000000000000000000f80d010101ab13";
+const SET_POSITION_TARGET_LOCAL_NED_VELOCITY: &str = "fd3500001affbe540000b80b00000000000000000000000000000000003f000080be0000003e0000000000000000000000000000003f00000000c709010101ce29";
 // MAVLink 1 (pymavlink v10 dialect).
 const HEARTBEAT_PX4_V1: &str = "fe090301010000000600020c81040376d1";
 
@@ -322,6 +324,70 @@ fn position_target_local_ned_reference() {
     let r = m::decode_position_target(&d).unwrap();
     assert_eq!(r.position_ned, [1.0, 2.0, -3.0]);
     assert_eq!(r.yaw, 0.5);
+}
+
+#[test]
+fn set_position_target_local_ned_position_and_velocity() {
+    use m::LocalTarget;
+    let pos = m::set_position_target_local_ned(
+        VEHICLE,
+        3000,
+        LocalTarget::Position([1.5, -2.0, -1.25]),
+        None,
+    )
+    .unwrap();
+    let back = check(
+        SET_POSITION_TARGET_LOCAL_NED_POSITION,
+        hdr(GCS.0, GCS.1, 25),
+        &pos,
+    );
+    let MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) = back else {
+        panic!()
+    };
+    let h = hdr(GCS.0, GCS.1, 25);
+    let r = m::decode_set_position_target(&h, &d).unwrap();
+    assert_eq!(r.target, LocalTarget::Position([1.5, -2.0, -1.25]));
+    assert_eq!((r.yaw, r.target_system, r.target_component), (None, 1, 1));
+    let vel = m::set_position_target_local_ned(
+        VEHICLE,
+        3000,
+        LocalTarget::Velocity([0.5, -0.25, 0.125]),
+        Some(0.5),
+    )
+    .unwrap();
+    let back = check(
+        SET_POSITION_TARGET_LOCAL_NED_VELOCITY,
+        hdr(GCS.0, GCS.1, 26),
+        &vel,
+    );
+    let MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) = back else {
+        panic!()
+    };
+    let r = m::decode_set_position_target(&h, &d).unwrap();
+    assert_eq!(r.target, LocalTarget::Velocity([0.5, -0.25, 0.125]));
+    assert_eq!(r.yaw, Some(0.5));
+    // NaN in a used field, the velocity only partly used, another frame: refused.
+    let mut bad = d.clone();
+    bad.vy = f32::NAN;
+    let e = m::decode_set_position_target(&h, &bad).unwrap_err();
+    assert!(e.to_string().contains("vy"), "{e}");
+    let mut bad = d.clone();
+    bad.type_mask = apm::PositionTargetTypemask::from_bits_truncate(2503 | 8);
+    assert!(m::decode_set_position_target(&h, &bad).is_err());
+    let mut bad = d.clone();
+    bad.coordinate_frame = apm::MavFrame::MAV_FRAME_BODY_NED;
+    assert!(m::decode_set_position_target(&h, &bad).is_err());
+    // An ignored field may hold anything (it is not read).
+    let mut ok = d;
+    ok.x = f32::NAN;
+    assert!(m::decode_set_position_target(&h, &ok).is_ok());
+    assert!(m::set_position_target_local_ned(
+        VEHICLE,
+        0,
+        LocalTarget::Position([f64::NAN, 0.0, 0.0]),
+        None
+    )
+    .is_err());
 }
 
 #[test]

@@ -1250,6 +1250,150 @@ pub fn decode_position_target(
     })
 }
 
+/// What a SET_POSITION_TARGET_LOCAL_NED asks for (frame LOCAL_NED): a position or a
+/// velocity, never both (the two ArduCopter GUIDED targets a hold needs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LocalTarget {
+    /// Position NED, m.
+    Position([f64; 3]),
+    /// Velocity NED, m/s.
+    Velocity([f64; 3]),
+}
+
+/// type_mask bits of SET_POSITION_TARGET_LOCAL_NED.
+const PT_POS_IGNORE: u16 = 0b111;
+const PT_VEL_IGNORE: u16 = 0b111 << 3;
+const PT_ACC_IGNORE: u16 = 0b111 << 6;
+const PT_FORCE_SET: u16 = 1 << 9;
+const PT_YAW_IGNORE: u16 = 1 << 10;
+const PT_YAW_RATE_IGNORE: u16 = 1 << 11;
+
+/// A position target to send: SET_POSITION_TARGET_LOCAL_NED in LOCAL_NED with a position
+/// or a velocity (the other fields and the acceleration marked ignored and sent as 0), and
+/// a heading `yaw` [rad] or none (yaw ignored). Yaw rate is always ignored.
+pub fn set_position_target_local_ned(
+    target: Target,
+    time_boot_ms: u32,
+    what: LocalTarget,
+    yaw: Option<f64>,
+) -> Result<MavMessage, EncodeError> {
+    const M: &str = "SET_POSITION_TARGET_LOCAL_NED";
+    let (p, v, mut mask) = match what {
+        LocalTarget::Position(p) => (
+            tx3(M, ["x", "y", "z"], p, MAX_POSITION_M)?,
+            [0.0; 3],
+            PT_VEL_IGNORE,
+        ),
+        LocalTarget::Velocity(v) => (
+            [0.0; 3],
+            tx3(M, ["vx", "vy", "vz"], v, MAX_SPEED_M_S)?,
+            PT_POS_IGNORE,
+        ),
+    };
+    mask |= PT_ACC_IGNORE | PT_YAW_RATE_IGNORE;
+    let yaw = match yaw {
+        Some(y) => tx(M, "yaw", y, 2.0 * std::f64::consts::PI + 1e-3)?,
+        None => {
+            mask |= PT_YAW_IGNORE;
+            0.0
+        }
+    };
+    Ok(MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+        apm::SET_POSITION_TARGET_LOCAL_NED_DATA {
+            time_boot_ms,
+            x: p[0],
+            y: p[1],
+            z: p[2],
+            vx: v[0],
+            vy: v[1],
+            vz: v[2],
+            afx: 0.0,
+            afy: 0.0,
+            afz: 0.0,
+            yaw,
+            yaw_rate: 0.0,
+            target_system: target.system,
+            target_component: target.component,
+            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            type_mask: PositionTargetTypemask::from_bits_truncate(mask),
+        },
+    ))
+}
+
+/// A SET_POSITION_TARGET_LOCAL_NED as the vehicle sees it (for the SITL's GUIDED).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SetPositionTargetInfo {
+    /// Sender system id.
+    pub sysid: u8,
+    /// Addressed system.
+    pub target_system: u8,
+    /// Addressed component.
+    pub target_component: u8,
+    /// Sender time, ms.
+    pub time_boot_ms: u32,
+    /// The position or velocity asked for (NED).
+    pub target: LocalTarget,
+    /// Heading, rad, if not ignored.
+    pub yaw: Option<f64>,
+}
+
+/// Decode a received SET_POSITION_TARGET_LOCAL_NED. Accepts frame LOCAL_NED with either
+/// all of the position or all of the velocity used (not both), acceleration, force and yaw
+/// rate ignored; the fields used must be finite and in range (a NaN is refused); the
+/// ignored ones are not read.
+pub fn decode_set_position_target(
+    header: &MavHeader,
+    d: &apm::SET_POSITION_TARGET_LOCAL_NED_DATA,
+) -> Result<SetPositionTargetInfo, DecodeError> {
+    const M: &str = "SET_POSITION_TARGET_LOCAL_NED";
+    if d.coordinate_frame != MavFrame::MAV_FRAME_LOCAL_NED {
+        return Err(derr(
+            M,
+            "coordinate_frame",
+            d.coordinate_frame,
+            "must be MAV_FRAME_LOCAL_NED (1)",
+        ));
+    }
+    let mask = d.type_mask.bits();
+    let need = PT_ACC_IGNORE | PT_YAW_RATE_IGNORE;
+    let pos = mask & PT_POS_IGNORE;
+    let vel = mask & PT_VEL_IGNORE;
+    let ok = mask & need == need
+        && mask & PT_FORCE_SET == 0
+        && matches!((pos, vel), (0, PT_VEL_IGNORE) | (PT_POS_IGNORE, 0));
+    if !ok {
+        return Err(derr(
+            M,
+            "type_mask",
+            mask,
+            "must use all of the position or all of the velocity (not both), acceleration, force and yaw rate ignored",
+        ));
+    }
+    let target = if pos == 0 {
+        LocalTarget::Position(rx3(M, ["x", "y", "z"], [d.x, d.y, d.z], MAX_POSITION_M)?)
+    } else {
+        LocalTarget::Velocity(rx3(
+            M,
+            ["vx", "vy", "vz"],
+            [d.vx, d.vy, d.vz],
+            MAX_SPEED_M_S,
+        )?)
+    };
+    let yaw = if mask & PT_YAW_IGNORE == 0 {
+        Some(rx(M, "yaw", d.yaw, 2.0 * std::f64::consts::PI + 1e-3)?)
+    } else {
+        None
+    };
+    Ok(SetPositionTargetInfo {
+        sysid: header.system_id.min(255) as u8,
+        target_system: d.target_system,
+        target_component: d.target_component,
+        time_boot_ms: d.time_boot_ms,
+        target,
+        yaw,
+    })
+}
+
 /// ATT_POS_MOCAP: time µs, quaternion `[w, x, y, z]` (FRD body → NED), position NED m.
 /// Covariance NaN in its first element ("unknown").
 pub fn att_pos_mocap(
