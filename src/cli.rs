@@ -100,7 +100,7 @@ pub struct DemoArgs {
     #[arg(long)]
     pub json: bool,
     /// Simulated autopilot: PX4 (default) or ArduPilot (with GUID_OPTIONS = 8, thrust as
-    /// thrust, so that `fly` accepts it).
+    /// thrust, ATC_ANGLE_BOOST = 0 and MOT_BAT_VOLT_MAX = 0, so that `fly` accepts it).
     #[arg(long, value_enum, default_value = "px4")]
     pub autopilot: AutopilotArg,
 }
@@ -683,7 +683,16 @@ fn run_demo(a: DemoArgs) -> Result<(), CliError> {
     let mut cfg = Config::load(a.config.as_deref())?;
     if a.autopilot == AutopilotArg::Ardupilot {
         cfg.sitl.autopilot.personality = crate::sitl::autopilot::Personality::Ardupilot;
-        cfg.sitl.autopilot.guid_options |= 8;
+        let ap = &mut cfg.sitl.autopilot;
+        ap.guid_options |= 8;
+        // Thrust as thrust all the way to the motors: no angle boost, no battery-voltage
+        // compensation (fly requires both off).
+        ap.atc_angle_boost = 0;
+        ap.mot_bat_volt_max = 0.0;
+        // The rates fly flies with, until fly requests them itself (SET_MESSAGE_INTERVAL):
+        // ArduPilot's defaults are 10 Hz ATTITUDE and no LOCAL_POSITION_NED.
+        ap.rates.attitude_hz.get_or_insert(50.0);
+        ap.rates.local_position_hz.get_or_insert(30.0);
     }
     if !(a.duration.is_finite() && a.duration > 0.0 && a.duration <= 3600.0) {
         return Err(CliError::Usage(format!(

@@ -239,7 +239,7 @@ impl Config {
         }
         // The link is lost after `link_timeout_s` without a heartbeat: it must be longer
         // than the autopilot's heartbeat period, or the link is "lost" between any two.
-        let hb = 1.0 / self.sitl.autopilot.rates.heartbeat_hz;
+        let hb = 1.0 / self.sitl.autopilot.stream_rates().heartbeat_hz;
         let lt = self.fly.session.link_timeout_s;
         if lt <= hb {
             return Err(ConfigError::new(

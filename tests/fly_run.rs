@@ -197,6 +197,14 @@ fn ardupilot(guid_options: u32) -> SitlConfig {
     let mut c = airborne();
     c.autopilot.personality = slung::sitl::Personality::Ardupilot;
     c.autopilot.guid_options = guid_options;
+    // What fly needs of ArduPilot besides GUID_OPTIONS: thrust reaches the motors as sent
+    // (no angle boost, no battery-voltage compensation), and, until fly requests them with
+    // SET_MESSAGE_INTERVAL, the telemetry rates it flies with (ArduPilot's defaults are
+    // 10 Hz ATTITUDE and no LOCAL_POSITION_NED).
+    c.autopilot.atc_angle_boost = 0;
+    c.autopilot.mot_bat_volt_max = 0.0;
+    c.autopilot.rates.attitude_hz = Some(50.0);
+    c.autopilot.rates.local_position_hz = Some(30.0);
     c
 }
 
@@ -238,7 +246,7 @@ async fn ardupilot_with_bit_3_flies_guided_nogps_and_hands_over_to_loiter() {
         .any(|e| e.contains("confirmed GUIDED_NOGPS")));
     assert!(f.phases().contains(&Phase::Track));
     assert!(r.session.contains("HandedOver(Hold)"), "{}", r.session);
-    // ArduPilot LOITER (5): the SITL's position hold.
+    // ArduPilot LOITER (5), fly's hand-over mode (without RC it descends to the ground).
     assert_eq!(f.last.mode, FlightMode::Position);
     let guided_nogps = commands(&f.records, |d| {
         d.command == MavCmd::MAV_CMD_DO_SET_MODE && d.param2 == 20.0

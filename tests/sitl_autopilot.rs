@@ -1,6 +1,8 @@
 //! The simulated autopilot as a pure state machine (no sockets): heartbeat encodings of both
 //! personalities, arming only by command, PX4's OFFBOARD stream rule, the offboard-loss
 //! failsafe, ArduPilot's GUID_OPTIONS, which setpoints are obeyed, and plant-time stamps.
+//! (ArduPilot's flight without RC, GUID_TIMEOUT, thrust compensation, parameters and
+//! stream groups: tests/sitl_ardupilot.rs.)
 
 use mavlink::dialects::ardupilotmega::{
     AttitudeTargetTypemask, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavType,
@@ -149,6 +151,7 @@ fn heartbeat_encodings_px4_and_ardupilot() {
         (17.0, 17),
         (2.0, 2),
         (0.0, 0),
+        (4.0, 4),
     ] {
         let out = a.handle(0.0, &GCS, &set_mode(mode, 0.0), &st);
         assert_eq!(
@@ -157,11 +160,11 @@ fn heartbeat_encodings_px4_and_ardupilot() {
         );
         assert_eq!(heartbeat(&a).custom_mode, want);
     }
-    let out = a.handle(0.0, &GCS, &set_mode(4.0, 0.0), &st);
+    let out = a.handle(0.0, &GCS, &set_mode(6.0, 0.0), &st);
     assert_eq!(
         ack_of(&out, MavCmd::MAV_CMD_DO_SET_MODE),
         MavResult::MAV_RESULT_UNSUPPORTED,
-        "GUIDED (4) is not simulated"
+        "RTL (6) is not simulated"
     );
 }
 
@@ -521,6 +524,9 @@ fn ardupilot_guided_nogps_thrust_semantics_follow_guid_options() {
         let mut a = Autopilot::new(AutopilotSettings {
             personality: Personality::Ardupilot,
             guid_options: opts,
+            // Thrust reaches the motors as sent (no angle boost, no battery compensation).
+            atc_angle_boost: 0,
+            mot_bat_volt_max: 0.0,
             ..AutopilotSettings::default()
         });
         a.handle(0.0, &GCS, &arm(), &st);
@@ -643,7 +649,7 @@ fn telemetry_stamped_with_plant_time() {
 }
 
 #[test]
-fn ardupilot_guided_without_setpoints_holds_then_times_out_to_brake() {
+fn ardupilot_guided_nogps_without_setpoints_holds_altitude_and_stays_after_guid_timeout() {
     let st = hover_state();
     let mut a = ap(Personality::Ardupilot);
     a.handle(0.0, &GCS, &arm(), &st);
@@ -656,12 +662,21 @@ fn ardupilot_guided_without_setpoints_holds_then_times_out_to_brake() {
         "hover thrust, got {}",
         u[3]
     );
-    // GUID_TIMEOUT (1 s) after entering: BRAKE, the failsafe hold.
-    a.tick(5.9, &st);
+    // GUID_TIMEOUT (3 s) after entering: ArduCopter levels and holds altitude, and stays
+    // in GUIDED_NOGPS (no mode change, no landing).
+    a.tick(7.9, &st);
+    assert!(!a.in_failsafe());
+    let (u, _) = a.tick(8.1, &st);
+    assert!(a.in_failsafe());
     assert_eq!(a.mode(), FlightMode::Offboard);
-    a.tick(6.1, &st);
-    assert_eq!(a.mode(), FlightMode::Hold);
-    assert_eq!(a.custom_mode(), ardupilot::BRAKE);
+    assert_eq!(a.custom_mode(), ardupilot::GUIDED_NOGPS);
+    assert!((u[3] - 1.13 * 9.81).abs() < 0.05, "altitude held: {}", u[3]);
+    a.tick(60.0, &st);
+    assert_eq!(
+        a.custom_mode(),
+        ardupilot::GUIDED_NOGPS,
+        "never lands by itself"
+    );
 }
 
 #[test]

@@ -156,7 +156,7 @@ impl Sim {
         let mut ap_settings: AutopilotSettings = cfg.autopilot.clone();
         // The mocap stream comes from the mocap simulator, not from the autopilot; the
         // autopilot's mocap stream interval (SET_MESSAGE_INTERVAL 138) only decimates it.
-        ap_settings.rates.mocap_hz = cfg.mocap.rate_hz;
+        ap_settings.rates.mocap_hz = Some(cfg.mocap.rate_hz);
         let mut autopilot = Autopilot::new(ap_settings);
         if cfg.start_airborne {
             autopilot.start_airborne(&state);
