@@ -236,7 +236,7 @@ impl Autopilot {
                     Some(z) => z,
                     None => {
                         self.hold_yaw = state.euler.z;
-                        self.z_int = 0.0;
+                        self.init_vertical(state);
                         *self.level_hold_z.insert(state.r.z)
                     }
                 };
@@ -290,6 +290,18 @@ impl Autopilot {
         self.vz_shaped = Some(next);
         let a_ff = if dt > 0.0 { (next - cur) / dt } else { 0.0 };
         Vertical::Ramp(next, a_ff)
+    }
+
+    /// Start the vertical loop from the thrust now being flown, as ArduCopter's
+    /// `init_U_controller` starts from the current throttle: the integrator that makes
+    /// [`Self::law`] give the previous command's thrust at zero error (0 on the ground).
+    pub(super) fn init_vertical(&mut self, state: &PlantState) {
+        self.z_int = if self.last_thrust > 0.0 && !Self::landed(state) {
+            let tilt = (state.euler.x.cos() * state.euler.y.cos()).max(0.5);
+            (G - self.last_thrust * tilt / self.settings.hold_mass).clamp(-5.0, 5.0)
+        } else {
+            0.0
+        };
     }
 
     /// Rates that level the vehicle and hold the heading, thrust 0.

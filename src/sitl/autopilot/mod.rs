@@ -265,7 +265,12 @@ impl Autopilot {
         }
         if mode != self.mode {
             self.landed_since = None;
-            self.z_int = 0.0;
+            match self.settings.personality {
+                Personality::Px4 => self.z_int = 0.0,
+                // ArduCopter initialises the new mode's vertical controller from the
+                // throttle it is flying with.
+                Personality::Ardupilot => self.init_vertical(state),
+            }
             self.level_hold_z = None;
             self.guided_target = None;
             self.vz_shaped = None;
