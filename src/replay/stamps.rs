@@ -186,10 +186,10 @@ mod tests {
         s[30] = T0 + 3_000_000_000_000; // a month ahead
         s[40] = T0 - 86_400_000_000 * 365 * 10; // ten years back (still in range)
         s[50] = s[49] - 3_600_000_000; // one duplicated an hour backwards
-        s[60] = s[60] + 5_000_000; // 5 s ahead
-                                   // A run of three far in the future.
-        for k in 70..73 {
-            s[k] = T0 + 86_400_000_000 * 365 * 20;
+        s[60] += 5_000_000; // 5 s ahead
+                            // A run of three far in the future.
+        for v in &mut s[70..73] {
+            *v = T0 + 86_400_000_000 * 365 * 20;
         }
         let got = rejected(&judge(&s));
         use Reject::*;
