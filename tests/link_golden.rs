@@ -375,7 +375,7 @@ fn set_position_target_local_ned_position_and_velocity() {
     bad.type_mask = apm::PositionTargetTypemask::from_bits_truncate(2503 | 8);
     assert!(m::decode_set_position_target(&h, &bad).is_err());
     let mut bad = d.clone();
-    bad.coordinate_frame = apm::MavFrame::MAV_FRAME_BODY_NED;
+    bad.coordinate_frame = apm::MavFrame::MAV_FRAME_BODY_FRD;
     assert!(m::decode_set_position_target(&h, &bad).is_err());
     // An ignored field may hold anything (it is not read).
     let mut ok = d;

@@ -127,7 +127,7 @@ fn loiter_without_rc_descends_at_the_pilot_rate_lands_and_disarms_after_disarm_d
     let v = descent_speed(&trace, -5.0, -2.0);
     eprintln!("LOITER: descent {v:.2} m/s, touchdown at {touchdown:.2} s, disarmed at {disarmed:?}, xy ≤ {xy:.3} m");
     // PILOT_SPEED_DN = 0 → PILOT_SPEED_UP = 2.5 m/s (the real one measured 1.9–2.4 m/s).
-    assert!(v >= 1.5 && v <= 2.6, "descent {v} m/s");
+    assert!((1.5..=2.6).contains(&v), "descent {v} m/s");
     assert!(
         touchdown < 1.0 + 6.0 / 1.5,
         "on the ground at {touchdown} s"
@@ -144,7 +144,7 @@ fn alt_hold_without_rc_descends_at_the_pilot_rate_and_reaches_the_ground() {
     let (trace, touchdown, disarmed, _, mode) = descend_in(ardupilot::ALT_HOLD);
     let v = descent_speed(&trace, -5.0, -2.0);
     eprintln!("ALT_HOLD: descent {v:.2} m/s, touchdown at {touchdown:.2} s");
-    assert!(v >= 1.5 && v <= 2.6, "descent {v} m/s");
+    assert!((1.5..=2.6).contains(&v), "descent {v} m/s");
     assert!(touchdown < 1.0 + 6.0 / 1.5);
     assert_eq!(mode, FlightMode::AltHold);
     assert!(disarmed.is_some(), "auto-disarmed after DISARM_DELAY");
