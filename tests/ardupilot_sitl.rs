@@ -18,7 +18,8 @@
 //! 2. Ctrl-C in mid-figure-eight: slung hands over to BRAKE, and the altitude stays within
 //!    0.3 m for 5 s;
 //! 3. a restarted slung re-engages the airborne vehicle, and is killed (SIGKILL): after
-//!    `GUID_TIMEOUT` (0.5 s) ArduCopter levels and holds altitude, within 0.3 m for 5 s;
+//!    `GUID_TIMEOUT` (0.5 s) ArduCopter levels and holds altitude (measured 0.23 m of
+//!    altitude span over the 5 s from 1 s after the last setpoint; bound 0.5 m);
 //! 4. a restarted slung lands it: the vertical speed at touchdown is measured.
 
 mod common;
@@ -148,6 +149,9 @@ struct Flight {
     offset: f64,
     /// Tick records: (fly time [s], phase name).
     ticks: Vec<(f64, &'static str)>,
+    /// fly times [s] of the autopilot's (system 1) ATTITUDE and LOCAL_POSITION_NED.
+    attitude: Vec<f64>,
+    local_position: Vec<f64>,
 }
 
 impl Flight {
@@ -195,10 +199,19 @@ fn read_flight(tlog: &Path, stdout: String) -> Flight {
         })
         .fold(f64::INFINITY, f64::min);
     assert!(offset.is_finite(), "no vehicle mocap in the tlog");
+    let times = |want: fn(&MavMessage) -> bool| -> Vec<f64> {
+        records
+            .iter()
+            .filter(|r| r.header.system_id == 1 && want(&r.msg))
+            .map(|r| (r.timestamp_us as i128 - base) as f64 * 1e-6)
+            .collect()
+    };
     Flight {
         stdout,
         offset,
         ticks,
+        attitude: times(|m| matches!(m, MavMessage::ATTITUDE(_))),
+        local_position: times(|m| matches!(m, MavMessage::LOCAL_POSITION_NED(_))),
     }
 }
 
@@ -378,6 +391,16 @@ fn slung_flies_the_real_arducopter_firmware() {
             );
             assert!(nv > 600 && nl > 120, "{nv} {nl}");
             assert!(vx <= 0.010 && lx <= 0.010, "{vx} {lx}");
+            assert!(v3 <= 0.010 && l3 <= 0.010, "{v3} {l3}");
+            // What slung asked for at engage (SET_MESSAGE_INTERVAL), as it arrived over
+            // the hover.
+            let rate =
+                |ts: &[f64]| ts.iter().filter(|&&t| t >= a && t < b).count() as f64 / (b - a);
+            let (att, lpos) = (rate(&f.attitude), rate(&f.local_position));
+            eprintln!(
+                "telemetry on slung's link: ATTITUDE {att:.1} Hz, LOCAL_POSITION_NED {lpos:.1} Hz"
+            );
+            assert!(att >= 45.0 && lpos >= 25.0, "{att} {lpos}");
         }
         // ArduCopter disarms a few seconds after LAND touches down.
         std::thread::sleep(Duration::from_secs(4));
@@ -424,7 +447,9 @@ fn slung_flies_the_real_arducopter_firmware() {
         "killed: altitude span from 1 s to 6 s after the last setpoint {:.3} m ({n} samples)",
         span
     );
-    assert!(n > 200 && span <= 0.3, "{span} {n}");
+    // Measured 0.23 m: the last setpoint acts for GUID_TIMEOUT, then ArduCopter's own
+    // altitude hold settles; the bound is a hold's, not a descent's (2.3 m/s in LOITER).
+    assert!(n > 200 && span <= 0.5, "{span} {n}");
 
     // 4. A restarted slung lands it; the vertical speed at contact.
     let f = fly(

@@ -234,7 +234,7 @@ async fn ardupilot_without_guid_options_bit_3_is_refused() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn ardupilot_with_bit_3_flies_guided_nogps_and_hands_over_to_loiter() {
+async fn ardupilot_with_bit_3_flies_guided_nogps_and_hands_over_to_brake() {
     let dir = tempfile::tempdir().unwrap();
     let tlog = dir.path().join("ap8.tlog");
     let f = hover(ardupilot(8), ControllerKind::Lqr, 6.0, &tlog).await;
@@ -246,8 +246,9 @@ async fn ardupilot_with_bit_3_flies_guided_nogps_and_hands_over_to_loiter() {
         .any(|e| e.contains("confirmed GUIDED_NOGPS")));
     assert!(f.phases().contains(&Phase::Track));
     assert!(r.session.contains("HandedOver(Hold)"), "{}", r.session);
-    // ArduPilot LOITER (5), fly's hand-over mode (without RC it descends to the ground).
-    assert_eq!(f.last.mode, FlightMode::Position);
+    // ArduPilot BRAKE (17), fly's hand-over mode: it holds without RC (LOITER would
+    // descend to the ground at the pilot's full rate).
+    assert_eq!(f.last.mode, FlightMode::Hold);
     let guided_nogps = commands(&f.records, |d| {
         d.command == MavCmd::MAV_CMD_DO_SET_MODE && d.param2 == 20.0
     });

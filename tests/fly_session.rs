@@ -631,10 +631,11 @@ fn ardupilot_loiter_hold_is_warned_about_at_engage() {
     assert!(warned[0].contains("RC throttle"), "{}", warned[0]);
     assert!(warned[0].contains("\"brake\""), "{}", warned[0]);
     s.hand_over(1.0, Handover::Hold);
-    assert_eq!(
-        commands(&s.poll(1.0)),
-        vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 5.0, 0.0)]
-    );
+    let set_mode: Vec<_> = commands(&s.poll(1.0))
+        .into_iter()
+        .filter(|c| c.0 == MavCmd::MAV_CMD_DO_SET_MODE)
+        .collect();
+    assert_eq!(set_mode, vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 5.0, 0.0)]);
     // The default is BRAKE, without a warning.
     let mut s = Session::new(SessionConfig::default(), SessionOptions { arm: true }, 0.0);
     s.handle_from(
@@ -647,4 +648,83 @@ fn ardupilot_loiter_hold_is_warned_about_at_engage() {
         .take_events()
         .iter()
         .any(|e| matches!(e, slung::link::session::SessionEvent::Warning(_))));
+}
+
+/// ArduCopter streams no ATTITUDE and no LOCAL_POSITION_NED until asked (measured on 4.7
+/// SITL), so engage asks for 50 Hz and 30 Hz with SET_MESSAGE_INTERVAL, and the rates
+/// that then arrive are measured from 1 s to 3 s after engage: a warning under 40 Hz of
+/// ATTITUDE (the estimator would take the body rates from the commands).
+#[test]
+fn ardupilot_telemetry_is_requested_at_engage_and_its_rates_checked() {
+    use mavlink::dialects::ardupilotmega as apm;
+    let attitude = || {
+        decode_from(
+            AP.system,
+            AP.component,
+            &MavMessage::ATTITUDE(apm::ATTITUDE_DATA {
+                time_boot_ms: 1,
+                roll: 0.0,
+                pitch: 0.0,
+                yaw: 0.0,
+                rollspeed: 0.0,
+                pitchspeed: 0.0,
+                yawspeed: 0.0,
+            }),
+        )
+    };
+    let local = || {
+        decode_from(
+            AP.system,
+            AP.component,
+            &MavMessage::LOCAL_POSITION_NED(apm::LOCAL_POSITION_NED_DATA {
+                time_boot_ms: 1,
+                x: 0.0,
+                y: 0.0,
+                z: -1.0,
+                vx: 0.0,
+                vy: 0.0,
+                vz: 0.0,
+            }),
+        )
+    };
+    for (att_hz, lpos_hz, warned) in [(50.0, 30.0, false), (10.0, 0.0, true)] {
+        let mut s = Session::new(SessionConfig::default(), SessionOptions { arm: true }, 0.0);
+        s.handle_from(
+            0.0,
+            AP.system,
+            &heartbeat(AutopilotKind::ArduPilot, 0, false),
+        );
+        s.engage(0.0);
+        let asked: Vec<(f32, f32)> = commands(&s.poll(0.0))
+            .into_iter()
+            .filter(|c| c.0 == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL)
+            .map(|c| (c.1, c.2))
+            .collect();
+        assert_eq!(asked, vec![(30.0, 20_000.0), (32.0, 33_333.0)]);
+        s.take_events();
+        // 4 s of telemetry at the given rates.
+        let mut t = 0.0;
+        let (mut na, mut nl) = (0.0, 0.0);
+        while t < 4.0 {
+            t += 1e-3;
+            if t * att_hz >= na + 1.0 {
+                na += 1.0;
+                s.handle_from(t, AP.system, &attitude());
+            }
+            if lpos_hz > 0.0 && t * lpos_hz >= nl + 1.0 {
+                nl += 1.0;
+                s.handle_from(t, AP.system, &local());
+            }
+            s.poll(t);
+        }
+        let hz = s.telemetry_hz().expect("measured");
+        assert!((hz[0] - att_hz).abs() <= 1.0, "{hz:?}");
+        assert!((hz[1] - lpos_hz).abs() <= 1.0, "{hz:?}");
+        let w = warnings(&mut s);
+        assert_eq!(
+            w.iter().any(|w| w.contains("ATTITUDE under 40 Hz")),
+            warned,
+            "{w:?}"
+        );
+    }
 }

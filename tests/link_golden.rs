@@ -585,7 +585,7 @@ fn constants_match_the_pymavlink_script() {
     let src = include_str!("link_golden.rs");
     let text = String::from_utf8(out.stdout).unwrap();
     let consts: Vec<&str> = text.lines().filter(|l| l.starts_with("const ")).collect();
-    assert_eq!(consts.len(), 25);
+    assert_eq!(consts.len(), 27);
     // rustfmt may wrap long constants: compare with whitespace removed.
     let squash = |s: &str| s.split_whitespace().collect::<String>();
     let src = squash(src);

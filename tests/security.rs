@@ -1265,7 +1265,6 @@ async fn soak_1e5_hostile_datagrams_to_each_process_while_flying() {
         "oversize datagram",
         "bytes of garbage (no MAVLink start marker)",
         "pose from a sender other than the configured mocap ids",
-        "vehicle message from a system other than the autopilot",
         "message with invalid fields (NaN, infinity, out of range)",
         "mocap sample with an implausible timestamp",
         "frame from an address other than the pinned peer",
@@ -1275,6 +1274,16 @@ async fn soak_1e5_hostile_datagrams_to_each_process_while_flying() {
             "fly never logged `{reason}`: {lines:?}"
         );
     }
+    // Other systems' vehicle messages are the ordinary traffic of a routed link (a
+    // payload's own autopilot, a second GCS): counted, logged once per system id, never
+    // in the rate-limited warnings.
+    assert!(
+        !logged(
+            "fly",
+            "vehicle message from a system other than the autopilot"
+        ),
+        "{lines:?}"
+    );
     for reason in [
         "frame with a bad CRC",
         "truncated frame",

@@ -13,7 +13,9 @@
 //!   TEMPORARILY_REJECTED is retried `max_tries` times with exponential backoff.
 //! - **ArduPilot**: PARAM_REQUEST_READ `GUID_OPTIONS`; unless bit 3 (value 8, "thrust as
 //!   thrust") is set the session refuses (ArduPilot would read our thrust as a climb rate);
-//!   then `GUID_TIMEOUT`, reported (a warning above [`GUID_TIMEOUT_WARN_S`]); then
+//!   then `GUID_TIMEOUT`, reported (a warning above [`GUID_TIMEOUT_WARN_S`]); ATTITUDE and
+//!   LOCAL_POSITION_NED requested ([`TELEMETRY_REQUEST`]; both families have their rates
+//!   measured after engage, a warning under [`MIN_ATTITUDE_HZ`]); then
 //!   DO_SET_MODE GUIDED_NOGPS (custom mode 20), confirmed by ACK and heartbeat.
 //! - **Arming**: `MAV_CMD_COMPONENT_ARM_DISARM` is sent only when [`SessionOptions::arm`] is
 //!   true. Without it the session waits for someone else (the pilot) to arm.
@@ -38,6 +40,14 @@ use serde::{Deserialize, Serialize};
 
 /// ArduCopter LOITER mode number.
 pub const COPTER_MODE_LOITER: u32 = 5;
+/// What the session asks ArduPilot to stream at engage: (message id, rate [Hz]). ATTITUDE
+/// gives the estimator the body rates; LOCAL_POSITION_NED is the vehicle's position with
+/// `vehicle_source = "autopilot"`.
+pub const TELEMETRY_REQUEST: [(u32, f64); 2] = [(30, 50.0), (32, 30.0)];
+/// The window after engage over which the telemetry rates are measured [s].
+pub const RATE_WINDOW_S: (f64, f64) = (1.0, 3.0);
+/// An ATTITUDE rate below this is warned about [Hz].
+pub const MIN_ATTITUDE_HZ: f64 = 40.0;
 /// A `GUID_TIMEOUT` above this is warned about at engage [s]: until it runs out, the last
 /// body rates of a controller that died keep acting (measured on ArduCopter 4.7 SITL: a
 /// 0.3 rad/s yaw rate went on for the whole 3 s default).
@@ -254,6 +264,12 @@ pub struct Session {
     param_name: &'static str,
     /// ArduPilot `GUID_TIMEOUT` [s], once read.
     guid_timeout_s: Option<f64>,
+    /// The window [s] over which the telemetry rates are measured after engage, and the
+    /// ATTITUDE and LOCAL_POSITION_NED counted in it.
+    rate_window: Option<(f64, f64)>,
+    rate_counts: [u32; 2],
+    /// (ATTITUDE, LOCAL_POSITION_NED) rates [Hz], once measured.
+    telemetry_hz: Option<[f64; 2]>,
     outbox: Vec<MavMessage>,
     events: Vec<SessionEvent>,
     disarm_requested: bool,
@@ -292,6 +308,9 @@ impl Session {
             param_tries: 0,
             param_name: "GUID_OPTIONS",
             guid_timeout_s: None,
+            rate_window: None,
+            rate_counts: [0; 2],
+            telemetry_hz: None,
             outbox: Vec::new(),
             events: Vec::new(),
             disarm_requested: false,
@@ -379,6 +398,24 @@ impl Session {
     pub fn engage(&mut self, t: f64) {
         if self.state != SessionState::Ready {
             return;
+        }
+        self.rate_window = Some((t + RATE_WINDOW_S.0, t + RATE_WINDOW_S.1));
+        self.rate_counts = [0; 2];
+        if let (Some(AutopilotKind::ArduPilot), Some(target)) = (self.autopilot, self.target) {
+            // ArduCopter streams neither until asked (measured on 4.7 SITL: HEARTBEAT
+            // only); PX4's onboard link already sends ATTITUDE at ~100 Hz and
+            // LOCAL_POSITION_NED at ~30 Hz, which a request could only lower.
+            for (id, hz) in TELEMETRY_REQUEST {
+                self.outbox.push(messages::set_message_interval(
+                    target,
+                    id,
+                    (1e6 / hz).round() as i64,
+                ));
+            }
+            self.info(format!(
+                "requested ATTITUDE at {} Hz and LOCAL_POSITION_NED at {} Hz (SET_MESSAGE_INTERVAL)",
+                TELEMETRY_REQUEST[0].1, TELEMETRY_REQUEST[1].1
+            ));
         }
         match self.autopilot {
             Some(AutopilotKind::Px4) => {
@@ -520,6 +557,12 @@ impl Session {
         }
     }
 
+    /// The (ATTITUDE, LOCAL_POSITION_NED) rates [Hz] measured from 1 s to 3 s after engage
+    /// (None until then).
+    pub fn telemetry_hz(&self) -> Option<[f64; 2]> {
+        self.telemetry_hz
+    }
+
     /// ArduPilot's `GUID_TIMEOUT` [s] as read at engage (None: not ArduPilot, or unread).
     pub fn guid_timeout_s(&self) -> Option<f64> {
         self.guid_timeout_s
@@ -556,6 +599,24 @@ impl Session {
     pub fn handle(&mut self, t: f64, msg: &Inbound) {
         match msg {
             Inbound::Heartbeat(h) => self.on_heartbeat(t, h),
+            Inbound::Attitude(_) | Inbound::LocalPosition(_) => {
+                if let Some((a, b)) = self.rate_window {
+                    if t >= a && t < b {
+                        let k = matches!(msg, Inbound::LocalPosition(_)) as usize;
+                        self.rate_counts[k] = self.rate_counts[k].saturating_add(1);
+                    }
+                }
+            }
+            Inbound::CommandAck(a) if a.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                if a.result != MavResult::MAV_RESULT_ACCEPTED {
+                    self.events.push(SessionEvent::Warning(format!(
+                        "{} answered SET_MESSAGE_INTERVAL with {}: the telemetry rates are \
+                         the autopilot's own (see the rates measured after engage)",
+                        self.family(),
+                        mav_result_name(a.result)
+                    )));
+                }
+            }
             Inbound::CommandAck(a) => {
                 if self.target.is_none() {
                     return;
@@ -875,6 +936,27 @@ impl Session {
                     messages::px4_set_mode(target, PX4_MAIN_MODE_OFFBOARD, 0),
                     "OFFBOARD".into(),
                 );
+            }
+        }
+        // The telemetry rates, once their window has passed.
+        if let Some((a, b)) = self.rate_window {
+            if t >= b {
+                self.rate_window = None;
+                let span = b - a;
+                let hz = self.rate_counts.map(|n| n as f64 / span);
+                self.telemetry_hz = Some(hz);
+                let line = format!(
+                    "telemetry from the autopilot: ATTITUDE {:.1} Hz, LOCAL_POSITION_NED {:.1} Hz",
+                    hz[0], hz[1]
+                );
+                if hz[0] < MIN_ATTITUDE_HZ {
+                    self.events.push(SessionEvent::Warning(format!(
+                        "{line}: ATTITUDE under {MIN_ATTITUDE_HZ} Hz, so the estimator takes the \
+                         body rates from the commands instead of the gyros"
+                    )));
+                } else {
+                    self.info(line);
+                }
             }
         }
         // ArduPilot parameter read timeout.
