@@ -339,11 +339,15 @@ fn slung_flies_the_real_arducopter_firmware() {
     // F = t · 24.74 N with ATC_ANGLE_BOOST = MOT_BAT_VOLT_MAX = 0 (air-density
     // compensation included; scripts/ardupilot/FINDINGS.md, D).
     // The test-only mocap is the SITL's truth in lat/lon integers of 1e-7° (1.1 cm north,
-    // 0.9 cm east) and the payload's cm altitude: its σ, about 4 mm, is what the estimator
-    // is told (1 mm, the default, is an optical mocap's).
+    // 0.9 cm east) and the payload's cm altitude, each dated by the SITL's 1 ms boot clock
+    // through the ATTITUDE sent with it (good to a scheduler pass): its σ, about 4 mm, is
+    // what the estimator is told (1 mm, the default, is an optical mocap's), and its gate
+    // floor is 5 cm (2 cm, the default, rejected a third of the vehicle's samples while it
+    // flew at 0.5 m/s: the quantum plus 20 ms of dating at that speed).
     std::fs::write(
         dir.path().join("ardupilot.toml"),
-        "[fly.thrust]\ncurve = \"linear\"\nmax_thrust_n = 24.74\n\n[estimator]\nposition_sigma = 0.004\n",
+        "[fly.thrust]\ncurve = \"linear\"\nmax_thrust_n = 24.74\n\n\
+         [estimator]\nposition_sigma = 0.004\ngate_floor = 0.05\n",
     )
     .unwrap();
     let (port, mocap) = (free_udp_port(), free_udp_port());

@@ -63,6 +63,9 @@ pub struct FailsafeInput {
     pub fallback: bool,
     /// Vehicle position, NED [m].
     pub position: Vector3<f64>,
+    /// z of the ground the vehicle stood on before take-off, NED [m] (`None`: unknown,
+    /// or the vehicle was airborne from the start): see [`geofence_violation`].
+    pub ground_z: Option<f64>,
 }
 
 /// The failsafe monitor: the rules plus the one counter they need.
@@ -105,7 +108,7 @@ impl Failsafes {
                 return Some(FailsafeReason::StaleMocap { body, age_s: age });
             }
         }
-        if let Some(rule) = geofence_violation(cfg, limits, &i.position) {
+        if let Some(rule) = geofence_violation(cfg, limits, &i.position, i.ground_z) {
             return Some(FailsafeReason::Geofence {
                 position: [i.position.x, i.position.y, i.position.z],
                 rule,
@@ -120,8 +123,26 @@ impl Failsafes {
     }
 }
 
+/// How far below Table 1's z_max the floor the vehicle stood on may lie [m]: a mocap origin
+/// a little above the floor, or a landing spot a little lower than the take-off spot.
+pub const GROUND_BELOW_Z_MAX_M: f64 = 0.5;
+
 /// The geofence rule broken by `p` (NED [m]), if any: Table 1's z range and the xy box.
-pub fn geofence_violation(cfg: &FlyConfig, limits: &Limits, p: &Vector3<f64>) -> Option<String> {
+/// The lowest allowed point is 5 cm below the floor, where the floor is z_max or, when the
+/// vehicle stood lower before take-off (`ground_z`, by at most [`GROUND_BELOW_Z_MAX_M`]),
+/// the ground it stood on: on ArduCopter SITL a vehicle that landed 5 cm below its first
+/// take-off point refused the next take-off as "below the ground".
+pub fn geofence_violation(
+    cfg: &FlyConfig,
+    limits: &Limits,
+    p: &Vector3<f64>,
+    ground_z: Option<f64>,
+) -> Option<String> {
+    let floor = ground_z
+        .filter(|z| z.is_finite())
+        .map_or(limits.z_max, |z| {
+            z.clamp(limits.z_max, limits.z_max + GROUND_BELOW_Z_MAX_M)
+        });
     if !p.iter().all(|v| v.is_finite()) {
         return Some("position is not finite".into());
     }
@@ -131,11 +152,12 @@ pub fn geofence_violation(cfg: &FlyConfig, limits: &Limits, p: &Vector3<f64>) ->
             limits.z_min, -limits.z_min
         ));
     }
-    if p.z > limits.z_max + 0.05 {
-        return Some(format!(
-            "z > z_max = {} m (below the ground, Table 1)",
-            limits.z_max
-        ));
+    if p.z > floor + 0.05 {
+        return Some(if floor == limits.z_max {
+            format!("z > z_max = {} m (below the ground, Table 1)", limits.z_max)
+        } else {
+            format!("z > {floor:.2} m (below the ground the vehicle stood on)")
+        });
     }
     let [x0, x1] = cfg.geofence_x_m;
     let [y0, y1] = cfg.geofence_y_m;
@@ -146,4 +168,31 @@ pub fn geofence_violation(cfg: &FlyConfig, limits: &Limits, p: &Vector3<f64>) ->
         return Some(format!("y outside geofence_y_m [{y0}, {y1}]"));
     }
     None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The floor is where the vehicle stood before take-off when that is lower than
+    /// Table 1's z_max (a landing spot 5–6 cm below the first take-off point on ArduCopter
+    /// SITL), by at most half a metre; never higher than z_max.
+    #[test]
+    fn the_floor_is_the_ground_the_vehicle_stood_on_within_half_a_metre() {
+        let (cfg, limits) = (FlyConfig::default(), Limits::default());
+        let at = |z: f64| Vector3::new(0.0, 0.0, z);
+        // Without a ground: z_max + 5 cm, as before.
+        assert!(geofence_violation(&cfg, &limits, &at(0.04), None).is_none());
+        let e = geofence_violation(&cfg, &limits, &at(0.06), None).unwrap();
+        assert!(e.contains("z > z_max = 0 m"), "{e}");
+        // Stood at +6 cm: it may sit there (and 5 cm lower), not at +12 cm.
+        assert!(geofence_violation(&cfg, &limits, &at(0.06), Some(0.06)).is_none());
+        assert!(geofence_violation(&cfg, &limits, &at(0.10), Some(0.06)).is_none());
+        let e = geofence_violation(&cfg, &limits, &at(0.12), Some(0.06)).unwrap();
+        assert!(e.contains("below the ground the vehicle stood on"), "{e}");
+        // An absurd ground (a mocap origin 3 m off) loosens the floor by 0.5 m at most.
+        assert!(geofence_violation(&cfg, &limits, &at(0.6), Some(3.0)).is_some());
+        // Airborne from the start (ground above z_max): the floor stays z_max.
+        assert!(geofence_violation(&cfg, &limits, &at(0.06), Some(-1.5)).is_some());
+    }
 }

@@ -281,6 +281,8 @@ pub struct Sequencer {
     duration_s: f64,
     start: Vector3<f64>,
     start_yaw: f64,
+    /// z of the vehicle while it waited on the ground for take-off, NED [m].
+    ground_z: Option<f64>,
     phase: Phase,
     since: f64,
     segment: Segment,
@@ -311,6 +313,7 @@ impl Sequencer {
             duration_s,
             start,
             start_yaw,
+            ground_z: None,
             phase: Phase::WaitState,
             since: 0.0,
             segment: Segment::Hold {
@@ -425,6 +428,12 @@ impl Sequencer {
             self.enter(t, Phase::Done, self.segment, &mut log);
         }
 
+        // The ground the vehicle stands on, until it flies.
+        if !self.phase.is_flight() && self.phase != Phase::FailsafeHold {
+            if let Some(x) = &o.x {
+                self.ground_z = Some(x[idx::Z]);
+            }
+        }
         // Failsafes in flight.
         if self.phase.is_flight() || self.phase == Phase::FailsafeHold {
             let fi = FailsafeInput {
@@ -434,6 +443,7 @@ impl Sequencer {
                 link_timeout_s: o.session.link_timeout_s,
                 fallback: o.fallback,
                 position: pos,
+                ground_z: self.ground_z,
             };
             if let Some(reason) = self.failsafes.check(&self.cfg, &self.limits, &fi) {
                 let escalate = match (&reason, self.phase) {
