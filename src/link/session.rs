@@ -607,15 +607,18 @@ impl Session {
                     }
                 }
             }
-            Inbound::CommandAck(a) if a.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
-                if a.result != MavResult::MAV_RESULT_ACCEPTED {
-                    self.events.push(SessionEvent::Warning(format!(
-                        "{} answered SET_MESSAGE_INTERVAL with {}: the telemetry rates are \
-                         the autopilot's own (see the rates measured after engage)",
-                        self.family(),
-                        mav_result_name(a.result)
-                    )));
-                }
+            // A refused telemetry request (an accepted one needs nothing: it is not the
+            // pending command, which the arm below would otherwise leave untouched).
+            Inbound::CommandAck(a)
+                if a.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL
+                    && a.result != MavResult::MAV_RESULT_ACCEPTED =>
+            {
+                self.events.push(SessionEvent::Warning(format!(
+                    "{} answered SET_MESSAGE_INTERVAL with {}: the telemetry rates are \
+                     the autopilot's own (see the rates measured after engage)",
+                    self.family(),
+                    mav_result_name(a.result)
+                )));
             }
             Inbound::CommandAck(a) => {
                 if self.target.is_none() {
