@@ -272,6 +272,9 @@ pub fn controller_state(x: &State, slack: bool) -> State {
     xc
 }
 
+/// Height above its ground at which the vehicle counts as lifted off [m].
+const LIFTED_M: f64 = 0.1;
+
 /// The flight sequencer. See the module doc.
 #[derive(Debug, Clone)]
 pub struct Sequencer {
@@ -281,8 +284,12 @@ pub struct Sequencer {
     duration_s: f64,
     start: Vector3<f64>,
     start_yaw: f64,
-    /// z of the vehicle while it waited on the ground for take-off, NED [m].
+    /// z of the ground the vehicle stands on until it has lifted off, NED [m]: the lowest
+    /// point it reached before lift-off (it sinks a few cm when the motors spool up on
+    /// ArduCopter SITL).
     ground_z: Option<f64>,
+    /// The vehicle has been 10 cm above `ground_z` (the ground stops following it).
+    lifted: bool,
     phase: Phase,
     since: f64,
     segment: Segment,
@@ -314,6 +321,7 @@ impl Sequencer {
             start,
             start_yaw,
             ground_z: None,
+            lifted: false,
             phase: Phase::WaitState,
             since: 0.0,
             segment: Segment::Hold {
@@ -428,10 +436,14 @@ impl Sequencer {
             self.enter(t, Phase::Done, self.segment, &mut log);
         }
 
-        // The ground the vehicle stands on, until it flies.
-        if !self.phase.is_flight() && self.phase != Phase::FailsafeHold {
-            if let Some(x) = &o.x {
-                self.ground_z = Some(x[idx::Z]);
+        // The ground the vehicle stands on, until it has lifted off.
+        let on_ground_phase = !self.phase.is_flight() || self.phase == Phase::Takeoff;
+        if let (Some(x), false, true) = (&o.x, self.lifted, on_ground_phase) {
+            let z = x[idx::Z];
+            if z.is_finite() {
+                let g = self.ground_z.map_or(z, |g| g.max(z));
+                self.ground_z = Some(g);
+                self.lifted = z < g - LIFTED_M;
             }
         }
         // Failsafes in flight.
