@@ -99,6 +99,9 @@ CASES = [
     ("SET_POSITION_TARGET_LOCAL_NED_VELOCITY", 255, 190, 26,
      lambda m: m.set_position_target_local_ned_encode(3000, 1, 1, 1, 2503, 0, 0, 0,
                                                       0.5, -0.25, 0.125, 0, 0, 0, 0.5, 0)),
+    # ArduPilot's older telemetry request, slung's fallback: EXTRA1 (ATTITUDE) at 50 Hz.
+    ("REQUEST_DATA_STREAM_EXTRA1", 255, 190, 27,
+     lambda m: m.request_data_stream_encode(1, 1, 10, 50, 1)),
 ]
 
 

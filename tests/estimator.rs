@@ -1109,3 +1109,59 @@ fn a_gap_longer_than_reinit_after_gap_restarts_the_tracks() {
         );
     }
 }
+
+/// Take-off beside the load the last landing's side-step left: the vehicle on the ground,
+/// the load resting 0.95 l away. The model's taut cable swings that load (here by 0.25 m
+/// within the 0.1 s prediction), and nearer the horizontal, where eq. 15 divides by
+/// Δ_z ≈ 0, the prediction diverges and the estimate is refused (on ArduCopter SITL:
+/// "stale mocap: no vehicle sample for inf s" as a take-off began). With the cable slack
+/// the vehicle is predicted with the load below it, and the load is reported where it
+/// rests.
+#[test]
+fn a_take_off_beside_a_resting_load_keeps_its_estimate() {
+    let p = Params::default();
+    let l = p.cable_length;
+    let mut est = Estimator::new(EstimatorConfig::default(), p).unwrap();
+    let q = quaternion_from_euler(0.0, 0.0, 0.0);
+    let load = Vector3::new(0.95 * l, 0.0, 0.0);
+    let mut refused = 0;
+    let mut last = None;
+    for k in 0..400 {
+        let t = k as f64 / 200.0;
+        // Climbing off the ground at 0.4 m/s after 0.5 s.
+        let z = -0.4 * (t - 0.5).max(0.0);
+        est.push_vehicle(&VehicleSample {
+            t_stamp: Some(t),
+            t_arrival: t,
+            position: Vector3::new(0.0, 0.0, z),
+            quaternion: q,
+        });
+        if k % 20 == 0 {
+            est.push_load(&LoadSample {
+                t_stamp: Some(t),
+                t_arrival: t,
+                position: load,
+            });
+        }
+        // Take-off thrust, 20 % above the hover.
+        let thrust = if t > 0.5 { 1.2 * p.hover_thrust() } else { 0.0 };
+        est.note_command(t, &Input::new(0.0, 0.0, 0.0, thrust));
+        last = est.estimate(t, t + 0.1);
+        if k >= 60 && last.is_none() {
+            refused += 1;
+        }
+    }
+    assert_eq!(refused, 0, "ticks without an estimate");
+    let e = last.expect("an estimate");
+    assert!(e.x.iter().all(|c| c.is_finite()), "{:?}", e.x);
+    assert!(
+        (e.load_position - load).norm() < 0.01,
+        "{:?}",
+        e.load_position
+    );
+    assert!(
+        (e.x[idx::XL] - load.x).abs() < 0.01,
+        "the load as it rests: {}",
+        e.x[idx::XL]
+    );
+}

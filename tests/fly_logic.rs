@@ -3,6 +3,7 @@
 //! anti-windup, and the command output path (hover thrust ≈ 0.79, NaN refused).
 
 use nalgebra::Vector3;
+use slung::fly::sequencer::Segment;
 use slung::fly::{
     cable_slack, controller_state, to_setpoint, ControlSource, FailsafeReason, FlyConfig,
     Observation, OutputError, Phase, Request, Sequencer, SessionView, ZIntegrator,
@@ -55,9 +56,20 @@ fn fly(
     t_max: f64,
     tweak: &mut dyn FnMut(f64, &mut Observation),
 ) -> Flight {
+    fly_with(FlyConfig::default(), start, duration, t_max, None, tweak)
+}
+
+/// [`fly`] with `cfg`, and Ctrl-C at `ctrl_c` [s] if given.
+fn fly_with(
+    cfg: FlyConfig,
+    start: Vector3<f64>,
+    duration: f64,
+    t_max: f64,
+    ctrl_c: Option<f64>,
+    tweak: &mut dyn FnMut(f64, &mut Observation),
+) -> Flight {
     let p = Params::default();
     let traj = FigureEight::default();
-    let cfg = FlyConfig::default();
     let mut seq = Sequencer::new(cfg, p, Limits::default(), &traj, duration);
     let mut pos = start;
     let mut active = false;
@@ -86,7 +98,14 @@ fn fly(
             session: session(active, handed),
         };
         tweak(t, &mut o);
-        let s = seq.step(&o, &traj);
+        let mut request = None;
+        if ctrl_c.is_some_and(|c| t >= c && t < c + TICK / 2.0) {
+            request = seq.shutdown(t, &traj);
+        }
+        let mut s = seq.step(&o, &traj);
+        if s.request.is_none() {
+            s.request = request;
+        }
         match s.request {
             Some(Request::Engage) => {
                 engage_t.get_or_insert(t);
@@ -156,8 +175,11 @@ fn full_sequence_from_the_ground() {
     // Reference speed bounded during the ramps.
     let mut vmax: f64 = 0.0;
     for w in f.steps.windows(2) {
+        // (Hover starts by braking from the trajectory's speed: see
+        // end_of_track_comes_to_rest_along_the_path_before_the_return.)
         if matches!(w[1].1.phase, Phase::Ramp | Phase::Hover | Phase::Sidestep)
             && w[0].1.phase == w[1].1.phase
+            && !matches!(w[1].1.segment, Segment::Brake { .. })
         {
             vmax = vmax.max((w[1].2 - w[0].2).norm() / TICK);
         }
@@ -346,6 +368,190 @@ fn geofence_holds_then_lands() {
     assert!(
         matches!(&fired(&f)[0].1, FailsafeReason::Geofence { rule, .. } if rule.contains("z_min"))
     );
+}
+
+/// The figure-eight flown from an airborne start; Ctrl-C at `at` [s].
+fn ctrl_c_in_track(
+    cfg: FlyConfig,
+    at: f64,
+    tweak: &mut dyn FnMut(f64, &mut Observation),
+) -> Flight {
+    fly_with(
+        cfg,
+        Vector3::new(0.0, 0.0, -1.5),
+        30.0,
+        60.0,
+        Some(at),
+        tweak,
+    )
+}
+
+#[test]
+fn ctrl_c_in_flight_stops_along_the_path_then_hands_over_at_rest() {
+    // Ctrl-C 10 s into the figure-eight's track (which starts ≈ 3 s after engage + settle):
+    // find a tick at the crossing's full speed instead, by first flying without it.
+    let f = fly_with(
+        FlyConfig::default(),
+        Vector3::new(0.0, 0.0, -1.5),
+        30.0,
+        60.0,
+        None,
+        &mut |_, _| {},
+    );
+    let speed = |steps: &[(f64, slung::fly::Step, Vector3<f64>, Vector3<f64>)], i: usize| {
+        (steps[i + 1].2 - steps[i - 1].2).norm() / (2.0 * TICK)
+    };
+    let track: Vec<usize> = (1..f.steps.len() - 1)
+        .filter(|&i| f.steps[i].1.phase == Phase::Track)
+        .collect();
+    let fastest = *track
+        .iter()
+        .max_by(|&&a, &&b| speed(&f.steps, a).total_cmp(&speed(&f.steps, b)))
+        .unwrap();
+    let (t_c, v_c) = (f.steps[fastest].0, speed(&f.steps, fastest));
+    // The figure-eight's top speed, a ω √2 = 1.13 m/s, at the crossing.
+    assert!((v_c - 2.0 * 0.4 * 2f64.sqrt()).abs() < 0.01, "{v_c}");
+
+    let cfg = FlyConfig::default();
+    let (decel, settle) = (cfg.stop_decel_m_s2, cfg.shutdown_settle_s);
+    let f = ctrl_c_in_track(cfg, t_c, &mut |_, _| {});
+    let stop: Vec<&(f64, slung::fly::Step, Vector3<f64>, Vector3<f64>)> = f
+        .steps
+        .iter()
+        .filter(|s| s.1.phase == Phase::Stop)
+        .collect();
+    assert!(
+        f.phases
+            .ends_with(&[Phase::Track, Phase::Stop, Phase::Handover, Phase::Done]),
+        "{:?}",
+        f.phases
+    );
+    // No request while stopping; the hold's request once at rest for `settle`.
+    assert!(stop.iter().all(|s| s.1.request.is_none()));
+    let handover = f
+        .steps
+        .iter()
+        .find(|s| s.1.phase == Phase::Handover)
+        .unwrap();
+    assert_eq!(handover.1.request, Some(Request::HandOver(Handover::Hold)));
+    let took = handover.0 - t_c;
+    let planned = v_c / decel + settle;
+    assert!((took - planned).abs() < 2.0 * TICK, "{took} vs {planned}");
+    // The reference (the perfect vehicle's path) is continuous at Ctrl-C, in position and
+    // velocity, and decelerates at `decel`, never more, to rest.
+    let i0 = f
+        .steps
+        .iter()
+        .position(|s| s.1.phase == Phase::Stop)
+        .unwrap();
+    let p: Vec<Vector3<f64>> = f.steps[i0 - 2..].iter().map(|s| s.2).collect();
+    let v: Vec<Vector3<f64>> = p.windows(2).map(|w| (w[1] - w[0]) / TICK).collect();
+    assert!(
+        (v[1] - v[0]).norm() / TICK <= decel * 1.05,
+        "{:?} {:?}",
+        v[0],
+        v[1]
+    );
+    let a_max = v
+        .windows(2)
+        .map(|w| (w[1] - w[0]).norm() / TICK)
+        .fold(0.0, f64::max);
+    assert!(a_max <= decel * 1.05, "deceleration {a_max} m/s²");
+    let rest = stop.last().unwrap().2;
+    let travelled = (rest - p[1]).norm();
+    assert!(
+        (travelled - v_c * v_c / (2.0 * decel)).abs() < 0.02,
+        "stopping distance {travelled} m"
+    );
+    assert!(
+        stop.iter().all(|s| s.1.integrate),
+        "the z integrator keeps integrating"
+    );
+
+    // 0: hand over at once, moving.
+    let cfg = FlyConfig {
+        stop_decel_m_s2: 0.0,
+        ..FlyConfig::default()
+    };
+    let f = ctrl_c_in_track(cfg, t_c, &mut |_, _| {});
+    assert!(!f.phases.contains(&Phase::Stop), "{:?}", f.phases);
+    let h = f
+        .steps
+        .iter()
+        .find(|s| s.1.phase == Phase::Handover)
+        .unwrap();
+    assert!((h.0 - t_c).abs() < TICK, "{}", h.0);
+
+    // A failsafe while stopping: the autopilot's hold at once, and the hand-over to the
+    // shutdown mode rather than the failsafe's land.
+    let f = ctrl_c_in_track(FlyConfig::default(), t_c, &mut |t, o| {
+        if t > t_c + 0.5 {
+            o.load_age_s = 1.0;
+        }
+    });
+    assert!(
+        f.phases
+            .ends_with(&[Phase::Stop, Phase::Handover, Phase::Done]),
+        "{:?}",
+        f.phases
+    );
+    let reqs: Vec<Request> = f.steps.iter().filter_map(|s| s.1.request).collect();
+    assert!(
+        !reqs.contains(&Request::HandOver(Handover::Land)),
+        "{reqs:?}"
+    );
+    let fs = f.steps.iter().find(|s| s.1.failsafe.is_some()).unwrap();
+    assert!(matches!(
+        fs.1.failsafe,
+        Some(FailsafeReason::StaleMocap { body: "load", .. })
+    ));
+    assert_eq!(fs.1.phase, Phase::Handover);
+    assert_eq!(fs.1.request, Some(Request::HandOver(Handover::Hold)));
+    assert!(fs.0 - t_c < 0.5 + 2.0 * TICK, "{}", fs.0 - t_c);
+}
+
+/// At the end of the trajectory the reference comes to rest along its path at
+/// `stop_decel_m_s2` before it lines back to the first point: no velocity step (ArduCopter
+/// pitched to 26–33°, beyond Table 1's 30°, at the old step from the figure-eight's speed
+/// to the ramp's).
+#[test]
+fn end_of_track_comes_to_rest_along_the_path_before_the_return() {
+    let decel = FlyConfig::default().stop_decel_m_s2;
+    // 10 s of figure-eight: it ends at s = 0.4 (10 − 2) = 3.2 rad, near the crossing.
+    let f = fly(Vector3::new(0.0, 0.0, -1.5), 10.0, 200.0, &mut |_, _| {});
+    let i0 = f
+        .steps
+        .iter()
+        .position(|s| s.1.phase == Phase::Hover)
+        .unwrap();
+    let p: Vec<Vector3<f64>> = f.steps[i0 - 3..i0 + 400].iter().map(|s| s.2).collect();
+    let v: Vec<Vector3<f64>> = p.windows(2).map(|w| (w[1] - w[0]) / TICK).collect();
+    assert!(
+        v[1].norm() > 1.0,
+        "at speed when the track ends: {}",
+        v[1].norm()
+    );
+    let a: Vec<f64> = v.windows(2).map(|w| (w[1] - w[0]).norm() / TICK).collect();
+    // Braking: |a| ≤ decel while the speed falls to zero (≈ 1.1 s); then the line starts.
+    // (The last tick of the brake moves ½ decel δ² ≈ 0.08 mm: a speed of 6 mm/s.)
+    let stop = v
+        .iter()
+        .position(|v| v.norm() < 0.01)
+        .expect("comes to rest");
+    assert!(
+        (stop as f64 * TICK - v[1].norm() / decel).abs() < 3.0 * TICK,
+        "{stop}"
+    );
+    let a_max = a[..stop - 1].iter().cloned().fold(0.0, f64::max);
+    assert!(a_max <= decel * 1.05, "deceleration {a_max} m/s²");
+    // Then back to the first point at the ramp speed.
+    let ramp = FlyConfig::default().ramp_speed_m_s;
+    assert!(
+        (v[stop + 5].norm() - ramp).abs() < 1e-6,
+        "{}",
+        v[stop + 5].norm()
+    );
+    assert!(f.phases.contains(&Phase::Lower), "{:?}", f.phases);
 }
 
 #[test]
@@ -562,6 +768,17 @@ fn fly_config_validation() {
     assert_eq!(
         c.validate("fly", &p, &l).unwrap_err().field,
         "fly.thrust.max_thrust_n"
+    );
+    let c = FlyConfig {
+        stop_decel_m_s2: 0.1,
+        ..Default::default()
+    };
+    let e = c.validate("fly", &p, &l).unwrap_err();
+    assert_eq!(e.field, "fly.stop_decel_m_s2");
+    assert!(
+        e.reason.contains("0 (hand over at once) or at least 0.2"),
+        "{}",
+        e.reason
     );
     let e = toml::from_str::<FlyConfig>("ramp_speed = 1.0").unwrap_err();
     assert!(e.to_string().contains("ramp_speed"));

@@ -148,7 +148,14 @@ fn gcs_heartbeat_at_1_hz_and_discovery_ignores_other_systems() {
 #[test]
 fn px4_streams_setpoints_for_1s_before_offboard_and_retries_after_rejection() {
     let cfg = SessionConfig::default();
-    let mut s = Session::new(cfg.clone(), SessionOptions { arm: true }, 0.0);
+    let mut s = Session::new(
+        cfg.clone(),
+        SessionOptions {
+            arm: true,
+            ..Default::default()
+        },
+        0.0,
+    );
     s.handle_from(
         0.0,
         AP.system,
@@ -310,7 +317,14 @@ fn command_without_ack_times_out_with_a_message() {
 
 #[test]
 fn never_arms_without_the_flag() {
-    let mut s = Session::new(SessionConfig::default(), SessionOptions { arm: false }, 0.0);
+    let mut s = Session::new(
+        SessionConfig::default(),
+        SessionOptions {
+            arm: false,
+            ..Default::default()
+        },
+        0.0,
+    );
     s.handle_from(
         0.0,
         AP.system,
@@ -350,8 +364,15 @@ fn never_arms_without_the_flag() {
     assert!(s.is_active());
 }
 
+/// The hover thrust the tests' fly config implies (ArduCopter SITL's: 1.13 kg at 24.74 N).
+const HOVER: f64 = 0.448;
+
 fn ardupilot_to_param(guid_options: f32) -> (Session, Vec<MavMessage>) {
-    let mut s = Session::new(SessionConfig::default(), SessionOptions { arm: true }, 0.0);
+    let opts = SessionOptions {
+        arm: true,
+        hover_thrust: Some(HOVER),
+    };
+    let mut s = Session::new(SessionConfig::default(), opts, 0.0);
     s.handle_from(
         0.0,
         AP.system,
@@ -398,8 +419,16 @@ fn ardupilot_refuses_without_guid_options_bit_3() {
     assert!(s.failure().unwrap().contains("set GUID_OPTIONS to 15"));
 }
 
-/// The PARAM_REQUEST_READ in `out` (its name), answered with `GUID_TIMEOUT` = `v`.
-fn answer_guid_timeout(s: &mut Session, out: &[MavMessage], t: f64, v: f32) -> Vec<MavMessage> {
+/// The PARAM_REQUEST_READ in `out`, which must be for `name`, answered with `v` of type
+/// `ty` at `t`; what the session sends next.
+fn answer(
+    s: &mut Session,
+    out: &[MavMessage],
+    t: f64,
+    name: &str,
+    v: f32,
+    ty: MavParamType,
+) -> Vec<MavMessage> {
     let names: Vec<String> = out
         .iter()
         .filter_map(|m| match m {
@@ -407,25 +436,47 @@ fn answer_guid_timeout(s: &mut Session, out: &[MavMessage], t: f64, v: f32) -> V
             _ => None,
         })
         .collect();
-    assert_eq!(names, vec!["GUID_TIMEOUT".to_string()]);
+    assert_eq!(names, vec![name.to_string()]);
     assert!(
         commands(out).is_empty(),
-        "no mode switch before GUID_TIMEOUT is read"
+        "no mode switch before {name} is read"
     );
     let pv = decode_from(
         AP.system,
         AP.component,
-        &messages::param_value(
-            "GUID_TIMEOUT",
-            v,
-            MavParamType::MAV_PARAM_TYPE_REAL32,
-            900,
-            11,
-        )
-        .unwrap(),
+        &messages::param_value(name, v, ty, 900, 11).unwrap(),
     );
     s.handle_from(t, AP.system, &pv);
     s.poll(t)
+}
+
+/// After GUID_OPTIONS: the thrust path's parameters as ArduCopter SITL has them once slung's
+/// requirements are met (ATC_ANGLE_BOOST 0 as INT8, MOT_BAT_VOLT_MAX 0, MOT_THST_HOVER
+/// `hover`, MOT_THST_EXPO 0.65); what the session sends next.
+fn answer_thrust_params(
+    s: &mut Session,
+    out: &[MavMessage],
+    t: f64,
+    hover: f32,
+) -> Vec<MavMessage> {
+    use MavParamType::{MAV_PARAM_TYPE_INT8 as I8, MAV_PARAM_TYPE_REAL32 as F32};
+    let out = answer(s, out, t, "ATC_ANGLE_BOOST", 0.0, I8);
+    let out = answer(s, &out, t, "MOT_BAT_VOLT_MAX", 0.0, F32);
+    let out = answer(s, &out, t, "MOT_THST_HOVER", hover, F32);
+    answer(s, &out, t, "MOT_THST_EXPO", 0.65, F32)
+}
+
+/// The thrust parameters answered well, then `GUID_TIMEOUT` = `v`.
+fn answer_guid_timeout(s: &mut Session, out: &[MavMessage], t: f64, v: f32) -> Vec<MavMessage> {
+    let out = answer_thrust_params(s, out, t, HOVER as f32);
+    answer(
+        s,
+        &out,
+        t,
+        "GUID_TIMEOUT",
+        v,
+        MavParamType::MAV_PARAM_TYPE_REAL32,
+    )
 }
 
 fn warnings(s: &mut Session) -> Vec<String> {
@@ -461,7 +512,8 @@ fn ardupilot_guid_timeout_is_read_and_warned_above_1_s() {
     assert!(warnings(&mut s).is_empty());
 
     // No answer: after max_tries a warning, then GUIDED_NOGPS all the same.
-    let (mut s, _) = ardupilot_to_param(8.0);
+    let (mut s, out) = ardupilot_to_param(8.0);
+    answer_thrust_params(&mut s, &out, 0.1, HOVER as f32);
     let mut t = 0.1;
     let mut set_mode = Vec::new();
     for _ in 0..20 {
@@ -482,6 +534,56 @@ fn ardupilot_guid_timeout_is_read_and_warned_above_1_s() {
         "{w:?}"
     );
     assert_eq!(s.guid_timeout_s(), None);
+}
+
+/// ArduCopter scales thrust-as-thrust on its way to the motors by the angle boost and the
+/// battery-voltage compensation (ArduCopter 4.7 SITL: FINDINGS.md, D): slung refuses either,
+/// naming the parameter and the value to set, as for GUID_OPTIONS; unanswered, the same.
+#[test]
+fn ardupilot_thrust_scaling_is_refused_and_hover_thrust_cross_checked() {
+    use MavParamType::{MAV_PARAM_TYPE_INT8 as I8, MAV_PARAM_TYPE_REAL32 as F32};
+    // ArduCopter's defaults: ATC_ANGLE_BOOST 1.
+    let (mut s, out) = ardupilot_to_param(8.0);
+    let out = answer(&mut s, &out, 0.15, "ATC_ANGLE_BOOST", 1.0, I8);
+    assert!(commands(&out).is_empty(), "no mode switch, no arming");
+    let m = s.failure().expect("refused");
+    assert!(m.contains("ATC_ANGLE_BOOST = 1"), "{m}");
+    assert!(m.contains("set ATC_ANGLE_BOOST to 0 and retry"), "{m}");
+    // MOT_BAT_VOLT_MAX 12.8 (copter.parm).
+    let (mut s, out) = ardupilot_to_param(8.0);
+    let out = answer(&mut s, &out, 0.15, "ATC_ANGLE_BOOST", 0.0, I8);
+    let out = answer(&mut s, &out, 0.15, "MOT_BAT_VOLT_MAX", 12.8, F32);
+    assert!(commands(&out).is_empty());
+    let m = s.failure().expect("refused");
+    assert!(m.contains("MOT_BAT_VOLT_MAX = 12.8 V"), "{m}");
+    assert!(m.contains("set MOT_BAT_VOLT_MAX to 0 and retry"), "{m}");
+    // Unanswered: refused, never GUIDED_NOGPS with an unknown thrust path.
+    let (mut s, _) = ardupilot_to_param(8.0);
+    let mut t = 0.1;
+    let mut sent = Vec::new();
+    for _ in 0..20 {
+        t += SessionConfig::default().ack_timeout_s;
+        sent.extend(commands(&s.poll(t)));
+    }
+    assert!(sent.is_empty(), "{sent:?}");
+    let m = s.failure().expect("refused");
+    assert!(
+        m.contains("did not answer PARAM_REQUEST_READ ATC_ANGLE_BOOST after 5 tries"),
+        "{m}"
+    );
+    // MOT_THST_HOVER 0.39 (copter.parm) against the config's 0.448: 13 % low, warned; the
+    // flight goes on. 0.435 (learned in flight): within 10 %, quiet.
+    let (mut s, out) = ardupilot_to_param(8.0);
+    let out = answer_thrust_params(&mut s, &out, 0.15, 0.39);
+    let w = warnings(&mut s);
+    assert_eq!(w.len(), 1, "{w:?}");
+    assert!(w[0].contains("MOT_THST_HOVER = 0.390"), "{}", w[0]);
+    assert!(w[0].contains("hover at 0.448 (-13 %)"), "{}", w[0]);
+    answer(&mut s, &out, 0.2, "GUID_TIMEOUT", 0.5, F32);
+    assert!(s.failure().is_none());
+    let (mut s, out) = ardupilot_to_param(8.0);
+    answer_thrust_params(&mut s, &out, 0.15, 0.435);
+    assert!(warnings(&mut s).is_empty());
 }
 
 #[test]
@@ -612,7 +714,14 @@ fn ardupilot_loiter_hold_is_warned_about_at_engage() {
         ardupilot_hold: slung::link::session::ArduPilotHold::Loiter,
         ..SessionConfig::default()
     };
-    let mut s = Session::new(cfg, SessionOptions { arm: true }, 0.0);
+    let mut s = Session::new(
+        cfg,
+        SessionOptions {
+            arm: true,
+            ..Default::default()
+        },
+        0.0,
+    );
     s.handle_from(
         0.0,
         AP.system,
@@ -637,7 +746,14 @@ fn ardupilot_loiter_hold_is_warned_about_at_engage() {
         .collect();
     assert_eq!(set_mode, vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 5.0, 0.0)]);
     // The default is BRAKE, without a warning.
-    let mut s = Session::new(SessionConfig::default(), SessionOptions { arm: true }, 0.0);
+    let mut s = Session::new(
+        SessionConfig::default(),
+        SessionOptions {
+            arm: true,
+            ..Default::default()
+        },
+        0.0,
+    );
     s.handle_from(
         0.0,
         AP.system,
@@ -655,6 +771,7 @@ fn ardupilot_loiter_hold_is_warned_about_at_engage() {
 /// that then arrive are measured from 1 s to 3 s after engage: a warning under 40 Hz of
 /// ATTITUDE (the estimator would take the body rates from the commands).
 #[test]
+#[allow(deprecated)] // REQUEST_DATA_STREAM: superseded, but ArduPilot obeys it.
 fn ardupilot_telemetry_is_requested_at_engage_and_its_rates_checked() {
     use mavlink::dialects::ardupilotmega as apm;
     let attitude = || {
@@ -687,8 +804,25 @@ fn ardupilot_telemetry_is_requested_at_engage_and_its_rates_checked() {
             }),
         )
     };
-    for (att_hz, lpos_hz, warned) in [(50.0, 30.0, false), (10.0, 0.0, true)] {
-        let mut s = Session::new(SessionConfig::default(), SessionOptions { arm: true }, 0.0);
+    // (ATTITUDE, LOCAL_POSITION_NED) rates before and after a REQUEST_DATA_STREAM [Hz],
+    // whether slung falls back to it, and whether it warns in the end.
+    let cases = [
+        // ArduCopter 4.7 SITL: SET_MESSAGE_INTERVAL obeyed.
+        ((50.0, 30.0), (50.0, 30.0), false, false),
+        // Neither request obeyed: one fallback, then the warning.
+        ((10.0, 0.0), (10.0, 0.0), true, true),
+        // Only the older request obeyed (an older ArduPilot): the fallback fixes it.
+        ((10.0, 0.0), (50.0, 30.0), true, false),
+    ];
+    for (before, after, falls_back, warned) in cases {
+        let mut s = Session::new(
+            SessionConfig::default(),
+            SessionOptions {
+                arm: true,
+                ..Default::default()
+            },
+            0.0,
+        );
         s.handle_from(
             0.0,
             AP.system,
@@ -702,24 +836,55 @@ fn ardupilot_telemetry_is_requested_at_engage_and_its_rates_checked() {
             .collect();
         assert_eq!(asked, vec![(30.0, 20_000.0), (32.0, 33_333.0)]);
         s.take_events();
-        // 4 s of telemetry at the given rates.
+        // 7 s of telemetry at the given rates.
         let mut t = 0.0;
         let (mut na, mut nl) = (0.0, 0.0);
-        while t < 4.0 {
+        let mut streams = Vec::new();
+        let mut fell_back_at = None;
+        while t < 7.0 {
             t += 1e-3;
+            let (att_hz, lpos_hz) = if fell_back_at.is_some() {
+                after
+            } else {
+                before
+            };
             if t * att_hz >= na + 1.0 {
                 na += 1.0;
                 s.handle_from(t, AP.system, &attitude());
+            } else if na > t * att_hz + 1.0 {
+                na = (t * att_hz).floor();
             }
             if lpos_hz > 0.0 && t * lpos_hz >= nl + 1.0 {
                 nl += 1.0;
                 s.handle_from(t, AP.system, &local());
             }
-            s.poll(t);
+            for m in s.poll(t) {
+                if let MavMessage::REQUEST_DATA_STREAM(d) = m {
+                    streams.push((d.req_stream_id as u8, d.req_message_rate, d.start_stop));
+                    assert_eq!(
+                        (d.target_system, d.target_component),
+                        (AP.system, AP.component)
+                    );
+                    fell_back_at.get_or_insert(t);
+                    na = (t * after.0).floor();
+                    nl = (t * after.1).floor();
+                }
+            }
+        }
+        if falls_back {
+            // EXTRA1 (ATTITUDE) at 50 Hz, POSITION (LOCAL_POSITION_NED) at 30 Hz, once,
+            // when the first measurement (1 s to 3 s after engage) came short.
+            assert_eq!(streams, vec![(10, 50, 1), (6, 30, 1)]);
+            assert!(
+                (fell_back_at.unwrap() - 3.0).abs() < 0.01,
+                "{fell_back_at:?}"
+            );
+        } else {
+            assert!(streams.is_empty(), "{streams:?}");
         }
         let hz = s.telemetry_hz().expect("measured");
-        assert!((hz[0] - att_hz).abs() <= 1.0, "{hz:?}");
-        assert!((hz[1] - lpos_hz).abs() <= 1.0, "{hz:?}");
+        assert!((hz[0] - after.0).abs() <= 1.0, "{hz:?}");
+        assert!((hz[1] - after.1).abs() <= 1.0, "{hz:?}");
         let w = warnings(&mut s);
         assert_eq!(
             w.iter().any(|w| w.contains("ATTITUDE under 40 Hz")),
@@ -727,4 +892,39 @@ fn ardupilot_telemetry_is_requested_at_engage_and_its_rates_checked() {
             "{w:?}"
         );
     }
+}
+
+/// A refused SET_MESSAGE_INTERVAL (UNSUPPORTED) makes ArduPilot's session fall back to
+/// REQUEST_DATA_STREAM at once, once for both refusals, without the refusal warning.
+#[test]
+#[allow(deprecated)] // REQUEST_DATA_STREAM: superseded, but ArduPilot obeys it.
+fn ardupilot_refused_message_interval_falls_back_to_request_data_stream() {
+    let mut s = Session::new(SessionConfig::default(), SessionOptions::default(), 0.0);
+    s.handle_from(
+        0.0,
+        AP.system,
+        &heartbeat(AutopilotKind::ArduPilot, 0, false),
+    );
+    s.engage(0.0);
+    s.poll(0.0);
+    s.take_events();
+    let mut streams = Vec::new();
+    for k in 0..2 {
+        let t = 0.1 + 0.01 * k as f64;
+        s.handle_from(
+            t,
+            AP.system,
+            &ack(
+                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                MavResult::MAV_RESULT_UNSUPPORTED,
+            ),
+        );
+        for m in s.poll(t) {
+            if let MavMessage::REQUEST_DATA_STREAM(d) = m {
+                streams.push((d.req_stream_id as u8, d.req_message_rate));
+            }
+        }
+    }
+    assert_eq!(streams, vec![(10, 50), (6, 30)]);
+    assert!(warnings(&mut s).is_empty());
 }

@@ -36,6 +36,7 @@ const VISION_POSITION_ESTIMATE_YAW90: &str = "fd2400000fffbe66000087d61200000000
 const POSITION_TARGET_LOCAL_NED_REF: &str = "fd33000010ffbe550000881300000000803f00000040000040c00000003f00000000000080be00000000000000000000003e0000003f0000000000080156e4";
 const ATT_POS_MOCAP_VEHICLE: &str = "fd28000064c8018a0000b168de3a00000000f304353f0000000000000000f304353f0000a03f000000bf000000c00000c07f43b5";
 const ATT_POS_MOCAP_LOAD: &str = "fd28000065c8028a0000b168de3a000000000000803f0000000000000000000000000000a03f000000bf000040bf0000c07f7c0d";
+const REQUEST_DATA_STREAM_EXTRA1: &str = "fd0600001bffbe420000320001010a01cb55";
 const COMMAND_ACK_TEMP_REJECTED: &str = "fd0a00001201014d0000b000010000000000ffbec5f8";
 const COMMAND_ACK_ACCEPTED: &str = "fd0a00001301014d00009001000000000000ffbe9a6b";
 const ATTITUDE_SAMPLE: &str =
@@ -235,6 +236,20 @@ fn command_long_message_interval_and_request() {
         COMMAND_LONG_REQUEST_MESSAGE,
         hdr(GCS.0, GCS.1, 11),
         &m::request_message(VEHICLE, 148),
+    );
+}
+
+#[test]
+#[allow(deprecated)] // REQUEST_DATA_STREAM: superseded, but ArduPilot obeys it.
+fn request_data_stream_extra1() {
+    check(
+        REQUEST_DATA_STREAM_EXTRA1,
+        hdr(GCS.0, GCS.1, 27),
+        &slung::link::session::ardupilot::request_data_stream(
+            VEHICLE,
+            apm::MavDataStream::MAV_DATA_STREAM_EXTRA1,
+            50,
+        ),
     );
 }
 
@@ -585,7 +600,7 @@ fn constants_match_the_pymavlink_script() {
     let src = include_str!("link_golden.rs");
     let text = String::from_utf8(out.stdout).unwrap();
     let consts: Vec<&str> = text.lines().filter(|l| l.starts_with("const ")).collect();
-    assert_eq!(consts.len(), 27);
+    assert_eq!(consts.len(), 28);
     // rustfmt may wrap long constants: compare with whitespace removed.
     let squash = |s: &str| s.split_whitespace().collect::<String>();
     let src = squash(src);

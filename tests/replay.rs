@@ -387,6 +387,24 @@ fn tick_record_round_trips_bit_exact_through_the_wire() {
     assert_eq!(back.dt.to_bits(), rec.dt.to_bits());
     assert_eq!(back, rec);
     assert_eq!(back.intakes, 1_234_567_890_123);
+    // The Ctrl-C stop's braking segment, in phase Stop, round trips too.
+    let stop = TickRecord {
+        phase: Phase::Stop,
+        segment: Segment::Brake {
+            from: nalgebra::Vector3::new(0.3, -1.0 / 3.0, -1.5),
+            v0: nalgebra::Vector3::new(0.8, 0.8 / 7.0, 0.0),
+            t0: 17.123_456_789,
+            decel: 1.0,
+            yaw: 0.1,
+        },
+        ..rec
+    };
+    let stop_bytes = frame::encode_v2(&h, &stop.to_message());
+    let f = frame::parse_frame(&stop_bytes).unwrap();
+    let slung::link::MavMessage::DEBUG_FLOAT_ARRAY(e) = f.decode().unwrap() else {
+        panic!("not a DEBUG_FLOAT_ARRAY")
+    };
+    assert_eq!(TickRecord::from_message(&e).unwrap(), stop);
     // Another tool's DEBUG_FLOAT_ARRAY is not a tick record.
     let mut other = d.clone();
     other.array_id = 1;

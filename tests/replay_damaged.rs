@@ -9,7 +9,12 @@
 //! recorded it; and the same records as another ground station would have logged them
 //! (without fly's tick records), which replay aligns by best fit: the path that spun
 //! forever on a far-future stamp. The golden reports `tests/data/*.replay.json` were
-//! written by `slung replay --json` of commit 3263ca5, before this change.
+//! written by `slung replay --json` of commit 3263ca5, before this change, and equalled
+//! it byte for byte; since the estimator predicts a slack cable's vehicle with the load
+//! below it (issue 17), five figures moved in their last digits (the re-run estimator
+//! against fly's recorded one: 5.4e-3 in the state, 2.3e-5 m in position, during the
+//! take-off and landing; the other-GCS file's errors by < 2e-3 mm), and the goldens were
+//! written again.
 
 #[path = "common/damage.rs"]
 mod damage;

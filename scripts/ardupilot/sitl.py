@@ -61,7 +61,9 @@ What it does (see FINDINGS.md next to this file for what was measured with it):
    Both bodies are therefore on one clock (the SITL's), which is what slung's mocap
    mapping needs (it maps stamps onto its own clock by the smallest stamp-to-arrival
    delay); over TCP loopback at --speedup 1 the true latency is well below 1 ms.
-6. Runs until SIGTERM/SIGINT or --duration, writing a JSON-lines log (--log): one object per
+6. SIGUSR1 drops the load's mocap for 2 s (a dropout, for slung's stale-mocap failsafe);
+   logged as "drop".
+7. Runs until SIGTERM/SIGINT or --duration, writing a JSON-lines log (--log): one object per
    line with "t" (harness monotonic s since SITL start), "tb" (SITL boot s) and "k" (kind):
      veh   {ned, vned, rpy, q, src}       vehicle truth (SIM_STATE)
      load  {ned, vned, relalt}            payload truth (its GLOBAL_POSITION_INT)
@@ -169,6 +171,7 @@ class Sitl:
         self._last_att = None  # (arrival, time_boot_ms)
         self._mocap_sock = None
         self._mocap_mav = {}
+        self.mocap_drop_until = {}  # comp -> harness time [s] until which its mocap is not sent
         self._callbacks = []
 
     # ------------------------------------------------------------------ lifecycle
@@ -522,8 +525,13 @@ class Sitl:
         self.log("load", tb=round(tb, 4), ned=[round(a, 4) for a in ned], vned=ld["vned"], relalt=ld["relalt"])
         self._send_mocap(2, tb, [1.0, 0.0, 0.0, 0.0], ned)
 
+    def drop_mocap(self, comp, seconds):
+        """Stop sending component `comp`'s mocap for `seconds` (a dropout, for failsafe tests)."""
+        self.mocap_drop_until[comp] = self.now() + seconds
+        self.log("drop", comp=comp, seconds=seconds)
+
     def _send_mocap(self, comp, tb, q, ned):
-        if self._mocap_sock is None:
+        if self._mocap_sock is None or self.now() < self.mocap_drop_until.get(comp, -1.0):
             return
         cov = [float("nan")] + [0.0] * 20
         msg = mav.MAVLink_att_pos_mocap_message(int(round(tb * 1e6)), q, ned[0], ned[1], ned[2], cov)
@@ -731,6 +739,9 @@ def main(argv=None):
 
     signal.signal(signal.SIGTERM, _term)
     signal.signal(signal.SIGINT, _term)
+    holder = {}
+    # SIGUSR1: the load's mocap drops out for 2 s (slung's stale-mocap failsafe, 0.5 s).
+    signal.signal(signal.SIGUSR1, lambda *_: holder["sitl"].drop_mocap(2, 2.0) if "sitl" in holder else None)
     origin = None
     if a.origin:
         lat, lon, alt = (float(v) for v in a.origin.split(","))
@@ -738,6 +749,7 @@ def main(argv=None):
     s = Sitl(udp_port=a.port, mocap=a.mocap, log_path=a.log, params=a.param,
              default_params=not a.no_default_params, vehicle_hz=a.vehicle_hz,
              terrain_alt=a.terrain_alt, origin=origin, keep_dir=a.keep_dir, quiet=a.quiet)
+    holder["sitl"] = s
     try:
         s.start()
         if not a.no_wait_ekf:

@@ -265,6 +265,10 @@ const INIT_ACCEL_SIGMA: f64 = 10.0;
 const CA_EXTRAPOLATION_MAX: f64 = 0.05;
 /// Weight of a new measurement in the transport-delay mean.
 const DELAY_SMOOTHING: f64 = 0.02;
+/// A load nearer the vehicle than l minus this hangs on a slack cable [m].
+pub const SLACK_MARGIN_M: f64 = 0.05;
+/// A load within this height of the ground (z = 0, NED) rests on it [m].
+pub const RESTING_HEIGHT_M: f64 = 0.05;
 
 /// A body's filtered state at one time.
 #[derive(Debug, Clone, Copy, Default)]
@@ -888,6 +892,25 @@ impl Estimator {
         x[idx::PSI] = v.euler[2];
     }
 
+    /// The cable is slack: the load nearer the vehicle than l − [`SLACK_MARGIN_M`], or
+    /// resting on the ground (within [`RESTING_HEIGHT_M`] of z = 0, NED). The same rule as
+    /// `fly`'s sequencer with its defaults (`slack_margin_m`, `touchdown_height_m`).
+    fn slack(&self, x: &State, load: &Post) -> bool {
+        let r = [x[idx::X], x[idx::Y], x[idx::Z]];
+        dist(&r, &load.pos) < self.params.cable_length - SLACK_MARGIN_M
+            || -load.pos[2] < RESTING_HEIGHT_M
+    }
+
+    /// The load straight below the vehicle, moving with it (x_L, y_L ← x, y; u_L, v_L ←
+    /// the vehicle's NED velocity).
+    fn hang_below(x: &mut State) {
+        let v = model::dynamics::vehicle_velocity_ned(x);
+        x[idx::XL] = x[idx::X];
+        x[idx::YL] = x[idx::Y];
+        x[idx::UL] = v.x;
+        x[idx::VL] = v.y;
+    }
+
     fn put_load(x: &mut State, l: &Post) {
         x[idx::XL] = l.pos[0];
         x[idx::YL] = l.pos[1];
@@ -924,6 +947,16 @@ impl Estimator {
         Self::put_vehicle(&mut x, &self.vehicle.at(t0)?);
         Self::put_load(&mut x, &self.load.at(t0)?);
         let load_now = self.load.at(t1)?;
+        // A slack cable (the load resting on the ground, or nearer than l): the model's
+        // taut cable would put a load resting 0.9 l away at the horizontal, where eq. 15
+        // divides by Δ_z ≈ 0 and the prediction diverges (a take-off on ArduCopter SITL
+        // next to the load left by the last landing's side-step ended in "no state").
+        // The vehicle is predicted with the load hanging below it, as the controller is
+        // fed it (fly's sequencer), and the load is reported as measured.
+        let slack = self.slack(&x, &load_now);
+        if slack {
+            Self::hang_below(&mut x);
+        }
         if t1 > t0 {
             // Coast both bodies on the model to the newer sample, then take the newer
             // body's own measurement there.
@@ -933,18 +966,25 @@ impl Estimator {
             } else {
                 Self::put_load(&mut x, &load_now);
             }
+            if slack {
+                Self::hang_below(&mut x);
+            }
         }
-        let x_meas = x;
+        let mut x_meas = x;
         let t_target = if self.cfg.predict {
             t_apply.clamp(t1, t1 + self.cfg.max_prediction)
         } else {
             t1
         };
-        let x_pred = if t_target > t1 {
+        let mut x_pred = if t_target > t1 {
             self.propagate(x, t1, t_target)
         } else {
             x
         };
+        if slack {
+            Self::put_load(&mut x_meas, &load_now);
+            Self::put_load(&mut x_pred, &load_now);
+        }
         if !x_pred.iter().chain(x_meas.iter()).all(|c| c.is_finite()) {
             return None;
         }

@@ -104,7 +104,15 @@ pub struct FlyConfig {
     pub geofence_y_m: [f64; 2],
     /// Where Ctrl-C hands the vehicle: `hold` or `land`.
     pub on_shutdown: Handover,
-    /// Longest wait for the hand-over to be confirmed at shutdown [s].
+    /// slung's stops bring the reference to rest along its path at this deceleration: at
+    /// the end of the trajectory (before the return to hover) and on Ctrl-C in flight
+    /// (before the hand-over). 0: no stop (the return to hover starts at once, and Ctrl-C
+    /// hands over moving: ArduCopter's BRAKE then stops at 7.5 m/s²) [m/s²].
+    pub stop_decel_m_s2: f64,
+    /// After that stop, how long slung holds the point before handing over [s].
+    pub shutdown_settle_s: f64,
+    /// Longest wait for the hand-over to be confirmed at shutdown (counted from the
+    /// request, after the stop) [s].
     pub shutdown_timeout_s: f64,
     /// Mocap system id of the tracked bodies [-].
     pub mocap_system_id: u8,
@@ -152,6 +160,8 @@ impl Default for FlyConfig {
             geofence_x_m: [-3.5, 3.5],
             geofence_y_m: [-3.5, 3.5],
             on_shutdown: Handover::Hold,
+            stop_decel_m_s2: 1.0,
+            shutdown_settle_s: 1.0,
             shutdown_timeout_s: 3.0,
             mocap_system_id: 200,
             vehicle_component_id: 1,
@@ -240,6 +250,15 @@ impl FlyConfig {
                 ));
             }
         }
+        validate::within(&f("stop_decel_m_s2"), self.stop_decel_m_s2, 0.0, 5.0)?;
+        if self.stop_decel_m_s2 > 0.0 && self.stop_decel_m_s2 < 0.2 {
+            return Err(ConfigError::new(
+                f("stop_decel_m_s2"),
+                self.stop_decel_m_s2,
+                "must be 0 (hand over at once) or at least 0.2 m/s² (a stop of at most 5 s)",
+            ));
+        }
+        validate::within(&f("shutdown_settle_s"), self.shutdown_settle_s, 0.0, 10.0)?;
         validate::within(&f("shutdown_timeout_s"), self.shutdown_timeout_s, 0.1, 60.0)?;
         if self.vehicle_component_id == self.load_component_id {
             return Err(ConfigError::new(

@@ -56,7 +56,7 @@ pub struct TickRecord {
 }
 
 /// All phases, in the order of their record index.
-pub const PHASES: [Phase; 13] = [
+pub const PHASES: [Phase; 14] = [
     Phase::WaitState,
     Phase::Engage,
     Phase::Takeoff,
@@ -70,6 +70,7 @@ pub const PHASES: [Phase; 13] = [
     Phase::FailsafeHold,
     Phase::FailsafeLand,
     Phase::Done,
+    Phase::Stop,
 ];
 
 fn split(v: f64) -> (f32, f32) {
@@ -126,6 +127,20 @@ impl TickRecord {
                 seg[0] = t0;
                 2.0
             }
+            Segment::Brake {
+                from,
+                v0,
+                t0,
+                decel,
+                yaw,
+            } => {
+                seg[..3].copy_from_slice(from.as_slice());
+                seg[3..6].copy_from_slice(v0.as_slice());
+                seg[6] = t0;
+                seg[7] = decel;
+                seg[8] = yaw;
+                3.0
+            }
         };
         for (k, v) in seg.iter().enumerate() {
             put(SEG + 2 * k, *v);
@@ -177,6 +192,13 @@ impl TickRecord {
                 yaw: seg[8],
             },
             2 => Segment::Trajectory { t0: seg[0] },
+            3 => Segment::Brake {
+                from: Vector3::new(seg[0], seg[1], seg[2]),
+                v0: Vector3::new(seg[3], seg[4], seg[5]),
+                t0: seg[6],
+                decel: seg[7],
+                yaw: seg[8],
+            },
             _ => return None,
         };
         let source = match d[28] as u8 {

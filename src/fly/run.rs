@@ -11,9 +11,10 @@
 //!   integrator and the output path, and queues the setpoint. A slow solve delays only this
 //!   thread: heartbeats and packet reading go on.
 //!
-//! Shutdown (Ctrl-C): the control thread hands the vehicle to the `on_shutdown` mode and
-//! keeps streaming until the autopilot confirms it (or `shutdown_timeout_s` passes); only
-//! then does the stream stop.
+//! Shutdown (Ctrl-C): in flight, the control thread first brings the vehicle to rest under
+//! its own controller (the sequencer's [`Phase::Stop`], a few seconds at most), then hands
+//! it to the `on_shutdown` mode and keeps streaming until the autopilot confirms it (or
+//! `shutdown_timeout_s` passes); only then does the stream stop.
 //!
 //! Time: seconds since the start of `run` on the monotonic clock, read only here, in whole
 //! microseconds (so the tick time recorded in the tlog's tick record, see
@@ -349,7 +350,13 @@ pub async fn run(
 
     let mut session = Session::new(
         fly.session.clone(),
-        SessionOptions { arm: opts.arm },
+        SessionOptions {
+            arm: opts.arm,
+            hover_thrust: fly
+                .thrust
+                .normalise(settings.config.model.hover_thrust())
+                .ok(),
+        },
         now_s(t0),
     );
     let (gs, gc) = (fly.session.gcs_system_id, fly.session.gcs_component_id);
@@ -392,7 +399,14 @@ pub async fn run(
         tokio::select! {
             _ = &mut shutdown, if !shutdown_seen => {
                 shutdown_seen = true;
-                tracing::warn!("shutdown requested: handing the vehicle to {:?}", fly.on_shutdown);
+                if fly.stop_decel_m_s2 > 0.0 {
+                    tracing::warn!(
+                        "shutdown requested: stopping at {} m/s², holding {} s, then handing the vehicle to {:?}",
+                        fly.stop_decel_m_s2, fly.shutdown_settle_s, fly.on_shutdown
+                    );
+                } else {
+                    tracing::warn!("shutdown requested: handing the vehicle to {:?}", fly.on_shutdown);
+                }
                 shared.lock().map(|mut s| s.shutdown = true).ok();
             }
             Some((from_mocap_link, r)) = rx_rx.recv() => {
@@ -720,6 +734,7 @@ fn control_loop(
     let mut next = now_s(t0);
     let mut last_fallback = false;
     let mut shutdown_at: Option<f64> = None;
+    let mut handover_at: Option<f64> = None;
     // The report's per-tick buffers, sized for the planned flight (the trajectory plus a
     // minute of take-off, hover and landing; at most an hour), so that the 80 Hz loop does
     // not reallocate and copy them while flying.
@@ -765,7 +780,12 @@ fn control_loop(
             }
             out.phases.push((t, seq.phase()));
         }
-        if shutdown_at.is_some_and(|s| t - s > fly.shutdown_timeout_s) {
+        // The wait for the autopilot's confirmation counts from the hand-over request,
+        // after the stop (which the sequencer bounds: MAX_BRAKE_S + shutdown_settle_s).
+        if shutdown_at.is_some() && handover_at.is_none() && seq.phase() != Phase::Stop {
+            handover_at = Some(t);
+        }
+        if handover_at.is_some_and(|s| t - s > fly.shutdown_timeout_s) {
             tracing::error!(
                 "shutdown: the autopilot did not confirm the hand-over within {} s; stopping the stream",
                 fly.shutdown_timeout_s

@@ -6,11 +6,15 @@
 //! The sequence: wait for fresh state of vehicle and load → engage (offboard, armed) →
 //! take off with the load resting on the ground (vertical climb at `climb_speed_m_s` to a
 //! height of l + `lift_m`) → ramp at `ramp_speed_m_s` to the trajectory's first point →
-//! fly the trajectory for the duration → return to hover at the first point for `hover_s` →
+//! fly the trajectory for the duration → come to rest along its path (at `stop_decel_m_s2`)
+//! and return to hover at the first point for `hover_s` →
 //! lower until the load touches down, then `lower_extra_m` more so the cable goes slack →
 //! move sideways by `sidestep_m` (≥ l/2) → descend to `land_height_m` → hand over to the
 //! autopilot's land mode, which lands and disarms. A vehicle already airborne with its load
-//! hanging skips the takeoff and ramps from where it is.
+//! hanging skips the takeoff and ramps from where it is. Ctrl-C in flight
+//! ([`Sequencer::shutdown`]) brings the reference to rest along its path
+//! ([`Segment::Brake`], [`Phase::Stop`]) and holds it for `shutdown_settle_s` before the
+//! hand-over to the `on_shutdown` mode.
 //!
 //! While the cable is slack (|r − r_L| < l − `slack_margin_m`, or the load on the ground),
 //! the controller is fed the load as hanging straight below the vehicle
@@ -43,7 +47,8 @@ pub enum Phase {
     Ramp,
     /// Flying the trajectory.
     Track,
-    /// Back to hover at the first point.
+    /// Back to hover at the first point (after coming to rest along the trajectory's
+    /// path, at `stop_decel_m_s2`).
     Hover,
     /// Lowering until the load touches down and the cable is slack.
     Lower,
@@ -53,6 +58,12 @@ pub enum Phase {
     Land,
     /// Handing over to the autopilot (land, or the shutdown mode).
     Handover,
+    /// Ctrl-C in flight: the reference decelerates to rest along its own path (at
+    /// `stop_decel_m_s2`) and slung's controller holds it there for
+    /// `shutdown_settle_s`, so that the autopilot's hold takes over a vehicle at rest with
+    /// the load damped (ArduCopter's BRAKE stops at 7.5 m/s²: from 1.1 m/s, the load's
+    /// swing pulled the altitude 0.31 m off).
+    Stop,
     /// Failsafe hold (autopilot hold, or LQR hold after solver fallbacks).
     FailsafeHold,
     /// Failsafe land (autopilot land mode).
@@ -75,6 +86,7 @@ impl Phase {
             Phase::Sidestep => "sidestep",
             Phase::Land => "land",
             Phase::Handover => "handover",
+            Phase::Stop => "stop",
             Phase::FailsafeHold => "failsafe_hold",
             Phase::FailsafeLand => "failsafe_land",
             Phase::Done => "done",
@@ -92,9 +104,13 @@ impl Phase {
                 | Phase::Lower
                 | Phase::Sidestep
                 | Phase::Land
+                | Phase::Stop
         )
     }
 }
+
+/// The longest deceleration of a Ctrl-C stop [s] (see [`Sequencer::shutdown`]).
+pub const MAX_BRAKE_S: f64 = 5.0;
 
 /// A piece of reference, in absolute time t [s] (the sequencer's clock).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -111,6 +127,27 @@ pub enum Segment {
     },
     /// The trajectory, started at `t0` [s].
     Trajectory { t0: f64 },
+    /// Decelerate to rest from `from` (NED [m]) moving at `v0` (NED [m/s]) at time `t0`
+    /// [s], at `decel` [m/s²] along v0: r(τ) = from + v0 τ − ½ decel v̂0 τ² for
+    /// τ ≤ |v0|/decel, then at rest.
+    Brake {
+        from: Vector3<f64>,
+        v0: Vector3<f64>,
+        t0: f64,
+        decel: f64,
+        yaw: f64,
+    },
+}
+
+/// How long a [`Segment::Brake`] decelerates [s] (0 for a decoded record's non-positive
+/// or non-finite deceleration: at rest at once).
+fn brake_time(v0: &Vector3<f64>, decel: f64) -> f64 {
+    let v = v0.norm();
+    if decel > 0.0 && decel.is_finite() && v.is_finite() {
+        v / decel
+    } else {
+        0.0
+    }
 }
 
 impl Segment {
@@ -126,6 +163,7 @@ impl Segment {
                 ..
             } => t0 + (to - from).norm() / speed,
             Segment::Trajectory { .. } => f64::INFINITY,
+            Segment::Brake { v0, t0, decel, .. } => t0 + brake_time(v0, *decel),
         }
     }
 }
@@ -158,11 +196,29 @@ impl Reference for PhaseReference<'_> {
                 from + d * (s / n)
             }
             Segment::Trajectory { t0 } => self.trajectory.position(t - t0),
+            Segment::Brake {
+                from,
+                v0,
+                t0,
+                decel,
+                ..
+            } => {
+                let tb = brake_time(&v0, decel);
+                let tau = (t - t0).clamp(0.0, tb);
+                // v0 τ − ½ decel v̂0 τ² = v0 τ (1 − τ / (2 t_b)).
+                if tb > 0.0 {
+                    from + v0 * (tau * (1.0 - tau / (2.0 * tb)))
+                } else {
+                    from
+                }
+            }
         }
     }
     fn yaw(&self, t: f64) -> f64 {
         match self.segment {
-            Segment::Hold { yaw, .. } | Segment::Line { yaw, .. } => yaw,
+            Segment::Hold { yaw, .. } | Segment::Line { yaw, .. } | Segment::Brake { yaw, .. } => {
+                yaw
+            }
             Segment::Trajectory { t0 } => self.trajectory.yaw(t - t0),
         }
     }
@@ -300,6 +356,8 @@ pub struct Sequencer {
     arrived_at: Option<f64>,
     airborne_at_engage: bool,
     engage_hold: Option<Vector3<f64>>,
+    /// Ctrl-C has been seen (a failsafe hold then hands over instead of waiting to land).
+    shutdown: bool,
 }
 
 impl Sequencer {
@@ -335,6 +393,7 @@ impl Sequencer {
             arrived_at: None,
             airborne_at_engage: false,
             engage_hold: None,
+            shutdown: false,
         }
     }
 
@@ -381,6 +440,31 @@ impl Sequencer {
         self.arrived_at = None;
     }
 
+    /// A [`Segment::Brake`] that takes the current reference's position and velocity at
+    /// `t` to rest at `decel` [m/s²] (continuous in both, so no step for the controller).
+    /// The velocity is capped at `decel · MAX_BRAKE_S` (a reference faster than that
+    /// cannot have been followed anyway), which bounds the stop.
+    fn brake(&self, t: f64, trajectory: &dyn Reference, decel: f64) -> Segment {
+        let r = self.reference(trajectory);
+        let h = 0.01;
+        let from = r.position(t);
+        let mut v0 = (r.position(t + h) - r.position(t - h)) / (2.0 * h);
+        if !v0.iter().all(|v| v.is_finite()) {
+            v0 = Vector3::zeros();
+        }
+        let vmax = decel * MAX_BRAKE_S;
+        if v0.norm() > vmax {
+            v0 *= vmax / v0.norm();
+        }
+        Segment::Brake {
+            from,
+            v0,
+            t0: t,
+            decel,
+            yaw: r.yaw(t),
+        }
+    }
+
     fn line(&self, t: f64, from: Vector3<f64>, to: Vector3<f64>, speed: f64) -> Segment {
         Segment::Line {
             from,
@@ -392,12 +476,22 @@ impl Sequencer {
     }
 
     /// Ctrl-C: hand the vehicle to the `on_shutdown` mode (nothing to hand over before
-    /// engaging). Returns the request for the session, if any.
+    /// engaging). In flight under slung's own controller, and with a positive
+    /// `stop_decel_m_s2`, first [`Phase::Stop`]: the request comes from [`Self::step`]
+    /// once the vehicle has been brought to rest. Returns the request for the session, if
+    /// any.
     pub fn shutdown(&mut self, t: f64, trajectory: &dyn Reference) -> Option<Request> {
         let mut log = None;
+        self.shutdown = true;
         match self.phase {
             Phase::WaitState | Phase::Done => {
                 self.enter(t, Phase::Done, self.segment, &mut log);
+                None
+            }
+            Phase::Stop | Phase::Handover => None,
+            p if p.is_flight() && !self.lqr_hold && self.cfg.stop_decel_m_s2 > 0.0 => {
+                let seg = self.brake(t, trajectory, self.cfg.stop_decel_m_s2);
+                self.enter(t, Phase::Stop, seg, &mut log);
                 None
             }
             _ => {
@@ -566,11 +660,22 @@ impl Sequencer {
             Phase::Track => {
                 if let Segment::Trajectory { t0 } = self.segment {
                     if t - t0 >= self.duration_s {
-                        let from = self.ref_position(t, trajectory);
-                        let seg = self.line(t, from, self.start, self.cfg.ramp_speed_m_s);
+                        // Come to rest along the path first (no velocity step: the paper's
+                        // vehicle pitched to 26–33° here on ArduCopter, beyond Table 1's
+                        // 30°), then line back to the first point.
+                        let seg = if self.cfg.stop_decel_m_s2 > 0.0 {
+                            self.brake(t, trajectory, self.cfg.stop_decel_m_s2)
+                        } else {
+                            let from = self.ref_position(t, trajectory);
+                            self.line(t, from, self.start, self.cfg.ramp_speed_m_s)
+                        };
                         self.enter(t, Phase::Hover, seg, &mut log);
                     }
                 }
+            }
+            Phase::Hover if seg_done && matches!(self.segment, Segment::Brake { .. }) => {
+                let from = self.ref_position(t, trajectory);
+                self.segment = self.line(t, from, self.start, self.cfg.ramp_speed_m_s);
             }
             Phase::Hover => {
                 if seg_done {
@@ -624,6 +729,25 @@ impl Sequencer {
                     request = Some(Request::HandOver(Handover::Land));
                 }
             }
+            Phase::Stop => {
+                if seg_done {
+                    let at = *self.arrived_at.get_or_insert(t);
+                    if t - at >= self.cfg.shutdown_settle_s {
+                        let seg = Segment::Hold {
+                            p: self.ref_position(t, trajectory),
+                            yaw: self.start_yaw,
+                        };
+                        self.enter(t, Phase::Handover, seg, &mut log);
+                        request = Some(Request::HandOver(self.cfg.on_shutdown));
+                    }
+                }
+            }
+            Phase::FailsafeHold if self.shutdown => {
+                // A failsafe during the Ctrl-C stop: its hold was requested; hand over to
+                // the shutdown mode now rather than wait to land.
+                self.enter(t, Phase::Handover, self.segment, &mut log);
+                request = Some(Request::HandOver(self.cfg.on_shutdown));
+            }
             Phase::FailsafeHold => {
                 if t - self.since >= self.cfg.failsafe_hold_s {
                     self.enter(t, Phase::FailsafeLand, self.segment, &mut log);
@@ -658,6 +782,7 @@ impl Sequencer {
                 | Phase::Lower
                 | Phase::Sidestep
                 | Phase::Land
+                | Phase::Stop
         );
         Step {
             phase: self.phase,

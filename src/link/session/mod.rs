@@ -11,11 +11,16 @@
 //!   `MAV_CMD_DO_SET_MODE` (param1 = 1 custom, param2 = 6 OFFBOARD); confirmed by a
 //!   COMMAND_ACK ACCEPTED **and** a HEARTBEAT whose `custom_mode` main mode (bits 16–23) is 6.
 //!   TEMPORARILY_REJECTED is retried `max_tries` times with exponential backoff.
-//! - **ArduPilot**: PARAM_REQUEST_READ `GUID_OPTIONS`; unless bit 3 (value 8, "thrust as
-//!   thrust") is set the session refuses (ArduPilot would read our thrust as a climb rate);
-//!   then `GUID_TIMEOUT`, reported (a warning above [`GUID_TIMEOUT_WARN_S`]); ATTITUDE and
-//!   LOCAL_POSITION_NED requested ([`TELEMETRY_REQUEST`]; both families have their rates
-//!   measured after engage, a warning under [`MIN_ATTITUDE_HZ`]); then
+//! - **ArduPilot**: PARAM_REQUEST_READ of [`ardupilot::ENGAGE_PARAMS`], one after the
+//!   other, each judged by [`ardupilot::judge`]: unless `GUID_OPTIONS` has bit 3 (value 8,
+//!   "thrust as thrust") the session refuses (ArduPilot would read our thrust as a climb
+//!   rate), likewise unless `ATC_ANGLE_BOOST` and `MOT_BAT_VOLT_MAX` are 0 (thrust scaled on
+//!   its way to the motors); `MOT_THST_HOVER` is cross-checked against the configured hover
+//!   thrust, `GUID_TIMEOUT` reported (a warning above [`GUID_TIMEOUT_WARN_S`]); ATTITUDE and
+//!   LOCAL_POSITION_NED are requested at discovery ([`TELEMETRY_REQUEST`]; both families
+//!   have their rates measured, ArduPilot after discovery, PX4 after engage; ArduPilot falls back once to REQUEST_DATA_STREAM where
+//!   SET_MESSAGE_INTERVAL is refused or falls short, then a warning under
+//!   [`MIN_ATTITUDE_HZ`]); then
 //!   DO_SET_MODE GUIDED_NOGPS (custom mode 20), confirmed by ACK and heartbeat.
 //! - **Arming**: `MAV_CMD_COMPONENT_ARM_DISARM` is sent only when [`SessionOptions::arm`] is
 //!   true. Without it the session waits for someone else (the pilot) to arm.
@@ -48,12 +53,10 @@ pub const TELEMETRY_REQUEST: [(u32, f64); 2] = [(30, 50.0), (32, 30.0)];
 pub const RATE_WINDOW_S: (f64, f64) = (1.0, 3.0);
 /// An ATTITUDE rate below this is warned about [Hz].
 pub const MIN_ATTITUDE_HZ: f64 = 40.0;
-/// A `GUID_TIMEOUT` above this is warned about at engage [s]: until it runs out, the last
-/// body rates of a controller that died keep acting (measured on ArduCopter 4.7 SITL: a
-/// 0.3 rad/s yaw rate went on for the whole 3 s default).
-pub const GUID_TIMEOUT_WARN_S: f64 = 1.0;
-/// The `GUID_OPTIONS` bit that makes ArduPilot read SET_ATTITUDE_TARGET thrust as thrust.
-pub const GUID_OPTIONS_THRUST_AS_THRUST: i64 = 8;
+pub mod ardupilot;
+
+use ardupilot::{Verdict, ENGAGE_PARAMS};
+pub use ardupilot::{GUID_OPTIONS_THRUST_AS_THRUST, GUID_TIMEOUT_WARN_S};
 
 /// Which hold mode ArduPilot is handed to.
 ///
@@ -153,10 +156,13 @@ impl SessionConfig {
 }
 
 /// Choices made on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct SessionOptions {
     /// Send MAV_CMD_COMPONENT_ARM_DISARM(arm). Without it the session never arms.
     pub arm: bool,
+    /// The normalised hover thrust [0, 1] the thrust model and masses imply, cross-checked
+    /// against ArduPilot's `MOT_THST_HOVER` at engage (None: not checked).
+    pub hover_thrust: Option<f64>,
 }
 
 /// Where the vehicle is handed to.
@@ -260,8 +266,8 @@ pub struct Session {
     pending: Option<(Purpose, Pending)>,
     param_sent_at: f64,
     param_tries: u32,
-    /// The ArduPilot parameter being read at engage.
-    param_name: &'static str,
+    /// Index into [`ENGAGE_PARAMS`] of the ArduPilot parameter being read at engage.
+    param_index: usize,
     /// ArduPilot `GUID_TIMEOUT` [s], once read.
     guid_timeout_s: Option<f64>,
     /// The window [s] over which the telemetry rates are measured after engage, and the
@@ -270,6 +276,8 @@ pub struct Session {
     rate_counts: [u32; 2],
     /// (ATTITUDE, LOCAL_POSITION_NED) rates [Hz], once measured.
     telemetry_hz: Option<[f64; 2]>,
+    /// ArduPilot: REQUEST_DATA_STREAM has been sent (once at most).
+    data_streams_requested: bool,
     outbox: Vec<MavMessage>,
     events: Vec<SessionEvent>,
     disarm_requested: bool,
@@ -306,11 +314,12 @@ impl Session {
             pending: None,
             param_sent_at: t,
             param_tries: 0,
-            param_name: "GUID_OPTIONS",
+            param_index: 0,
             guid_timeout_s: None,
             rate_window: None,
             rate_counts: [0; 2],
             telemetry_hz: None,
+            data_streams_requested: false,
             outbox: Vec::new(),
             events: Vec::new(),
             disarm_requested: false,
@@ -399,23 +408,10 @@ impl Session {
         if self.state != SessionState::Ready {
             return;
         }
-        self.rate_window = Some((t + RATE_WINDOW_S.0, t + RATE_WINDOW_S.1));
-        self.rate_counts = [0; 2];
-        if let (Some(AutopilotKind::ArduPilot), Some(target)) = (self.autopilot, self.target) {
-            // ArduCopter streams neither until asked (measured on 4.7 SITL: HEARTBEAT
-            // only); PX4's onboard link already sends ATTITUDE at ~100 Hz and
-            // LOCAL_POSITION_NED at ~30 Hz, which a request could only lower.
-            for (id, hz) in TELEMETRY_REQUEST {
-                self.outbox.push(messages::set_message_interval(
-                    target,
-                    id,
-                    (1e6 / hz).round() as i64,
-                ));
-            }
-            self.info(format!(
-                "requested ATTITUDE at {} Hz and LOCAL_POSITION_NED at {} Hz (SET_MESSAGE_INTERVAL)",
-                TELEMETRY_REQUEST[0].1, TELEMETRY_REQUEST[1].1
-            ));
+        if self.autopilot == Some(AutopilotKind::Px4) {
+            // ArduPilot's were opened at discovery, with its requests.
+            self.rate_window = Some((t + RATE_WINDOW_S.0, t + RATE_WINDOW_S.1));
+            self.rate_counts = [0; 2];
         }
         match self.autopilot {
             Some(AutopilotKind::Px4) => {
@@ -433,7 +429,7 @@ impl Session {
                     ));
                 }
                 self.state = SessionState::CheckingParam;
-                self.param_name = "GUID_OPTIONS";
+                self.param_index = 0;
                 self.param_tries = 0;
                 self.send_param_request(t);
             }
@@ -522,7 +518,7 @@ impl Session {
         let Some(target) = self.target else { return };
         self.param_tries += 1;
         self.param_sent_at = t;
-        match messages::param_request_read(target, self.param_name) {
+        match messages::param_request_read(target, ENGAGE_PARAMS[self.param_index]) {
             Ok(m) => self.outbox.push(m),
             Err(e) => self.fail(format!("cannot encode PARAM_REQUEST_READ: {e}")),
         }
@@ -541,20 +537,69 @@ impl Session {
         }
     }
 
-    /// Report ArduPilot's `GUID_TIMEOUT` [s]: what a lost controller means on this vehicle.
-    fn note_guid_timeout(&mut self, v: f64) {
-        self.guid_timeout_s = Some(v);
-        let what = format!(
-            "ArduPilot GUID_TIMEOUT = {v:.2} s: if slung stops, the last body rates and \
-             thrust act for {v:.2} s, then ArduCopter levels and holds altitude in GUIDED_NOGPS"
-        );
-        if v > GUID_TIMEOUT_WARN_S {
-            self.events.push(SessionEvent::Warning(format!(
-                "{what}; above {GUID_TIMEOUT_WARN_S} s: set GUID_TIMEOUT to 0.5"
-            )));
-        } else {
-            self.info(what);
+    /// Act on the verdict on the parameter being read, then read the next one, or switch
+    /// to GUIDED_NOGPS after the last.
+    fn on_param_verdict(&mut self, t: f64, verdict: Verdict) {
+        match verdict {
+            Verdict::Info(m) => self.info(m),
+            Verdict::Warn(m) => self.events.push(SessionEvent::Warning(m)),
+            Verdict::Refuse(m) => return self.fail(m),
         }
+        if self.param_index + 1 < ENGAGE_PARAMS.len() {
+            self.param_index += 1;
+            self.param_tries = 0;
+            self.send_param_request(t);
+        } else {
+            self.start_guided_nogps(t);
+        }
+    }
+
+    /// ArduPilot, at discovery: ArduCopter streams neither ATTITUDE nor LOCAL_POSITION_NED
+    /// until asked (measured on 4.7 SITL: HEARTBEAT only), and with `vehicle_source =
+    /// "autopilot"` they are the vehicle's state, which the sequence waits for before it
+    /// engages. PX4's onboard link already sends ATTITUDE at ~100 Hz and LOCAL_POSITION_NED
+    /// at ~30 Hz, which a request could only lower. The rates are measured from 1 s to 3 s
+    /// after.
+    fn request_telemetry(&mut self, t: f64, target: Target) {
+        for (id, hz) in TELEMETRY_REQUEST {
+            self.outbox.push(messages::set_message_interval(
+                target,
+                id,
+                (1e6 / hz).round() as i64,
+            ));
+        }
+        self.rate_window = Some((t + RATE_WINDOW_S.0, t + RATE_WINDOW_S.1));
+        self.rate_counts = [0; 2];
+        self.info(format!(
+            "requested ATTITUDE at {} Hz and LOCAL_POSITION_NED at {} Hz (SET_MESSAGE_INTERVAL)",
+            TELEMETRY_REQUEST[0].1, TELEMETRY_REQUEST[1].1
+        ));
+    }
+
+    /// ArduPilot, once: ask for the telemetry with REQUEST_DATA_STREAM instead
+    /// ([`ardupilot::DATA_STREAM_FALLBACK`]), and measure the rates again from 1 s to 3 s
+    /// after. Returns whether it asked now.
+    fn request_data_streams(&mut self, t: f64, why: &str) -> bool {
+        let (Some(AutopilotKind::ArduPilot), Some(target)) = (self.autopilot, self.target) else {
+            return false;
+        };
+        if self.data_streams_requested {
+            return false;
+        }
+        self.data_streams_requested = true;
+        for (id, hz) in ardupilot::DATA_STREAM_FALLBACK {
+            self.outbox
+                .push(ardupilot::request_data_stream(target, id, hz));
+        }
+        self.rate_window = Some((t + RATE_WINDOW_S.0, t + RATE_WINDOW_S.1));
+        self.rate_counts = [0; 2];
+        self.info(format!(
+            "{why}: requested ATTITUDE (EXTRA1) at {} Hz and LOCAL_POSITION_NED (POSITION) at \
+             {} Hz with REQUEST_DATA_STREAM instead",
+            ardupilot::DATA_STREAM_FALLBACK[0].1,
+            ardupilot::DATA_STREAM_FALLBACK[1].1
+        ));
+        true
     }
 
     /// The (ATTITUDE, LOCAL_POSITION_NED) rates [Hz] measured from 1 s to 3 s after engage
@@ -613,12 +658,17 @@ impl Session {
                 if a.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL
                     && a.result != MavResult::MAV_RESULT_ACCEPTED =>
             {
-                self.events.push(SessionEvent::Warning(format!(
-                    "{} answered SET_MESSAGE_INTERVAL with {}: the telemetry rates are \
-                     the autopilot's own (see the rates measured after engage)",
+                let why = format!(
+                    "{} answered SET_MESSAGE_INTERVAL with {}",
                     self.family(),
                     mav_result_name(a.result)
-                )));
+                );
+                if !self.request_data_streams(t, &why) && !self.data_streams_requested {
+                    self.events.push(SessionEvent::Warning(format!(
+                        "{why}: the telemetry rates are the autopilot's own (see the rates \
+                         measured after engage)"
+                    )));
+                }
             }
             Inbound::CommandAck(a) => {
                 if self.target.is_none() {
@@ -635,46 +685,26 @@ impl Session {
                 if Some(p.sysid) != self.target.map(|t| t.system) {
                     return;
                 }
-                if self.state == SessionState::CheckingParam
-                    && self.param_name == "GUID_TIMEOUT"
-                    && p.name == "GUID_TIMEOUT"
-                {
-                    match p.as_f32().filter(|v| v.is_finite()) {
-                        Some(v) => self.note_guid_timeout(v as f64),
-                        None => self.events.push(SessionEvent::Warning(format!(
-                            "ArduPilot GUID_TIMEOUT has an unreadable value {} (type {:?})",
-                            p.raw_value, p.param_type
-                        ))),
-                    }
-                    self.start_guided_nogps(t);
-                }
-                if self.state == SessionState::CheckingParam
-                    && self.param_name == "GUID_OPTIONS"
-                    && p.name == "GUID_OPTIONS"
-                {
+                let name = ENGAGE_PARAMS[self.param_index];
+                if self.state == SessionState::CheckingParam && p.name == name {
+                    // ArduPilot C-casts integer parameters into the float.
                     let v = p
                         .as_int(ParamEncoding::CCast)
-                        .or_else(|| p.as_f32().map(|f| f as i64));
-                    match v {
-                        Some(v) if v & GUID_OPTIONS_THRUST_AS_THRUST != 0 => {
-                            self.info(format!(
-                                "ArduPilot GUID_OPTIONS = {v}: bit 3 (thrust as thrust) is set"
-                            ));
-                            self.param_name = "GUID_TIMEOUT";
-                            self.param_tries = 0;
-                            self.send_param_request(t);
+                        .map(|v| v as f64)
+                        .or_else(|| p.as_f32().map(f64::from));
+                    let verdict = match v {
+                        Some(v) => {
+                            if name == "GUID_TIMEOUT" && v.is_finite() {
+                                self.guid_timeout_s = Some(v);
+                            }
+                            ardupilot::judge(name, v, self.opts.hover_thrust)
                         }
-                        Some(v) => self.fail(format!(
-                            "ArduPilot GUID_OPTIONS = {v} lacks bit 3 (value 8, thrust as thrust): \
-                             refusing GUIDED_NOGPS, because ArduPilot would read our thrust as a \
-                             climb rate; set GUID_OPTIONS to {} and retry",
-                            v | GUID_OPTIONS_THRUST_AS_THRUST
-                        )),
-                        None => self.fail(format!(
-                            "ArduPilot GUID_OPTIONS has an unreadable value {} (type {:?})",
+                        None => Verdict::Refuse(format!(
+                            "ArduPilot {name} has an unreadable value {} (type {:?})",
                             p.raw_value, p.param_type
                         )),
-                    }
+                    };
+                    self.on_param_verdict(t, verdict);
                 }
             }
             _ => {}
@@ -713,6 +743,9 @@ impl Session {
                     target,
                 });
                 self.state = SessionState::Ready;
+                if h.autopilot == AutopilotKind::ArduPilot {
+                    self.request_telemetry(t, target);
+                }
             }
             Some(target) => {
                 if h.sysid != target.system || h.compid != target.component {
@@ -952,7 +985,11 @@ impl Session {
                     "telemetry from the autopilot: ATTITUDE {:.1} Hz, LOCAL_POSITION_NED {:.1} Hz",
                     hz[0], hz[1]
                 );
-                if hz[0] < MIN_ATTITUDE_HZ {
+                if hz[0] < MIN_ATTITUDE_HZ
+                    && self.request_data_streams(t, &format!("{line} after SET_MESSAGE_INTERVAL"))
+                {
+                    // Measured again over a new window.
+                } else if hz[0] < MIN_ATTITUDE_HZ {
                     self.events.push(SessionEvent::Warning(format!(
                         "{line}: ATTITUDE under {MIN_ATTITUDE_HZ} Hz, so the estimator takes the \
                          body rates from the commands instead of the gyros"
@@ -967,19 +1004,8 @@ impl Session {
             && t - self.param_sent_at >= self.cfg.ack_timeout_s
         {
             if self.param_tries >= self.cfg.max_tries {
-                let n = self.param_tries;
-                if self.param_name == "GUID_OPTIONS" {
-                    self.fail(format!(
-                        "ArduPilot did not answer PARAM_REQUEST_READ GUID_OPTIONS after {n} tries"
-                    ));
-                } else {
-                    self.events.push(SessionEvent::Warning(format!(
-                        "ArduPilot did not answer PARAM_REQUEST_READ {} after {n} tries: its \
-                         setpoint-loss behaviour is unknown",
-                        self.param_name
-                    )));
-                    self.start_guided_nogps(t);
-                }
+                let v = ardupilot::unanswered(ENGAGE_PARAMS[self.param_index], self.param_tries);
+                self.on_param_verdict(t, v);
             } else {
                 self.send_param_request(t);
             }
