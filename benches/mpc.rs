@@ -57,7 +57,7 @@ fn record(cfg: &Config) -> Vec<(State, Vec<State>)> {
 }
 
 fn percentile(v: &mut [f64], p: f64) -> f64 {
-    slung::sim::metrics::percentile(v, p)
+    slung::metrics::percentile(v, p)
 }
 
 fn bench(c: &mut Criterion) {

@@ -102,6 +102,13 @@ CASES = [
     # ArduPilot's older telemetry request, slung's fallback: EXTRA1 (ATTITUDE) at 50 Hz.
     ("REQUEST_DATA_STREAM_EXTRA1", 255, 190, 27,
      lambda m: m.request_data_stream_encode(1, 1, 10, 50, 1)),
+    # The lockstep handshake (src/link/lockstep.rs): the SITL's marker for plant time
+    # 12.3875 s, and fly's reply to it (both broadcast: target 0/0, the MAVLink 2
+    # extension fields, truncated; pymavlink 2.4.50's TIMESYNC has no target fields).
+    ("TIMESYNC_LOCKSTEP_MARKER", 1, 1, 28,
+     lambda m: m.timesync_encode(0, 12387500000)),
+    ("TIMESYNC_LOCKSTEP_REPLY", 255, 190, 29,
+     lambda m: m.timesync_encode(12387500000, 12387500000)),
 ]
 
 

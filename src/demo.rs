@@ -11,8 +11,8 @@
 use crate::config::Config;
 use crate::fly::run::{FlyOptions, FlyReport, FlySettings};
 use crate::fly::Phase;
+use crate::metrics::{self, Metrics, RunInfo, Tick};
 use crate::mpc::{Controller, Reference};
-use crate::sim::metrics::{self, Metrics, RunInfo, Tick};
 use crate::sitl::server::{Server, ServerOptions};
 use crate::sitl::Snapshot;
 use std::future::Future;
@@ -33,6 +33,11 @@ pub struct DemoOptions {
     pub out_dir: PathBuf,
     /// Print `fly`'s status line while flying.
     pub status_line: bool,
+    /// Fly in lockstep with the SITL (see [`crate::link::lockstep`]): as fast as both
+    /// compute, and the same flight every time.
+    pub lockstep: bool,
+    /// Raise fly's control thread to SCHED_FIFO ([`crate::fly::realtime`]).
+    pub realtime: bool,
 }
 
 /// What the demo measured.
@@ -87,6 +92,7 @@ pub async fn run(
         ServerOptions {
             link: "udpin:127.0.0.1:0".into(),
             trace: Some(trace_tx),
+            lockstep_step_s: opts.lockstep.then(|| cfg.controller.tick_s()),
             ..ServerOptions::default()
         },
     )
@@ -130,6 +136,8 @@ pub async fn run(
         trajectory: opts.trajectory,
         bound: None,
         signing: None,
+        lockstep: opts.lockstep,
+        realtime: opts.realtime,
     };
     let report = crate::fly::run::run(settings, fly_opts, shutdown)
         .await

@@ -15,6 +15,7 @@ pub mod demo;
 pub mod estimator;
 pub mod fly;
 pub mod link;
+pub mod metrics;
 pub mod model;
 pub mod mpc;
 pub mod replay;

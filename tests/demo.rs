@@ -1,27 +1,72 @@
 //! `slung demo` end to end: the SITL and `fly` in one process over loopback UDP on
 //! ephemeral ports, flying the PX4-style sequence from the ground: take off with the load
 //! resting beside the feet, a short figure-eight, lower the load, side-step, land. About
-//! 30 s of real time.
+//! 30 s of plant time: once in real time, and in lockstep (a few seconds each), where the
+//! same flight must come out twice.
 
 use slung::cli::build_controller;
 use slung::config::Config;
-use slung::demo::{self, DemoOptions};
+use slung::demo::{self, DemoOptions, DemoResult};
 use slung::link::tlog::TlogReader;
+use slung::link::MavMessage;
 use slung::mpc::{ControllerKind, FigureEight};
+use std::path::{Path, PathBuf};
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn px4_demo_takes_off_tracks_lowers_and_lands() {
-    let dir = tempfile::tempdir().unwrap();
+/// The demo with the 8 s figure-eight, written to `dir`.
+async fn demo_8s(dir: PathBuf, lockstep: bool) -> DemoResult {
     let cfg = Config::default();
     let opts = DemoOptions {
         controller: build_controller(&cfg, ControllerKind::Mpc, "riccati").unwrap(),
         lqr: build_controller(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
         trajectory: Box::new(FigureEight::default()),
         duration_s: 8.0,
-        out_dir: dir.path().to_path_buf(),
+        out_dir: dir,
         status_line: false,
+        lockstep,
+        realtime: false,
     };
-    let r = demo::run(&cfg, opts, std::future::pending()).await.unwrap();
+    demo::run(&cfg, opts, std::future::pending()).await.unwrap()
+}
+
+/// A tlog as (µs since its first record, sender, sequence, message), with the fields that
+/// hold wall-clock figures zeroed: the solve time in fly's tick record (DEBUG_FLOAT_ARRAY
+/// data[50..52]) and its `solve_ms` NAMED_VALUE_FLOAT.
+fn tlog_without_wall_clock(path: &Path) -> Vec<(u64, u8, u8, u8, String)> {
+    let (records, counts) = TlogReader::open(path).unwrap().read_all();
+    assert!(counts.is_clean(), "{counts:?}");
+    let t0 = records.first().map(|r| r.timestamp_us).unwrap_or(0);
+    records
+        .into_iter()
+        .map(|r| {
+            let mut msg = r.msg;
+            match &mut msg {
+                MavMessage::DEBUG_FLOAT_ARRAY(d) => {
+                    d.data[50] = 0.0;
+                    d.data[51] = 0.0;
+                }
+                MavMessage::NAMED_VALUE_FLOAT(v) if v.name.to_str() == Ok("solve_ms") => {
+                    v.value = 0.0;
+                }
+                _ => {}
+            }
+            (
+                r.timestamp_us - t0,
+                r.header.system_id as u8,
+                r.header.component_id,
+                r.header.sequence,
+                format!("{msg:?}"),
+            )
+        })
+        .collect()
+}
+
+/// In real time, then in lockstep twice (see [`check_lockstep_against`]).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn px4_demo_takes_off_tracks_lowers_and_lands_and_lockstep_repeats_it() {
+    let dir = tempfile::tempdir().unwrap();
+    // The lockstep flights fly while the real-time one does (they need no wall clock).
+    let lockstep = tokio::spawn(lockstep_twice());
+    let r = demo_8s(dir.path().to_path_buf(), false).await;
     let phases: Vec<&str> = r.report.phases.iter().map(|p| p.1.as_str()).collect();
     eprintln!("phases {phases:?}, failsafe {:?}", r.report.failsafe);
     for p in [
@@ -58,4 +103,67 @@ async fn px4_demo_takes_off_tracks_lowers_and_lands() {
         .read_all();
     assert!(counts.is_clean(), "{counts:?}");
     assert!(records.len() > 1000);
+    // Command latency in real time: a sample waits at most one control period (12.5 ms)
+    // for its tick, plus the solve and the send.
+    let lat = r.report.latency.expect("latency");
+    assert!(
+        lat.arrival_p50_ms > 0.0 && lat.arrival_p50_ms <= 12.5,
+        "{lat:?}"
+    );
+    // The same demo in lockstep (one real-time flight per test run is enough).
+    let (a, b, dirs) = lockstep.await.unwrap();
+    check_lockstep_against(&r, &a, &b, &dirs);
+}
+
+/// Lockstep (`slung demo --lockstep`): the same flight twice, record for record and byte
+/// for byte (apart from the solve times, which are wall-clock figures), and the tracking of
+/// the real-time flight within 0.5 mm.
+/// Two lockstep demos, one after the other, and their folders.
+async fn lockstep_twice() -> (DemoResult, DemoResult, [tempfile::TempDir; 2]) {
+    let dirs = [(); 2].map(|_| tempfile::tempdir().unwrap());
+    let a = demo_8s(dirs[0].path().to_path_buf(), true).await;
+    let b = demo_8s(dirs[1].path().to_path_buf(), true).await;
+    (a, b, dirs)
+}
+
+/// `rt`: the real-time flight of the same demo; `a`, `b`: the lockstep ones, in `dirs`.
+fn check_lockstep_against(
+    rt: &DemoResult,
+    a: &DemoResult,
+    b: &DemoResult,
+    dirs: &[tempfile::TempDir; 2],
+) {
+    for r in [a, b] {
+        assert!(r.report.failsafe.is_none(), "{:?}", r.report.failsafe);
+        assert!(r.load_lowered && r.disarmed);
+        // No time passes between a marker and the setpoint it answers; the newest sample
+        // was true at most one mocap period (200 Hz) before.
+        let lat = r.report.latency.expect("latency");
+        assert_eq!(lat.arrival_max_ms, 0.0, "{lat:?}");
+        assert!(lat.stamp_max_ms <= 5.0 + 1e-6, "{lat:?}");
+    }
+    let (ta, tb) = (
+        tlog_without_wall_clock(&dirs[0].path().join("flight.tlog")),
+        tlog_without_wall_clock(&dirs[1].path().join("flight.tlog")),
+    );
+    assert!(ta.len() > 10_000, "{} records", ta.len());
+    assert_eq!(ta.len(), tb.len(), "record counts");
+    if let Some(i) = (0..ta.len()).find(|&i| ta[i] != tb[i]) {
+        panic!("record {i} differs:\n{:?}\n{:?}", ta[i], tb[i]);
+    }
+    // The stamps are plant time: the tick records sit on the 80 Hz grid exactly.
+    let ticks: Vec<f64> = a.report.ticks.iter().map(|k| k.t).collect();
+    assert!(ticks
+        .windows(2)
+        .all(|w| ((w[1] - w[0]) * 80.0 - 1.0).abs() < 1e-3));
+    let (m, mrt) = (&a.metrics, &rt.metrics);
+    eprintln!(
+        "lockstep {:.2} / {:.2} mm, real time {:.2} / {:.2} mm",
+        m.mean_abs_x_err_vehicle_mm,
+        m.mean_abs_x_err_load_mm,
+        mrt.mean_abs_x_err_vehicle_mm,
+        mrt.mean_abs_x_err_load_mm
+    );
+    assert!((m.mean_abs_x_err_vehicle_mm - mrt.mean_abs_x_err_vehicle_mm).abs() <= 0.5);
+    assert!((m.mean_abs_x_err_load_mm - mrt.mean_abs_x_err_load_mm).abs() <= 0.5);
 }

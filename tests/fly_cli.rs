@@ -60,16 +60,16 @@ fn fly_refuses_a_bad_fly_section() {
     assert!(err.contains("ramp_speed"), "{err}");
 }
 
-/// `slung demo --json` flies the whole sequence against the built-in SITL and prints one
-/// line of JSON with the same metrics keys as `slung sim --json`, measured on the
-/// figure-eight. About 35 s of real time: ignored by default.
+/// `slung demo --lockstep --json` flies the whole sequence against the built-in SITL and
+/// prints one line of JSON with the same metrics keys as `slung sim --json`, measured on the
+/// figure-eight (about 30 s of plant time, a few seconds of wall time in lockstep).
 #[test]
-#[ignore]
 fn demo_json_has_the_sim_metrics_keys() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("demo");
     let (ok, stdout, err) = slung(&[
         "demo",
+        "--lockstep",
         "--duration",
         "8",
         "--json",

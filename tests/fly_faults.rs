@@ -100,9 +100,8 @@ fn no_failsafe_and_tracked(f: &Flown) {
 }
 
 /// The figures the bounds of this file are derived from: hover and the sidestep with no
-/// fault. Two flights of 9 s: `cargo test --release --test fly_faults -- --ignored nominal`.
+/// fault. Two flights of 9 s of plant time, in lockstep (a second or two of wall time).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore]
 async fn nominal_hover_and_sidestep() {
     let dir = tempfile::tempdir().unwrap();
     let f = fly_with(

@@ -8,8 +8,8 @@
 mod common;
 
 use common::fly::{
-    airborne, airborne_with_dropout, check_stale_mocap_failsafe, fly_against, fly_options,
-    fly_with, hover_options, phase_at, phases, print_report, start_sitl, Flown,
+    airborne, airborne_with_dropout, check_stale_mocap_failsafe, fly_against, fly_against_realtime,
+    fly_options, fly_with, hover_options, phase_at, phases, print_report, start_sitl, Flown,
 };
 use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage, COMMAND_LONG_DATA};
 use slung::cli::build_controller_untimed;
@@ -100,7 +100,17 @@ fn replay_lqr(tlog: &Path, cfg: &Config, reestimate: bool) -> ReplayResult {
 async fn px4_airborne_mpc_on_the_wire_and_ctrl_c_hands_over_to_loiter() {
     let dir = tempfile::tempdir().unwrap();
     let tlog = dir.path().join("fly.tlog");
-    let f = hover(airborne(), ControllerKind::Mpc, 7.0, &tlog).await;
+    // In real time: the 80 Hz wire rate on the wall clock, and the command latency.
+    let f = fly_against_realtime(airborne(), FlySettings::default(), 7.0, |connect| {
+        fly_options(
+            connect,
+            ControllerKind::Mpc,
+            Box::new(Hover::default()),
+            60.0,
+            &tlog,
+        )
+    })
+    .await;
     let r = &f.report;
     print_report(r);
     let phases = f.phases();
@@ -151,6 +161,27 @@ async fn px4_airborne_mpc_on_the_wire_and_ctrl_c_hands_over_to_loiter() {
         solve[solve.len() - 1]
     );
     assert!((rate - 80.0).abs() <= 4.0, "setpoint rate {rate} Hz");
+    // The command latency, per setpoint: a sample waits at most one control period (12.5
+    // ms) for its tick, plus the solve and the send; its stamp is no later than its
+    // arrival. Replay reads the same figures back from the tlog.
+    let lat = r.latency.expect("latency measured");
+    eprintln!("{}", lat.summary());
+    assert!(
+        lat.samples as f64 >= 0.9 * r.setpoints_sent as f64,
+        "{lat:?}"
+    );
+    assert!(
+        lat.arrival_p50_ms > 0.0 && lat.arrival_p50_ms <= 12.5,
+        "{lat:?}"
+    );
+    assert!(lat.arrival_p99_ms <= 25.0, "{lat:?}");
+    assert!(lat.stamp_p50_ms >= lat.arrival_p50_ms - 1e-3, "{lat:?}");
+    let replayed = replay_lqr(&tlog, &Config::default(), false)
+        .latency
+        .expect("replay reads the latency records");
+    assert_eq!(replayed.samples, lat.samples);
+    assert!((replayed.arrival_p50_ms - lat.arrival_p50_ms).abs() < 1e-3);
+    assert!((replayed.stamp_max_ms - lat.stamp_max_ms).abs() < 1e-3);
     let mpc_solved = r.ticks.iter().filter(|t| t.status == "solved").count();
     assert!(
         mpc_solved as f64 > 0.95 * r.ticks.len() as f64,
@@ -257,9 +288,8 @@ async fn ardupilot_with_bit_3_flies_guided_nogps_and_hands_over_to_brake() {
 
 /// The whole sequence from the ground with `--arm`: take off with the load resting on the
 /// ground, hover, lower the load until it touches down, move sideways, land. About 30 s of
-/// real time, so ignored by default: `cargo test --release --test fly_run -- --ignored`.
+/// plant time, flown in lockstep (a few seconds of wall time).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore]
 async fn px4_full_sequence_from_the_ground_with_the_load() {
     let dir = tempfile::tempdir().unwrap();
     let tlog = dir.path().join("full.tlog");
@@ -634,4 +664,27 @@ async fn offboard_loss_failsafe_when_the_controller_stops() {
         .await;
     assert!(landed.is_some(), "the failsafe never landed");
     sitl.stop().await;
+}
+
+/// `--realtime`: the control thread runs under SCHED_FIFO where the OS permits it, and the
+/// report says why not where it does not (a probe thread tells which case this machine is).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn realtime_raises_the_control_thread_or_says_why_not() {
+    let permitted = std::thread::spawn(slung::fly::realtime::raise_current_thread)
+        .join()
+        .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("rt.tlog");
+    let f = fly_against(airborne(), FlySettings::default(), 2.0, |connect| {
+        let mut o = hover_options(connect, &tlog);
+        o.realtime = true;
+        o
+    })
+    .await;
+    assert!(f.report.failsafe.is_none(), "{:?}", f.report.failsafe);
+    match (permitted, f.report.realtime.clone().expect("asked for")) {
+        (Ok(()), Ok(())) => {}
+        (Err(_), Err(why)) => assert!(why.contains("CAP_SYS_NICE"), "{why}"),
+        (p, r) => panic!("probe {p:?}, flight {r:?}"),
+    }
 }

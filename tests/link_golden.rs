@@ -37,6 +37,8 @@ const POSITION_TARGET_LOCAL_NED_REF: &str = "fd33000010ffbe550000881300000000803
 const ATT_POS_MOCAP_VEHICLE: &str = "fd28000064c8018a0000b168de3a00000000f304353f0000000000000000f304353f0000a03f000000bf000000c00000c07f43b5";
 const ATT_POS_MOCAP_LOAD: &str = "fd28000065c8028a0000b168de3a000000000000803f0000000000000000000000000000a03f000000bf000040bf0000c07f7c0d";
 const REQUEST_DATA_STREAM_EXTRA1: &str = "fd0600001bffbe420000320001010a01cb55";
+const TIMESYNC_LOCKSTEP_MARKER: &str = "fd0d00001c01016f00000000000000000000e03f5ae2022299";
+const TIMESYNC_LOCKSTEP_REPLY: &str = "fd0d00001dffbe6f0000e03f5ae202000000e03f5ae202bd2f";
 const COMMAND_ACK_TEMP_REJECTED: &str = "fd0a00001201014d0000b000010000000000ffbec5f8";
 const COMMAND_ACK_ACCEPTED: &str = "fd0a00001301014d00009001000000000000ffbe9a6b";
 const ATTITUDE_SAMPLE: &str =
@@ -251,6 +253,28 @@ fn request_data_stream_extra1() {
             50,
         ),
     );
+}
+
+/// The lockstep handshake: the SITL's marker (parsed by fly) and fly's reply (parsed by the
+/// SITL), for plant time 12.3875 s.
+#[test]
+fn timesync_lockstep_marker_and_reply() {
+    use slung::link::lockstep;
+    let m = check(
+        TIMESYNC_LOCKSTEP_MARKER,
+        hdr(VEHICLE.system as u32, VEHICLE.component, 28),
+        &lockstep::marker(12.3875),
+    );
+    let (t, ns) = lockstep::parse_marker(&m).expect("a marker");
+    assert_eq!(ns, 12_387_500_000);
+    assert!((t - 12.3875).abs() < 1e-12, "{t}");
+    let r = check(
+        TIMESYNC_LOCKSTEP_REPLY,
+        hdr(GCS.0, GCS.1, 29),
+        &lockstep::reply(12_387_500_000, 12.3875),
+    );
+    assert_eq!(lockstep::parse_reply(&r), Some(12_387_500_000));
+    assert_eq!(lockstep::parse_marker(&r), None);
 }
 
 #[test]
@@ -600,7 +624,7 @@ fn constants_match_the_pymavlink_script() {
     let src = include_str!("link_golden.rs");
     let text = String::from_utf8(out.stdout).unwrap();
     let consts: Vec<&str> = text.lines().filter(|l| l.starts_with("const ")).collect();
-    assert_eq!(consts.len(), 28);
+    assert_eq!(consts.len(), 30);
     // rustfmt may wrap long constants: compare with whitespace removed.
     let squash = |s: &str| s.split_whitespace().collect::<String>();
     let src = squash(src);

@@ -86,7 +86,7 @@ fn run_script(py: &std::path::Path, name: &str, args: &[&std::ffi::OsStr]) -> Ve
 fn first_difference(
     a: &ReplayResult,
     b: &ReplayResult,
-) -> Option<(usize, slung::sim::metrics::Tick, slung::sim::metrics::Tick)> {
+) -> Option<(usize, slung::metrics::Tick, slung::metrics::Tick)> {
     if a.ticks.len() != b.ticks.len() {
         return Some((a.ticks.len().min(b.ticks.len()), a.ticks[0], b.ticks[0]));
     }
@@ -95,8 +95,8 @@ fn first_difference(
         .map(|i| (i, a.ticks[i], b.ticks[i]))
 }
 
-/// One SITL flight (the demo sequence with a 2 s figure-eight, about 22 s of real time)
-/// serves the reproduction, determinism and corruption checks.
+/// One SITL flight (the demo sequence with a 2 s figure-eight, about 22 s of plant time,
+/// flown in lockstep) serves the reproduction, determinism and corruption checks.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn recorded_sitl_flight_replays_to_the_recorded_commands() {
     let dir = tempfile::tempdir().unwrap();
@@ -111,6 +111,8 @@ async fn recorded_sitl_flight_replays_to_the_recorded_commands() {
         duration_s: 2.0,
         out_dir: dir.path().to_path_buf(),
         status_line: false,
+        lockstep: true,
+        realtime: false,
     };
     let flown = demo::run(&cfg, opts, std::future::pending()).await.unwrap();
     let tlog = dir.path().join("flight.tlog");

@@ -60,10 +60,15 @@ fn replay_bytes(bytes: Vec<u8>) -> ReplayResult {
     )
 }
 
-/// The report without the keys this change added (the refused-stamp counts, which are
-/// zero on a clean file), serialised as the CLI prints it.
+/// The report without the keys added since the golden files were written (the
+/// refused-stamp counts, which are zero on a clean file, and the command latency, which
+/// this older flight did not record), serialised as the CLI prints it.
 fn without_new_keys(r: &ReplayResult) -> String {
     let mut j = r.to_json();
+    assert_eq!(
+        j.as_object_mut().unwrap().remove("latency").unwrap(),
+        serde_json::Value::Null
+    );
     let tlog = j["tlog"].as_object_mut().unwrap();
     assert_eq!(
         tlog.remove("rejected_stamps").unwrap(),

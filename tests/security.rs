@@ -222,6 +222,8 @@ async fn fly_through(
         trajectory,
         bound: None,
         signing: fly_signing,
+        lockstep: false,
+        realtime: false,
     };
     tokio::time::timeout(
         Duration::from_secs_f64(stop_after_s + 15.0),

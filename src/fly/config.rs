@@ -49,6 +49,18 @@ pub enum VehicleSource {
     Autopilot,
 }
 
+/// Which clock `slung fly` runs on (see [`super::timebase`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClockKind {
+    /// The monotonic wall clock (a real vehicle).
+    #[default]
+    Wall,
+    /// The autopilot's clock (ATTITUDE `time_boot_ms`): for a SITL running faster or
+    /// slower than real time.
+    Vehicle,
+}
+
 /// Settings of `slung fly`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -125,6 +137,10 @@ pub struct FlyConfig {
     /// autopilot's LOCAL_POSITION_NED + ATTITUDE, or its ODOMETRY). The load always comes
     /// from mocap [-].
     pub vehicle_source: VehicleSource,
+    /// fly's clock: `wall` (default; a real vehicle) or `vehicle` (the autopilot's ATTITUDE
+    /// `time_boot_ms`, for a sped-up SITL: ticks at 80 Hz of vehicle time). `--lockstep`
+    /// overrides both [-].
+    pub clock: ClockKind,
     /// NAMED_VALUE_FLOAT telemetry rate (swing angle, solve time, tracking error) [Hz].
     pub telemetry_rate_hz: f64,
     /// Terminal status line rate [Hz].
@@ -167,6 +183,7 @@ impl Default for FlyConfig {
             vehicle_component_id: 1,
             load_component_id: 2,
             vehicle_source: VehicleSource::Mocap,
+            clock: ClockKind::Wall,
             telemetry_rate_hz: 10.0,
             status_rate_hz: 2.0,
             z_integrator: ZIntegratorConfig::default(),

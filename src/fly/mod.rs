@@ -6,8 +6,10 @@
 //! rules), [`integrator`] (the z integrator of section 5.1), [`output`] (clamp, NaN
 //! refusal, newtons → normalised thrust), [`clock`] (sample stamps onto the ground clock),
 //! [`rejects`] (sender allow-lists and rejection counters), [`intake`] (what the estimator
-//! takes from each message), [`config`] (`[fly]` settings).
-//! The thin async adapter that moves packets is [`run`].
+//! takes from each message), [`config`] (`[fly]` settings), [`settings`] (the whole
+//! configuration fly runs with), [`timebase`] (fly's clock: wall, the vehicle's, or
+//! lockstep), [`realtime`] (`--realtime` scheduling). The control thread is [`control`]; the thin async adapter that moves packets
+//! is [`run`].
 //!
 //! Units are SI. Frames: NED inertial (z down, height = −z), FRD body.
 //!
@@ -56,14 +58,18 @@
 
 pub mod clock;
 pub mod config;
+pub mod control;
 pub mod failsafe;
 pub mod intake;
 pub mod integrator;
 pub mod output;
+pub mod realtime;
 pub mod record;
 pub mod rejects;
 pub mod run;
 pub mod sequencer;
+pub mod settings;
+pub mod timebase;
 
 pub use config::{FlyConfig, ZIntegratorConfig};
 pub use failsafe::{FailsafeInput, FailsafeReason, Failsafes};

@@ -9,7 +9,8 @@
 //! of its input: an approximate encoding is not enough.)
 //!
 //! Also the reference published at 10 Hz as POSITION_TARGET_LOCAL_NED (NED [m], [m/s], yaw
-//! [rad]), for QGroundControl's tlog player and for replay's metrics.
+//! [rad]), for QGroundControl's tlog player and for replay's metrics; and each setpoint's
+//! command latency ([`latency_message`]), recorded only.
 
 use super::sequencer::{ControlSource, Phase, Segment};
 use crate::link::MavMessage;
@@ -337,4 +338,33 @@ pub fn reference_message(reference: &dyn crate::mpc::Reference, t: f64) -> Optio
             ..Default::default()
         },
     ))
+}
+
+/// DEBUG_VECT name of the per-setpoint latency record.
+pub const LATENCY_NAME: &str = "slung_lat";
+
+/// The command latency of the setpoint of tick `t_tick` [s] as DEBUG_VECT
+/// [`LATENCY_NAME`] (recorded only): `time_usec` = the tick time [µs since the start of
+/// fly], x = from the newest vehicle sample's arrival to the setpoint leaving the socket
+/// [s], y = from that sample's stamp (on fly's clock) [s], z = 0.
+pub fn latency_message(t_tick: f64, from_arrival: f64, from_stamp: f64) -> MavMessage {
+    let mut name = [0u8; 10];
+    name[..LATENCY_NAME.len()].copy_from_slice(LATENCY_NAME.as_bytes());
+    let f = |v: f64| if v.is_finite() { v as f32 } else { f32::NAN };
+    MavMessage::DEBUG_VECT(apm::DEBUG_VECT_DATA {
+        time_usec: (t_tick.max(0.0) * 1e6).round() as u64,
+        x: f(from_arrival),
+        y: f(from_stamp),
+        z: 0.0,
+        name: name.into(),
+    })
+}
+
+/// The latencies (from arrival [s], from stamp [s]) of a DEBUG_VECT written by
+/// [`latency_message`]; `None` for any other or a non-finite one (file input).
+pub fn latency_from_message(m: &apm::DEBUG_VECT_DATA) -> Option<(f64, f64)> {
+    if m.name.to_str().ok()? != LATENCY_NAME || !(m.x.is_finite() && m.y.is_finite()) {
+        return None;
+    }
+    Some((m.x as f64, m.y as f64))
 }

@@ -6,103 +6,56 @@
 //! - the I/O loop (async): decodes, feeds the [`Session`] and the estimator, sends what the
 //!   session and the control thread produce, NAMED_VALUE_FLOAT telemetry at
 //!   `telemetry_rate_hz`, the status line at `status_rate_hz`, ODOMETRY forwarding;
-//! - the control thread (a dedicated OS thread, never an async task): every 1/80 s it takes
-//!   the estimate, steps the [`Sequencer`], runs the controller (the MPC solve), the z
-//!   integrator and the output path, and queues the setpoint. A slow solve delays only this
-//!   thread: heartbeats and packet reading go on.
+//! - the control thread ([`super::control`], a dedicated OS thread, never an async task):
+//!   every 1/80 s it takes the estimate, steps the sequencer, runs the controller (the MPC
+//!   solve), the z integrator and the output path, and queues the setpoint. A slow solve
+//!   delays only this thread: heartbeats and packet reading go on.
 //!
 //! Shutdown (Ctrl-C): in flight, the control thread first brings the vehicle to rest under
 //! its own controller (the sequencer's [`Phase::Stop`], a few seconds at most), then hands
 //! it to the `on_shutdown` mode and keeps streaming until the autopilot confirms it (or
 //! `shutdown_timeout_s` passes); only then does the stream stop.
 //!
-//! Time: seconds since the start of `run` on the monotonic clock, read only here, in whole
-//! microseconds (so the tick time recorded in the tlog's tick record, see
-//! [`super::record`], is bit-identical to the one the controller used).
+//! Time: seconds since the start of `run` ([`TimeBase`]), in whole microseconds (so the
+//! tick time recorded in the tlog's tick record, see [`super::record`], is bit-identical to
+//! the one the controller used): the monotonic wall clock, or with
+//! [`FlyOptions::lockstep`] the plant time of `slung sitl --lockstep`. In lockstep the I/O
+//! loop holds what arrives until the SITL's marker (see [`crate::link::lockstep`]), hands
+//! it to the estimator stamped with the marker's time, runs the session and telemetry at
+//! that time, lets the control thread tick, and answers the marker once its setpoints are
+//! sent: the same inputs then give the same flight, as fast as both sides compute.
 
 use super::config::FlyConfig;
+use super::control::{control_loop, ControlOutcome, SharedView, Telemetry, ToIo};
 use super::intake::{Router, Taken};
-use super::integrator::ZIntegrator;
-use super::output::to_setpoint;
 use super::rejects::{Reject, Rejections};
-use super::sequencer::{
-    controller_state, ControlSource, Observation, Phase, Request, Sequencer, SessionView,
-};
-use crate::config::{Config, LoadError};
-use crate::estimator::{Estimator, EstimatorConfig};
+use super::sequencer::{Phase, Request, SessionView};
+use super::timebase::TimeBase;
+use crate::estimator::{Estimator, Intake};
 use crate::link::conn::{Link, LinkError, LinkOptions, LinkStats, PinPolicy, Received};
-use crate::link::messages::{self, Inbound, PoseOut, RateThrustCommand};
+use crate::link::lockstep;
+use crate::link::messages::{self, Inbound, PoseOut};
 use crate::link::reject::RejectLog;
 use crate::link::session::{Session, SessionEvent, SessionOptions, SessionState};
 use crate::link::signing::SigningConfig;
 use crate::link::tlog::{unix_time_us_now, TlogRecorder, TlogSink};
 use crate::link::MavMessage;
-use crate::model::{self, idx, Input};
-use crate::mpc::{Controller, Fallback, Reference};
-use crate::sim::metrics::Tick;
+use crate::metrics::{Latency, Tick};
+use crate::mpc::{Controller, Reference};
 use crate::validate::ConfigError;
 use std::future::Future;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use thiserror::Error;
 use tokio::sync::mpsc;
 
-/// Everything `fly` is configured with.
-#[derive(Debug, Clone, Default)]
-pub struct FlySettings {
-    /// Model, limits, controller, references.
-    pub config: Config,
-    /// `[fly]`.
-    pub fly: FlyConfig,
-    /// `[estimator]`.
-    pub estimator: EstimatorConfig,
-}
+/// Messages held for the next lockstep marker, at most (beyond it they are taken at once).
+const MAX_PENDING: usize = 65_536;
+/// Setpoint latencies kept for the report, at most (ten hours at 80 Hz).
+const MAX_LATENCIES: usize = 2_880_000;
 
-impl FlySettings {
-    /// Load a TOML file holding the sections of [`Config`] plus `[fly]` and `[estimator]`
-    /// (each optional, unknown keys rejected), or the defaults; validated either way.
-    pub fn load(path: Option<&std::path::Path>) -> Result<FlySettings, LoadError> {
-        let Some(path) = path else {
-            let s = FlySettings::default();
-            s.validate().map_err(|source| LoadError::Invalid {
-                path: "<defaults>".into(),
-                source,
-            })?;
-            return Ok(s);
-        };
-        let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| LoadError::Io {
-            path: name.clone(),
-            source,
-        })?;
-        Self::from_toml_str(&text, &name)
-    }
-
-    /// Parse and validate TOML text; `name` labels error messages. `[fly]` and
-    /// `[estimator]` are sections of the one [`Config`].
-    pub fn from_toml_str(text: &str, name: &str) -> Result<FlySettings, LoadError> {
-        let config = Config::from_toml_str(text, name)?;
-        let s = FlySettings {
-            fly: config.fly.clone(),
-            estimator: config.estimator.clone(),
-            config,
-        };
-        s.validate().map_err(|source| LoadError::Invalid {
-            path: name.to_string(),
-            source,
-        })?;
-        Ok(s)
-    }
-
-    /// Validate every section.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        self.config.validate()?;
-        self.fly
-            .validate("fly", &self.config.model, &self.config.limits)?;
-        self.estimator.validate("estimator")
-    }
-}
+pub use super::settings::FlySettings;
 
 /// The run's options (command line) and the objects built from them.
 pub struct FlyOptions {
@@ -132,6 +85,11 @@ pub struct FlyOptions {
     /// MAVLink 2 signing of the vehicle and mocap links (`--signing-key-file`); `None`:
     /// unsigned, and unsigned frames accepted.
     pub signing: Option<SigningConfig>,
+    /// Lockstep with `slung sitl --lockstep` (see [`crate::link::lockstep`]): fly's clock
+    /// is the SITL's plant time. Never for a real vehicle.
+    pub lockstep: bool,
+    /// Raise the control thread to SCHED_FIFO ([`super::realtime`]) where the OS permits.
+    pub realtime: bool,
 }
 
 /// What a run did.
@@ -166,6 +124,11 @@ pub struct FlyReport {
     /// The estimator's counters at the end: samples accepted and rejected, by body and
     /// reason.
     pub estimator: crate::estimator::Stats,
+    /// The command latency over the setpoints sent (`None` before the first).
+    pub latency: Option<Latency>,
+    /// With [`FlyOptions::realtime`]: whether the control thread ran under SCHED_FIFO, or
+    /// why not.
+    pub realtime: Option<Result<(), String>>,
 }
 
 /// Why `fly` could not run.
@@ -184,48 +147,6 @@ pub enum FlyError {
     Thread(String),
 }
 
-/// From the control thread to the I/O loop.
-enum ToIo {
-    Setpoint(f64, RateThrustCommand),
-    Request(Request),
-    Telemetry(Telemetry),
-    /// Write this message to the tlog only (tick record, reference), stamped with this
-    /// time [s]: not sent.
-    Record(f64, Box<MavMessage>),
-    /// Write this text to the tlog only (a failsafe and its reason), as STATUSTEXT.
-    Text(f64, String),
-    Done(Box<ControlOutcome>),
-}
-
-#[derive(Debug, Clone, Copy, Default)]
-struct Telemetry {
-    phase: Option<Phase>,
-    swing_deg: f64,
-    solve_ms: f64,
-    track_err_m: f64,
-    fallback: bool,
-}
-
-struct ControlOutcome {
-    phases: Vec<(f64, Phase)>,
-    failsafe: Option<String>,
-    refused: u64,
-    overruns: u64,
-    ticks: Vec<Tick>,
-    tick_phases: Vec<Phase>,
-}
-
-/// What the I/O loop shares with the control thread.
-#[derive(Debug, Clone, Copy, Default)]
-struct SharedView {
-    session: SessionView,
-    shutdown: bool,
-}
-
-fn now_s(t0: Instant) -> f64 {
-    t0.elapsed().as_micros() as f64 * 1e-6
-}
-
 /// Fly until the sequence ends (or a failsafe ends it), or until `shutdown` completes, in
 /// which case the vehicle is handed to the `on_shutdown` mode first.
 pub async fn run(
@@ -234,8 +155,12 @@ pub async fn run(
     shutdown: impl Future<Output = ()>,
 ) -> Result<FlyReport, FlyError> {
     settings.validate()?;
-    let t0 = Instant::now();
-    // The tlog's clock: Unix µs at t0 plus fly's own clock, so that replay recovers every
+    let clock = Arc::new(match (opts.lockstep, settings.fly.clock) {
+        (true, _) => TimeBase::lockstep(),
+        (false, super::config::ClockKind::Vehicle) => TimeBase::vehicle(),
+        (false, super::config::ClockKind::Wall) => TimeBase::wall(),
+    });
+    // The tlog's clock: Unix µs at the start plus fly's own clock, so that replay recovers every
     // arrival and tick time bit for bit (`(stamp − origin) µs · 1e-6 s`).
     let unix_t0 = unix_time_us_now();
     let stamp = move |t: f64| unix_t0 + (t * 1e6).round().max(0.0) as u64;
@@ -330,6 +255,8 @@ pub async fn run(
     )?));
     let shared = Arc::new(Mutex::new(SharedView::default()));
     let (ctl_tx, mut ctl_rx) = mpsc::unbounded_channel::<ToIo>();
+    // The control thread's --realtime outcome.
+    let (rt_tx, rt_rx) = std::sync::mpsc::channel::<Result<(), String>>();
     let control = {
         let estimator = estimator.clone();
         let shared = shared.clone();
@@ -338,11 +265,34 @@ pub async fn run(
         let controller = opts.controller;
         let lqr = opts.lqr;
         let trajectory = opts.trajectory;
+        let clock_c = clock.clone();
+        let realtime = opts.realtime;
+        let rt_tx = rt_tx.clone();
         std::thread::Builder::new()
             .name("fly-control".into())
             .spawn(move || {
+                if realtime {
+                    let r = super::realtime::raise_current_thread().and_then(|()| {
+                        if super::realtime::current_thread_is_fifo() {
+                            Ok(())
+                        } else {
+                            Err("the policy did not stick (not SCHED_FIFO afterwards)".into())
+                        }
+                    });
+                    match &r {
+                        Ok(()) => tracing::info!(
+                            "fly: control thread at SCHED_FIFO {}",
+                            super::realtime::FIFO_PRIORITY
+                        ),
+                        Err(e) => tracing::warn!(
+                            "fly --realtime: the control thread stays at normal priority: {e}"
+                        ),
+                    }
+                    let _ = rt_tx.send(r);
+                }
                 control_loop(
-                    t0, settings, duration, controller, lqr, trajectory, estimator, shared, ctl_tx,
+                    clock_c, settings, duration, controller, lqr, trajectory, estimator, shared,
+                    ctl_tx,
                 )
             })
             .map_err(|e| FlyError::Thread(e.to_string()))?
@@ -357,14 +307,15 @@ pub async fn run(
                 .normalise(settings.config.model.hover_thrust())
                 .ok(),
         },
-        now_s(t0),
+        clock.now(),
     );
     let (gs, gc) = (fly.session.gcs_system_id, fly.session.gcs_component_id);
+    let tb: &TimeBase = &clock;
     let send = |msg: MavMessage, link: Arc<Link>, sink: Option<TlogSink>| async move {
         match link.send(gs, gc, &msg).await {
             Ok(bytes) => {
                 if let Some(s) = &sink {
-                    s.record(stamp(now_s(t0)), &bytes);
+                    s.record(stamp(tb.now()), &bytes);
                 }
                 true
             }
@@ -386,6 +337,13 @@ pub async fn run(
     let mut reject_log = RejectLog::default();
     let mut events = Vec::new();
     let mut setpoints_sent = 0u64;
+    // Per setpoint: (from arrival, from stamp) [s].
+    let mut latencies: Vec<(f64, f64)> = Vec::new();
+    let gcs_header = crate::link::MavHeader {
+        system_id: fly.session.gcs_system_id as u32,
+        component_id: fly.session.gcs_component_id,
+        sequence: 0,
+    };
     let mut telemetry = Telemetry::default();
     let mut next_telemetry = 0.0;
     let mut next_status = 0.0;
@@ -394,8 +352,26 @@ pub async fn run(
     let mut tick = tokio::time::interval(Duration::from_millis(10));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     tokio::pin!(shutdown);
+    // Lockstep: what came since the last marker; the marker being worked on (wire ns, fly
+    // time) and the last one answered (wire ns).
+    let mut pending: Vec<(bool, Received)> = Vec::new();
+    let mut awaiting: Option<(i64, f64)> = None;
+    let mut answered: Option<i64> = None;
+    let mut batch: Vec<(bool, Received)> = Vec::new();
+    let mut stall_warned = false;
+    if clock.is_lockstep() {
+        // Say hello at once: a SITL listening with `udpin` learns fly's address from it.
+        for m in session.poll(0.0) {
+            send(m, link.clone(), sink.clone()).await;
+        }
+    }
 
     loop {
+        // What this pass takes in (at time `t_in`), whether the periodic work runs (at
+        // `t_io`), and the lockstep time to release to the control thread after that.
+        let mut t_in = 0.0;
+        let mut t_io: Option<f64> = None;
+        let mut release: Option<f64> = None;
         tokio::select! {
             _ = &mut shutdown, if !shutdown_seen => {
                 shutdown_seen = true;
@@ -410,71 +386,56 @@ pub async fn run(
                 shared.lock().map(|mut s| s.shutdown = true).ok();
             }
             Some((from_mocap_link, r)) = rx_rx.recv() => {
-                let t = now_s(t0);
-                if !r.from_peer {
-                    // Counted and logged, not recorded: the tlog holds what fly took in
-                    // (so that replay feeds its estimator exactly the same samples).
-                    rejects.count(Reject::Unpinned);
-                    continue;
-                }
-                if let Some(s) = &sink {
-                    s.record(stamp(t), &r.raw);
-                }
-                let inbound = match messages::decode(&r.header, &r.msg) {
-                    Ok(Some(i)) => i,
-                    Ok(None) => continue,
-                    Err(e) => {
-                        tracing::debug!("dropped: {e}");
-                        rejects.count(Reject::InvalidFields);
-                        continue;
-                    }
+                let marker = if clock.is_lockstep() && !from_mocap_link && r.from_peer {
+                    lockstep::parse_marker(&r.msg)
+                } else {
+                    None
                 };
-                let sysid = r.header.system_id as u8;
-                match intake.take(t, sysid, &inbound, session.target().map(|x| x.system)) {
-                    Ok(Some(taken)) => {
-                        if let Ok(mut e) = estimator.lock() {
-                            taken.apply(&mut e);
-                        }
-                        if let (Taken::Vehicle(_), Inbound::Mocap(m)) = (&taken, &inbound) {
-                            if opts.forward_mocap && session.target().is_some() {
-                                let pose = PoseOut {
-                                    time_usec: m.time_usec,
-                                    position_ned: m.position_ned,
-                                    q: m.q,
-                                    velocity_ned: None,
-                                    reset_counter: 0,
-                                };
-                                if let Ok(msg) = messages::odometry(&pose) {
-                                    send(msg, link.clone(), sink.clone()).await;
-                                }
-                            }
-                        }
+                if let Some((t_plant, ns)) = marker {
+                    if answered == Some(ns) {
+                        // A resend of a marker already answered (the reply was lost):
+                        // answered again, neither recorded (resends depend on the wall
+                        // clock; the tlog of a lockstep flight does not).
+                        send(lockstep::reply(ns, clock.now()), link.clone(), None).await;
+                    } else if awaiting.is_none() {
+                        let tm = clock.marker_time(t_plant);
+                        std::mem::swap(&mut batch, &mut pending);
+                        // Recorded after the step's messages, as it came on the wire.
+                        batch.push((from_mocap_link, r));
+                        t_in = tm;
+                        t_io = Some(tm);
+                        release = Some(tm);
+                        awaiting = Some((ns, tm));
+                        stall_warned = false;
                     }
-                    Ok(None) => {}
-                    Err(why) => {
-                        rejects.count(why);
-                        if why == Reject::VehicleSender && other_systems.insert(sysid) {
-                            tracing::info!(
-                                "fly: system {sysid} (component {}) also talks on the vehicle link (routed traffic: a payload, a GCS); its messages are ignored and counted",
-                                r.header.component_id
-                            );
-                        }
-                        continue;
-                    }
-                }
-                if !from_mocap_link {
-                    session.handle_from(t, sysid, &inbound);
+                } else if clock.is_lockstep() && !clock.stalled() && pending.len() < MAX_PENDING {
+                    pending.push((from_mocap_link, r));
+                } else {
+                    t_in = clock.now();
+                    batch.push((from_mocap_link, r));
                 }
             }
             msg = ctl_rx.recv() => {
-                let t = now_s(t0);
+                let t = clock.now();
                 match msg {
-                    Some(ToIo::Setpoint(ts, sp)) => {
+                    Some(ToIo::Setpoint(ts, sp, newest)) => {
                         if let Some(target) = session.target() {
                             let ms = (ts * 1e3) as u32;
                             if send(sp.to_message(target, ms), link.clone(), sink.clone()).await {
                                 setpoints_sent += 1;
                                 session.note_setpoint_sent(t);
+                                // The command latency: the setpoint has left the socket.
+                                if let Some((arrival, stamped)) = newest {
+                                    let left = clock.now();
+                                    let l = (left - arrival, left - stamped);
+                                    if latencies.len() < MAX_LATENCIES {
+                                        latencies.push(l);
+                                    }
+                                    if let Some(s) = &sink {
+                                        let m = super::record::latency_message(ts, l.0, l.1);
+                                        s.record(stamp(left), &crate::link::frame::encode_v2(&gcs_header, &m));
+                                    }
+                                }
                             }
                         }
                     }
@@ -497,6 +458,16 @@ pub async fn run(
                             record_texts(s, stamp(tr), &fly, super::record::FAILSAFE_TEXT_ID, sev, &text);
                         }
                     }
+                    Some(ToIo::Ticked(tt)) => {
+                        // Lockstep: this marker's ticks are sent; answer it.
+                        if let Some((ns, tm)) = awaiting {
+                            if tt + 1e-9 >= tm {
+                                awaiting = None;
+                                answered = Some(ns);
+                                send(lockstep::reply(ns, tt), link.clone(), sink.clone()).await;
+                            }
+                        }
+                    }
                     Some(ToIo::Done(o)) => {
                         outcome = Some(*o);
                         break;
@@ -505,111 +476,205 @@ pub async fn run(
                 }
             }
             _ = tick.tick() => {
-                let t = now_s(t0);
-                let stats: Vec<LinkStats> = std::iter::once(&link)
-                    .chain(mocap_link.as_ref())
-                    .map(|l| l.stats())
-                    .collect();
-                // Samples the estimator refused, per body and reason (a load starved by
-                // one check shows here long before the stale-mocap failsafe).
-                let est_stats = estimator.lock().map(|e| e.stats()).ok();
-                let samples = est_stats
-                    .iter()
-                    .flat_map(|st| st.vehicle.rejections(false).into_iter().chain(st.load.rejections(true)));
-                for (reason, n) in rejects
-                    .with_links(&stats)
-                    .warned()
-                    .chain(link_rejections(&stats))
-                    .chain(samples)
-                {
-                    if let Some(line) = reject_log.update(reason, n, t) {
-                        tracing::warn!("fly: {line}");
-                    }
-                }
-                for m in session.poll(t) {
-                    send(m, link.clone(), sink.clone()).await;
-                }
-                for e in session.take_events() {
-                    let s = match &e {
-                        SessionEvent::Discovered { autopilot, target } => format!(
-                            "discovered {autopilot:?} autopilot, system {} component {}",
-                            target.system, target.component
-                        ),
-                        SessionEvent::Info(s) => s.clone(),
-                        SessionEvent::Warning(s) => format!("warning: {s}"),
-                        SessionEvent::LinkLost { silent_s } => {
-                            format!("link lost: no heartbeat for {silent_s:.2} s")
-                        }
-                        SessionEvent::LinkRestored => "link restored".into(),
-                        SessionEvent::Failed(s) => format!("session failed: {s}"),
-                    };
-                    if matches!(
-                        e,
-                        SessionEvent::Failed(_)
-                            | SessionEvent::LinkLost { .. }
-                            | SessionEvent::Warning(_)
-                    ) {
-                        tracing::warn!("{s}");
-                    } else {
-                        tracing::info!("{s}");
-                    }
-                    events.push(s);
-                }
-                let view = SessionView {
-                    active: session.is_active(),
-                    offboard: session.in_offboard(),
-                    handed_over: matches!(session.state(), SessionState::HandedOver(_)),
-                    lost: matches!(
-                        session.state(),
-                        SessionState::LostControl(_) | SessionState::Failed(_)
-                    ),
-                    heartbeat_age_s: if session.target().is_some() {
-                        session.heartbeat_age(t)
-                    } else {
-                        0.0
-                    },
-                    link_timeout_s: fly.session.link_timeout_s,
-                };
-                if let Ok(mut s) = shared.lock() {
-                    s.session = view;
-                }
-                if t >= next_telemetry && session.target().is_some() {
-                    next_telemetry = t + 1.0 / fly.telemetry_rate_hz;
-                    let ms = (t * 1e3) as u32;
-                    for (name, v) in [
-                        ("swing_deg", telemetry.swing_deg),
-                        ("solve_ms", telemetry.solve_ms),
-                        ("track_err", telemetry.track_err_m),
-                    ] {
-                        if let Ok(m) = messages::named_value_float(ms, name, v) {
-                            send(m, link.clone(), sink.clone()).await;
-                        }
-                    }
-                }
-                if opts.status_line && t >= next_status {
-                    next_status = t + 1.0 / fly.status_rate_hz;
-                    let st = link.stats();
-                    eprintln!(
-                        "t {:6.1} s | {:<13} | {:<12} | {} | err {:5.3} m | swing {:4.1} deg | solve {:5.2} ms{} | link hb {:.1} s, rx {} tx {}",
-                        t,
-                        telemetry.phase.map(|p| p.as_str()).unwrap_or("-"),
-                        session.mode_name(),
-                        if session.armed() { "ARMED   " } else { "disarmed" },
-                        telemetry.track_err_m,
-                        telemetry.swing_deg,
-                        telemetry.solve_ms,
-                        if telemetry.fallback { " FB" } else { "" },
-                        session.heartbeat_age(t),
-                        st.rx_ok,
-                        st.tx,
+                if clock.stalled() && !stall_warned {
+                    stall_warned = true;
+                    tracing::warn!(
+                        "fly: lockstep: no marker from the SITL for {} s ({}); flying on the wall clock until markers come again",
+                        if clock.started() { lockstep::STALL_S } else { super::timebase::FIRST_MARKER_S },
+                        if clock.started() { "it stopped answering" } else { "is it running with --lockstep?" }
                     );
                 }
+                if !clock.is_lockstep() || clock.stalled() {
+                    let t = clock.now();
+                    t_in = t;
+                    t_io = Some(t);
+                    std::mem::swap(&mut batch, &mut pending);
+                }
             }
+        }
+        for (from_mocap_link, r) in batch.drain(..) {
+            let t = t_in;
+            if !r.from_peer {
+                // Counted and logged, not recorded: the tlog holds what fly took in
+                // (so that replay feeds its estimator exactly the same samples).
+                rejects.count(Reject::Unpinned);
+                continue;
+            }
+            if let Some(s) = &sink {
+                s.record(stamp(t), &r.raw);
+            }
+            let inbound = match messages::decode(&r.header, &r.msg) {
+                Ok(Some(i)) => i,
+                Ok(None) => continue,
+                Err(e) => {
+                    tracing::debug!("dropped: {e}");
+                    rejects.count(Reject::InvalidFields);
+                    continue;
+                }
+            };
+            let sysid = r.header.system_id as u8;
+            if let Inbound::Attitude(a) = &inbound {
+                if Some(sysid) == session.target().map(|x| x.system) {
+                    clock.vehicle_stamp(a.time_boot_ms as f64 * 1e-3);
+                }
+            }
+            match intake.take(t, sysid, &inbound, session.target().map(|x| x.system)) {
+                Ok(Some(taken)) => {
+                    let newest = match (&taken, estimator.lock()) {
+                        (Taken::Vehicle(v), Ok(mut e)) => {
+                            matches!(e.push_vehicle(v), Intake::Accepted | Intake::Initialised)
+                                .then(|| (v.t_arrival, v.t_stamp.unwrap_or(v.t_arrival)))
+                        }
+                        (_, Ok(mut e)) => {
+                            taken.apply(&mut e);
+                            None
+                        }
+                        _ => None,
+                    };
+                    if let (Some(n), Ok(mut s)) = (newest, shared.lock()) {
+                        s.newest_vehicle = Some(n);
+                    }
+                    if let (Taken::Vehicle(_), Inbound::Mocap(m)) = (&taken, &inbound) {
+                        if opts.forward_mocap && session.target().is_some() {
+                            let pose = PoseOut {
+                                time_usec: m.time_usec,
+                                position_ned: m.position_ned,
+                                q: m.q,
+                                velocity_ned: None,
+                                reset_counter: 0,
+                            };
+                            if let Ok(msg) = messages::odometry(&pose) {
+                                send(msg, link.clone(), sink.clone()).await;
+                            }
+                        }
+                    }
+                }
+                Ok(None) => {}
+                Err(why) => {
+                    rejects.count(why);
+                    if why == Reject::VehicleSender && other_systems.insert(sysid) {
+                        tracing::info!(
+                            "fly: system {sysid} (component {}) also talks on the vehicle link (routed traffic: a payload, a GCS); its messages are ignored and counted",
+                            r.header.component_id
+                        );
+                    }
+                    continue;
+                }
+            }
+            if !from_mocap_link {
+                session.handle_from(t, sysid, &inbound);
+            }
+        }
+        if let Some(t) = t_io {
+            let stats: Vec<LinkStats> = std::iter::once(&link)
+                .chain(mocap_link.as_ref())
+                .map(|l| l.stats())
+                .collect();
+            // Samples the estimator refused, per body and reason (a load starved by
+            // one check shows here long before the stale-mocap failsafe).
+            let est_stats = estimator.lock().map(|e| e.stats()).ok();
+            let samples = est_stats.iter().flat_map(|st| {
+                st.vehicle
+                    .rejections(false)
+                    .into_iter()
+                    .chain(st.load.rejections(true))
+            });
+            for (reason, n) in rejects
+                .with_links(&stats)
+                .warned()
+                .chain(link_rejections(&stats))
+                .chain(samples)
+            {
+                if let Some(line) = reject_log.update(reason, n, t) {
+                    tracing::warn!("fly: {line}");
+                }
+            }
+            for m in session.poll(t) {
+                send(m, link.clone(), sink.clone()).await;
+            }
+            for e in session.take_events() {
+                let s = match &e {
+                    SessionEvent::Discovered { autopilot, target } => format!(
+                        "discovered {autopilot:?} autopilot, system {} component {}",
+                        target.system, target.component
+                    ),
+                    SessionEvent::Info(s) => s.clone(),
+                    SessionEvent::Warning(s) => format!("warning: {s}"),
+                    SessionEvent::LinkLost { silent_s } => {
+                        format!("link lost: no heartbeat for {silent_s:.2} s")
+                    }
+                    SessionEvent::LinkRestored => "link restored".into(),
+                    SessionEvent::Failed(s) => format!("session failed: {s}"),
+                };
+                if matches!(
+                    e,
+                    SessionEvent::Failed(_)
+                        | SessionEvent::LinkLost { .. }
+                        | SessionEvent::Warning(_)
+                ) {
+                    tracing::warn!("{s}");
+                } else {
+                    tracing::info!("{s}");
+                }
+                events.push(s);
+            }
+            let view = SessionView {
+                active: session.is_active(),
+                offboard: session.in_offboard(),
+                handed_over: matches!(session.state(), SessionState::HandedOver(_)),
+                lost: matches!(
+                    session.state(),
+                    SessionState::LostControl(_) | SessionState::Failed(_)
+                ),
+                heartbeat_age_s: if session.target().is_some() {
+                    session.heartbeat_age(t)
+                } else {
+                    0.0
+                },
+                link_timeout_s: fly.session.link_timeout_s,
+            };
+            if let Ok(mut s) = shared.lock() {
+                s.session = view;
+            }
+            if t >= next_telemetry && session.target().is_some() {
+                next_telemetry = t + 1.0 / fly.telemetry_rate_hz;
+                let ms = (t * 1e3) as u32;
+                for (name, v) in [
+                    ("swing_deg", telemetry.swing_deg),
+                    ("solve_ms", telemetry.solve_ms),
+                    ("track_err", telemetry.track_err_m),
+                ] {
+                    if let Ok(m) = messages::named_value_float(ms, name, v) {
+                        send(m, link.clone(), sink.clone()).await;
+                    }
+                }
+            }
+            if opts.status_line && t >= next_status {
+                next_status = t + 1.0 / fly.status_rate_hz;
+                let st = link.stats();
+                eprintln!(
+                    "t {:6.1} s | {:<13} | {:<12} | {} | err {:5.3} m | swing {:4.1} deg | solve {:5.2} ms{} | link hb {:.1} s, rx {} tx {}",
+                    t,
+                    telemetry.phase.map(|p| p.as_str()).unwrap_or("-"),
+                    session.mode_name(),
+                    if session.armed() { "ARMED   " } else { "disarmed" },
+                    telemetry.track_err_m,
+                    telemetry.swing_deg,
+                    telemetry.solve_ms,
+                    if telemetry.fallback { " FB" } else { "" },
+                    session.heartbeat_age(t),
+                    st.rx_ok,
+                    st.tx,
+                );
+            }
+        }
+        if let Some(t) = release {
+            clock.release(t);
         }
     }
 
     // The controller is done (sequence ended, or handed over after shutdown).
-    let t = now_s(t0);
+    let t = clock.now();
     for m in session.poll(t) {
         send(m, link.clone(), sink.clone()).await;
     }
@@ -672,6 +737,8 @@ pub async fn run(
         ),
         tlog_records,
         estimator: estimator.lock().map(|e| e.stats()).unwrap_or_default(),
+        latency: Latency::of(&latencies),
+        realtime: rt_rx.try_recv().ok(),
     })
 }
 
@@ -709,240 +776,4 @@ fn link_rejections(stats: &[LinkStats]) -> [(&'static str, u64); 7] {
             sum(|s| s.garbage_bytes),
         ),
     ]
-}
-
-/// The control thread: one tick per 1/update_rate, pure pieces only, time from `t0`.
-#[allow(clippy::too_many_arguments)]
-fn control_loop(
-    t0: Instant,
-    settings: FlySettings,
-    duration_s: f64,
-    mut controller: Box<dyn Controller>,
-    mut lqr: Box<dyn Controller>,
-    trajectory: Box<dyn Reference>,
-    estimator: Arc<Mutex<Estimator>>,
-    shared: Arc<Mutex<SharedView>>,
-    tx: mpsc::UnboundedSender<ToIo>,
-) {
-    let cfg = &settings.config;
-    let fly = &settings.fly;
-    let p = cfg.model;
-    let limits = cfg.limits;
-    let period = cfg.controller.tick_s();
-    let mut seq = Sequencer::new(fly.clone(), p, limits, trajectory.as_ref(), duration_s);
-    let mut zi = ZIntegrator::new();
-    let mut next = now_s(t0);
-    let mut last_fallback = false;
-    let mut shutdown_at: Option<f64> = None;
-    let mut handover_at: Option<f64> = None;
-    // The report's per-tick buffers, sized for the planned flight (the trajectory plus a
-    // minute of take-off, hover and landing; at most an hour), so that the 80 Hz loop does
-    // not reallocate and copy them while flying.
-    let planned = ((duration_s.clamp(0.0, 3600.0) + 60.0) / period).ceil() as usize;
-    let mut out = ControlOutcome {
-        phases: vec![(next, seq.phase())],
-        failsafe: None,
-        refused: 0,
-        overruns: 0,
-        ticks: Vec::with_capacity(planned),
-        tick_phases: Vec::with_capacity(planned),
-    };
-    let mut last_t = next;
-    let mut n_ticks = 0u64;
-    loop {
-        if tx.is_closed() {
-            // The I/O loop is gone (the `run` future was dropped): nothing can reach the
-            // vehicle any more, so stop rather than compute for no one.
-            break;
-        }
-        let now = now_s(t0);
-        if next > now {
-            std::thread::sleep(Duration::from_secs_f64(next - now));
-        }
-        let t = now_s(t0);
-        next += period;
-        if next < t {
-            // Late (a slow solve, a busy machine): the next ticks run at once until the
-            // schedule is caught up, so the rate holds; more than two periods behind, the
-            // schedule restarts from now (no burst).
-            out.overruns += 1;
-            if next < t - 2.0 * period {
-                next = t;
-            }
-        }
-        let dt = (t - last_t).clamp(0.0, 0.1);
-        last_t = t;
-        let view = shared.lock().map(|s| *s).unwrap_or_default();
-        if view.shutdown && shutdown_at.is_none() {
-            shutdown_at = Some(t);
-            if let Some(r) = seq.shutdown(t, trajectory.as_ref()) {
-                let _ = tx.send(ToIo::Request(r));
-            }
-            out.phases.push((t, seq.phase()));
-        }
-        // The wait for the autopilot's confirmation counts from the hand-over request,
-        // after the stop (which the sequencer bounds: MAX_BRAKE_S + shutdown_settle_s).
-        if shutdown_at.is_some() && handover_at.is_none() && seq.phase() != Phase::Stop {
-            handover_at = Some(t);
-        }
-        if handover_at.is_some_and(|s| t - s > fly.shutdown_timeout_s) {
-            tracing::error!(
-                "shutdown: the autopilot did not confirm the hand-over within {} s; stopping the stream",
-                fly.shutdown_timeout_s
-            );
-            break;
-        }
-        let (est, intakes) = estimator
-            .lock()
-            .map(|e| (e.estimate(t, e.apply_time(t)), e.intakes()))
-            .unwrap_or((None, 0));
-        let obs = Observation {
-            t,
-            x: est.map(|e| e.x),
-            load_position: est.map(|e| e.load_position),
-            vehicle_age_s: est.map(|e| e.vehicle_age).unwrap_or(f64::INFINITY),
-            load_age_s: est.map(|e| e.load_age).unwrap_or(f64::INFINITY),
-            fallback: last_fallback,
-            session: view.session,
-        };
-        let step = seq.step(&obs, trajectory.as_ref());
-        if out.phases.last().map(|x| x.1) != Some(step.phase) {
-            out.phases.push((t, step.phase));
-        }
-        if let Some(r) = step.request {
-            let _ = tx.send(ToIo::Request(r));
-        }
-        if let Some(f) = &step.failsafe {
-            let reason = f.to_string();
-            if out.failsafe.as_deref() != Some(reason.as_str()) {
-                let text = format!("{}{reason}", super::record::FAILSAFE_PREFIX);
-                let _ = tx.send(ToIo::Text(t, text));
-            }
-            out.failsafe = Some(reason);
-        }
-        let reference = seq.reference(trajectory.as_ref());
-        let mut tm = Telemetry {
-            phase: Some(step.phase),
-            ..Default::default()
-        };
-        let u: Option<Input> = match (step.control, obs.x) {
-            (ControlSource::Stop, _) => {
-                if step.phase == Phase::Done {
-                    break;
-                }
-                None
-            }
-            (ControlSource::Idle, _) => {
-                // Recorded too: the idle command enters the estimator's prediction.
-                let rec = super::record::TickRecord {
-                    time_us: (t * 1e6).round() as u64,
-                    xc: model::State::zeros(),
-                    dt,
-                    source: ControlSource::Idle,
-                    integrate: false,
-                    slack: step.slack,
-                    phase: step.phase,
-                    failsafe: seq.failsafe().is_some(),
-                    segment: reference.segment,
-                    solve_ms: 0.0,
-                    fallback: false,
-                    intakes,
-                };
-                let _ = tx.send(ToIo::Record(rec.t(), Box::new(rec.to_message())));
-                Some(Input::new(0.0, 0.0, 0.0, fly.ground_idle_thrust_n))
-            }
-            (c, Some(x)) => {
-                let xc = controller_state(&x, step.slack);
-                let started = Instant::now();
-                let cmd = if c == ControlSource::Lqr {
-                    lqr.compute(t, &xc, &reference)
-                } else {
-                    controller.compute(t, &xc, &reference)
-                };
-                let solve_ms = started.elapsed().as_secs_f64() * 1e3;
-                // The failsafe counts the last resort only: the MPC rides through failed
-                // solves on its shifted plan for `fallback_plan_s`, then falls to the LQR.
-                last_fallback = cmd.fallback == Fallback::Lqr;
-                let any_fallback = cmd.fallback != Fallback::None;
-                let z_err = x[idx::Z] - reference.position(t).z;
-                let u = zi.apply(
-                    &fly.z_integrator,
-                    dt,
-                    z_err,
-                    &cmd.u,
-                    &limits,
-                    step.integrate,
-                );
-                let x_ref = reference.state(t);
-                let z_load = model::load_position(&p, &x).z;
-                let swing = model::swing_angle(&p, &x);
-                tm.swing_deg = swing.to_degrees();
-                tm.solve_ms = solve_ms;
-                tm.track_err_m = ((x[idx::XL] - x_ref[idx::XL]).powi(2)
-                    + (x[idx::YL] - x_ref[idx::YL]).powi(2))
-                .sqrt();
-                tm.fallback = any_fallback;
-                out.ticks.push(Tick {
-                    t,
-                    x,
-                    x_ref,
-                    z_load,
-                    swing,
-                    tension: model::tension(&p, &x, &u),
-                    u,
-                    solve_ms,
-                    iterations: cmd.iterations,
-                    status: cmd.status.as_str(),
-                    fallback: any_fallback,
-                });
-                out.tick_phases.push(step.phase);
-                // For replay: the tick record, and the reference at 10 Hz.
-                let rec = super::record::TickRecord {
-                    time_us: (t * 1e6).round() as u64,
-                    xc,
-                    dt,
-                    source: c,
-                    integrate: step.integrate,
-                    slack: step.slack,
-                    phase: step.phase,
-                    failsafe: seq.failsafe().is_some(),
-                    segment: reference.segment,
-                    solve_ms,
-                    fallback: any_fallback,
-                    intakes,
-                };
-                let _ = tx.send(ToIo::Record(rec.t(), Box::new(rec.to_message())));
-                if n_ticks.is_multiple_of(8) {
-                    if let Some(m) = super::record::reference_message(&reference, t) {
-                        let _ = tx.send(ToIo::Record(t, Box::new(m)));
-                    }
-                }
-                n_ticks += 1;
-                Some(u)
-            }
-            (_, None) => {
-                // No state to act on: nothing is sent; counts towards the solver failsafe.
-                last_fallback = true;
-                out.refused += 1;
-                None
-            }
-        };
-        if let Some(u) = u {
-            match to_setpoint(&u, &limits, &fly.thrust) {
-                Ok(sp) => {
-                    if let Ok(mut e) = estimator.lock() {
-                        e.note_command(t, &u);
-                    }
-                    let _ = tx.send(ToIo::Setpoint(t, sp));
-                }
-                Err(e) => {
-                    tracing::error!("{e}");
-                    last_fallback = true;
-                    out.refused += 1;
-                }
-            }
-        }
-        let _ = tx.send(ToIo::Telemetry(tm));
-    }
-    let _ = tx.send(ToIo::Done(Box::new(out)));
 }

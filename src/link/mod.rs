@@ -6,6 +6,7 @@
 //! - [`messages`]: typed, validated decode of what we receive; encoders for what we send.
 //! - [`thrust`]: newtons ↔ normalised thrust.
 //! - [`signing`]: MAVLink 2 signing and verification.
+//! - [`lockstep`]: the lockstep handshake of `sitl --lockstep` and `fly --lockstep` (TIMESYNC).
 //! - [`conn`]: async connections (`udpin:`, `udpout:`, `tcpout:`, `serial:`) with stats.
 //! - [`tlog`]: `.tlog` writer, tolerant reader, and a recorder thread.
 //! - [`seq`]: packet loss from sequence numbers, per sender.
@@ -15,6 +16,7 @@
 
 pub mod conn;
 pub mod frame;
+pub mod lockstep;
 pub mod messages;
 pub mod reject;
 pub mod seq;

@@ -60,7 +60,9 @@ fn record_only(r: &TlogRecord, gcs: u8) -> bool {
     r.header.system_id as u8 == gcs
         && matches!(
             r.msg,
-            MavMessage::DEBUG_FLOAT_ARRAY(_) | MavMessage::POSITION_TARGET_LOCAL_NED(_)
+            MavMessage::DEBUG_FLOAT_ARRAY(_)
+                | MavMessage::POSITION_TARGET_LOCAL_NED(_)
+                | MavMessage::DEBUG_VECT(_)
         )
 }
 
@@ -123,7 +125,7 @@ pub fn compute(records: &[TlogRecord], order: &[usize], gcs: u8) -> LinkReport {
             for ts in streams.values() {
                 let mut iv = stream_intervals(ts);
                 max_gap_s = iv.iter().cloned().fold(max_gap_s, f64::max);
-                let m = crate::sim::metrics::percentile(&mut iv, 50.0);
+                let m = crate::metrics::percentile(&mut iv, 50.0);
                 gaps += iv
                     .iter()
                     .filter(|&&d| d > GAP_MIN_S && d > GAP_FACTOR * m)

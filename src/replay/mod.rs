@@ -21,9 +21,9 @@ use crate::fly::{to_setpoint, ZIntegrator};
 use crate::link::messages::{self, Inbound};
 use crate::link::tlog::{TlogCounts, TlogRecord};
 use crate::link::MavMessage;
+use crate::metrics::{self, Metrics, RunInfo, Tick};
 use crate::model::{self, idx, Input};
 use crate::mpc::{Command, Controller, Fallback, Reference};
-use crate::sim::metrics::{self, Metrics, RunInfo, Tick};
 use nalgebra::Vector3;
 use serde::Serialize;
 
@@ -156,6 +156,8 @@ pub struct ReplayResult {
     pub rejected_tick_records: u64,
     /// Records with tick records (`fly` files).
     pub tick_records: usize,
+    /// The command latency fly recorded per setpoint (`None` in files without it).
+    pub latency: Option<crate::metrics::Latency>,
 }
 
 impl ReplayResult {
@@ -177,6 +179,7 @@ impl ReplayResult {
         v["tlog"]["rejected_stamps"] =
             serde_json::to_value(self.rejected_stamps).expect("serialise");
         v["tlog"]["rejected_tick_records"] = self.rejected_tick_records.into();
+        v["latency"] = serde_json::to_value(self.latency).expect("serialise");
         v
     }
 }
@@ -815,6 +818,16 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         counts,
         rejected_stamps,
         rejected_tick_records,
+        latency: crate::metrics::Latency::of(
+            &records
+                .iter()
+                .filter(|r| r.header.system_id as u8 == gcs)
+                .filter_map(|r| match &r.msg {
+                    MavMessage::DEBUG_VECT(d) => crate::fly::record::latency_from_message(d),
+                    _ => None,
+                })
+                .collect::<Vec<_>>(),
+        ),
         tick_records: ticks_in
             .iter()
             .filter(|(r, _)| r.source != ControlSource::Idle)

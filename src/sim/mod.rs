@@ -3,7 +3,8 @@
 //! the update rate of Table 2 on the ideal state (or on the estimate, with simulated
 //! mocap); the run starts at rest in hover at the reference's first point.
 
-pub mod metrics;
+/// The tracking figures, kept below `sim`, `fly` and `replay` (re-exported here).
+pub use crate::metrics;
 pub mod output;
 pub mod plots;
 

@@ -7,6 +7,11 @@
 //! jitter here delays packets but never corrupts stamps. With `speed` K ≠ 1 the peer must
 //! run on the same [`SimClock`] (pass a clone to both sides).
 //!
+//! With [`ServerOptions::lockstep_step_s`] the plant instead advances one step at a time and
+//! waits for the GCS to answer each step (`slung sitl --lockstep`; the handshake is
+//! [`crate::link::lockstep`]): plant time then no longer follows the wall clock, the run is
+//! as fast as both sides compute, and the same inputs give the same flight.
+//!
 //! Rejected input is logged at a rate limit ([`crate::link::reject::RejectLog`]: the first
 //! of each reason at once, then at most one line per 5 s per reason): the autopilot's
 //! allow-list and field checks ([`super::autopilot::Counters`]) and the link's signing,
@@ -15,6 +20,7 @@
 use super::autopilot::{Channel, Outgoing};
 use super::vehicle::{Sim, SitlConfig, Snapshot};
 use crate::link::conn::{Link, LinkError, LinkOptions, PinPolicy};
+use crate::link::lockstep;
 use crate::validate::ConfigError;
 use mavlink::MavHeader;
 use std::collections::HashMap;
@@ -85,6 +91,9 @@ pub struct ServerOptions {
     /// Send every snapshot (one per server tick, about 1 kHz wall) on this channel, for
     /// metrics; `None` = only the latest via [`Server::subscribe`].
     pub trace: Option<mpsc::UnboundedSender<Snapshot>>,
+    /// Lockstep with the GCS in steps of this much plant time [s] (match fly's control
+    /// period, 1/80 s by default); `None` = run on the wall clock (× `speed`).
+    pub lockstep_step_s: Option<f64>,
 }
 
 impl Default for ServerOptions {
@@ -99,6 +108,7 @@ impl Default for ServerOptions {
                 signing: None,
             },
             trace: None,
+            lockstep_step_s: None,
         }
     }
 }
@@ -111,12 +121,16 @@ pub struct Server {
     clock: Option<SimClock>,
     state: watch::Sender<Snapshot>,
     trace: Option<mpsc::UnboundedSender<Snapshot>>,
+    lockstep_step_s: Option<f64>,
 }
 
 impl Server {
     /// Validate `cfg`, build the simulated vehicle and open the links.
     pub async fn bind(cfg: SitlConfig, opts: ServerOptions) -> Result<Server, SitlError> {
         let sim = Sim::new(cfg)?;
+        if let Some(step) = opts.lockstep_step_s {
+            crate::validate::within("lockstep step [s]", step, 1e-3, 0.1)?;
+        }
         let link = Arc::new(Link::open_with(&opts.link, opts.link_options.clone()).await?);
         let mocap = match &opts.mocap_out {
             Some(a) => Some(Arc::new(
@@ -132,6 +146,7 @@ impl Server {
             clock: opts.clock,
             state,
             trace: opts.trace,
+            lockstep_step_s: opts.lockstep_step_s,
         })
     }
 
@@ -159,10 +174,10 @@ impl Server {
             clock,
             state,
             trace,
+            lockstep_step_s,
         } = self;
         let clock = clock.unwrap_or_else(|| SimClock::new(sim.config().speed));
-        let (tx, mut rx) =
-            mpsc::channel::<(MavHeader, mavlink::dialects::ardupilotmega::MavMessage)>(4096);
+        let (tx, mut rx): (_, Inbox) = mpsc::channel(4096);
         let reader = {
             let link = link.clone();
             tokio::spawn(async move {
@@ -183,14 +198,25 @@ impl Server {
                 }
             })
         };
-        let mut seq: HashMap<(u8, u8), u8> = HashMap::new();
+        let mut io = Io {
+            link,
+            mocap,
+            seq: HashMap::new(),
+            send_errors: 0,
+            state,
+            trace,
+            started: Instant::now(),
+            reject_log: crate::link::reject::RejectLog::default(),
+            n_ticks: 0,
+        };
         let mut tick = tokio::time::interval(Duration::from_millis(1));
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-        let mut send_errors: u64 = 0;
-        let started = Instant::now();
-        let mut reject_log = crate::link::reject::RejectLog::default();
-        let mut n_ticks: u64 = 0;
         tokio::pin!(shutdown);
+        if let Some(step) = lockstep_step_s {
+            lockstep(&mut sim, &mut io, &mut rx, step, &mut tick, shutdown).await;
+            reader.abort();
+            return Ok(sim);
+        }
         loop {
             // Incoming messages are drained at each tick (at most 1 ms late), so that a
             // flood on the socket can never starve the plant clock and the telemetry.
@@ -207,37 +233,155 @@ impl Server {
                         }
                     }
                     let out = sim.advance_to(clock.now());
-                    for o in out {
-                        let target = match (o.channel, &mocap) {
-                            (Channel::Mocap, Some(m)) => m,
-                            _ => &link,
-                        };
-                        if let Err(e) = send(target, &mut seq, &o).await {
-                            send_errors += 1;
-                            if send_errors.is_power_of_two() {
-                                tracing::debug!("sitl send ({send_errors} errors so far): {e}");
-                            }
-                        }
-                    }
-                    let snap = sim.snapshot();
-                    n_ticks += 1;
-                    if n_ticks.is_multiple_of(100) {
-                        let t = started.elapsed().as_secs_f64();
-                        for (reason, n) in rejections(&snap, &link) {
-                            if let Some(line) = reject_log.update(reason, n, t) {
-                                tracing::warn!("sitl: {line}");
-                            }
-                        }
-                    }
-                    state.send_replace(snap);
-                    if let Some(t) = &trace {
-                        let _ = t.send(snap);
-                    }
+                    io.send_all(out).await;
+                    io.publish(&sim);
                 }
             }
         }
         reader.abort();
         Ok(sim)
+    }
+}
+
+type Inbox = mpsc::Receiver<(MavHeader, mavlink::dialects::ardupilotmega::MavMessage)>;
+
+/// The server's sending side and its reporting: links, sequence numbers, snapshots.
+struct Io {
+    link: Arc<Link>,
+    mocap: Option<Arc<Link>>,
+    seq: HashMap<(u8, u8), u8>,
+    send_errors: u64,
+    state: watch::Sender<Snapshot>,
+    trace: Option<mpsc::UnboundedSender<Snapshot>>,
+    started: Instant,
+    reject_log: crate::link::reject::RejectLog,
+    n_ticks: u64,
+}
+
+impl Io {
+    /// Send what a step emitted, each on its channel's link (mocap on the vehicle link when
+    /// there is no separate one); send errors are counted, not fatal.
+    async fn send_all(&mut self, out: Vec<Outgoing>) {
+        for o in out {
+            let target = match (o.channel, &self.mocap) {
+                (Channel::Mocap, Some(m)) => m,
+                _ => &self.link,
+            };
+            if let Err(e) = send(target, &mut self.seq, &o).await {
+                self.send_errors += 1;
+                if self.send_errors.is_power_of_two() {
+                    tracing::debug!("sitl send ({} errors so far): {e}", self.send_errors);
+                }
+            }
+        }
+    }
+
+    /// Publish the snapshot (and log rejections, every 100 calls).
+    fn publish(&mut self, sim: &Sim) {
+        let snap = sim.snapshot();
+        self.n_ticks += 1;
+        if self.n_ticks.is_multiple_of(100) {
+            let t = self.started.elapsed().as_secs_f64();
+            for (reason, n) in rejections(&snap, &self.link) {
+                if let Some(line) = self.reject_log.update(reason, n, t) {
+                    tracing::warn!("sitl: {line}");
+                }
+            }
+        }
+        self.state.send_replace(snap);
+        if let Some(t) = &self.trace {
+            let _ = t.send(snap);
+        }
+    }
+}
+
+/// The lockstep loop (see [`crate::link::lockstep`]): advance one `step` [s], send what came
+/// due and the marker, then wait for the GCS's reply, handing everything that arrives before
+/// it to the autopilot at this step's time. Unanswered markers are resent every
+/// [`lockstep::RESEND_S`]; once the GCS has answered at least once, [`lockstep::STALL_S`]
+/// without an answer runs the plant on in real time (markers still sent each step) until
+/// an answer to the current marker comes. Before the first answer the plant waits at 0.
+async fn lockstep(
+    sim: &mut Sim,
+    io: &mut Io,
+    rx: &mut Inbox,
+    step: f64,
+    tick: &mut tokio::time::Interval,
+    mut shutdown: std::pin::Pin<&mut impl Future<Output = ()>>,
+) {
+    let from = {
+        let ap = &sim.config().autopilot;
+        (ap.system_id, ap.component_id)
+    };
+    let t_of = |k: u64| k as f64 * step;
+    let mut k: u64 = 0;
+    // The first step is plant time 0: whatever is due then, and its marker.
+    let mut marker_ns = lockstep_step(sim, io, from, t_of(k)).await;
+    let mut sent_at = Instant::now();
+    let mut first_sent = sent_at;
+    let mut answered = false;
+    // Running in real time since (wall, plant time), while the GCS does not answer.
+    let mut free_run: Option<(Instant, f64)> = None;
+    loop {
+        tokio::select! {
+            biased;
+            _ = &mut shutdown => break,
+            _ = tick.tick() => {
+                if let Some((w0, p0)) = free_run {
+                    let target = p0 + w0.elapsed().as_secs_f64();
+                    while t_of(k + 1) <= target {
+                        k += 1;
+                        marker_ns = lockstep_step(sim, io, from, t_of(k)).await;
+                    }
+                } else if answered && first_sent.elapsed().as_secs_f64() > lockstep::STALL_S {
+                    tracing::warn!(
+                        "sitl: lockstep: no answer for {} s at plant time {:.3} s; running in real time until the GCS answers again",
+                        lockstep::STALL_S, t_of(k)
+                    );
+                    free_run = Some((Instant::now(), t_of(k)));
+                } else if sent_at.elapsed().as_secs_f64() > lockstep::RESEND_S {
+                    let _ = send(&io.link, &mut io.seq, &marker_out(from, t_of(k))).await;
+                    sent_at = Instant::now();
+                }
+            }
+            Some((h, m)) = rx.recv() => {
+                match lockstep::parse_reply(&m) {
+                    Some(ns) if ns == marker_ns => {
+                        if free_run.take().is_some() {
+                            tracing::info!("sitl: lockstep: the GCS answers again at plant time {:.3} s", t_of(k));
+                        }
+                        answered = true;
+                        k += 1;
+                        marker_ns = lockstep_step(sim, io, from, t_of(k)).await;
+                        sent_at = Instant::now();
+                        first_sent = sent_at;
+                    }
+                    // A reply to an older marker (a resend's second answer): nothing to do.
+                    Some(_) => {}
+                    None => sim.receive(h, m),
+                }
+            }
+        }
+    }
+}
+
+/// One lockstep step: advance to `t` [s], send what came due, publish, send the marker;
+/// returns the marker's wire time [ns].
+async fn lockstep_step(sim: &mut Sim, io: &mut Io, from: (u8, u8), t: f64) -> i64 {
+    let out = sim.advance_to(t);
+    io.send_all(out).await;
+    io.publish(sim);
+    let m = marker_out(from, t);
+    let _ = send(&io.link, &mut io.seq, &m).await;
+    lockstep::to_ns(t)
+}
+
+fn marker_out(from: (u8, u8), t: f64) -> Outgoing {
+    Outgoing {
+        channel: Channel::Vehicle,
+        system_id: from.0,
+        component_id: from.1,
+        msg: lockstep::marker(t),
     }
 }
 

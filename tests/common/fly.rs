@@ -14,9 +14,9 @@ use slung::config::Config;
 use slung::fly::run::{run, FlyError, FlyOptions, FlyReport, FlySettings};
 use slung::fly::Phase;
 use slung::link::tlog::{TlogReader, TlogRecord};
+use slung::metrics::Tick;
 use slung::model::Limits;
 use slung::mpc::{ControllerKind, Hover, Reference};
-use slung::sim::metrics::Tick;
 use slung::sitl::server::{Server, ServerOptions, SitlError};
 use slung::sitl::{Sim, SitlConfig, Snapshot};
 use std::path::Path;
@@ -25,7 +25,8 @@ use std::time::{Duration, Instant};
 use tokio::sync::{oneshot, watch};
 use tokio::task::JoinHandle;
 
-/// One traced SITL sample: wall time since the test's epoch [s] and the snapshot.
+/// One traced SITL sample: wall time since the test's epoch [s] (plant time in lockstep,
+/// where fly's clock is the plant's) and the snapshot.
 #[derive(Debug, Clone, Copy)]
 pub struct Traced {
     pub wall: f64,
@@ -47,6 +48,12 @@ pub struct Sitl {
 /// Start a SITL on `link` (e.g. `udpin:127.0.0.1:0`, or a fixed port freed a moment ago:
 /// the bind is retried for up to 2 s while the old socket closes). `epoch` dates the trace.
 pub async fn start_sitl(cfg: SitlConfig, link: &str, epoch: Instant) -> Sitl {
+    start_sitl_with(cfg, link, epoch, false).await
+}
+
+/// [`start_sitl`], in lockstep at fly's 80 Hz when `lockstep` (the trace then dated by
+/// plant time, which is fly's clock).
+pub async fn start_sitl_with(cfg: SitlConfig, link: &str, epoch: Instant, lockstep: bool) -> Sitl {
     let (trace_tx, mut trace_rx) = tokio::sync::mpsc::unbounded_channel::<Snapshot>();
     let mut tries = 0;
     let server = loop {
@@ -55,6 +62,7 @@ pub async fn start_sitl(cfg: SitlConfig, link: &str, epoch: Instant) -> Sitl {
             ServerOptions {
                 link: link.into(),
                 trace: Some(trace_tx.clone()),
+                lockstep_step_s: lockstep.then_some(1.0 / 80.0),
                 ..ServerOptions::default()
             },
         )
@@ -80,7 +88,11 @@ pub async fn start_sitl(cfg: SitlConfig, link: &str, epoch: Instant) -> Sitl {
             while let Some(s) = trace_rx.recv().await {
                 if s.t >= last + 0.01 {
                     last = s.t;
-                    let wall = epoch.elapsed().as_secs_f64();
+                    let wall = if lockstep {
+                        s.t
+                    } else {
+                        epoch.elapsed().as_secs_f64()
+                    };
                     trace.lock().unwrap().push(Traced { wall, snap: s });
                 }
             }
@@ -184,6 +196,8 @@ pub fn fly_options(
         trajectory,
         bound: None,
         signing: None,
+        lockstep: false,
+        realtime: false,
     }
 }
 
@@ -256,34 +270,80 @@ impl Flown {
 
 /// Fly with `settings` and the options `opts` builds for `connect` against a fresh SITL
 /// running `sitl` (it listens on an ephemeral port; `connect` is `udpout:127.0.0.1:PORT`;
-/// the options must record a tlog), Ctrl-C after `stop_after_s`. The trajectory starts as
-/// soon as the ramp ends (`settle_s` = 0).
+/// the options must record a tlog), Ctrl-C after `stop_after_s` of fly's clock. The
+/// trajectory starts as soon as the ramp ends (`settle_s` = 0). In lockstep with the SITL
+/// (see `slung::link::lockstep`): fly's clock is plant time, and the flight takes as long
+/// as the two compute.
 pub async fn fly_against(
     sitl: SitlConfig,
     settings: FlySettings,
     stop_after_s: f64,
     opts: impl FnOnce(String) -> FlyOptions,
 ) -> Flown {
+    fly_against_with(sitl, settings, stop_after_s, true, opts).await
+}
+
+/// [`fly_against`] on the wall clock (real time), for what only real time shows.
+pub async fn fly_against_realtime(
+    sitl: SitlConfig,
+    settings: FlySettings,
+    stop_after_s: f64,
+    opts: impl FnOnce(String) -> FlyOptions,
+) -> Flown {
+    fly_against_with(sitl, settings, stop_after_s, false, opts).await
+}
+
+async fn fly_against_with(
+    sitl: SitlConfig,
+    settings: FlySettings,
+    stop_after_s: f64,
+    lockstep: bool,
+    opts: impl FnOnce(String) -> FlyOptions,
+) -> Flown {
     let mut settings = settings;
     settings.fly.settle_s = 0.0;
     let epoch = Instant::now();
-    let server = start_sitl(sitl, "udpin:127.0.0.1:0", epoch).await;
-    let opts = opts(format!("udpout:127.0.0.1:{}", server.port));
+    let server = start_sitl_with(sitl, "udpin:127.0.0.1:0", epoch, lockstep).await;
+    let mut opts = opts(format!("udpout:127.0.0.1:{}", server.port));
+    opts.lockstep = lockstep;
     let tlog = opts.record.clone().expect("the options record a tlog");
-    let fly_start = epoch.elapsed().as_secs_f64();
+    let fly_start = if lockstep {
+        0.0
+    } else {
+        epoch.elapsed().as_secs_f64()
+    };
+    // Ctrl-C after `stop_after_s` of fly's clock: plant time in lockstep.
+    let mut snap = server.snap.clone();
+    let shutdown = async move {
+        if lockstep {
+            while snap.borrow_and_update().t < stop_after_s {
+                if snap.changed().await.is_err() {
+                    std::future::pending::<()>().await;
+                }
+            }
+        } else {
+            tokio::time::sleep(Duration::from_secs_f64(stop_after_s)).await;
+        }
+    };
     let report = tokio::time::timeout(
         Duration::from_secs_f64(stop_after_s + 10.0),
-        run(
-            settings,
-            opts,
-            tokio::time::sleep(Duration::from_secs_f64(stop_after_s)),
-        ),
+        run(settings, opts, shutdown),
     )
     .await
     .expect("fly ends after the shutdown")
     .expect("fly runs");
-    // Let the SITL show where the vehicle went after the stream stopped.
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    // Let the SITL show where the vehicle went after the stream stopped: 300 ms of plant
+    // time (in lockstep the SITL runs on in real time once fly no longer answers).
+    let mut server = server;
+    if lockstep {
+        let end = server.last().t + 0.3;
+        server
+            .wait_for(Duration::from_secs(5), |s| s.t >= end)
+            .await
+            .expect("the SITL runs on after fly stops");
+    } else {
+        tokio::time::sleep(Duration::from_millis(300)).await;
+    }
     let last = server.last();
     let trace = server.stop().await;
     Flown {

@@ -207,3 +207,63 @@ mod tests {
         assert!((percentile(&mut v, 99.0) - 99.01).abs() < 1e-9);
     }
 }
+
+/// Command latency of a flight: for each setpoint, the time from the arrival of the newest
+/// vehicle sample the controller had, and from that sample's own stamp (mapped onto fly's
+/// clock), to the setpoint leaving the socket. Percentiles over the setpoints [ms].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Latency {
+    /// Setpoints measured [-].
+    pub samples: usize,
+    /// From the sample's arrival: median, 99th percentile, maximum [ms].
+    pub arrival_p50_ms: f64,
+    pub arrival_p99_ms: f64,
+    pub arrival_max_ms: f64,
+    /// From the sample's stamp: median, 99th percentile, maximum [ms].
+    pub stamp_p50_ms: f64,
+    pub stamp_p99_ms: f64,
+    pub stamp_max_ms: f64,
+}
+
+impl Latency {
+    /// The figures of `per_setpoint` = (from arrival [s], from stamp [s]) per setpoint;
+    /// `None` when there is none.
+    pub fn of(per_setpoint: &[(f64, f64)]) -> Option<Latency> {
+        if per_setpoint.is_empty() {
+            return None;
+        }
+        let stats = |mut v: Vec<f64>| {
+            let max = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            (
+                percentile(&mut v, 50.0) * 1e3,
+                percentile(&mut v, 99.0) * 1e3,
+                max * 1e3,
+            )
+        };
+        let a = stats(per_setpoint.iter().map(|p| p.0).collect());
+        let s = stats(per_setpoint.iter().map(|p| p.1).collect());
+        Some(Latency {
+            samples: per_setpoint.len(),
+            arrival_p50_ms: a.0,
+            arrival_p99_ms: a.1,
+            arrival_max_ms: a.2,
+            stamp_p50_ms: s.0,
+            stamp_p99_ms: s.1,
+            stamp_max_ms: s.2,
+        })
+    }
+
+    /// One line: `latency from arrival p50 / p99 / max … ms, from stamp … ms (N setpoints)`.
+    pub fn summary(&self) -> String {
+        format!(
+            "command latency from the newest sample's arrival {:.2} / {:.2} / {:.2} ms, from its stamp {:.2} / {:.2} / {:.2} ms (p50 / p99 / max, {} setpoints)",
+            self.arrival_p50_ms,
+            self.arrival_p99_ms,
+            self.arrival_max_ms,
+            self.stamp_p50_ms,
+            self.stamp_p99_ms,
+            self.stamp_max_ms,
+            self.samples
+        )
+    }
+}

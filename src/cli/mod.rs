@@ -1,0 +1,210 @@
+//! The command line (clap): parses arguments, loads the configuration, builds what each
+//! subcommand needs from the library, and prints. The top layer: nothing imports it.
+//!
+//! - [`args`]: the subcommands' arguments;
+//! - `offline`: `sim`, `control` and `replay` (no network);
+//! - `flight`: `sitl`, `fly` and `demo` (the async runtime, MAVLink);
+//! - here: the entry point, the errors, and the controller builders the tests share.
+
+mod args;
+mod flight;
+mod offline;
+
+pub use args::*;
+use flight::{run_demo, run_fly, run_sitl};
+use offline::{run_control, run_replay, run_sim};
+
+use crate::config::{Config, LoadError};
+use crate::mpc::{self, reference, Controller, ControllerKind};
+use crate::sim;
+use clap::{Parser, Subcommand};
+use std::path::Path;
+use thiserror::Error;
+
+/// Offboard MPC for a multirotor carrying a heavy slung load (Notter et al., 2016).
+///
+/// Units are SI; frames are NED inertial (z down, height = −z) and FRD body.
+#[derive(Debug, Parser)]
+#[command(name = "slung", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Closed loop in process (no network): the paper's simulation of section 4.
+    Sim(SimArgs),
+    /// Evaluate the controller once at a given state and time, for diagnosis.
+    Control(ControlArgs),
+    /// Serve the built-in simulated vehicle (plant + PX4/ArduPilot autopilot) over MAVLink.
+    Sitl(SitlArgs),
+    /// The built-in demo (the default): SITL and `fly` in one process over loopback
+    /// MAVLink, flying take-off with the load, the figure-eight, lowering and landing.
+    Demo(DemoArgs),
+    /// Fly a PX4 or ArduPilot vehicle with the slung load over MAVLink (offboard control).
+    Fly(FlyArgs),
+    /// Re-run the estimator and a controller on a recorded flight (.tlog), open loop, and
+    /// report tracking, recomputed vs recorded commands, phases, failsafes and the link.
+    Replay(ReplayArgs),
+}
+
+/// Why a command failed. Printed as one line naming what was wrong.
+#[derive(Debug, Error)]
+pub enum CliError {
+    #[error(transparent)]
+    Config(#[from] LoadError),
+    #[error(transparent)]
+    Reference(#[from] reference::CsvError),
+    #[error("{0}")]
+    Usage(String),
+    #[error("{0}")]
+    Controller(String),
+    #[error("fly: {0}")]
+    Fly(String),
+    #[error(transparent)]
+    Plot(#[from] sim::plots::PlotError),
+    #[error("cannot write {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> CliError + '_ {
+    move |source| CliError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+/// Build the controller named on the command line.
+pub fn build_controller(
+    cfg: &Config,
+    kind: ControllerKind,
+    solver: &str,
+) -> Result<Box<dyn Controller>, CliError> {
+    match kind {
+        ControllerKind::Lqr => {
+            let lqr = mpc::Lqr::new(
+                &cfg.model,
+                &cfg.limits,
+                &cfg.controller.q_x,
+                &cfg.controller.q_u,
+            )
+            .map_err(|e| CliError::Controller(e.to_string()))?;
+            Ok(Box::new(mpc::LqrController::new(lqr, cfg.limits)))
+        }
+        ControllerKind::Mpc => {
+            let lqr = mpc::Lqr::new(
+                &cfg.model,
+                &cfg.limits,
+                &cfg.controller.q_x,
+                &cfg.controller.q_u,
+            )
+            .map_err(|e| CliError::Controller(e.to_string()))?;
+            let problem = mpc::config::mpc_problem(&cfg.model, &cfg.limits, &cfg.controller);
+            let backend = build_solver(&problem, solver)?;
+            Ok(Box::new(mpc::MpcController::new(
+                problem,
+                backend,
+                lqr,
+                cfg.limits,
+                cfg.controller.fallback_plan_s,
+            )))
+        }
+    }
+}
+
+/// As [`build_controller`], without the solver's wall-clock limit: for `slung replay`,
+/// whose results must depend on the data only.
+pub fn build_controller_untimed(
+    cfg: &Config,
+    kind: ControllerKind,
+    solver: &str,
+) -> Result<Box<dyn Controller>, CliError> {
+    if kind == ControllerKind::Lqr {
+        return build_controller(cfg, kind, solver);
+    }
+    let lqr = mpc::Lqr::new(
+        &cfg.model,
+        &cfg.limits,
+        &cfg.controller.q_x,
+        &cfg.controller.q_u,
+    )
+    .map_err(|e| CliError::Controller(e.to_string()))?;
+    let mut problem = mpc::config::mpc_problem(&cfg.model, &cfg.limits, &cfg.controller);
+    problem.time_limit_s = f64::INFINITY;
+    let backend = build_solver(&problem, solver)?;
+    Ok(Box::new(mpc::MpcController::new(
+        problem,
+        backend,
+        lqr,
+        cfg.limits,
+        cfg.controller.fallback_plan_s,
+    )))
+}
+
+/// The QP backends `--solver` accepts.
+pub const SOLVERS: [&str; 2] = ["clarabel", "riccati"];
+
+/// Build the QP backend named by `--solver`.
+pub fn build_solver(
+    problem: &mpc::MpcProblem,
+    name: &str,
+) -> Result<Box<dyn mpc::QpSolver>, CliError> {
+    match name {
+        "clarabel" => Ok(Box::new(
+            mpc::clarabel_qp::ClarabelQp::new(problem)
+                .map_err(|e| CliError::Controller(e.to_string()))?,
+        )),
+        "riccati" => Ok(Box::new(mpc::riccati::RiccatiQp::new(problem))),
+        other => Err(CliError::Usage(format!(
+            "--solver {other}: unknown QP solver; available: {}",
+            SOLVERS.join(", ")
+        ))),
+    }
+}
+
+/// Parse `--state`: 13 comma-separated finite numbers.
+pub fn parse_state(s: &str) -> Result<crate::model::State, CliError> {
+    let names = [
+        "x", "y", "z", "u", "v", "w", "phi", "theta", "psi", "xL", "yL", "uL", "vL",
+    ];
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 13 {
+        return Err(CliError::Usage(format!(
+            "--state needs 13 comma-separated values ({}), got {}",
+            names.join(","),
+            parts.len()
+        )));
+    }
+    let mut x = crate::model::State::zeros();
+    for (i, p) in parts.iter().enumerate() {
+        let v: f64 = p.parse().map_err(|_| {
+            CliError::Usage(format!("--state: {} = `{p}` is not a number", names[i]))
+        })?;
+        if !v.is_finite() {
+            return Err(CliError::Usage(format!(
+                "--state: {} = `{p}` is not finite",
+                names[i]
+            )));
+        }
+        x[i] = v;
+    }
+    Ok(x)
+}
+
+/// Entry point of the binary.
+pub fn main() -> Result<(), CliError> {
+    let cli = Cli::parse();
+    match cli.command {
+        Some(Command::Sim(a)) => run_sim(a),
+        Some(Command::Control(a)) => run_control(a),
+        Some(Command::Sitl(a)) => run_sitl(a),
+        Some(Command::Fly(a)) => run_fly(a),
+        Some(Command::Demo(a)) => run_demo(a),
+        Some(Command::Replay(a)) => run_replay(a),
+        None => run_demo(DemoArgs::default()),
+    }
+}

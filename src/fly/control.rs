@@ -1,0 +1,339 @@
+//! fly's control thread (a dedicated OS thread, never an async task): every control period
+//! it takes the estimate, steps the [`Sequencer`], runs the controller (the MPC solve), the
+//! z integrator and the output path, and queues the setpoint for the I/O loop. Pure pieces
+//! only; time comes from the [`TimeBase`] (the wall clock, or the SITL's plant time in
+//! lockstep, where the thread tells the I/O loop when it is done with each marker's time).
+//! Units SI; frames NED inertial, FRD body.
+
+use super::integrator::ZIntegrator;
+use super::output::to_setpoint;
+use super::run::FlySettings;
+use super::sequencer::{
+    controller_state, ControlSource, Observation, Phase, Request, Sequencer, SessionView,
+};
+use super::timebase::TimeBase;
+use crate::estimator::Estimator;
+use crate::link::messages::RateThrustCommand;
+use crate::link::MavMessage;
+use crate::metrics::Tick;
+use crate::model::{self, idx, Input};
+use crate::mpc::{Controller, Fallback, Reference};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+use tokio::sync::mpsc;
+
+/// Window of the keep-up check [s of fly's clock].
+const KEEP_UP_WINDOW_S: f64 = 5.0;
+
+/// From the control thread to the I/O loop.
+pub(super) enum ToIo {
+    /// The setpoint of the tick at this time [s], with the arrival and stamp times [s] of
+    /// the newest vehicle sample the controller had (for the command latency).
+    Setpoint(f64, RateThrustCommand, Option<(f64, f64)>),
+    Request(Request),
+    Telemetry(Telemetry),
+    /// Write this message to the tlog only (tick record, reference), stamped with this
+    /// time [s]: not sent.
+    Record(f64, Box<MavMessage>),
+    /// Write this text to the tlog only (a failsafe and its reason), as STATUSTEXT.
+    Text(f64, String),
+    /// Lockstep: every tick due by this time [s] has been sent.
+    Ticked(f64),
+    Done(Box<ControlOutcome>),
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct Telemetry {
+    pub(super) phase: Option<Phase>,
+    pub(super) swing_deg: f64,
+    pub(super) solve_ms: f64,
+    pub(super) track_err_m: f64,
+    pub(super) fallback: bool,
+}
+
+pub(super) struct ControlOutcome {
+    pub(super) phases: Vec<(f64, Phase)>,
+    pub(super) failsafe: Option<String>,
+    pub(super) refused: u64,
+    pub(super) overruns: u64,
+    pub(super) ticks: Vec<Tick>,
+    pub(super) tick_phases: Vec<Phase>,
+}
+
+/// What the I/O loop shares with the control thread.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct SharedView {
+    pub(super) session: SessionView,
+    pub(super) shutdown: bool,
+    /// The newest vehicle sample handed to the estimator: (arrival, stamp on fly's
+    /// clock) [s].
+    pub(super) newest_vehicle: Option<(f64, f64)>,
+}
+
+/// The control thread: one tick per control period, pure pieces only, time from `clock`.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn control_loop(
+    clock: Arc<TimeBase>,
+    settings: FlySettings,
+    duration_s: f64,
+    mut controller: Box<dyn Controller>,
+    mut lqr: Box<dyn Controller>,
+    trajectory: Box<dyn Reference>,
+    estimator: Arc<Mutex<Estimator>>,
+    shared: Arc<Mutex<SharedView>>,
+    tx: mpsc::UnboundedSender<ToIo>,
+) {
+    let cfg = &settings.config;
+    let fly = &settings.fly;
+    let p = cfg.model;
+    let limits = cfg.limits;
+    let period = cfg.controller.tick_s();
+    let mut seq = Sequencer::new(fly.clone(), p, limits, trajectory.as_ref(), duration_s);
+    let mut zi = ZIntegrator::new();
+    let mut next = clock.now();
+    // Lockstep: the last time reported done to the I/O loop.
+    let mut reported: Option<f64> = None;
+    let mut last_fallback = false;
+    let mut shutdown_at: Option<f64> = None;
+    let mut handover_at: Option<f64> = None;
+    // The report's per-tick buffers, sized for the planned flight (the trajectory plus a
+    // minute of take-off, hover and landing; at most an hour), so that the 80 Hz loop does
+    // not reallocate and copy them while flying.
+    let planned = ((duration_s.clamp(0.0, 3600.0) + 60.0) / period).ceil() as usize;
+    let mut out = ControlOutcome {
+        phases: vec![(next, seq.phase())],
+        failsafe: None,
+        refused: 0,
+        overruns: 0,
+        ticks: Vec::with_capacity(planned),
+        tick_phases: Vec::with_capacity(planned),
+    };
+    let mut last_t = next;
+    let mut n_ticks = 0u64;
+    // The keep-up check's window: its start [s], ticks in it, overruns at its start.
+    let mut keep_up = (next, 0u64, 0u64);
+    loop {
+        if tx.is_closed() {
+            // The I/O loop is gone (the `run` future was dropped): nothing can reach the
+            // vehicle any more, so stop rather than compute for no one.
+            break;
+        }
+        if !clock.is_lockstep() {
+            while !clock.due(next) && !tx.is_closed() {
+                clock.wait_until(next);
+            }
+        } else if !clock.due(next) {
+            // Done with this marker's time: the I/O loop may answer it.
+            let now = clock.now();
+            if clock.started() && reported != Some(now) {
+                reported = Some(now);
+                let _ = tx.send(ToIo::Ticked(now));
+            }
+            clock.wait_until(next);
+            continue;
+        }
+        let t = clock.now();
+        next += period;
+        if next < t {
+            // Late (a slow solve, a busy machine): the next ticks run at once until the
+            // schedule is caught up, so the rate holds; more than two periods behind, the
+            // schedule restarts from now (no burst).
+            out.overruns += 1;
+            if next < t - 2.0 * period {
+                next = t;
+            }
+        }
+        // Say so when the ticks cannot keep up with the clock: more than 10 % of them late
+        // over 5 s of fly's clock (a busy machine, or a SITL sped up beyond what fly computes).
+        keep_up.1 += 1;
+        if t - keep_up.0 >= KEEP_UP_WINDOW_S {
+            let late = out.overruns - keep_up.2;
+            if late * 10 > keep_up.1 {
+                tracing::warn!(
+                    "fly: {late} of {} control ticks started more than one period late in the last {KEEP_UP_WINDOW_S} s: fly cannot keep up with its clock ({})",
+                    keep_up.1,
+                    if clock.vehicle_speed() != 1.0 {
+                        format!("the vehicle's, at {:.1}x real time", clock.vehicle_speed())
+                    } else {
+                        "a slow solve or a busy machine".to_string()
+                    }
+                );
+            }
+            keep_up = (t, 0, out.overruns);
+        }
+        let dt = (t - last_t).clamp(0.0, 0.1);
+        last_t = t;
+        let view = shared.lock().map(|s| *s).unwrap_or_default();
+        if view.shutdown && shutdown_at.is_none() {
+            shutdown_at = Some(t);
+            if let Some(r) = seq.shutdown(t, trajectory.as_ref()) {
+                let _ = tx.send(ToIo::Request(r));
+            }
+            out.phases.push((t, seq.phase()));
+        }
+        // The wait for the autopilot's confirmation counts from the hand-over request,
+        // after the stop (which the sequencer bounds: MAX_BRAKE_S + shutdown_settle_s).
+        if shutdown_at.is_some() && handover_at.is_none() && seq.phase() != Phase::Stop {
+            handover_at = Some(t);
+        }
+        if handover_at.is_some_and(|s| t - s > fly.shutdown_timeout_s) {
+            tracing::error!(
+                "shutdown: the autopilot did not confirm the hand-over within {} s; stopping the stream",
+                fly.shutdown_timeout_s
+            );
+            break;
+        }
+        let (est, intakes) = estimator
+            .lock()
+            .map(|e| (e.estimate(t, e.apply_time(t)), e.intakes()))
+            .unwrap_or((None, 0));
+        let obs = Observation {
+            t,
+            x: est.map(|e| e.x),
+            load_position: est.map(|e| e.load_position),
+            vehicle_age_s: est.map(|e| e.vehicle_age).unwrap_or(f64::INFINITY),
+            load_age_s: est.map(|e| e.load_age).unwrap_or(f64::INFINITY),
+            fallback: last_fallback,
+            session: view.session,
+        };
+        let step = seq.step(&obs, trajectory.as_ref());
+        if out.phases.last().map(|x| x.1) != Some(step.phase) {
+            out.phases.push((t, step.phase));
+        }
+        if let Some(r) = step.request {
+            let _ = tx.send(ToIo::Request(r));
+        }
+        if let Some(f) = &step.failsafe {
+            let reason = f.to_string();
+            if out.failsafe.as_deref() != Some(reason.as_str()) {
+                let text = format!("{}{reason}", super::record::FAILSAFE_PREFIX);
+                let _ = tx.send(ToIo::Text(t, text));
+            }
+            out.failsafe = Some(reason);
+        }
+        let reference = seq.reference(trajectory.as_ref());
+        let mut tm = Telemetry {
+            phase: Some(step.phase),
+            ..Default::default()
+        };
+        let u: Option<Input> = match (step.control, obs.x) {
+            (ControlSource::Stop, _) => {
+                if step.phase == Phase::Done {
+                    break;
+                }
+                None
+            }
+            (ControlSource::Idle, _) => {
+                // Recorded too: the idle command enters the estimator's prediction.
+                let rec = super::record::TickRecord {
+                    time_us: (t * 1e6).round() as u64,
+                    xc: model::State::zeros(),
+                    dt,
+                    source: ControlSource::Idle,
+                    integrate: false,
+                    slack: step.slack,
+                    phase: step.phase,
+                    failsafe: seq.failsafe().is_some(),
+                    segment: reference.segment,
+                    solve_ms: 0.0,
+                    fallback: false,
+                    intakes,
+                };
+                let _ = tx.send(ToIo::Record(rec.t(), Box::new(rec.to_message())));
+                Some(Input::new(0.0, 0.0, 0.0, fly.ground_idle_thrust_n))
+            }
+            (c, Some(x)) => {
+                let xc = controller_state(&x, step.slack);
+                let started = Instant::now();
+                let cmd = if c == ControlSource::Lqr {
+                    lqr.compute(t, &xc, &reference)
+                } else {
+                    controller.compute(t, &xc, &reference)
+                };
+                let solve_ms = started.elapsed().as_secs_f64() * 1e3;
+                // The failsafe counts the last resort only: the MPC rides through failed
+                // solves on its shifted plan for `fallback_plan_s`, then falls to the LQR.
+                last_fallback = cmd.fallback == Fallback::Lqr;
+                let any_fallback = cmd.fallback != Fallback::None;
+                let z_err = x[idx::Z] - reference.position(t).z;
+                let u = zi.apply(
+                    &fly.z_integrator,
+                    dt,
+                    z_err,
+                    &cmd.u,
+                    &limits,
+                    step.integrate,
+                );
+                let x_ref = reference.state(t);
+                let z_load = model::load_position(&p, &x).z;
+                let swing = model::swing_angle(&p, &x);
+                tm.swing_deg = swing.to_degrees();
+                tm.solve_ms = solve_ms;
+                tm.track_err_m = ((x[idx::XL] - x_ref[idx::XL]).powi(2)
+                    + (x[idx::YL] - x_ref[idx::YL]).powi(2))
+                .sqrt();
+                tm.fallback = any_fallback;
+                out.ticks.push(Tick {
+                    t,
+                    x,
+                    x_ref,
+                    z_load,
+                    swing,
+                    tension: model::tension(&p, &x, &u),
+                    u,
+                    solve_ms,
+                    iterations: cmd.iterations,
+                    status: cmd.status.as_str(),
+                    fallback: any_fallback,
+                });
+                out.tick_phases.push(step.phase);
+                // For replay: the tick record, and the reference at 10 Hz.
+                let rec = super::record::TickRecord {
+                    time_us: (t * 1e6).round() as u64,
+                    xc,
+                    dt,
+                    source: c,
+                    integrate: step.integrate,
+                    slack: step.slack,
+                    phase: step.phase,
+                    failsafe: seq.failsafe().is_some(),
+                    segment: reference.segment,
+                    solve_ms,
+                    fallback: any_fallback,
+                    intakes,
+                };
+                let _ = tx.send(ToIo::Record(rec.t(), Box::new(rec.to_message())));
+                if n_ticks.is_multiple_of(8) {
+                    if let Some(m) = super::record::reference_message(&reference, t) {
+                        let _ = tx.send(ToIo::Record(t, Box::new(m)));
+                    }
+                }
+                n_ticks += 1;
+                Some(u)
+            }
+            (_, None) => {
+                // No state to act on: nothing is sent; counts towards the solver failsafe.
+                last_fallback = true;
+                out.refused += 1;
+                None
+            }
+        };
+        if let Some(u) = u {
+            match to_setpoint(&u, &limits, &fly.thrust) {
+                Ok(sp) => {
+                    if let Ok(mut e) = estimator.lock() {
+                        e.note_command(t, &u);
+                    }
+                    let _ = tx.send(ToIo::Setpoint(t, sp, view.newest_vehicle));
+                }
+                Err(e) => {
+                    tracing::error!("{e}");
+                    last_fallback = true;
+                    out.refused += 1;
+                }
+            }
+        }
+        let _ = tx.send(ToIo::Telemetry(tm));
+    }
+    let _ = tx.send(ToIo::Done(Box::new(out)));
+}
