@@ -58,10 +58,12 @@ CASES = [
      lambda m: m.param_request_read_encode(1, 1, b"GUID_OPTIONS", -1)),
     ("NAMED_VALUE_FLOAT_SWING", 255, 190, 13,
      lambda m: m.named_value_float_encode(1000, b"swing", 0.25)),
-    ("ODOMETRY_MOCAP", 255, 190, 14,
+    # Forwarded mocap: estimator_type VISION (2), which PX4's EKF2 fuses (MOCAP, 6, it
+    # does not read).
+    ("ODOMETRY_VISION", 255, 190, 14,
      lambda m: m.odometry_encode(1234567, 1, 1, 1.5, -2.0, -1.25, [0.5, 0.5, 0.5, 0.5],
                                  0.25, 0.0, -0.5, NAN, NAN, NAN, COV_UNKNOWN, COV_UNKNOWN,
-                                 0, 6, 100)),
+                                 0, 2, 100)),
     ("VISION_POSITION_ESTIMATE_YAW90", 255, 190, 15,
      lambda m: m.vision_position_estimate_encode(1234567, 1.5, -2.0, -1.25, 0.0, 0.0,
                                                  math.pi / 2, COV_UNKNOWN, 0)),

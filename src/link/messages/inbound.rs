@@ -1,0 +1,529 @@
+//! Validated decoding of what we receive into plain structs (SI units, documented frames):
+//! HEARTBEAT, COMMAND_ACK, mocap poses, ODOMETRY, VISION_POSITION_ESTIMATE,
+//! LOCAL_POSITION_NED, ATTITUDE, PARAM_VALUE. Frames and units as in [`super`].
+
+use super::*;
+
+/// Who a HEARTBEAT's autopilot field says the sender is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum AutopilotKind {
+    /// PX4 (`MAV_AUTOPILOT_PX4`).
+    Px4,
+    /// ArduPilot (`MAV_AUTOPILOT_ARDUPILOTMEGA`).
+    ArduPilot,
+    /// Not an autopilot: a GCS, a mocap bridge, a companion (`MAV_AUTOPILOT_INVALID`).
+    NotAnAutopilot,
+    /// Any other autopilot value.
+    Other(MavAutopilot),
+}
+
+impl AutopilotKind {
+    fn from_mav(a: MavAutopilot) -> Self {
+        match a {
+            MavAutopilot::MAV_AUTOPILOT_PX4 => AutopilotKind::Px4,
+            MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA => AutopilotKind::ArduPilot,
+            MavAutopilot::MAV_AUTOPILOT_INVALID => AutopilotKind::NotAnAutopilot,
+            other => AutopilotKind::Other(other),
+        }
+    }
+
+    /// The MAVLink enum value.
+    pub fn to_mav(self) -> MavAutopilot {
+        match self {
+            AutopilotKind::Px4 => MavAutopilot::MAV_AUTOPILOT_PX4,
+            AutopilotKind::ArduPilot => MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            AutopilotKind::NotAnAutopilot => MavAutopilot::MAV_AUTOPILOT_INVALID,
+            AutopilotKind::Other(v) => v,
+        }
+    }
+}
+
+/// What a HEARTBEAT tells about its sender.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeartbeatInfo {
+    /// Sender system id.
+    pub sysid: u8,
+    /// Sender component id.
+    pub compid: u8,
+    /// Autopilot family.
+    pub autopilot: AutopilotKind,
+    /// Vehicle type (`MAV_TYPE_QUADROTOR`, `MAV_TYPE_GCS`, …).
+    pub vehicle_type: MavType,
+    /// Raw base_mode bits.
+    pub base_mode: u8,
+    /// Motors armed (`MAV_MODE_FLAG_SAFETY_ARMED` in base_mode).
+    pub armed: bool,
+    /// Autopilot-specific mode (PX4: main mode bits 16–23, sub mode 24–31; ArduPilot: the
+    /// vehicle's mode number).
+    pub custom_mode: u32,
+    /// System state (boot, standby, active, critical, …).
+    pub system_status: MavState,
+}
+
+impl HeartbeatInfo {
+    /// PX4 main mode (custom_mode bits 16–23), e.g. 6 = OFFBOARD.
+    pub fn px4_main_mode(&self) -> u8 {
+        ((self.custom_mode >> 16) & 0xFF) as u8
+    }
+
+    /// PX4 sub mode (custom_mode bits 24–31), meaningful for AUTO.
+    pub fn px4_sub_mode(&self) -> u8 {
+        ((self.custom_mode >> 24) & 0xFF) as u8
+    }
+
+    /// True when a PX4 sender reports OFFBOARD.
+    pub fn is_px4_offboard(&self) -> bool {
+        self.autopilot == AutopilotKind::Px4 && self.px4_main_mode() == PX4_MAIN_MODE_OFFBOARD
+    }
+
+    /// ArduPilot mode number (custom_mode), when the sender is ArduPilot.
+    pub fn ardupilot_mode(&self) -> Option<u32> {
+        (self.autopilot == AutopilotKind::ArduPilot).then_some(self.custom_mode)
+    }
+
+    /// True when an ArduPilot sender reports GUIDED_NOGPS (mode 20).
+    pub fn is_ardupilot_guided_nogps(&self) -> bool {
+        self.ardupilot_mode() == Some(COPTER_MODE_GUIDED_NOGPS)
+    }
+
+    /// True when the sender is a flight controller (not a GCS or other non-autopilot).
+    pub fn is_autopilot(&self) -> bool {
+        self.autopilot != AutopilotKind::NotAnAutopilot
+            && self.vehicle_type != MavType::MAV_TYPE_GCS
+    }
+}
+
+/// PX4 custom_mode value for a main mode and sub mode (bits 16–23 and 24–31).
+pub fn px4_custom_mode(main: u8, sub: u8) -> u32 {
+    ((main as u32) << 16) | ((sub as u32) << 24)
+}
+
+/// Name of an ArduCopter mode number, for messages.
+pub fn copter_mode_name(mode: u32) -> &'static str {
+    match mode {
+        0 => "STABILIZE",
+        1 => "ACRO",
+        2 => "ALT_HOLD",
+        3 => "AUTO",
+        4 => "GUIDED",
+        5 => "LOITER",
+        6 => "RTL",
+        7 => "CIRCLE",
+        9 => "LAND",
+        11 => "DRIFT",
+        13 => "SPORT",
+        14 => "FLIP",
+        15 => "AUTOTUNE",
+        16 => "POSHOLD",
+        17 => "BRAKE",
+        18 => "THROW",
+        19 => "AVOID_ADSB",
+        20 => "GUIDED_NOGPS",
+        21 => "SMART_RTL",
+        _ => "UNKNOWN",
+    }
+}
+
+/// A COMMAND_ACK.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CommandAckInfo {
+    /// Command acknowledged.
+    pub command: MavCmd,
+    /// Result.
+    pub result: MavResult,
+    /// Progress (0–100) when in progress, 255 if unknown.
+    pub progress: u8,
+    /// Command-specific extra result.
+    pub result_param2: i32,
+    /// System the ack is addressed to (0 when the sender did not fill it).
+    pub target_system: u8,
+    /// Component the ack is addressed to.
+    pub target_component: u8,
+}
+
+impl CommandAckInfo {
+    /// Result in words, for error messages.
+    pub fn result_text(&self) -> &'static str {
+        result_text(self.result)
+    }
+}
+
+/// A MAV_RESULT in words.
+pub fn result_text(r: MavResult) -> &'static str {
+    match r {
+        MavResult::MAV_RESULT_ACCEPTED => "accepted",
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED => "temporarily rejected",
+        MavResult::MAV_RESULT_DENIED => "denied",
+        MavResult::MAV_RESULT_UNSUPPORTED => "unsupported",
+        MavResult::MAV_RESULT_FAILED => "failed",
+        MavResult::MAV_RESULT_IN_PROGRESS => "in progress",
+        MavResult::MAV_RESULT_CANCELLED => "cancelled",
+        _ => "other result",
+    }
+}
+
+/// A rigid-body pose from motion capture (ATT_POS_MOCAP). The body is identified by the
+/// sender's (sysid, compid).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MocapSample {
+    /// Sender system id.
+    pub sysid: u8,
+    /// Sender component id.
+    pub compid: u8,
+    /// Sample time, µs (sender's clock: Unix or boot time).
+    pub time_usec: u64,
+    /// Attitude quaternion `[w, x, y, z]`, FRD body → NED, unit norm.
+    pub q: [f64; 4],
+    /// Position NED, m.
+    pub position_ned: [f64; 3],
+}
+
+/// Which frame an ODOMETRY pose is in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PoseFrame {
+    /// `MAV_FRAME_LOCAL_NED`: north-east-down.
+    LocalNed,
+    /// `MAV_FRAME_LOCAL_FRD`: forward-right-down aligned with the vehicle at start (PX4's
+    /// usual external-vision frame); NED up to a constant yaw.
+    LocalFrd,
+}
+
+/// Which frame an ODOMETRY velocity is in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VelocityFrame {
+    /// Same local frame as the pose (`MAV_FRAME_LOCAL_NED` / `LOCAL_FRD`).
+    Local,
+    /// FRD body frame (`MAV_FRAME_BODY_FRD`).
+    BodyFrd,
+}
+
+/// A vehicle pose from ODOMETRY.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Odometry {
+    /// Sender system id.
+    pub sysid: u8,
+    /// Sender component id.
+    pub compid: u8,
+    /// Sample time, µs.
+    pub time_usec: u64,
+    /// Frame of position and attitude.
+    pub frame: PoseFrame,
+    /// Position in `frame`, m.
+    pub position: [f64; 3],
+    /// Attitude `[w, x, y, z]`, FRD body → `frame`, unit norm.
+    pub q: [f64; 4],
+    /// Frame of `velocity`.
+    pub velocity_frame: VelocityFrame,
+    /// Linear velocity, m/s; `None` when the sender marked it unknown (all NaN).
+    pub velocity: Option<[f64; 3]>,
+    /// Body rates p, q, r (FRD), rad/s; `None` when all NaN.
+    pub body_rates: Option<[f64; 3]>,
+    /// Estimator that produced it.
+    pub estimator_type: MavEstimatorType,
+    /// Reset counter: increments when the sender's frame jumped.
+    pub reset_counter: u8,
+}
+
+/// A vehicle pose from VISION_POSITION_ESTIMATE (local NED frame, Euler angles).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VisionPose {
+    /// Sender system id.
+    pub sysid: u8,
+    /// Sender component id.
+    pub compid: u8,
+    /// Sample time, µs.
+    pub time_usec: u64,
+    /// Position NED, m.
+    pub position_ned: [f64; 3],
+    /// Attitude `[w, x, y, z]`, FRD body → NED, from the message's roll, pitch, yaw.
+    pub q: [f64; 4],
+    /// Reset counter.
+    pub reset_counter: u8,
+}
+
+/// The autopilot's local position estimate (LOCAL_POSITION_NED).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalPositionNed {
+    /// Sender system id.
+    pub sysid: u8,
+    /// Autopilot boot time, ms.
+    pub time_boot_ms: u32,
+    /// Position NED, m.
+    pub position_ned: [f64; 3],
+    /// Velocity NED, m/s.
+    pub velocity_ned: [f64; 3],
+}
+
+/// The autopilot's attitude estimate (ATTITUDE).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttitudeInfo {
+    /// Sender system id.
+    pub sysid: u8,
+    /// Autopilot boot time, ms.
+    pub time_boot_ms: u32,
+    /// ZYX Euler angles roll, pitch, yaw (rad), FRD body relative to NED.
+    pub euler: [f64; 3],
+    /// The same attitude as a quaternion `[w, x, y, z]`, FRD body → NED.
+    pub q: [f64; 4],
+    /// Body rates p, q, r (FRD), rad/s.
+    pub body_rates: [f64; 3],
+}
+
+/// A parameter value (PARAM_VALUE).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamValueInfo {
+    /// Sender system id.
+    pub sysid: u8,
+    /// Sender component id.
+    pub compid: u8,
+    /// Parameter name (up to 16 ASCII characters).
+    pub name: String,
+    /// Raw `param_value` float. For integer types this is either a C cast (ArduPilot) or
+    /// the integer's bytes reinterpreted (PX4, "bytewise"), which may even be NaN: use
+    /// [`ParamValueInfo::as_int`] for integers.
+    pub raw_value: f32,
+    /// Declared type.
+    pub param_type: MavParamType,
+    /// Total number of parameters.
+    pub param_count: u16,
+    /// Index of this one.
+    pub param_index: u16,
+}
+
+/// How an autopilot packs integer parameters into PARAM_VALUE's float.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ParamEncoding {
+    /// Value converted by a C cast (ArduPilot).
+    CCast,
+    /// Integer bytes copied into the float (PX4).
+    Bytewise,
+}
+
+impl ParamValueInfo {
+    /// The value as an integer, decoded per `encoding`; `None` for float parameters or
+    /// when a C-cast value is not integral.
+    pub fn as_int(&self, encoding: ParamEncoding) -> Option<i64> {
+        let bits = self.raw_value.to_bits();
+        let int_from_bits = |b: u32| -> i64 {
+            match self.param_type {
+                MavParamType::MAV_PARAM_TYPE_UINT8 => (b & 0xFF) as i64,
+                MavParamType::MAV_PARAM_TYPE_INT8 => (b & 0xFF) as u8 as i8 as i64,
+                MavParamType::MAV_PARAM_TYPE_UINT16 => (b & 0xFFFF) as i64,
+                MavParamType::MAV_PARAM_TYPE_INT16 => (b & 0xFFFF) as u16 as i16 as i64,
+                MavParamType::MAV_PARAM_TYPE_UINT32 => b as i64,
+                _ => b as i32 as i64,
+            }
+        };
+        match self.param_type {
+            MavParamType::MAV_PARAM_TYPE_REAL32 | MavParamType::MAV_PARAM_TYPE_REAL64 => None,
+            _ => match encoding {
+                ParamEncoding::Bytewise => Some(int_from_bits(bits)),
+                ParamEncoding::CCast => {
+                    let v = self.raw_value as f64;
+                    (v.is_finite() && v.fract() == 0.0 && v.abs() < 9.0e15).then_some(v as i64)
+                }
+            },
+        }
+    }
+
+    /// The value as a float, for REAL32 parameters (finite, checked on decode).
+    pub fn as_f32(&self) -> Option<f32> {
+        matches!(self.param_type, MavParamType::MAV_PARAM_TYPE_REAL32).then_some(self.raw_value)
+    }
+}
+
+/// Everything we decode from the link. Messages we do not use decode to `None`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Inbound {
+    /// HEARTBEAT.
+    Heartbeat(HeartbeatInfo),
+    /// COMMAND_ACK.
+    CommandAck(CommandAckInfo),
+    /// ATT_POS_MOCAP.
+    Mocap(MocapSample),
+    /// ODOMETRY.
+    Odometry(Odometry),
+    /// VISION_POSITION_ESTIMATE.
+    Vision(VisionPose),
+    /// LOCAL_POSITION_NED.
+    LocalPosition(LocalPositionNed),
+    /// ATTITUDE.
+    Attitude(AttitudeInfo),
+    /// PARAM_VALUE.
+    ParamValue(ParamValueInfo),
+}
+
+/// An optional vector: all finite (checked against `limit`), or all NaN (= unknown).
+fn rx_opt3(
+    message: &'static str,
+    names: [&str; 3],
+    v: [f32; 3],
+    limit: f64,
+) -> Result<Option<[f64; 3]>, DecodeError> {
+    if v.iter().all(|x| x.is_nan()) {
+        Ok(None)
+    } else {
+        rx3(message, names, v, limit).map(Some)
+    }
+}
+
+/// Validate and convert one received message. `header` is the frame's sender. Returns
+/// `Ok(None)` for messages this module does not interpret.
+pub fn decode(header: &MavHeader, msg: &MavMessage) -> Result<Option<Inbound>, DecodeError> {
+    let sysid = header.system_id as u8;
+    let compid = header.component_id;
+    Ok(Some(match msg {
+        MavMessage::HEARTBEAT(d) => Inbound::Heartbeat(HeartbeatInfo {
+            sysid,
+            compid,
+            autopilot: AutopilotKind::from_mav(d.autopilot),
+            vehicle_type: d.mavtype,
+            base_mode: d.base_mode.bits(),
+            armed: d
+                .base_mode
+                .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
+            custom_mode: d.custom_mode,
+            system_status: d.system_status,
+        }),
+        MavMessage::COMMAND_ACK(d) => Inbound::CommandAck(CommandAckInfo {
+            command: d.command,
+            result: d.result,
+            progress: d.progress,
+            result_param2: d.result_param2,
+            target_system: d.target_system,
+            target_component: d.target_component,
+        }),
+        MavMessage::ATT_POS_MOCAP(d) => {
+            const M: &str = "ATT_POS_MOCAP";
+            Inbound::Mocap(MocapSample {
+                sysid,
+                compid,
+                time_usec: d.time_usec,
+                q: rx_quat(M, "q", d.q)?,
+                position_ned: rx3(M, ["x", "y", "z"], [d.x, d.y, d.z], MAX_POSITION_M)?,
+            })
+        }
+        MavMessage::ODOMETRY(d) => {
+            const M: &str = "ODOMETRY";
+            let frame = match d.frame_id {
+                MavFrame::MAV_FRAME_LOCAL_NED => PoseFrame::LocalNed,
+                MavFrame::MAV_FRAME_LOCAL_FRD => PoseFrame::LocalFrd,
+                other => {
+                    return Err(derr(
+                        M,
+                        "frame_id",
+                        other,
+                        "must be MAV_FRAME_LOCAL_NED or MAV_FRAME_LOCAL_FRD",
+                    ))
+                }
+            };
+            let velocity_frame = match d.child_frame_id {
+                MavFrame::MAV_FRAME_BODY_FRD => VelocityFrame::BodyFrd,
+                f if f == d.frame_id => VelocityFrame::Local,
+                other => {
+                    return Err(derr(
+                        M,
+                        "child_frame_id",
+                        other,
+                        "must be MAV_FRAME_BODY_FRD or the same as frame_id",
+                    ))
+                }
+            };
+            Inbound::Odometry(Odometry {
+                sysid,
+                compid,
+                time_usec: d.time_usec,
+                frame,
+                position: rx3(M, ["x", "y", "z"], [d.x, d.y, d.z], MAX_POSITION_M)?,
+                q: rx_quat(M, "q", d.q)?,
+                velocity_frame,
+                velocity: rx_opt3(M, ["vx", "vy", "vz"], [d.vx, d.vy, d.vz], MAX_SPEED_M_S)?,
+                body_rates: rx_opt3(
+                    M,
+                    ["rollspeed", "pitchspeed", "yawspeed"],
+                    [d.rollspeed, d.pitchspeed, d.yawspeed],
+                    MAX_RATE_RAD_S,
+                )?,
+                estimator_type: d.estimator_type,
+                reset_counter: d.reset_counter,
+            })
+        }
+        MavMessage::VISION_POSITION_ESTIMATE(d) => {
+            const M: &str = "VISION_POSITION_ESTIMATE";
+            let roll = rx(M, "roll", d.roll, std::f64::consts::PI + 1e-3)?;
+            let pitch = rx(M, "pitch", d.pitch, std::f64::consts::FRAC_PI_2 + 1e-3)?;
+            let yaw = rx(M, "yaw", d.yaw, 2.0 * std::f64::consts::PI + 1e-3)?;
+            Inbound::Vision(VisionPose {
+                sysid,
+                compid,
+                time_usec: d.usec,
+                position_ned: rx3(M, ["x", "y", "z"], [d.x, d.y, d.z], MAX_POSITION_M)?,
+                q: quat_from_euler(roll, pitch, yaw),
+                reset_counter: d.reset_counter,
+            })
+        }
+        MavMessage::LOCAL_POSITION_NED(d) => {
+            const M: &str = "LOCAL_POSITION_NED";
+            Inbound::LocalPosition(LocalPositionNed {
+                sysid,
+                time_boot_ms: d.time_boot_ms,
+                position_ned: rx3(M, ["x", "y", "z"], [d.x, d.y, d.z], MAX_POSITION_M)?,
+                velocity_ned: rx3(M, ["vx", "vy", "vz"], [d.vx, d.vy, d.vz], MAX_SPEED_M_S)?,
+            })
+        }
+        MavMessage::ATTITUDE(d) => {
+            const M: &str = "ATTITUDE";
+            let roll = rx(M, "roll", d.roll, std::f64::consts::PI + 1e-3)?;
+            let pitch = rx(M, "pitch", d.pitch, std::f64::consts::FRAC_PI_2 + 1e-3)?;
+            let yaw = rx(M, "yaw", d.yaw, 2.0 * std::f64::consts::PI + 1e-3)?;
+            Inbound::Attitude(AttitudeInfo {
+                sysid,
+                time_boot_ms: d.time_boot_ms,
+                euler: [roll, pitch, yaw],
+                q: quat_from_euler(roll, pitch, yaw),
+                body_rates: rx3(
+                    M,
+                    ["rollspeed", "pitchspeed", "yawspeed"],
+                    [d.rollspeed, d.pitchspeed, d.yawspeed],
+                    MAX_RATE_RAD_S,
+                )?,
+            })
+        }
+        MavMessage::PARAM_VALUE(d) => {
+            const M: &str = "PARAM_VALUE";
+            let name = match d.param_id.to_str() {
+                Ok(s) if !s.is_empty() && s.bytes().all(|b| b.is_ascii_graphic()) => s.to_string(),
+                _ => {
+                    return Err(derr(
+                        M,
+                        "param_id",
+                        &d.param_id[..],
+                        "must be 1-16 printable ASCII characters",
+                    ))
+                }
+            };
+            let is_float = matches!(
+                d.param_type,
+                MavParamType::MAV_PARAM_TYPE_REAL32 | MavParamType::MAV_PARAM_TYPE_REAL64
+            );
+            if is_float && !d.param_value.is_finite() {
+                return Err(derr(
+                    M,
+                    "param_value",
+                    d.param_value,
+                    "must be finite for a REAL parameter",
+                ));
+            }
+            Inbound::ParamValue(ParamValueInfo {
+                sysid,
+                compid,
+                name,
+                raw_value: d.param_value,
+                param_type: d.param_type,
+                param_count: d.param_count,
+                param_index: d.param_index,
+            })
+        }
+        _ => return Ok(None),
+    }))
+}
