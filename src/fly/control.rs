@@ -70,6 +70,13 @@ pub(super) struct SharedView {
     pub(super) newest_vehicle: Option<(f64, f64)>,
 }
 
+/// Ticks of a planned flight: the trajectory (`duration_s`, at most an hour) plus a minute
+/// of take-off, hover and landing, at one tick per `period` [s] (bounded by the config,
+/// never by input).
+pub(super) fn planned_ticks(duration_s: f64, period: f64) -> usize {
+    ((duration_s.clamp(0.0, 3600.0) + 60.0) / period).ceil() as usize
+}
+
 /// The control thread: one tick per control period, pure pieces only, time from `clock`.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn control_loop(
@@ -96,10 +103,9 @@ pub(super) fn control_loop(
     let mut last_fallback = false;
     let mut shutdown_at: Option<f64> = None;
     let mut handover_at: Option<f64> = None;
-    // The report's per-tick buffers, sized for the planned flight (the trajectory plus a
-    // minute of take-off, hover and landing; at most an hour), so that the 80 Hz loop does
-    // not reallocate and copy them while flying.
-    let planned = ((duration_s.clamp(0.0, 3600.0) + 60.0) / period).ceil() as usize;
+    // The report's per-tick buffers, sized for the planned flight, so that the 80 Hz loop
+    // does not reallocate and copy them while flying.
+    let planned = planned_ticks(duration_s, period);
     let mut out = ControlOutcome {
         phases: vec![(next, seq.phase())],
         failsafe: None,

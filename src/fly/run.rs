@@ -25,7 +25,6 @@
 //! that time, lets the control thread tick, and answers the marker once its setpoints are
 //! sent: the same inputs then give the same flight, as fast as both sides compute.
 
-use super::config::FlyConfig;
 use super::control::{control_loop, ControlOutcome, SharedView, Telemetry, ToIo};
 use super::intake::{Router, Taken};
 use super::rejects::{Reject, Rejections};
@@ -195,6 +194,12 @@ pub async fn run(
         None => None,
     };
     let sink = recorder.as_ref().map(|r| r.sink());
+    // fly's ids on the records written to the tlog only (tick records, texts, latencies).
+    let gcs_header = crate::link::MavHeader {
+        system_id: fly.session.gcs_system_id as u32,
+        component_id: fly.session.gcs_component_id,
+        sequence: 0,
+    };
     if let Some(s) = &sink {
         // The trajectory flown, for replay (recorded only).
         let spec = format!(
@@ -206,7 +211,7 @@ pub async fn run(
         record_texts(
             s,
             stamp(0.0),
-            &fly,
+            &gcs_header,
             super::record::TRAJECTORY_TEXT_ID,
             sev,
             &spec,
@@ -337,13 +342,12 @@ pub async fn run(
     let mut reject_log = RejectLog::default();
     let mut events = Vec::new();
     let mut setpoints_sent = 0u64;
-    // Per setpoint: (from arrival, from stamp) [s].
-    let mut latencies: Vec<(f64, f64)> = Vec::new();
-    let gcs_header = crate::link::MavHeader {
-        system_id: fly.session.gcs_system_id as u32,
-        component_id: fly.session.gcs_component_id,
-        sequence: 0,
-    };
+    // Per setpoint: (from arrival, from stamp) [s], sized like the control thread's
+    // per-tick buffers so that the 80 Hz path does not reallocate them.
+    let mut latencies: Vec<(f64, f64)> = Vec::with_capacity(
+        super::control::planned_ticks(opts.duration_s, settings.config.controller.tick_s())
+            .min(MAX_LATENCIES),
+    );
     let mut telemetry = Telemetry::default();
     let mut next_telemetry = 0.0;
     let mut next_status = 0.0;
@@ -444,18 +448,13 @@ pub async fn run(
                     Some(ToIo::Telemetry(tm)) => telemetry = tm,
                     Some(ToIo::Record(tr, m)) => {
                         if let Some(s) = &sink {
-                            let h = crate::link::MavHeader {
-                                system_id: gs as u32,
-                                component_id: gc,
-                                sequence: 0,
-                            };
-                            s.record(stamp(tr), &crate::link::frame::encode_v2(&h, &m));
+                            s.record(stamp(tr), &crate::link::frame::encode_v2(&gcs_header, &m));
                         }
                     }
                     Some(ToIo::Text(tr, text)) => {
                         if let Some(s) = &sink {
                             let sev = mavlink::dialects::ardupilotmega::MavSeverity::MAV_SEVERITY_WARNING;
-                            record_texts(s, stamp(tr), &fly, super::record::FAILSAFE_TEXT_ID, sev, &text);
+                            record_texts(s, stamp(tr), &gcs_header, super::record::FAILSAFE_TEXT_ID, sev, &text);
                         }
                     }
                     Some(ToIo::Ticked(tt)) => {
@@ -742,22 +741,17 @@ pub async fn run(
     })
 }
 
-/// Record `text` as STATUSTEXT chunks from fly's GCS ids (tlog only, never sent).
+/// Record `text` as STATUSTEXT chunks under `header` (fly's GCS ids; tlog only, never sent).
 fn record_texts(
     sink: &TlogSink,
     stamp_us: u64,
-    fly: &FlyConfig,
+    header: &crate::link::MavHeader,
     id: u16,
     sev: mavlink::dialects::ardupilotmega::MavSeverity,
     text: &str,
 ) {
-    let h = crate::link::MavHeader {
-        system_id: fly.session.gcs_system_id as u32,
-        component_id: fly.session.gcs_component_id,
-        sequence: 0,
-    };
     for m in super::record::text_messages(id, sev, text) {
-        sink.record(stamp_us, &crate::link::frame::encode_v2(&h, &m));
+        sink.record(stamp_us, &crate::link::frame::encode_v2(header, &m));
     }
 }
 
