@@ -106,7 +106,8 @@ impl TimeBase {
     }
 
     /// A stamp of the vehicle's clock [s] (ATTITUDE `time_boot_ms`), just received; ignored
-    /// unless this is a vehicle clock. A stamp that runs back restarts the speed window.
+    /// unless this is a vehicle clock. A stamp that runs back (a reboot) re-seats the offset
+    /// so that fly's clock goes on from where it is, and restarts the speed window.
     pub fn vehicle_stamp(&self, v: f64) {
         let Some(m) = &self.vehicle else { return };
         if !v.is_finite() {
@@ -119,7 +120,12 @@ impl TimeBase {
                 c.offset = Some(w - v);
                 c.window = (v, w);
             }
-            Some(_) if v < c.last.0 => c.window = (v, w),
+            Some(_) if v < c.last.0 => {
+                // The vehicle's clock ran back (a reboot): go on from where fly's clock is,
+                // rather than hold it until the vehicle's catches up with its old time.
+                c.offset = Some(c.returned - v);
+                c.window = (v, w);
+            }
             Some(_) => {
                 let (v0, w0) = c.window;
                 if w - w0 >= SPEED_WINDOW_S && v > v0 {
@@ -346,6 +352,16 @@ mod tests {
         assert!(
             t2 - t1 <= VEHICLE_COAST_S * c.vehicle_speed() + 0.05,
             "{t1} {t2}"
+        );
+        // A vehicle that reboots (its clock back to 0): fly's clock goes on with it.
+        let before = c.now();
+        c.vehicle_stamp(0.0);
+        std::thread::sleep(Duration::from_millis(20));
+        c.vehicle_stamp(0.5);
+        let after = c.now();
+        assert!(
+            after - before > 0.4 && after - before < 0.8,
+            "{before} -> {after}"
         );
     }
 
