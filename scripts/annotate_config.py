@@ -19,7 +19,7 @@ STRUCTS = {
     "fly": ("src/fly/config.rs", "FlyConfig"),
     "fly.z_integrator": ("src/fly/config.rs", "ZIntegratorConfig"),
     "fly.thrust": ("src/link/thrust.rs", "ThrustModel"),
-    "fly.session": ("src/link/session.rs", "SessionConfig"),
+    "fly.session": ("src/link/session/mod.rs", "SessionConfig"),
 }
 
 def docs(path, name):

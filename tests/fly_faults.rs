@@ -498,7 +498,11 @@ async fn a_killed_and_restarted_controller_re_engages() {
         std::future::pending(),
     ));
     let fly_port = bound_rx.await.unwrap().expect("bound").port();
-    let mut sitl = start_sitl(airborne(), &format!("udpout:127.0.0.1:{fly_port}"), epoch).await;
+    // COM_OBL_RC_ACT = 5, as the README recommends: the offboard loss holds (PX4's
+    // default, Position mode, descends without RC).
+    let mut cfg = airborne();
+    cfg.autopilot.com_obl_rc_act = 5;
+    let mut sitl = start_sitl(cfg, &format!("udpout:127.0.0.1:{fly_port}"), epoch).await;
     assert!(
         sitl.wait_for(Duration::from_secs(10), |s| s.mode == FlightMode::Offboard)
             .await

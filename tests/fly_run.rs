@@ -295,17 +295,19 @@ async fn px4_full_sequence_from_the_ground_with_the_load() {
     let tlog = dir.path().join("full.tlog");
     let mut settings = FlySettings::default();
     settings.fly.hover_s = 1.0;
-    let f = fly_against(SitlConfig::default(), settings, 55.0, |connect| {
-        FlyOptions {
-            arm: true,
-            ..fly_options(
-                connect,
-                ControllerKind::Mpc,
-                Box::new(Hover::default()),
-                4.0,
-                &tlog,
-            )
-        }
+    // Started as the vehicle boots: the SITL's PX4 fails its preflight checks for the first
+    // 5 s (heartbeat UNINIT, ARM refused), as PX4 v1.15 does for 37-39 s.
+    let mut sitl = SitlConfig::default();
+    sitl.autopilot.preflight_s = 5.0;
+    let f = fly_against(sitl, settings, 60.0, |connect| FlyOptions {
+        arm: true,
+        ..fly_options(
+            connect,
+            ControllerKind::Mpc,
+            Box::new(Hover::default()),
+            4.0,
+            &tlog,
+        )
     })
     .await;
     let r = &f.report;
@@ -326,6 +328,20 @@ async fn px4_full_sequence_from_the_ground_with_the_load() {
             Phase::Done
         ]
     );
+    // fly waited for the autopilot (no ARM refused), then took off.
+    let waited = r
+        .events
+        .iter()
+        .filter(|e| e.contains("waiting for PX4 to be ready to arm"))
+        .count();
+    assert_eq!(waited, 1, "{:?}", r.events);
+    assert!(
+        !r.events.iter().any(|e| e.contains("rejected ARM")),
+        "{:?}",
+        r.events
+    );
+    let takeoff = f.phase_at(Phase::Takeoff).unwrap();
+    assert!((5.0..6.5).contains(&takeoff), "take-off at {takeoff} s");
     // The load was lifted: during tracking it hangs about l below the vehicle.
     let track = f.ticks_in(Phase::Track);
     let lifted = track.iter().filter(|t| t.z_load < -0.3).count();
@@ -617,8 +633,9 @@ async fn the_vehicle_state_can_come_from_the_autopilot() {
 }
 
 /// The controller dies mid-flight (its task is aborted: no hand-over, the setpoint stream
-/// just stops). The SITL's offboard-loss failsafe takes over after COM_OF_LOSS_T (1 s):
-/// hold, then land, with no fly-away.
+/// just stops). The SITL's offboard-loss failsafe takes over after COM_OF_LOSS_T (1 s),
+/// as PX4 v1.15 does with its defaults and no RC: POSCTL, a descent at MPC_LAND_SPEED
+/// (0.7 m/s) to the ground, disarmed, with no fly-away.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn offboard_loss_failsafe_when_the_controller_stops() {
     let dir = tempfile::tempdir().unwrap();
@@ -640,29 +657,37 @@ async fn offboard_loss_failsafe_when_the_controller_stops() {
     let _ = fly.await;
     let killed = Instant::now();
     let start = sitl.last().state.r;
-    // Hold within COM_OF_LOSS_T (1 s) plus margin.
-    let held = sitl
+    // The failsafe within COM_OF_LOSS_T (1 s) plus margin.
+    let failsafe = sitl
         .wait_for(Duration::from_secs(3), |s| {
-            s.failsafe && s.mode == FlightMode::Hold
+            s.failsafe && s.mode == FlightMode::Position
         })
         .await;
-    assert!(held.is_some(), "no failsafe hold after the stream stopped");
+    assert!(failsafe.is_some(), "no failsafe after the stream stopped");
     let dt = killed.elapsed().as_secs_f64();
-    assert!((0.8..2.5).contains(&dt), "hold after {dt} s");
-    // Then land, without flying away: PX4 keeps the last rate setpoint for COM_OF_LOSS_T
-    // before its failsafe, so some drift is expected (up to ≈ ½ g tan(Δθ) t² ≈ 1 m for a
-    // last pitch-rate command of 0.2 rad/s); a fly-away would leave this bound fast.
-    let landed = sitl
+    assert!((0.8..2.5).contains(&dt), "failsafe after {dt} s");
+    // Then down and disarmed, without flying away: PX4 keeps the last rate setpoint for
+    // COM_OF_LOSS_T before its failsafe, so some drift is expected (up to ≈ ½ g tan(Δθ) t²
+    // ≈ 1 m for a last pitch-rate command of 0.2 rad/s); a fly-away would leave this bound
+    // fast.
+    let vz_max = std::cell::Cell::new(0.0f64);
+    let down = sitl
         .wait_for(Duration::from_secs(10), |s| {
             let d = s.state.r - start;
             assert!(
                 (d.x * d.x + d.y * d.y).sqrt() < 2.0,
                 "drifted {d:?} during the failsafe"
             );
-            s.mode == FlightMode::Land
+            vz_max.set(vz_max.get().max(s.state.v_ned().z));
+            !s.armed
         })
         .await;
-    assert!(landed.is_some(), "the failsafe never landed");
+    assert!(down.is_some(), "the failsafe never came down");
+    let vz_max = vz_max.get();
+    assert!(
+        vz_max < 0.85,
+        "descended at up to {vz_max} m/s (MPC_LAND_SPEED 0.7)"
+    );
     sitl.stop().await;
 }
 

@@ -928,3 +928,278 @@ fn ardupilot_refused_message_interval_falls_back_to_request_data_stream() {
     assert_eq!(streams, vec![(10, 50), (6, 30)]);
     assert!(warnings(&mut s).is_empty());
 }
+
+/// A PX4 heartbeat in OFFBOARD with `status` (UNINIT while its preflight checks fail).
+fn px4_heartbeat_with(status: MavState, armed: bool) -> Inbound {
+    decode_from(
+        AP.system,
+        AP.component,
+        &messages::autopilot_heartbeat(&AutopilotStatus {
+            autopilot: AutopilotKind::Px4,
+            vehicle_type: MavType::MAV_TYPE_QUADROTOR,
+            armed,
+            custom_mode: PX4_OFFBOARD,
+            system_status: status,
+        }),
+    )
+}
+
+/// PX4's refusal as v1.15 SITL sends it after a refused ARM: two STATUSTEXT chunks.
+fn px4_refusal_words(s: &mut Session, t: f64, id: u16) {
+    for m in messages::text_messages(
+        id,
+        mavlink::dialects::ardupilotmega::MavSeverity::MAV_SEVERITY_CRITICAL,
+        "Arming denied: Resolve system health failures first\t",
+    ) {
+        s.handle_from(t, AP.system, &decode_from(AP.system, AP.component, &m));
+    }
+}
+
+/// Engage a PX4 session to the point of arming (OFFBOARD acknowledged and confirmed by a
+/// heartbeat whose system_status is `status`); returns the time reached.
+fn px4_to_arming(s: &mut Session, status: MavState) -> f64 {
+    let mut t = 0.0;
+    s.handle_from(t, AP.system, &px4_heartbeat_with(status, false));
+    s.engage(t);
+    while t < 3.0 && *s.state() != SessionState::Arming {
+        s.note_setpoint_sent(t);
+        for (cmd, ..) in commands(&s.poll(t)) {
+            assert_eq!(cmd, MavCmd::MAV_CMD_DO_SET_MODE);
+            s.handle_from(t, AP.system, &ack(cmd, MavResult::MAV_RESULT_ACCEPTED));
+            s.handle_from(t, AP.system, &px4_heartbeat_with(status, false));
+        }
+        t += 0.0125;
+    }
+    assert_eq!(*s.state(), SessionState::Arming);
+    t
+}
+
+#[test]
+fn px4_is_armed_only_once_it_reports_ready_and_its_words_are_shown() {
+    // PX4 v1.15 SITL: heartbeat UNINIT for 37-39 s after boot, ARM TEMPORARILY_REJECTED
+    // until then. slung waits (no ARM sent), says why, and arms at STANDBY.
+    let opts = SessionOptions {
+        arm: true,
+        ..Default::default()
+    };
+    let mut s = Session::new(SessionConfig::default(), opts, 0.0);
+    let mut t = px4_to_arming(&mut s, MavState::MAV_STATE_UNINIT);
+    let mut infos = Vec::new();
+    let mut said = Vec::new();
+    let mut arms = Vec::new();
+    let ready_at = 40.0;
+    while t < 45.0 && !s.is_active() {
+        s.note_setpoint_sent(t);
+        if (t * 80.0).round() as i64 % 80 == 0 {
+            let status = if t >= ready_at {
+                MavState::MAV_STATE_STANDBY
+            } else {
+                MavState::MAV_STATE_UNINIT
+            };
+            s.handle_from(t, AP.system, &px4_heartbeat_with(status, !arms.is_empty()));
+            if t > 10.0 && t < 11.0 {
+                px4_refusal_words(&mut s, t, 3);
+            }
+        }
+        for (cmd, p1, ..) in commands(&s.poll(t)) {
+            assert_eq!((cmd, p1), (MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0));
+            arms.push(t);
+            s.handle_from(t, AP.system, &ack(cmd, MavResult::MAV_RESULT_ACCEPTED));
+        }
+        for e in s.take_events() {
+            match e {
+                slung::link::session::SessionEvent::Info(m) => infos.push(m),
+                slung::link::session::SessionEvent::Said(w) => said.push(w.text),
+                _ => {}
+            }
+        }
+        t += 0.0125;
+    }
+    assert!(s.is_active(), "{:?} {infos:?}", s.state());
+    assert_eq!(arms.len(), 1, "one ARM, at STANDBY: {arms:?}");
+    assert!(arms[0] >= ready_at && arms[0] < ready_at + 0.1, "{arms:?}");
+    let waiting: Vec<_> = infos
+        .iter()
+        .filter(|m| m.contains("waiting for PX4"))
+        .collect();
+    assert_eq!(waiting.len(), 1, "said once: {infos:?}");
+    assert!(
+        waiting[0].contains("system_status UNINIT"),
+        "{}",
+        waiting[0]
+    );
+    assert_eq!(
+        said,
+        vec!["Arming denied: Resolve system health failures first".to_string()]
+    );
+}
+
+#[test]
+fn px4_not_ready_within_the_limit_fails_with_its_own_words() {
+    let cfg = SessionConfig {
+        ready_timeout_s: 20.0,
+        ..Default::default()
+    };
+    let opts = SessionOptions {
+        arm: true,
+        ..Default::default()
+    };
+    let mut s = Session::new(cfg, opts, 0.0);
+    let mut t = px4_to_arming(&mut s, MavState::MAV_STATE_UNINIT);
+    let t_arming = t;
+    while t < 60.0 && !s.is_finished() {
+        s.note_setpoint_sent(t);
+        if (t * 80.0).round() as i64 % 80 == 0 {
+            s.handle_from(
+                t,
+                AP.system,
+                &px4_heartbeat_with(MavState::MAV_STATE_UNINIT, false),
+            );
+            px4_refusal_words(&mut s, t, 9);
+        }
+        assert!(commands(&s.poll(t)).is_empty(), "no ARM while not ready");
+        t += 0.0125;
+    }
+    assert!(
+        (t - t_arming - 20.0).abs() < 0.1,
+        "gave up after ready_timeout_s: {t} {t_arming}"
+    );
+    assert_eq!(
+        s.failure(),
+        Some(
+            "PX4 was not ready to arm within 20 s: its heartbeat reports system_status UNINIT \
+             (ready is STANDBY); PX4 said: \"Arming denied: Resolve system health failures \
+             first\""
+        )
+    );
+}
+
+#[test]
+fn px4_arm_temporarily_rejected_at_standby_is_retried_within_the_limit() {
+    // Ready by its heartbeat, yet refused for a while (a check between two heartbeats):
+    // retried past max_tries, at most every 2 s, and armed once PX4 accepts.
+    let opts = SessionOptions {
+        arm: true,
+        ..Default::default()
+    };
+    let mut s = Session::new(SessionConfig::default(), opts, 0.0);
+    let mut t = px4_to_arming(&mut s, MavState::MAV_STATE_STANDBY);
+    let t0 = t;
+    let mut arms = Vec::new();
+    while t < t0 + 30.0 && !s.is_active() {
+        s.note_setpoint_sent(t);
+        for (cmd, ..) in commands(&s.poll(t)) {
+            arms.push(t);
+            let r = if t < t0 + 15.0 {
+                MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+            } else {
+                MavResult::MAV_RESULT_ACCEPTED
+            };
+            s.handle_from(t, AP.system, &ack(cmd, r));
+            s.handle_from(
+                t,
+                AP.system,
+                &px4_heartbeat_with(
+                    MavState::MAV_STATE_STANDBY,
+                    r == MavResult::MAV_RESULT_ACCEPTED,
+                ),
+            );
+        }
+        t += 0.0125;
+    }
+    assert!(s.is_active(), "{:?}", s.state());
+    assert!(
+        arms.len() > SessionConfig::default().max_tries as usize,
+        "{arms:?}"
+    );
+    assert!(
+        arms.windows(2).all(|w| w[1] - w[0] <= 2.0 + 0.02),
+        "retries at most 2 s apart: {arms:?}"
+    );
+}
+
+/// The PARAM_REQUEST_READ names in `out`.
+fn param_reads(out: &[MavMessage]) -> Vec<String> {
+    out.iter()
+        .filter_map(|m| match m {
+            MavMessage::PARAM_REQUEST_READ(d) => Some(d.param_id.to_str().unwrap().to_string()),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn px4_offboard_loss_parameters_are_read_beside_the_engagement_and_judged() {
+    let mut s = Session::new(SessionConfig::default(), SessionOptions::default(), 0.0);
+    s.handle_from(
+        0.0,
+        AP.system,
+        &heartbeat(AutopilotKind::Px4, PX4_POSCTL, false),
+    );
+    s.engage(0.0);
+    // PX4 v1.15's defaults, integers bytewise as PX4 sends them.
+    let answer = |name: &str| -> Option<MavMessage> {
+        let int = |v: i32| (f32::from_bits(v as u32), MavParamType::MAV_PARAM_TYPE_INT32);
+        let real = |v: f32| (v, MavParamType::MAV_PARAM_TYPE_REAL32);
+        let (v, ty) = match name {
+            "COM_OF_LOSS_T" => real(1.0),
+            "COM_OBL_RC_ACT" => int(0),
+            "COM_RCL_EXCEPT" => int(0),
+            "NAV_RCL_ACT" => int(2),
+            "MPC_THR_HOVER" => real(0.5),
+            _ => return None,
+        };
+        messages::param_value(name, v, ty, 5, 0).ok()
+    };
+    let mut t = 0.0;
+    let mut read = Vec::new();
+    let mut offboard_at = None;
+    let mut warnings = Vec::new();
+    while t < 6.0 {
+        s.note_setpoint_sent(t);
+        let out = s.poll(t);
+        for (cmd, ..) in commands(&out) {
+            if cmd == MavCmd::MAV_CMD_DO_SET_MODE {
+                offboard_at.get_or_insert(t);
+            }
+        }
+        for name in param_reads(&out) {
+            read.push(name.clone());
+            // The first read of each is lost; its retry is answered.
+            if read.iter().filter(|n| **n == name).count() > 1 {
+                let m = answer(&name).unwrap();
+                s.handle_from(t, AP.system, &decode_from(AP.system, AP.component, &m));
+            }
+        }
+        for e in s.take_events() {
+            if let slung::link::session::SessionEvent::Warning(w) = e {
+                warnings.push(w);
+            }
+        }
+        t += 0.0125;
+    }
+    // The lost answers delayed the reads, not the OFFBOARD request (1 s of setpoints).
+    let at = offboard_at.expect("OFFBOARD requested");
+    assert!((1.0..1.05).contains(&at), "OFFBOARD at {at}");
+    let distinct: Vec<&String> = read.iter().step_by(2).collect();
+    assert_eq!(
+        distinct,
+        [
+            "COM_OF_LOSS_T",
+            "COM_OBL_RC_ACT",
+            "COM_RCL_EXCEPT",
+            "NAV_RCL_ACT",
+            "MPC_THR_HOVER"
+        ],
+        "read one by one, each retried after the 1 s ack timeout: {read:?}"
+    );
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    assert!(
+        warnings[0].starts_with(
+            "PX4 COM_OBL_RC_ACT = 0: on offboard loss PX4 switches to \
+                                 Position mode"
+        ) && warnings[0].contains("Set COM_OBL_RC_ACT to 5 (Hold)"),
+        "{}",
+        warnings[0]
+    );
+}

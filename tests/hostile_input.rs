@@ -319,7 +319,8 @@ fn the_sitl_autopilot_never_obeys_a_hostile_setpoint() {
         "{}",
         hold - last_good
     );
-    assert_eq!(a.mode(), FlightMode::Hold);
+    // PX4's default offboard-loss action (COM_OBL_RC_ACT = 0): POSCTL.
+    assert_eq!(a.mode(), FlightMode::Position);
 }
 
 // ----------------------------------------------------------------------------------------

@@ -78,6 +78,8 @@ async fn second_sender_cannot_redirect_the_command_stream() {
         .unwrap();
     let r = timeout(T, gcs.recv()).await.unwrap().unwrap();
     assert!(!r.from_peer);
+    // Before any peer is pinned: counted apart (traffic before the first heartbeat).
+    assert!(r.before_pin);
     assert_eq!(gcs.peer(), None);
 
     // The vehicle's heartbeat pins it.
@@ -98,7 +100,7 @@ async fn second_sender_cannot_redirect_the_command_stream() {
     let mut got = Vec::new();
     for _ in 0..2 {
         let r = timeout(T, gcs.recv()).await.unwrap().unwrap();
-        assert!(!r.from_peer);
+        assert!(!r.from_peer && !r.before_pin);
         assert_eq!(r.addr, Some(rogue.local_addr().unwrap()));
         got.push(r.inbound().unwrap().unwrap());
     }
@@ -117,7 +119,8 @@ async fn second_sender_cannot_redirect_the_command_stream() {
     );
 
     let s = gcs.stats();
-    assert_eq!(s.from_unpinned, 3);
+    // The rogue's two frames after the pin; its first, before it, is `before_pin`.
+    assert_eq!((s.from_unpinned, s.before_pin), (2, 1));
     assert_eq!(s.rx_ok, 4);
     assert_eq!(s.tx, 1);
 }

@@ -75,6 +75,13 @@ fn without_new_keys(r: &ReplayResult) -> String {
         serde_json::json!({"zero": 0, "out_of_range": 0, "off_trend": 0})
     );
     assert_eq!(tlog.remove("rejected_tick_records").unwrap(), 0);
+    // Every sender of these flights is a direct peer (the autopilot, the mocap, fly).
+    for s in j["link"]["senders"].as_array_mut().unwrap() {
+        assert_eq!(
+            s.as_object_mut().unwrap().remove("routed").unwrap(),
+            serde_json::Value::Bool(false)
+        );
+    }
     j.to_string()
 }
 

@@ -405,8 +405,10 @@ fn px4_offboard_rejected_until_setpoints_stream() {
 #[test]
 fn offboard_loss_failsafe_holds_then_lands() {
     let p = Params::default();
+    // COM_OBL_RC_ACT = 5 (Hold), with the SITL's optional landing 2 s later.
     let settings = AutopilotSettings {
         failsafe_hold_time: 2.0,
+        com_obl_rc_act: 5,
         ..AutopilotSettings::default()
     };
     let mut a = Autopilot::new(settings);
@@ -806,4 +808,59 @@ fn thrust_model_is_the_links_and_configurable() {
         .normalise(p.hover_thrust())
         .unwrap();
     assert!((hover - 0.792).abs() < 1e-3, "{hover}");
+}
+
+/// PX4's default offboard-loss action (COM_OBL_RC_ACT = 0, Position mode) without RC, as
+/// PX4 v1.15 SIH does it (measured: POSCTL shown, down at 0.72 m/s, disarmed after
+/// landing): the SITL's heartbeat says POSCTL, the vehicle descends at MPC_LAND_SPEED
+/// (0.7 m/s) to the ground and disarms.
+#[test]
+fn offboard_loss_without_rc_descends_in_position_mode_as_px4_does() {
+    let p = Params::default();
+    let mut a = Autopilot::new(AutopilotSettings::default());
+    let mut plant = Plant::new(p, PlantSettings::default(), hover_state());
+    a.handle(0.0, &GCS, &arm(), plant.state());
+    let sp = rate_sp(0.0, (p.hover_thrust() / 14.0) as f32);
+    let dt: f64 = 0.0025;
+    let mut t: f64 = 0.0;
+    let mut lost_at = None;
+    let mut vz_max: f64 = 0.0;
+    let mut z_at_loss = 0.0;
+    while t < 20.0 {
+        if t < 3.0 && (t / dt).round() as i64 % 8 == 0 {
+            a.handle(
+                t,
+                &GCS,
+                &MavMessage::SET_ATTITUDE_TARGET(sp.clone()),
+                plant.state(),
+            );
+        }
+        if (t - 1.5).abs() < dt / 2.0 {
+            a.handle(t, &GCS, &set_mode(6.0, 0.0), plant.state());
+        }
+        let before = a.mode();
+        let (u, _) = a.tick(t, plant.state());
+        if before == FlightMode::Offboard && a.mode() != before {
+            lost_at = Some(t);
+            z_at_loss = plant.state().r.z;
+        }
+        plant.step(dt, &u);
+        if lost_at.is_some() {
+            vz_max = vz_max.max(plant.state().v_ned().z);
+        }
+        t += dt;
+    }
+    let lost = lost_at.expect("offboard lost");
+    assert!((lost - 3.98).abs() < 0.03, "failsafe at {lost}");
+    assert_eq!(a.mode(), FlightMode::Position);
+    assert_eq!(
+        heartbeat(&a).custom_mode,
+        3 << 16,
+        "POSCTL, as PX4 reports it"
+    );
+    assert!(z_at_loss < -1.0, "it was flying: z = {z_at_loss}");
+    assert!((vz_max - 0.7).abs() < 0.1, "descent at {vz_max} m/s");
+    let st = plant.state();
+    assert!(st.r.z > -0.01, "on the ground, z = {}", st.r.z);
+    assert!(!a.armed(), "disarmed after landing");
 }

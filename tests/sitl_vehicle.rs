@@ -240,8 +240,9 @@ fn offboard_takeoff_lifts_load_then_failsafe_lands_and_disarms() {
     assert!(max_load_height > 0.8, "load lifted to {max_load_height} m");
     assert!(hover_err < 0.1, "hover error {hover_err} m");
     let s = sim.snapshot();
+    // PX4's default offboard-loss action without RC: POSCTL, down to the ground, disarmed.
     assert!(
-        s.failsafe && s.mode == FlightMode::Land && !s.armed,
+        s.failsafe && s.mode == FlightMode::Position && !s.armed,
         "{s:?}"
     );
     assert!(

@@ -236,7 +236,7 @@ pub(super) fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
         r.estimator.ticks, r.estimator.max_vehicle_position_m, r.estimator.max_load_position_m
     );
     println!(
-        "link: {:.1} s, lost {} ({:.2} %)",
+        "link: {:.1} s, lost {} ({:.2} %) from the autopilot and the mocap",
         r.link.span_s,
         r.link.lost,
         100.0 * r.link.loss_ratio
@@ -249,8 +249,18 @@ pub(super) fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
     }
     for s in &r.link.senders {
         println!(
-            "  sender {}/{}: received {}, lost {}, duplicates {}, resets {}",
-            s.sysid, s.compid, s.received, s.lost, s.duplicates, s.resets
+            "  sender {}/{}: received {}, lost {}, duplicates {}, resets {}{}",
+            s.sysid,
+            s.compid,
+            s.received,
+            s.lost,
+            s.duplicates,
+            s.resets,
+            if s.routed {
+                " (routed onto the link: its gaps include what was not forwarded here; not in the loss above)"
+            } else {
+                ""
+            }
         );
     }
     let k = &r.counts;

@@ -71,6 +71,10 @@ pub struct Rejections {
     pub bad_signature: u64,
     /// Signed frames refused as replays (all links).
     pub replayed: u64,
+    /// Not a rejection: frames that arrived before the vehicle link had pinned the
+    /// autopilot (its first HEARTBEAT; PX4 streams ~100 messages a second before it).
+    /// Not used, and in none of the sums above.
+    pub before_heartbeat: u64,
 }
 
 impl Rejections {
@@ -141,7 +145,14 @@ impl Rejections {
             self.unsigned,
             self.bad_signature,
             self.replayed
-        )
+        ) + &if self.before_heartbeat > 0 {
+            format!(
+                "; not used: {} before the autopilot's first heartbeat",
+                self.before_heartbeat
+            )
+        } else {
+            String::new()
+        }
     }
 }
 

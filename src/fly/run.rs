@@ -35,6 +35,7 @@ use crate::link::conn::{Link, LinkError, LinkOptions, LinkStats, PinPolicy, Rece
 use crate::link::lockstep;
 use crate::link::messages::{self, Inbound, PoseOut};
 use crate::link::reject::RejectLog;
+use crate::link::session::readiness::SEVERITY_WARNING;
 use crate::link::session::{Session, SessionEvent, SessionOptions, SessionState};
 use crate::link::signing::SigningConfig;
 use crate::link::tlog::{unix_time_us_now, TlogRecorder, TlogSink};
@@ -495,8 +496,13 @@ pub async fn run(
             let t = t_in;
             if !r.from_peer {
                 // Counted and logged, not recorded: the tlog holds what fly took in
-                // (so that replay feeds its estimator exactly the same samples).
-                rejects.count(Reject::Unpinned);
+                // (so that replay feeds its estimator exactly the same samples). Traffic
+                // before the autopilot's first HEARTBEAT is counted apart, not warned about.
+                if r.before_pin {
+                    rejects.before_heartbeat += 1;
+                } else {
+                    rejects.count(Reject::Unpinned);
+                }
                 continue;
             }
             if let Some(s) = &sink {
@@ -604,6 +610,20 @@ pub async fn run(
                     }
                     SessionEvent::LinkRestored => "link restored".into(),
                     SessionEvent::Failed(s) => format!("session failed: {s}"),
+                    // The autopilot's words: logged, not kept (an autopilot may talk a lot).
+                    SessionEvent::Said(w) => {
+                        let who = match session.autopilot() {
+                            Some(messages::AutopilotKind::ArduPilot) => "ArduPilot",
+                            Some(messages::AutopilotKind::Px4) => "PX4",
+                            _ => "the autopilot",
+                        };
+                        if w.severity <= SEVERITY_WARNING {
+                            tracing::warn!("{who} says: {}", w.text);
+                        } else {
+                            tracing::info!("{who} says: {}", w.text);
+                        }
+                        continue;
+                    }
                 };
                 if matches!(
                     e,

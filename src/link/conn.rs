@@ -178,7 +178,11 @@ pub struct LinkStats {
     /// Datagrams over [`MAX_DATAGRAM`], dropped whole.
     pub oversize: u64,
     /// Valid frames from an address other than the pinned peer (delivered or dropped).
+    /// Not counted here: frames that arrived while no peer was pinned yet (`before_pin`).
     pub from_unpinned: u64,
+    /// Valid frames that arrived before a peer was pinned (e.g. an autopilot's telemetry
+    /// before its first HEARTBEAT): delivered, flagged, and not a rejection.
+    pub before_pin: u64,
     /// Of those, dropped because of `drop_unpinned`.
     pub dropped_unpinned: u64,
     /// Unsigned frames rejected by the signing policy.
@@ -225,6 +229,7 @@ struct Counters {
     parse_errors: AtomicU64,
     oversize: AtomicU64,
     from_unpinned: AtomicU64,
+    before_pin: AtomicU64,
     dropped_unpinned: AtomicU64,
     unsigned_rejected: AtomicU64,
     bad_signature: AtomicU64,
@@ -252,6 +257,7 @@ impl Counters {
             parse_errors: g(&self.parse_errors),
             oversize: g(&self.oversize),
             from_unpinned: g(&self.from_unpinned),
+            before_pin: g(&self.before_pin),
             dropped_unpinned: g(&self.dropped_unpinned),
             unsigned_rejected: g(&self.unsigned_rejected),
             bad_signature: g(&self.bad_signature),
@@ -286,6 +292,9 @@ pub struct Received {
     pub addr: Option<SocketAddr>,
     /// True when the frame came from the pinned peer (always true on stream links).
     pub from_peer: bool,
+    /// True when no peer was pinned yet as it arrived (so `from_peer` is false): traffic
+    /// before the first HEARTBEAT, not a stranger's.
+    pub before_pin: bool,
     /// True when the frame was signed and verified.
     pub signed: bool,
 }
@@ -580,9 +589,14 @@ impl Link {
                         }
                     }
                     let from_peer = *peer == Some(from);
+                    let before_pin = peer.is_none();
                     drop(peer);
                     if !from_peer {
-                        inc(&self.counters.from_unpinned, 1);
+                        if before_pin {
+                            inc(&self.counters.before_pin, 1);
+                        } else {
+                            inc(&self.counters.from_unpinned, 1);
+                        }
                         if self.opts.drop_unpinned {
                             inc(&self.counters.dropped_unpinned, 1);
                             continue;
@@ -595,6 +609,7 @@ impl Link {
                         raw: f.bytes.to_vec(),
                         addr: Some(from),
                         from_peer,
+                        before_pin,
                         signed,
                     });
                 }
@@ -622,6 +637,7 @@ impl Link {
                             raw: f.bytes.to_vec(),
                             addr: peer,
                             from_peer: true,
+                            before_pin: false,
                             signed,
                         });
                     }

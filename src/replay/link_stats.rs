@@ -42,6 +42,11 @@ pub struct SenderStats {
     pub duplicates: u64,
     pub resets: u64,
     pub loss_ratio: f64,
+    /// Not a direct peer of the ground station (neither the autopilot fly commanded nor the
+    /// mocap system): traffic routed onto the link (a payload's own autopilot, another
+    /// GCS), whose sequence gaps include what its router did not forward here, so they are
+    /// not loss on this link and not in the headline figure.
+    pub routed: bool,
 }
 
 /// The link statistics of a file.
@@ -51,7 +56,8 @@ pub struct LinkReport {
     pub span_s: f64,
     pub per_message: BTreeMap<String, MessageStats>,
     pub senders: Vec<SenderStats>,
-    /// Over all senders.
+    /// Over the direct senders (the autopilot and the mocap system; every sender but the
+    /// ground station in a file with no commands of fly's to tell the autopilot).
     pub lost: u64,
     pub loss_ratio: f64,
 }
@@ -82,7 +88,20 @@ fn stream_intervals(ts: &[u64]) -> Vec<f64> {
 /// Compute the statistics over `records` visited in `order` (timestamp order). Rates are
 /// per message type over all senders; intervals and gaps per stream (message type and
 /// sender), so that two senders of HEARTBEAT, or bursts, do not look like gaps.
-pub fn compute(records: &[TlogRecord], order: &[usize], gcs: u8) -> LinkReport {
+pub fn compute(records: &[TlogRecord], order: &[usize], gcs: u8, mocap_system: u8) -> LinkReport {
+    // The autopilot: the system fly's setpoints and commands went to.
+    let autopilot = order.iter().find_map(|&i| {
+        let r = &records[i];
+        if r.header.system_id as u8 != gcs {
+            return None;
+        }
+        match &r.msg {
+            MavMessage::SET_ATTITUDE_TARGET(d) if d.target_system != 0 => Some(d.target_system),
+            MavMessage::COMMAND_LONG(d) if d.target_system != 0 => Some(d.target_system),
+            _ => None,
+        }
+    });
+    let direct = |sysid: u8| autopilot.is_none_or(|a| sysid == a || sysid == mocap_system);
     // message name → (sysid, compid) → timestamps [µs].
     type Streams = BTreeMap<(u32, u8), Vec<u64>>;
     let mut times: BTreeMap<&'static str, Streams> = BTreeMap::new();
@@ -161,15 +180,23 @@ pub fn compute(records: &[TlogRecord], order: &[usize], gcs: u8) -> LinkReport {
             duplicates: c.duplicates,
             resets: c.resets,
             loss_ratio: c.loss_ratio(),
+            routed: sysid != gcs && !direct(sysid),
         })
         .collect();
-    let total = seq.total();
+    let (received, lost) = senders
+        .iter()
+        .filter(|s| !s.routed)
+        .fold((0, 0), |(r, l), s| (r + s.received, l + s.lost));
     LinkReport {
         span_s,
         per_message,
         senders,
-        lost: total.lost,
-        loss_ratio: total.loss_ratio(),
+        lost,
+        loss_ratio: if received + lost == 0 {
+            0.0
+        } else {
+            lost as f64 / (received + lost) as f64
+        },
     }
 }
 
@@ -253,7 +280,7 @@ mod tests {
     fn stats(mut records: Vec<TlogRecord>) -> LinkReport {
         records.sort_by_key(|r| r.timestamp_us);
         let order: Vec<usize> = (0..records.len()).collect();
-        compute(&records, &order, 255)
+        compute(&records, &order, 255, 200)
     }
 
     #[test]
@@ -300,5 +327,30 @@ mod tests {
         assert!((h.median_interval_s - 0.005).abs() < 1e-9, "{h:?}");
         // The sequence numbers show the 100 lost messages of sender 200.
         assert_eq!(s.lost, 100, "{s:?}");
+    }
+
+    #[test]
+    fn a_routed_payloads_sequence_gaps_are_not_loss_on_the_link() {
+        // fly (255) commands the autopilot (1); the mocap (200) and a payload's own
+        // autopilot (2, routed by the autopilot: only every 4th of its messages reaches
+        // this link, so its sequence shows 3 of 4 "lost") are on the same link.
+        let hb = || MavMessage::HEARTBEAT(apm::HEARTBEAT_DATA::default());
+        let sp = MavMessage::SET_ATTITUDE_TARGET(apm::SET_ATTITUDE_TARGET_DATA {
+            target_system: 1,
+            target_component: 1,
+            ..apm::SET_ATTITUDE_TARGET_DATA::default()
+        });
+        let mut r = vec![rec(0, 255, 0, sp)];
+        for k in 0..400u64 {
+            r.push(rec(1_000 + k * 10_000, 1, k as u8, hb()));
+            r.push(rec(2_000 + k * 10_000, 200, k as u8, hb()));
+            r.push(rec(3_000 + k * 10_000, 2, (4 * k) as u8, hb()));
+        }
+        let order: Vec<usize> = (0..r.len()).collect();
+        let s = compute(&r, &order, 255, 200);
+        assert_eq!((s.lost, s.loss_ratio), (0, 0.0), "{s:?}");
+        let payload = s.senders.iter().find(|x| x.sysid == 2).unwrap();
+        assert!(payload.routed && payload.lost > 1000, "{payload:?}");
+        assert!(s.senders.iter().filter(|x| x.sysid != 2).all(|x| !x.routed));
     }
 }

@@ -792,7 +792,7 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         }
     }
     failsafes.sort_by(|a, b| a.t.total_cmp(&b.t));
-    let link = link_stats::compute(records, &order, gcs);
+    let link = link_stats::compute(records, &order, gcs, cfg.fly.mocap_system_id);
     let span = ticks.last().map(|k| k.t).unwrap_or(0.0) - ticks.first().map(|k| k.t).unwrap_or(0.0);
     let tname = trajectory.name();
     let info = RunInfo {

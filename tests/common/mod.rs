@@ -36,4 +36,5 @@ pub fn python_with(probe: &str, what: &str) -> Option<PathBuf> {
     None
 }
 
+pub mod firmware;
 pub mod fly;

@@ -351,6 +351,35 @@ pub enum Inbound {
     Attitude(AttitudeInfo),
     /// PARAM_VALUE.
     ParamValue(ParamValueInfo),
+    /// STATUSTEXT: one chunk of the sender's words.
+    StatusText(StatusTextChunk),
+    /// SYS_STATUS: the pre-arm check's bits.
+    SysStatus(SysStatusInfo),
+}
+
+/// One STATUSTEXT chunk (MAVLink 2 long statustext: chunks with the same non-zero `id`
+/// form one text, `chunk_seq` from 0; `id` 0 is a text of its own).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StatusTextChunk {
+    pub sysid: u8,
+    pub compid: u8,
+    /// MAV_SEVERITY: 0 emergency … 4 warning … 7 debug.
+    pub severity: u8,
+    /// The chunk's bytes up to its first NUL, at most 50 (chunks split bytes, not
+    /// characters; [`super::TextAssembler`] joins them).
+    pub bytes: Vec<u8>,
+    pub id: u16,
+    pub chunk_seq: u8,
+}
+
+/// SYS_STATUS, the part slung reads: the pre-arm check (`MAV_SYS_STATUS_PREARM_CHECK`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SysStatusInfo {
+    pub sysid: u8,
+    /// The pre-arm check is reported (its bit in `onboard_control_sensors_present`).
+    pub prearm_present: bool,
+    /// Its bit in `onboard_control_sensors_health`: the checks pass.
+    pub prearm_healthy: bool,
 }
 
 /// An optional vector: all finite (checked against `limit`), or all NaN (= unknown).
@@ -522,6 +551,26 @@ pub fn decode(header: &MavHeader, msg: &MavMessage) -> Result<Option<Inbound>, D
                 param_type: d.param_type,
                 param_count: d.param_count,
                 param_index: d.param_index,
+            })
+        }
+        MavMessage::STATUSTEXT(d) => {
+            let raw: &[u8] = &d.text[..];
+            let end = raw.iter().position(|&b| b == 0).unwrap_or(raw.len());
+            Inbound::StatusText(StatusTextChunk {
+                sysid,
+                compid,
+                severity: d.severity as u8,
+                bytes: raw[..end].to_vec(),
+                id: d.id,
+                chunk_seq: d.chunk_seq,
+            })
+        }
+        MavMessage::SYS_STATUS(d) => {
+            let bit = MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
+            Inbound::SysStatus(SysStatusInfo {
+                sysid,
+                prearm_present: d.onboard_control_sensors_present.contains(bit),
+                prearm_healthy: d.onboard_control_sensors_health.contains(bit),
             })
         }
         _ => return Ok(None),

@@ -257,7 +257,9 @@ fn char_array<const N: usize>(
 mod autopilot;
 mod gcs;
 mod inbound;
+mod statustext;
 
 pub use autopilot::*;
 pub use gcs::*;
 pub use inbound::*;
+pub use statustext::{text_messages, TextAssembler};

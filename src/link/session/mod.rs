@@ -18,7 +18,7 @@
 //!   its way to the motors); `MOT_THST_HOVER` is cross-checked against the configured hover
 //!   thrust, `GUID_TIMEOUT` reported (a warning above [`GUID_TIMEOUT_WARN_S`]); ATTITUDE and
 //!   LOCAL_POSITION_NED are requested at discovery ([`TELEMETRY_REQUEST`]; both families
-//!   have their rates measured, ArduPilot after discovery, PX4 after engage; ArduPilot falls back once to REQUEST_DATA_STREAM where
+//!   have their rates measured, ArduPilot after discovery, PX4 once armed; ArduPilot falls back once to REQUEST_DATA_STREAM where
 //!   SET_MESSAGE_INTERVAL is refused or falls short, then a warning under
 //!   [`MIN_ATTITUDE_HZ`]); then
 //!   DO_SET_MODE GUIDED_NOGPS (custom mode 20), confirmed by ACK and heartbeat.
@@ -49,14 +49,19 @@ pub const COPTER_MODE_LOITER: u32 = 5;
 /// gives the estimator the body rates; LOCAL_POSITION_NED is the vehicle's position with
 /// `vehicle_source = "autopilot"`.
 pub const TELEMETRY_REQUEST: [(u32, f64); 2] = [(30, 50.0), (32, 30.0)];
-/// The window after engage over which the telemetry rates are measured [s].
+/// The window over which the telemetry rates are measured [s]: after discovery (ArduPilot) or
+/// once armed (PX4).
 pub const RATE_WINDOW_S: (f64, f64) = (1.0, 3.0);
 /// An ATTITUDE rate below this is warned about [Hz].
 pub const MIN_ATTITUDE_HZ: f64 = 40.0;
 pub mod ardupilot;
+pub mod px4;
+pub mod readiness;
 
-use ardupilot::{Verdict, ENGAGE_PARAMS};
+use ardupilot::Verdict;
 pub use ardupilot::{GUID_OPTIONS_THRUST_AS_THRUST, GUID_TIMEOUT_WARN_S};
+pub use readiness::Said;
+use readiness::{Readiness, Words};
 
 /// Which hold mode ArduPilot is handed to.
 ///
@@ -106,6 +111,10 @@ pub struct SessionConfig {
     /// ArduPilot hold mode for a hand-over: `brake` (17, the default: holds without RC) or
     /// `loiter` (5: its climb rate is the RC throttle, so only with an RC in the loop).
     pub ardupilot_hold: ArduPilotHold,
+    /// With `--arm`: how long to wait for the autopilot to report itself ready to arm
+    /// (HEARTBEAT STANDBY, SYS_STATUS pre-arm healthy), and for TEMPORARILY_REJECTED arms
+    /// to be retried, before giving up [s] (PX4 SITL is ready 37–39 s after boot).
+    pub ready_timeout_s: f64,
 }
 
 impl Default for SessionConfig {
@@ -122,6 +131,7 @@ impl Default for SessionConfig {
             confirm_timeout_s: 2.5,
             link_timeout_s: 3.5,
             ardupilot_hold: ArduPilotHold::Brake,
+            ready_timeout_s: 120.0,
         }
     }
 }
@@ -144,6 +154,7 @@ impl SessionConfig {
         validate::within(&f("stream_gap_s"), self.stream_gap_s, 0.02, 1.0)?;
         validate::within(&f("confirm_timeout_s"), self.confirm_timeout_s, 0.1, 30.0)?;
         validate::within(&f("link_timeout_s"), self.link_timeout_s, 0.2, 30.0)?;
+        validate::within(&f("ready_timeout_s"), self.ready_timeout_s, 0.0, 3600.0)?;
         if self.gcs_system_id == 0 {
             return Err(ConfigError::new(
                 f("gcs_system_id"),
@@ -184,7 +195,8 @@ pub enum SessionState {
     Ready,
     /// PX4: streaming setpoints before the OFFBOARD request (stream start time).
     Prestream,
-    /// ArduPilot: waiting for PARAM_VALUE `GUID_OPTIONS`, then `GUID_TIMEOUT`.
+    /// Reading the engage parameters one by one ([`ardupilot::ENGAGE_PARAMS`],
+    /// [`px4::ENGAGE_PARAMS`]).
     CheckingParam,
     /// DO_SET_MODE to the offboard mode sent; waiting for ACK and heartbeat.
     SettingMode,
@@ -223,6 +235,8 @@ pub enum SessionEvent {
     LinkRestored,
     /// The session failed.
     Failed(String),
+    /// The autopilot said something (a STATUSTEXT, reassembled).
+    Said(Said),
 }
 
 /// A command waiting for its ACK.
@@ -266,7 +280,8 @@ pub struct Session {
     pending: Option<(Purpose, Pending)>,
     param_sent_at: f64,
     param_tries: u32,
-    /// Index into [`ENGAGE_PARAMS`] of the ArduPilot parameter being read at engage.
+    /// Index into the family's engage parameters ([`ardupilot::ENGAGE_PARAMS`],
+    /// [`px4::ENGAGE_PARAMS`]) of the one being read at engage.
     param_index: usize,
     /// ArduPilot `GUID_TIMEOUT` [s], once read.
     guid_timeout_s: Option<f64>,
@@ -276,11 +291,20 @@ pub struct Session {
     rate_counts: [u32; 2],
     /// (ATTITUDE, LOCAL_POSITION_NED) rates [Hz], once measured.
     telemetry_hz: Option<[f64; 2]>,
+    /// PX4: its engage parameters are being read beside the engagement.
+    params_in_background: bool,
     /// ArduPilot: REQUEST_DATA_STREAM has been sent (once at most).
     data_streams_requested: bool,
     outbox: Vec<MavMessage>,
     events: Vec<SessionEvent>,
     disarm_requested: bool,
+    /// The autopilot's words (STATUSTEXT) and its readiness reports.
+    words: Words,
+    readiness: Readiness,
+    /// With `--arm`: when the wait for readiness (and for temporarily rejected arms) began.
+    arm_wait_since: Option<f64>,
+    /// The not-ready reason last reported (reported again only when it changes).
+    not_ready_said: Option<String>,
 }
 
 fn mav_result_name(r: MavResult) -> &'static str {
@@ -320,9 +344,14 @@ impl Session {
             rate_counts: [0; 2],
             telemetry_hz: None,
             data_streams_requested: false,
+            params_in_background: false,
             outbox: Vec::new(),
             events: Vec::new(),
             disarm_requested: false,
+            words: Words::default(),
+            readiness: Readiness::default(),
+            arm_wait_since: None,
+            not_ready_said: None,
         }
     }
 
@@ -398,6 +427,7 @@ impl Session {
     fn fail(&mut self, s: String) {
         self.events.push(SessionEvent::Failed(s.clone()));
         self.pending = None;
+        self.params_in_background = false;
         self.state = SessionState::Failed(s);
     }
 
@@ -408,15 +438,17 @@ impl Session {
         if self.state != SessionState::Ready {
             return;
         }
-        if self.autopilot == Some(AutopilotKind::Px4) {
-            // ArduPilot's were opened at discovery, with its requests.
-            self.rate_window = Some((t + RATE_WINDOW_S.0, t + RATE_WINDOW_S.1));
-            self.rate_counts = [0; 2];
-        }
         match self.autopilot {
             Some(AutopilotKind::Px4) => {
                 self.state = SessionState::Prestream;
                 self.info("PX4: streaming setpoints before requesting OFFBOARD".into());
+                // The offboard-loss parameters are read meanwhile, one by one; they only
+                // advise, so the engagement does not wait for them (on a lossy link each
+                // lost answer costs an ack timeout).
+                self.params_in_background = true;
+                self.param_index = 0;
+                self.param_tries = 0;
+                self.send_param_request(t);
             }
             Some(AutopilotKind::ArduPilot) => {
                 if self.cfg.ardupilot_hold == ArduPilotHold::Loiter {
@@ -518,9 +550,17 @@ impl Session {
         let Some(target) = self.target else { return };
         self.param_tries += 1;
         self.param_sent_at = t;
-        match messages::param_request_read(target, ENGAGE_PARAMS[self.param_index]) {
+        match messages::param_request_read(target, self.engage_params()[self.param_index]) {
             Ok(m) => self.outbox.push(m),
             Err(e) => self.fail(format!("cannot encode PARAM_REQUEST_READ: {e}")),
+        }
+    }
+
+    /// The parameters read at engage, per family.
+    fn engage_params(&self) -> &'static [&'static str] {
+        match self.autopilot {
+            Some(AutopilotKind::Px4) => &px4::ENGAGE_PARAMS,
+            _ => &ardupilot::ENGAGE_PARAMS,
         }
     }
 
@@ -543,15 +583,27 @@ impl Session {
         match verdict {
             Verdict::Info(m) => self.info(m),
             Verdict::Warn(m) => self.events.push(SessionEvent::Warning(m)),
+            // PX4's are read beside the engagement and only advise.
+            Verdict::Refuse(m) if self.params_in_background => {
+                self.events.push(SessionEvent::Warning(m))
+            }
             Verdict::Refuse(m) => return self.fail(m),
         }
-        if self.param_index + 1 < ENGAGE_PARAMS.len() {
+        if self.param_index + 1 < self.engage_params().len() {
             self.param_index += 1;
             self.param_tries = 0;
             self.send_param_request(t);
+        } else if self.params_in_background {
+            self.params_in_background = false;
         } else {
             self.start_guided_nogps(t);
         }
+    }
+
+    /// True while a parameter read is outstanding (ArduPilot's engage checks, PX4's
+    /// background reads).
+    fn reading_params(&self) -> bool {
+        self.state == SessionState::CheckingParam || self.params_in_background
     }
 
     /// ArduPilot, at discovery: ArduCopter streams neither ATTITUDE nor LOCAL_POSITION_NED
@@ -602,7 +654,8 @@ impl Session {
         true
     }
 
-    /// The (ATTITUDE, LOCAL_POSITION_NED) rates [Hz] measured from 1 s to 3 s after engage
+    /// The (ATTITUDE, LOCAL_POSITION_NED) rates [Hz] measured from 1 s to 3 s after
+    /// discovery (ArduPilot) or arming (PX4)
     /// (None until then).
     pub fn telemetry_hz(&self) -> Option<[f64; 2]> {
         self.telemetry_hz
@@ -681,18 +734,37 @@ impl Session {
                 }
                 self.on_ack(t, a.command, a.result);
             }
+            Inbound::StatusText(c) => {
+                if Some(c.sysid) != self.target.map(|t| t.system) {
+                    return;
+                }
+                if let Some(said) = self.words.push(c) {
+                    self.events.push(SessionEvent::Said(said));
+                }
+            }
+            Inbound::SysStatus(st) if Some(st.sysid) == self.target.map(|t| t.system) => {
+                self.readiness.on_sys_status(st);
+            }
             Inbound::ParamValue(p) => {
                 if Some(p.sysid) != self.target.map(|t| t.system) {
                     return;
                 }
-                let name = ENGAGE_PARAMS[self.param_index];
-                if self.state == SessionState::CheckingParam && p.name == name {
-                    // ArduPilot C-casts integer parameters into the float.
+                let name = self.engage_params()[self.param_index];
+                if self.reading_params() && p.name == name {
+                    let px4 = self.autopilot == Some(AutopilotKind::Px4);
+                    // ArduPilot C-casts integer parameters into the float; PX4 copies the
+                    // int32's bytes.
+                    let encoding = if px4 {
+                        ParamEncoding::Bytewise
+                    } else {
+                        ParamEncoding::CCast
+                    };
                     let v = p
-                        .as_int(ParamEncoding::CCast)
+                        .as_int(encoding)
                         .map(|v| v as f64)
                         .or_else(|| p.as_f32().map(f64::from));
                     let verdict = match v {
+                        Some(v) if px4 => px4::judge(name, v, self.opts.hover_thrust),
                         Some(v) => {
                             if name == "GUID_TIMEOUT" && v.is_finite() {
                                 self.guid_timeout_s = Some(v);
@@ -700,8 +772,10 @@ impl Session {
                             ardupilot::judge(name, v, self.opts.hover_thrust)
                         }
                         None => Verdict::Refuse(format!(
-                            "ArduPilot {name} has an unreadable value {} (type {:?})",
-                            p.raw_value, p.param_type
+                            "{} {name} has an unreadable value {} (type {:?})",
+                            self.family(),
+                            p.raw_value,
+                            p.param_type
                         )),
                     };
                     self.on_param_verdict(t, verdict);
@@ -825,6 +899,13 @@ impl Session {
                     self.pending = None;
                     self.info("armed: the controller has the vehicle".into());
                     self.state = SessionState::Active;
+                    if self.autopilot == Some(AutopilotKind::Px4) && self.telemetry_hz.is_none() {
+                        // PX4 sends no ATTITUDE until its preflight checks pass (v1.15
+                        // SITL: none for the first 37 s), so its rates are measured once
+                        // armed. ArduPilot's window opened at discovery, with its requests.
+                        self.rate_window = Some((t + RATE_WINDOW_S.0, t + RATE_WINDOW_S.1));
+                        self.rate_counts = [0; 2];
+                    }
                 }
             }
             SessionState::Active if !self.in_offboard_mode() => {
@@ -866,7 +947,25 @@ impl Session {
             return;
         }
         if self.opts.arm {
-            if let Some(target) = self.target {
+            self.arm_wait_since.get_or_insert(t);
+            self.try_arm(t);
+        } else {
+            self.info("waiting for the pilot to arm (no --arm: slung never arms)".into());
+        }
+    }
+
+    /// With `--arm`, in [`SessionState::Arming`]: send ARM once the autopilot reports itself
+    /// ready; until then say why not (each new reason once, with the autopilot's words),
+    /// and give up after `ready_timeout_s`.
+    fn try_arm(&mut self, t: f64) {
+        if self.pending.is_some() || self.armed() {
+            return;
+        }
+        let Some(target) = self.target else { return };
+        let since = *self.arm_wait_since.get_or_insert(t);
+        match self.readiness.check(self.last_hb.as_ref()) {
+            Ok(()) => {
+                self.not_ready_said = None;
                 self.info("arming (--arm given)".into());
                 self.start_command(
                     t,
@@ -875,8 +974,33 @@ impl Session {
                     "ARM".into(),
                 );
             }
-        } else {
-            self.info("waiting for the pilot to arm (no --arm: slung never arms)".into());
+            Err(why) if t - since >= self.cfg.ready_timeout_s => {
+                let m = format!(
+                    "{} was not ready to arm within {:.0} s: {why}{}",
+                    self.family(),
+                    self.cfg.ready_timeout_s,
+                    self.last_words()
+                );
+                self.fail(m);
+            }
+            Err(why) => {
+                if self.not_ready_said.as_deref() != Some(why.as_str()) {
+                    self.info(format!(
+                        "waiting for {} to be ready to arm (up to {:.0} s): {why}",
+                        self.family(),
+                        self.cfg.ready_timeout_s
+                    ));
+                    self.not_ready_said = Some(why);
+                }
+            }
+        }
+    }
+
+    /// "; it said: \"…\"" with the autopilot's last complaint, or nothing.
+    fn last_words(&self) -> String {
+        match self.words.last_complaint() {
+            Some(w) => format!("; {} said: \"{w}\"", self.family()),
+            None => String::new(),
         }
     }
 
@@ -884,6 +1008,7 @@ impl Session {
         let family = self.family();
         let max_tries = self.cfg.max_tries;
         let backoff = self.cfg.retry_backoff_s;
+        let arm_until = self.arm_wait_since.map(|s| s + self.cfg.ready_timeout_s);
         let Some((purpose, p)) = self.pending.as_mut() else {
             return;
         };
@@ -904,6 +1029,22 @@ impl Session {
             MavResult::MAV_RESULT_IN_PROGRESS => {
                 p.sent_at = t; // keep waiting
             }
+            // ARM: retried for as long as the autopilot may take to get ready.
+            MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+                if purpose == Purpose::Arm && arm_until.is_some_and(|u| t < u) =>
+            {
+                let wait = (backoff * 2f64.powi(p.tries.min(8) as i32 - 1)).min(2.0);
+                p.retry_at = Some(t + wait);
+                let m = format!(
+                    "{} temporarily rejected {} (try {}); retrying in {:.2} s, for up to {:.0} s",
+                    family,
+                    p.label,
+                    p.tries,
+                    wait,
+                    arm_until.unwrap_or(t) - t
+                );
+                self.info(m);
+            }
             MavResult::MAV_RESULT_TEMPORARILY_REJECTED if p.tries < max_tries => {
                 let wait = backoff * 2f64.powi(p.tries as i32 - 1);
                 p.retry_at = Some(t + wait);
@@ -922,6 +1063,7 @@ impl Session {
                     p.tries,
                     if p.tries == 1 { "try" } else { "tries" }
                 );
+                let m = m + &self.last_words();
                 self.command_failed(t, purpose, m);
             }
         }
@@ -999,16 +1141,21 @@ impl Session {
                 }
             }
         }
-        // ArduPilot parameter read timeout.
-        if self.state == SessionState::CheckingParam
-            && t - self.param_sent_at >= self.cfg.ack_timeout_s
-        {
+        // Parameter read timeout (ArduPilot's engage checks, PX4's background reads).
+        if self.reading_params() && t - self.param_sent_at >= self.cfg.ack_timeout_s {
             if self.param_tries >= self.cfg.max_tries {
-                let v = ardupilot::unanswered(ENGAGE_PARAMS[self.param_index], self.param_tries);
+                let name = self.engage_params()[self.param_index];
+                let v = match self.autopilot {
+                    Some(AutopilotKind::Px4) => px4::unanswered(name, self.param_tries),
+                    _ => ardupilot::unanswered(name, self.param_tries),
+                };
                 self.on_param_verdict(t, v);
             } else {
                 self.send_param_request(t);
             }
+        }
+        if self.state == SessionState::Arming && self.opts.arm && self.arm_wait_since.is_some() {
+            self.try_arm(t);
         }
         self.poll_pending(t);
         std::mem::take(&mut self.outbox)

@@ -151,6 +151,14 @@ impl Autopilot {
                 let v = Vertical::Rate(self.params.land_speed);
                 self.law(state, Horizontal::Position(self.hold_target), v, dt)
             }
+            // POSCTL after an offboard loss, no RC: down at MPC_LAND_SPEED.
+            FlightMode::Position if self.no_rc_descent => {
+                if Self::landed(state) {
+                    return Input::zeros();
+                }
+                let v = Vertical::Rate(self.params.mpc_land_speed);
+                self.law(state, Horizontal::Position(self.hold_target), v, dt)
+            }
             _ => self.hold_here(state, dt),
         }
     }

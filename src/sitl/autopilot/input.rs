@@ -9,7 +9,7 @@ use crate::link::messages as m;
 use crate::sitl::plant::PlantState;
 use mavlink::dialects::ardupilotmega::{
     AttitudeTargetTypemask, MavCmd, MavMessage, MavModeFlag, MavProtocolCapability, MavResult,
-    AUTOPILOT_VERSION_DATA, COMMAND_LONG_DATA, SET_ATTITUDE_TARGET_DATA,
+    MavSeverity, AUTOPILOT_VERSION_DATA, COMMAND_LONG_DATA, SET_ATTITUDE_TARGET_DATA,
     SET_POSITION_TARGET_LOCAL_NED_DATA, TIMESYNC_DATA,
 };
 use mavlink::MavHeader;
@@ -138,6 +138,29 @@ impl Autopilot {
         use MavResult::*;
         let result = match c.command {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
+                if c.param1 == 1.0 && !self.armed && self.in_preflight() {
+                    // The preflight checks still fail: refused, with the autopilot's words
+                    // after the ACK (as PX4 v1.15 sends them).
+                    let (result, text) = match self.settings.personality {
+                        Personality::Px4 => (
+                            MAV_RESULT_TEMPORARILY_REJECTED,
+                            "Arming denied: Resolve system health failures first\t",
+                        ),
+                        Personality::Ardupilot => {
+                            (MAV_RESULT_FAILED, "PreArm: simulated preflight checks")
+                        }
+                    };
+                    out.push(self.ack(from, c.command, result));
+                    self.refusals = self.refusals.wrapping_add(1);
+                    for msg in m::text_messages(
+                        self.refusals.max(1),
+                        MavSeverity::MAV_SEVERITY_CRITICAL,
+                        text,
+                    ) {
+                        out.push(self.out(msg));
+                    }
+                    return;
+                }
                 if c.param1 == 1.0 {
                     if !self.armed {
                         self.armed = true;

@@ -119,6 +119,10 @@ pub struct Autopilot {
     /// When offboard/guided was entered [s]: the loss timer runs from the later of this
     /// and the last setpoint.
     offboard_since: f64,
+    /// ARM refusals so far (the STATUSTEXT id of the next one's words).
+    refusals: u16,
+    /// PX4 in POSCTL after an offboard loss with no RC: descending to the ground.
+    no_rc_descent: bool,
 }
 
 impl Autopilot {
@@ -151,6 +155,8 @@ impl Autopilot {
             z_int: 0.0,
             last_tick: None,
             offboard_since: 0.0,
+            refusals: 0,
+            no_rc_descent: false,
         };
         for s in STREAMS {
             ap.set_interval(s, s.default_hz(&ap.default_rates));
@@ -169,6 +175,11 @@ impl Autopilot {
             Personality::Ardupilot => FlightMode::Hold,
         };
         self.set_mode(mode, state);
+    }
+
+    /// True while the simulated preflight checks fail (`preflight_s`).
+    pub fn in_preflight(&self) -> bool {
+        self.t < self.settings.preflight_s
     }
 
     /// The settings.
@@ -265,6 +276,7 @@ impl Autopilot {
         }
         if mode != self.mode {
             self.landed_since = None;
+            self.no_rc_descent = false;
             match self.settings.personality {
                 Personality::Px4 => self.z_int = 0.0,
                 // ArduCopter initialises the new mode's vertical controller from the
@@ -302,17 +314,32 @@ impl Autopilot {
     /// telemetry due, stamped with `t`.
     pub fn tick(&mut self, t: f64, state: &PlantState) -> (Input, Vec<Outgoing>) {
         self.t = t;
-        // PX4's offboard-loss failsafe: hold, then land. (ArduPilot's GUID_TIMEOUT is no
-        // mode change: GUIDED_NOGPS levels and holds altitude, in `control`.)
+        // PX4's offboard-loss failsafe, per COM_OBL_RC_ACT as PX4 v1.15 does it without
+        // RC. (ArduPilot's GUID_TIMEOUT is no mode change: GUIDED_NOGPS levels and holds
+        // altitude, in `control`.)
         if self.settings.personality == Personality::Px4 {
             if self.mode == FlightMode::Offboard
                 && t - self.last_update() > self.params.com_of_loss_t
             {
-                self.set_mode(FlightMode::Hold, state);
+                match self.params.com_obl_rc_act {
+                    // Position / Altitude / Manual: PX4 shows POSCTL, and with no RC in the
+                    // loop descends at MPC_LAND_SPEED to the ground, then disarms.
+                    0..=2 => {
+                        self.set_mode(FlightMode::Position, state);
+                        self.no_rc_descent = true;
+                    }
+                    3 | 4 => self.set_mode(FlightMode::Land, state),
+                    5 => self.set_mode(FlightMode::Hold, state),
+                    _ => {
+                        self.set_mode(FlightMode::Stabilized, state);
+                        self.armed = false;
+                    }
+                }
                 self.failsafe_since = Some(t);
             }
             if let (Some(since), FlightMode::Hold) = (self.failsafe_since, self.mode) {
-                if t - since >= self.settings.failsafe_hold_time {
+                let hold = self.settings.failsafe_hold_time;
+                if hold > 0.0 && t - since >= hold {
                     self.set_mode(FlightMode::Land, state);
                 }
             }
@@ -334,7 +361,7 @@ impl Autopilot {
         if !self.armed {
             return;
         }
-        let delay = if self.mode == FlightMode::Land {
+        let delay = if self.mode == FlightMode::Land || self.no_rc_descent {
             Some(self.settings.disarm_after_land)
         } else if self.settings.personality == Personality::Ardupilot
             && self.params.disarm_delay > 0.0

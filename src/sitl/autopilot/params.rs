@@ -14,6 +14,12 @@ use mavlink::dialects::ardupilotmega::MavParamType;
 pub(super) struct ParamValues {
     /// PX4 `COM_OF_LOSS_T` [s].
     pub com_of_loss_t: f64,
+    /// PX4 `COM_OBL_RC_ACT` (see [`AutopilotSettings::com_obl_rc_act`]).
+    pub com_obl_rc_act: u8,
+    /// PX4 `MPC_LAND_SPEED` [m/s].
+    pub mpc_land_speed: f64,
+    /// PX4 `MPC_THR_HOVER` [-].
+    pub mpc_thr_hover: f64,
     pub guid_options: u32,
     /// [s]
     pub guid_timeout: f64,
@@ -48,6 +54,9 @@ impl ParamValues {
     pub fn from_settings(s: &AutopilotSettings) -> Self {
         ParamValues {
             com_of_loss_t: s.offboard_loss_timeout,
+            com_obl_rc_act: s.com_obl_rc_act,
+            mpc_land_speed: s.mpc_land_speed,
+            mpc_thr_hover: s.mpc_thr_hover,
             guid_options: s.guid_options,
             guid_timeout: s.guid_timeout,
             atc_angle_boost: s.atc_angle_boost,
@@ -89,6 +98,11 @@ impl ParamValues {
     }
 }
 
+/// An int32 parameter as PX4 sends it: its bytes in the float field.
+fn bytewise(v: i32) -> f32 {
+    f32::from_bits(v as u32)
+}
+
 pub(super) fn param_name(id: &[u8]) -> String {
     let end = id.iter().position(|b| *b == 0).unwrap_or(id.len());
     String::from_utf8_lossy(&id[..end]).into_owned()
@@ -105,7 +119,16 @@ impl Autopilot {
         let p = &self.params;
         let cm = |v: f64| (v * 100.0).round() as f32;
         match self.settings.personality {
-            Personality::Px4 => vec![("COM_OF_LOSS_T", p.com_of_loss_t as f32, F32)],
+            // PX4 sends integers bytewise (the int32's bytes in the float).
+            Personality::Px4 => vec![
+                ("COM_OF_LOSS_T", p.com_of_loss_t as f32, F32),
+                ("COM_OBL_RC_ACT", bytewise(p.com_obl_rc_act as i32), I32),
+                // No RC in this SITL: no RC-loss exceptions, PX4's default action (Return).
+                ("COM_RCL_EXCEPT", bytewise(0), I32),
+                ("NAV_RCL_ACT", bytewise(2), I32),
+                ("MPC_LAND_SPEED", p.mpc_land_speed as f32, F32),
+                ("MPC_THR_HOVER", p.mpc_thr_hover as f32, F32),
+            ],
             Personality::Ardupilot => vec![
                 ("GUID_OPTIONS", p.guid_options as f32, I32),
                 ("GUID_TIMEOUT", p.guid_timeout as f32, F32),
@@ -125,10 +148,17 @@ impl Autopilot {
         }
     }
 
-    /// Set parameter `name` from the float of a PARAM_SET (C-cast for integers, as
-    /// ArduPilot sends them). Non-finite values are ignored; values are kept within the
-    /// ranges `AutopilotSettings::validate` allows.
+    /// Set parameter `name` from the float of a PARAM_SET (C-cast for ArduPilot's
+    /// integers, bytewise for PX4's). Non-finite values are ignored; values are kept within
+    /// the ranges `AutopilotSettings::validate` allows.
     pub(super) fn set_param(&mut self, name: &str, v: f32) {
+        if name == "COM_OBL_RC_ACT" {
+            let i = v.to_bits() as i32;
+            if (0..=7).contains(&i) {
+                self.params.com_obl_rc_act = i as u8;
+            }
+            return;
+        }
         if !v.is_finite() {
             return;
         }
@@ -137,6 +167,8 @@ impl Autopilot {
         let p = &mut self.params;
         match name {
             "COM_OF_LOSS_T" => p.com_of_loss_t = v.clamp(0.05, 60.0),
+            "MPC_LAND_SPEED" => p.mpc_land_speed = v.clamp(0.1, 5.0),
+            "MPC_THR_HOVER" => p.mpc_thr_hover = v.clamp(0.1, 0.8),
             "GUID_TIMEOUT" => p.guid_timeout = v.clamp(0.1, 5.0),
             "GUID_OPTIONS" if v >= 0.0 => p.guid_options = v as u32,
             "ATC_ANGLE_BOOST" => p.atc_angle_boost = u8::from(v as i64 != 0),

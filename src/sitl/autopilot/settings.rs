@@ -105,12 +105,28 @@ pub struct AutopilotSettings {
     pub rate_max: f64,
     /// PX4 `COM_OF_LOSS_T`: setpoint gap that triggers the offboard-loss failsafe [s].
     pub offboard_loss_timeout: f64,
-    /// PX4: time spent in hold after an offboard loss before landing [s].
+    /// PX4: after an offboard loss into Hold (`com_obl_rc_act` = 5), time in hold before
+    /// landing; 0 = hold until commanded otherwise, as PX4 does [s].
     pub failsafe_hold_time: f64,
+    /// PX4 `COM_OBL_RC_ACT`, the offboard-loss action: 0 Position, 1 Altitude, 2 Manual
+    /// (each, without RC, a descent at `mpc_land_speed` to the ground, then disarm: measured
+    /// on PX4 v1.15 SIH), 3 Return and 4 Land (land here), 5 Hold, 6 Terminate and 7 Disarm
+    /// (motors off) [-] (PX4's default 0).
+    pub com_obl_rc_act: u8,
+    /// PX4 `MPC_LAND_SPEED`: the no-RC failsafe descent [m/s] (PX4: 0.7).
+    pub mpc_land_speed: f64,
+    /// PX4 `MPC_THR_HOVER`: reported only (the SITL keeps its `thrust` model); the default
+    /// is this SITL's own hover thrust (1.13 kg on 14 N) [-].
+    pub mpc_thr_hover: f64,
     /// PX4: how long setpoints must have streamed before OFFBOARD is accepted [s].
     pub offboard_min_stream: f64,
     /// PX4: lowest setpoint rate that counts as a stream [Hz].
     pub offboard_min_rate_hz: f64,
+    /// Plant time after start during which the preflight checks fail, as PX4's do while
+    /// EKF2 settles (v1.15 SIH: 37–39 s): the heartbeat reports MAV_STATE_UNINIT and ARM is
+    /// TEMPORARILY_REJECTED, with PX4's STATUSTEXT "Arming denied: Resolve system health
+    /// failures first" (ArduPilot: FAILED, "PreArm: ...") [s] (0: ready at once).
+    pub preflight_s: f64,
     /// ArduPilot `GUID_OPTIONS` bitmask (ArduPilot's default 0; bit 3 = thrust as thrust).
     pub guid_options: u32,
     /// ArduPilot `GUID_TIMEOUT`: setpoint gap after which GUIDED_NOGPS levels and holds altitude, staying in the mode [s].
@@ -165,9 +181,13 @@ impl Default for AutopilotSettings {
             thrust: ThrustModel::default(),
             rate_max: 220f64.to_radians(),
             offboard_loss_timeout: 1.0,
-            failsafe_hold_time: 3.0,
+            failsafe_hold_time: 0.0,
+            com_obl_rc_act: 0,
+            mpc_land_speed: 0.7,
+            mpc_thr_hover: 0.79,
             offboard_min_stream: 1.0,
             offboard_min_rate_hz: 2.0,
+            preflight_s: 0.0,
             guid_options: 0,
             guid_timeout: 3.0,
             atc_angle_boost: 1,
@@ -210,6 +230,13 @@ impl AutopilotSettings {
         }
         self.thrust.validate(&f("thrust"))?;
         validate::positive(&f("rate_max"), self.rate_max)?;
+        if self.com_obl_rc_act > 7 {
+            return Err(ConfigError::new(
+                f("com_obl_rc_act"),
+                self.com_obl_rc_act,
+                "must be 0..=7 (PX4 v1.15's offboard-loss actions)",
+            ));
+        }
         for (n, v, lo, hi) in [
             (
                 "offboard_loss_timeout",
@@ -218,6 +245,9 @@ impl AutopilotSettings {
                 60.0,
             ),
             ("failsafe_hold_time", self.failsafe_hold_time, 0.0, 600.0),
+            ("preflight_s", self.preflight_s, 0.0, 600.0),
+            ("mpc_land_speed", self.mpc_land_speed, 0.1, 5.0),
+            ("mpc_thr_hover", self.mpc_thr_hover, 0.1, 0.8),
             ("offboard_min_stream", self.offboard_min_stream, 0.0, 60.0),
             (
                 "offboard_min_rate_hz",

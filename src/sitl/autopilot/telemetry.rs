@@ -275,6 +275,8 @@ impl Autopilot {
             custom_mode: self.custom_mode(),
             system_status: if self.armed {
                 MavState::MAV_STATE_ACTIVE
+            } else if self.in_preflight() {
+                MavState::MAV_STATE_UNINIT
             } else {
                 MavState::MAV_STATE_STANDBY
             },

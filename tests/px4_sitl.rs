@@ -1,0 +1,505 @@
+//! `slung fly` against the real PX4 firmware (issue 18): PX4 v1.15 SITL with its SIH
+//! physics, started by `scripts/px4/sitl.py` (a fresh working directory, parameters set
+//! through PX4's own shell, SIH's ground truth at 100 Hz, and a virtual load hanging from
+//! it: a pendulum on a 1 m cable that pulls nothing), fed to slung as ATT_POS_MOCAP, both
+//! bodies stamped with the PX4 time at which they were true.
+//!
+//! PX4 runs at twice real time (`PX4_SIM_SPEED_FACTOR` = 2; `SLUNG_PX4_SPEED` sets it)
+//! and slung flies on PX4's clock (`[fly] clock = "vehicle"`); every figure below is in
+//! PX4's time.
+//!
+//! The firmware is found through `SLUNG_PX4_DIR` (the folder with `bin/px4` and `etc/`;
+//! `.ci/run` sets it to `../shared/px4`). Without it the tests print SKIPPED and pass,
+//! except under `CI`. Each test runs its own PX4 instance (`-i N`: its own ports), so the
+//! tests of this file run side by side.
+//!
+//! - `slung_flies_the_real_px4_firmware` (about 2.5 min): slung started 3 s after PX4 boots
+//!   waits for PX4's preflight checks (37–39 s) and says why, then three full sequences in
+//!   a row (take-off with the resting load, hover, lower, side-step, AUTO.LAND, disarm) with
+//!   no failsafe; the first hovers 15 s within 10 mm (truth).
+//! - `killing_slung_on_px4_ends_as_its_defaults_say` (about 1.5 min, beside the first):
+//!   SIGKILL in the hover; PX4's offboard-loss failsafe with its defaults and no RC goes
+//!   to POSCTL and descends at MPC_LAND_SPEED to the ground, then disarms: measured.
+//! - `px4s_ekf2_fuses_the_forwarded_mocap` (about 35 s, beside the first): with GPS off in
+//!   EKF2 and the height from vision, PX4's own LOCAL_POSITION_NED goes to the pose
+//!   `--forward-mocap` sends, 3.6 m from where the vehicle started (a mocap origin
+//!   elsewhere), on the ground.
+
+mod common;
+
+use common::firmware::*;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The firmware folder, or `None` (SKIPPED) when the variable is unset outside CI.
+fn firmware() -> Option<PathBuf> {
+    match std::env::var_os("SLUNG_PX4_DIR").map(PathBuf::from) {
+        Some(d) if d.join("bin/px4").is_file() => Some(d),
+        Some(d) => panic!("SLUNG_PX4_DIR={} has no bin/px4", d.display()),
+        None if std::env::var_os("CI").is_some() => {
+            panic!("SLUNG_PX4_DIR is not set; CI is set, so this is a failure")
+        }
+        None => {
+            eprintln!(
+                "SKIPPED: SLUNG_PX4_DIR is not set (the folder of a PX4 SITL build with \
+                 bin/px4 and etc/: see the README's PX4 section)"
+            );
+            None
+        }
+    }
+}
+
+/// How fast PX4 runs (`PX4_SIM_SPEED_FACTOR`): `SLUNG_PX4_SPEED`, default 2. At any speed
+/// but 1, slung flies on the vehicle's clock (`[fly] clock = "vehicle"`: PX4's ATTITUDE
+/// time), as it must against a simulator that runs faster than real time.
+fn speed() -> f64 {
+    match std::env::var("SLUNG_PX4_SPEED") {
+        Ok(s) => s
+            .parse::<f64>()
+            .ok()
+            .filter(|v| (0.1..=10.0).contains(v))
+            .unwrap_or_else(|| panic!("SLUNG_PX4_SPEED={s}: a speed factor in [0.1, 10]")),
+        Err(_) => 2.0,
+    }
+}
+
+/// The test's config: SIH's vehicle (SIH_MASS 1.0 kg, 4 × SIH_T_MAX = 20 N, thrust linear
+/// in the normalised command) and the harness's virtual load (0.05 kg on 1.0 m). The load
+/// pulls nothing on SIH, so the masses add up to SIH's 1.0 kg: the hover thrust slung
+/// expects is the one SIH needs.
+const PX4_TOML: &str = "[model]\nm_f = 0.95\nm_l = 0.05\ncable_length = 1.0\n\n\
+                        [fly.thrust]\ncurve = \"linear\"\nmax_thrust_n = 20.0\n";
+
+/// The harness process (PX4's parent); stopped on drop.
+struct Harness {
+    child: Child,
+    log: PathBuf,
+    /// When PX4 was started (the harness's STARTED line).
+    started: Instant,
+    /// PX4's MAVLink system id (instance + 1).
+    sysid: u64,
+}
+
+impl Harness {
+    fn start(
+        py: &Path,
+        fw: &Path,
+        dir: &Path,
+        instance: u16,
+        mocap: u16,
+        params: &[&str],
+        offset: Option<[f64; 3]>,
+    ) -> Self {
+        let log = dir.join("truth.jsonl");
+        let mut cmd = Command::new(py);
+        cmd.arg(common::repo().join("scripts/px4/sitl.py"))
+            .args(["-i", &instance.to_string()])
+            .args(["--mocap", &format!("127.0.0.1:{mocap}")])
+            .arg("--log")
+            .arg(&log)
+            .arg("--quiet")
+            .env("PX4_DIR", fw)
+            .env("PX4_SIM_SPEED_FACTOR", speed().to_string())
+            .env("MAVLINK20", "1")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit());
+        for p in params {
+            cmd.args(["--param", p]);
+        }
+        if let Some(o) = offset {
+            cmd.arg(format!("--mocap-offset={},{},{}", o[0], o[1], o[2]));
+        }
+        let t0 = Instant::now();
+        let mut child = cmd.spawn().expect("start scripts/px4/sitl.py");
+        let out = child.stdout.take().unwrap();
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(out).lines().map_while(Result::ok) {
+                eprintln!("px4 harness {instance}: {line}");
+                if line.starts_with("STARTED") {
+                    let _ = tx.send(());
+                }
+            }
+        });
+        rx.recv_timeout(Duration::from_secs(60))
+            .expect("PX4 SITL did not start within 60 s");
+        // PX4 booted about when its process started: the harness's STARTED comes once the
+        // truth flows and the parameters are set (about 1.5 s in).
+        Harness {
+            child,
+            log,
+            started: t0,
+            sysid: instance as u64 + 1,
+        }
+    }
+
+    /// The harness's heartbeat records: (harness time [s], armed).
+    fn armed_changes(&self) -> Vec<(f64, bool)> {
+        std::fs::read_to_string(&self.log)
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .filter(|v| v["k"] == "hb")
+            .filter_map(|v| Some((v["t"].as_f64()?, v["armed"].as_bool()?)))
+            .collect()
+    }
+
+    /// PX4's heartbeat changes on PX4's clock: (PX4 time [s], custom_mode, armed,
+    /// system_status). The harness logs them on its own clock; each is dated by the truth
+    /// sample logged nearest to it, which carries both clocks.
+    fn heartbeats(&self) -> Vec<(f64, u64, bool, u64)> {
+        let recs: Vec<serde_json::Value> = std::fs::read_to_string(&self.log)
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| serde_json::from_str(l).ok())
+            .collect();
+        let both: Vec<(f64, f64)> = recs
+            .iter()
+            .filter(|v| v["k"] == "veh")
+            .filter_map(|v| Some((v["t"].as_f64()?, v["tb"].as_f64()?)))
+            .collect();
+        if both.is_empty() {
+            return Vec::new();
+        }
+        let tb = |t: f64| {
+            let k = both.partition_point(|s| s.0 < t).min(both.len() - 1);
+            both[k].1 + (t - both[k].0) * speed()
+        };
+        recs.iter()
+            .filter(|v| v["k"] == "hb")
+            .filter_map(|v| {
+                Some((
+                    tb(v["t"].as_f64()?),
+                    v["mode"].as_u64()?,
+                    v["armed"].as_bool()?,
+                    v["status"].as_u64()?,
+                ))
+            })
+            .collect()
+    }
+
+    /// Wait until PX4 has disarmed after its landing (it disarms by itself, COM_DISARM_LAND).
+    fn wait_disarmed(&self, timeout: Duration) {
+        let t = Instant::now();
+        while t.elapsed() < timeout {
+            if self.armed_changes().last().is_some_and(|c| !c.1) {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(200));
+        }
+        panic!(
+            "PX4 (system {}) did not disarm within {timeout:?}",
+            self.sysid
+        );
+    }
+
+    /// PX4's LOCAL_POSITION_NED as logged by the harness: (PX4 time [s], NED [m]).
+    fn local_position(&self) -> Vec<(f64, [f64; 3])> {
+        std::fs::read_to_string(&self.log)
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .filter(|v| v["k"] == "lpos")
+            .filter_map(|v| {
+                let p = v["ned"].as_array()?;
+                Some((
+                    v["tb"].as_f64()?,
+                    [p[0].as_f64()?, p[1].as_f64()?, p[2].as_f64()?],
+                ))
+            })
+            .collect()
+    }
+}
+
+impl Drop for Harness {
+    fn drop(&mut self) {
+        let _ = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status();
+        let t = Instant::now();
+        while t.elapsed() < Duration::from_secs(10) {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        let _ = self.child.kill();
+    }
+}
+
+/// The firmware and pymavlink (None: SKIPPED), a scratch folder with `px4.toml`, a started
+/// PX4 instance `instance` with `params`, and the mocap port.
+fn setup(instance: u16, params: &[&str]) -> Option<(tempfile::TempDir, Harness, u16)> {
+    setup_with(instance, params, None)
+}
+
+/// [`setup`], the mocap shifted by `offset` (NED [m]) where given.
+fn setup_with(
+    instance: u16,
+    params: &[&str],
+    offset: Option<[f64; 3]>,
+) -> Option<(tempfile::TempDir, Harness, u16)> {
+    let fw = firmware()?;
+    let py = common::python_with("import pymavlink", "pymavlink")?;
+    let dir = tempfile::tempdir().unwrap();
+    let clock = if speed() == 1.0 {
+        ""
+    } else {
+        "[fly]\nclock = \"vehicle\"\n\n"
+    };
+    std::fs::write(dir.path().join("px4.toml"), format!("{clock}{PX4_TOML}")).unwrap();
+    let mocap = free_udp_port();
+    let h = Harness::start(&py, &fw, dir.path(), instance, mocap, params, offset);
+    Some((dir, h, mocap))
+}
+
+/// PX4's offboard link for instance N sends to 127.0.0.1:14540 + N.
+fn vehicle_port(instance: u16) -> u16 {
+    14540 + instance
+}
+
+#[test]
+fn slung_flies_the_real_px4_firmware() {
+    const INSTANCE: u16 = 7;
+    let Some((dir, h, mocap)) = setup(INSTANCE, &[]) else {
+        return;
+    };
+    // Started as a user would: 3 s (PX4's time) after PX4 boots, long before its preflight
+    // checks pass.
+    let at = Duration::from_secs_f64(3.0 / speed());
+    std::thread::sleep(at.saturating_sub(h.started.elapsed()));
+    let hover_ref = [0.0, 0.0, -1.5];
+    for (k, secs) in [(1, "15"), (2, "5"), (3, "5")] {
+        let f = fly(
+            dir.path(),
+            &format!("sequence{k}"),
+            "px4.toml",
+            vehicle_port(INSTANCE),
+            mocap,
+            &["--arm", "--trajectory", "hover", "--duration", secs],
+            None,
+        );
+        assert_eq!(f.failsafe(), None, "sequence {k}: {}", f.stdout);
+        for p in ["takeoff", "track", "lower", "sidestep", "land", "handover"] {
+            assert!(
+                f.ticks.iter().any(|t| t.1 == p),
+                "sequence {k}: no {p} phase"
+            );
+        }
+        assert!(
+            f.stdout.contains("session: HandedOver(Land)"),
+            "{}",
+            f.stdout
+        );
+        if k == 1 {
+            // It waited for PX4, and said why.
+            let waited = f
+                .stderr
+                .lines()
+                .find(|l| l.contains("waiting for PX4 to be ready to arm"));
+            let waited = waited.expect("slung said it was waiting for PX4");
+            assert!(waited.contains("system_status UNINIT"), "{waited}");
+            assert!(!f.stderr.contains("rejected ARM"), "{}", f.stderr);
+            for l in f.stderr.lines().filter(|l| l.contains("PX4 says")) {
+                eprintln!("  {l}");
+            }
+            let (a, b) = f.phase_window("track").unwrap();
+            assert!(b - a > 14.0, "{a} {b}");
+            // The last 12 s of the 15 s hover (the first seconds settle the ramp).
+            let (t0, t1) = (b - 12.0 - f.offset, b - f.offset);
+            let truth = h_truth(&h);
+            let (vx, v3, nv) = hover_error(&truth, Body::Vehicle, hover_ref, t0, t1);
+            let load_ref = [hover_ref[0], hover_ref[1], hover_ref[2] + 1.0];
+            let (lx, l3, nl) = hover_error(&truth, Body::Load, load_ref, t0, t1);
+            eprintln!(
+                "hover on PX4 SIH (truth, 12 s): mean |x - x*| vehicle {:.1} mm, load {:.1} mm; \
+                 mean 3D distance vehicle {:.1} mm, load {:.1} mm ({nv} / {nl} samples)",
+                vx * 1e3,
+                lx * 1e3,
+                v3 * 1e3,
+                l3 * 1e3
+            );
+            assert!(nv > 1000 && nl > 1000, "{nv} {nl}");
+            assert!(vx <= 0.010, "vehicle {vx} m");
+            let rate =
+                |ts: &[f64]| ts.iter().filter(|&&t| t >= a && t < b).count() as f64 / (b - a);
+            eprintln!(
+                "telemetry on slung's link: ATTITUDE {:.1} Hz, LOCAL_POSITION_NED {:.1} Hz",
+                rate(&f.attitude),
+                rate(&f.local_position)
+            );
+        }
+        h.wait_disarmed(Duration::from_secs(30));
+    }
+}
+
+fn h_truth(h: &Harness) -> Vec<(f64, Body, [f64; 3])> {
+    truth(&h.log)
+}
+
+#[test]
+fn px4s_ekf2_fuses_the_forwarded_mocap() {
+    const INSTANCE: u16 = 8;
+    // No GPS in EKF2, the height from vision: only the forwarded pose can place it. The
+    // mocap frame's origin is 3 m south and 2 m east of the vehicle's start (the harness
+    // adds (3, -2, 0) to both bodies), so PX4's estimate must move there if it fuses the
+    // pose, and stays near its start (or wanders: no aiding at all) if not.
+    let offset = [3.0, -2.0, 0.0];
+    let Some((dir, h, mocap)) = setup_with(
+        INSTANCE,
+        &["EKF2_GPS_CTRL=0", "EKF2_HGT_REF=3"],
+        Some(offset),
+    ) else {
+        return;
+    };
+    // On the ground, not armed: fly forwards the vehicle's pose as soon as PX4 is found,
+    // and waits for a pilot who never arms; Ctrl-C after 45 s (EKF2 takes about 10 s to
+    // converge on it: it weighs the pose with EKF2_EVP_NOISE, 0.1 m).
+    let f = fly(
+        dir.path(),
+        "forward",
+        "px4.toml",
+        vehicle_port(INSTANCE),
+        mocap,
+        &[
+            "--forward-mocap",
+            "--trajectory",
+            "hover",
+            "--duration",
+            "5",
+        ],
+        Some(Signal {
+            sig: "-INT",
+            pid: None,
+            phase: None,
+            after: Duration::from_secs_f64(45.0 / speed()),
+        }),
+    );
+    assert_eq!(f.failsafe(), None, "{}", f.stdout);
+    // PX4's own LOCAL_POSITION_NED over the last 2 s against the forwarded pose (the
+    // truth plus the offset).
+    let lpos = h.local_position();
+    let t_end = lpos.last().expect("LOCAL_POSITION_NED logged").0;
+    let truth: Vec<(f64, [f64; 3])> = h_truth(&h)
+        .into_iter()
+        .filter(|s| s.1 == Body::Vehicle)
+        .map(|s| (s.0, s.2))
+        .collect();
+    let at = |t: f64| {
+        let k = truth.partition_point(|s| s.0 < t).min(truth.len() - 1);
+        let p = truth[k].1;
+        [p[0] + offset[0], p[1] + offset[1], p[2] + offset[2]]
+    };
+    let last: Vec<&(f64, [f64; 3])> = lpos.iter().filter(|s| s.0 >= t_end - 2.0).collect();
+    assert!(last.len() > 50, "{} samples", last.len());
+    let (mut eh, mut ev) = (0.0, 0.0);
+    for (t, p) in &last {
+        let q = at(*t);
+        eh += (p[0] - q[0]).hypot(p[1] - q[1]);
+        ev += (p[2] - q[2]).abs();
+    }
+    let n = last.len() as f64;
+    let p = last.last().unwrap().1;
+    eprintln!(
+        "EKF2 on the forwarded mocap (GPS off, height from vision, mocap origin offset \
+         {offset:?} m): PX4's LOCAL_POSITION_NED at ({:.2}, {:.2}, {:.2}) m; over the last \
+         2 s ({n} samples) mean horizontal distance from the forwarded pose {:.0} mm, \
+         vertical {:.0} mm",
+        p[0],
+        p[1],
+        p[2],
+        eh / n * 1e3,
+        ev / n * 1e3
+    );
+    // 3.6 m from where it started: it follows the forwarded pose.
+    assert!(eh / n < 0.15 && ev / n < 0.15, "{} {}", eh / n, ev / n);
+}
+
+/// PX4 v1.15's `COM_OBL_RC_ACT` = 0 (Position mode), its default, in POSCTL's custom_mode.
+const PX4_POSCTL: u64 = 3 << 16;
+
+#[test]
+fn killing_slung_on_px4_ends_as_its_defaults_say() {
+    // PX4's own offboard-loss failsafe with its defaults (COM_OF_LOSS_T 1 s,
+    // COM_OBL_RC_ACT 0) and no RC: measured, as the README documents it. slung warns about
+    // exactly this at engage (COM_OBL_RC_ACT = 0 is no hold without RC).
+    const INSTANCE: u16 = 9;
+    let Some((dir, h, mocap)) = setup(INSTANCE, &[]) else {
+        return;
+    };
+    let f = fly(
+        dir.path(),
+        "killed",
+        "px4.toml",
+        vehicle_port(INSTANCE),
+        mocap,
+        &["--arm", "--trajectory", "hover", "--duration", "60"],
+        Some(Signal {
+            sig: "-KILL",
+            pid: None,
+            phase: Some("track"),
+            after: Duration::from_secs(5),
+        }),
+    );
+    assert!(
+        f.stderr
+            .contains("PX4 COM_OBL_RC_ACT = 0: on offboard loss PX4 switches to Position"),
+        "the warning at engage"
+    );
+    // The last tick fly recorded: the kill, on PX4's clock.
+    let killed = f.ticks.last().unwrap().0 - f.offset;
+    h.wait_disarmed(Duration::from_secs(30));
+    let hb = h.heartbeats();
+    let fs = hb
+        .iter()
+        .find(|b| b.0 > killed && b.3 == 5)
+        .expect("PX4 reported its failsafe (MAV_STATE_CRITICAL)");
+    let disarmed = hb
+        .iter()
+        .find(|b| b.0 > killed && !b.2)
+        .expect("PX4 disarmed")
+        .0;
+    let truth: Vec<(f64, [f64; 3])> = h_truth(&h)
+        .into_iter()
+        .filter(|s| s.1 == Body::Vehicle)
+        .map(|s| (s.0, s.2))
+        .collect();
+    let z_at = |t: f64| truth[truth.partition_point(|s| s.0 < t).min(truth.len() - 1)].1[2];
+    // The vertical speed over 0.5 s windows from the kill to the touchdown.
+    let down: Vec<&(f64, [f64; 3])> = truth
+        .iter()
+        .filter(|s| s.0 >= killed && s.0 <= disarmed)
+        .collect();
+    let touchdown = down
+        .iter()
+        .find(|s| s.1[2] > -0.02)
+        .map(|s| s.0)
+        .expect("it came down");
+    let vz = |t: f64| (z_at(t + 0.25) - z_at(t - 0.25)) / 0.5;
+    let vz_max = down
+        .iter()
+        .filter(|s| s.0 < touchdown)
+        .map(|s| vz(s.0))
+        .fold(0.0, f64::max);
+    let contact = vz(touchdown - 0.3);
+    eprintln!(
+        "slung killed on PX4 (defaults, no RC): failsafe after {:.2} s into mode {:#x} \
+         (POSCTL {:#x}); from z = {:.2} m down at up to {vz_max:.2} m/s, {contact:.2} m/s \
+         just before touchdown {:.1} s after the kill; disarmed {:.1} s after the kill",
+        fs.0 - killed,
+        fs.1,
+        PX4_POSCTL,
+        z_at(killed),
+        touchdown - killed,
+        disarmed - killed
+    );
+    assert_eq!(
+        fs.1, PX4_POSCTL,
+        "Position mode, as COM_OBL_RC_ACT = 0 says"
+    );
+    assert!((0.8..2.5).contains(&(fs.0 - killed)), "COM_OF_LOSS_T = 1 s");
+    // MPC_LAND_SPEED = 0.7 m/s: a descent, not a fall.
+    assert!(vz_max < 1.0, "{vz_max}");
+}
