@@ -345,18 +345,7 @@ fn slung_flies_the_real_arducopter_firmware() {
             &["--arm", "--trajectory", trajectory, "--duration", secs],
             None,
         );
-        assert_eq!(f.failsafe(), None, "sequence {k}: {}", f.stdout);
-        for p in ["takeoff", "track", "lower", "sidestep", "land", "handover"] {
-            assert!(
-                f.ticks.iter().any(|t| t.1 == p),
-                "sequence {k}: no {p} phase"
-            );
-        }
-        assert!(
-            f.stdout.contains("session: HandedOver(Land)"),
-            "{}",
-            f.stdout
-        );
+        assert_full_sequence(&f, k);
         if k == 1 {
             let (a, b) = f.phase_window("track").unwrap();
             // The last 15 s of the 20 s hover (the first seconds settle the ramp).

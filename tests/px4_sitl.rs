@@ -281,18 +281,7 @@ fn slung_flies_the_real_px4_firmware() {
             &["--arm", "--trajectory", "hover", "--duration", secs],
             None,
         );
-        assert_eq!(f.failsafe(), None, "sequence {k}: {}", f.stdout);
-        for p in ["takeoff", "track", "lower", "sidestep", "land", "handover"] {
-            assert!(
-                f.ticks.iter().any(|t| t.1 == p),
-                "sequence {k}: no {p} phase"
-            );
-        }
-        assert!(
-            f.stdout.contains("session: HandedOver(Land)"),
-            "{}",
-            f.stdout
-        );
+        assert_full_sequence(&f, k);
         if k == 1 {
             // It waited for PX4, and said why.
             let waited = f

@@ -246,6 +246,23 @@ pub fn fly(
     read_flight(&tlog, stdout, stderr)
 }
 
+/// Flight `k` of a test flew the full sequence (take-off, trajectory, lower, side-step,
+/// land, the hand-over to the autopilot's land mode) with no failsafe.
+pub fn assert_full_sequence(f: &Flight, k: usize) {
+    assert_eq!(f.failsafe(), None, "sequence {k}: {}", f.stdout);
+    for p in ["takeoff", "track", "lower", "sidestep", "land", "handover"] {
+        assert!(
+            f.ticks.iter().any(|t| t.1 == p),
+            "sequence {k}: no {p} phase"
+        );
+    }
+    assert!(
+        f.stdout.contains("session: HandedOver(Land)"),
+        "sequence {k}: {}",
+        f.stdout
+    );
+}
+
 /// Mean |x − x*| (the x coordinate, as the paper and `slung sim` report it) and the mean
 /// 3D distance of `body` from the point `r_ref` (NED) over SITL times [t0, t1] [m].
 pub fn hover_error(
