@@ -10,16 +10,17 @@
 //! ArduCopter's TCP ports and its payload's 127.0.0.1:5763 are fixed, so no two may run at
 //! once on a machine.
 //!
-//! What it flies, on one SITL, one flight after the other (about 2.5 minutes):
+//! What it flies, on one SITL, one flight after the other (about 2.7 minutes):
 //! 1. three full sequences in a row (take-off with the resting load, hover, lower to
 //!    touchdown, side-step, land, disarm), the first with a 20 s hover: no failsafe, and
 //!    the hover within 10 mm of the reference for the vehicle and the load (the SITL's
-//!    truth, not slung's estimate), and the telemetry rates slung asked for.
+//!    truth, not slung's estimate), and the telemetry rates slung asked for;
+//! 2. Ctrl-C 3.5 s into the figure-eight: stopped, BRAKE, the altitude within 0.3 m.
 //!
 //! Five more, ignored (see each for why), each on a fresh SITL:
 //! `killed_slung_guid_timeout_holds_on_arducopter` (SIGKILL, then a restarted landing),
 //! `slung_flies_the_figure_eight_on_arducopter` (35 s, against the paper's figures),
-//! `ctrl_c_stops_then_brake_holds_on_arducopter` (fails: an open problem),
+//! `ctrl_c_stops_then_brake_holds_on_arducopter` (a fresh SITL, figure-eight and hover),
 //! `a_load_dropout_holds_in_brake_on_arducopter` (the stale-mocap failsafe's BRAKE, at
 //! speed) and `slung_hovers_on_arducopters_own_ekf` (`vehicle_source = "autopilot"`).
 
@@ -379,6 +380,11 @@ fn slung_flies_the_real_arducopter_firmware() {
         // ArduCopter disarms a few seconds after LAND touches down.
         std::thread::sleep(Duration::from_secs(4));
     }
+
+    // 2. Ctrl-C 3.5 s into the figure-eight (about 0.6 m/s), on the same SITL after the
+    //    three flights: slung stops along the path, holds 1 s, hands over to BRAKE, and the
+    //    altitude stays within 0.3 m from the Ctrl-C to 5 s after the hand-over.
+    ctrl_c(&dir, &h, port, mocap, "figure8", 3.5, 0.4);
 }
 
 /// slung killed (SIGKILL) 3 s into a hover: after `GUID_TIMEOUT` (0.5 s) ArduCopter levels
@@ -567,15 +573,11 @@ fn ctrl_c(
     );
 }
 
-/// Ctrl-C 3.5 s into the figure-eight (about 0.6 m/s), and in a hover (`--ignored`).
-/// **Fails in 4 of 5 runs, not understood yet:** after three earlier flights on the same
-/// SITL the truth shows the vehicle at 1.0–1.9 m/s when handed to BRAKE (the hand-over's
-/// SITL time confirmed by the autopilot's own switch to BRAKE, within 10 ms of fly's
-/// tlog), moving 0.9–1.8 m and climbing up to 0.67 m in the 5 s after, also when Ctrl-C
-/// came in a hover; a manual run of the figure-eight case on a fresh SITL (the same binary)
-/// stopped and held (0.14 m/s at the hand-over, 0.2 m of drift), and one test run at the
-/// figure-eight's fastest did too (0.18 m/s, 0.06 m of altitude). Kept as the measurement
-/// of an open problem.
+/// Ctrl-C 3.5 s into the figure-eight (about 0.6 m/s), and in a hover, on a fresh SITL
+/// (`--ignored`; the figure-eight case also runs in the CI test, after its three flights).
+/// Held within 0.04–0.10 m and 0.01 m in two runs of this stop; in 4 of 5 runs of the last
+/// one the vehicle was still at 1.0–1.9 m/s when handed to BRAKE after earlier flights, a
+/// failure not seen since and not explained.
 #[test]
 #[ignore]
 fn ctrl_c_stops_then_brake_holds_on_arducopter() {
