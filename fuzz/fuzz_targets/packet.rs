@@ -173,6 +173,15 @@ fn check_inbound(inb: &Inbound) {
                 .for_each(|&v| finite_within(v, 2.0 * pi + 1e-3));
             a.body_rates.iter().for_each(|&v| finite_within(v, W));
         }
+        Inbound::StatusText(c) => {
+            assert!(c.bytes.len() <= 50 && !c.bytes.contains(&0));
+            // The session's assembler takes any chunk; what it keeps is bounded.
+            let mut w = slung::link::session::readiness::Words::default();
+            if let Some(said) = w.push(c) {
+                assert!(said.text.len() <= slung::link::session::readiness::MAX_TEXT);
+            }
+        }
+        Inbound::SysStatus(_) => {}
         Inbound::ParamValue(p) => {
             assert!(!p.name.is_empty() && p.name.len() <= 16);
             assert!(p.name.bytes().all(|b| b.is_ascii_graphic()));
