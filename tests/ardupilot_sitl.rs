@@ -30,24 +30,15 @@ use common::firmware::*;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The firmware folder, or `None` (SKIPPED) when the variable is unset outside CI.
 fn firmware() -> Option<PathBuf> {
-    match std::env::var_os("SLUNG_ARDUPILOT_DIR").map(PathBuf::from) {
-        Some(d) if d.join("arducopter").is_file() => Some(d),
-        Some(d) => panic!("SLUNG_ARDUPILOT_DIR={} has no arducopter", d.display()),
-        None if std::env::var_os("CI").is_some() => {
-            panic!("SLUNG_ARDUPILOT_DIR is not set; CI is set, so this is a failure")
-        }
-        None => {
-            eprintln!(
-                "SKIPPED: SLUNG_ARDUPILOT_DIR is not set (the folder of an ArduCopter SITL \
-                 build: see the README's ArduPilot section)"
-            );
-            None
-        }
-    }
+    firmware_dir(
+        "SLUNG_ARDUPILOT_DIR",
+        "arducopter",
+        "the folder of an ArduCopter SITL build: see the README's ArduPilot section",
+    )
 }
 
 /// The harness process: the SITL's parent for the whole test; stopped on drop.
@@ -123,18 +114,7 @@ impl Harness {
 
 impl Drop for Harness {
     fn drop(&mut self) {
-        // SIGTERM: the harness stops the SITL and removes its folder.
-        let _ = Command::new("kill")
-            .args(["-TERM", &self.child.id().to_string()])
-            .status();
-        let t = Instant::now();
-        while t.elapsed() < Duration::from_secs(10) {
-            if let Ok(Some(_)) = self.child.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        }
-        let _ = self.child.kill();
+        stop_harness(&mut self.child);
     }
 }
 

@@ -35,20 +35,11 @@ use std::time::{Duration, Instant};
 
 /// The firmware folder, or `None` (SKIPPED) when the variable is unset outside CI.
 fn firmware() -> Option<PathBuf> {
-    match std::env::var_os("SLUNG_PX4_DIR").map(PathBuf::from) {
-        Some(d) if d.join("bin/px4").is_file() => Some(d),
-        Some(d) => panic!("SLUNG_PX4_DIR={} has no bin/px4", d.display()),
-        None if std::env::var_os("CI").is_some() => {
-            panic!("SLUNG_PX4_DIR is not set; CI is set, so this is a failure")
-        }
-        None => {
-            eprintln!(
-                "SKIPPED: SLUNG_PX4_DIR is not set (the folder of a PX4 SITL build with \
-                 bin/px4 and etc/: see the README's PX4 section)"
-            );
-            None
-        }
-    }
+    firmware_dir(
+        "SLUNG_PX4_DIR",
+        "bin/px4",
+        "the folder of a PX4 SITL build with bin/px4 and etc/: see the README's PX4 section",
+    )
 }
 
 /// How fast PX4 runs (`PX4_SIM_SPEED_FACTOR`): `SLUNG_PX4_SPEED`, default 2. At any speed
@@ -137,11 +128,8 @@ impl Harness {
 
     /// The harness's heartbeat records: (harness time [s], armed).
     fn armed_changes(&self) -> Vec<(f64, bool)> {
-        std::fs::read_to_string(&self.log)
-            .unwrap_or_default()
-            .lines()
-            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-            .filter(|v| v["k"] == "hb")
+        log_records(&self.log, "hb")
+            .iter()
             .filter_map(|v| Some((v["t"].as_f64()?, v["armed"].as_bool()?)))
             .collect()
     }
@@ -150,14 +138,8 @@ impl Harness {
     /// system_status). The harness logs them on its own clock; each is dated by the truth
     /// sample logged nearest to it, which carries both clocks.
     fn heartbeats(&self) -> Vec<(f64, u64, bool, u64)> {
-        let recs: Vec<serde_json::Value> = std::fs::read_to_string(&self.log)
-            .unwrap_or_default()
-            .lines()
-            .filter_map(|l| serde_json::from_str(l).ok())
-            .collect();
-        let both: Vec<(f64, f64)> = recs
+        let both: Vec<(f64, f64)> = log_records(&self.log, "veh")
             .iter()
-            .filter(|v| v["k"] == "veh")
             .filter_map(|v| Some((v["t"].as_f64()?, v["tb"].as_f64()?)))
             .collect();
         if both.is_empty() {
@@ -167,8 +149,8 @@ impl Harness {
             let k = both.partition_point(|s| s.0 < t).min(both.len() - 1);
             both[k].1 + (t - both[k].0) * speed()
         };
-        recs.iter()
-            .filter(|v| v["k"] == "hb")
+        log_records(&self.log, "hb")
+            .iter()
             .filter_map(|v| {
                 Some((
                     tb(v["t"].as_f64()?),
@@ -197,11 +179,8 @@ impl Harness {
 
     /// PX4's LOCAL_POSITION_NED as logged by the harness: (PX4 time [s], NED [m]).
     fn local_position(&self) -> Vec<(f64, [f64; 3])> {
-        std::fs::read_to_string(&self.log)
-            .unwrap_or_default()
-            .lines()
-            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-            .filter(|v| v["k"] == "lpos")
+        log_records(&self.log, "lpos")
+            .iter()
             .filter_map(|v| {
                 let p = v["ned"].as_array()?;
                 Some((
@@ -215,17 +194,7 @@ impl Harness {
 
 impl Drop for Harness {
     fn drop(&mut self) {
-        let _ = Command::new("kill")
-            .args(["-TERM", &self.child.id().to_string()])
-            .status();
-        let t = Instant::now();
-        while t.elapsed() < Duration::from_secs(10) {
-            if let Ok(Some(_)) = self.child.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        }
-        let _ = self.child.kill();
+        stop_harness(&mut self.child);
     }
 }
 
@@ -298,7 +267,7 @@ fn slung_flies_the_real_px4_firmware() {
             assert!(b - a > 14.0, "{a} {b}");
             // The last 12 s of the 15 s hover (the first seconds settle the ramp).
             let (t0, t1) = (b - 12.0 - f.offset, b - f.offset);
-            let truth = h_truth(&h);
+            let truth = truth(&h.log);
             let (vx, v3, nv) = hover_error(&truth, Body::Vehicle, hover_ref, t0, t1);
             let load_ref = [hover_ref[0], hover_ref[1], hover_ref[2] + 1.0];
             let (lx, l3, nl) = hover_error(&truth, Body::Load, load_ref, t0, t1);
@@ -322,10 +291,6 @@ fn slung_flies_the_real_px4_firmware() {
         }
         h.wait_disarmed(Duration::from_secs(30));
     }
-}
-
-fn h_truth(h: &Harness) -> Vec<(f64, Body, [f64; 3])> {
-    truth(&h.log)
 }
 
 #[test]
@@ -371,7 +336,7 @@ fn px4s_ekf2_fuses_the_forwarded_mocap() {
     // truth plus the offset).
     let lpos = h.local_position();
     let t_end = lpos.last().expect("LOCAL_POSITION_NED logged").0;
-    let truth: Vec<(f64, [f64; 3])> = h_truth(&h)
+    let truth: Vec<(f64, [f64; 3])> = truth(&h.log)
         .into_iter()
         .filter(|s| s.1 == Body::Vehicle)
         .map(|s| (s.0, s.2))
@@ -450,7 +415,7 @@ fn killing_slung_on_px4_ends_as_its_defaults_say() {
         .find(|b| b.0 > killed && !b.2)
         .expect("PX4 disarmed")
         .0;
-    let truth: Vec<(f64, [f64; 3])> = h_truth(&h)
+    let truth: Vec<(f64, [f64; 3])> = truth(&h.log)
         .into_iter()
         .filter(|s| s.1 == Body::Vehicle)
         .map(|s| (s.0, s.2))

@@ -9,11 +9,53 @@ use slung::fly::record::TickRecord;
 use slung::link::tlog::TlogReader;
 use slung::link::MavMessage;
 use std::io::{BufRead, BufReader};
-use std::path::Path;
-use std::process::{Command, Stdio};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// The longest a flight of this test may take.
+/// The firmware folder named by the environment variable `var`, which must hold `exe`; or
+/// `None` (SKIPPED, with `how` saying where to get one) when it is unset outside CI.
+pub fn firmware_dir(var: &str, exe: &str, how: &str) -> Option<PathBuf> {
+    match std::env::var_os(var).map(PathBuf::from) {
+        Some(d) if d.join(exe).is_file() => Some(d),
+        Some(d) => panic!("{var}={} has no {exe}", d.display()),
+        None if std::env::var_os("CI").is_some() => {
+            panic!("{var} is not set; CI is set, so this is a failure")
+        }
+        None => {
+            eprintln!("SKIPPED: {var} is not set ({how})");
+            None
+        }
+    }
+}
+
+/// Stop a harness process: SIGTERM (it stops its firmware and removes its folder), up to
+/// 10 s to exit, then SIGKILL.
+pub fn stop_harness(child: &mut Child) {
+    let _ = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    let t = Instant::now();
+    while t.elapsed() < Duration::from_secs(10) {
+        if let Ok(Some(_)) = child.try_wait() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let _ = child.kill();
+}
+
+/// The records of a harness's JSON-lines log of kind `k` ("veh", "load", "hb", "lpos", …).
+pub fn log_records(log: &Path, k: &str) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(log)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v["k"] == k)
+        .collect()
+}
+
 pub const LONGEST: Duration = Duration::from_secs(180);
 
 /// A free UDP port on the loopback (bound, read, released).

@@ -209,24 +209,16 @@ pub fn command_long(
     for i in 0..7 {
         p[i] = tx(M, &format!("param{}", i + 1), params[i], f32::MAX as f64)?;
     }
-    Ok(MavMessage::COMMAND_LONG(apm::COMMAND_LONG_DATA {
-        param1: p[0],
-        param2: p[1],
-        param3: p[2],
-        param4: p[3],
-        param5: p[4],
-        param6: p[5],
-        param7: p[6],
-        command,
-        target_system: target.system,
-        target_component: target.component,
-        confirmation,
-    }))
+    Ok(command_long_data(target, command, p, confirmation))
 }
 
 /// COMMAND_LONG from params that are finite by construction (converted from integers or
 /// literals by the helpers below), so no validation step can fail.
 fn command_long_ok(target: Target, command: MavCmd, p: [f32; 7]) -> MavMessage {
+    command_long_data(target, command, p, 0)
+}
+
+fn command_long_data(target: Target, command: MavCmd, p: [f32; 7], confirmation: u8) -> MavMessage {
     MavMessage::COMMAND_LONG(apm::COMMAND_LONG_DATA {
         param1: p[0],
         param2: p[1],
@@ -238,7 +230,7 @@ fn command_long_ok(target: Target, command: MavCmd, p: [f32; 7]) -> MavMessage {
         command,
         target_system: target.system,
         target_component: target.component,
-        confirmation: 0,
+        confirmation,
     })
 }
 
