@@ -2,10 +2,14 @@
 //! sample, note a command and estimate with forward prediction to the apply time
 //! (20 ms mocap latency + 10 ms uplink, i.e. 30 ms of RK4 through the command history).
 //! Target (issue 6): ≤ 20 µs.
+//!
+//! The model-based observer (issue 15, target ≤ 50 µs per update): one vehicle sample at
+//! 200 Hz with `load_source = "observer"` (predict the EKF 5 ms through the commands, then
+//! fuse the pose), against the same push into the per-body tracks in the same run.
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::Vector3;
 use slung::estimator::{
-    quaternion_from_euler, Estimator, EstimatorConfig, LoadSample, VehicleSample,
+    quaternion_from_euler, Estimator, EstimatorConfig, LoadSample, LoadSource, VehicleSample,
 };
 use slung::model::{Input, Params};
 use std::hint::black_box;
@@ -71,5 +75,45 @@ fn bench(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench);
+/// One vehicle sample (and the command after it) at 200 Hz into an estimator with `cfg`.
+fn vehicle_push(c: &mut Criterion, name: &str, cfg: EstimatorConfig) {
+    let mut est = Estimator::new(cfg, Params::default()).unwrap();
+    let mut k: u64 = 0;
+    for _ in 0..400 {
+        let t = k as f64 / 200.0;
+        let (v, l, u) = frame(t);
+        est.push_vehicle(&v);
+        est.push_load(&l);
+        est.note_command(t + 0.02, &u);
+        k += 1;
+    }
+    c.bench_function(name, |b| {
+        b.iter(|| {
+            let t = k as f64 / 200.0;
+            k += 1;
+            let (v, _, u) = frame(t);
+            let i = est.push_vehicle(black_box(&v));
+            est.note_command(t + 0.02, &u);
+            black_box(i)
+        })
+    });
+}
+
+fn bench_observer(c: &mut Criterion) {
+    vehicle_push(
+        c,
+        "vehicle sample, tracks (baseline)",
+        EstimatorConfig::default(),
+    );
+    vehicle_push(
+        c,
+        "vehicle sample, observer (EKF predict 5 ms + fuse)",
+        EstimatorConfig {
+            load_source: LoadSource::Observer,
+            ..EstimatorConfig::default()
+        },
+    );
+}
+
+criterion_group!(benches, bench, bench_observer);
 criterion_main!(benches);

@@ -27,6 +27,21 @@ pub struct SimConfig {
     /// The z integrator of section 5.1 in parallel to the controller; off by default in
     /// `sim`, as in the paper's simulation (on by default in `fly`).
     pub z_integrator: ZIntegratorConfig,
+    /// White-noise PSD of random accelerations on the plant's vehicle body velocity
+    /// (u, v, w) [m²/s³] (0 = none, the paper's simulation). With the two below, this is
+    /// the process noise the model-based observer assumes (`[estimator] observer_*_psd`),
+    /// for checking that its covariance is honest.
+    pub accel_noise_psd: f64,
+    /// White-noise PSD of random Euler rates on the plant's attitude [rad²/s] (0 = none).
+    pub rate_noise_psd: f64,
+    /// White-noise PSD of random accelerations on the plant's load (u_L, v_L) [m²/s³] (0 = none).
+    pub load_accel_noise_psd: f64,
+    /// Seed of the plant's process noise [-].
+    pub noise_seed: u64,
+    /// The plant's own physical parameters, `[sim.plant]` (keys as in `[model]`; a key left
+    /// out takes Table 3's value): the world the controller and the estimator, which
+    /// believe `[model]`, fly in. Absent: the plant is `[model]` exactly.
+    pub plant: Option<Params>,
 }
 
 impl Default for SimConfig {
@@ -38,6 +53,11 @@ impl Default for SimConfig {
                 enabled: false,
                 ..ZIntegratorConfig::default()
             },
+            accel_noise_psd: 0.0,
+            rate_noise_psd: 0.0,
+            load_accel_noise_psd: 0.0,
+            noise_seed: 7,
+            plant: None,
         }
     }
 }
@@ -97,6 +117,16 @@ impl Config {
             400.0,
             100_000.0,
         )?;
+        if let Some(pp) = &self.sim.plant {
+            pp.validate("sim.plant")?;
+        }
+        for (name, v) in [
+            ("sim.accel_noise_psd", self.sim.accel_noise_psd),
+            ("sim.rate_noise_psd", self.sim.rate_noise_psd),
+            ("sim.load_accel_noise_psd", self.sim.load_accel_noise_psd),
+        ] {
+            validate::within(name, v, 0.0, 10.0)?;
+        }
         validate::positive("figure8.amplitude", self.figure8.amplitude)?;
         validate::finite("figure8.omega", self.figure8.omega)?;
         validate::positive("figure8.ramp_s", self.figure8.ramp_s)?;

@@ -206,6 +206,8 @@ impl Tally {
             Intake::OutOfOrder => self.out_of_order += 1,
             Intake::Duplicate => self.duplicates += 1,
             Intake::Pending => self.pending += 1,
+            // Only with load_source = "observer", which this target does not set.
+            Intake::Ignored => panic!("a load sample ignored with load_source = \"mocap\""),
         }
     }
 

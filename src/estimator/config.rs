@@ -34,6 +34,17 @@ pub enum CableCheck {
     Taut,
 }
 
+/// Where the load's state comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LoadSource {
+    /// The load's own mocap samples (ATT_POS_MOCAP, system 200, component 2). The default.
+    Mocap,
+    /// No load measurement: the model-based observer infers the swing from the vehicle's
+    /// motion and the commands sent ([`super::observer`]); load samples are ignored.
+    Observer,
+}
+
 /// Settings of [`crate::estimator::Estimator`]. TOML section `[estimator]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -97,6 +108,26 @@ pub struct EstimatorConfig {
     pub max_prediction: f64,
     /// Autopilot ATTITUDE rates older than this give way to the last commanded rates [s].
     pub rates_max_age: f64,
+    /// Where the load's state comes from: "mocap" (default; its own samples) or "observer" (inferred from the vehicle's motion, no load samples) [-].
+    pub load_source: LoadSource,
+    /// Estimate the state with the model-based observer (an EKF on eq. 19) rather than per-body tracks; always on with load_source = "observer" [-].
+    pub model_filter: bool,
+    /// Observer: white-noise PSD of the vehicle's body accelerations (unmodelled forces) [m²/s³].
+    pub observer_accel_psd: f64,
+    /// Observer: white-noise PSD of the Euler rates (the rate loop's tracking error) [rad²/s].
+    pub observer_rate_psd: f64,
+    /// Observer: white-noise PSD of the load's horizontal accelerations [m²/s³].
+    pub observer_load_accel_psd: f64,
+    /// Observer: standard deviation of the measured Euler angles [rad].
+    pub attitude_sigma: f64,
+    /// Observer: standard deviation of the load's position at a start without a load measurement [m].
+    pub observer_init_load_sigma: f64,
+    /// Observer: time constant of the mean NIS of the vehicle updates [s].
+    pub observer_nis_window_s: f64,
+    /// Observer: mean NIS per degree of freedom above which it is declared diverged (stale: the failsafe) [-].
+    pub observer_nis_limit: f64,
+    /// A tracked load nearer the vehicle than the cable length l, off the ground, for longer than this means l is wrong: the estimate turns stale (the failsafe) [s].
+    pub max_slack_s: f64,
 }
 
 impl Default for EstimatorConfig {
@@ -130,6 +161,16 @@ impl Default for EstimatorConfig {
             predict_step: 0.0025,
             max_prediction: 0.5,
             rates_max_age: 0.1,
+            load_source: LoadSource::Mocap,
+            model_filter: false,
+            observer_accel_psd: 0.01,
+            observer_rate_psd: 1e-3,
+            observer_load_accel_psd: 0.01,
+            attitude_sigma: 2e-3,
+            observer_init_load_sigma: 0.05,
+            observer_nis_window_s: 1.0,
+            observer_nis_limit: 10.0,
+            max_slack_s: 1.0,
         }
     }
 }
@@ -140,6 +181,23 @@ pub const MAX_MOVING_AVERAGE_WINDOW: usize = 64;
 pub const MAX_INIT_SAMPLES: usize = 16;
 
 impl EstimatorConfig {
+    /// Whether the model-based observer estimates the state (`model_filter`, or implied by
+    /// `load_source = "observer"`).
+    pub fn uses_observer(&self) -> bool {
+        self.model_filter || self.load_source == LoadSource::Observer
+    }
+
+    /// The observer's noise model.
+    pub fn observer_noise(&self) -> super::observer::ObserverNoise {
+        super::observer::ObserverNoise {
+            accel_psd: self.observer_accel_psd,
+            rate_psd: self.observer_rate_psd,
+            load_accel_psd: self.observer_load_accel_psd,
+            position_sigma: self.position_sigma,
+            attitude_sigma: self.attitude_sigma,
+        }
+    }
+
     /// Check every field; `prefix` is the TOML section name used in messages (e.g. "estimator").
     pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
         let f = |n: &str| {
@@ -217,6 +275,29 @@ impl EstimatorConfig {
         validate::within(&f("predict_step"), self.predict_step, 1e-4, 0.05)?;
         validate::within(&f("max_prediction"), self.max_prediction, 0.0, 2.0)?;
         validate::positive(&f("rates_max_age"), self.rates_max_age)?;
+        validate::within(&f("observer_accel_psd"), self.observer_accel_psd, 1e-9, 1e3)?;
+        validate::within(&f("observer_rate_psd"), self.observer_rate_psd, 1e-12, 10.0)?;
+        validate::within(
+            &f("observer_load_accel_psd"),
+            self.observer_load_accel_psd,
+            1e-9,
+            1e3,
+        )?;
+        validate::within(&f("attitude_sigma"), self.attitude_sigma, 1e-6, 0.5)?;
+        validate::within(
+            &f("observer_init_load_sigma"),
+            self.observer_init_load_sigma,
+            1e-4,
+            2.0,
+        )?;
+        validate::within(
+            &f("observer_nis_window_s"),
+            self.observer_nis_window_s,
+            0.05,
+            60.0,
+        )?;
+        validate::within(&f("observer_nis_limit"), self.observer_nis_limit, 1.5, 1e6)?;
+        validate::within(&f("max_slack_s"), self.max_slack_s, 0.1, 60.0)?;
         Ok(())
     }
 }

@@ -23,6 +23,14 @@
 //! next command will take effect. The same prediction coasts the state through a dropout;
 //! the health flag turns from fresh to coasting to stale with the age of the newest sample.
 //!
+//! With `load_source = "observer"` (or `model_filter`), the state comes instead from the
+//! model-based observer of [`observer`]: an EKF on the 13 states, walked through the same
+//! command history and fed every sample the tracks accept (the vehicle's only, when the
+//! load is not tracked). The tracks still screen and gate; the observer's divergence test
+//! and a tracked load that keeps hanging nearer than l (the configured cable length is
+//! wrong) turn the estimate stale. Files: `types.rs` (samples, verdicts, the estimate),
+//! `track.rs` (one body's track), `observer.rs` (the EKF), this file (the two together).
+//!
 //! Everything is pure: time is always an argument, never read from a clock. No update
 //! allocates (fixed-size ring buffers).
 //!
@@ -41,569 +49,32 @@
 pub mod attitude;
 pub mod config;
 pub mod filter;
+pub mod observer;
+mod track;
+mod types;
 
 pub use attitude::{euler_from_quaternion, quaternion_angle, quaternion_from_euler, Quaternion};
-pub use config::{CableCheck, Differentiator, EstimatorConfig};
+pub use config::{CableCheck, Differentiator, EstimatorConfig, LoadSource};
+pub use observer::{Observer, ObserverNoise};
+pub use types::{
+    BodyStats, Estimate, Health, Intake, LoadSample, ObserverStats, RatesSource, Stats,
+    VehicleSample,
+};
 
 use crate::model::{self, idx, Input, Params, State};
 use crate::validate::ConfigError;
-use config::MAX_INIT_SAMPLES;
-use filter::{CaKalman, MovingAverage, Ring};
+use filter::Ring;
 use nalgebra::Vector3;
+use track::{dist, Extra, Post, Track};
 
-/// One mocap sample of the vehicle: pose of the body FRD frame in NED.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct VehicleSample {
-    /// The mocap's own timestamp (`time_usec`, converted to seconds on the ground clock) [s].
-    pub t_stamp: Option<f64>,
-    /// Arrival time on the ground clock [s]; dates the sample (minus the transport delay)
-    /// when `t_stamp` is `None`.
-    pub t_arrival: f64,
-    /// Position of the vehicle's centre of gravity, NED [m].
-    pub position: Vector3<f64>,
-    /// Attitude quaternion (w, x, y, z), rotating body FRD vectors into NED.
-    pub quaternion: Quaternion,
-}
-
-/// One mocap sample of the load: its position in NED.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LoadSample {
-    /// The mocap's own timestamp (`time_usec`, converted to seconds on the ground clock) [s].
-    pub t_stamp: Option<f64>,
-    /// Arrival time on the ground clock [s].
-    pub t_arrival: f64,
-    /// Position of the load, NED [m].
-    pub position: Vector3<f64>,
-}
-
-/// What became of one sample.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Intake {
-    /// Fused into the track.
-    Accepted,
-    /// The track was (re)initialised from this and the preceding consistent samples.
-    Initialised,
-    /// The track is lost or new; the sample was kept as a candidate for initialisation.
-    Pending,
-    /// A NaN/inf field, or a zero quaternion.
-    RejectedNonFinite,
-    /// Outside the Mahalanobis gate (or, for the vehicle, an impossible attitude jump).
-    RejectedGate,
-    /// Inconsistent with the cable length l (load only).
-    RejectedCable,
-    /// Stamped later than its arrival (beyond `max_clock_skew`) or older than
-    /// `max_sample_age` on arrival: a corrupt or unsynchronised clock.
-    RejectedTime,
-    /// Older than a sample already processed.
-    OutOfOrder,
-    /// The same timestamp as a sample already processed.
-    Duplicate,
-}
-
-impl Intake {
-    /// True when the sample was fused into the estimate.
-    pub fn is_accepted(self) -> bool {
-        matches!(self, Intake::Accepted | Intake::Initialised)
-    }
-}
-
-/// Health of the estimate, ordered from best to worst.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub enum Health {
-    /// Both bodies' newest samples are younger than `coast_after`.
-    Fresh,
-    /// At least one body coasts on the model (no sample for `coast_after`).
-    Coasting,
-    /// At least one body has no sample for `stale_after`: the fly failsafe triggers.
-    Stale,
-}
-
-/// Where the body rates of an [`Estimate`] come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum RatesSource {
-    /// The autopilot's ATTITUDE message ([`Estimator::note_attitude_rates`]).
-    Attitude,
-    /// The command acting at the estimate's time (the paper's choice).
-    Command,
-    /// Neither is known: zero.
-    None,
-}
-
-/// Counters of one body's track.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct BodyStats {
-    /// Samples fused (including those that initialised the track).
-    pub accepted: u64,
-    /// Samples rejected by the Mahalanobis or attitude gate.
-    pub rejected_gate: u64,
-    /// Samples rejected by the cable-length check.
-    pub rejected_cable: u64,
-    /// Samples rejected for a NaN/inf field or a zero quaternion.
-    pub rejected_nonfinite: u64,
-    /// Samples with an implausible time (see [`Intake::RejectedTime`]).
-    pub rejected_time: u64,
-    /// Samples older than one already processed.
-    pub out_of_order: u64,
-    /// Samples with a timestamp already processed.
-    pub duplicates: u64,
-    /// Samples kept as initialisation candidates while the track was lost or new.
-    pub pending: u64,
-    /// (Re)initialisations of the track, the first one included.
-    pub initialisations: u64,
-}
-
-/// The rejection counters of [`BodyStats`] in words, vehicle then load, for the
-/// rate-limited log of `slung fly` (one static line per body and reason).
-const REJECTION_WORDS: [[&str; 6]; 2] = [
-    [
-        "vehicle sample rejected: outside the Mahalanobis or attitude gate",
-        "vehicle sample rejected: inconsistent with the cable length",
-        "vehicle sample rejected: NaN/inf field or zero quaternion",
-        "vehicle sample rejected: implausible time (ahead of its arrival, or too old)",
-        "vehicle sample rejected: older than one already processed",
-        "vehicle sample rejected: duplicate timestamp",
-    ],
-    [
-        "load sample rejected: outside the Mahalanobis gate",
-        "load sample rejected: inconsistent with the cable length",
-        "load sample rejected: NaN/inf field or zero quaternion",
-        "load sample rejected: implausible time (ahead of its arrival, or too old)",
-        "load sample rejected: older than one already processed",
-        "load sample rejected: duplicate timestamp",
-    ],
-];
-
-impl BodyStats {
-    /// Every rejection counter with its reason in words; `load` picks the load's words.
-    pub fn rejections(&self, load: bool) -> [(&'static str, u64); 6] {
-        let w = &REJECTION_WORDS[load as usize];
-        [
-            (w[0], self.rejected_gate),
-            (w[1], self.rejected_cable),
-            (w[2], self.rejected_nonfinite),
-            (w[3], self.rejected_time),
-            (w[4], self.out_of_order),
-            (w[5], self.duplicates),
-        ]
-    }
-
-    /// One line for the end-of-run summary.
-    pub fn summary(&self) -> String {
-        format!(
-            "{} accepted, {} pending, {} initialisations; rejected: {} gate, {} cable, {} non-finite, {} time, {} out of order, {} duplicates",
-            self.accepted,
-            self.pending,
-            self.initialisations,
-            self.rejected_gate,
-            self.rejected_cable,
-            self.rejected_nonfinite,
-            self.rejected_time,
-            self.out_of_order,
-            self.duplicates
-        )
-    }
-
-    fn count_refusal(&mut self, why: Intake) {
-        match why {
-            Intake::RejectedTime => self.rejected_time += 1,
-            _ => self.rejected_nonfinite += 1,
-        }
-    }
-}
-
-/// Counters of the estimator.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Stats {
-    pub vehicle: BodyStats,
-    pub load: BodyStats,
-    /// Commands refused by [`Estimator::note_command`] (non-finite or older than the last).
-    pub commands_rejected: u64,
-    /// Mean (exponentially weighted) of arrival − mocap stamp [s], once a stamped sample arrived.
-    pub measured_transport_delay: Option<f64>,
-}
-
-/// The estimator's output.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Estimate {
-    /// State x of eq. (19) at `t`: (x y z) NED [m], (u v w) FRD body [m/s], (φ θ ψ) ZYX
-    /// [rad], (x_L y_L) NED [m], (u_L v_L) NED [m/s].
-    pub x: State,
-    /// Time of `x` [s]: the requested apply time when prediction is on (clamped to
-    /// [`t_meas`, `t_meas` + `max_prediction`]), else `t_meas`.
-    pub t: f64,
-    /// The state at `t_meas`, before forward prediction (same frames as `x`).
-    pub x_meas: State,
-    /// Time of the newest accepted mocap sample of either body [s].
-    pub t_meas: f64,
-    /// Body rates (p, q, r), FRD [rad/s].
-    pub omega: Vector3<f64>,
-    /// Where `omega` comes from.
-    pub rates_source: RatesSource,
-    /// Worst health of the two bodies at the query time.
-    pub health: Health,
-    /// Age of the vehicle's newest accepted sample at the query time [s].
-    pub vehicle_age: f64,
-    /// Age of the load's newest accepted sample at the query time [s].
-    pub load_age: f64,
-    /// Filtered load position r_L including the measured z_L, NED [m], at `t_meas`.
-    pub load_position: Vector3<f64>,
-    /// Whether the load's last accepted sample was at cable length (± tolerance).
-    pub cable_taut: bool,
-}
-
-/// Two stamps closer than this are duplicates [s].
-const DUPLICATE_EPS: f64 = 1e-6;
-/// Posteriors kept per body for evaluating a body at an earlier time.
-const HISTORY: usize = 128;
 /// Commands kept for the forward prediction.
 const COMMANDS: usize = 128;
-/// Recent stamps remembered for duplicate detection.
-const SEEN: usize = 8;
-/// Standard deviation of the acceleration at (re)initialisation [m/s²].
-const INIT_ACCEL_SIGMA: f64 = 10.0;
-/// Beyond this extrapolation a body is extrapolated at constant velocity, not acceleration [s].
-const CA_EXTRAPOLATION_MAX: f64 = 0.05;
 /// Weight of a new measurement in the transport-delay mean.
 const DELAY_SMOOTHING: f64 = 0.02;
 /// A load nearer the vehicle than l minus this hangs on a slack cable [m].
 pub const SLACK_MARGIN_M: f64 = 0.05;
 /// A load within this height of the ground (z = 0, NED) rests on it [m].
 pub const RESTING_HEIGHT_M: f64 = 0.05;
-
-/// A body's filtered state at one time.
-#[derive(Debug, Clone, Copy, Default)]
-struct Post {
-    t: f64,
-    pos: [f64; 3],
-    vel: [f64; 3],
-    acc: [f64; 3],
-    euler: [f64; 3],
-}
-
-/// An initialisation candidate.
-#[derive(Debug, Clone, Copy, Default)]
-struct Cand {
-    t: f64,
-    pos: [f64; 3],
-    quat: Quaternion,
-}
-
-/// The extra check a body's sample must pass besides the Mahalanobis gate.
-#[derive(Debug, Clone, Copy)]
-enum Extra {
-    /// Vehicle: bound on the attitude change.
-    Attitude,
-    /// Load: the cable-length check against the vehicle position at the sample's time.
-    Cable(Option<[f64; 3]>),
-}
-
-#[derive(Debug, Clone)]
-struct Track {
-    q_jerk: f64,
-    kf: CaKalman,
-    ma: MovingAverage,
-    tracking: bool,
-    initialised: bool,
-    rejections_in_row: u32,
-    cand: Ring<Cand, MAX_INIT_SAMPLES>,
-    last_seen: f64,
-    seen: Ring<f64, SEEN>,
-    last_accepted: f64,
-    last_pos: [f64; 3],
-    history: Ring<Post, HISTORY>,
-    stats: BodyStats,
-    quat: Quaternion,
-    euler: [f64; 3],
-    taut: bool,
-}
-
-fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-}
-
-impl Track {
-    fn new(q_jerk: f64) -> Self {
-        Track {
-            q_jerk,
-            kf: CaKalman::new(0.0, [0.0; 3], [0.0; 3], [1.0; 3]),
-            ma: MovingAverage::default(),
-            tracking: false,
-            initialised: false,
-            rejections_in_row: 0,
-            cand: Ring::new(Cand::default()),
-            last_seen: f64::NEG_INFINITY,
-            seen: Ring::new(f64::NAN),
-            last_accepted: f64::NEG_INFINITY,
-            last_pos: [0.0; 3],
-            history: Ring::new(Post::default()),
-            stats: BodyStats::default(),
-            quat: [1.0, 0.0, 0.0, 0.0],
-            euler: [0.0; 3],
-            taut: false,
-        }
-    }
-
-    /// Duplicate and out-of-order screening; records `t` as seen when it passes.
-    fn screen_time(&mut self, t: f64) -> Option<Intake> {
-        for i in 0..self.seen.len() {
-            if self
-                .seen
-                .back(i)
-                .is_some_and(|s| (s - t).abs() < DUPLICATE_EPS)
-            {
-                self.stats.duplicates += 1;
-                return Some(Intake::Duplicate);
-            }
-        }
-        if t < self.last_seen {
-            self.stats.out_of_order += 1;
-            return Some(Intake::OutOfOrder);
-        }
-        self.seen.push(t);
-        self.last_seen = t;
-        None
-    }
-
-    /// The body's state at `t`, from the newest posterior not after `t`, extrapolated.
-    fn at(&self, t: f64) -> Option<Post> {
-        let mut base = None;
-        for i in 0..self.history.len() {
-            let e = self.history.back(i)?;
-            base = Some(*e);
-            if e.t <= t {
-                break;
-            }
-        }
-        let mut p = base?;
-        let dt = t - p.t;
-        let ca = if dt.abs() <= CA_EXTRAPOLATION_MAX {
-            1.0
-        } else {
-            0.0
-        };
-        for a in 0..3 {
-            p.pos[a] += p.vel[a] * dt + ca * 0.5 * p.acc[a] * dt * dt;
-            p.vel[a] += ca * p.acc[a] * dt;
-        }
-        p.t = t;
-        Some(p)
-    }
-
-    fn push_candidate(&mut self, c: Cand, cfg: &EstimatorConfig) {
-        if let Some(prev) = self.cand.back(0) {
-            let dt = (c.t - prev.t).max(0.0);
-            if dist(&c.pos, &prev.pos) > cfg.init_max_speed * dt + cfg.init_tolerance {
-                self.cand.clear();
-            }
-        }
-        self.cand.push(c);
-    }
-
-    /// Initialise from the candidates (at least two).
-    fn initialise(&mut self, cfg: &EstimatorConfig) {
-        let n = self.cand.len().min(cfg.init_samples);
-        let newest = *self.cand.back(0).expect("candidates");
-        let oldest = *self.cand.back(n - 1).expect("candidates");
-        let span = (newest.t - oldest.t).max(1e-3);
-        let mut vel = [0.0; 3];
-        for (a, v) in vel.iter_mut().enumerate() {
-            *v = (newest.pos[a] - oldest.pos[a]) / span;
-        }
-        let s = cfg.position_sigma;
-        let sv = (2.0 * s * s / (span * span) + (INIT_ACCEL_SIGMA * span).powi(2)).sqrt();
-        self.kf = CaKalman::new(newest.t, newest.pos, vel, [s, sv, INIT_ACCEL_SIGMA]);
-        self.ma.clear();
-        for i in (0..n).rev() {
-            let c = self.cand.back(i).expect("candidates");
-            self.ma.push(c.t, c.pos);
-        }
-        self.set_attitude(&newest.quat);
-        self.tracking = true;
-        self.initialised = true;
-        self.rejections_in_row = 0;
-        self.cand.clear();
-        self.last_accepted = newest.t;
-        self.last_pos = newest.pos;
-        self.stats.initialisations += 1;
-        self.stats.accepted += 1;
-        self.record(cfg);
-    }
-
-    fn set_attitude(&mut self, q: &Quaternion) {
-        // Keep the sign continuous (q and −q are the same attitude).
-        let d: f64 = (0..4).map(|i| q[i] * self.quat[i]).sum();
-        self.quat = if d < 0.0 { q.map(|c| -c) } else { *q };
-        self.euler = euler_from_quaternion(&self.quat).unwrap_or([0.0; 3]);
-    }
-
-    fn accept(
-        &mut self,
-        t: f64,
-        pred: &filter::Prediction,
-        pos: &[f64; 3],
-        quat: &Quaternion,
-        cfg: &EstimatorConfig,
-    ) {
-        self.kf
-            .update(t, pred, pos, cfg.position_sigma * cfg.position_sigma);
-        self.ma.push(t, *pos);
-        self.set_attitude(quat);
-        self.last_accepted = t;
-        self.last_pos = *pos;
-        self.rejections_in_row = 0;
-        self.cand.clear();
-        self.stats.accepted += 1;
-        self.record(cfg);
-    }
-
-    /// Append the current output (per the chosen differentiator) to the history.
-    fn record(&mut self, cfg: &EstimatorConfig) {
-        let post = match cfg.differentiator {
-            Differentiator::Kalman => {
-                let (pos, vel, acc) = self.kf.pva();
-                Post {
-                    t: self.kf.t,
-                    pos,
-                    vel,
-                    acc,
-                    euler: self.euler,
-                }
-            }
-            Differentiator::MovingAverage => Post {
-                t: self.last_accepted,
-                pos: self.last_pos,
-                vel: self.ma.velocity(cfg.moving_average_window),
-                acc: [0.0; 3],
-                euler: self.euler,
-            },
-            Differentiator::SavitzkyGolay => {
-                let (pos, vel, acc) = self.ma.savitzky_golay(cfg.savitzky_golay_window);
-                Post {
-                    t: self.last_accepted,
-                    pos,
-                    vel,
-                    acc,
-                    euler: self.euler,
-                }
-            }
-        };
-        self.history.push(post);
-    }
-
-    /// The cable check of `cfg.cable_check`; `hard_only` (a lost or new load track in
-    /// `auto` mode) applies just the stretch bound.
-    fn cable_ok(
-        &self,
-        cfg: &EstimatorConfig,
-        l: f64,
-        vehicle: Option<[f64; 3]>,
-        pos: &[f64; 3],
-        hard_only: bool,
-    ) -> bool {
-        let Some(r) = vehicle else { return true };
-        let d = dist(&r, pos);
-        match cfg.cable_check {
-            CableCheck::Off => true,
-            CableCheck::Auto => {
-                d <= l + cfg.cable_tolerance
-                    && (hard_only || !self.taut || d >= l - cfg.cable_tolerance)
-            }
-            CableCheck::Taut => (d - l).abs() <= cfg.cable_tolerance,
-        }
-    }
-
-    /// Gate and fuse one screened sample.
-    fn intake(
-        &mut self,
-        cfg: &EstimatorConfig,
-        l: f64,
-        t: f64,
-        pos: [f64; 3],
-        quat: Quaternion,
-        extra: Extra,
-    ) -> Intake {
-        if self.tracking && t - self.last_accepted > cfg.reinit_after_gap {
-            self.tracking = false;
-            self.cand.clear();
-        }
-        let cand = Cand { t, pos, quat };
-        if !self.tracking {
-            if let Extra::Cable(v) = extra {
-                if !self.cable_ok(cfg, l, v, &pos, true) {
-                    self.stats.rejected_cable += 1;
-                    return Intake::RejectedCable;
-                }
-            }
-            self.push_candidate(cand, cfg);
-            if self.cand.len() >= cfg.init_samples {
-                self.initialise(cfg);
-                self.update_taut(cfg, l, extra, &pos);
-                return Intake::Initialised;
-            }
-            self.stats.pending += 1;
-            return Intake::Pending;
-        }
-        let pred = self.kf.predict(t, self.q_jerk);
-        let r = cfg.position_sigma * cfg.position_sigma;
-        let (d2, norm) = CaKalman::mahalanobis(&pred, &pos, r);
-        let verdict = if norm > cfg.gate_floor && d2 > cfg.gate_chi2 {
-            Err(Intake::RejectedGate)
-        } else {
-            match extra {
-                Extra::Attitude => {
-                    let bound =
-                        cfg.attitude_gate + cfg.max_body_rate * (t - self.last_accepted).max(0.0);
-                    if quaternion_angle(&quat, &self.quat) > bound {
-                        Err(Intake::RejectedGate)
-                    } else {
-                        Ok(())
-                    }
-                }
-                Extra::Cable(v) => {
-                    if self.cable_ok(cfg, l, v, &pos, false) {
-                        Ok(())
-                    } else {
-                        Err(Intake::RejectedCable)
-                    }
-                }
-            }
-        };
-        match verdict {
-            Ok(()) => {
-                self.accept(t, &pred, &pos, &quat, cfg);
-                self.update_taut(cfg, l, extra, &pos);
-                Intake::Accepted
-            }
-            Err(why) => {
-                self.rejections_in_row += 1;
-                self.push_candidate(cand, cfg);
-                if self.rejections_in_row >= cfg.reinit_after_rejections
-                    || t - self.last_accepted >= cfg.reinit_after_rejected_s
-                {
-                    // The truth has moved away from the track: start again from the
-                    // rejected samples if they agree with each other.
-                    self.tracking = false;
-                    if self.cand.len() >= cfg.init_samples {
-                        self.initialise(cfg);
-                        self.update_taut(cfg, l, extra, &pos);
-                        return Intake::Initialised;
-                    }
-                }
-                match why {
-                    Intake::RejectedCable => self.stats.rejected_cable += 1,
-                    _ => self.stats.rejected_gate += 1,
-                }
-                why
-            }
-        }
-    }
-
-    fn update_taut(&mut self, cfg: &EstimatorConfig, l: f64, extra: Extra, pos: &[f64; 3]) {
-        if let Extra::Cable(Some(r)) = extra {
-            self.taut = (dist(&r, pos) - l).abs() <= cfg.cable_tolerance;
-        }
-    }
-}
 
 /// The mocap estimator for vehicle and load. See the module documentation.
 #[derive(Debug, Clone)]
@@ -619,7 +90,18 @@ pub struct Estimator {
     commands_rejected: u64,
     /// Calls of push_vehicle, push_load and note_attitude_rates, accepted or not.
     intakes: u64,
+    /// The model-based observer, once started (only with `cfg.uses_observer()`).
+    obs: Option<Observer>,
+    obs_stats: ObserverStats,
+    /// The observer's divergence test failed: the estimate stays stale until a reset.
+    obs_diverged: bool,
+    /// Time of the last load sample that hung at cable length or rested on the ground
+    /// (NEG_INFINITY before the first load sample) [s].
+    load_plausible_at: f64,
 }
+
+/// Standard deviation of the vehicle's and the load's velocity when the observer starts [m/s].
+const OBSERVER_INIT_VEL_SIGMA: f64 = 0.1;
 
 impl Estimator {
     /// A new estimator; checks `cfg` (as section `estimator`) and `params` (as `model`).
@@ -636,6 +118,10 @@ impl Estimator {
             delay: None,
             commands_rejected: 0,
             intakes: 0,
+            obs: None,
+            obs_stats: ObserverStats::default(),
+            obs_diverged: false,
+            load_plausible_at: f64::NEG_INFINITY,
         })
     }
 
@@ -656,6 +142,10 @@ impl Estimator {
             delay: None,
             commands_rejected: 0,
             intakes: self.intakes,
+            obs: None,
+            obs_stats: ObserverStats::default(),
+            obs_diverged: false,
+            load_plausible_at: f64::NEG_INFINITY,
         };
     }
 
@@ -728,8 +218,13 @@ impl Estimator {
         self.note_delay(s.t_stamp, s.t_arrival);
         let q = attitude::normalised(&s.quaternion);
         let l = self.params.cable_length;
-        self.vehicle
-            .intake(&self.cfg, l, t, pos, q, Extra::Attitude)
+        let verdict = self
+            .vehicle
+            .intake(&self.cfg, l, t, pos, q, Extra::Attitude);
+        if verdict.is_accepted() && self.cfg.uses_observer() {
+            self.observe_vehicle(t, verdict == Intake::Initialised);
+        }
+        verdict
     }
 
     /// Feed one load sample.
@@ -748,6 +243,9 @@ impl Estimator {
                 return why;
             }
         };
+        if self.cfg.load_source == LoadSource::Observer {
+            return Intake::Ignored;
+        }
         if let Some(r) = self.load.screen_time(t) {
             return r;
         }
@@ -759,14 +257,49 @@ impl Estimator {
             .then(|| self.vehicle.at(t).map(|p| p.pos))
             .flatten();
         let l = self.params.cable_length;
-        self.load.intake(
+        let verdict = self.load.intake(
             &self.cfg,
             l,
             t,
             pos,
             [1.0, 0.0, 0.0, 0.0],
             Extra::Cable(vehicle),
-        )
+        );
+        if verdict.is_accepted() {
+            self.note_load_geometry(t, &pos, vehicle);
+            if self.cfg.uses_observer() {
+                self.observe_load(t);
+            }
+        }
+        verdict
+    }
+
+    /// Whether the accepted load sample at `t` is where a load on a cable of length l can
+    /// be: at cable length (± `cable_tolerance`), resting on the ground, or below a vehicle
+    /// too low for it to hang. A load that stays nearer than l while airborne for
+    /// `max_slack_s` means the configured l is wrong (see [`Self::cable_mismatch`]).
+    fn note_load_geometry(&mut self, t: f64, pos: &[f64; 3], vehicle: Option<[f64; 3]>) {
+        let l = self.params.cable_length;
+        let plausible = match vehicle {
+            None => true,
+            Some(r) => {
+                (dist(&r, pos) - l).abs() <= self.cfg.cable_tolerance
+                    || -pos[2] < RESTING_HEIGHT_M
+                    || -r[2] < l + RESTING_HEIGHT_M
+            }
+        };
+        if plausible || self.load_plausible_at == f64::NEG_INFINITY {
+            self.load_plausible_at = t;
+        }
+    }
+
+    /// The load, tracked, has hung nearer the vehicle than the configured cable length l,
+    /// off the ground, for longer than `max_slack_s` at `t` [s]: l is wrong (or the cable
+    /// caught). The estimate is then stale, the failsafe's cue.
+    pub fn cable_mismatch(&self, t: f64) -> bool {
+        self.cfg.load_source == LoadSource::Mocap
+            && self.load.last_accepted - self.load_plausible_at > self.cfg.max_slack_s
+            && t >= self.load.last_accepted
     }
 
     /// Record the command u = (p, q, r, f_T) [rad/s, N] sent at `t` [s]; it acts from
@@ -809,6 +342,10 @@ impl Estimator {
             load: self.load.stats,
             commands_rejected: self.commands_rejected,
             measured_transport_delay: self.delay,
+            observer: ObserverStats {
+                nis_mean: self.obs.map(|o| o.nis_mean).unwrap_or(0.0),
+                ..self.obs_stats
+            },
         }
     }
 
@@ -845,6 +382,14 @@ impl Estimator {
     /// resolution over the span, which is at most 2 · `max_prediction`. Absolute time is
     /// only used to find the command acting at `t_from + s`.
     fn propagate(&self, mut x: State, t_from: f64, t_to: f64) -> State {
+        self.walk(t_from, t_to, |u, h| x = model::rk4(&self.params, &x, u, h));
+        x[idx::PSI] = attitude::wrap_angle(x[idx::PSI]);
+        x
+    }
+
+    /// The sub-steps of [`Self::propagate`]: `step(u, h)` for each piece of [t_from,
+    /// t_to] under one command, each at most `predict_step` long.
+    fn walk(&self, t_from: f64, t_to: f64, mut step: impl FnMut(&Input, f64)) {
         let delay = self.cfg.command_delay;
         let span = t_to - t_from;
         let mut s = 0.0;
@@ -871,11 +416,160 @@ impl Estimator {
                 let (tc, _) = self.commands.back(k - 1).copied().unwrap_or_default();
                 h = h.min(tc + delay - t);
             }
-            x = model::rk4(&self.params, &x, &u, h);
+            step(&u, h);
             s += h;
         }
-        x[idx::PSI] = attitude::wrap_angle(x[idx::PSI]);
-        x
+    }
+
+    /// Whether the observer runs without a load measurement.
+    fn observer_only(&self) -> bool {
+        self.cfg.load_source == LoadSource::Observer
+    }
+
+    /// A hanging load is impossible: the vehicle is less than l above the ground (plus
+    /// [`RESTING_HEIGHT_M`]), so the load rests on it (observer without a load measurement).
+    fn load_must_rest(&self, x: &State) -> bool {
+        -x[idx::Z] < self.params.cable_length + RESTING_HEIGHT_M
+    }
+
+    /// Start the observer at `t` from the tracks: the vehicle as measured, the load as
+    /// measured or, without a load measurement, hanging below the vehicle.
+    fn start_observer(&mut self, t: f64) {
+        let Some(v) = self.vehicle.at(t) else { return };
+        let load = if self.observer_only() {
+            None
+        } else if self.load.initialised {
+            match self.load.at(t) {
+                Some(l) => Some(l),
+                None => return,
+            }
+        } else {
+            return;
+        };
+        let mut x = State::zeros();
+        Self::put_vehicle(&mut x, &v);
+        let c = &self.cfg;
+        let mut sigma = State::zeros();
+        for i in [idx::X, idx::Y, idx::Z, idx::XL, idx::YL] {
+            sigma[i] = c.position_sigma;
+        }
+        for i in [idx::U, idx::V, idx::W, idx::UL, idx::VL] {
+            sigma[i] = OBSERVER_INIT_VEL_SIGMA;
+        }
+        for i in [idx::PHI, idx::THETA, idx::PSI] {
+            sigma[i] = c.attitude_sigma;
+        }
+        let mut o = match load {
+            Some(l) => {
+                Self::put_load(&mut x, &l);
+                Observer::new(t, x, &sigma)
+            }
+            None => {
+                let mut o = Observer::new(t, x, &sigma);
+                let s = c.observer_init_load_sigma;
+                o.hang_load_below(s, s * self.params.swing_frequency());
+                o
+            }
+        };
+        if self.slack_for_observer(&o.x, t) {
+            o.hang_load_below(c.position_sigma, OBSERVER_INIT_VEL_SIGMA);
+        }
+        self.obs = Some(o);
+        self.obs_stats.starts += 1;
+    }
+
+    /// Whether the cable is slack at `t` for the observer's state `x`: from the load's
+    /// measurement where there is one, else from the vehicle's height.
+    fn slack_for_observer(&self, x: &State, t: f64) -> bool {
+        if self.observer_only() {
+            return self.load_must_rest(x);
+        }
+        match self.load.at(t) {
+            Some(l) => self.slack(x, &l),
+            None => false,
+        }
+    }
+
+    /// Bring the observer to `t` [s] through the command history. False (and counted) when
+    /// `t` is before the observer's time.
+    fn observer_to(&mut self, o: &mut Observer, t: f64) -> bool {
+        if t < o.t - 1e-9 {
+            self.obs_stats.out_of_sequence += 1;
+            return false;
+        }
+        if t > o.t {
+            let noise = self.cfg.observer_noise();
+            let p = self.params;
+            self.walk(o.t, t, |u, h| o.step(&p, u, h, &noise));
+            o.t = t;
+        }
+        true
+    }
+
+    /// Fuse the vehicle sample just accepted at `t` (`initialised`: its track restarted).
+    fn observe_vehicle(&mut self, t: f64, initialised: bool) {
+        let Some(mut o) = self.obs.take() else {
+            self.start_observer(t);
+            return;
+        };
+        // After a long gap the prediction is worth less than a fresh start.
+        if initialised && t - o.t > self.cfg.max_prediction {
+            self.start_observer(t);
+            return;
+        }
+        if self.observer_to(&mut o, t) {
+            let noise = self.cfg.observer_noise();
+            o.update_vehicle(
+                &self.vehicle.last_pos,
+                &self.vehicle.euler,
+                &noise,
+                self.cfg.observer_nis_window_s,
+            );
+            self.obs_stats.vehicle_updates += 1;
+            if self.slack_for_observer(&o.x, t) {
+                o.hang_load_below(self.cfg.position_sigma, OBSERVER_INIT_VEL_SIGMA);
+            }
+            if o.diverged(0.0, self.cfg.observer_nis_window_s) {
+                self.obs_stats.nis_mean_max = self.obs_stats.nis_mean_max.max(o.nis_mean);
+            }
+            if !self.obs_diverged
+                && o.diverged(self.cfg.observer_nis_limit, self.cfg.observer_nis_window_s)
+            {
+                self.obs_diverged = true;
+                self.obs_stats.divergences += 1;
+            }
+        }
+        if o.is_sane() {
+            self.obs = Some(o);
+        } else {
+            // Non-finite: count it as a divergence and start again from the tracks.
+            self.obs_diverged = true;
+            self.obs_stats.divergences += 1;
+            self.start_observer(t);
+        }
+    }
+
+    /// Fuse the load sample just accepted at `t` (load measured by mocap).
+    fn observe_load(&mut self, t: f64) {
+        let Some(mut o) = self.obs.take() else {
+            // The observer starts on a vehicle sample, once the load is known.
+            return;
+        };
+        if self.observer_to(&mut o, t) {
+            if self.slack_for_observer(&o.x, t) {
+                o.hang_load_below(self.cfg.position_sigma, OBSERVER_INIT_VEL_SIGMA);
+            } else {
+                let noise = self.cfg.observer_noise();
+                o.update_load(&self.params, &self.load.last_pos, &noise);
+                self.obs_stats.load_updates += 1;
+            }
+        }
+        if o.is_sane() {
+            self.obs = Some(o);
+        } else {
+            self.obs_diverged = true;
+            self.obs_stats.divergences += 1;
+        }
     }
 
     fn put_vehicle(x: &mut State, v: &Post) {
@@ -935,6 +629,9 @@ impl Estimator {
         if !t_now.is_finite() || !t_apply.is_finite() {
             return None;
         }
+        if self.cfg.uses_observer() {
+            return self.estimate_observer(self.obs.as_ref()?, t_now, t_apply);
+        }
         if !self.vehicle.initialised || !self.load.initialised {
             return None;
         }
@@ -990,17 +687,11 @@ impl Estimator {
         }
         let vehicle_age = t_now - tv;
         let load_age = t_now - tl;
-        let health = self.health_of(vehicle_age).max(self.health_of(load_age));
-        let (omega, rates_source) = match self.rates {
-            Some((tr, w)) if t_now - tr <= self.cfg.rates_max_age => (w, RatesSource::Attitude),
-            _ => match self.command_index_at(t_target) {
-                Some(i) => {
-                    let u = self.command(Some(i));
-                    (Vector3::new(u[0], u[1], u[2]), RatesSource::Command)
-                }
-                None => (Vector3::zeros(), RatesSource::None),
-            },
-        };
+        let mut health = self.health_of(vehicle_age).max(self.health_of(load_age));
+        if self.cable_mismatch(t_now) {
+            health = Health::Stale;
+        }
+        let (omega, rates_source) = self.rates_at(t_now, t_target);
         Some(Estimate {
             x: x_pred,
             t: t_target,
@@ -1013,6 +704,94 @@ impl Estimator {
             load_age,
             load_position: Vector3::from(load_now.pos),
             cable_taut: self.load.taut,
+            load_covariance: None,
         })
+    }
+
+    /// The body rates for an estimate at `t_target` queried at `t_now`.
+    fn rates_at(&self, t_now: f64, t_target: f64) -> (Vector3<f64>, RatesSource) {
+        match self.rates {
+            Some((tr, w)) if t_now - tr <= self.cfg.rates_max_age => (w, RatesSource::Attitude),
+            _ => match self.command_index_at(t_target) {
+                Some(i) => {
+                    let u = self.command(Some(i));
+                    (Vector3::new(u[0], u[1], u[2]), RatesSource::Command)
+                }
+                None => (Vector3::zeros(), RatesSource::None),
+            },
+        }
+    }
+
+    /// [`Self::estimate`] from the model-based observer: its state at its time (the
+    /// newest fused sample), forward-predicted like the tracks' state.
+    fn estimate_observer(&self, o: &Observer, t_now: f64, t_apply: f64) -> Option<Estimate> {
+        let t1 = o.t;
+        let mut x = o.x;
+        let load_now = if self.observer_only() {
+            None
+        } else {
+            Some(self.load.at(t1)?)
+        };
+        let slack = match &load_now {
+            Some(l) => self.slack(&x, l),
+            None => self.load_must_rest(&x),
+        };
+        if slack {
+            Self::hang_below(&mut x);
+        }
+        let mut x_meas = x;
+        let t_target = if self.cfg.predict {
+            t_apply.clamp(t1, t1 + self.cfg.max_prediction)
+        } else {
+            t1
+        };
+        let mut x_pred = if t_target > t1 {
+            self.propagate(x, t1, t_target)
+        } else {
+            x
+        };
+        if let (true, Some(l)) = (slack, &load_now) {
+            Self::put_load(&mut x_meas, l);
+            Self::put_load(&mut x_pred, l);
+        }
+        if !x_pred.iter().chain(x_meas.iter()).all(|c| c.is_finite()) {
+            return None;
+        }
+        let vehicle_age = t_now - self.vehicle.last_accepted;
+        let load_age = match load_now {
+            Some(_) => t_now - self.load.last_accepted,
+            None => vehicle_age,
+        };
+        let mut health = self.health_of(vehicle_age).max(self.health_of(load_age));
+        if self.obs_diverged || self.cable_mismatch(t_now) {
+            health = Health::Stale;
+        }
+        let (omega, rates_source) = self.rates_at(t_now, t_target);
+        Some(Estimate {
+            x: x_pred,
+            t: t_target,
+            x_meas,
+            t_meas: t1,
+            omega,
+            rates_source,
+            health,
+            vehicle_age,
+            load_age,
+            load_position: match &load_now {
+                Some(l) => Vector3::from(l.pos),
+                None => model::load_position(&self.params, &x_meas),
+            },
+            cable_taut: match load_now {
+                Some(_) => self.load.taut,
+                None => !slack,
+            },
+            load_covariance: Some(o.load_covariance()),
+        })
+    }
+
+    /// Whether the observer's divergence test has failed (the estimate is stale until
+    /// [`Self::reset`]).
+    pub fn observer_diverged(&self) -> bool {
+        self.obs_diverged
     }
 }

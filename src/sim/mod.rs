@@ -37,6 +37,15 @@ pub struct SensorReport {
     pub vel_rms_load: f64,
     /// RMS of the estimated minus true vehicle position [m].
     pub pos_rms_vehicle: f64,
+    /// RMS of the estimated minus true load position r_L (with z_L of eq. 14) [m].
+    pub pos_rms_load: f64,
+    /// RMS of the angle between the estimated and the true cable direction r_L − r [deg].
+    pub swing_rms_deg: f64,
+    /// With the model-based observer: the load's NEES over (x_L, y_L, u_L, v_L) at the
+    /// ticks where the estimate is not extrapolated (t_meas = t).
+    pub nees: Option<Nees>,
+    /// The model-based observer's counters, when it ran.
+    pub observer: Option<crate::estimator::ObserverStats>,
     /// Samples rejected by the gates (both bodies).
     pub rejected: u64,
     /// Ticks on which no estimate was available yet (hover thrust applied).
@@ -44,6 +53,21 @@ pub struct SensorReport {
     /// Ticks on which the estimate was stale.
     pub ticks_stale: u64,
 }
+
+/// The normalised estimation error squared of the load's horizontal state (4 dof): for
+/// a consistent filter its mean is 4 and 95 % of the ticks lie within the χ²(4) interval.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct Nees {
+    /// Mean NEES [-] (4 for a consistent filter).
+    pub mean: f64,
+    /// Fraction of the ticks whose NEES lies within the 95 % χ²(4) interval [0.484, 11.14] [-].
+    pub in_bounds_95: f64,
+    /// Ticks evaluated.
+    pub ticks: u64,
+}
+
+/// The 2.5 % and 97.5 % quantiles of χ² with 4 degrees of freedom.
+pub const CHI2_4_95: (f64, f64) = (0.4844, 11.143);
 
 /// A finished run: its per-tick record and the figures.
 pub struct RunResult {
@@ -69,13 +93,25 @@ struct MocapLoop {
     mocap: Mocap,
     est: Estimator,
     report: SensorReport,
-    sq: [f64; 3],
+    /// Sums of squares: vehicle velocity, load velocity, vehicle position, load position,
+    /// cable-direction angle.
+    sq: [f64; 5],
     n: u64,
+    nees_sum: f64,
+    nees_in: u64,
+    nees_n: u64,
 }
 
 impl MocapLoop {
     /// Deliver the frames that arrived by `t` and return the state to feed back.
-    fn feedback(&mut self, p: &model::Params, t: f64, truth: &State) -> Option<State> {
+    /// `p`: what the estimator believes; `plant`: the world (for the truth's load).
+    fn feedback(
+        &mut self,
+        p: &model::Params,
+        plant: &model::Params,
+        t: f64,
+        truth: &State,
+    ) -> Option<State> {
         while let Some(fr) = self.mocap.poll(t) {
             if let Some(v) = fr.vehicle {
                 self.est.push_vehicle(&VehicleSample {
@@ -100,12 +136,31 @@ impl MocapLoop {
         // Accuracy against the truth at the same time (no command latency in sim).
         let dv = model::dynamics::vehicle_velocity_ned(&e.x)
             - model::dynamics::vehicle_velocity_ned(truth);
-        let dl = model::load_velocity(p, &e.x) - model::load_velocity(p, truth);
+        let dl = model::load_velocity(p, &e.x) - model::load_velocity(plant, truth);
         let dp = (e.x - truth).fixed_rows::<3>(0).norm();
+        let rl = model::load_position(p, &e.x);
+        let rl_true = model::load_position(plant, truth);
+        let c = rl - e.x.fixed_rows::<3>(0);
+        let c_true = rl_true - truth.fixed_rows::<3>(0);
+        let ang = c.angle(&c_true);
         self.sq[0] += dv.norm_squared();
         self.sq[1] += dl.norm_squared();
         self.sq[2] += dp * dp;
+        self.sq[3] += (rl - rl_true).norm_squared();
+        self.sq[4] += ang * ang;
         self.n += 1;
+        if let (Some(pl), true) = (e.load_covariance, (e.t_meas - t).abs() < 1e-9) {
+            let ix = [idx::XL, idx::YL, idx::UL, idx::VL];
+            let err = nalgebra::Vector4::from_fn(|i, _| e.x_meas[ix[i]] - truth[ix[i]]);
+            if let Some(inv) = pl.try_inverse() {
+                let nees = (err.transpose() * inv * err)[0];
+                self.nees_sum += nees;
+                self.nees_n += 1;
+                if (CHI2_4_95.0..=CHI2_4_95.1).contains(&nees) {
+                    self.nees_in += 1;
+                }
+            }
+        }
         Some(e.x)
     }
 
@@ -114,12 +169,45 @@ impl MocapLoop {
         self.report.vel_rms_vehicle = (self.sq[0] / n).sqrt();
         self.report.vel_rms_load = (self.sq[1] / n).sqrt();
         self.report.pos_rms_vehicle = (self.sq[2] / n).sqrt();
+        self.report.pos_rms_load = (self.sq[3] / n).sqrt();
+        self.report.swing_rms_deg = (self.sq[4] / n).sqrt().to_degrees();
+        if self.nees_n > 0 {
+            self.report.nees = Some(Nees {
+                mean: self.nees_sum / self.nees_n as f64,
+                in_bounds_95: self.nees_in as f64 / self.nees_n as f64,
+                ticks: self.nees_n,
+            });
+        }
         let s = self.est.stats();
+        if self.est.config().uses_observer() {
+            self.report.observer = Some(s.observer);
+        }
         self.report.rejected = s.vehicle.rejected_gate
             + s.vehicle.rejected_cable
             + s.load.rejected_gate
             + s.load.rejected_cable;
         self.report
+    }
+}
+
+/// The plant's random accelerations (`[sim] *_noise_psd`): white noise held over each
+/// plant step, as velocity kicks of σ = √(PSD·dt).
+struct ProcessNoise(crate::sitl::mocap::Prng);
+
+impl ProcessNoise {
+    fn kick(&mut self, c: &crate::config::SimConfig, x: &mut State, dt: f64) {
+        for (ix, psd) in [
+            ([idx::U, idx::V, idx::W].as_slice(), c.accel_noise_psd),
+            (&[idx::PHI, idx::THETA, idx::PSI], c.rate_noise_psd),
+            (&[idx::UL, idx::VL], c.load_accel_noise_psd),
+        ] {
+            if psd > 0.0 {
+                let s = (psd * dt).sqrt();
+                for &i in ix {
+                    x[i] += s * self.0.normal();
+                }
+            }
+        }
     }
 }
 
@@ -133,6 +221,8 @@ pub fn run_with(
 ) -> Result<RunResult, ConfigError> {
     let wall = Instant::now();
     let p = &cfg.model;
+    // The world (`[sim.plant]`, else `[model]`); the controller and the estimator believe `p`.
+    let plant = cfg.sim.plant.as_ref().unwrap_or(p);
     let tick = cfg.controller.tick_s();
     let substeps = (cfg.sim.plant_rate_hz * tick - 1e-9).ceil().max(1.0) as usize;
     let dt = tick / substeps as f64;
@@ -148,21 +238,25 @@ pub fn run_with(
                 mocap: Mocap::new(cfg.mocap.clone())?,
                 est: Estimator::new(cfg.estimator.clone(), *p)?,
                 report: SensorReport::default(),
-                sq: [0.0; 3],
+                sq: [0.0; 5],
                 n: 0,
+                nees_sum: 0.0,
+                nees_in: 0,
+                nees_n: 0,
             };
-            m.mocap.observe_state(0.0, &x, p);
+            m.mocap.observe_state(0.0, &x, plant);
             Some(m)
         }
     };
     let u0 = model::hover_input(p);
+    let mut noise = ProcessNoise(crate::sitl::mocap::Prng::new(cfg.sim.noise_seed));
     let mut zi = crate::fly::ZIntegrator::new();
     for k in 0..n_ticks {
         let t = k as f64 * tick;
         let started = Instant::now();
         let feedback = match sens.as_mut() {
             None => Some(x),
-            Some(m) => m.feedback(p, t, &x),
+            Some(m) => m.feedback(p, plant, t, &x),
         };
         let cmd = match feedback {
             Some(xf) => controller.compute(t, &xf, reference),
@@ -200,9 +294,9 @@ pub fn run_with(
             t,
             x,
             x_ref: reference.state(t),
-            z_load: model::load_position(p, &x).z,
-            swing: model::swing_angle(p, &x),
-            tension: model::tension(p, &x, &u),
+            z_load: model::load_position(plant, &x).z,
+            swing: model::swing_angle(plant, &x),
+            tension: model::tension(plant, &x, &u_plant),
             u,
             solve_ms,
             iterations: cmd.iterations,
@@ -210,9 +304,10 @@ pub fn run_with(
             fallback: cmd.fallback != crate::mpc::Fallback::None,
         });
         for s in 0..substeps {
-            x = model::rk4(p, &x, &u_plant, dt);
+            x = model::rk4(plant, &x, &u_plant, dt);
+            noise.kick(&cfg.sim, &mut x, dt);
             if let Some(m) = sens.as_mut() {
-                m.mocap.observe_state(t + (s + 1) as f64 * dt, &x, p);
+                m.mocap.observe_state(t + (s + 1) as f64 * dt, &x, plant);
             }
         }
     }

@@ -58,6 +58,8 @@ pub struct CameraVolume {
 pub struct MocapConfig {
     /// Sample rate [Hz]; the paper's lab runs at 200.
     pub rate_hz: f64,
+    /// Whether the load is tracked at all; false sends the vehicle only (for flying with `[estimator] load_source = "observer"`) [-].
+    pub track_load: bool,
     /// Position noise, standard deviation per axis, both bodies [m].
     pub position_sigma: f64,
     /// Attitude noise, standard deviation per axis of a small rotation [rad].
@@ -90,6 +92,7 @@ impl Default for MocapConfig {
     fn default() -> Self {
         MocapConfig {
             rate_hz: 200.0,
+            track_load: true,
             position_sigma: 1e-3,
             attitude_sigma: 2e-3,
             latency: 0.0,
@@ -360,7 +363,7 @@ impl Mocap {
             position: r + nv,
             quaternion: perturb(&quaternion_from_euler(euler.x, euler.y, euler.z), &na),
         });
-        let mut load = Some(r_l + nl);
+        let mut load = cfg.track_load.then_some(r_l + nl);
         let mut vo = false;
         let mut lo = false;
         // Random dropouts and outliers, per body.

@@ -1,0 +1,238 @@
+//! What goes into and comes out of the [`super::Estimator`]: the mocap samples, the
+//! verdict on each ([`Intake`]), the health of the estimate, the counters, and the
+//! [`Estimate`] itself.
+//!
+//! Units are SI. Frames: positions and the load velocity NED [m, m/s]; (u, v, w) FRD body
+//! [m/s]; Euler angles ZYX (φ, θ, ψ) [rad] of eq. (1); body rates FRD [rad/s].
+
+use super::attitude::Quaternion;
+use crate::model::State;
+use nalgebra::Vector3;
+
+/// One mocap sample of the vehicle: pose of the body FRD frame in NED.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VehicleSample {
+    /// The mocap's own timestamp (`time_usec`, converted to seconds on the ground clock) [s].
+    pub t_stamp: Option<f64>,
+    /// Arrival time on the ground clock [s]; dates the sample (minus the transport delay)
+    /// when `t_stamp` is `None`.
+    pub t_arrival: f64,
+    /// Position of the vehicle's centre of gravity, NED [m].
+    pub position: Vector3<f64>,
+    /// Attitude quaternion (w, x, y, z), rotating body FRD vectors into NED.
+    pub quaternion: Quaternion,
+}
+
+/// One mocap sample of the load: its position in NED.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoadSample {
+    /// The mocap's own timestamp (`time_usec`, converted to seconds on the ground clock) [s].
+    pub t_stamp: Option<f64>,
+    /// Arrival time on the ground clock [s].
+    pub t_arrival: f64,
+    /// Position of the load, NED [m].
+    pub position: Vector3<f64>,
+}
+
+/// What became of one sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Intake {
+    /// Fused into the track.
+    Accepted,
+    /// The track was (re)initialised from this and the preceding consistent samples.
+    Initialised,
+    /// The track is lost or new; the sample was kept as a candidate for initialisation.
+    Pending,
+    /// A NaN/inf field, or a zero quaternion.
+    RejectedNonFinite,
+    /// Outside the Mahalanobis gate (or, for the vehicle, an impossible attitude jump).
+    RejectedGate,
+    /// Inconsistent with the cable length l (load only).
+    RejectedCable,
+    /// Stamped later than its arrival (beyond `max_clock_skew`) or older than
+    /// `max_sample_age` on arrival: a corrupt or unsynchronised clock.
+    RejectedTime,
+    /// Older than a sample already processed.
+    OutOfOrder,
+    /// The same timestamp as a sample already processed.
+    Duplicate,
+    /// A load sample while `load_source = "observer"`: screened, not used.
+    Ignored,
+}
+
+impl Intake {
+    /// True when the sample was fused into the estimate.
+    pub fn is_accepted(self) -> bool {
+        matches!(self, Intake::Accepted | Intake::Initialised)
+    }
+}
+
+/// Health of the estimate, ordered from best to worst.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Health {
+    /// Both bodies' newest samples are younger than `coast_after`.
+    Fresh,
+    /// At least one body coasts on the model (no sample for `coast_after`).
+    Coasting,
+    /// At least one body has no sample for `stale_after`: the fly failsafe triggers.
+    Stale,
+}
+
+/// Where the body rates of an [`Estimate`] come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RatesSource {
+    /// The autopilot's ATTITUDE message ([`Estimator::note_attitude_rates`]).
+    Attitude,
+    /// The command acting at the estimate's time (the paper's choice).
+    Command,
+    /// Neither is known: zero.
+    None,
+}
+
+/// Counters of one body's track.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct BodyStats {
+    /// Samples fused (including those that initialised the track).
+    pub accepted: u64,
+    /// Samples rejected by the Mahalanobis or attitude gate.
+    pub rejected_gate: u64,
+    /// Samples rejected by the cable-length check.
+    pub rejected_cable: u64,
+    /// Samples rejected for a NaN/inf field or a zero quaternion.
+    pub rejected_nonfinite: u64,
+    /// Samples with an implausible time (see [`Intake::RejectedTime`]).
+    pub rejected_time: u64,
+    /// Samples older than one already processed.
+    pub out_of_order: u64,
+    /// Samples with a timestamp already processed.
+    pub duplicates: u64,
+    /// Samples kept as initialisation candidates while the track was lost or new.
+    pub pending: u64,
+    /// (Re)initialisations of the track, the first one included.
+    pub initialisations: u64,
+}
+
+/// The rejection counters of [`BodyStats`] in words, vehicle then load, for the
+/// rate-limited log of `slung fly` (one static line per body and reason).
+const REJECTION_WORDS: [[&str; 6]; 2] = [
+    [
+        "vehicle sample rejected: outside the Mahalanobis or attitude gate",
+        "vehicle sample rejected: inconsistent with the cable length",
+        "vehicle sample rejected: NaN/inf field or zero quaternion",
+        "vehicle sample rejected: implausible time (ahead of its arrival, or too old)",
+        "vehicle sample rejected: older than one already processed",
+        "vehicle sample rejected: duplicate timestamp",
+    ],
+    [
+        "load sample rejected: outside the Mahalanobis gate",
+        "load sample rejected: inconsistent with the cable length",
+        "load sample rejected: NaN/inf field or zero quaternion",
+        "load sample rejected: implausible time (ahead of its arrival, or too old)",
+        "load sample rejected: older than one already processed",
+        "load sample rejected: duplicate timestamp",
+    ],
+];
+
+impl BodyStats {
+    /// Every rejection counter with its reason in words; `load` picks the load's words.
+    pub fn rejections(&self, load: bool) -> [(&'static str, u64); 6] {
+        let w = &REJECTION_WORDS[load as usize];
+        [
+            (w[0], self.rejected_gate),
+            (w[1], self.rejected_cable),
+            (w[2], self.rejected_nonfinite),
+            (w[3], self.rejected_time),
+            (w[4], self.out_of_order),
+            (w[5], self.duplicates),
+        ]
+    }
+
+    /// One line for the end-of-run summary.
+    pub fn summary(&self) -> String {
+        format!(
+            "{} accepted, {} pending, {} initialisations; rejected: {} gate, {} cable, {} non-finite, {} time, {} out of order, {} duplicates",
+            self.accepted,
+            self.pending,
+            self.initialisations,
+            self.rejected_gate,
+            self.rejected_cable,
+            self.rejected_nonfinite,
+            self.rejected_time,
+            self.out_of_order,
+            self.duplicates
+        )
+    }
+
+    pub(super) fn count_refusal(&mut self, why: Intake) {
+        match why {
+            Intake::RejectedTime => self.rejected_time += 1,
+            _ => self.rejected_nonfinite += 1,
+        }
+    }
+}
+
+/// Counters of the estimator.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Stats {
+    pub vehicle: BodyStats,
+    pub load: BodyStats,
+    /// Commands refused by [`Estimator::note_command`] (non-finite or older than the last).
+    pub commands_rejected: u64,
+    /// Mean (exponentially weighted) of arrival − mocap stamp [s], once a stamped sample arrived.
+    pub measured_transport_delay: Option<f64>,
+    /// The model-based observer's counters (zero when it is off).
+    pub observer: ObserverStats,
+}
+
+/// Counters of the model-based observer.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct ObserverStats {
+    /// Vehicle samples fused.
+    pub vehicle_updates: u64,
+    /// Load samples fused.
+    pub load_updates: u64,
+    /// Accepted samples older than the observer's time, not fused.
+    pub out_of_sequence: u64,
+    /// Starts of the observer (the first included): after a vehicle track (re)initialises.
+    pub starts: u64,
+    /// Times the divergence test failed.
+    pub divergences: u64,
+    /// The current mean NIS per degree of freedom of the vehicle updates [-].
+    pub nis_mean: f64,
+    /// The largest `nis_mean` seen once a full window had passed [-].
+    pub nis_mean_max: f64,
+}
+
+/// The estimator's output.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// State x of eq. (19) at `t`: (x y z) NED [m], (u v w) FRD body [m/s], (φ θ ψ) ZYX
+    /// [rad], (x_L y_L) NED [m], (u_L v_L) NED [m/s].
+    pub x: State,
+    /// Time of `x` [s]: the requested apply time when prediction is on (clamped to
+    /// [`t_meas`, `t_meas` + `max_prediction`]), else `t_meas`.
+    pub t: f64,
+    /// The state at `t_meas`, before forward prediction (same frames as `x`).
+    pub x_meas: State,
+    /// Time of the newest accepted mocap sample of either body [s].
+    pub t_meas: f64,
+    /// Body rates (p, q, r), FRD [rad/s].
+    pub omega: Vector3<f64>,
+    /// Where `omega` comes from.
+    pub rates_source: RatesSource,
+    /// Worst health of the two bodies at the query time.
+    pub health: Health,
+    /// Age of the vehicle's newest accepted sample at the query time [s].
+    pub vehicle_age: f64,
+    /// Age of the load's newest accepted sample at the query time [s].
+    pub load_age: f64,
+    /// Filtered load position r_L including the measured z_L, NED [m], at `t_meas`.
+    pub load_position: Vector3<f64>,
+    /// Whether the load's last accepted sample was at cable length (± tolerance); with
+    /// the observer and no load measurement, whether the load can hang (the vehicle
+    /// higher than l above the ground).
+    pub cable_taut: bool,
+    /// With the model-based observer: the covariance of the load's (x_L, y_L, u_L, v_L) at
+    /// `t_meas` [m², m²/s, m²/s²], NED.
+    pub load_covariance: Option<nalgebra::Matrix4<f64>>,
+}

@@ -1,0 +1,219 @@
+//! The model-based observer (`[estimator] load_source = "observer"`, `model_filter`) in
+//! `slung sim --sensors mocap`, on the figure-eight with the MPC (issue 15): against the
+//! paper's 10.3 mm (load) and 34.6 mm (vehicle) mean |x − x*|, with the load untracked, at
+//! low mocap rates, from a vehicle pose as coarse as an autopilot's own estimate, its
+//! covariance against its own errors (NEES), and a cable length the config gets wrong.
+//!
+//! Solves run without a time limit (the figures depend on the data only). Each run is 35 s
+//! of simulated time, about a second of wall time.
+
+use slung::config::Config;
+use slung::estimator::LoadSource;
+use slung::mpc::{ControllerKind, FigureEight};
+use slung::sim::{self, Sensors, CHI2_4_95};
+
+/// The paper's flight-test figures (section 5.2), mean |x − x*| [mm].
+const PAPER_LOAD_MM: f64 = 10.3;
+const PAPER_VEHICLE_MM: f64 = 34.6;
+
+fn run(cfg: &Config) -> sim::RunResult {
+    let mut c = slung::cli::build_controller_untimed(cfg, ControllerKind::Mpc, "riccati").unwrap();
+    sim::run_with(
+        cfg,
+        c.as_mut(),
+        &FigureEight::default(),
+        35.0,
+        Sensors::Mocap,
+    )
+    .unwrap()
+}
+
+struct Fig {
+    load_mm: f64,
+    vehicle_mm: f64,
+    load_pos_rms_mm: f64,
+    swing_rms_deg: f64,
+    max_swing_deg: f64,
+    stale: u64,
+}
+
+fn figures(r: &sim::RunResult) -> Fig {
+    let s = r.sensors.expect("a mocap run has a sensor report");
+    Fig {
+        load_mm: r.metrics.mean_abs_x_err_load_mm,
+        vehicle_mm: r.metrics.mean_abs_x_err_vehicle_mm,
+        load_pos_rms_mm: s.pos_rms_load * 1e3,
+        swing_rms_deg: s.swing_rms_deg,
+        max_swing_deg: r.metrics.max_swing_deg,
+        stale: s.ticks_stale,
+    }
+}
+
+fn print(name: &str, f: &Fig) {
+    println!(
+        "{name:<44} load {:6.2} mm  vehicle {:6.2} mm  | estimate: load position RMS {:6.1} mm, cable angle RMS {:5.2} deg; max swing {:4.1} deg, stale ticks {}",
+        f.load_mm, f.vehicle_mm, f.load_pos_rms_mm, f.swing_rms_deg, f.max_swing_deg, f.stale
+    );
+}
+
+/// Both bodies at `rate` Hz with σ = 3 mm (the estimator told so).
+fn low_rate(rate: f64, model_filter: bool) -> Config {
+    let mut cfg = Config::default();
+    cfg.mocap.rate_hz = rate;
+    cfg.mocap.position_sigma = 3e-3;
+    cfg.estimator.position_sigma = 3e-3;
+    cfg.estimator.model_filter = model_filter;
+    cfg
+}
+
+#[test]
+fn ten_hz_mocap_of_both_bodies_flies_within_the_papers_figures() {
+    for rate in [200.0, 50.0, 20.0, 10.0] {
+        for model_filter in [false, true] {
+            let f = figures(&run(&low_rate(rate, model_filter)));
+            let name = format!(
+                "{rate:>3} Hz, sigma 3 mm, {}",
+                if model_filter {
+                    "observer (model_filter)"
+                } else {
+                    "tracks (default)"
+                }
+            );
+            print(&name, &f);
+            if rate == 10.0 {
+                assert!(
+                    f.load_mm <= PAPER_LOAD_MM && f.vehicle_mm <= PAPER_VEHICLE_MM,
+                    "{name}: load {:.2} mm (paper {PAPER_LOAD_MM}), vehicle {:.2} mm (paper {PAPER_VEHICLE_MM})",
+                    f.load_mm,
+                    f.vehicle_mm
+                );
+                assert_eq!(f.stale, 0, "{name}: stale ticks");
+                assert!(
+                    f.max_swing_deg < 15.0,
+                    "{name}: swing {:.1} deg",
+                    f.max_swing_deg
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn the_untracked_load_is_observed_from_the_vehicle_alone() {
+    let tracked = figures(&run(&Config::default()));
+    print("tracked load (200 Hz, 1 mm)", &tracked);
+    let mut cfg = Config::default();
+    cfg.estimator.load_source = LoadSource::Observer;
+    let r = run(&cfg);
+    let obs = figures(&r);
+    print("load not tracked (observer), vehicle 200 Hz 1 mm", &obs);
+    let st = r.sensors.unwrap().observer.expect("observer counters");
+    println!("observer: {st:?}");
+    assert_eq!(st.load_updates, 0, "no load sample may reach the observer");
+    assert!(
+        obs.load_pos_rms_mm <= 20.0,
+        "load position RMS {:.1} mm > 2 cm",
+        obs.load_pos_rms_mm
+    );
+    assert!(
+        obs.swing_rms_deg <= 1.0,
+        "cable angle RMS {:.2} deg > 1 deg",
+        obs.swing_rms_deg
+    );
+    assert!(
+        obs.load_mm <= PAPER_LOAD_MM,
+        "closed loop: load {:.2} mm > the paper's {PAPER_LOAD_MM} mm",
+        obs.load_mm
+    );
+    assert_eq!(obs.stale, 0);
+}
+
+#[test]
+fn the_observer_flies_on_an_autopilot_grade_vehicle_pose() {
+    // The vehicle as an autopilot's EKF reports it: 30 Hz, σ = 2 cm, 50 ms old on arrival
+    // (stamped, so the estimator dates it); the load not tracked.
+    let mut cfg = Config::default();
+    cfg.mocap.rate_hz = 30.0;
+    cfg.mocap.position_sigma = 0.02;
+    cfg.mocap.latency = 0.05;
+    cfg.estimator.position_sigma = 0.02;
+    cfg.estimator.load_source = LoadSource::Observer;
+    let f = figures(&run(&cfg));
+    print("vehicle 30 Hz, 2 cm, 50 ms; load not tracked", &f);
+    assert_eq!(f.stale, 0);
+    assert!(f.max_swing_deg < 15.0, "swing {:.1} deg", f.max_swing_deg);
+    assert!(f.load_mm < 3.0 * PAPER_LOAD_MM, "load {:.2} mm", f.load_mm);
+    assert!(
+        f.vehicle_mm < 2.0 * PAPER_VEHICLE_MM,
+        "vehicle {:.2} mm",
+        f.vehicle_mm
+    );
+}
+
+#[test]
+fn the_observers_covariance_is_honest() {
+    // The plant is shaken with exactly the process noise the observer assumes; then its
+    // errors must be as large as its covariance says: NEES over (x_L, y_L, u_L, v_L).
+    for load_source in [LoadSource::Observer, LoadSource::Mocap] {
+        let mut cfg = Config::default();
+        cfg.estimator.load_source = load_source;
+        cfg.estimator.model_filter = true;
+        cfg.sim.accel_noise_psd = cfg.estimator.observer_accel_psd;
+        cfg.sim.rate_noise_psd = cfg.estimator.observer_rate_psd;
+        cfg.sim.load_accel_noise_psd = cfg.estimator.observer_load_accel_psd;
+        let r = run(&cfg);
+        let n = r.sensors.unwrap().nees.expect("NEES with the observer");
+        println!(
+            "{load_source:?}: NEES mean {:.2} (4 if consistent), {:.1} % of {} ticks within the 95 % chi2(4) interval [{}, {}]",
+            n.mean,
+            100.0 * n.in_bounds_95,
+            n.ticks,
+            CHI2_4_95.0,
+            CHI2_4_95.1
+        );
+        assert!(n.ticks > 1000, "{} ticks", n.ticks);
+        assert!(
+            (3.0..=5.0).contains(&n.mean),
+            "{load_source:?}: mean NEES {:.2} outside [3, 5]",
+            n.mean
+        );
+        assert!(
+            n.in_bounds_95 >= 0.88,
+            "{load_source:?}: {:.1} % within the 95 % interval",
+            100.0 * n.in_bounds_95
+        );
+    }
+}
+
+#[test]
+fn a_cable_30_percent_longer_than_configured() {
+    // The controller and the estimator believe l = 1.3 m; the plant's cable is 1.0 m.
+    let mut cfg = Config::default();
+    cfg.model.cable_length = 1.3;
+    cfg.sim.plant = Some(slung::model::Params::default());
+    // Load tracked: the cable check refuses every load sample, the load goes stale: the
+    // failsafe's cue in fly.
+    cfg.estimator.model_filter = true;
+    let r = run(&cfg);
+    let s = r.sensors.unwrap();
+    println!(
+        "tracked load, l +30 %: {} stale ticks of {}, {} rejected",
+        s.ticks_stale,
+        r.ticks.len(),
+        s.rejected
+    );
+    assert!(
+        s.ticks_stale as f64 > 0.9 * r.ticks.len() as f64,
+        "a tracked load 0.3 m off the configured cable must go stale: {} of {} ticks",
+        s.ticks_stale,
+        r.ticks.len()
+    );
+    // Load not tracked: nothing measures l; the loop must stay stable.
+    cfg.estimator.load_source = LoadSource::Observer;
+    let r = run(&cfg);
+    let f = figures(&r);
+    print("observer, configured l +30 %", &f);
+    println!("observer: {:?}", r.sensors.unwrap().observer.unwrap());
+    assert!(f.max_swing_deg < 15.0, "swing {:.1} deg", f.max_swing_deg);
+    assert!(f.load_mm < 2.0 * PAPER_LOAD_MM, "load {:.2} mm", f.load_mm);
+}
