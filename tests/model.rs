@@ -216,3 +216,41 @@ fn discrete_model_matches_nonlinear_step_near_hover() {
     let nl_next = model::integrate::rk4_span(&p, &(x0 + dx), &(u0 + du), 0.1, 100) - x0;
     assert!((lin_next - nl_next).amax() < 1e-4, "{}", lin_next - nl_next);
 }
+
+/// An external force m_F·a on the vehicle (the observer's disturbance, eq. 3 with an extra
+/// term) changes the horizontal momentum rate of vehicle plus load by exactly m_F·a: the
+/// cable's pull is internal, so whatever the tension does with the extra force, it cancels.
+#[test]
+fn an_external_force_on_the_vehicle_adds_its_momentum_and_nothing_else() {
+    let p = Params::default();
+    let mut rng = Lcg(11);
+    for _ in 0..200 {
+        let (x, u) = random_state(&mut rng);
+        let a = Vector3::new(
+            rng.range(-3.0, 3.0),
+            rng.range(-3.0, 3.0),
+            rng.range(-3.0, 3.0),
+        );
+        let f0 = model::f(&p, &x, &u);
+        let f1 = model::dynamics::f_ext(&p, &x, &u, &a);
+        let r = model::dynamics::rotation_matrix(x[idx::PHI], x[idx::THETA], x[idx::PSI]);
+        let dv = r * Vector3::new(f1[3] - f0[3], f1[4] - f0[4], f1[5] - f0[5]);
+        for k in 0..2 {
+            let dp = p.m_f * dv[k] + p.m_l * (f1[idx::UL + k] - f0[idx::UL + k]);
+            assert!(
+                (dp - p.m_f * a[k]).abs() < 1e-9,
+                "axis {k}: {dp} vs {}",
+                p.m_f * a[k]
+            );
+        }
+        // Kinematics do not change.
+        for i in [0, 1, 2, 6, 7, 8, idx::XL, idx::YL] {
+            assert_eq!(f1[i], f0[i]);
+        }
+    }
+    let (x, u) = random_state(&mut rng);
+    assert_eq!(
+        model::dynamics::f_ext(&p, &x, &u, &Vector3::zeros()),
+        model::f(&p, &x, &u)
+    );
+}

@@ -217,3 +217,108 @@ fn a_cable_30_percent_longer_than_configured() {
     assert!(f.max_swing_deg < 15.0, "swing {:.1} deg", f.max_swing_deg);
     assert!(f.load_mm < 2.0 * PAPER_LOAD_MM, "load {:.2} mm", f.load_mm);
 }
+
+/// Over MAVLink: `slung demo --lockstep` (the built-in SITL and `fly` on loopback UDP) with
+/// the SITL's mocap sending the vehicle only and fly's estimator on the observer: the full
+/// sequence from the ground (take-off with the load resting beside the feet, the 35 s
+/// figure-eight, lowering, side-step, landing) without a failsafe.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_demo_flies_the_untracked_load_over_mavlink() {
+    let mut cfg = Config::default();
+    cfg.estimator.load_source = LoadSource::Observer;
+    cfg.sitl.mocap.track_load = false;
+    let dir = tempfile::tempdir().unwrap();
+    let opts = slung::demo::DemoOptions {
+        controller: slung::cli::build_controller(&cfg, ControllerKind::Mpc, "riccati").unwrap(),
+        lqr: slung::cli::build_controller(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
+        trajectory: Box::new(FigureEight::default()),
+        duration_s: 35.0,
+        out_dir: dir.path().to_path_buf(),
+        status_line: false,
+        lockstep: true,
+        realtime: false,
+    };
+    let r = slung::demo::run(&cfg, opts, std::future::pending())
+        .await
+        .unwrap();
+    let e = &r.report.estimator;
+    println!(
+        "demo, load not tracked: load {:.2} mm, vehicle {:.2} mm, max swing {:.1} deg, load lifted to {:.2} m; observer {:?}; load samples seen {}",
+        r.metrics.mean_abs_x_err_load_mm,
+        r.metrics.mean_abs_x_err_vehicle_mm,
+        r.metrics.max_swing_deg,
+        r.max_load_height_m,
+        e.observer,
+        e.load.accepted + e.load.pending
+    );
+    assert_eq!(r.report.failsafe, None, "phases {:?}", r.report.phases);
+    assert!(r.disarmed && r.load_lowered);
+    assert!(r.max_load_height_m > 0.3, "the load was lifted");
+    assert_eq!(
+        e.load.accepted + e.load.pending,
+        0,
+        "no load sample was sent"
+    );
+    assert!(e.observer.vehicle_updates > 1000);
+    assert_eq!(e.observer.divergences, 0);
+    // Margins to the divergence test's limits through take-off and landing.
+    assert!(e.observer.nis_mean_max < cfg.estimator.observer_nis_limit / 3.0);
+    assert!(e.observer.bias_max < cfg.estimator.observer_bias_limit / 2.0);
+    assert!(
+        r.metrics.mean_abs_x_err_load_mm <= PAPER_LOAD_MM,
+        "load {:.2} mm",
+        r.metrics.mean_abs_x_err_load_mm
+    );
+}
+
+/// The divergence test: a vehicle that does not do what it is commanded (here: hovering
+/// still, level, while zero thrust or a steady roll rate is sent, as when the autopilot has
+/// left offboard control) makes the observer's disturbance or its innovations implausible,
+/// and the estimate stale within about a window; the same pose under the hover command
+/// never does.
+#[test]
+fn an_observer_that_cannot_explain_the_vehicle_goes_stale() {
+    use slung::estimator::{quaternion_from_euler, Estimator, Health, VehicleSample};
+    use slung::model::{hover_input, Input, Params};
+    let p = Params::default();
+    let cfg = slung::estimator::EstimatorConfig {
+        load_source: LoadSource::Observer,
+        ..Default::default()
+    };
+    let window = cfg.observer_nis_window_s;
+    let hover = hover_input(&p);
+    for (name, u) in [
+        ("hover", hover),
+        ("zero thrust", Input::new(0.0, 0.0, 0.0, 0.0)),
+        ("roll rate 0.5 rad/s", Input::new(0.5, 0.0, 0.0, hover[3])),
+    ] {
+        let mut est = Estimator::new(cfg.clone(), p).unwrap();
+        let mut stale_at = None;
+        for k in 0..(4.0 * 200.0) as usize {
+            let t = k as f64 / 200.0;
+            est.push_vehicle(&VehicleSample {
+                t_stamp: Some(t),
+                t_arrival: t,
+                position: nalgebra::Vector3::new(0.0, 0.0, -2.0),
+                quaternion: quaternion_from_euler(0.0, 0.0, 0.0),
+            });
+            est.note_command(t, &u);
+            if let Some(e) = est.estimate(t, t) {
+                if e.health == Health::Stale && stale_at.is_none() {
+                    stale_at = Some(t);
+                }
+            }
+        }
+        let st = est.stats().observer;
+        println!("{name}: stale at {stale_at:?} s, {st:?}");
+        if name == "hover" {
+            assert_eq!(stale_at, None);
+            assert!(st.nis_mean_max < 2.0 && st.bias_max < 3.0, "{st:?}");
+            assert!(st.disturbance_max < 0.1, "{st:?}");
+        } else {
+            let t = stale_at.unwrap_or_else(|| panic!("{name}: a still vehicle must go stale"));
+            assert!(t <= 2.0 * window, "{name}: stale only at {t:.2} s");
+            assert!(est.observer_diverged() && st.divergences == 1);
+        }
+    }
+}

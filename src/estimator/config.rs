@@ -126,6 +126,14 @@ pub struct EstimatorConfig {
     pub observer_nis_window_s: f64,
     /// Observer: mean NIS per degree of freedom above which it is declared diverged (stale: the failsafe) [-].
     pub observer_nis_limit: f64,
+    /// Observer: bias of the vehicle's normalised innovations over the window, in standard deviations of their mean, above which it is declared diverged [-].
+    pub observer_bias_limit: f64,
+    /// Observer: random-walk PSD of the vertical disturbance acceleration of the vehicle (a thrust gain or mass off the config) [m²/s⁵].
+    pub observer_disturbance_psd: f64,
+    /// Observer: standard deviation of the vertical disturbance when it starts [m/s²].
+    pub observer_disturbance_sigma: f64,
+    /// Observer: a disturbance larger than this means the vehicle does not do what is commanded: diverged (stale: the failsafe) [m/s²].
+    pub observer_max_disturbance: f64,
     /// A tracked load nearer the vehicle than the cable length l, off the ground, for longer than this means l is wrong: the estimate turns stale (the failsafe) [s].
     pub max_slack_s: f64,
 }
@@ -170,6 +178,10 @@ impl Default for EstimatorConfig {
             observer_init_load_sigma: 0.05,
             observer_nis_window_s: 1.0,
             observer_nis_limit: 10.0,
+            observer_bias_limit: 8.0,
+            observer_disturbance_psd: 0.1,
+            observer_disturbance_sigma: 1.0,
+            observer_max_disturbance: 5.0,
             max_slack_s: 1.0,
         }
     }
@@ -195,6 +207,7 @@ impl EstimatorConfig {
             load_accel_psd: self.observer_load_accel_psd,
             position_sigma: self.position_sigma,
             attitude_sigma: self.attitude_sigma,
+            disturbance_psd: self.observer_disturbance_psd,
         }
     }
 
@@ -297,6 +310,30 @@ impl EstimatorConfig {
             60.0,
         )?;
         validate::within(&f("observer_nis_limit"), self.observer_nis_limit, 1.5, 1e6)?;
+        validate::within(
+            &f("observer_bias_limit"),
+            self.observer_bias_limit,
+            3.0,
+            1e9,
+        )?;
+        validate::within(
+            &f("observer_disturbance_psd"),
+            self.observer_disturbance_psd,
+            1e-9,
+            100.0,
+        )?;
+        validate::within(
+            &f("observer_disturbance_sigma"),
+            self.observer_disturbance_sigma,
+            1e-3,
+            20.0,
+        )?;
+        validate::within(
+            &f("observer_max_disturbance"),
+            self.observer_max_disturbance,
+            0.1,
+            100.0,
+        )?;
         validate::within(&f("max_slack_s"), self.max_slack_s, 0.1, 60.0)?;
         Ok(())
     }

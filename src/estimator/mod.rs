@@ -387,6 +387,15 @@ impl Estimator {
         x
     }
 
+    /// [`Self::propagate`] under the external acceleration `d` of the vehicle, NED [m/s²].
+    fn propagate_ext(&self, mut x: State, d: &Vector3<f64>, t_from: f64, t_to: f64) -> State {
+        self.walk(t_from, t_to, |u, h| {
+            x = model::rk4_ext(&self.params, &x, u, d, h)
+        });
+        x[idx::PSI] = attitude::wrap_angle(x[idx::PSI]);
+        x
+    }
+
     /// The sub-steps of [`Self::propagate`]: `step(u, h)` for each piece of [t_from,
     /// t_to] under one command, each at most `predict_step` long.
     fn walk(&self, t_from: f64, t_to: f64, mut step: impl FnMut(&Input, f64)) {
@@ -459,19 +468,21 @@ impl Estimator {
         for i in [idx::PHI, idx::THETA, idx::PSI] {
             sigma[i] = c.attitude_sigma;
         }
+        let sd = c.observer_disturbance_sigma;
         let mut o = match load {
             Some(l) => {
                 Self::put_load(&mut x, &l);
-                Observer::new(t, x, &sigma)
+                Observer::new(t, x, &sigma, sd)
             }
             None => {
-                let mut o = Observer::new(t, x, &sigma);
+                let mut o = Observer::new(t, x, &sigma, sd);
                 let s = c.observer_init_load_sigma;
                 o.hang_load_below(s, s * self.params.swing_frequency());
                 o
             }
         };
-        if self.slack_for_observer(&o.x, t) {
+        o.set_load_resting(self.slack_for_observer(&o.x, t), sd);
+        if o.load_resting {
             o.hang_load_below(c.position_sigma, OBSERVER_INIT_VEL_SIGMA);
         }
         self.obs = Some(o);
@@ -500,7 +511,10 @@ impl Estimator {
         if t > o.t {
             let noise = self.cfg.observer_noise();
             let p = self.params;
-            self.walk(o.t, t, |u, h| o.step(&p, u, h, &noise));
+            self.walk(o.t, t, |u, h| {
+                o.step(&p, u, h, &noise);
+                o.stand_on_ground();
+            });
             o.t = t;
         }
         true
@@ -512,28 +526,44 @@ impl Estimator {
             self.start_observer(t);
             return;
         };
-        // After a long gap the prediction is worth less than a fresh start.
-        if initialised && t - o.t > self.cfg.max_prediction {
+        // The vehicle's track restarted (lost, or a long gap): its new samples need not
+        // agree with the observer's prediction, so the observer starts again too.
+        if initialised {
             self.start_observer(t);
             return;
         }
         if self.observer_to(&mut o, t) {
             let noise = self.cfg.observer_noise();
+            // The test runs while the load hangs: on the ground and while the load rests
+            // (the model knows neither), it starts again.
+            let hanging = !self.slack_for_observer(&o.x, t);
             o.update_vehicle(
                 &self.vehicle.last_pos,
                 &self.vehicle.euler,
                 &noise,
                 self.cfg.observer_nis_window_s,
+                hanging,
             );
             self.obs_stats.vehicle_updates += 1;
-            if self.slack_for_observer(&o.x, t) {
+            o.set_load_resting(
+                self.slack_for_observer(&o.x, t),
+                self.cfg.observer_disturbance_sigma,
+            );
+            if o.load_resting {
                 o.hang_load_below(self.cfg.position_sigma, OBSERVER_INIT_VEL_SIGMA);
             }
-            if o.diverged(0.0, self.cfg.observer_nis_window_s) {
+            let window = self.cfg.observer_nis_window_s;
+            if o.diverged(0.0, 0.0, window) {
                 self.obs_stats.nis_mean_max = self.obs_stats.nis_mean_max.max(o.nis_mean);
+                self.obs_stats.bias_max = self.obs_stats.bias_max.max(o.bias_score());
             }
+            self.obs_stats.disturbance_max = self.obs_stats.disturbance_max.max(o.d.norm());
             if !self.obs_diverged
-                && o.diverged(self.cfg.observer_nis_limit, self.cfg.observer_nis_window_s)
+                && (o.diverged(
+                    self.cfg.observer_nis_limit,
+                    self.cfg.observer_bias_limit,
+                    window,
+                ) || (hanging && o.d.norm() > self.cfg.observer_max_disturbance))
             {
                 self.obs_diverged = true;
                 self.obs_stats.divergences += 1;
@@ -556,7 +586,11 @@ impl Estimator {
             return;
         };
         if self.observer_to(&mut o, t) {
-            if self.slack_for_observer(&o.x, t) {
+            o.set_load_resting(
+                self.slack_for_observer(&o.x, t),
+                self.cfg.observer_disturbance_sigma,
+            );
+            if o.load_resting {
                 o.hang_load_below(self.cfg.position_sigma, OBSERVER_INIT_VEL_SIGMA);
             } else {
                 let noise = self.cfg.observer_noise();
@@ -705,6 +739,7 @@ impl Estimator {
             load_position: Vector3::from(load_now.pos),
             cable_taut: self.load.taut,
             load_covariance: None,
+            disturbance: None,
         })
     }
 
@@ -745,8 +780,12 @@ impl Estimator {
         } else {
             t1
         };
+        let mut a_ext = o.d;
+        if slack {
+            a_ext.z -= self.params.m_l * self.params.g / self.params.m_f;
+        }
         let mut x_pred = if t_target > t1 {
-            self.propagate(x, t1, t_target)
+            self.propagate_ext(x, &a_ext, t1, t_target)
         } else {
             x
         };
@@ -786,6 +825,7 @@ impl Estimator {
                 None => !slack,
             },
             load_covariance: Some(o.load_covariance()),
+            disturbance: Some(o.d),
         })
     }
 

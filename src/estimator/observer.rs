@@ -5,6 +5,16 @@
 //! cable's pull T Δ/l (ERRATA closed form) shows in the vehicle's acceleration, which the
 //! model predicts from the commanded thrust and rates.
 //!
+//! A 14th state carries a vertical disturbance d_z: an external acceleration of the vehicle,
+//! NED down [m/s²], a random walk (`observer_disturbance_psd`). It takes up a thrust gain
+//! that is off by some percent, or a mass that is not the config's (the paper's z
+//! integrator answers the same, section 5.1). Horizontally a constant force on the vehicle
+//! and a load hanging off the vertical pull alike; only the swing's dynamics tell them
+//! apart, and an estimated horizontal force wandered by 1 m/s² on the figure-eight, so the
+//! horizontal components are left out (d = (0, 0, d_z)). The test of
+//! [`Observer::diverged`] and a bound on |d_z| (`observer_max_disturbance`) catch a vehicle
+//! that does not do what is commanded at all.
+//!
 //! [`Observer`] is the pure filter: a state, its covariance and their time. The owner
 //! ([`super::Estimator`]) walks it through its command history in sub-steps
 //! ([`Observer::step`]) and hands it screened samples. Per step of length h:
@@ -23,10 +33,15 @@
 //! (u, v, w) FRD body [m/s]; Euler angles ZYX [rad]. Nothing allocates.
 
 use crate::model::{self, idx, Input, Params, State, NX};
-use nalgebra::{Matrix4, SMatrix, SVector};
+use nalgebra::{Matrix4, SMatrix, SVector, Vector3};
 
-/// The 13×13 covariance of [`State`] (same units, squared).
-pub type Covariance = SMatrix<f64, NX, NX>;
+/// The observer's states: the 13 of eq. (19), then the vertical disturbance d_z.
+pub const NO: usize = NX + 1;
+/// Index of the disturbance in the covariance.
+pub const D: usize = NX;
+/// The 14×14 covariance of ([`State`], d_z) (same units, squared).
+pub type Covariance = SMatrix<f64, NO, NO>;
+type Row = SVector<f64, NO>;
 
 /// The noise the observer assumes. Built from [`super::EstimatorConfig`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -41,6 +56,8 @@ pub struct ObserverNoise {
     pub position_sigma: f64,
     /// Attitude noise of a vehicle sample, per Euler angle [rad].
     pub attitude_sigma: f64,
+    /// Random-walk PSD of the disturbance acceleration d [m²/s⁵].
+    pub disturbance_psd: f64,
 }
 
 /// The filter. See the module documentation.
@@ -48,7 +65,10 @@ pub struct ObserverNoise {
 pub struct Observer {
     /// State estimate, eq. (19).
     pub x: State,
-    /// Its covariance.
+    /// Disturbance: an external acceleration of the vehicle, NED [m/s²]: (0, 0, d_z), d_z a
+    /// random walk (a thrust miscalibration; [`model::dynamics::eval_ext`]).
+    pub d: Vector3<f64>,
+    /// The covariance of (x, d_z).
     pub p: Covariance,
     /// Time of `x` and `p` [s].
     pub t: f64,
@@ -56,33 +76,67 @@ pub struct Observer {
     pub nis_mean: f64,
     /// Time over which `nis_mean` has been accumulated [s] (the test waits for one window).
     nis_span: f64,
+    /// Weighted means of the normalised innovations ν/√S of (x, y, z, φ, θ, ψ) [-]: zero
+    /// for a filter that explains the vehicle, biased for one that does not.
+    bias: [f64; 6],
+    /// The variances those means would have for white unit innovations [-].
+    bias_var: [f64; 6],
     /// Time of the last vehicle update [s].
     t_vehicle: f64,
+    /// The load rests on the ground ([`Self::set_load_resting`]): the ground, not the
+    /// vehicle, carries its weight, so the prediction adds m_L g/m_F upwards to the vehicle.
+    pub load_resting: bool,
+    /// d_z when the load last hung [m/s²].
+    d_hanging: f64,
 }
 
 impl Observer {
-    /// A filter at `t` [s] with state `x` and standard deviations `sigma` per state.
-    pub fn new(t: f64, x: State, sigma: &State) -> Self {
+    /// A filter at `t` [s] with state `x` and standard deviations `sigma` per state, and
+    /// no disturbance, with standard deviation `sigma_d` [m/s²].
+    pub fn new(t: f64, x: State, sigma: &State, sigma_d: f64) -> Self {
+        let mut var = Row::zeros();
+        for i in 0..NX {
+            var[i] = sigma[i] * sigma[i];
+        }
+        for i in D..NO {
+            var[i] = sigma_d * sigma_d;
+        }
         Observer {
             x,
-            p: Covariance::from_diagonal(&sigma.component_mul(sigma)),
+            d: Vector3::zeros(),
+            p: Covariance::from_diagonal(&var),
             t,
             nis_mean: 1.0,
             nis_span: 0.0,
+            bias: [0.0; 6],
+            bias_var: [0.0; 6],
             t_vehicle: t,
+            load_resting: false,
+            d_hanging: 0.0,
         }
     }
 
     /// Propagate by `h` [s] under the command `u` (RK4 for the state, the first-order
-    /// transition for the covariance).
+    /// transition for the covariance). A = ∂f/∂x is taken at d = 0 (d enters A only
+    /// through the rotation of a few m/s²); ∂f/∂d is exact (f is linear in d).
     pub fn step(&mut self, params: &Params, u: &Input, h: f64, noise: &ObserverNoise) {
         if h <= 0.0 {
             return;
         }
         let (a, _) = model::jacobian(params, &self.x, u);
-        let ah = a * h;
+        let mut ah = Covariance::zeros();
+        ah.fixed_view_mut::<NX, NX>(0, 0).copy_from(&(a * h));
+        let mut a_ext = self.d;
+        if self.load_resting {
+            a_ext.z -= params.m_l * params.g / params.m_f;
+        }
+        let f0 = model::dynamics::f_ext(params, &self.x, u, &a_ext);
+        let mut dz = a_ext;
+        dz.z += 1.0;
+        let g = (model::dynamics::f_ext(params, &self.x, u, &dz) - f0) * h;
+        ah.fixed_view_mut::<NX, 1>(0, D).copy_from(&g);
         let f = Covariance::identity() + ah + ah * ah * 0.5;
-        self.x = model::rk4(params, &self.x, u, h);
+        self.x = model::rk4_ext(params, &self.x, u, &a_ext, h);
         self.p = f * self.p * f.transpose();
         for (i, q) in [
             (idx::U, noise.accel_psd),
@@ -93,6 +147,7 @@ impl Observer {
             (idx::PSI, noise.rate_psd),
             (idx::UL, noise.load_accel_psd),
             (idx::VL, noise.load_accel_psd),
+            (D, noise.disturbance_psd),
         ] {
             self.p[(i, i)] += q * h;
         }
@@ -101,65 +156,137 @@ impl Observer {
 
     /// A scalar measurement z = h(x) + n, n ~ N(0, r), with Jacobian row `hrow` and
     /// innovation `nu`. Returns ν²/S, or `None` (nothing changed) when S is not positive.
-    fn update(&mut self, hrow: &SVector<f64, NX>, nu: f64, r: f64) -> Option<f64> {
+    fn update(&mut self, hrow: &Row, nu: f64, r: f64) -> Option<f64> {
         let ph = self.p * hrow;
         let s = hrow.dot(&ph) + r;
         if s.is_nan() || s <= 0.0 || !nu.is_finite() {
             return None;
         }
-        self.x += ph * (nu / s);
+        let k = ph * (nu / s);
+        self.x += k.fixed_rows::<NX>(0);
+        self.d.z += k[D];
         // P ← P − P h hᵀ P / S: symmetric by construction.
         self.p -= ph * ph.transpose() / s;
         Some(nu * nu / s)
     }
 
-    fn unit(i: usize) -> SVector<f64, NX> {
-        let mut h = SVector::<f64, NX>::zeros();
+    fn unit(i: usize) -> Row {
+        let mut h = Row::zeros();
         h[i] = 1.0;
         h
     }
 
     /// Fuse a vehicle pose measured at the filter's time: position NED [m] and ZYX Euler
-    /// angles [rad]. Returns the NIS over the six components. Feeds the divergence test.
+    /// angles [rad]. Returns the NIS over the six components. Feeds the divergence test
+    /// when `test` (else the test starts again: on the ground, or with the load resting).
     pub fn update_vehicle(
         &mut self,
         pos: &[f64; 3],
         euler: &[f64; 3],
         noise: &ObserverNoise,
         window_s: f64,
+        test: bool,
     ) -> f64 {
         let rp = noise.position_sigma * noise.position_sigma;
         let ra = noise.attitude_sigma * noise.attitude_sigma;
         let mut nis = 0.0;
         let mut dof = 0.0;
-        for (k, i) in [idx::X, idx::Y, idx::Z].into_iter().enumerate() {
-            if let Some(d) = self.update(&Self::unit(i), pos[k] - self.x[i], rp) {
+        let mut e = [f64::NAN; 6];
+        for (k, i) in [idx::X, idx::Y, idx::Z, idx::PHI, idx::THETA, idx::PSI]
+            .into_iter()
+            .enumerate()
+        {
+            let (nu, r) = if k < 3 {
+                (pos[k] - self.x[i], rp)
+            } else {
+                (super::attitude::wrap_angle(euler[k - 3] - self.x[i]), ra)
+            };
+            if let Some(d) = self.update(&Self::unit(i), nu, r) {
                 nis += d;
                 dof += 1.0;
-            }
-        }
-        for (k, i) in [idx::PHI, idx::THETA, idx::PSI].into_iter().enumerate() {
-            let nu = super::attitude::wrap_angle(euler[k] - self.x[i]);
-            if let Some(d) = self.update(&Self::unit(i), nu, ra) {
-                nis += d;
-                dof += 1.0;
+                e[k] = d.sqrt().copysign(nu);
             }
         }
         self.x[idx::PSI] = super::attitude::wrap_angle(self.x[idx::PSI]);
-        if dof > 0.0 {
+        if !test {
+            self.nis_mean = 1.0;
+            self.nis_span = 0.0;
+            self.bias = [0.0; 6];
+            self.bias_var = [0.0; 6];
+        } else if dof > 0.0 {
             let dt = (self.t - self.t_vehicle).max(0.0);
             let w = 1.0 - (-dt / window_s).exp();
             self.nis_mean += w * (nis / dof - self.nis_mean);
             self.nis_span += dt;
+            for ((b, v), ek) in self.bias.iter_mut().zip(&mut self.bias_var).zip(e) {
+                if ek.is_finite() {
+                    *b += w * (ek - *b);
+                    *v = (1.0 - w) * (1.0 - w) * *v + w * w;
+                }
+            }
         }
         self.t_vehicle = self.t;
         nis
     }
 
-    /// Whether the divergence test fails: the weighted mean NIS per degree of freedom
-    /// above `limit`, once a full window of updates has been seen.
-    pub fn diverged(&self, limit: f64, window_s: f64) -> bool {
-        self.nis_span >= window_s && self.nis_mean > limit
+    /// The ground (z = 0, NED) holds the vehicle up: the model has no ground contact, and
+    /// on the ground, at idle thrust, it would predict a fall. Clamps z ≤ 0 and a downward
+    /// NED velocity to zero there.
+    pub fn stand_on_ground(&mut self) {
+        if self.x[idx::Z] <= 0.0 {
+            return;
+        }
+        self.x[idx::Z] = 0.0;
+        let r = model::dynamics::rotation_matrix(
+            self.x[idx::PHI],
+            self.x[idx::THETA],
+            self.x[idx::PSI],
+        );
+        let mut v = r * nalgebra::Vector3::new(self.x[idx::U], self.x[idx::V], self.x[idx::W]);
+        if v.z > 0.0 {
+            v.z = 0.0;
+            let vb = r.transpose() * v;
+            self.x[idx::U] = vb.x;
+            self.x[idx::V] = vb.y;
+            self.x[idx::W] = vb.z;
+        }
+    }
+
+    /// The largest bias of the vehicle's normalised innovations, in standard deviations of
+    /// its weighted mean for white innovations [-]: ≈ N(0, 1) per component for a filter
+    /// that explains the vehicle's motion; a model that pulls the prediction one way
+    /// (the vehicle not doing what is commanded, a wrong mass or thrust) makes it grow
+    /// with the square root of the samples in the window.
+    pub fn bias_score(&self) -> f64 {
+        (0..6)
+            .filter(|&k| self.bias_var[k] > 0.0)
+            .map(|k| self.bias[k].abs() / self.bias_var[k].sqrt())
+            .fold(0.0, f64::max)
+    }
+
+    /// Whether the load rests on the ground. While it does, d_z also takes up the part of
+    /// its weight the cable carries as it tightens on lift-off (about m_L g/m_F at the
+    /// end), which is gone once it hangs: d_z then goes back to its value from when the
+    /// load last hung (0 on the first lift-off), with standard deviation `sigma_d` [m/s²].
+    pub fn set_load_resting(&mut self, resting: bool, sigma_d: f64) {
+        if resting && !self.load_resting {
+            self.d_hanging = self.d.z;
+        } else if !resting && self.load_resting {
+            self.d.z = self.d_hanging;
+            for j in 0..NO {
+                self.p[(D, j)] = 0.0;
+                self.p[(j, D)] = 0.0;
+            }
+            self.p[(D, D)] = sigma_d * sigma_d;
+        }
+        self.load_resting = resting;
+    }
+
+    /// Whether the divergence test fails, once a full window of updates has been seen:
+    /// the weighted mean NIS per degree of freedom above `nis_limit`, or the innovations'
+    /// bias ([`Self::bias_score`]) above `bias_limit`.
+    pub fn diverged(&self, nis_limit: f64, bias_limit: f64, window_s: f64) -> bool {
+        self.nis_span >= window_s && (self.nis_mean > nis_limit || self.bias_score() > bias_limit)
     }
 
     /// Fuse a load position measured at the filter's time, NED [m]: x_L and y_L directly,
@@ -179,7 +306,7 @@ impl Observer {
         let dz2 = l * l - dx * dx - dy * dy;
         if dz2 > (0.1 * l).powi(2) {
             let dz = dz2.sqrt();
-            let mut h = SVector::<f64, NX>::zeros();
+            let mut h = Row::zeros();
             h[idx::Z] = 1.0;
             h[idx::X] = dx / dz;
             h[idx::Y] = dy / dz;
@@ -202,7 +329,7 @@ impl Observer {
         self.x[idx::UL] = v.x;
         self.x[idx::VL] = v.y;
         for i in [idx::XL, idx::YL, idx::UL, idx::VL] {
-            for j in 0..NX {
+            for j in 0..NO {
                 self.p[(i, j)] = 0.0;
                 self.p[(j, i)] = 0.0;
             }
@@ -223,7 +350,7 @@ impl Observer {
 
     /// Whether the state and the covariance's diagonal are finite and the diagonal ≥ 0.
     pub fn is_sane(&self) -> bool {
-        self.x.iter().all(|v| v.is_finite())
-            && (0..NX).all(|i| self.p[(i, i)].is_finite() && self.p[(i, i)] >= 0.0)
+        self.x.iter().chain(self.d.iter()).all(|v| v.is_finite())
+            && (0..NO).all(|i| self.p[(i, i)].is_finite() && self.p[(i, i)] >= 0.0)
     }
 }

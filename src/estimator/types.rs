@@ -201,6 +201,11 @@ pub struct ObserverStats {
     pub nis_mean: f64,
     /// The largest `nis_mean` seen once a full window had passed [-].
     pub nis_mean_max: f64,
+    /// The largest bias score of the innovations seen once a full window had passed [-]
+    /// ([`super::Observer::bias_score`]).
+    pub bias_max: f64,
+    /// The largest |d| of the disturbance estimate [m/s²].
+    pub disturbance_max: f64,
 }
 
 /// The estimator's output.
@@ -235,4 +240,7 @@ pub struct Estimate {
     /// With the model-based observer: the covariance of the load's (x_L, y_L, u_L, v_L) at
     /// `t_meas` [m², m²/s, m²/s²], NED.
     pub load_covariance: Option<nalgebra::Matrix4<f64>>,
+    /// With the model-based observer: the disturbance estimate d at `t_meas`, an external
+    /// acceleration of the vehicle, NED [m/s²].
+    pub disturbance: Option<Vector3<f64>>,
 }

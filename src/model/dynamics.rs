@@ -168,6 +168,16 @@ fn kinematics<T: Real>(p: &Params, x: &[T; NX]) -> Kin<T> {
 /// Evaluate f(x, u) and the quantities around it, generic over the scalar.
 #[inline(always)]
 pub fn eval<T: Real>(p: &Params, x: &[T; NX], u: &[T; NU]) -> Eval<T> {
+    eval_ext(p, x, u, [T::c(0.0); 3])
+}
+
+/// As [`eval`], with an external force on the vehicle of m_F·`a_ext` (`a_ext` NED
+/// [m/s²]: wind, a thrust miscalibration, anything the model lacks). It enters the
+/// vehicle's acceleration and, through the taut cable, the tension: with
+/// m_F r̈ = m_F g − f_T R z_F + f_H + m_F a_ext, the closed form becomes
+/// T = m_red/l (|Δ̇|² − Δ·(f_T R z_F/m_F + f_D,L/m_L − a_ext)).
+#[inline(always)]
+pub fn eval_ext<T: Real>(p: &Params, x: &[T; NX], u: &[T; NU], a_ext: [T; 3]) -> Eval<T> {
     use idx::*;
     let k = kinematics(p, x);
     let l = p.cable_length;
@@ -177,9 +187,9 @@ pub fn eval<T: Real>(p: &Params, x: &[T; NX], u: &[T; NU]) -> Eval<T> {
     let f_dl = load_drag(p.drag_factor(), &k.v_l);
     // ERRATA closed form: T = m_red/l (|Δ̇|² − Δ·(f_T R z_F/m_F + f_D,L/m_L)).
     let s = [
-        f_t * e3_i[0] / T::c(m_f) + f_dl[0] / T::c(m_l),
-        f_t * e3_i[1] / T::c(m_f) + f_dl[1] / T::c(m_l),
-        f_t * e3_i[2] / T::c(m_f) + f_dl[2] / T::c(m_l),
+        f_t * e3_i[0] / T::c(m_f) + f_dl[0] / T::c(m_l) - a_ext[0],
+        f_t * e3_i[1] / T::c(m_f) + f_dl[1] / T::c(m_l) - a_ext[1],
+        f_t * e3_i[2] / T::c(m_f) + f_dl[2] / T::c(m_l) - a_ext[2],
     ];
     let tension =
         T::c(p.reduced_mass() / l) * (dot(&k.delta_dot, &k.delta_dot) - dot(&k.delta, &s));
@@ -190,7 +200,7 @@ pub fn eval<T: Real>(p: &Params, x: &[T; NX], u: &[T; NU]) -> Eval<T> {
     let v = [x[U], x[V], x[W]];
     let w = [u[P], u[Q], u[R]];
     let wxv = cross(&w, &v);
-    let g_b = mat_t_vec(&k.rot, &[T::c(0.0), T::c(0.0), T::c(p.g)]);
+    let g_b = mat_t_vec(&k.rot, &[a_ext[0], a_ext[1], a_ext[2] + T::c(p.g)]);
     let fh_b = mat_t_vec(&k.rot, &f_h);
     let inv_mf = T::c(1.0 / m_f);
     let v_dot = [
@@ -238,6 +248,13 @@ fn arr4(u: &Input) -> [f64; NU] {
 #[inline]
 pub fn f(p: &Params, x: &State, u: &Input) -> State {
     State::from(eval(p, &arr13(x), &arr4(u)).xdot)
+}
+
+/// ẋ = f(x, u) under an external acceleration `a_ext` of the vehicle, NED [m/s²]
+/// (see [`eval_ext`]).
+#[inline]
+pub fn f_ext(p: &Params, x: &State, u: &Input, a_ext: &Vector3<f64>) -> State {
+    State::from(eval_ext(p, &arr13(x), &arr4(u), [a_ext.x, a_ext.y, a_ext.z]).xdot)
 }
 
 /// Cable tension T [N] at (x, u). Negative means the taut-cable model would need the cable

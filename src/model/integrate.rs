@@ -1,7 +1,8 @@
 //! Fixed-step integration of ẋ = f(x, u) with the input held constant over the step.
 
-use super::dynamics::{f, Input, State};
+use super::dynamics::{f, f_ext, Input, State};
 use super::params::Params;
+use nalgebra::Vector3;
 
 /// One classical fourth-order Runge–Kutta step of length `dt` [s].
 #[inline]
@@ -21,4 +22,15 @@ pub fn rk4_span(p: &Params, x: &State, u: &Input, duration: f64, steps: usize) -
         x = rk4(p, &x, u, dt);
     }
     x
+}
+
+/// One RK4 step under an external acceleration `a_ext` of the vehicle, NED [m/s²]
+/// ([`super::dynamics::eval_ext`]), held over the step.
+#[inline]
+pub fn rk4_ext(p: &Params, x: &State, u: &Input, a_ext: &Vector3<f64>, dt: f64) -> State {
+    let k1 = f_ext(p, x, u, a_ext);
+    let k2 = f_ext(p, &(x + k1 * (0.5 * dt)), u, a_ext);
+    let k3 = f_ext(p, &(x + k2 * (0.5 * dt)), u, a_ext);
+    let k4 = f_ext(p, &(x + k3 * dt), u, a_ext);
+    x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt / 6.0)
 }

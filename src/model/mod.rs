@@ -17,6 +17,6 @@ pub use dynamics::{
     f, hover_input, hover_state, idx, jacobian, load_position, load_velocity, swing_angle, tension,
     Input, State, NU, NX,
 };
-pub use integrate::rk4;
+pub use integrate::{rk4, rk4_ext};
 pub use linear::{discretise, hover_linearisation, DiscreteModel, LinearModel};
 pub use params::{Limits, Params};
