@@ -322,3 +322,83 @@ fn an_observer_that_cannot_explain_the_vehicle_goes_stale() {
         }
     }
 }
+
+/// A payload that reports its own position like a small autopilot of its own
+/// (GLOBAL_POSITION_INT: about 10 Hz, 1e-7° ≈ 1.1 cm), the vehicle by mocap at 200 Hz: the
+/// observer fuses the coarse load samples with the vehicle's motion (`model_filter`), the
+/// per-body tracks take them alone.
+#[test]
+fn a_payload_grade_load_is_fused_with_the_vehicles_motion() {
+    let mut results = Vec::new();
+    for model_filter in [false, true] {
+        let mut cfg = Config::default();
+        cfg.mocap.load_rate_hz = Some(10.0);
+        cfg.mocap.load_position_sigma = Some(0.01);
+        cfg.mocap.load_quantum_m = 0.011;
+        cfg.estimator.load_position_sigma = Some(0.012);
+        cfg.estimator.model_filter = model_filter;
+        let f = figures(&run(&cfg));
+        print(
+            if model_filter {
+                "payload 10 Hz 1 cm, observer fusing it"
+            } else {
+                "payload 10 Hz 1 cm, tracks"
+            },
+            &f,
+        );
+        assert_eq!(f.stale, 0);
+        assert!(f.load_mm <= PAPER_LOAD_MM, "load {:.2} mm", f.load_mm);
+        results.push(f);
+    }
+    let (tracks, fused) = (&results[0], &results[1]);
+    assert!(fused.load_pos_rms_mm <= 20.0 && fused.swing_rms_deg <= 1.0);
+    assert!(
+        fused.load_pos_rms_mm < 0.7 * tracks.load_pos_rms_mm,
+        "fused {:.1} mm against the tracks' {:.1} mm",
+        fused.load_pos_rms_mm,
+        tracks.load_pos_rms_mm
+    );
+}
+
+/// `slung replay --config`: the recorded flight of `tests/data/flight.tlog` (built-in SITL,
+/// load tracked by mocap) re-run with the observer, which ignores the load's samples: its
+/// load estimate against the tracked state fly flew on, over the ticks with a taut cable.
+#[test]
+fn replay_reruns_a_tracked_flight_with_the_observer() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("observer.toml");
+    std::fs::write(&cfg, "[estimator]\nload_source = \"observer\"\n").unwrap();
+    let tlog = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/flight.tlog");
+    let run = |extra: &[&std::ffi::OsStr]| -> serde_json::Value {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_slung"))
+            .arg("replay")
+            .arg(tlog)
+            .arg("--json")
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let tracked = run(&[]);
+    let observed = run(&["--config".as_ref(), cfg.as_os_str()]);
+    let (t, o) = (&tracked["estimator"], &observed["estimator"]);
+    println!("re-run as flown: {t}\nre-run with the observer: {o}");
+    assert_eq!(t["load_source"], "mocap");
+    assert_eq!(o["load_source"], "observer");
+    let exact = t["rms_load_position_m"].as_f64().unwrap();
+    assert!(exact < 1e-9, "the same estimator re-run: {exact}");
+    assert!(o["taut_ticks"].as_u64().unwrap() > 1000);
+    let rms = o["rms_load_position_m"].as_f64().unwrap();
+    let max = o["max_load_position_m"].as_f64().unwrap();
+    assert!(
+        rms > 0.0 && rms <= 0.025,
+        "observer's load RMS {rms:.4} m against the tracked load"
+    );
+    assert!(max <= 0.25, "max {max:.3} m (the lift-off transient)");
+    assert!(o["rms_vehicle_position_m"].as_f64().unwrap() < 0.002);
+}

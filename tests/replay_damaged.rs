@@ -62,7 +62,8 @@ fn replay_bytes(bytes: Vec<u8>) -> ReplayResult {
 
 /// The report without the keys added since the golden files were written (the
 /// refused-stamp counts, which are zero on a clean file, and the command latency, which
-/// this older flight did not record), serialised as the CLI prints it.
+/// this older flight did not record, the estimator check's RMS figures), serialised as the
+/// CLI prints it.
 fn without_new_keys(r: &ReplayResult) -> String {
     let mut j = r.to_json();
     assert_eq!(
@@ -75,6 +76,15 @@ fn without_new_keys(r: &ReplayResult) -> String {
         serde_json::json!({"zero": 0, "out_of_range": 0, "off_trend": 0})
     );
     assert_eq!(tlog.remove("rejected_tick_records").unwrap(), 0);
+    // The estimator check's load source and RMS figures (issue 15): the re-run is the
+    // estimator fly flew on, so its RMS errors are those of a replay of itself.
+    let est = j["estimator"].as_object_mut().unwrap();
+    assert_eq!(est.remove("load_source").unwrap(), "mocap");
+    for k in ["rms_load_position_m", "rms_vehicle_position_m"] {
+        let v = est.remove(k).unwrap().as_f64().unwrap();
+        assert!(v < 1e-4, "{k} = {v}");
+    }
+    assert!(est.remove("taut_ticks").unwrap().as_u64().is_some());
     // Every sender of these flights is a direct peer (the autopilot, the mocap, fly).
     for s in j["link"]["senders"].as_array_mut().unwrap() {
         assert_eq!(

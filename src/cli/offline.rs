@@ -231,9 +231,16 @@ pub(super) fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
     for e in &r.failsafes {
         println!("failsafe @ {:.1} s: {}", e.t, e.what);
     }
+    let e = &r.estimator;
     println!(
-        "estimator re-run vs recorded state: {} ticks, max |dp| vehicle {:.4} m, load {:.4} m",
-        r.estimator.ticks, r.estimator.max_vehicle_position_m, r.estimator.max_load_position_m
+        "estimator re-run (load source {:?}) vs recorded state: {} ticks, vehicle |dp| max {:.4} m, RMS {:.4} m; load (x_L, y_L) over {} taut ticks max {:.4} m, RMS {:.4} m",
+        e.load_source,
+        e.ticks,
+        e.max_vehicle_position_m,
+        e.rms_vehicle_position_m,
+        e.taut_ticks,
+        e.max_load_position_m,
+        e.rms_load_position_m
     );
     println!(
         "link: {:.1} s, lost {} ({:.2} %) from the autopilot and the mocap",

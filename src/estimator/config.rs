@@ -35,10 +35,11 @@ pub enum CableCheck {
 }
 
 /// Where the load's state comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LoadSource {
     /// The load's own mocap samples (ATT_POS_MOCAP, system 200, component 2). The default.
+    #[default]
     Mocap,
     /// No load measurement: the model-based observer infers the swing from the vehicle's
     /// motion and the commands sent ([`super::observer`]); load samples are ignored.
@@ -57,6 +58,8 @@ pub struct EstimatorConfig {
     pub savitzky_golay_window: usize,
     /// Standard deviation of the mocap position noise per axis, assumed by the filter [m].
     pub position_sigma: f64,
+    /// The load's own position noise per axis, where its source differs from the vehicle's (a payload's own GPS: about 0.01); absent: `position_sigma` [m].
+    pub load_position_sigma: Option<f64>,
     /// White-jerk power spectral density of the vehicle's constant-acceleration model [m²/s⁵]; larger follows faster manoeuvres, smaller smooths more.
     pub vehicle_jerk_psd: f64,
     /// White-jerk power spectral density of the load's constant-acceleration model [m²/s⁵].
@@ -120,8 +123,10 @@ pub struct EstimatorConfig {
     pub observer_load_accel_psd: f64,
     /// Observer: standard deviation of the measured Euler angles [rad].
     pub attitude_sigma: f64,
-    /// Observer: standard deviation of the load's position at a start without a load measurement [m].
+    /// Observer: standard deviation of the load's position, without a load measurement, when it starts in the air [m].
     pub observer_init_load_sigma: f64,
+    /// Observer: the same while the load rests on the ground, i.e. at lift-off (it may lie anywhere the cable reaches) [m].
+    pub observer_liftoff_load_sigma: f64,
     /// Observer: time constant of the mean NIS of the vehicle updates [s].
     pub observer_nis_window_s: f64,
     /// Observer: mean NIS per degree of freedom above which it is declared diverged (stale: the failsafe) [-].
@@ -145,6 +150,7 @@ impl Default for EstimatorConfig {
             moving_average_window: 10,
             savitzky_golay_window: 32,
             position_sigma: 1e-3,
+            load_position_sigma: None,
             vehicle_jerk_psd: 2.0,
             load_jerk_psd: 5.0,
             gate_chi2: 25.0,
@@ -176,6 +182,7 @@ impl Default for EstimatorConfig {
             observer_load_accel_psd: 0.01,
             attitude_sigma: 2e-3,
             observer_init_load_sigma: 0.05,
+            observer_liftoff_load_sigma: 0.2,
             observer_nis_window_s: 1.0,
             observer_nis_limit: 10.0,
             observer_bias_limit: 8.0,
@@ -197,6 +204,14 @@ impl EstimatorConfig {
     /// `load_source = "observer"`).
     pub fn uses_observer(&self) -> bool {
         self.model_filter || self.load_source == LoadSource::Observer
+    }
+
+    /// The settings as the load's track sees them: `position_sigma` is the load's.
+    pub fn for_load(&self) -> EstimatorConfig {
+        EstimatorConfig {
+            position_sigma: self.load_position_sigma.unwrap_or(self.position_sigma),
+            ..self.clone()
+        }
     }
 
     /// The observer's noise model.
@@ -235,6 +250,9 @@ impl EstimatorConfig {
             ));
         }
         validate::positive(&f("position_sigma"), self.position_sigma)?;
+        if let Some(sg) = self.load_position_sigma {
+            validate::within(&f("load_position_sigma"), sg, 1e-6, 10.0)?;
+        }
         validate::positive(&f("vehicle_jerk_psd"), self.vehicle_jerk_psd)?;
         validate::positive(&f("load_jerk_psd"), self.load_jerk_psd)?;
         validate::positive(&f("gate_chi2"), self.gate_chi2)?;

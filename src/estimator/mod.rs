@@ -80,6 +80,8 @@ pub const RESTING_HEIGHT_M: f64 = 0.05;
 #[derive(Debug, Clone)]
 pub struct Estimator {
     cfg: EstimatorConfig,
+    /// `cfg` with the load's `position_sigma` ([`EstimatorConfig::for_load`]).
+    load_cfg: EstimatorConfig,
     params: Params,
     vehicle: Track,
     load: Track,
@@ -111,6 +113,7 @@ impl Estimator {
         Ok(Estimator {
             vehicle: Track::new(cfg.vehicle_jerk_psd),
             load: Track::new(cfg.load_jerk_psd),
+            load_cfg: cfg.for_load(),
             cfg,
             params,
             commands: Ring::new((f64::NEG_INFINITY, Input::zeros())),
@@ -135,6 +138,7 @@ impl Estimator {
         *self = Estimator {
             vehicle: Track::new(self.cfg.vehicle_jerk_psd),
             load: Track::new(self.cfg.load_jerk_psd),
+            load_cfg: self.cfg.for_load(),
             cfg: self.cfg.clone(),
             params: self.params,
             commands: Ring::new((f64::NEG_INFINITY, Input::zeros())),
@@ -258,7 +262,7 @@ impl Estimator {
             .flatten();
         let l = self.params.cable_length;
         let verdict = self.load.intake(
-            &self.cfg,
+            &self.load_cfg,
             l,
             t,
             pos,
@@ -483,10 +487,24 @@ impl Estimator {
         };
         o.set_load_resting(self.slack_for_observer(&o.x, t), sd);
         if o.load_resting {
-            o.hang_load_below(c.position_sigma, OBSERVER_INIT_VEL_SIGMA);
+            let (sp, sv) = self.resting_sigma();
+            o.hang_load_below(sp, sv);
         }
         self.obs = Some(o);
         self.obs_stats.starts += 1;
+    }
+
+    /// The standard deviations [m, m/s] of a load carried below the vehicle while it rests:
+    /// measured, the next taut sample corrects it; unmeasured, it may lie anywhere the
+    /// cable reaches when it lifts (`observer_liftoff_load_sigma`, swinging at the
+    /// pendulum's frequency).
+    fn resting_sigma(&self) -> (f64, f64) {
+        if self.observer_only() {
+            let s = self.cfg.observer_liftoff_load_sigma;
+            (s, s * self.params.swing_frequency())
+        } else {
+            (self.cfg.position_sigma, OBSERVER_INIT_VEL_SIGMA)
+        }
     }
 
     /// Whether the cable is slack at `t` for the observer's state `x`: from the load's
@@ -550,7 +568,8 @@ impl Estimator {
                 self.cfg.observer_disturbance_sigma,
             );
             if o.load_resting {
-                o.hang_load_below(self.cfg.position_sigma, OBSERVER_INIT_VEL_SIGMA);
+                let (sp, sv) = self.resting_sigma();
+                o.hang_load_below(sp, sv);
             }
             let window = self.cfg.observer_nis_window_s;
             if o.diverged(0.0, 0.0, window) {
@@ -591,9 +610,10 @@ impl Estimator {
                 self.cfg.observer_disturbance_sigma,
             );
             if o.load_resting {
-                o.hang_load_below(self.cfg.position_sigma, OBSERVER_INIT_VEL_SIGMA);
+                let (sp, sv) = self.resting_sigma();
+                o.hang_load_below(sp, sv);
             } else {
-                let noise = self.cfg.observer_noise();
+                let noise = self.load_cfg.observer_noise();
                 o.update_load(&self.params, &self.load.last_pos, &noise);
                 self.obs_stats.load_updates += 1;
             }

@@ -110,15 +110,26 @@ pub struct Event {
     pub what: String,
 }
 
-/// The estimator re-run against the state `fly` used (tick records only).
+/// The estimator re-run against the state `fly` used (tick records only). With another
+/// `[estimator] load_source` than the flight's (`slung replay --config`), e.g. a
+/// tracked-load flight re-run with `"observer"`, these are the re-run estimator's errors
+/// against the flight's tracked state.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct EstimatorCheck {
+    /// The re-run estimator's `load_source` ("mocap" or "observer").
+    pub load_source: crate::estimator::LoadSource,
     /// Ticks compared.
     pub ticks: usize,
     /// max over ticks of |Δ position| of the vehicle [m].
     pub max_vehicle_position_m: f64,
+    /// RMS over ticks of |Δ position| of the vehicle [m].
+    pub rms_vehicle_position_m: f64,
     /// max over ticks of |Δ (x_L, y_L)| of the load, NED [m] (ticks with a taut cable).
     pub max_load_position_m: f64,
+    /// RMS over the same ticks of |Δ (x_L, y_L)| of the load, NED [m].
+    pub rms_load_position_m: f64,
+    /// Ticks with a taut cable (those of the load figures).
+    pub taut_ticks: usize,
     /// max over ticks and the 13 components of |Δ x_c| (SI units of each component).
     pub max_state_abs: f64,
 }
@@ -585,7 +596,11 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
     let mut sums = [0.0f64; 4];
     let mut phases: Vec<Event> = Vec::new();
     let mut failsafes: Vec<Event> = Vec::new();
-    let mut check = EstimatorCheck::default();
+    let mut check = EstimatorCheck {
+        load_source: cfg.estimator.load_source,
+        ..Default::default()
+    };
+    let mut sq = [0.0f64; 2];
     let mut last_t: Option<f64> = None;
     let mut track_t0: Option<f64> = None;
     // The estimator is fed every record up to each tick, and the recomputed commands, as
@@ -662,9 +677,12 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
                     - Vector3::new(r.xc[idx::X], r.xc[idx::Y], r.xc[idx::Z]))
                 .norm();
                 check.max_vehicle_position_m = check.max_vehicle_position_m.max(dv);
+                sq[0] += dv * dv;
                 if !r.slack {
                     let dl = (x[idx::XL] - r.xc[idx::XL]).hypot(x[idx::YL] - r.xc[idx::YL]);
                     check.max_load_position_m = check.max_load_position_m.max(dl);
+                    sq[1] += dl * dl;
+                    check.taut_ticks += 1;
                 }
                 let dx = controller_state(x, r.slack) - r.xc;
                 check.max_state_abs = check.max_state_abs.max(dx.amax());
@@ -803,6 +821,8 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         wall_s: (span * 1e6).round() / 1e6,
     };
     let metrics = metrics::compute(&track, &limits, &info);
+    check.rms_vehicle_position_m = (sq[0] / check.ticks.max(1) as f64).sqrt();
+    check.rms_load_position_m = (sq[1] / check.taut_ticks.max(1) as f64).sqrt();
     ReplayResult {
         metrics,
         reference: reference_desc,

@@ -60,6 +60,12 @@ pub struct MocapConfig {
     pub rate_hz: f64,
     /// Whether the load is tracked at all; false sends the vehicle only (for flying with `[estimator] load_source = "observer"`) [-].
     pub track_load: bool,
+    /// The load's own sample rate, at most `rate_hz` (a payload's own telemetry: about 10); absent: `rate_hz` [Hz].
+    pub load_rate_hz: Option<f64>,
+    /// The load's own position noise per axis; absent: `position_sigma` [m].
+    pub load_position_sigma: Option<f64>,
+    /// The load's positions are rounded to multiples of this per axis (GLOBAL_POSITION_INT's 1e-7° of latitude is 1.1 cm); 0 = not rounded [m].
+    pub load_quantum_m: f64,
     /// Position noise, standard deviation per axis, both bodies [m].
     pub position_sigma: f64,
     /// Attitude noise, standard deviation per axis of a small rotation [rad].
@@ -93,6 +99,9 @@ impl Default for MocapConfig {
         MocapConfig {
             rate_hz: 200.0,
             track_load: true,
+            load_rate_hz: None,
+            load_position_sigma: None,
+            load_quantum_m: 0.0,
             position_sigma: 1e-3,
             attitude_sigma: 2e-3,
             latency: 0.0,
@@ -115,6 +124,13 @@ impl MocapConfig {
     pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
         let f = |n: &str| format!("{prefix}.{n}");
         validate::within(&f("rate_hz"), self.rate_hz, 1.0, 10_000.0)?;
+        if let Some(r) = self.load_rate_hz {
+            validate::within(&f("load_rate_hz"), r, 0.1, self.rate_hz)?;
+        }
+        if let Some(sg) = self.load_position_sigma {
+            validate::within(&f("load_position_sigma"), sg, 0.0, 10.0)?;
+        }
+        validate::within(&f("load_quantum_m"), self.load_quantum_m, 0.0, 1.0)?;
         validate::non_negative(&f("position_sigma"), self.position_sigma)?;
         validate::non_negative(&f("attitude_sigma"), self.attitude_sigma)?;
         validate::within(&f("latency"), self.latency, 0.0, 1.0)?;
@@ -272,6 +288,7 @@ impl MocapFrame {
 pub struct Mocap {
     cfg: MocapConfig,
     next_tick: u64,
+    next_load_tick: u64,
     noise: Prng,
     faults: Prng,
     pending: Vec<MocapFrame>,
@@ -309,6 +326,7 @@ impl Mocap {
         Ok(Mocap {
             cfg,
             next_tick: 0,
+            next_load_tick: 0,
             noise: Prng::new(seed ^ 0x6E6F_6973_6521),
             faults: Prng::new(seed ^ 0x6661_756C_7473),
             pending: Vec::new(),
@@ -341,6 +359,12 @@ impl Mocap {
         if !due {
             return;
         }
+        let load_period = 1.0 / self.cfg.load_rate_hz.unwrap_or(self.cfg.rate_hz);
+        let mut load_due = false;
+        while (self.next_load_tick as f64) * load_period <= t + 1e-9 {
+            self.next_load_tick += 1;
+            load_due = true;
+        }
         let cfg = &self.cfg;
         // Noise first, always drawn, so that fault settings do not change the noise.
         let sig = cfg.position_sigma;
@@ -353,7 +377,7 @@ impl Mocap {
             self.noise.normal(),
             self.noise.normal(),
             self.noise.normal(),
-        ) * sig;
+        ) * cfg.load_position_sigma.unwrap_or(sig);
         let na = Vector3::new(
             self.noise.normal(),
             self.noise.normal(),
@@ -363,7 +387,15 @@ impl Mocap {
             position: r + nv,
             quaternion: perturb(&quaternion_from_euler(euler.x, euler.y, euler.z), &na),
         });
-        let mut load = cfg.track_load.then_some(r_l + nl);
+        let q = cfg.load_quantum_m;
+        let quantise = |p: Vector3<f64>| {
+            if q > 0.0 {
+                p.map(|c| (c / q).round() * q)
+            } else {
+                p
+            }
+        };
+        let mut load = (cfg.track_load && load_due).then_some(quantise(r_l + nl));
         let mut vo = false;
         let mut lo = false;
         // Random dropouts and outliers, per body.
