@@ -40,14 +40,11 @@ fn frame(t: f64) -> (VehicleSample, LoadSample, Input) {
     )
 }
 
-fn bench(c: &mut Criterion) {
-    let cfg = EstimatorConfig {
-        command_delay: 0.01,
-        ..EstimatorConfig::default()
-    };
+/// An estimator with `cfg` after 2 s of samples and commands (tracks and the command
+/// history full), and the next sample's index.
+fn warmed_up(cfg: EstimatorConfig) -> (Estimator, u64) {
     let mut est = Estimator::new(cfg, Params::default()).unwrap();
     let mut k: u64 = 0;
-    // Warm up: fill the tracks and the command history.
     for _ in 0..400 {
         let t = k as f64 / 200.0;
         let (v, l, u) = frame(t);
@@ -56,6 +53,15 @@ fn bench(c: &mut Criterion) {
         est.note_command(t + 0.02, &u);
         k += 1;
     }
+    (est, k)
+}
+
+fn bench(c: &mut Criterion) {
+    let cfg = EstimatorConfig {
+        command_delay: 0.01,
+        ..EstimatorConfig::default()
+    };
+    let (mut est, mut k) = warmed_up(cfg);
     c.bench_function("estimator update (vehicle + load + predict 30 ms)", |b| {
         b.iter(|| {
             let t = k as f64 / 200.0;
@@ -77,16 +83,7 @@ fn bench(c: &mut Criterion) {
 
 /// One vehicle sample (and the command after it) at 200 Hz into an estimator with `cfg`.
 fn vehicle_push(c: &mut Criterion, name: &str, cfg: EstimatorConfig) {
-    let mut est = Estimator::new(cfg, Params::default()).unwrap();
-    let mut k: u64 = 0;
-    for _ in 0..400 {
-        let t = k as f64 / 200.0;
-        let (v, l, u) = frame(t);
-        est.push_vehicle(&v);
-        est.push_load(&l);
-        est.note_command(t + 0.02, &u);
-        k += 1;
-    }
+    let (mut est, mut k) = warmed_up(cfg);
     c.bench_function(name, |b| {
         b.iter(|| {
             let t = k as f64 / 200.0;

@@ -111,6 +111,16 @@ CASES = [
      lambda m: m.timesync_encode(0, 12387500000)),
     ("TIMESYNC_LOCKSTEP_REPLY", 255, 190, 29,
      lambda m: m.timesync_encode(12387500000, 12387500000)),
+    # A payload's own telemetry (ArduPilot's SIM_SLUP: system 2, component 35) and the
+    # autopilot's local origin, as GPS_GLOBAL_ORIGIN and as HOME_POSITION (issue 15).
+    ("GLOBAL_POSITION_INT_PAYLOAD", 2, 35, 30,
+     lambda m: m.global_position_int_encode(12300, -353632610, 1491652300, 585250, 1250,
+                                            12, -34, 5, 65535)),
+    ("GPS_GLOBAL_ORIGIN_SAMPLE", 1, 1, 31,
+     lambda m: m.gps_global_origin_encode(-353632610, 1491652300, 584000, 12300000)),
+    ("HOME_POSITION_SAMPLE", 1, 1, 32,
+     lambda m: m.home_position_encode(-353632610, 1491652300, 584000, 1.5, -2.0, 0.25,
+                                      [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 12300000)),
 ]
 
 

@@ -53,6 +53,10 @@ const AUTOPILOT_VERSION_SAMPLE: &str =
     "fd1400001801019400004020020000000000080706050403020100000d017cde";
 const SET_POSITION_TARGET_LOCAL_NED_POSITION: &str = "fd35000019ffbe540000b80b00000000c03f000000c00000a0bf0000000000000000000000000000000000000000000000000000000000000000f80d010101ab13";
 const SET_POSITION_TARGET_LOCAL_NED_VELOCITY: &str = "fd3500001affbe540000b80b00000000000000000000000000000000003f000080be0000003e0000000000000000000000000000003f00000000c709010101ce29";
+const GLOBAL_POSITION_INT_PAYLOAD: &str =
+    "fd1c00001e02232100000c3000009efeebeacccee85822ee0800e20400000c00deff0500ffffe955";
+const GPS_GLOBAL_ORIGIN_SAMPLE: &str = "fd0f00001f01013100009efeebeacccee85840e90800e0aebb6a65";
+const HOME_POSITION_SAMPLE: &str = "fd370000200101f200009efeebeacccee85840e908000000c03f000000c00000803e0000803f000000000000000000000000000000000000000000000000e0aebb6c52";
 // MAVLink 1 (pymavlink v10 dialect).
 const HEARTBEAT_PX4_V1: &str = "fe090301010000000600020c81040376d1";
 
@@ -629,7 +633,7 @@ fn constants_match_the_pymavlink_script() {
     let src = include_str!("link_golden.rs");
     let text = String::from_utf8(out.stdout).unwrap();
     let consts: Vec<&str> = text.lines().filter(|l| l.starts_with("const ")).collect();
-    assert_eq!(consts.len(), 30);
+    assert_eq!(consts.len(), 33);
     // rustfmt may wrap long constants: compare with whitespace removed.
     let squash = |s: &str| s.split_whitespace().collect::<String>();
     let src = squash(src);
@@ -639,4 +643,74 @@ fn constants_match_the_pymavlink_script() {
             "golden constant out of date: {line}"
         );
     }
+}
+
+#[test]
+fn global_position_int_from_a_payload() {
+    let msg = MavMessage::GLOBAL_POSITION_INT(apm::GLOBAL_POSITION_INT_DATA {
+        time_boot_ms: 12300,
+        lat: -353632610,
+        lon: 1491652300,
+        alt: 585250,
+        relative_alt: 1250,
+        vx: 12,
+        vy: -34,
+        vz: 5,
+        hdg: 65535,
+    });
+    check(GLOBAL_POSITION_INT_PAYLOAD, hdr(2, 35, 30), &msg);
+    let Inbound::GlobalPosition(g) = inbound(GLOBAL_POSITION_INT_PAYLOAD) else {
+        panic!()
+    };
+    assert_eq!((g.sysid, g.compid, g.time_boot_ms), (2, 35, 12300));
+    assert!((g.lat_deg - -35.363261).abs() < 1e-12 && (g.lon_deg - 149.16523).abs() < 1e-12);
+    assert!((g.alt_m - 585.25).abs() < 1e-12);
+    assert_eq!(g.velocity_ned, [0.12, -0.34, 0.05]);
+}
+
+#[test]
+fn gps_global_origin_and_home_position_from_the_autopilot() {
+    let origin = MavMessage::GPS_GLOBAL_ORIGIN(apm::GPS_GLOBAL_ORIGIN_DATA {
+        latitude: -353632610,
+        longitude: 1491652300,
+        altitude: 584000,
+        time_usec: 12300000,
+    });
+    check(GPS_GLOBAL_ORIGIN_SAMPLE, hdr(1, 1, 31), &origin);
+    let Inbound::GlobalOrigin(o) = inbound(GPS_GLOBAL_ORIGIN_SAMPLE) else {
+        panic!()
+    };
+    assert_eq!((o.sysid, o.home_ned), (1, None));
+    assert!((o.lat_deg - -35.363261).abs() < 1e-12 && (o.alt_m - 584.0).abs() < 1e-12);
+    let home = MavMessage::HOME_POSITION(apm::HOME_POSITION_DATA {
+        latitude: -353632610,
+        longitude: 1491652300,
+        altitude: 584000,
+        x: 1.5,
+        y: -2.0,
+        z: 0.25,
+        q: [1.0, 0.0, 0.0, 0.0],
+        approach_x: 0.0,
+        approach_y: 0.0,
+        approach_z: 0.0,
+        time_usec: 12300000,
+    });
+    check(HOME_POSITION_SAMPLE, hdr(1, 1, 32), &home);
+    let Inbound::GlobalOrigin(h) = inbound(HOME_POSITION_SAMPLE) else {
+        panic!()
+    };
+    assert_eq!(h.home_ned, Some([1.5, -2.0, 0.25]));
+}
+
+#[test]
+fn a_latitude_beyond_the_pole_is_refused_by_name() {
+    let msg = MavMessage::GLOBAL_POSITION_INT(apm::GLOBAL_POSITION_INT_DATA {
+        lat: 900_000_001,
+        ..Default::default()
+    });
+    let e = m::decode(&hdr(2, 35, 0), &msg).unwrap_err().to_string();
+    assert!(
+        e.contains("GLOBAL_POSITION_INT") && e.contains("lat"),
+        "{e}"
+    );
 }

@@ -218,6 +218,25 @@ fn a_cable_30_percent_longer_than_configured() {
     assert!(f.load_mm < 2.0 * PAPER_LOAD_MM, "load {:.2} mm", f.load_mm);
 }
 
+/// `slung demo --lockstep` with `cfg`: the built-in SITL and fly on loopback UDP, the
+/// 35 s figure-eight between take-off and landing.
+async fn demo_lockstep(cfg: &Config) -> slung::demo::DemoResult {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = slung::demo::DemoOptions {
+        controller: slung::cli::build_controller(cfg, ControllerKind::Mpc, "riccati").unwrap(),
+        lqr: slung::cli::build_controller(cfg, ControllerKind::Lqr, "riccati").unwrap(),
+        trajectory: Box::new(FigureEight::default()),
+        duration_s: 35.0,
+        out_dir: dir.path().to_path_buf(),
+        status_line: false,
+        lockstep: true,
+        realtime: false,
+    };
+    slung::demo::run(cfg, opts, std::future::pending())
+        .await
+        .unwrap()
+}
+
 /// Over MAVLink: `slung demo --lockstep` (the built-in SITL and `fly` on loopback UDP) with
 /// the SITL's mocap sending the vehicle only and fly's estimator on the observer: the full
 /// sequence from the ground (take-off with the load resting beside the feet, the 35 s
@@ -227,20 +246,7 @@ async fn the_demo_flies_the_untracked_load_over_mavlink() {
     let mut cfg = Config::default();
     cfg.estimator.load_source = LoadSource::Observer;
     cfg.sitl.mocap.track_load = false;
-    let dir = tempfile::tempdir().unwrap();
-    let opts = slung::demo::DemoOptions {
-        controller: slung::cli::build_controller(&cfg, ControllerKind::Mpc, "riccati").unwrap(),
-        lqr: slung::cli::build_controller(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
-        trajectory: Box::new(FigureEight::default()),
-        duration_s: 35.0,
-        out_dir: dir.path().to_path_buf(),
-        status_line: false,
-        lockstep: true,
-        realtime: false,
-    };
-    let r = slung::demo::run(&cfg, opts, std::future::pending())
-        .await
-        .unwrap();
+    let r = demo_lockstep(&cfg).await;
     let e = &r.report.estimator;
     println!(
         "demo, load not tracked: load {:.2} mm, vehicle {:.2} mm, max swing {:.1} deg, load lifted to {:.2} m; observer {:?}; load samples seen {}",
@@ -401,4 +407,120 @@ fn replay_reruns_a_tracked_flight_with_the_observer() {
     );
     assert!(max <= 0.25, "max {max:.3} m (the lift-off transient)");
     assert!(o["rms_vehicle_position_m"].as_f64().unwrap() < 0.002);
+}
+
+/// fly's routing of a payload's own telemetry (`load_source = "payload"`): its
+/// GLOBAL_POSITION_INT is refused, by name, until the autopilot's local origin is known,
+/// then put into that frame (GPS_GLOBAL_ORIGIN; HOME_POSITION with home's local position
+/// otherwise), and dated by its arrival. Other systems' positions stay refused.
+#[test]
+fn the_payloads_position_is_put_into_the_autopilots_local_frame() {
+    use slung::fly::intake::{Router, Taken};
+    use slung::fly::rejects::Reject;
+    use slung::link::messages::{GlobalOrigin, GlobalPositionInt, Inbound};
+    use slung::model::geo::{self, Geodetic};
+    let fly = slung::fly::config::FlyConfig::default();
+    let mut router = Router::new(&fly, LoadSource::Payload);
+    let origin = Geodetic {
+        lat_deg: -35.363261,
+        lon_deg: 149.16523,
+        alt_m: 584.0,
+    };
+    let r_true = nalgebra::Vector3::new(3.0, -2.0, -1.25);
+    let at = |r: &nalgebra::Vector3<f64>, sysid: u8| {
+        let g = geo::geodetic(&origin, r);
+        // As sent: 1e-7° and mm.
+        Inbound::GlobalPosition(GlobalPositionInt {
+            sysid,
+            compid: 35,
+            time_boot_ms: 1000,
+            lat_deg: (g.lat_deg * 1e7).round() * 1e-7,
+            lon_deg: (g.lon_deg * 1e7).round() * 1e-7,
+            alt_m: (g.alt_m * 1e3).round() * 1e-3,
+            velocity_ned: [0.0; 3],
+        })
+    };
+    let p = fly.payload_system_id;
+    assert_eq!(
+        router.take(1.0, p, &at(&r_true, p), Some(1)),
+        Err(Reject::NoOrigin)
+    );
+    assert!(Reject::NoOrigin.as_str().contains("GPS_GLOBAL_ORIGIN"));
+    // HOME_POSITION: home 1.5 m north of the origin.
+    let home = geo::geodetic(&origin, &nalgebra::Vector3::new(1.5, 0.0, 0.0));
+    let home_msg = Inbound::GlobalOrigin(GlobalOrigin {
+        sysid: 1,
+        lat_deg: home.lat_deg,
+        lon_deg: home.lon_deg,
+        alt_m: home.alt_m,
+        home_ned: Some([1.5, 0.0, 0.0]),
+    });
+    assert_eq!(router.take(1.1, 1, &home_msg, Some(1)), Ok(None));
+    let Ok(Some(Taken::Load(l))) = router.take(1.2, p, &at(&r_true, p), Some(1)) else {
+        panic!("a load sample once the origin is known")
+    };
+    assert!((l.position - r_true).norm() < 0.02, "{}", l.position);
+    assert_eq!((l.t_stamp, l.t_arrival), (None, 1.2));
+    // GPS_GLOBAL_ORIGIN is the frame's origin itself, and a later HOME_POSITION does not
+    // move it.
+    let origin_msg = Inbound::GlobalOrigin(GlobalOrigin {
+        sysid: 1,
+        lat_deg: origin.lat_deg,
+        lon_deg: origin.lon_deg,
+        alt_m: origin.alt_m,
+        home_ned: None,
+    });
+    router.take(1.3, 1, &origin_msg, Some(1)).unwrap();
+    let shifted = Inbound::GlobalOrigin(GlobalOrigin {
+        home_ned: Some([10.0, 0.0, 0.0]),
+        ..match home_msg {
+            Inbound::GlobalOrigin(h) => h,
+            _ => unreachable!(),
+        }
+    });
+    router.take(1.4, 1, &shifted, Some(1)).unwrap();
+    let Ok(Some(Taken::Load(l))) = router.take(1.5, p, &at(&r_true, p), Some(1)) else {
+        panic!()
+    };
+    // 1e-7° is 1.1 cm north, 0.9 cm east here; the altitude's mm.
+    assert!((l.position - r_true).norm() < 0.012, "{}", l.position);
+    // Another system's position, or any origin not from the autopilot, is not used.
+    assert_eq!(
+        router.take(1.6, 7, &at(&r_true, 7), Some(1)),
+        Err(Reject::VehicleSender)
+    );
+}
+
+/// Over MAVLink: `slung demo --lockstep` with the SITL's mocap sending the vehicle only and
+/// its payload reporting GLOBAL_POSITION_INT at 10 Hz (1e-7°, mm) under system 2, the
+/// autopilot its GPS_GLOBAL_ORIGIN: fly's estimator on `load_source = "payload"` fuses the
+/// payload with the vehicle's motion through the whole sequence.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_demo_flies_on_the_payloads_own_telemetry() {
+    let mut cfg = Config::default();
+    cfg.estimator.load_source = LoadSource::Payload;
+    cfg.sitl.mocap.track_load = false;
+    cfg.sitl.payload.enabled = true;
+    let r = demo_lockstep(&cfg).await;
+    let e = &r.report.estimator;
+    println!(
+        "demo on the payload's telemetry: load {:.2} mm, vehicle {:.2} mm, max swing {:.1} deg; load samples {}; observer {:?}; refused before the origin {}",
+        r.metrics.mean_abs_x_err_load_mm,
+        r.metrics.mean_abs_x_err_vehicle_mm,
+        r.metrics.max_swing_deg,
+        e.load.summary(),
+        e.observer,
+        r.report.rejected.no_origin
+    );
+    assert_eq!(r.report.failsafe, None, "phases {:?}", r.report.phases);
+    assert!(r.disarmed && r.load_lowered && r.max_load_height_m > 0.3);
+    // 10 Hz over a flight of about a minute, nearly all of them used.
+    assert!(e.load.accepted > 400, "{}", e.load.summary());
+    assert!(e.observer.load_updates > 300, "{:?}", e.observer);
+    assert_eq!(e.observer.divergences, 0);
+    assert!(
+        r.metrics.mean_abs_x_err_load_mm <= PAPER_LOAD_MM,
+        "load {:.2} mm",
+        r.metrics.mean_abs_x_err_load_mm
+    );
 }

@@ -182,6 +182,28 @@ fn check_inbound(inb: &Inbound) {
             }
         }
         Inbound::SysStatus(_) => {}
+        Inbound::GlobalPosition(g) => {
+            finite_within(g.lat_deg, 90.0);
+            finite_within(g.lon_deg, 180.0);
+            g.velocity_ned.iter().for_each(|&v| finite_within(v, 328.0));
+            // Whatever the payload says, its NED position is finite (the origin is valid).
+            let o = slung::model::geo::Geodetic {
+                lat_deg: 47.0,
+                lon_deg: 8.5,
+                alt_m: 400.0,
+            };
+            let p = slung::model::geo::Geodetic {
+                lat_deg: g.lat_deg,
+                lon_deg: g.lon_deg,
+                alt_m: g.alt_m,
+            };
+            assert!(slung::model::geo::ned(&o, &p).iter().all(|c| c.is_finite()));
+        }
+        Inbound::GlobalOrigin(o) => {
+            finite_within(o.lat_deg, 90.0);
+            finite_within(o.lon_deg, 180.0);
+            o.home_ned.iter().flatten().for_each(|&v| finite_within(v, P));
+        }
         Inbound::ParamValue(p) => {
             assert!(!p.name.is_empty() && p.name.len() <= 16);
             assert!(p.name.bytes().all(|b| b.is_ascii_graphic()));

@@ -161,6 +161,9 @@ pub(super) fn run_fly(a: FlyArgs) -> Result<(), CliError> {
     println!("{}", report.rejected.summary());
     println!("vehicle samples: {}", report.estimator.vehicle.summary());
     println!("load samples: {}", report.estimator.load.summary());
+    if report.estimator.observer.starts > 0 {
+        println!("observer: {}", report.estimator.observer.summary());
+    }
     if let (Some(p), Some(n)) = (&a.record, report.tlog_records) {
         println!("wrote {} ({n} packets)", p.display());
     }
@@ -235,6 +238,10 @@ pub(super) fn run_demo(a: DemoArgs) -> Result<(), CliError> {
         v["latency"] = serde_json::to_value(r.report.latency).expect("latency serialises");
         v["phases"] = phases.into();
         v["sensors"] = "mocap".into();
+        if r.report.estimator.observer.starts > 0 {
+            v["observer"] =
+                serde_json::to_value(r.report.estimator.observer).expect("observer serialises");
+        }
         println!("{v}");
     } else {
         let m = &r.metrics;

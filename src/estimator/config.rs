@@ -44,7 +44,16 @@ pub enum LoadSource {
     /// No load measurement: the model-based observer infers the swing from the vehicle's
     /// motion and the commands sent ([`super::observer`]); load samples are ignored.
     Observer,
+    /// The payload's own telemetry: GLOBAL_POSITION_INT from `[fly] payload_system_id`,
+    /// in the vehicle's local NED frame (through its GPS_GLOBAL_ORIGIN or HOME_POSITION),
+    /// about 10 Hz and centimetre-grade, fused with the observer (`load_position_sigma`,
+    /// default 0.01 m). Mocap load samples are not used.
+    Payload,
 }
+
+/// The load's position noise assumed for `load_source = "payload"` unless
+/// `load_position_sigma` says otherwise [m]: GLOBAL_POSITION_INT's 1e-7° is 1.1 cm.
+pub const PAYLOAD_POSITION_SIGMA_M: f64 = 0.01;
 
 /// Settings of [`crate::estimator::Estimator`]. TOML section `[estimator]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -111,7 +120,7 @@ pub struct EstimatorConfig {
     pub max_prediction: f64,
     /// Autopilot ATTITUDE rates older than this give way to the last commanded rates [s].
     pub rates_max_age: f64,
-    /// Where the load's state comes from: "mocap" (default; its own samples) or "observer" (inferred from the vehicle's motion, no load samples) [-].
+    /// Where the load's state comes from: "mocap" (default; its own samples), "observer" (inferred from the vehicle's motion, no load samples) or "payload" (the payload's own GLOBAL_POSITION_INT, fused with the observer) [-].
     pub load_source: LoadSource,
     /// Estimate the state with the model-based observer (an EKF on eq. 19) rather than per-body tracks; always on with load_source = "observer" [-].
     pub model_filter: bool,
@@ -203,13 +212,16 @@ impl EstimatorConfig {
     /// Whether the model-based observer estimates the state (`model_filter`, or implied by
     /// `load_source = "observer"`).
     pub fn uses_observer(&self) -> bool {
-        self.model_filter || self.load_source == LoadSource::Observer
+        self.model_filter || self.load_source != LoadSource::Mocap
     }
 
     /// The settings as the load's track sees them: `position_sigma` is the load's.
     pub fn for_load(&self) -> EstimatorConfig {
         EstimatorConfig {
-            position_sigma: self.load_position_sigma.unwrap_or(self.position_sigma),
+            position_sigma: self.load_position_sigma.unwrap_or(match self.load_source {
+                LoadSource::Payload => PAYLOAD_POSITION_SIGMA_M,
+                _ => self.position_sigma,
+            }),
             ..self.clone()
         }
     }

@@ -97,6 +97,8 @@ pub struct Estimator {
     obs_stats: ObserverStats,
     /// The observer's divergence test failed: the estimate stays stale until a reset.
     obs_diverged: bool,
+    /// A load sample newer than the observer, waiting for the vehicle (time [s], NED [m]).
+    pending_load: Option<(f64, [f64; 3])>,
     /// Time of the last load sample that hung at cable length or rested on the ground
     /// (NEG_INFINITY before the first load sample) [s].
     load_plausible_at: f64,
@@ -124,6 +126,7 @@ impl Estimator {
             obs: None,
             obs_stats: ObserverStats::default(),
             obs_diverged: false,
+            pending_load: None,
             load_plausible_at: f64::NEG_INFINITY,
         })
     }
@@ -149,6 +152,7 @@ impl Estimator {
             obs: None,
             obs_stats: ObserverStats::default(),
             obs_diverged: false,
+            pending_load: None,
             load_plausible_at: f64::NEG_INFINITY,
         };
     }
@@ -301,7 +305,7 @@ impl Estimator {
     /// off the ground, for longer than `max_slack_s` at `t` [s]: l is wrong (or the cable
     /// caught). The estimate is then stale, the failsafe's cue.
     pub fn cable_mismatch(&self, t: f64) -> bool {
-        self.cfg.load_source == LoadSource::Mocap
+        self.cfg.load_source != LoadSource::Observer
             && self.load.last_accepted - self.load_plausible_at > self.cfg.max_slack_s
             && t >= self.load.last_accepted
     }
@@ -550,6 +554,15 @@ impl Estimator {
             self.start_observer(t);
             return;
         }
+        if let Some((tl, pl)) = self.pending_load.take_if(|p| p.0 <= t) {
+            self.obs = Some(o);
+            self.fuse_load(tl, pl);
+            let Some(next) = self.obs.take() else {
+                self.start_observer(t);
+                return;
+            };
+            o = next;
+        }
         if self.observer_to(&mut o, t) {
             let noise = self.cfg.observer_noise();
             // The test runs while the load hangs: on the ground and while the load rests
@@ -600,10 +613,25 @@ impl Estimator {
 
     /// Fuse the load sample just accepted at `t` (load measured by mocap).
     fn observe_load(&mut self, t: f64) {
-        let Some(mut o) = self.obs.take() else {
+        let pos = self.load.last_pos;
+        let Some(o) = self.obs.as_ref() else {
             // The observer starts on a vehicle sample, once the load is known.
             return;
         };
+        if t > o.t + 1e-9 {
+            // Newer than the newest vehicle sample (an unstamped payload sample dated by
+            // its arrival, say): fused once a vehicle sample reaches its time, so that the
+            // vehicle's samples stay in order.
+            self.pending_load = Some((t, pos));
+            return;
+        }
+        self.fuse_load(t, pos);
+    }
+
+    /// Fuse the load position `pos` (NED [m]) measured at `t` [s] ≤ the observer's time
+    /// (or equal to it after [`Self::observer_to`]).
+    fn fuse_load(&mut self, t: f64, pos: [f64; 3]) {
+        let Some(mut o) = self.obs.take() else { return };
         if self.observer_to(&mut o, t) {
             o.set_load_resting(
                 self.slack_for_observer(&o.x, t),
@@ -614,7 +642,7 @@ impl Estimator {
                 o.hang_load_below(sp, sv);
             } else {
                 let noise = self.load_cfg.observer_noise();
-                o.update_load(&self.params, &self.load.last_pos, &noise);
+                o.update_load(&self.params, &pos, &noise);
                 self.obs_stats.load_updates += 1;
             }
         }

@@ -133,6 +133,23 @@ const REJECTION_WORDS: [[&str; 6]; 2] = [
     ],
 ];
 
+impl ObserverStats {
+    /// One line for the end-of-run summary.
+    pub fn summary(&self) -> String {
+        format!(
+            "{} vehicle and {} load updates, {} out of sequence, {} starts, {} divergences; mean NIS per dof max {:.2}, innovation bias max {:.1}, |d_z| max {:.2} m/s²",
+            self.vehicle_updates,
+            self.load_updates,
+            self.out_of_sequence,
+            self.starts,
+            self.divergences,
+            self.nis_mean_max,
+            self.bias_max,
+            self.disturbance_max
+        )
+    }
+}
+
 impl BodyStats {
     /// Every rejection counter with its reason in words; `load` picks the load's words.
     pub fn rejections(&self, load: bool) -> [(&'static str, u64); 6] {

@@ -132,6 +132,8 @@ pub struct FlyConfig {
     pub vehicle_component_id: u8,
     /// Mocap component id of the load [-].
     pub load_component_id: u8,
+    /// With `[estimator] load_source = "payload"`: the system id of the payload's own autopilot, whose GLOBAL_POSITION_INT is the load's position (ArduPilot's simulated payload: SIM_SLUP_SYSID, 2) [-].
+    pub payload_system_id: u8,
     /// Where the vehicle's pose comes from: `mocap` (ATT_POS_MOCAP / ODOMETRY /
     /// VISION_POSITION_ESTIMATE from the mocap ids, default) or `autopilot` (the
     /// autopilot's LOCAL_POSITION_NED + ATTITUDE, or its ODOMETRY). The load always comes
@@ -182,6 +184,7 @@ impl Default for FlyConfig {
             mocap_system_id: 200,
             vehicle_component_id: 1,
             load_component_id: 2,
+            payload_system_id: 2,
             vehicle_source: VehicleSource::Mocap,
             clock: ClockKind::Wall,
             telemetry_rate_hz: 10.0,

@@ -5,14 +5,22 @@
 //! clock ([`ClockMap`]), and the body rates of ATTITUDE. `fly`'s I/O loop and `slung
 //! replay` share it, so a replay feeds its estimator exactly what `fly`'s was fed.
 //!
+//! With `[estimator] load_source = "payload"`, the load's position is the payload's own
+//! GLOBAL_POSITION_INT (from `[fly] payload_system_id`), put into the autopilot's local
+//! NED frame through its GPS_GLOBAL_ORIGIN (or, failing that, HOME_POSITION and home's
+//! local position); until one of them has arrived such samples are refused, by name
+//! ([`Reject::NoOrigin`]). They carry the payload's own boot time, so they are dated by
+//! their arrival.
+//!
 //! Input: a decoded message, its header's system id and its arrival time on the ground
 //! clock [s]. Frames: NED inertial, FRD body.
 
 use super::clock::ClockMap;
 use super::config::{FlyConfig, VehicleSource};
 use super::rejects::{screen, AllowList, Reject};
-use crate::estimator::{Estimator, LoadSample, VehicleSample};
+use crate::estimator::{Estimator, LoadSample, LoadSource, VehicleSample};
 use crate::link::messages::{Inbound, PoseFrame};
+use crate::model::geo::{self, Geodetic};
 use nalgebra::Vector3;
 
 /// One thing for the estimator.
@@ -57,6 +65,11 @@ pub struct Router {
     autopilot_clock: ClockMap,
     /// The autopilot's last ATTITUDE: time_boot_ms and quaternion.
     attitude: Option<(u32, [f64; 4])>,
+    /// `load_source = "payload"`: the payload's system id.
+    payload_system: Option<u8>,
+    /// The autopilot's local NED origin, and whether it came from GPS_GLOBAL_ORIGIN (which
+    /// a HOME_POSITION does not replace).
+    origin: Option<(Geodetic, bool)>,
 }
 
 /// How far apart a LOCAL_POSITION_NED and the ATTITUDE it is joined with may be, in
@@ -64,20 +77,29 @@ pub struct Router {
 const JOIN_MS: u32 = 50;
 
 impl Router {
-    /// The routing of `[fly]`.
-    pub fn new(fly: &FlyConfig) -> Self {
+    /// The routing of `[fly]`, for the estimator's `load_source`.
+    pub fn new(fly: &FlyConfig, load_source: LoadSource) -> Self {
+        let payload_system = (load_source == LoadSource::Payload).then_some(fly.payload_system_id);
         Router {
             allow: AllowList {
                 mocap_system: fly.mocap_system_id,
                 vehicle_component: fly.vehicle_component_id,
                 load_component: fly.load_component_id,
                 autopilot_system: None,
+                payload_system,
             },
             from_autopilot: fly.vehicle_source == VehicleSource::Autopilot,
             mocap_clock: ClockMap::with_latency(fly.mocap_latency_s),
             autopilot_clock: ClockMap::default(),
             attitude: None,
+            payload_system,
+            origin: None,
         }
+    }
+
+    /// The autopilot's local NED origin, once GPS_GLOBAL_ORIGIN or HOME_POSITION told it.
+    pub fn origin(&self) -> Option<Geodetic> {
+        self.origin.map(|o| o.0)
     }
 
     /// What `inbound` from system `sysid` (its header's), arrived at `t` [s], gives the
@@ -120,7 +142,7 @@ impl Router {
                     } else {
                         vehicle(ts, m.position_ned, m.q)
                     }
-                } else if m.compid == load_component {
+                } else if m.compid == load_component && self.payload_system.is_none() {
                     Some(Taken::Load(LoadSample {
                         t_stamp: ts,
                         t_arrival: t,
@@ -155,6 +177,41 @@ impl Router {
                     && o.frame == PoseFrame::LocalNed =>
             {
                 vehicle(self.autopilot_time(o.time_usec, t)?, o.position, o.q)
+            }
+            Inbound::GlobalOrigin(g) if Some(g.sysid) == autopilot => {
+                let point = Geodetic {
+                    lat_deg: g.lat_deg,
+                    lon_deg: g.lon_deg,
+                    alt_m: g.alt_m,
+                };
+                match g.home_ned {
+                    None => self.origin = Some((point, true)),
+                    Some(h) if !matches!(self.origin, Some((_, true))) => {
+                        // Home lies at `h` in the local frame: the origin at −h from home.
+                        let back = -Vector3::from(h);
+                        self.origin = Some((geo::geodetic(&point, &back), false));
+                    }
+                    Some(_) => {}
+                }
+                None
+            }
+            Inbound::GlobalPosition(g) if self.payload_system == Some(g.sysid) => {
+                let Some((origin, _)) = self.origin else {
+                    return Err(Reject::NoOrigin);
+                };
+                let r = geo::ned(
+                    &origin,
+                    &Geodetic {
+                        lat_deg: g.lat_deg,
+                        lon_deg: g.lon_deg,
+                        alt_m: g.alt_m,
+                    },
+                );
+                Some(Taken::Load(LoadSample {
+                    t_stamp: None,
+                    t_arrival: t,
+                    position: r,
+                }))
             }
             _ => None,
         })

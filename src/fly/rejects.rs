@@ -31,6 +31,9 @@ pub enum Reject {
     InvalidFields,
     /// A mocap timestamp that jumps ahead of the stream's clock (see `fly::run`'s clock map).
     ImplausibleTime,
+    /// A payload's GLOBAL_POSITION_INT before the autopilot's local origin is known (no
+    /// GPS_GLOBAL_ORIGIN or HOME_POSITION yet): it cannot be put into the local frame.
+    NoOrigin,
 }
 
 impl Reject {
@@ -45,6 +48,9 @@ impl Reject {
             }
             Reject::InvalidFields => "message with invalid fields (NaN, infinity, out of range)",
             Reject::ImplausibleTime => "mocap sample with an implausible timestamp",
+            Reject::NoOrigin => {
+                "payload position before the autopilot's local origin is known (no GPS_GLOBAL_ORIGIN or HOME_POSITION yet)"
+            }
         }
     }
 }
@@ -65,6 +71,8 @@ pub struct Rejections {
     pub invalid_fields: u64,
     /// Mocap samples with a timestamp jumping ahead of the stream's clock.
     pub implausible_time: u64,
+    /// Payload positions before the autopilot's local origin was known.
+    pub no_origin: u64,
     /// Unsigned frames refused by the signing policy (all links).
     pub unsigned: u64,
     /// Signed frames with a wrong signature (all links).
@@ -87,6 +95,7 @@ impl Rejections {
             Reject::ForeignReply => &mut self.foreign_reply,
             Reject::InvalidFields => &mut self.invalid_fields,
             Reject::ImplausibleTime => &mut self.implausible_time,
+            Reject::NoOrigin => &mut self.no_origin,
         };
         *c += 1;
     }
@@ -106,7 +115,7 @@ impl Rejections {
     }
 
     /// Every counter with its reason in words.
-    pub fn by_reason(&self) -> [(&'static str, u64); 9] {
+    pub fn by_reason(&self) -> [(&'static str, u64); 10] {
         [
             (Reject::VehicleSender.as_str(), self.vehicle_sender),
             (Reject::Unpinned.as_str(), self.unpinned),
@@ -114,6 +123,7 @@ impl Rejections {
             (Reject::ForeignReply.as_str(), self.foreign_reply),
             (Reject::InvalidFields.as_str(), self.invalid_fields),
             (Reject::ImplausibleTime.as_str(), self.implausible_time),
+            (Reject::NoOrigin.as_str(), self.no_origin),
             ("unsigned frame (signing on)", self.unsigned),
             ("frame with a bad signature", self.bad_signature),
             ("replayed signed frame (old timestamp)", self.replayed),
@@ -167,6 +177,8 @@ pub struct AllowList {
     pub load_component: u8,
     /// The discovered autopilot's system id (`None` before its first heartbeat).
     pub autopilot_system: Option<u8>,
+    /// `[fly] payload_system_id`, with `load_source = "payload"`: its GLOBAL_POSITION_INT.
+    pub payload_system: Option<u8>,
 }
 
 /// Whether a decoded message from `sysid` (header) passes the id allow-lists; `Err` says
@@ -194,6 +206,7 @@ pub fn screen(allow: &AllowList, sysid: u8, msg: &Inbound) -> Result<(), Reject>
             Ok(())
         }
         Inbound::Odometry(_) | Inbound::Vision(_) => Err(Reject::MocapSender),
+        Inbound::GlobalPosition(g) if allow.payload_system == Some(g.sysid) => Ok(()),
         _ if sysid == allow.mocap_system => Ok(()),
         _ => match allow.autopilot_system {
             Some(a) if a != sysid => Err(match msg {
@@ -216,6 +229,7 @@ mod tests {
             vehicle_component: 1,
             load_component: 2,
             autopilot_system: Some(1),
+            payload_system: None,
         }
     }
 

@@ -335,7 +335,7 @@ pub async fn run(
 
     // What the estimator takes from each message: allow-lists, routing, the mocap and
     // autopilot clocks.
-    let mut intake = Router::new(&fly);
+    let mut intake = Router::new(&fly, settings.estimator.load_source);
     // Allow-lists (see `super::rejects`): what was refused, and its rate-limited log.
     let mut rejects = Rejections::default();
     // Systems other than the autopilot seen on the vehicle link (at most 256 ids).

@@ -8,6 +8,7 @@
 
 pub mod attitude;
 pub mod dynamics;
+pub mod geo;
 pub mod integrate;
 pub mod linear;
 pub mod params;

@@ -541,7 +541,7 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         est: Estimator::new(cfg.estimator.clone(), cfg.model).unwrap_or_else(|_| {
             Estimator::new(Default::default(), cfg.model).expect("default estimator")
         }),
-        router: Router::new(&cfg.fly),
+        router: Router::new(&cfg.fly, cfg.estimator.load_source),
         target: None,
     };
 

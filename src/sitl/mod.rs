@@ -12,6 +12,7 @@
 pub mod autopilot;
 pub mod mocap;
 pub mod netsim;
+pub mod payload;
 pub mod plant;
 pub mod server;
 pub mod vehicle;

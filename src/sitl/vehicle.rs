@@ -30,6 +30,9 @@ pub struct SitlConfig {
     pub autopilot: AutopilotSettings,
     /// Simulated motion capture: rate, noise, latency, dropouts, outliers, camera volume.
     pub mocap: MocapConfig,
+    /// The payload's own telemetry (GLOBAL_POSITION_INT) and the autopilot's
+    /// GPS_GLOBAL_ORIGIN; off by default.
+    pub payload: super::payload::PayloadTelemetry,
     /// Faults of the vehicle link from the SITL to the GCS (latency, loss).
     pub downlink: LinkFaults,
     /// Faults of the vehicle link from the GCS to the SITL (latency, loss).
@@ -52,6 +55,7 @@ impl Default for SitlConfig {
             plant: PlantSettings::default(),
             autopilot: AutopilotSettings::default(),
             mocap: MocapConfig::default(),
+            payload: Default::default(),
             downlink: LinkFaults::default(),
             uplink: LinkFaults::default(),
             start_airborne: false,
@@ -70,6 +74,7 @@ impl SitlConfig {
         self.plant.validate(&f("plant"))?;
         self.autopilot.validate(&f("autopilot"))?;
         self.mocap.validate(&f("mocap"))?;
+        self.payload.validate(&f("payload"))?;
         self.downlink.validate(&f("downlink"))?;
         self.uplink.validate(&f("uplink"))?;
         for (i, v) in self.start_position.iter().enumerate() {
@@ -133,6 +138,7 @@ pub struct Sim {
     plant: Plant,
     autopilot: Autopilot,
     mocap: Mocap,
+    payload: super::payload::Payload,
     down: DelayLine<Outgoing>,
     up: DelayLine<(MavHeader, MavMessage)>,
     cmd: Input,
@@ -168,6 +174,7 @@ impl Sim {
         Ok(Sim {
             plant: Plant::new(p, cfg.plant.clone(), state),
             mocap: Mocap::new(cfg.mocap.clone())?,
+            payload: super::payload::Payload::new(cfg.payload.clone()),
             down: DelayLine::new(cfg.downlink.clone()),
             up: DelayLine::new(cfg.uplink.clone()),
             h: 1.0 / cfg.plant.rate_hz,
@@ -245,6 +252,13 @@ impl Sim {
             if o.channel == Channel::Vehicle {
                 self.down.push(t, o);
             }
+        }
+        let ap_ids = (
+            self.cfg.autopilot.system_id,
+            self.cfg.autopilot.component_id,
+        );
+        for o in self.payload.tick(t, &state, ap_ids) {
+            self.down.push(t, o);
         }
         self.mocap.observe(t, &state.r, &state.euler, &state.r_load);
         while let Some(fr) = self.mocap.poll(t) {

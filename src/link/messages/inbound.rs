@@ -355,6 +355,88 @@ pub enum Inbound {
     StatusText(StatusTextChunk),
     /// SYS_STATUS: the pre-arm check's bits.
     SysStatus(SysStatusInfo),
+    /// GLOBAL_POSITION_INT: a geodetic position (a payload's own telemetry).
+    GlobalPosition(GlobalPositionInt),
+    /// GPS_GLOBAL_ORIGIN or HOME_POSITION: where the sender's local NED frame is.
+    GlobalOrigin(GlobalOrigin),
+}
+
+/// GLOBAL_POSITION_INT, validated: a geodetic position and its NED velocity.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GlobalPositionInt {
+    pub sysid: u8,
+    pub compid: u8,
+    /// The sender's boot time [ms].
+    pub time_boot_ms: u32,
+    /// Latitude [deg] (sent in 1e-7°, within ±90°).
+    pub lat_deg: f64,
+    /// Longitude [deg] (sent in 1e-7°, within ±180°).
+    pub lon_deg: f64,
+    /// Altitude above mean sea level [m] (sent in mm).
+    pub alt_m: f64,
+    /// Velocity north, east, down [m/s] (sent in cm/s).
+    pub velocity_ned: [f64; 3],
+}
+
+/// Where a sender's local NED frame lies: GPS_GLOBAL_ORIGIN (its EKF origin) or
+/// HOME_POSITION (home, and home's position in that frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GlobalOrigin {
+    pub sysid: u8,
+    /// Latitude [deg], longitude [deg], altitude above mean sea level [m] of the point.
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    pub alt_m: f64,
+    /// `None`: the point is the frame's origin (GPS_GLOBAL_ORIGIN); `Some`: it is home,
+    /// at this NED position in the frame (HOME_POSITION's x, y, z) [m].
+    pub home_ned: Option<[f64; 3]>,
+}
+
+/// GPS_GLOBAL_ORIGIN's or HOME_POSITION's point (latitude, longitude in 1e-7°, altitude
+/// in mm) and, for HOME_POSITION, home's local position `home` [m].
+fn rx_origin(
+    message: &'static str,
+    sysid: u8,
+    [lat, lon, alt]: [i32; 3],
+    home: Option<[f32; 3]>,
+) -> Result<GlobalOrigin, DecodeError> {
+    let (lat_deg, lon_deg) = rx_lat_lon(message, ["latitude", "longitude"], lat, lon)?;
+    Ok(GlobalOrigin {
+        sysid,
+        lat_deg,
+        lon_deg,
+        alt_m: f64::from(alt) * 1e-3,
+        home_ned: match home {
+            Some(h) => Some(rx3(message, ["x", "y", "z"], h, MAX_POSITION_M)?),
+            None => None,
+        },
+    })
+}
+
+/// Latitude and longitude in 1e-7° to degrees, within ±90° and ±180°.
+fn rx_lat_lon(
+    message: &'static str,
+    names: [&str; 2],
+    lat: i32,
+    lon: i32,
+) -> Result<(f64, f64), DecodeError> {
+    if lat.unsigned_abs() > 900_000_000 {
+        return Err(derr(
+            message,
+            names[0],
+            lat,
+            "must be within ±90° (±900000000 in 1e-7°)",
+        ));
+    }
+    if lon.unsigned_abs() > 1_800_000_000 {
+        return Err(derr(
+            message,
+            names[1],
+            lon,
+            "must be within ±180° (±1800000000 in 1e-7°)",
+        ));
+    }
+    Ok((f64::from(lat) * 1e-7, f64::from(lon) * 1e-7))
 }
 
 /// One STATUSTEXT chunk (MAVLink 2 long statustext: chunks with the same non-zero `id`
@@ -573,6 +655,31 @@ pub fn decode(header: &MavHeader, msg: &MavMessage) -> Result<Option<Inbound>, D
                 prearm_healthy: d.onboard_control_sensors_health.contains(bit),
             })
         }
+        MavMessage::GLOBAL_POSITION_INT(d) => {
+            const M: &str = "GLOBAL_POSITION_INT";
+            let (lat_deg, lon_deg) = rx_lat_lon(M, ["lat", "lon"], d.lat, d.lon)?;
+            Inbound::GlobalPosition(GlobalPositionInt {
+                sysid,
+                compid,
+                time_boot_ms: d.time_boot_ms,
+                lat_deg,
+                lon_deg,
+                alt_m: f64::from(d.alt) * 1e-3,
+                velocity_ned: [d.vx, d.vy, d.vz].map(|v| f64::from(v) * 1e-2),
+            })
+        }
+        MavMessage::GPS_GLOBAL_ORIGIN(d) => Inbound::GlobalOrigin(rx_origin(
+            "GPS_GLOBAL_ORIGIN",
+            sysid,
+            [d.latitude, d.longitude, d.altitude],
+            None,
+        )?),
+        MavMessage::HOME_POSITION(d) => Inbound::GlobalOrigin(rx_origin(
+            "HOME_POSITION",
+            sysid,
+            [d.latitude, d.longitude, d.altitude],
+            Some([d.x, d.y, d.z]),
+        )?),
         _ => return Ok(None),
     }))
 }
