@@ -524,3 +524,68 @@ async fn the_demo_flies_on_the_payloads_own_telemetry() {
         r.metrics.mean_abs_x_err_load_mm
     );
 }
+
+/// The payload lands in the autopilot's own local frame: ArduPilot's flat-Earth offset, not
+/// WGS-84's, once its HEARTBEAT says it is ArduPilot (10 m north, the two differ by 3.3 cm).
+#[test]
+fn the_payload_is_projected_as_the_autopilot_projects() {
+    use slung::fly::intake::{Router, Taken};
+    use slung::link::dialect::{MavState, MavType};
+    use slung::link::messages::{
+        AutopilotKind, GlobalOrigin, GlobalPositionInt, HeartbeatInfo, Inbound,
+    };
+    use slung::model::geo::{Geodetic, Projection};
+    let fly = slung::fly::config::FlyConfig::default();
+    let origin = Geodetic {
+        lat_deg: -35.363261,
+        lon_deg: 149.16523,
+        alt_m: 584.0,
+    };
+    let r = nalgebra::Vector3::new(10.0, 4.0, -1.5);
+    let g = Projection::ArduPilot.geodetic(&origin, &r);
+    let payload = Inbound::GlobalPosition(GlobalPositionInt {
+        sysid: fly.payload_system_id,
+        compid: 35,
+        time_boot_ms: 0,
+        lat_deg: g.lat_deg,
+        lon_deg: g.lon_deg,
+        alt_m: g.alt_m,
+        velocity_ned: [0.0; 3],
+    });
+    let origin_msg = Inbound::GlobalOrigin(GlobalOrigin {
+        sysid: 1,
+        lat_deg: origin.lat_deg,
+        lon_deg: origin.lon_deg,
+        alt_m: origin.alt_m,
+        home_ned: None,
+    });
+    let heartbeat = |autopilot| {
+        Inbound::Heartbeat(HeartbeatInfo {
+            sysid: 1,
+            compid: 1,
+            autopilot,
+            vehicle_type: MavType::MAV_TYPE_QUADROTOR,
+            base_mode: 0,
+            armed: false,
+            custom_mode: 0,
+            system_status: MavState::MAV_STATE_STANDBY,
+        })
+    };
+    let mut errors = Vec::new();
+    for kind in [AutopilotKind::ArduPilot, AutopilotKind::NotAnAutopilot] {
+        let mut router = Router::new(&fly, LoadSource::Payload);
+        router.take(0.0, 1, &heartbeat(kind), Some(1)).unwrap();
+        router.take(0.1, 1, &origin_msg, Some(1)).unwrap();
+        let Ok(Some(Taken::Load(l))) = router.take(0.2, fly.payload_system_id, &payload, Some(1))
+        else {
+            panic!()
+        };
+        errors.push((l.position - r).norm());
+    }
+    println!(
+        "ArduPilot's projection: {:.2e} m off; WGS-84's: {:.4} m off",
+        errors[0], errors[1]
+    );
+    assert!(errors[0] < 1e-6);
+    assert!((0.025..0.045).contains(&errors[1]), "{}", errors[1]);
+}

@@ -8,7 +8,8 @@
 //! With `[estimator] load_source = "payload"`, the load's position is the payload's own
 //! GLOBAL_POSITION_INT (from `[fly] payload_system_id`), put into the autopilot's local
 //! NED frame through its GPS_GLOBAL_ORIGIN (or, failing that, HOME_POSITION and home's
-//! local position); until one of them has arrived such samples are refused, by name
+//! local position), with the autopilot's own projection ([`Projection`], from its
+//! HEARTBEAT); until an origin has arrived such samples are refused, by name
 //! ([`Reject::NoOrigin`]). They carry the payload's own boot time, so they are dated by
 //! their arrival.
 //!
@@ -19,8 +20,8 @@ use super::clock::ClockMap;
 use super::config::{FlyConfig, VehicleSource};
 use super::rejects::{screen, AllowList, Reject};
 use crate::estimator::{Estimator, LoadSample, LoadSource, VehicleSample};
-use crate::link::messages::{Inbound, PoseFrame};
-use crate::model::geo::{self, Geodetic};
+use crate::link::messages::{AutopilotKind, Inbound, PoseFrame};
+use crate::model::geo::{Geodetic, Projection};
 use nalgebra::Vector3;
 
 /// One thing for the estimator.
@@ -70,6 +71,9 @@ pub struct Router {
     /// The autopilot's local NED origin, and whether it came from GPS_GLOBAL_ORIGIN (which
     /// a HOME_POSITION does not replace).
     origin: Option<(Geodetic, bool)>,
+    /// How the autopilot maps geodetic positions into its local frame (from its
+    /// HEARTBEAT's autopilot type; WGS-84 before it, or for another autopilot).
+    projection: Projection,
 }
 
 /// How far apart a LOCAL_POSITION_NED and the ATTITUDE it is joined with may be, in
@@ -94,6 +98,7 @@ impl Router {
             attitude: None,
             payload_system,
             origin: None,
+            projection: Projection::Wgs84,
         }
     }
 
@@ -178,6 +183,14 @@ impl Router {
             {
                 vehicle(self.autopilot_time(o.time_usec, t)?, o.position, o.q)
             }
+            Inbound::Heartbeat(h) if Some(h.sysid) == autopilot => {
+                self.projection = match h.autopilot {
+                    AutopilotKind::ArduPilot => Projection::ArduPilot,
+                    AutopilotKind::Px4 => Projection::Px4,
+                    _ => Projection::Wgs84,
+                };
+                None
+            }
             Inbound::GlobalOrigin(g) if Some(g.sysid) == autopilot => {
                 let point = Geodetic {
                     lat_deg: g.lat_deg,
@@ -189,7 +202,7 @@ impl Router {
                     Some(h) if !matches!(self.origin, Some((_, true))) => {
                         // Home lies at `h` in the local frame: the origin at −h from home.
                         let back = -Vector3::from(h);
-                        self.origin = Some((geo::geodetic(&point, &back), false));
+                        self.origin = Some((self.projection.geodetic(&point, &back), false));
                     }
                     Some(_) => {}
                 }
@@ -199,7 +212,7 @@ impl Router {
                 let Some((origin, _)) = self.origin else {
                     return Err(Reject::NoOrigin);
                 };
-                let r = geo::ned(
+                let r = self.projection.ned(
                     &origin,
                     &Geodetic {
                         lat_deg: g.lat_deg,

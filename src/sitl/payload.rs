@@ -10,7 +10,7 @@
 
 use super::autopilot::{Channel, Outgoing};
 use super::plant::PlantState;
-use crate::model::geo::{self, Geodetic};
+use crate::model::geo::{Geodetic, Projection};
 use crate::validate::{self, ConfigError};
 use mavlink::dialects::ardupilotmega::{
     MavMessage, GLOBAL_POSITION_INT_DATA, GPS_GLOBAL_ORIGIN_DATA,
@@ -89,8 +89,15 @@ impl Payload {
     }
 
     /// What is due at plant time `t` [s] with the plant in `st`; `autopilot` = (system,
-    /// component) of the autopilot, which sends GPS_GLOBAL_ORIGIN.
-    pub fn tick(&mut self, t: f64, st: &PlantState, autopilot: (u8, u8)) -> Vec<Outgoing> {
+    /// component) of the autopilot, which sends GPS_GLOBAL_ORIGIN; `projection`: the
+    /// simulated autopilot's local frame (its personality's).
+    pub fn tick(
+        &mut self,
+        t: f64,
+        st: &PlantState,
+        autopilot: (u8, u8),
+        projection: Projection,
+    ) -> Vec<Outgoing> {
         let mut out = Vec::new();
         if !self.cfg.enabled {
             return out;
@@ -117,7 +124,7 @@ impl Payload {
         while (self.next as f64) * period <= t + 1e-9 {
             self.next += 1;
         }
-        let g = geo::geodetic(&origin, &st.r_load);
+        let g = projection.geodetic(&origin, &st.r_load);
         let cm = |v: f64| (v * 100.0).round().clamp(-32767.0, 32767.0) as i16;
         let height = -st.r_load.z;
         out.push(Outgoing {

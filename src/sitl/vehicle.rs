@@ -257,7 +257,13 @@ impl Sim {
             self.cfg.autopilot.system_id,
             self.cfg.autopilot.component_id,
         );
-        for o in self.payload.tick(t, &state, ap_ids) {
+        let projection = match self.cfg.autopilot.personality {
+            super::autopilot::modes::Personality::Px4 => crate::model::geo::Projection::Px4,
+            super::autopilot::modes::Personality::Ardupilot => {
+                crate::model::geo::Projection::ArduPilot
+            }
+        };
+        for o in self.payload.tick(t, &state, ap_ids, projection) {
             self.down.push(t, o);
         }
         self.mocap.observe(t, &state.r, &state.euler, &state.r_load);
