@@ -237,6 +237,21 @@ async fn demo_lockstep(cfg: &Config) -> slung::demo::DemoResult {
         .unwrap()
 }
 
+/// What every demo flight must show: the whole sequence without a failsafe, the load
+/// lifted and set down, the vehicle disarmed, the observer never diverged, and the load
+/// within the paper's figure on the figure-eight.
+fn assert_clean_flight(r: &slung::demo::DemoResult) {
+    assert_eq!(r.report.failsafe, None, "phases {:?}", r.report.phases);
+    assert!(r.disarmed && r.load_lowered);
+    assert!(r.max_load_height_m > 0.3, "the load was lifted");
+    assert_eq!(r.report.estimator.observer.divergences, 0);
+    assert!(
+        r.metrics.mean_abs_x_err_load_mm <= PAPER_LOAD_MM,
+        "load {:.2} mm",
+        r.metrics.mean_abs_x_err_load_mm
+    );
+}
+
 /// Over MAVLink: `slung demo --lockstep` (the built-in SITL and `fly` on loopback UDP) with
 /// the SITL's mocap sending the vehicle only and fly's estimator on the observer: the full
 /// sequence from the ground (take-off with the load resting beside the feet, the 35 s
@@ -257,24 +272,16 @@ async fn the_demo_flies_the_untracked_load_over_mavlink() {
         e.observer,
         e.load.accepted + e.load.pending
     );
-    assert_eq!(r.report.failsafe, None, "phases {:?}", r.report.phases);
-    assert!(r.disarmed && r.load_lowered);
-    assert!(r.max_load_height_m > 0.3, "the load was lifted");
+    assert_clean_flight(&r);
     assert_eq!(
         e.load.accepted + e.load.pending,
         0,
         "no load sample was sent"
     );
     assert!(e.observer.vehicle_updates > 1000);
-    assert_eq!(e.observer.divergences, 0);
     // Margins to the divergence test's limits through take-off and landing.
     assert!(e.observer.nis_mean_max < cfg.estimator.observer_nis_limit / 3.0);
     assert!(e.observer.bias_max < cfg.estimator.observer_bias_limit / 2.0);
-    assert!(
-        r.metrics.mean_abs_x_err_load_mm <= PAPER_LOAD_MM,
-        "load {:.2} mm",
-        r.metrics.mean_abs_x_err_load_mm
-    );
 }
 
 /// The divergence test: a vehicle that does not do what it is commanded (here: hovering
@@ -409,6 +416,41 @@ fn replay_reruns_a_tracked_flight_with_the_observer() {
     assert!(o["rms_vehicle_position_m"].as_f64().unwrap() < 0.002);
 }
 
+/// ArduPilot's default SITL home, the local origin of the payload tests.
+const CMAC: slung::model::geo::Geodetic = slung::model::geo::Geodetic {
+    lat_deg: -35.363261,
+    lon_deg: 149.16523,
+    alt_m: 584.0,
+};
+
+/// The autopilot's (system 1) GPS_GLOBAL_ORIGIN at `g` (`home_ned` None), or its
+/// HOME_POSITION at `g` with home at `home_ned` in the local frame.
+fn origin_msg(
+    g: &slung::model::geo::Geodetic,
+    home_ned: Option<[f64; 3]>,
+) -> slung::link::messages::Inbound {
+    slung::link::messages::Inbound::GlobalOrigin(slung::link::messages::GlobalOrigin {
+        sysid: 1,
+        lat_deg: g.lat_deg,
+        lon_deg: g.lon_deg,
+        alt_m: g.alt_m,
+        home_ned,
+    })
+}
+
+/// A payload's GLOBAL_POSITION_INT at `g` from system `sysid` (component 35), at rest.
+fn payload_msg(g: &slung::model::geo::Geodetic, sysid: u8) -> slung::link::messages::Inbound {
+    slung::link::messages::Inbound::GlobalPosition(slung::link::messages::GlobalPositionInt {
+        sysid,
+        compid: 35,
+        time_boot_ms: 0,
+        lat_deg: g.lat_deg,
+        lon_deg: g.lon_deg,
+        alt_m: g.alt_m,
+        velocity_ned: [0.0; 3],
+    })
+}
+
 /// fly's routing of a payload's own telemetry (`load_source = "payload"`): its
 /// GLOBAL_POSITION_INT is refused, by name, until the autopilot's local origin is known,
 /// then put into that frame (GPS_GLOBAL_ORIGIN; HOME_POSITION with home's local position
@@ -417,28 +459,20 @@ fn replay_reruns_a_tracked_flight_with_the_observer() {
 fn the_payloads_position_is_put_into_the_autopilots_local_frame() {
     use slung::fly::intake::{Router, Taken};
     use slung::fly::rejects::Reject;
-    use slung::link::messages::{GlobalOrigin, GlobalPositionInt, Inbound};
     use slung::model::geo::{self, Geodetic};
     let fly = slung::fly::config::FlyConfig::default();
     let mut router = Router::new(&fly, LoadSource::Payload);
-    let origin = Geodetic {
-        lat_deg: -35.363261,
-        lon_deg: 149.16523,
-        alt_m: 584.0,
-    };
+    let origin = CMAC;
     let r_true = nalgebra::Vector3::new(3.0, -2.0, -1.25);
     let at = |r: &nalgebra::Vector3<f64>, sysid: u8| {
         let g = geo::geodetic(&origin, r);
         // As sent: 1e-7° and mm.
-        Inbound::GlobalPosition(GlobalPositionInt {
-            sysid,
-            compid: 35,
-            time_boot_ms: 1000,
+        let sent = Geodetic {
             lat_deg: (g.lat_deg * 1e7).round() * 1e-7,
             lon_deg: (g.lon_deg * 1e7).round() * 1e-7,
             alt_m: (g.alt_m * 1e3).round() * 1e-3,
-            velocity_ned: [0.0; 3],
-        })
+        };
+        payload_msg(&sent, sysid)
     };
     let p = fly.payload_system_id;
     assert_eq!(
@@ -448,13 +482,7 @@ fn the_payloads_position_is_put_into_the_autopilots_local_frame() {
     assert!(Reject::NoOrigin.as_str().contains("GPS_GLOBAL_ORIGIN"));
     // HOME_POSITION: home 1.5 m north of the origin.
     let home = geo::geodetic(&origin, &nalgebra::Vector3::new(1.5, 0.0, 0.0));
-    let home_msg = Inbound::GlobalOrigin(GlobalOrigin {
-        sysid: 1,
-        lat_deg: home.lat_deg,
-        lon_deg: home.lon_deg,
-        alt_m: home.alt_m,
-        home_ned: Some([1.5, 0.0, 0.0]),
-    });
+    let home_msg = origin_msg(&home, Some([1.5, 0.0, 0.0]));
     assert_eq!(router.take(1.1, 1, &home_msg, Some(1)), Ok(None));
     let Ok(Some(Taken::Load(l))) = router.take(1.2, p, &at(&r_true, p), Some(1)) else {
         panic!("a load sample once the origin is known")
@@ -463,21 +491,10 @@ fn the_payloads_position_is_put_into_the_autopilots_local_frame() {
     assert_eq!((l.t_stamp, l.t_arrival), (None, 1.2));
     // GPS_GLOBAL_ORIGIN is the frame's origin itself, and a later HOME_POSITION does not
     // move it.
-    let origin_msg = Inbound::GlobalOrigin(GlobalOrigin {
-        sysid: 1,
-        lat_deg: origin.lat_deg,
-        lon_deg: origin.lon_deg,
-        alt_m: origin.alt_m,
-        home_ned: None,
-    });
-    router.take(1.3, 1, &origin_msg, Some(1)).unwrap();
-    let shifted = Inbound::GlobalOrigin(GlobalOrigin {
-        home_ned: Some([10.0, 0.0, 0.0]),
-        ..match home_msg {
-            Inbound::GlobalOrigin(h) => h,
-            _ => unreachable!(),
-        }
-    });
+    router
+        .take(1.3, 1, &origin_msg(&origin, None), Some(1))
+        .unwrap();
+    let shifted = origin_msg(&home, Some([10.0, 0.0, 0.0]));
     router.take(1.4, 1, &shifted, Some(1)).unwrap();
     let Ok(Some(Taken::Load(l))) = router.take(1.5, p, &at(&r_true, p), Some(1)) else {
         panic!()
@@ -512,17 +529,10 @@ async fn the_demo_flies_on_the_payloads_own_telemetry() {
         e.observer,
         r.report.rejected.no_origin
     );
-    assert_eq!(r.report.failsafe, None, "phases {:?}", r.report.phases);
-    assert!(r.disarmed && r.load_lowered && r.max_load_height_m > 0.3);
+    assert_clean_flight(&r);
     // 10 Hz over a flight of about a minute, nearly all of them used.
     assert!(e.load.accepted > 400, "{}", e.load.summary());
     assert!(e.observer.load_updates > 300, "{:?}", e.observer);
-    assert_eq!(e.observer.divergences, 0);
-    assert!(
-        r.metrics.mean_abs_x_err_load_mm <= PAPER_LOAD_MM,
-        "load {:.2} mm",
-        r.metrics.mean_abs_x_err_load_mm
-    );
 }
 
 /// The payload lands in the autopilot's own local frame: ArduPilot's flat-Earth offset, not
@@ -531,34 +541,15 @@ async fn the_demo_flies_on_the_payloads_own_telemetry() {
 fn the_payload_is_projected_as_the_autopilot_projects() {
     use slung::fly::intake::{Router, Taken};
     use slung::link::dialect::{MavState, MavType};
-    use slung::link::messages::{
-        AutopilotKind, GlobalOrigin, GlobalPositionInt, HeartbeatInfo, Inbound,
-    };
-    use slung::model::geo::{Geodetic, Projection};
+    use slung::link::messages::{AutopilotKind, HeartbeatInfo, Inbound};
+    use slung::model::geo::Projection;
     let fly = slung::fly::config::FlyConfig::default();
-    let origin = Geodetic {
-        lat_deg: -35.363261,
-        lon_deg: 149.16523,
-        alt_m: 584.0,
-    };
     let r = nalgebra::Vector3::new(10.0, 4.0, -1.5);
-    let g = Projection::ArduPilot.geodetic(&origin, &r);
-    let payload = Inbound::GlobalPosition(GlobalPositionInt {
-        sysid: fly.payload_system_id,
-        compid: 35,
-        time_boot_ms: 0,
-        lat_deg: g.lat_deg,
-        lon_deg: g.lon_deg,
-        alt_m: g.alt_m,
-        velocity_ned: [0.0; 3],
-    });
-    let origin_msg = Inbound::GlobalOrigin(GlobalOrigin {
-        sysid: 1,
-        lat_deg: origin.lat_deg,
-        lon_deg: origin.lon_deg,
-        alt_m: origin.alt_m,
-        home_ned: None,
-    });
+    let payload = payload_msg(
+        &Projection::ArduPilot.geodetic(&CMAC, &r),
+        fly.payload_system_id,
+    );
+    let origin = origin_msg(&CMAC, None);
     let heartbeat = |autopilot| {
         Inbound::Heartbeat(HeartbeatInfo {
             sysid: 1,
@@ -575,7 +566,7 @@ fn the_payload_is_projected_as_the_autopilot_projects() {
     for kind in [AutopilotKind::ArduPilot, AutopilotKind::NotAnAutopilot] {
         let mut router = Router::new(&fly, LoadSource::Payload);
         router.take(0.0, 1, &heartbeat(kind), Some(1)).unwrap();
-        router.take(0.1, 1, &origin_msg, Some(1)).unwrap();
+        router.take(0.1, 1, &origin, Some(1)).unwrap();
         let Ok(Some(Taken::Load(l))) = router.take(0.2, fly.payload_system_id, &payload, Some(1))
         else {
             panic!()

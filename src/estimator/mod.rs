@@ -106,6 +106,9 @@ pub struct Estimator {
 
 /// Standard deviation of the vehicle's and the load's velocity when the observer starts [m/s].
 const OBSERVER_INIT_VEL_SIGMA: f64 = 0.1;
+/// Longest the observer is predicted between two vehicle samples; after a longer gap it
+/// starts again [s].
+const OBSERVER_MAX_WALK_S: f64 = 2.0;
 
 impl Estimator {
     /// A new estimator; checks `cfg` (as section `estimator`) and `params` (as `model`).
@@ -351,7 +354,7 @@ impl Estimator {
             commands_rejected: self.commands_rejected,
             measured_transport_delay: self.delay,
             observer: ObserverStats {
-                nis_mean: self.obs.map(|o| o.nis_mean).unwrap_or(0.0),
+                nis_mean: self.obs.as_ref().map_or(0.0, |o| o.nis_mean),
                 ..self.obs_stats
             },
         }
@@ -389,10 +392,8 @@ impl Estimator {
     /// regression test in tests/estimator_fuzz.rs). `s` starts at 0 and keeps full
     /// resolution over the span, which is at most 2 · `max_prediction`. Absolute time is
     /// only used to find the command acting at `t_from + s`.
-    fn propagate(&self, mut x: State, t_from: f64, t_to: f64) -> State {
-        self.walk(t_from, t_to, |u, h| x = model::rk4(&self.params, &x, u, h));
-        x[idx::PSI] = attitude::wrap_angle(x[idx::PSI]);
-        x
+    fn propagate(&self, x: State, t_from: f64, t_to: f64) -> State {
+        self.propagate_ext(x, &Vector3::zeros(), t_from, t_to)
     }
 
     /// [`Self::propagate`] under the external acceleration `d` of the vehicle, NED [m/s²].
@@ -489,11 +490,7 @@ impl Estimator {
                 o
             }
         };
-        o.set_load_resting(self.slack_for_observer(&o.x, t), sd);
-        if o.load_resting {
-            let (sp, sv) = self.resting_sigma();
-            o.hang_load_below(sp, sv);
-        }
+        self.settle_load(&mut o, t);
         self.obs = Some(o);
         self.obs_stats.starts += 1;
     }
@@ -509,6 +506,20 @@ impl Estimator {
         } else {
             (self.cfg.position_sigma, OBSERVER_INIT_VEL_SIGMA)
         }
+    }
+
+    /// Tell the observer whether the load rests at `t` and, if it does, carry it below the
+    /// vehicle. Returns whether it rests.
+    fn settle_load(&self, o: &mut Observer, t: f64) -> bool {
+        o.set_load_resting(
+            self.slack_for_observer(&o.x, t),
+            self.cfg.observer_disturbance_sigma,
+        );
+        if o.load_resting {
+            let (sp, sv) = self.resting_sigma();
+            o.hang_load_below(sp, sv);
+        }
+        o.load_resting
     }
 
     /// Whether the cable is slack at `t` for the observer's state `x`: from the load's
@@ -549,8 +560,11 @@ impl Estimator {
             return;
         };
         // The vehicle's track restarted (lost, or a long gap): its new samples need not
-        // agree with the observer's prediction, so the observer starts again too.
-        if initialised {
+        // agree with the observer's prediction, so the observer starts again too. So it
+        // does after more than OBSERVER_MAX_WALK_S without a vehicle sample (the track
+        // restarts after `reinit_after_gap` already), which bounds every walk of the
+        // observer below to OBSERVER_MAX_WALK_S / predict_step steps, whatever the config.
+        if initialised || t - o.t > OBSERVER_MAX_WALK_S {
             self.start_observer(t);
             return;
         }
@@ -576,16 +590,9 @@ impl Estimator {
                 hanging,
             );
             self.obs_stats.vehicle_updates += 1;
-            o.set_load_resting(
-                self.slack_for_observer(&o.x, t),
-                self.cfg.observer_disturbance_sigma,
-            );
-            if o.load_resting {
-                let (sp, sv) = self.resting_sigma();
-                o.hang_load_below(sp, sv);
-            }
+            self.settle_load(&mut o, t);
             let window = self.cfg.observer_nis_window_s;
-            if o.diverged(0.0, 0.0, window) {
+            if o.tested(window) {
                 self.obs_stats.nis_mean_max = self.obs_stats.nis_mean_max.max(o.nis_mean);
                 self.obs_stats.bias_max = self.obs_stats.bias_max.max(o.bias_score());
             }
@@ -632,19 +639,11 @@ impl Estimator {
     /// (or equal to it after [`Self::observer_to`]).
     fn fuse_load(&mut self, t: f64, pos: [f64; 3]) {
         let Some(mut o) = self.obs.take() else { return };
-        if self.observer_to(&mut o, t) {
-            o.set_load_resting(
-                self.slack_for_observer(&o.x, t),
-                self.cfg.observer_disturbance_sigma,
-            );
-            if o.load_resting {
-                let (sp, sv) = self.resting_sigma();
-                o.hang_load_below(sp, sv);
-            } else {
-                let noise = self.load_cfg.observer_noise();
-                o.update_load(&self.params, &pos, &noise);
-                self.obs_stats.load_updates += 1;
-            }
+        // A resting load is carried below the vehicle, not fused.
+        if self.observer_to(&mut o, t) && !self.settle_load(&mut o, t) {
+            let noise = self.load_cfg.observer_noise();
+            o.update_load(&self.params, &pos, &noise);
+            self.obs_stats.load_updates += 1;
         }
         if o.is_sane() {
             self.obs = Some(o);
@@ -750,11 +749,7 @@ impl Estimator {
             }
         }
         let mut x_meas = x;
-        let t_target = if self.cfg.predict {
-            t_apply.clamp(t1, t1 + self.cfg.max_prediction)
-        } else {
-            t1
-        };
+        let t_target = self.target_time(t1, t_apply);
         let mut x_pred = if t_target > t1 {
             self.propagate(x, t1, t_target)
         } else {
@@ -791,6 +786,16 @@ impl Estimator {
         })
     }
 
+    /// The time of a forward-predicted estimate from a state at `t1` for a command applied
+    /// at `t_apply`: `t_apply` within [t1, t1 + max_prediction], or `t1` without prediction.
+    fn target_time(&self, t1: f64, t_apply: f64) -> f64 {
+        if self.cfg.predict {
+            t_apply.clamp(t1, t1 + self.cfg.max_prediction)
+        } else {
+            t1
+        }
+    }
+
     /// The body rates for an estimate at `t_target` queried at `t_now`.
     fn rates_at(&self, t_now: f64, t_target: f64) -> (Vector3<f64>, RatesSource) {
         match self.rates {
@@ -823,15 +828,8 @@ impl Estimator {
             Self::hang_below(&mut x);
         }
         let mut x_meas = x;
-        let t_target = if self.cfg.predict {
-            t_apply.clamp(t1, t1 + self.cfg.max_prediction)
-        } else {
-            t1
-        };
-        let mut a_ext = o.d;
-        if slack {
-            a_ext.z -= self.params.m_l * self.params.g / self.params.m_f;
-        }
+        let t_target = self.target_time(t1, t_apply);
+        let a_ext = o.external_acceleration(&self.params, slack);
         let mut x_pred = if t_target > t1 {
             self.propagate_ext(x, &a_ext, t1, t_target)
         } else {

@@ -126,10 +126,7 @@ impl Observer {
         let (a, _) = model::jacobian(params, &self.x, u);
         let mut ah = Covariance::zeros();
         ah.fixed_view_mut::<NX, NX>(0, 0).copy_from(&(a * h));
-        let mut a_ext = self.d;
-        if self.load_resting {
-            a_ext.z -= params.m_l * params.g / params.m_f;
-        }
+        let a_ext = self.external_acceleration(params, self.load_resting);
         let f0 = model::dynamics::f_ext(params, &self.x, u, &a_ext);
         let mut dz = a_ext;
         dz.z += 1.0;
@@ -264,6 +261,21 @@ impl Observer {
             .fold(0.0, f64::max)
     }
 
+    /// The external acceleration of the vehicle the prediction uses, NED [m/s²]: d, and,
+    /// with the load `resting` on the ground, m_L g/m_F upwards (the ground carries it).
+    pub fn external_acceleration(&self, params: &Params, resting: bool) -> Vector3<f64> {
+        let mut a = self.d;
+        if resting {
+            a.z -= params.m_l * params.g / params.m_f;
+        }
+        a
+    }
+
+    /// Whether a full window of vehicle updates has passed since the test (re)started.
+    pub fn tested(&self, window_s: f64) -> bool {
+        self.nis_span >= window_s
+    }
+
     /// Whether the load rests on the ground. While it does, d_z also takes up the part of
     /// its weight the cable carries as it tightens on lift-off (about m_L g/m_F at the
     /// end), which is gone once it hangs: d_z then goes back to its value from when the
@@ -286,7 +298,7 @@ impl Observer {
     /// the weighted mean NIS per degree of freedom above `nis_limit`, or the innovations'
     /// bias ([`Self::bias_score`]) above `bias_limit`.
     pub fn diverged(&self, nis_limit: f64, bias_limit: f64, window_s: f64) -> bool {
-        self.nis_span >= window_s && (self.nis_mean > nis_limit || self.bias_score() > bias_limit)
+        self.tested(window_s) && (self.nis_mean > nis_limit || self.bias_score() > bias_limit)
     }
 
     /// Fuse a load position measured at the filter's time, NED [m]: x_L and y_L directly,

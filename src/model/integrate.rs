@@ -1,17 +1,14 @@
 //! Fixed-step integration of ẋ = f(x, u) with the input held constant over the step.
 
-use super::dynamics::{f, f_ext, Input, State};
+use super::dynamics::{f_ext, Input, State};
 use super::params::Params;
 use nalgebra::Vector3;
 
 /// One classical fourth-order Runge–Kutta step of length `dt` [s].
 #[inline]
 pub fn rk4(p: &Params, x: &State, u: &Input, dt: f64) -> State {
-    let k1 = f(p, x, u);
-    let k2 = f(p, &(x + k1 * (0.5 * dt)), u);
-    let k3 = f(p, &(x + k2 * (0.5 * dt)), u);
-    let k4 = f(p, &(x + k3 * dt), u);
-    x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt / 6.0)
+    // f is f_ext without a force, bit for bit (eval is eval_ext with zeros).
+    rk4_ext(p, x, u, &Vector3::zeros(), dt)
 }
 
 /// Integrate over `duration` [s] in `steps` equal RK4 steps.
