@@ -24,6 +24,10 @@ pub struct SimConfig {
     /// Thrust miscalibration of the simulated plant: it produces this factor times the
     /// commanded thrust [-] (1 = calibrated, as in the paper's simulation).
     pub thrust_factor: f64,
+    /// Command latency of the simulated plant: a command computed at t acts from t + this
+    /// [s] (0 = at once, the paper's simulation; at most 0.5). With `--sensors mocap` the
+    /// estimator's `command_delay` is what compensates it.
+    pub command_latency_s: f64,
     /// The z integrator of section 5.1 in parallel to the controller; off by default in
     /// `sim`, as in the paper's simulation (on by default in `fly`).
     pub z_integrator: ZIntegratorConfig,
@@ -49,6 +53,7 @@ impl Default for SimConfig {
         SimConfig {
             plant_rate_hz: 400.0,
             thrust_factor: 1.0,
+            command_latency_s: 0.0,
             z_integrator: ZIntegratorConfig {
                 enabled: false,
                 ..ZIntegratorConfig::default()
@@ -120,6 +125,12 @@ impl Config {
         if let Some(pp) = &self.sim.plant {
             pp.validate("sim.plant")?;
         }
+        validate::within(
+            "sim.command_latency_s",
+            self.sim.command_latency_s,
+            0.0,
+            0.5,
+        )?;
         for (name, v) in [
             ("sim.accel_noise_psd", self.sim.accel_noise_psd),
             ("sim.rate_noise_psd", self.sim.rate_noise_psd),

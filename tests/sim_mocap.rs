@@ -108,3 +108,49 @@ fn z_integrator_absorbs_a_thrust_miscalibration_in_sim() {
         errs[0]
     );
 }
+
+/// A plant that acts on each command 100 ms late (`[sim] command_latency_s`): flown as if
+/// it were immediate the loop goes unstable (the swing beyond Table 1's bounds), and with
+/// `[estimator] command_delay` = 100 ms, where the state is predicted to when the command
+/// takes effect and the controller plans from that time (state and reference at t + 0.1 s),
+/// it tracks within 20 % of the plant without latency (measured: 10 %), with no added lag.
+#[test]
+fn a_command_latency_is_compensated_by_command_delay() {
+    let mut cfg = Config::default();
+    cfg.mocap.position_sigma = 1e-3;
+    let base = run(&cfg, Sensors::Mocap).metrics;
+    cfg.sim.command_latency_s = 0.1;
+    let raw = run(&cfg, Sensors::Mocap).metrics;
+    cfg.estimator.command_delay = 0.1;
+    let comp = run(&cfg, Sensors::Mocap).metrics;
+    println!(
+        "figure-eight, load / vehicle mean |x - x*| [mm], lag [s]: no latency {:.2} / {:.2}, {:.3}; 100 ms latency uncompensated {:.2} / {:.2}, max swing {:.1} deg, {} violations; with command_delay {:.2} / {:.2}, {:.3}",
+        base.mean_abs_x_err_load_mm,
+        base.mean_abs_x_err_vehicle_mm,
+        base.lag_load_s,
+        raw.mean_abs_x_err_load_mm,
+        raw.mean_abs_x_err_vehicle_mm,
+        raw.max_swing_deg,
+        raw.constraint_violations,
+        comp.mean_abs_x_err_load_mm,
+        comp.mean_abs_x_err_vehicle_mm,
+        comp.lag_load_s,
+    );
+    assert!(raw.constraint_violations > 0, "{raw:?}");
+    for (c, b) in [
+        (comp.mean_abs_x_err_load_mm, base.mean_abs_x_err_load_mm),
+        (
+            comp.mean_abs_x_err_vehicle_mm,
+            base.mean_abs_x_err_vehicle_mm,
+        ),
+    ] {
+        assert!(c <= 1.2 * b, "{c} vs {b}");
+    }
+    assert_eq!(comp.constraint_violations, 0);
+    assert!(
+        comp.lag_load_s <= base.lag_load_s + 0.01,
+        "{} vs {}",
+        comp.lag_load_s,
+        base.lag_load_s
+    );
+}

@@ -189,10 +189,15 @@ pub(super) fn control_loop(
             );
             break;
         }
-        let (est, intakes) = estimator
+        // The state is predicted to when this tick's command takes effect, t + the
+        // uplink delay; the controller plans from there, against the reference then.
+        let (est, intakes, t_apply) = estimator
             .lock()
-            .map(|e| (e.estimate(t, e.apply_time(t)), e.intakes()))
-            .unwrap_or((None, 0));
+            .map(|e| {
+                let ta = e.apply_time(t);
+                (e.estimate(t, ta), e.intakes(), ta)
+            })
+            .unwrap_or((None, 0, t));
         let obs = Observation {
             t,
             x: est.map(|e| e.x),
@@ -252,16 +257,16 @@ pub(super) fn control_loop(
                 let xc = controller_state(&x, step.slack);
                 let started = Instant::now();
                 let cmd = if c == ControlSource::Lqr {
-                    lqr.compute(t, &xc, &reference)
+                    lqr.compute(t_apply, &xc, &reference)
                 } else {
-                    controller.compute(t, &xc, &reference)
+                    controller.compute(t_apply, &xc, &reference)
                 };
                 let solve_ms = started.elapsed().as_secs_f64() * 1e3;
                 // The failsafe counts the last resort only: the MPC rides through failed
                 // solves on its shifted plan for `fallback_plan_s`, then falls to the LQR.
                 last_fallback = cmd.fallback == Fallback::Lqr;
                 let any_fallback = cmd.fallback != Fallback::None;
-                let z_err = x[idx::Z] - reference.position(t).z;
+                let z_err = x[idx::Z] - reference.position(t_apply).z;
                 let u = zi.apply(
                     &fly.z_integrator,
                     dt,
@@ -270,7 +275,7 @@ pub(super) fn control_loop(
                     &limits,
                     step.integrate,
                 );
-                let x_ref = reference.state(t);
+                let x_ref = reference.state(t_apply);
                 let z_load = model::load_position(&p, &x).z;
                 let swing = model::swing_angle(&p, &x);
                 tm.swing_deg = swing.to_degrees();

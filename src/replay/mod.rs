@@ -303,6 +303,7 @@ fn solve_chunks(
     trajectory: &dyn Reference,
     par: &Parallel,
     warmup_s: f64,
+    command_delay: f64,
 ) -> Vec<Option<Command>> {
     let work: Vec<usize> = ticks
         .iter()
@@ -345,7 +346,7 @@ fn solve_chunks(
                             controller.as_mut(),
                             lqr.as_mut(),
                             r.source,
-                            tk.t,
+                            tk.t + command_delay,
                             &r.xc,
                             &reference,
                         );
@@ -616,6 +617,7 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
             trajectory.as_ref(),
             par,
             cfg.controller.fallback_plan_s + 0.1,
+            cfg.estimator.command_delay,
         )),
         _ => None,
     };
@@ -695,13 +697,15 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
             _ => continue,
         };
         let source = tk.rec.map(|r| r.source).unwrap_or(ControlSource::Primary);
+        // The state is the one predicted to when the command takes effect (fly's rule).
+        let t_apply = t + cfg.estimator.command_delay;
         let cmd = match solved.as_ref().and_then(|c| c[i]) {
             Some(cmd) => cmd,
             None => compute(
                 opts.controller.as_mut(),
                 opts.lqr.as_mut(),
                 source,
-                t,
+                t_apply,
                 &xc,
                 &reference,
             ),
@@ -712,7 +716,7 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         };
         last_t = Some(t);
         let integrate = tk.rec.map(|r| r.integrate).unwrap_or(true);
-        let z_err = xc[idx::Z] - reference.position(t).z;
+        let z_err = xc[idx::Z] - reference.position(t_apply).z;
         let u = zi.apply(&fly.z_integrator, dt, z_err, &cmd.u, &limits, integrate);
         if tk.rec.is_some_and(|r| r.fallback) {
             diff.fly_fallback_ticks += 1;
@@ -767,7 +771,7 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         let tick = Tick {
             t,
             x,
-            x_ref: reference.state(t),
+            x_ref: reference.state(t_apply),
             z_load: model::load_position(&p, &x).z,
             swing: model::swing_angle(&p, &x),
             tension: model::tension(&p, &x, &u),

@@ -251,6 +251,15 @@ pub fn run_with(
     let u0 = model::hover_input(p);
     let mut noise = ProcessNoise(crate::sitl::mocap::Prng::new(cfg.sim.noise_seed));
     let mut zi = crate::fly::ZIntegrator::new();
+    let mut queued: std::collections::VecDeque<(f64, Input)> =
+        std::collections::VecDeque::with_capacity(
+            (cfg.sim.command_latency_s / tick).ceil() as usize + 2,
+        );
+    let mut u_acting = {
+        let mut u = u0;
+        u[idx::FT] *= cfg.sim.thrust_factor;
+        u
+    };
     for k in 0..n_ticks {
         let t = k as f64 * tick;
         let started = Instant::now();
@@ -258,8 +267,15 @@ pub fn run_with(
             None => Some(x),
             Some(m) => m.feedback(p, plant, t, &x),
         };
+        // With sensors, the estimate is predicted to when this command takes effect
+        // (t + command_delay): the controller plans from there.
+        let t_plan = if sens.is_some() {
+            t + cfg.estimator.command_delay
+        } else {
+            t
+        };
         let cmd = match feedback {
-            Some(xf) => controller.compute(t, &xf, reference),
+            Some(xf) => controller.compute(t_plan, &xf, reference),
             None => {
                 // No estimate yet: hold the hover thrust with zero rates.
                 if let Some(m) = sens.as_mut() {
@@ -278,7 +294,7 @@ pub fn run_with(
         let u: Input = zi.apply(
             &cfg.sim.z_integrator,
             tick,
-            z_fb - reference.position(t).z,
+            z_fb - reference.position(t_plan).z,
             &cmd.u,
             &cfg.limits,
             feedback.is_some(),
@@ -288,8 +304,24 @@ pub fn run_with(
             m.est.note_command(t, &u);
         }
         // The plant's thrust miscalibration.
-        let mut u_plant = u;
-        u_plant[idx::FT] *= cfg.sim.thrust_factor;
+        let mut u_new = u;
+        u_new[idx::FT] *= cfg.sim.thrust_factor;
+        // Its command latency: what it flies at t' was computed `command_latency_s` before
+        // t' (the hover input before the first), switched at the plant's own steps. At
+        // most latency / tick + 2 commands wait.
+        queued.push_back((t + cfg.sim.command_latency_s, u_new));
+        let mut acting_at = |ts: f64| {
+            while queued.len() > 1 && queued[1].0 <= ts + 1e-9 {
+                queued.pop_front();
+            }
+            if let Some(&(ta, u)) = queued.front() {
+                if ta <= ts + 1e-9 {
+                    u_acting = u;
+                }
+            }
+            u_acting
+        };
+        let u_plant = acting_at(t);
         ticks.push(Tick {
             t,
             x,
@@ -304,6 +336,7 @@ pub fn run_with(
             fallback: cmd.fallback != crate::mpc::Fallback::None,
         });
         for s in 0..substeps {
+            let u_plant = acting_at(t + s as f64 * dt);
             x = model::rk4(plant, &x, &u_plant, dt);
             noise.kick(&cfg.sim, &mut x, dt);
             if let Some(m) = sens.as_mut() {
