@@ -475,6 +475,13 @@ fn the_payloads_position_is_put_into_the_autopilots_local_frame() {
         payload_msg(&sent, sysid)
     };
     let p = fly.payload_system_id;
+    // Without an origin fly asks for one, once a second (ArduCopter sends it unasked only
+    // when it is set and on some mode changes); never with the load from mocap.
+    assert!(router.origin_request_due(0.5));
+    assert!(!router.origin_request_due(1.4));
+    assert!(router.origin_request_due(1.5));
+    let mut mocap_router = Router::new(&fly, LoadSource::Mocap);
+    assert!(!mocap_router.origin_request_due(0.5));
     assert_eq!(
         router.take(1.0, p, &at(&r_true, p), Some(1)),
         Err(Reject::NoOrigin)
@@ -487,6 +494,10 @@ fn the_payloads_position_is_put_into_the_autopilots_local_frame() {
     let Ok(Some(Taken::Load(l))) = router.take(1.2, p, &at(&r_true, p), Some(1)) else {
         panic!("a load sample once the origin is known")
     };
+    assert!(
+        !router.origin_request_due(5.0),
+        "asked again with an origin"
+    );
     assert!((l.position - r_true).norm() < 0.02, "{}", l.position);
     assert_eq!((l.t_stamp, l.t_arrival), (None, 1.2));
     // GPS_GLOBAL_ORIGIN is the frame's origin itself, and a later HOME_POSITION does not
@@ -509,9 +520,10 @@ fn the_payloads_position_is_put_into_the_autopilots_local_frame() {
 }
 
 /// Over MAVLink: `slung demo --lockstep` with the SITL's mocap sending the vehicle only and
-/// its payload reporting GLOBAL_POSITION_INT at 10 Hz (1e-7°, mm) under system 2, the
-/// autopilot its GPS_GLOBAL_ORIGIN: fly's estimator on `load_source = "payload"` fuses the
-/// payload with the vehicle's motion through the whole sequence.
+/// its payload reporting GLOBAL_POSITION_INT at 10 Hz (1e-7°, mm) under system 2, and the
+/// autopilot sending GPS_GLOBAL_ORIGIN only when asked (as ArduCopter): fly asks for it,
+/// and its estimator on `load_source = "payload"` fuses the payload with the vehicle's
+/// motion through the whole sequence.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_demo_flies_on_the_payloads_own_telemetry() {
     let mut cfg = Config::default();
@@ -530,6 +542,12 @@ async fn the_demo_flies_on_the_payloads_own_telemetry() {
         r.report.rejected.no_origin
     );
     assert_clean_flight(&r);
+    // Asked for at the first heartbeat: at most the samples of the first second wait.
+    assert!(
+        r.report.rejected.no_origin <= 10,
+        "{}",
+        r.report.rejected.no_origin
+    );
     // 10 Hz over a flight of about a minute, nearly all of them used.
     assert!(e.load.accepted > 400, "{}", e.load.summary());
     assert!(e.observer.load_updates > 300, "{:?}", e.observer);

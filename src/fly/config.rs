@@ -136,8 +136,8 @@ pub struct FlyConfig {
     pub payload_system_id: u8,
     /// Where the vehicle's pose comes from: `mocap` (ATT_POS_MOCAP / ODOMETRY /
     /// VISION_POSITION_ESTIMATE from the mocap ids, default) or `autopilot` (the
-    /// autopilot's LOCAL_POSITION_NED + ATTITUDE, or its ODOMETRY). The load always comes
-    /// from mocap [-].
+    /// autopilot's LOCAL_POSITION_NED + ATTITUDE, or its ODOMETRY). The load comes from
+    /// `[estimator] load_source` [-].
     pub vehicle_source: VehicleSource,
     /// fly's clock: `wall` (default; a real vehicle) or `vehicle` (the autopilot's ATTITUDE
     /// `time_boot_ms`, for a sped-up SITL: ticks at 80 Hz of vehicle time). `--lockstep`

@@ -74,7 +74,16 @@ pub struct Router {
     /// How the autopilot maps geodetic positions into its local frame (from its
     /// HEARTBEAT's autopilot type; WGS-84 before it, or for another autopilot).
     projection: Projection,
+    /// When the origin was last asked for (ground clock [s]).
+    origin_asked: Option<f64>,
 }
+
+/// How often the origin is asked for while it is unknown [s].
+pub const ORIGIN_REQUEST_S: f64 = 1.0;
+
+/// The messages that give the autopilot's local origin, asked for in this order with
+/// MAV_CMD_REQUEST_MESSAGE: GPS_GLOBAL_ORIGIN (49), HOME_POSITION (242).
+pub const ORIGIN_MESSAGES: [u32; 2] = [49, 242];
 
 /// How far apart a LOCAL_POSITION_NED and the ATTITUDE it is joined with may be, in
 /// autopilot time [ms].
@@ -99,7 +108,27 @@ impl Router {
             payload_system,
             origin: None,
             projection: Projection::Wgs84,
+            origin_asked: None,
         }
+    }
+
+    /// Whether to ask the autopilot for its local origin at `t` [s]
+    /// ([`ORIGIN_MESSAGES`]): with `load_source = "payload"`, while no origin is known,
+    /// every [`ORIGIN_REQUEST_S`]. ArduCopter sends GPS_GLOBAL_ORIGIN and HOME_POSITION
+    /// only when they are set, on some mode changes, or when asked; a controller started
+    /// after its EKF has an origin would otherwise wait for one forever.
+    pub fn origin_request_due(&mut self, t: f64) -> bool {
+        if self.payload_system.is_none() || self.origin.is_some() {
+            return false;
+        }
+        if self
+            .origin_asked
+            .is_some_and(|a| t - a < ORIGIN_REQUEST_S && t >= a)
+        {
+            return false;
+        }
+        self.origin_asked = Some(t);
+        true
     }
 
     /// The autopilot's local NED origin, once GPS_GLOBAL_ORIGIN or HOME_POSITION told it.

@@ -597,6 +597,21 @@ pub async fn run(
             for m in session.poll(t) {
                 send(m, link.clone(), sink.clone()).await;
             }
+            if let Some(target) = session.target() {
+                if intake.origin_request_due(t) {
+                    tracing::info!(
+                        "fly: asking the autopilot for its local origin (GPS_GLOBAL_ORIGIN, HOME_POSITION): the payload's positions wait for it"
+                    );
+                    for id in super::intake::ORIGIN_MESSAGES {
+                        send(
+                            messages::request_message(target, id),
+                            link.clone(),
+                            sink.clone(),
+                        )
+                        .await;
+                    }
+                }
+            }
             for e in session.take_events() {
                 let s = match &e {
                     SessionEvent::Discovered { autopilot, target } => format!(

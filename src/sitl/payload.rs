@@ -2,8 +2,9 @@
 //! autopilot of its own and reports its position, as ArduPilot's slung-payload simulation
 //! does (SIM_SLUP_*: GLOBAL_POSITION_INT every 100 ms under its own system id, lat/lon in
 //! 1e-7°, altitude in mm, velocities in cm/s; see `../shared/ardupilot/README.md`). The
-//! autopilot then also sends GPS_GLOBAL_ORIGIN, the geodetic origin of its local NED frame,
-//! once a second, so that a receiver can put the payload into that frame.
+//! autopilot also knows GPS_GLOBAL_ORIGIN, the geodetic origin of its local NED frame, so
+//! that a receiver can put the payload into that frame: as ArduCopter, it sends it when
+//! asked (MAV_CMD_REQUEST_MESSAGE 49), and only with `origin_hz` > 0 unasked.
 //!
 //! Samples are the plant's truth at the time they are taken (no noise but MAVLink's own
 //! rounding), sent on the vehicle link, as ArduPilot routes them there.
@@ -32,6 +33,10 @@ pub struct PayloadTelemetry {
     /// The geodetic origin of the local NED frame: latitude [deg], longitude [deg],
     /// altitude above mean sea level [m] (default: ArduPilot's SITL home, CMAC).
     pub origin: [f64; 3],
+    /// Rate at which the autopilot sends GPS_GLOBAL_ORIGIN unasked [Hz]; 0 (default): only
+    /// when asked, as ArduCopter (which also sends it when the origin is set and on some
+    /// mode changes: a controller started later has to ask).
+    pub origin_hz: f64,
 }
 
 impl Default for PayloadTelemetry {
@@ -42,6 +47,7 @@ impl Default for PayloadTelemetry {
             component_id: 35,
             rate_hz: 10.0,
             origin: [-35.363261, 149.165230, 584.0],
+            origin_hz: 0.0,
         }
     }
 }
@@ -54,6 +60,7 @@ impl PayloadTelemetry {
         validate::within(&f("origin[0]"), self.origin[0], -89.0, 89.0)?;
         validate::within(&f("origin[1]"), self.origin[1], -180.0, 180.0)?;
         validate::within(&f("origin[2]"), self.origin[2], -500.0, 9000.0)?;
+        validate::within(&f("origin_hz"), self.origin_hz, 0.0, 50.0)?;
         Ok(())
     }
 
@@ -74,12 +81,38 @@ pub struct Payload {
     next_origin: u64,
 }
 
+/// GPS_GLOBAL_ORIGIN for the geodetic origin `o`, at plant time `t` [s].
+pub fn gps_global_origin(o: &Geodetic, t: f64) -> MavMessage {
+    MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
+        latitude: e7(o.lat_deg),
+        longitude: e7(o.lon_deg),
+        altitude: (o.alt_m * 1e3).round() as i32,
+        time_usec: super::autopilot::telemetry::time_usec(t),
+    })
+}
+
 /// Degrees to MAVLink's 1e-7° integers (rounded).
 fn e7(deg: f64) -> i32 {
     (deg * 1e7).round() as i32
 }
 
 impl Payload {
+    /// The autopilot's GPS_GLOBAL_ORIGIN at plant time `t` [s], from (system, component)
+    /// `autopilot`; `None` while the payload's telemetry is off (no origin is simulated).
+    pub fn origin_message(&self, t: f64, autopilot: (u8, u8)) -> Option<Outgoing> {
+        self.origin().map(|o| Outgoing {
+            channel: Channel::Vehicle,
+            system_id: autopilot.0,
+            component_id: autopilot.1,
+            msg: gps_global_origin(&o, t),
+        })
+    }
+
+    /// The simulated local origin, while the payload's telemetry is on.
+    pub fn origin(&self) -> Option<Geodetic> {
+        self.cfg.enabled.then(|| self.cfg.origin())
+    }
+
     pub fn new(cfg: PayloadTelemetry) -> Self {
         Payload {
             cfg,
@@ -103,19 +136,14 @@ impl Payload {
             return out;
         }
         let origin = self.cfg.origin();
-        if (self.next_origin as f64) <= t + 1e-9 {
-            self.next_origin = t.floor() as u64 + 1;
-            out.push(Outgoing {
-                channel: Channel::Vehicle,
-                system_id: autopilot.0,
-                component_id: autopilot.1,
-                msg: MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
-                    latitude: e7(origin.lat_deg),
-                    longitude: e7(origin.lon_deg),
-                    altitude: (origin.alt_m * 1e3).round() as i32,
-                    time_usec: super::autopilot::telemetry::time_usec(t),
-                }),
-            });
+        if self.cfg.origin_hz > 0.0 {
+            let period = 1.0 / self.cfg.origin_hz;
+            if (self.next_origin as f64) * period <= t + 1e-9 {
+                while (self.next_origin as f64) * period <= t + 1e-9 {
+                    self.next_origin += 1;
+                }
+                out.extend(self.origin_message(t, autopilot));
+            }
         }
         let period = 1.0 / self.cfg.rate_hz;
         if (self.next as f64) * period > t + 1e-9 {

@@ -164,6 +164,10 @@ impl Sim {
         // autopilot's mocap stream interval (SET_MESSAGE_INTERVAL 138) only decimates it.
         ap_settings.rates.mocap_hz = Some(cfg.mocap.rate_hz);
         let mut autopilot = Autopilot::new(ap_settings);
+        let payload = super::payload::Payload::new(cfg.payload.clone());
+        if let Some(o) = payload.origin() {
+            autopilot.set_origin(o);
+        }
         if cfg.start_airborne {
             autopilot.start_airborne(&state);
         }
@@ -174,7 +178,7 @@ impl Sim {
         Ok(Sim {
             plant: Plant::new(p, cfg.plant.clone(), state),
             mocap: Mocap::new(cfg.mocap.clone())?,
-            payload: super::payload::Payload::new(cfg.payload.clone()),
+            payload,
             down: DelayLine::new(cfg.downlink.clone()),
             up: DelayLine::new(cfg.uplink.clone()),
             h: 1.0 / cfg.plant.rate_hz,

@@ -223,6 +223,15 @@ impl Autopilot {
                             out.push(self.autopilot_version());
                             return;
                         }
+                        // GPS_GLOBAL_ORIGIN, where an origin is simulated (the payload's).
+                        49 => match self.origin {
+                            Some(o) => {
+                                out.push(self.ack(from, c.command, MAV_RESULT_ACCEPTED));
+                                out.push(self.out(crate::sitl::payload::gps_global_origin(&o, t)));
+                                return;
+                            }
+                            None => MAV_RESULT_DENIED,
+                        },
                         id => match Stream::from_msg_id(id) {
                             Some(s) => {
                                 out.push(self.ack(from, c.command, MAV_RESULT_ACCEPTED));

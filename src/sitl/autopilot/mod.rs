@@ -123,6 +123,9 @@ pub struct Autopilot {
     refusals: u16,
     /// PX4 in POSCTL after an offboard loss with no RC: descending to the ground.
     no_rc_descent: bool,
+    /// The geodetic origin of the local frame, where one is simulated (the payload's):
+    /// GPS_GLOBAL_ORIGIN on request.
+    origin: Option<crate::model::geo::Geodetic>,
 }
 
 impl Autopilot {
@@ -157,11 +160,18 @@ impl Autopilot {
             offboard_since: 0.0,
             refusals: 0,
             no_rc_descent: false,
+            origin: None,
         };
         for s in STREAMS {
             ap.set_interval(s, s.default_hz(&ap.default_rates));
         }
         ap
+    }
+
+    /// The geodetic origin of the local NED frame, sent as GPS_GLOBAL_ORIGIN when asked
+    /// (MAV_CMD_REQUEST_MESSAGE 49; refused while there is none).
+    pub fn set_origin(&mut self, origin: crate::model::geo::Geodetic) {
+        self.origin = Some(origin);
     }
 
     /// Start in flight (the SITL's `start_airborne`: a vehicle already flying, as after a
