@@ -254,3 +254,53 @@ fn an_external_force_on_the_vehicle_adds_its_momentum_and_nothing_else() {
         model::f(&p, &x, &u)
     );
 }
+
+/// The vehicle's linear drag (`vehicle_drag` = c_F): the same as an external force of
+/// −c_F ṙ on the vehicle, so the horizontal momentum of vehicle plus load changes by
+/// exactly −c_F ṙ; and in the hover linearisation it damps the vehicle's velocity,
+/// ∂(m_F v̇ + m_L v̇_L)/∂v = −c_F (the MPC and the LQR plan with it).
+#[test]
+fn the_vehicles_drag_is_an_external_force_against_its_velocity() {
+    let p0 = Params::default();
+    let p = Params {
+        vehicle_drag: 0.35,
+        ..p0
+    };
+    let mut rng = Lcg(12);
+    for _ in 0..200 {
+        let (x, u) = random_state(&mut rng);
+        let r = model::dynamics::rotation_matrix(x[idx::PHI], x[idx::THETA], x[idx::PSI]);
+        let r_dot = r * Vector3::new(x[idx::U], x[idx::V], x[idx::W]);
+        let a = -r_dot * (p.vehicle_drag / p.m_f);
+        let with_drag = model::f(&p, &x, &u);
+        let as_force = model::dynamics::f_ext(&p0, &x, &u, &a);
+        for i in 0..13 {
+            assert!(
+                (with_drag[i] - as_force[i]).abs() < 1e-9 * (1.0 + as_force[i].abs()),
+                "state {i}: {} vs {}",
+                with_drag[i],
+                as_force[i]
+            );
+        }
+        let f0 = model::f(&p0, &x, &u);
+        let dv = r * Vector3::new(
+            with_drag[3] - f0[3],
+            with_drag[4] - f0[4],
+            with_drag[5] - f0[5],
+        );
+        for k in 0..2 {
+            let dp = p.m_f * dv[k] + p.m_l * (with_drag[idx::UL + k] - f0[idx::UL + k]);
+            assert!(
+                (dp + p.vehicle_drag * r_dot[k]).abs() < 1e-9,
+                "axis {k}: {dp}"
+            );
+        }
+    }
+    // At hover (level, ψ = 0: body axes = NED), the total momentum's rate against the
+    // vehicle's velocity u is −c_F, and 0 without drag.
+    for (pp, want) in [(p0, 0.0), (p, -0.35)] {
+        let lin = model::linear::hover_linearisation(&pp);
+        let d = pp.m_f * lin.a[(idx::U, idx::U)] + pp.m_l * lin.a[(idx::UL, idx::U)];
+        assert!((d - want).abs() < 1e-9, "{d} vs {want}");
+    }
+}

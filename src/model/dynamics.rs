@@ -180,6 +180,14 @@ pub fn eval<T: Real>(p: &Params, x: &[T; NX], u: &[T; NU]) -> Eval<T> {
 pub fn eval_ext<T: Real>(p: &Params, x: &[T; NX], u: &[T; NU], a_ext: [T; 3]) -> Eval<T> {
     use idx::*;
     let k = kinematics(p, x);
+    // The vehicle's own linear drag −c_F ṙ (`Params::vehicle_drag`; 0 in the paper) acts as
+    // one more external force on it.
+    let c = T::c(p.vehicle_drag / p.m_f);
+    let a_ext = [
+        a_ext[0] - c * k.r_dot[0],
+        a_ext[1] - c * k.r_dot[1],
+        a_ext[2] - c * k.r_dot[2],
+    ];
     let l = p.cable_length;
     let (m_f, m_l) = (p.m_f, p.m_l);
     let f_t = u[FT];

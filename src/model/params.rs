@@ -20,6 +20,10 @@ pub struct Params {
     pub load_area: f64,
     /// Drag coefficient of the load C_D,L [-], referred to `load_area`.
     pub load_drag_coefficient: f64,
+    /// Linear drag of the vehicle c_F [kg/s]: f_D,F = −c_F ṙ, NED, in still air (rotor
+    /// drag, linear in the airspeed at low speed; ArduPilot's SITL frames have it). 0 (the
+    /// paper's model, Table 3) leaves the vehicle without drag.
+    pub vehicle_drag: f64,
     /// Gravitational acceleration g [m/s²].
     pub g: f64,
     /// Density of the air ρ [kg/m³].
@@ -36,6 +40,7 @@ impl Default for Params {
             cable_length: 1.0,
             load_area: 0.0142,
             load_drag_coefficient: 1.2,
+            vehicle_drag: 0.0,
             g: 9.81,
             air_density: 1.184,
             n_rotors: 4,
@@ -72,6 +77,7 @@ impl Params {
         validate::positive(&f("cable_length"), self.cable_length)?;
         validate::non_negative(&f("load_area"), self.load_area)?;
         validate::non_negative(&f("load_drag_coefficient"), self.load_drag_coefficient)?;
+        validate::within(&f("vehicle_drag"), self.vehicle_drag, 0.0, 100.0)?;
         validate::positive(&f("g"), self.g)?;
         validate::non_negative(&f("air_density"), self.air_density)?;
         if self.n_rotors == 0 {
