@@ -3,7 +3,7 @@
 //! anti-windup, and the command output path (hover thrust ≈ 0.79, NaN refused).
 
 use nalgebra::Vector3;
-use slung::fly::sequencer::Segment;
+use slung::fly::sequencer::{Segment, HOP_AIRBORNE_FRACTION, HOP_HEIGHT_FRACTION};
 use slung::fly::{
     cable_slack, controller_state, to_setpoint, ControlSource, FailsafeReason, FlyConfig,
     Observation, OutputError, Phase, Request, Sequencer, SessionView, ZIntegrator,
@@ -846,4 +846,61 @@ fn airborne_while_engaging_never_idles_even_when_the_load_touches_down() {
         "slack at engage: climbs to lift the load"
     );
     assert!(s.slack);
+}
+
+/// A load resting 0.7 m beside the vehicle (where a side-stepped landing leaves it): the
+/// take-off climbs to 0.3 l, moves sideways (once up) to above the load, the cable slack,
+/// then climbs vertically from there, so that the load lifts from straight below (from
+/// 0.7 m beside it would start swinging at asin(0.7 / l) = 44°: on ArduCopter's payload,
+/// roll to 32° and a 21° swing in the hover that followed).
+#[test]
+fn a_load_resting_beside_is_hopped_over_before_the_climb() {
+    let start = Vector3::new(0.0, 0.0, 0.0);
+    let beside = Vector3::new(0.7, 0.0, 0.0);
+    let p = Params::default();
+    let cfg = FlyConfig::default();
+    let f = fly(start, 5.0, 200.0, &mut |_, o| {
+        let x = o.x.as_mut().unwrap();
+        if -x[idx::Z] < p.cable_length + 1e-3 && o.t < 20.0 {
+            x[idx::XL] = beside.x;
+            x[idx::YL] = beside.y;
+            o.load_position = Some(beside);
+        }
+    });
+    assert!(f.phases.contains(&Phase::Ramp), "{:?}", f.phases);
+    let takeoff: Vec<_> = f
+        .steps
+        .iter()
+        .filter(|x| x.1.phase == Phase::Takeoff)
+        .collect();
+    // Over the load before it climbs above the hop's height, the cable slack all the way.
+    let hop_top = HOP_HEIGHT_FRACTION * p.cable_length;
+    let mut over = false;
+    for (_, s, pos, _) in &takeoff {
+        let d = (pos - beside).norm();
+        if -pos.z < HOP_AIRBORNE_FRACTION * hop_top - 1e-6 {
+            assert!(
+                pos.x.abs() < 1e-9 && pos.y.abs() < 1e-9,
+                "sideways on the ground: {pos:?}"
+            );
+        }
+        if -pos.z > hop_top + 1e-6 {
+            assert!(
+                (pos.x - beside.x).abs() < 1e-6 && (pos.y - beside.y).abs() < 1e-6,
+                "climbing beside the load at {pos:?}"
+            );
+            over = true;
+        } else {
+            assert!(s.slack, "taut during the hop at {pos:?}");
+            assert!(d < p.cable_length - cfg.slack_margin_m, "{d}");
+        }
+    }
+    assert!(over, "never climbed above the load");
+    // The hop's sideways speed is half the ramp's.
+    for w in takeoff.windows(2) {
+        if -w[1].2.z <= hop_top {
+            let d = w[1].2 - w[0].2;
+            assert!(d.x.hypot(d.y) / TICK <= 0.5 * cfg.ramp_speed_m_s + 1e-6);
+        }
+    }
 }

@@ -5,7 +5,8 @@
 //!
 //! The sequence: wait for fresh state of vehicle and load → engage (offboard, armed) →
 //! take off with the load resting on the ground (vertical climb at `climb_speed_m_s` to a
-//! height of l + `lift_m`) → ramp at `ramp_speed_m_s` to the trajectory's first point →
+//! height of l + `lift_m`; a load resting beside the vehicle is hopped over first, low, so
+//! that it lifts from straight below) → ramp at `ramp_speed_m_s` to the trajectory's first point →
 //! fly the trajectory for the duration → come to rest along its path (at `stop_decel_m_s2`)
 //! and return to hover at the first point for `hover_s` →
 //! lower until the load touches down, then `lower_extra_m` more so the cable goes slack →
@@ -32,6 +33,21 @@ use crate::model::{self, idx, Limits, Params, State};
 use crate::mpc::Reference;
 use nalgebra::Vector3;
 use serde::Serialize;
+
+/// A load resting farther than this beside the vehicle [m] is hopped over before the
+/// take-off lifts it ([`Sequencer`]'s take-off).
+pub const TAKEOFF_ALIGN_M: f64 = 0.1;
+
+/// Height of that hop above the ground it starts from, as a fraction of the cable
+/// length [-].
+pub const HOP_HEIGHT_FRACTION: f64 = 0.3;
+
+/// The hop goes sideways once the vehicle has climbed this fraction of its height [-].
+pub const HOP_AIRBORNE_FRACTION: f64 = 0.7;
+
+/// The hop's sideways speed, as a fraction of `ramp_speed_m_s` [-]: gentle, low over the
+/// ground and with the vehicle just off it.
+pub const HOP_SPEED_FRACTION: f64 = 0.5;
 
 /// The phase of the flight. Logged on every change.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -356,6 +372,10 @@ pub struct Sequencer {
     arrived_at: Option<f64>,
     airborne_at_engage: bool,
     engage_hold: Option<Vector3<f64>>,
+    /// Take-off over a load resting beside the vehicle: the hop's end above the load (next,
+    /// once the vehicle is up at the hop's height), and the top of the climb (after it).
+    takeoff_hop_to: Option<Vector3<f64>>,
+    takeoff_climb_to: Option<Vector3<f64>>,
     /// Ctrl-C has been seen (a failsafe hold then hands over instead of waiting to land).
     shutdown: bool,
 }
@@ -392,6 +412,8 @@ impl Sequencer {
             touched_down: false,
             arrived_at: None,
             airborne_at_engage: false,
+            takeoff_hop_to: None,
+            takeoff_climb_to: None,
             engage_hold: None,
             shutdown: false,
         }
@@ -462,6 +484,44 @@ impl Sequencer {
             t0: t,
             decel,
             yaw: r.yaw(t),
+        }
+    }
+
+    /// The take-off from the ground at `pos`: a vertical climb to l + `lift_m`; but where
+    /// the load rests more than [`TAKEOFF_ALIGN_M`] beside the vehicle (the side-step of
+    /// the last landing leaves it `sidestep_m` away), a hop over it first: up to
+    /// [`HOP_HEIGHT_FRACTION`] · l, sideways at [`HOP_SPEED_FRACTION`] of `ramp_speed_m_s`
+    /// to above the load once the vehicle is up ([`HOP_AIRBORNE_FRACTION`] of that
+    /// height), then the climb, the cable slack until then where d² + (0.3 l)² < (l − `slack_margin_m`)² (each corner of the
+    /// path, and so every point of it, is that near the load). Lifted from d beside, the
+    /// load would start swinging at asin(d / l): 44° for 0.7 m (found on ArduCopter's
+    /// payload, which after one landing rested 0.99 m beside the vehicle).
+    fn takeoff(&mut self, t: f64, pos: Vector3<f64>, load: Option<Vector3<f64>>) -> Segment {
+        let l = self.params.cable_length;
+        let top_z = -(l + self.cfg.lift_m);
+        self.takeoff_hop_to = None;
+        self.takeoff_climb_to = None;
+        let hop_z = pos.z - HOP_HEIGHT_FRACTION * l;
+        // Beyond the cable's reach the load cannot be (a bad estimate): no hop then. Up to
+        // it, the climb to the hop's height may tighten a cable that was nearly straight
+        // on the ground and drag the load a little; the sideways leg then slackens it.
+        let beside = load.filter(|lp| {
+            let d = (lp.x - pos.x).hypot(lp.y - pos.y);
+            d > TAKEOFF_ALIGN_M && d <= l + self.cfg.slack_margin_m
+        });
+        match beside {
+            Some(lp) => {
+                self.takeoff_hop_to = Some(Vector3::new(lp.x, lp.y, hop_z));
+                self.takeoff_climb_to = Some(Vector3::new(lp.x, lp.y, top_z));
+                let up = Vector3::new(pos.x, pos.y, hop_z);
+                self.line(t, pos, up, self.cfg.climb_speed_m_s)
+            }
+            None => self.line(
+                t,
+                pos,
+                Vector3::new(pos.x, pos.y, top_z),
+                self.cfg.climb_speed_m_s,
+            ),
         }
     }
 
@@ -618,12 +678,7 @@ impl Sequencer {
                         let seg = self.line(t, pos, self.start, self.cfg.ramp_speed_m_s);
                         self.enter(t, Phase::Ramp, seg, &mut log);
                     } else {
-                        let top = Vector3::new(
-                            pos.x,
-                            pos.y,
-                            -(self.params.cable_length + self.cfg.lift_m),
-                        );
-                        let seg = self.line(t, pos, top, self.cfg.climb_speed_m_s);
+                        let seg = self.takeoff(t, pos, o.load_position);
                         self.enter(t, Phase::Takeoff, seg, &mut log);
                     }
                 } else {
@@ -642,7 +697,22 @@ impl Sequencer {
                 }
             }
             Phase::Takeoff => {
-                if seg_done && !slack {
+                let hop_h = HOP_HEIGHT_FRACTION * self.params.cable_length;
+                if let Some(to) = self.takeoff_hop_to.filter(|_| seg_done) {
+                    // Sideways only once the vehicle is really up (it may sit on the ground
+                    // for a while as its thrust rises): then over to above the load.
+                    if -pos.z >= HOP_AIRBORNE_FRACTION * hop_h {
+                        let from = self.ref_position(t, trajectory);
+                        let v = HOP_SPEED_FRACTION * self.cfg.ramp_speed_m_s;
+                        self.segment = self.line(t, from, to, v);
+                        self.takeoff_hop_to = None;
+                    }
+                } else if seg_done && self.takeoff_climb_to.is_some() {
+                    // Above the load: now the vertical climb that lifts it.
+                    let from = self.ref_position(t, trajectory);
+                    let top = self.takeoff_climb_to.take().unwrap_or(from);
+                    self.segment = self.line(t, from, top, self.cfg.climb_speed_m_s);
+                } else if seg_done && !slack {
                     let from = self.ref_position(t, trajectory);
                     let seg = self.line(t, from, self.start, self.cfg.ramp_speed_m_s);
                     self.enter(t, Phase::Ramp, seg, &mut log);
