@@ -4,7 +4,7 @@
 //! 30 s of plant time: once in real time, and in lockstep (a few seconds each), where the
 //! same flight must come out twice.
 
-use slung::cli::build_controller;
+use slung::cli::{build_controller, build_controller_untimed};
 use slung::config::Config;
 use slung::demo::{self, DemoOptions, DemoResult};
 use slung::link::tlog::TlogReader;
@@ -16,7 +16,13 @@ use std::path::{Path, PathBuf};
 async fn demo_8s(dir: PathBuf, lockstep: bool) -> DemoResult {
     let cfg = Config::default();
     let opts = DemoOptions {
-        controller: build_controller(&cfg, ControllerKind::Mpc, "riccati").unwrap(),
+        // Lockstep: untimed solves, as `slung demo --lockstep` builds them (a wall-clock
+        // limit on a busy machine made one of two runs fall back once, record 14159).
+        controller: if lockstep {
+            build_controller_untimed(&cfg, ControllerKind::Mpc, "riccati").unwrap()
+        } else {
+            build_controller(&cfg, ControllerKind::Mpc, "riccati").unwrap()
+        },
         lqr: build_controller(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
         trajectory: Box::new(FigureEight::default()),
         duration_s: 8.0,

@@ -223,7 +223,8 @@ fn a_cable_30_percent_longer_than_configured() {
 async fn demo_lockstep(cfg: &Config) -> slung::demo::DemoResult {
     let dir = tempfile::tempdir().unwrap();
     let opts = slung::demo::DemoOptions {
-        controller: slung::cli::build_controller(cfg, ControllerKind::Mpc, "riccati").unwrap(),
+        controller: slung::cli::build_controller_untimed(cfg, ControllerKind::Mpc, "riccati")
+            .unwrap(),
         lqr: slung::cli::build_controller(cfg, ControllerKind::Lqr, "riccati").unwrap(),
         trajectory: Box::new(FigureEight::default()),
         duration_s: 35.0,

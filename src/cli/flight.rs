@@ -113,7 +113,14 @@ pub(super) fn run_fly(a: FlyArgs) -> Result<(), CliError> {
     }
     let cfg = &settings.config;
     let trajectory = reference::from_name(&a.trajectory, &cfg.figure8, &cfg.hover)?;
-    let controller = build_controller(cfg, a.controller, &a.solver)?;
+    // In lockstep the vehicle's clock waits for the solve: no wall-clock limit, so that a
+    // lockstep flight depends on its data only (a busy machine would otherwise cut a
+    // solve short, fall back, and change the flight).
+    let controller = if a.lockstep {
+        build_controller_untimed(cfg, a.controller, &a.solver)?
+    } else {
+        build_controller(cfg, a.controller, &a.solver)?
+    };
     let lqr = build_controller(cfg, ControllerKind::Lqr, &a.solver)?;
     init_logging();
     let signing = a
@@ -197,7 +204,12 @@ pub(super) fn run_demo(a: DemoArgs) -> Result<(), CliError> {
         )));
     }
     let trajectory = reference::from_name(&a.trajectory, &cfg.figure8, &cfg.hover)?;
-    let controller = build_controller(&cfg, a.controller, &a.solver)?;
+    // Lockstep: untimed solves, as for `fly --lockstep` (above).
+    let controller = if a.lockstep {
+        build_controller_untimed(&cfg, a.controller, &a.solver)?
+    } else {
+        build_controller(&cfg, a.controller, &a.solver)?
+    };
     let lqr = build_controller(&cfg, ControllerKind::Lqr, &a.solver)?;
     if !a.json {
         init_logging();
