@@ -10,15 +10,18 @@
 //! ArduCopter's TCP ports and its payload's 127.0.0.1:5763 are fixed, so no two may run at
 //! once on a machine.
 //!
-//! What it flies, on one SITL, one flight after the other (about 2.5 minutes):
-//! 1. three full sequences in a row (take-off with the resting load, hover, lower to
-//!    touchdown, side-step, land, disarm), the first with a 20 s hover: no failsafe, and
-//!    the hover within 10 mm of the reference for the vehicle and the load (the SITL's
-//!    truth, not slung's estimate), and the telemetry rates slung asked for.
+//! What it flies, on one SITL, one flight after the other (about 3.5 minutes):
+//! 1. three full sequences in a row (take-off with the resting load, trajectory, lower to
+//!    touchdown, side-step, land, disarm), the first with a 20 s hover, the third with the
+//!    35 s figure-eight: no failsafe; the hover within 10 mm of the reference for the
+//!    vehicle and the load (the SITL's truth, not slung's estimate), and the telemetry
+//!    rates slung asked for; the figure-eight within the paper's 34.6 mm for both, with no
+//!    tilt beyond Table 1 around a phase change;
+//! 2. Ctrl-C 3.5 s into a figure-eight: slung stops the vehicle along its path, holds, and
+//!    hands over to BRAKE, which holds the altitude within 0.3 m.
 //!
-//! Five more, ignored (see each for why), each on a fresh SITL:
+//! Four more, ignored (see each for why), each on a fresh SITL:
 //! `killed_slung_guid_timeout_holds_on_arducopter` (SIGKILL, then a restarted landing),
-//! `slung_flies_the_figure_eight_on_arducopter` (35 s, against the paper's figures),
 //! `ctrl_c_stops_then_brake_holds_on_arducopter` (a fresh SITL, figure-eight and hover),
 //! `a_load_dropout_holds_in_brake_on_arducopter` (the stale-mocap failsafe's BRAKE, at
 //! speed) and `slung_hovers_on_arducopters_own_ekf` (`vehicle_source = "autopilot"`).
@@ -82,27 +85,43 @@ impl Harness {
         h
     }
 
-    /// SITL times [s] at which the autopilot (system 1) entered `mode` (the harness logs
-    /// each mode change on its own clock; mapped to SITL time through the vehicle samples,
-    /// which carry both).
+    /// SITL times [s] at which the autopilot (system 1) entered `mode`. The harness logs
+    /// each mode change on its own (wall) clock; it is mapped to SITL time through the
+    /// vehicle sample logged nearest to it, which carries both. Not through one offset for
+    /// the whole log: the SITL's clock drifts from the wall's (it ran 1–5 % slow on a busy
+    /// machine here), seconds over a test of several flights.
     fn mode_entered(&self, mode: u64) -> Vec<f64> {
         let text = std::fs::read_to_string(&self.log).unwrap();
         let recs: Vec<serde_json::Value> = text
             .lines()
             .filter_map(|l| serde_json::from_str(l).ok())
             .collect();
-        let mut d: Vec<f64> = recs
+        // (wall time, wall − SITL) of every vehicle sample, in log order (wall time rising).
+        let veh: Vec<(f64, f64)> = recs
             .iter()
             .filter(|v| v["k"] == "veh")
-            .filter_map(|v| Some(v["t"].as_f64()? - v["tb"].as_f64()?))
+            .filter_map(|v| Some((v["t"].as_f64()?, v["t"].as_f64()? - v["tb"].as_f64()?)))
             .collect();
-        d.sort_by(f64::total_cmp);
-        let Some(&d) = d.get(d.len() / 2) else {
+        if veh.is_empty() {
             return Vec::new();
-        };
+        }
+        let first = veh.iter().map(|x| x.1).fold(f64::INFINITY, f64::min);
+        let last = veh.iter().map(|x| x.1).fold(f64::NEG_INFINITY, f64::max);
+        eprintln!(
+            "harness clock: wall − SITL time spans {:.3} s over the log ({:.0} s of wall time)",
+            last - first,
+            veh[veh.len() - 1].0 - veh[0].0
+        );
         recs.iter()
             .filter(|v| v["k"] == "hb" && v["sys"] == 1 && v["mode"].as_u64() == Some(mode))
-            .filter_map(|v| Some(v["t"].as_f64()? - d))
+            .filter_map(|v| {
+                let t = v["t"].as_f64()?;
+                let i = veh.partition_point(|x| x.0 < t).min(veh.len() - 1);
+                // The nearer of the samples either side; the offset's smaller (the less
+                // delayed) of the two.
+                let j = i.saturating_sub(1);
+                Some(t - veh[i].1.min(veh[j].1))
+            })
             .collect()
     }
 
@@ -166,6 +185,14 @@ fn figure_eight_report(f: &Flight, truth: &[(f64, Body, [f64; 3])]) {
         max_tilt(a, b)
     );
     assert!(nv > 1500 && nl > 300, "{nv} {nl}");
+    // The paper's vehicle figure, for both bodies (issue 17); the load's 10.3 mm is the
+    // identification's aim.
+    assert!(
+        vx <= 0.0346 && lx <= 0.0346,
+        "vehicle {:.1} mm, load {:.1} mm: beyond the paper's 34.6 mm",
+        vx * 1e3,
+        lx * 1e3
+    );
     let changes: Vec<(f64, &str)> = f
         .ticks
         .windows(2)
@@ -211,8 +238,16 @@ fn setup() -> Option<(
     // what the estimator is told (1 mm, the default, is an optical mocap's), and its gate
     // floor is 5 cm (2 cm, the default, rejected a third of the vehicle's samples while it
     // flew at 0.5 m/s: the quantum plus 20 ms of dating at that speed).
+    // The model: ArduPilot's payload drag (SIM_SlungPayload.cpp: C_D = SIM_SLUP_DRAG = 1.0 on
+    // 0.07 m², ρ = 1.225 kg/m³; slung's default is Table 3's 1.2 on 0.0142 m²), and the
+    // frame's linear drag, c_F = 0.35 kg/s, fitted to a figure-eight flown here (the
+    // horizontal momentum balance of vehicle plus load, m a − f_T R z_F = −c_F ṙ − k_L |ṙ_L| ṙ_L,
+    // least squares over 33 s: c_F 0.35–0.41 kg/s over two flights). Without them the
+    // figure-eight tracked 44 / 41 mm (vehicle / load), lagging by 65 ms; with them 26 / 18.
     let common = "[fly.thrust]\ncurve = \"linear\"\nmax_thrust_n = 24.74\n\n\
-                  [estimator]\nposition_sigma = 0.004\ngate_floor = 0.05\n";
+                  [estimator]\nposition_sigma = 0.004\ngate_floor = 0.05\n\n\
+                  [model]\nvehicle_drag = 0.35\nload_area = 0.07\n\
+                  load_drag_coefficient = 1.0\nair_density = 1.225\n";
     std::fs::write(dir.path().join("ardupilot.toml"), common).unwrap();
     // The vehicle from ArduCopter's own EKF3 (LOCAL_POSITION_NED + ATTITUDE, on the SITL's
     // GPS); the load still from the test's mocap (the SITL's truth).
@@ -224,32 +259,6 @@ fn setup() -> Option<(
     let (port, mocap) = (free_udp_port(), free_udp_port());
     let h = Harness::start(&py, &fw, dir.path(), port, mocap);
     Some((one, dir, h, port, mocap))
-}
-
-/// The 35 s figure-eight on ArduCopter (about 2 minutes; `--ignored`, see below): no
-/// failsafe, no tilt beyond Table 1 around a phase change, and the tracking reported
-/// against the paper's. Not in CI: in 2 of 6 runs the 10 Hz load's track kept
-/// re-initialising (27–33 times in the flight, 56–64 samples outside the gate) and the
-/// flight ended in a failsafe (once stale state: the prediction diverged from a load
-/// estimate near the cable's horizontal; once the geofence, the vehicle 3.5 m out and
-/// 0.8 m down, in a trial build that kept the estimate going there instead).
-#[test]
-#[ignore]
-fn slung_flies_the_figure_eight_on_arducopter() {
-    let Some((_one, dir, h, port, mocap)) = setup() else {
-        return;
-    };
-    let f = fly(
-        dir.path(),
-        "figure8",
-        "ardupilot.toml",
-        port,
-        mocap,
-        &["--arm", "--trajectory", "figure8", "--duration", "35"],
-        None,
-    );
-    assert_eq!(f.failsafe(), None, "{}", f.stdout);
-    figure_eight_report(&f, &h.truth());
 }
 
 /// `vehicle_source = "autopilot"`: a 10 s hover on ArduCopter's EKF3, on a fresh SITL (about
@@ -309,11 +318,12 @@ fn slung_flies_the_real_arducopter_firmware() {
     };
     let hover_ref = [0.0, 0.0, -1.5];
 
-    // 1. Three full sequences in a row, no failsafe; the first hovers 20 s.
+    // 1. Three full sequences in a row, no failsafe; the first hovers 20 s, the third flies
+    //    the 35 s figure-eight.
     let runs = [
         (1, "ardupilot.toml", "hover", "20"),
         (2, "ardupilot.toml", "hover", "5"),
-        (3, "ardupilot.toml", "hover", "5"),
+        (3, "ardupilot.toml", "figure8", "35"),
     ];
     for (k, cfg, trajectory, secs) in runs {
         let f = fly(
@@ -356,9 +366,17 @@ fn slung_flies_the_real_arducopter_firmware() {
             );
             assert!(att >= 45.0 && lpos >= 25.0, "{att} {lpos}");
         }
+        if trajectory == "figure8" {
+            figure_eight_report(&f, &h.truth());
+        }
         // ArduCopter disarms a few seconds after LAND touches down.
         std::thread::sleep(Duration::from_secs(4));
     }
+
+    // 2. Ctrl-C 3.5 s into the figure-eight, after those three flights (the load beside
+    //    where the last landing left it, the SITL some minutes of flying old): the stop,
+    //    then BRAKE holds.
+    ctrl_c(&dir, &h, port, mocap, "figure8", 3.5, 0.4);
 }
 
 /// slung killed (SIGKILL) 3 s into a hover: after `GUID_TIMEOUT` (0.5 s) ArduCopter levels
@@ -420,8 +438,7 @@ fn killed_slung_guid_timeout_holds_on_arducopter() {
 /// The load's mocap drops out (the harness's SIGUSR1) 3.5 s into the figure-eight: slung's
 /// stale-mocap failsafe hands over to BRAKE at speed (no stop: slung has no state to fly
 /// on), which holds for `failsafe_hold_s` (3 s), then LAND (about 1.5 minutes,
-/// `--ignored`: the figure-eight is not reliable on this SITL yet, see
-/// `slung_flies_the_figure_eight_on_arducopter`).
+/// `--ignored`: a fresh SITL of its own, beyond the CI budget).
 #[test]
 #[ignore]
 fn a_load_dropout_holds_in_brake_on_arducopter() {
@@ -548,11 +565,12 @@ fn ctrl_c(
 }
 
 /// Ctrl-C 3.5 s into the figure-eight (about 0.6 m/s), and in a hover, on a fresh SITL
-/// (`--ignored`). Not in CI: it held within 0.04–0.10 m and 0.01 m in two runs of this
-/// stop, and so did the same figure-eight Ctrl-C after the CI test's three flights in two
-/// runs, but in the fresh-clone CI run the truth had the vehicle at 1.67 m/s at the Ctrl-C
-/// (0.64 m/s by fly's own stop, which took the planned 1.64 s) and 1.89 m/s into BRAKE,
-/// creeping 1.8 m in it: the same failure as 4 of 5 runs of the last stop, not explained.
+/// (`--ignored`; the CI flight has the figure-eight's after its three sequences). The
+/// failure of earlier stops (the truth at 1.67 m/s at the Ctrl-C while fly's stop began
+/// at 0.64 m/s, 1.89 m/s into BRAKE) was the flight before the Ctrl-C, not the stop: the
+/// 10 Hz load's track re-initialised 12 times in it (24 samples outside the gate) and the
+/// vehicle swung with a load estimate it could not follow. With the frame's and the
+/// payload's drag in the model (`setup`) the figure-eight tracks at 26 / 18 mm.
 #[test]
 #[ignore]
 fn ctrl_c_stops_then_brake_holds_on_arducopter() {

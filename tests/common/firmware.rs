@@ -18,7 +18,8 @@ use std::time::{Duration, Instant};
 /// `None` (SKIPPED, with `how` saying where to get one) when it is unset outside CI.
 pub fn firmware_dir(var: &str, exe: &str, how: &str) -> Option<PathBuf> {
     match std::env::var_os(var).map(PathBuf::from) {
-        Some(d) if d.join(exe).is_file() => Some(d),
+        // Absolute: the harnesses run the firmware from their own working folders.
+        Some(d) if d.join(exe).is_file() => Some(d.canonicalize().unwrap_or(d)),
         Some(d) => panic!("{var}={} has no {exe}", d.display()),
         None if std::env::var_os("CI").is_some() => {
             panic!("{var} is not set; CI is set, so this is a failure")
@@ -282,6 +283,14 @@ pub fn fly(
     let stdout = out_t.join().unwrap();
     let stderr = err_t.join().unwrap_or_default();
     eprintln!("{name}: {status}\n{stdout}");
+    // SLUNG_TEST_KEEP=DIR keeps each flight's tlog (the scratch folder goes with the test).
+    if let Some(keep) = std::env::var_os("SLUNG_TEST_KEEP") {
+        let to = Path::new(&keep).join(format!("{name}.tlog"));
+        let _ = std::fs::create_dir_all(&keep);
+        if std::fs::copy(&tlog, &to).is_ok() {
+            eprintln!("{name}: kept {}", to.display());
+        }
+    }
     if signal.is_none_or(|s| s.sig != "-KILL") {
         assert!(status.success(), "{name}: {status}");
     }
