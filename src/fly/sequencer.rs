@@ -492,8 +492,9 @@ impl Sequencer {
     /// the last landing leaves it `sidestep_m` away), a hop over it first: up to
     /// [`HOP_HEIGHT_FRACTION`] · l, sideways at [`HOP_SPEED_FRACTION`] of `ramp_speed_m_s`
     /// to above the load once the vehicle is up ([`HOP_AIRBORNE_FRACTION`] of that
-    /// height), then the climb, the cable slack until then where d² + (0.3 l)² < (l − `slack_margin_m`)² (each corner of the
-    /// path, and so every point of it, is that near the load). Lifted from d beside, the
+    /// height), then the climb, the cable slack until then where d² + (0.3 l)² <
+    /// (l − `slack_margin_m`)² (each corner of the path, and so every point of it, is that
+    /// near the load). Lifted from d beside, the
     /// load would start swinging at asin(d / l): 44° for 0.7 m (found on ArduCopter's
     /// payload, which after one landing rested 0.99 m beside the vehicle).
     fn takeoff(&mut self, t: f64, pos: Vector3<f64>, load: Option<Vector3<f64>>) -> Segment {
