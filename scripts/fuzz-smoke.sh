@@ -14,6 +14,10 @@
 #   FUZZ_SECONDS    run time per target [s] (default 30)
 #   FUZZ_TARGETS    space-separated targets (default: all, from `cargo fuzz list`)
 #   FUZZ_TOOLCHAIN  auto (default), nightly or stable
+#   FUZZ_SANITIZER  with nightly: address (default) or none. `.ci/run` sets none: slung
+#                   has no unsafe code (#![forbid(unsafe_code)]), so ASan watches only the
+#                   dependencies, and it costs about 75 s of the 5 min build (288 s with,
+#                   214 s without, on 2 cores); panics, hangs and OOM are caught either way
 #   FUZZ_TIMEOUT    per-input time limit [s] before libFuzzer reports a hang (default 10)
 #   FUZZ_REPLAY_TIMEOUT  the same for the replay target (default 5)
 #   FUZZ_TARGET_DIR build directory (default fuzz/target, fuzz/target-stable for stable)
@@ -46,9 +50,18 @@ nightly | stable) ;;
 esac
 if [ "$toolchain" = nightly ]; then
     cargo=(cargo +nightly fuzz)
-    flags=()
-    # A separate target directory per toolchain, so switching does not rebuild the other.
+    case "${FUZZ_SANITIZER:-address}" in
+    address) flags=() ;;
+    none) flags=(--sanitizer none) ;;
+    *)
+        echo "fuzz-smoke: FUZZ_SANITIZER must be address or none, not '$FUZZ_SANITIZER'" >&2
+        exit 2
+        ;;
+    esac
+    # A separate target directory per toolchain and sanitizer, so switching does not
+    # rebuild the other.
     target_dir=fuzz/target
+    [ ${#flags[@]} -gt 0 ] && target_dir=fuzz/target-nosan
 else
     export RUSTC_BOOTSTRAP=1
     cargo=(cargo fuzz)

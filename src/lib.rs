@@ -8,6 +8,9 @@
 //! Docs give units in brackets (`[s]`, `[m]`, `[rad/s]`, `[N]`), which rustdoc would take
 //! for links to items named `s`, `m`, …; the lint is off for that reason alone.
 #![allow(rustdoc::broken_intra_doc_links)]
+// No unsafe code here: memory safety is the compiler's, which is also why the CI fuzz smoke
+// runs without AddressSanitizer (scripts/fuzz-smoke.sh, FUZZ_SANITIZER).
+#![forbid(unsafe_code)]
 
 pub mod cli;
 pub mod config;

@@ -10,16 +10,21 @@
 //! ArduCopter's TCP ports and its payload's 127.0.0.1:5763 are fixed, so no two may run at
 //! once on a machine.
 //!
-//! What it flies, on one SITL, one flight after the other (about 3 minutes):
+//! The SITL runs at twice real time (`--speedup 2`; `SLUNG_ARDUPILOT_SPEED` sets it) and
+//! slung flies on its clock (`[fly] clock = "vehicle"`); every figure below is in SITL time.
+//!
+//! What it flies, on one SITL, one flight after the other (about 2 minutes of wall time):
 //! 1. three full sequences in a row (take-off with the resting load, trajectory, lower to
 //!    touchdown, side-step, land, disarm), the first with a 20 s hover, the third with the
 //!    35 s figure-eight: no failsafe; the hover within 10 mm of the reference for the
 //!    vehicle and the load (the SITL's truth, not slung's estimate), and the telemetry
 //!    rates slung asked for; the figure-eight within the paper's 34.6 mm for both, with no
-//!    tilt beyond Table 1 around a phase change.
+//!    tilt beyond Table 1 around a phase change;
+//! 2. slung killed (SIGKILL) in a hover: ArduCopter's GUID_TIMEOUT hold keeps the altitude
+//!    within 0.3 m, and a restarted slung lands it below 1 m/s.
 //!
 //! Four more, ignored (see each for why), each on a fresh SITL:
-//! `killed_slung_guid_timeout_holds_on_arducopter` (SIGKILL, then a restarted landing),
+//! `killed_slung_guid_timeout_holds_on_arducopter` (2. alone),
 //! `ctrl_c_stops_then_brake_holds_on_arducopter` (a fresh SITL, figure-eight and hover),
 //! `a_load_dropout_holds_in_brake_on_arducopter` (the stale-mocap failsafe's BRAKE, at
 //! speed) and `slung_hovers_on_arducopters_own_ekf` (`vehicle_source = "autopilot"`).
@@ -42,6 +47,26 @@ fn firmware() -> Option<PathBuf> {
     )
 }
 
+/// How fast the SITL runs (its `--speedup`): `SLUNG_ARDUPILOT_SPEED`, default 2. At any
+/// speed but 1, slung flies on the vehicle's clock (`[fly] clock = "vehicle"`: ArduCopter's
+/// ATTITUDE time), as it must against a SITL that runs faster than real time; every figure
+/// below is in SITL time.
+fn speed() -> f64 {
+    match std::env::var("SLUNG_ARDUPILOT_SPEED") {
+        Ok(s) => s
+            .parse::<f64>()
+            .ok()
+            .filter(|v| (0.1..=10.0).contains(v))
+            .unwrap_or_else(|| panic!("SLUNG_ARDUPILOT_SPEED={s}: a speedup in [0.1, 10]")),
+        Err(_) => 2.0,
+    }
+}
+
+/// The wall time that `secs` of SITL time take (nominally: a busy SITL runs slower).
+fn wall(secs: f64) -> Duration {
+    Duration::from_secs_f64(secs / speed())
+}
+
 /// The harness process: the SITL's parent for the whole test; stopped on drop.
 struct Harness {
     child: Child,
@@ -60,6 +85,11 @@ impl Harness {
             .args(["--param", "ATC_ANGLE_BOOST=0"])
             .args(["--param", "MOT_BAT_VOLT_MAX=0"])
             .args(["--param", "GUID_TIMEOUT=0.5"])
+            // The hover throttle slung's engage warning names (the configured masses on
+            // `[fly.thrust]`): ArduCopter's own holds (GUID_TIMEOUT's, BRAKE, LAND) start
+            // from it; with copter.parm's 0.39 a killed slung's hold sank 0.56 m.
+            .args(["--param", "MOT_THST_HOVER=0.448"])
+            .args(["--speedup", &speed().to_string()])
             .arg("--quiet")
             .env("ARDUPILOT_DIR", fw)
             .env("MAVLINK20", "1")
@@ -246,12 +276,21 @@ fn setup() -> Option<(
                   [estimator]\nposition_sigma = 0.004\ngate_floor = 0.05\n\n\
                   [model]\nvehicle_drag = 0.35\nload_area = 0.07\n\
                   load_drag_coefficient = 1.0\nair_density = 1.225\n";
-    std::fs::write(dir.path().join("ardupilot.toml"), common).unwrap();
+    let clock = if speed() == 1.0 {
+        ""
+    } else {
+        "clock = \"vehicle\"\n"
+    };
+    std::fs::write(
+        dir.path().join("ardupilot.toml"),
+        format!("[fly]\n{clock}\n{common}"),
+    )
+    .unwrap();
     // The vehicle from ArduCopter's own EKF3 (LOCAL_POSITION_NED + ATTITUDE, on the SITL's
     // GPS); the load still from the test's mocap (the SITL's truth).
     std::fs::write(
         dir.path().join("autopilot.toml"),
-        format!("[fly]\nvehicle_source = \"autopilot\"\n\n{common}"),
+        format!("[fly]\n{clock}vehicle_source = \"autopilot\"\n\n{common}"),
     )
     .unwrap();
     let (port, mocap) = (free_udp_port(), free_udp_port());
@@ -368,21 +407,30 @@ fn slung_flies_the_real_arducopter_firmware() {
             figure_eight_report(&f, &h.truth());
         }
         // ArduCopter disarms a few seconds after LAND touches down.
-        std::thread::sleep(Duration::from_secs(4));
+        std::thread::sleep(wall(4.0));
     }
+
+    // 2. slung killed in a hover: ArduCopter's GUID_TIMEOUT hold, then a restarted slung
+    //    lands it.
+    killed_then_relanded(&dir, &h, port, mocap);
 }
 
-/// slung killed (SIGKILL) 3 s into a hover: after `GUID_TIMEOUT` (0.5 s) ArduCopter levels
-/// and holds altitude; then a restarted slung re-engages the airborne vehicle and lands it
-/// (about 1.5 minutes, `--ignored`). Not in CI: after a Ctrl-C into BRAKE the same kill held
-/// within 0.01–0.23 m (three runs), but killed in slung's own hover on the first fresh-clone
-/// run of this version the span was 0.56 m against the 0.5 m bound (the issue asks 0.3).
+/// slung killed (SIGKILL) 3 s into a hover, on a fresh SITL (`--ignored`; the CI flight
+/// does the same after its three sequences): see [`killed_then_relanded`].
 #[test]
 #[ignore]
 fn killed_slung_guid_timeout_holds_on_arducopter() {
     let Some((_one, dir, h, port, mocap)) = setup() else {
         return;
     };
+    killed_then_relanded(&dir, &h, port, mocap);
+}
+
+/// slung killed (SIGKILL) 3 s into a hover: after `GUID_TIMEOUT` (0.5 s) ArduCopter levels
+/// and holds altitude where the hover was (within 0.3 m from 1 s to 6 s after the last
+/// setpoint); then a restarted slung re-engages the airborne vehicle and lands it, below
+/// 1 m/s at contact.
+fn killed_then_relanded(dir: &tempfile::TempDir, h: &Harness, port: u16, mocap: u16) {
     let f = fly(
         dir.path(),
         "killed",
@@ -394,23 +442,36 @@ fn killed_slung_guid_timeout_holds_on_arducopter() {
             sig: "-KILL",
             pid: None,
             phase: Some("track"),
-            after: Duration::from_secs(3),
+            after: wall(3.0),
         }),
     );
     let end = f.ticks.last().unwrap().0 - f.offset;
-    std::thread::sleep(Duration::from_secs(7));
+    std::thread::sleep(wall(7.0));
     let truth = h.truth();
     let (span, n) = altitude_span(&truth, end + 1.0, end + 6.0);
+    let z: Vec<f64> = truth
+        .iter()
+        .filter(|s| s.1 == Body::Vehicle && s.0 >= end + 1.0 && s.0 <= end + 6.0)
+        .map(|s| s.2[2])
+        .collect();
+    let z_mean = z.iter().sum::<f64>() / z.len().max(1) as f64;
     eprintln!(
-        "killed: altitude span from 1 s to 6 s after the last setpoint {:.3} m ({n} samples)",
-        span
+        "killed: altitude span from 1 s to 6 s after the last setpoint {span:.4} m at a mean \
+         z of {z_mean:.3} m NED ({n} samples)"
     );
-    // Measured 0.23 m: the last setpoint acts for GUID_TIMEOUT, then ArduCopter's own
-    // altitude hold settles; the bound is a hold's, not a descent's (2.3 m/s in LOITER).
-    assert!(n > 200 && span <= 0.5, "{span} {n}");
+    // The last setpoint acts for GUID_TIMEOUT, then ArduCopter's own altitude hold, which
+    // starts from MOT_THST_HOVER: with copter.parm's 0.39 it sank up to 0.56 m, with the
+    // 0.448 slung names at engage (the harness sets it) it held within a millimetre. The
+    // bound is the issue's hold (LOITER without RC descends at 2.3 m/s), in the air where
+    // the hover was (1.5 m up), not on the ground.
+    assert!(n > 200 && span <= 0.3, "{span} {n}");
+    assert!(
+        (z_mean + 1.5).abs() < 0.3,
+        "held at z = {z_mean} m, not at the hover's -1.5 m"
+    );
 
-    // 3. A restarted slung re-engages the airborne vehicle and lands it; the vertical speed
-    //    at contact.
+    // A restarted slung re-engages the airborne vehicle and lands it; the vertical speed at
+    // contact.
     let f = fly(
         dir.path(),
         "land",
@@ -421,7 +482,12 @@ fn killed_slung_guid_timeout_holds_on_arducopter() {
         None,
     );
     assert_eq!(f.failsafe(), None, "{}", f.stdout);
-    std::thread::sleep(Duration::from_secs(4));
+    assert!(
+        f.stdout.contains("session: HandedOver(Land)"),
+        "{}",
+        f.stdout
+    );
+    std::thread::sleep(wall(4.0));
     let truth = h.truth();
     let vz = contact_speed(&truth);
     eprintln!("landed: vertical speed before contact {vz:.2} m/s (down positive)");
@@ -449,7 +515,7 @@ fn a_load_dropout_holds_in_brake_on_arducopter() {
             sig: "-USR1",
             pid: Some(h.child.id()),
             phase: Some("track"),
-            after: Duration::from_secs_f64(3.5),
+            after: wall(3.5),
         }),
     );
     let fs = f.failsafe().unwrap_or_default().to_string();
@@ -460,7 +526,7 @@ fn a_load_dropout_holds_in_brake_on_arducopter() {
     );
     let (hold_a, hold_b) = f.phase_window("failsafe_hold").expect("a failsafe hold");
     // LAND from about 1.5 m at 0.5 m/s.
-    std::thread::sleep(Duration::from_secs(7));
+    std::thread::sleep(wall(7.0));
     let truth = h.truth();
     let at = hold_trace(&truth, hold_a - f.offset);
     let (span, n) = altitude_span(&truth, hold_a - f.offset, hold_b - f.offset);
@@ -499,7 +565,7 @@ fn ctrl_c(
             sig: "-INT",
             pid: None,
             phase: Some("track"),
-            after: Duration::from_secs_f64(after_s),
+            after: wall(after_s),
         }),
     );
     assert!(
@@ -509,7 +575,7 @@ fn ctrl_c(
     );
     let (stop_a, stop_b) = f.phase_window("stop").expect("a stop phase");
     let end_by_tlog = f.ticks.last().unwrap().0 - f.offset;
-    std::thread::sleep(Duration::from_secs(6));
+    std::thread::sleep(wall(6.0));
     let truth = h.truth();
     // The hand-over as the autopilot saw it (its switch to BRAKE, in the harness's log), and
     // the Ctrl-C that long before it on fly's clock.
@@ -573,7 +639,7 @@ fn ctrl_c_stops_then_brake_holds_on_arducopter() {
         return;
     };
     ctrl_c(&dir, &h, port, mocap, "figure8", 3.5, 0.4);
-    std::thread::sleep(Duration::from_secs(4));
+    std::thread::sleep(wall(4.0));
     ctrl_c(&dir, &h, port, mocap, "hover", 3.0, 0.0);
 }
 

@@ -579,6 +579,9 @@ fn ardupilot_thrust_scaling_is_refused_and_hover_thrust_cross_checked() {
     assert_eq!(w.len(), 1, "{w:?}");
     assert!(w[0].contains("MOT_THST_HOVER = 0.390"), "{}", w[0]);
     assert!(w[0].contains("hover at 0.448 (-13 %)"), "{}", w[0]);
+    // It names the value to set, and what a wrong one does to ArduCopter's own holds.
+    assert!(w[0].contains("set MOT_THST_HOVER to 0.448"), "{}", w[0]);
+    assert!(w[0].contains("GUID_TIMEOUT hold"), "{}", w[0]);
     answer(&mut s, &out, 0.2, "GUID_TIMEOUT", 0.5, F32);
     assert!(s.failure().is_none());
     let (mut s, out) = ardupilot_to_param(8.0);

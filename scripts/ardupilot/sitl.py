@@ -7,7 +7,7 @@ What it does (see FINDINGS.md next to this file for what was measured with it):
 
 1. Starts /work/shared/ardupilot/arducopter in a fresh temporary directory (frame-paper.json
    copied there as frame.json; `--model quad:frame.json -w --defaults copter.parm -I0
-   --speedup 1 --serial1 udpclient:127.0.0.1:PORT`).  This process stays the SITL's parent
+   --speedup N --serial1 udpclient:127.0.0.1:PORT`; N = --speedup, default 1).  This process stays the SITL's parent
    for the whole run (the SITL exits silently when its parent dies).  The SITL is killed on
    normal exit, on SIGTERM/SIGINT, and (Linux PR_SET_PDEATHSIG = SIGKILL) if this process is
    killed outright.  With --die-with-parent (CLI default) the harness itself gets SIGTERM
@@ -204,7 +204,7 @@ class Sitl:
         shutil.copy(os.path.join(AP_DIR, "frame-paper.json"), os.path.join(self.dir, "frame.json"))
         cmd = [os.path.join(AP_DIR, "arducopter"), "--model", "quad:frame.json", "-w",
                "--defaults", os.path.join(AP_DIR, "copter.parm"), "-I0",
-               "--speedup", str(self.speedup),
+               "--speedup", f"{self.speedup:g}",
                "--serial1", f"udpclient:127.0.0.1:{self.udp_port}"] + self.extra_args
         self._out = open(os.path.join(self.dir, "arducopter.out"), "w")
         self.t0 = time.monotonic()
@@ -729,6 +729,8 @@ def main(argv=None):
     ap.add_argument("--no-wait-ekf", action="store_true")
     ap.add_argument("--keep-dir", action="store_true", help="keep the SITL's scratch directory")
     ap.add_argument("--die-with-parent", action=argparse.BooleanOptionalAction, default=True)
+    ap.add_argument("--speedup", type=float, default=1.0,
+                    help="the SITL's --speedup (simulated s per wall s); the mocap stays on the SITL's clock")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     if a.die_with_parent:
@@ -748,7 +750,8 @@ def main(argv=None):
         origin = (int(round(lat * 1e7)), int(round(lon * 1e7)), alt)
     s = Sitl(udp_port=a.port, mocap=a.mocap, log_path=a.log, params=a.param,
              default_params=not a.no_default_params, vehicle_hz=a.vehicle_hz,
-             terrain_alt=a.terrain_alt, origin=origin, keep_dir=a.keep_dir, quiet=a.quiet)
+             terrain_alt=a.terrain_alt, origin=origin, speedup=a.speedup, keep_dir=a.keep_dir,
+             quiet=a.quiet)
     holder["sitl"] = s
     try:
         s.start()

@@ -120,8 +120,11 @@ pub fn judge(name: &str, value: f64, hover_thrust: Option<f64>) -> Verdict {
                 Verdict::Warn(format!(
                     "ArduPilot MOT_THST_HOVER = {value:.3}, but [fly.thrust] and the masses put \
                      the hover at {h:.3} ({:+.0} %): one of them is wrong. slung flies by \
-                     [fly.thrust] (its z integrator takes up the error); ArduCopter's own BRAKE \
-                     and LAND start from MOT_THST_HOVER (MOT_HOVER_LEARN learns it in flight)",
+                     [fly.thrust] (its z integrator takes up the error); ArduCopter's own BRAKE, \
+                     LAND and GUID_TIMEOUT hold start from MOT_THST_HOVER (MOT_HOVER_LEARN \
+                     learns it in flight): where [fly.thrust] is right, set MOT_THST_HOVER to \
+                     {h:.3} (on ArduCopter's SITL, 0.39 against 0.448 made the hold after a \
+                     killed slung sink 0.56 m)",
                     (value - h) / h * 100.0
                 ))
             }
