@@ -138,6 +138,7 @@ pub async fn run(
         signing: None,
         lockstep: opts.lockstep,
         realtime: opts.realtime,
+        stop_forwarding: None,
     };
     let report = crate::fly::run::run(settings, fly_opts, shutdown)
         .await

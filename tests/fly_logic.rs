@@ -904,3 +904,27 @@ fn a_load_resting_beside_is_hopped_over_before_the_climb() {
         }
     }
 }
+
+/// After the hand-over, the mocap forwarding (`--forward-mocap`) goes on only for an armed
+/// vehicle handed over, never in lockstep or with a 0 s limit, and ends on the first of:
+/// disarmed, link lost, the limit.
+#[test]
+fn mocap_forwarding_after_the_hand_over_starts_and_ends_as_documented() {
+    use slung::fly::forwarding::{ForwardEnd, Forwarding};
+    assert!(Forwarding::start(10.0, 120.0, false, true, false).is_none());
+    assert!(Forwarding::start(10.0, 120.0, true, false, false).is_none());
+    assert!(Forwarding::start(10.0, 120.0, true, true, true).is_none());
+    assert!(Forwarding::start(10.0, 0.0, true, true, false).is_none());
+    let f = Forwarding::start(10.0, 120.0, true, true, false).unwrap();
+    // Armed, heartbeats fresh (link timeout 1.5 s), within the limit: on.
+    assert_eq!(f.check(50.0, true, 0.5, 1.5), None);
+    assert_eq!(f.check(50.0, false, 0.5, 1.5), Some(ForwardEnd::Disarmed));
+    assert_eq!(f.check(50.0, true, 1.6, 1.5), Some(ForwardEnd::LinkLost));
+    assert_eq!(f.check(130.0, true, 0.5, 1.5), Some(ForwardEnd::TimeUp));
+    assert_eq!(f.check(129.9, true, 0.5, 1.5), None);
+    // A disarm wins over the others (it says the vehicle landed).
+    assert_eq!(f.check(130.0, false, 2.0, 1.5), Some(ForwardEnd::Disarmed));
+    let done = f.finish(12.5, ForwardEnd::Stopped);
+    assert_eq!(done.seconds, 2.5);
+    assert_eq!(done.poses, 0);
+}

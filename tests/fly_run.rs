@@ -14,6 +14,7 @@ use common::fly::{
 use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage, COMMAND_LONG_DATA};
 use slung::cli::build_controller_untimed;
 use slung::config::Config;
+use slung::fly::forwarding::ForwardEnd;
 use slung::fly::run::{run, FlyOptions, FlySettings};
 use slung::fly::Phase;
 use slung::link::session::{Handover, SessionState};
@@ -712,4 +713,89 @@ async fn realtime_raises_the_control_thread_or_says_why_not() {
         (Err(_), Err(why)) => assert!(why.contains("CAP_SYS_NICE"), "{why}"),
         (p, r) => panic!("probe {p:?}, flight {r:?}"),
     }
+}
+
+/// The ODOMETRY fly sent (forwarded mocap), by tlog time [s].
+fn odometry_times(records: &[TlogRecord]) -> Vec<f64> {
+    records
+        .iter()
+        .filter(|r| matches!(&r.msg, MavMessage::ODOMETRY(_)))
+        .map(|r| r.timestamp_us as f64 * 1e-6)
+        .collect()
+}
+
+/// `--forward-mocap`: the autopilot's hold may fly on the forwarded pose (PX4's EKF2 on
+/// vision), so after Ctrl-C's hand-over fly goes on forwarding it, and on sending its
+/// heartbeat, until a second stop; with `forward_after_handover_s = 0` it stops at the
+/// hand-over, as before. In real time: the forwarding is for a real vehicle.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn forwarded_mocap_goes_on_after_the_hand_over_until_a_second_ctrl_c() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut ends = Vec::new();
+    for (k, limit_s) in [(0, 120.0), (1, 0.0)] {
+        let tlog = dir.path().join(format!("forward{k}.tlog"));
+        let mut settings = FlySettings::default();
+        settings.fly.forward_after_handover_s = limit_s;
+        // Ctrl-C 3 s in; the second 3 s after the first (the stop and its 1 s settle take
+        // about 1.2 s of them).
+        let f = fly_against_realtime(airborne(), settings, 3.0, |connect| FlyOptions {
+            forward_mocap: true,
+            stop_forwarding: Some(Box::pin(tokio::time::sleep(Duration::from_secs(6)))),
+            ..fly_options(
+                connect,
+                ControllerKind::Lqr,
+                Box::new(Hover::default()),
+                60.0,
+                &tlog,
+            )
+        })
+        .await;
+        let r = &f.report;
+        print_report(r);
+        assert_eq!(
+            r.session,
+            format!("{:?}", SessionState::HandedOver(Handover::Hold))
+        );
+        assert_eq!(f.last.mode, FlightMode::Hold, "the SITL holds");
+        assert!(f.last.armed);
+        let sp = setpoints(&f.records);
+        let last_setpoint = sp.last().expect("setpoints").0;
+        let odo = odometry_times(&f.records);
+        let before = odo.iter().filter(|&&t| t <= last_setpoint).count();
+        let after: Vec<f64> = odo.iter().copied().filter(|&t| t > last_setpoint).collect();
+        eprintln!(
+            "forward_after_handover_s = {limit_s}: {before} ODOMETRY up to the last setpoint, \
+             {} after it (over {:.2} s); report {:?}",
+            after.len(),
+            after.last().map(|t| t - last_setpoint).unwrap_or(0.0),
+            r.forwarded
+        );
+        assert!(before > 100, "forwarded while flying: {before}");
+        if limit_s > 0.0 {
+            let fw = r.forwarded.expect("forwarding went on after the hand-over");
+            assert_eq!(fw.ended, ForwardEnd::Stopped);
+            // From the hand-over (about 4.2 s in) to the second stop (6 s in), at the
+            // SITL's 200 Hz mocap.
+            assert!(fw.seconds > 1.0 && fw.seconds < 3.0, "{fw:?}");
+            assert!(fw.poses as f64 >= 0.8 * 200.0 * fw.seconds, "{fw:?}");
+            // Those, and the ones of the wait for the controller's end after its last
+            // setpoint (0.3 s here).
+            assert!(
+                after.len() >= fw.poses as usize && after.len() <= fw.poses as usize + 100,
+                "{} {fw:?}",
+                after.len()
+            );
+            // Up to the second stop, without a gap.
+            let gap = after.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
+            assert!(gap < 0.1, "largest gap {gap} s");
+            ends.push(after.last().unwrap() - last_setpoint);
+        } else {
+            assert!(r.forwarded.is_none(), "{:?}", r.forwarded);
+            // The last poses forwarded at the controller's end, within 0.5 s of its last
+            // setpoint.
+            let span = after.last().map(|t| t - last_setpoint).unwrap_or(0.0);
+            assert!(span < 0.5, "forwarded {span} s after the last setpoint");
+        }
+    }
+    assert!(ends[0] > 1.0, "{ends:?}");
 }

@@ -20,6 +20,8 @@
 //! - `killing_slung_on_px4_ends_as_its_defaults_say` (about 1.5 min, beside the first):
 //!   SIGKILL in the hover; PX4's offboard-loss failsafe with its defaults and no RC goes
 //!   to POSCTL and descends at MPC_LAND_SPEED to the ground, then disarms: measured.
+//! - `ctrl_c_holds_on_px4_on_the_forwarded_mocap` (ignored: PX4's hold does not hold yet,
+//!   see there): Ctrl-C mid-figure-eight with the mocap forwarded on after the hand-over.
 //! - `px4s_ekf2_fuses_the_forwarded_mocap` (about 35 s, beside the first): with GPS off in
 //!   EKF2 and the height from vision, PX4's own LOCAL_POSITION_NED goes to the pose
 //!   `--forward-mocap` sends, 3.6 m from where the vehicle started (a mocap origin
@@ -456,4 +458,155 @@ fn killing_slung_on_px4_ends_as_its_defaults_say() {
     assert!((0.8..2.5).contains(&(fs.0 - killed)), "COM_OF_LOSS_T = 1 s");
     // MPC_LAND_SPEED = 0.7 m/s: a descent, not a fall.
     assert!(vz_max < 1.0, "{vz_max}");
+}
+
+/// PX4 v1.15's AUTO.LOITER (main mode AUTO = 4, sub-mode LOITER = 3) in custom_mode.
+const PX4_AUTO_LOITER: u64 = (4 << 16) | (3 << 24);
+
+/// Ctrl-C 3.5 s into the figure-eight with the mocap forwarded (`--forward-mocap`) and
+/// EKF2's height from vision (EKF2_HGT_REF = 3; EKF2_EV_CTRL's default, 15, fuses the
+/// pose): slung stops along its path, hands over to AUTO.LOITER and goes on forwarding the
+/// pose (`forward_after_handover_s` = 12 s here) so that PX4's hold can fly on it; the
+/// altitude is to stay within 0.3 m for 10 s (the issue's bound). Then the planned landing:
+/// a restarted slung re-engages the airborne vehicle and lands it, and PX4 disarms.
+///
+/// Ignored (about 30 s; `cargo test --release --test px4_sitl -- --ignored`) because PX4
+/// does not hold here yet: the forwarding goes on (1200 poses over the 12 s), but EKF2 does
+/// not follow the forwarded pose in flight: it is 0.4–0.6 m off it in height during the
+/// climb and the figure-eight (the table this test prints, EKF2's LOCAL_POSITION_NED
+/// against the truth, which is what slung forwards), so AUTO.LOITER, flying on EKF2, moved
+/// the vehicle 0.30–1.07 m in height over the 10 s (five runs, speed 1 and 2). With GPS and
+/// the barometer off in EKF2 (`EKF2_GPS_CTRL=0`, `EKF2_BARO_CTRL=0`) EKF2 followed the pose
+/// horizontally within 0.1 m on the ground but sat 2.5 m below it in height, and PX4 never
+/// became ready to arm ("Preflight Fail: vertical velocity unstable", 120 s).
+#[test]
+#[ignore]
+fn ctrl_c_holds_on_px4_on_the_forwarded_mocap() {
+    const INSTANCE: u16 = 10;
+    let Some((dir, h, mocap)) = setup(INSTANCE, &["EKF2_HGT_REF=3"]) else {
+        return;
+    };
+    let clock = if speed() == 1.0 {
+        ""
+    } else {
+        "clock = \"vehicle\"\n"
+    };
+    std::fs::write(
+        dir.path().join("forward.toml"),
+        format!("[fly]\n{clock}forward_after_handover_s = 12.0\n\n{PX4_TOML}"),
+    )
+    .unwrap();
+    let f = fly(
+        dir.path(),
+        "ctrl_c",
+        "forward.toml",
+        vehicle_port(INSTANCE),
+        mocap,
+        &[
+            "--arm",
+            "--forward-mocap",
+            "--trajectory",
+            "figure8",
+            "--duration",
+            "30",
+        ],
+        Some(Signal {
+            sig: "-INT",
+            pid: None,
+            phase: Some("track"),
+            after: Duration::from_secs_f64(3.5 / speed()),
+        }),
+    );
+    assert!(
+        f.stdout.contains("session: HandedOver(Hold)"),
+        "{}",
+        f.stdout
+    );
+    let forwarded = f
+        .stdout
+        .lines()
+        .find(|l| l.starts_with("mocap forwarded after the hand-over"))
+        .unwrap_or_else(|| panic!("forwarding after the hand-over: {}", f.stdout));
+    assert!(
+        forwarded.contains("until forward_after_handover_s ran out"),
+        "{forwarded}"
+    );
+    // The Ctrl-C (the stop's start) and PX4's switch to AUTO.LOITER, on PX4's clock.
+    let (stop_a, _) = f.phase_window("stop").expect("a stop phase");
+    let ctrl_c = stop_a - f.offset;
+    let loiter = h
+        .heartbeats()
+        .iter()
+        .find(|b| b.0 > ctrl_c && b.1 == PX4_AUTO_LOITER)
+        .expect("PX4 entered AUTO.LOITER")
+        .0;
+    let truth = truth(&h.log);
+    let at_ctrl_c = hold_trace(&truth, ctrl_c);
+    let (span, n) = altitude_span(&truth, loiter, loiter + 10.0);
+    let hold = hold_trace(&truth, loiter);
+    eprintln!(
+        "Ctrl-C on PX4 (figure-eight, mocap forwarded, EKF2_HGT_REF = vision) at {:.2} m/s; \
+         AUTO.LOITER {:.2} s after it at {:.2} m/s; altitude span over the 10 s hold {span:.3} \
+         m ({n} samples), horizontal creep from 2 s to 5 s {:.3} m; {forwarded}",
+        at_ctrl_c.speed,
+        loiter - ctrl_c,
+        hold.speed,
+        hold.creep
+    );
+    let lpos = h.local_position();
+    for k in -2..=12 {
+        let t = loiter + k as f64;
+        let v = truth
+            .iter()
+            .filter(|s| s.1 == Body::Vehicle)
+            .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
+            .unwrap();
+        let l = lpos
+            .iter()
+            .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
+            .map(|x| x.1)
+            .unwrap_or([f64::NAN; 3]);
+        eprintln!(
+            "  {k:+} s: truth ({:.3}, {:.3}, {:.3}), EKF2 ({:.3}, {:.3}, {:.3})",
+            v.2[0], v.2[1], v.2[2], l[0], l[1], l[2]
+        );
+    }
+    assert!(
+        at_ctrl_c.speed > 0.3,
+        "Ctrl-C at speed: {}",
+        at_ctrl_c.speed
+    );
+    assert!(n > 500, "{n} truth samples over the hold");
+    assert!(span <= 0.3, "altitude span {span} m over the 10 s hold");
+
+    // The planned landing: a restarted slung finds the vehicle airborne, re-engages, lands
+    // it, and forwards the pose until PX4 disarms.
+    let f = fly(
+        dir.path(),
+        "land",
+        "forward.toml",
+        vehicle_port(INSTANCE),
+        mocap,
+        &[
+            "--arm",
+            "--forward-mocap",
+            "--trajectory",
+            "hover",
+            "--duration",
+            "1",
+        ],
+        None,
+    );
+    assert_eq!(f.failsafe(), None, "{}", f.stdout);
+    assert!(
+        f.stdout.contains("session: HandedOver(Land)"),
+        "{}",
+        f.stdout
+    );
+    assert!(
+        f.stdout.contains("until the autopilot disarmed"),
+        "{}",
+        f.stdout
+    );
+    h.wait_disarmed(Duration::from_secs(30));
 }

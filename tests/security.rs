@@ -224,6 +224,7 @@ async fn fly_through(
         signing: fly_signing,
         lockstep: false,
         realtime: false,
+        stop_forwarding: None,
     };
     tokio::time::timeout(
         Duration::from_secs_f64(stop_after_s + 15.0),

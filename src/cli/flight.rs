@@ -141,12 +141,31 @@ pub(super) fn run_fly(a: FlyArgs) -> Result<(), CliError> {
         signing,
         lockstep: a.lockstep,
         realtime: a.realtime,
+        stop_forwarding: None,
     };
     let rt = flight_runtime(a.realtime)?;
     let report = rt
-        .block_on(crate::fly::run::run(settings, opts, async {
-            let _ = tokio::signal::ctrl_c().await;
-        }))
+        .block_on(async {
+            // Ctrl-C, counted: the first stops the flight (the hand-over), a second stops
+            // the mocap forwarding that may go on after it.
+            let (tx, rx) = tokio::sync::watch::channel(0u32);
+            tokio::spawn(async move {
+                while tokio::signal::ctrl_c().await.is_ok() {
+                    tx.send_modify(|n| *n += 1);
+                }
+            });
+            let nth = |n: u32| {
+                let mut rx = rx.clone();
+                async move {
+                    let _ = rx.wait_for(|&k| k >= n).await;
+                }
+            };
+            let opts = FlyOptions {
+                stop_forwarding: Some(Box::pin(nth(2))),
+                ..opts
+            };
+            crate::fly::run::run(settings, opts, nth(1)).await
+        })
         .map_err(|e| CliError::Fly(e.to_string()))?;
     let phases: Vec<String> = report
         .phases
@@ -164,6 +183,14 @@ pub(super) fn run_fly(a: FlyArgs) -> Result<(), CliError> {
     );
     if let Some(l) = &report.latency {
         println!("{}", l.summary());
+    }
+    if let Some(f) = &report.forwarded {
+        println!(
+            "mocap forwarded after the hand-over: {} poses over {:.1} s, until {}",
+            f.poses,
+            f.seconds,
+            f.ended.as_str()
+        );
     }
     println!("{}", report.rejected.summary());
     println!("vehicle samples: {}", report.estimator.vehicle.summary());

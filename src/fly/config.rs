@@ -126,6 +126,13 @@ pub struct FlyConfig {
     /// Longest wait for the hand-over to be confirmed at shutdown (counted from the
     /// request, after the stop) [s].
     pub shutdown_timeout_s: f64,
+    /// With `--forward-mocap`: after any hand-over of an armed vehicle (Ctrl-C's hold, a
+    /// failsafe's hold or land, the sequence's land), fly goes on forwarding the vehicle's
+    /// pose to the autopilot, whose hold or landing may fly on it (PX4's EKF2 with
+    /// `EKF2_EV_CTRL`, ArduPilot's external navigation), until the autopilot disarms, the
+    /// link is lost, a second Ctrl-C, or this long. 0: forwarding stops at the hand-over
+    /// [s].
+    pub forward_after_handover_s: f64,
     /// Mocap system id of the tracked bodies [-].
     pub mocap_system_id: u8,
     /// Mocap component id of the vehicle [-].
@@ -181,6 +188,7 @@ impl Default for FlyConfig {
             stop_decel_m_s2: 1.0,
             shutdown_settle_s: 1.0,
             shutdown_timeout_s: 3.0,
+            forward_after_handover_s: 120.0,
             mocap_system_id: 200,
             vehicle_component_id: 1,
             load_component_id: 2,
@@ -280,6 +288,12 @@ impl FlyConfig {
         }
         validate::within(&f("shutdown_settle_s"), self.shutdown_settle_s, 0.0, 10.0)?;
         validate::within(&f("shutdown_timeout_s"), self.shutdown_timeout_s, 0.1, 60.0)?;
+        validate::within(
+            &f("forward_after_handover_s"),
+            self.forward_after_handover_s,
+            0.0,
+            3600.0,
+        )?;
         if self.vehicle_component_id == self.load_component_id {
             return Err(ConfigError::new(
                 f("load_component_id"),

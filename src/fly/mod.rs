@@ -47,7 +47,9 @@
 //! `max_consecutive_fallbacks` solver fallbacks → LQR hold, then land; outside the
 //! geofence (Table 1 z, `geofence_x_m`/`geofence_y_m`) → hold, then land; Ctrl-C → the
 //! `on_shutdown` mode (hold by default), confirmed by the autopilot before the stream
-//! stops; a pilot taking over (mode change) ends offboard control at once.
+//! stops; a pilot taking over (mode change) ends offboard control at once. With
+//! `--forward-mocap`, the pose goes on to the autopilot after any hand-over of an armed
+//! vehicle (its hold or landing may fly on it) until it disarms ([`forwarding`]).
 //!
 //! Security (issue 8): with a signing key (`--signing-key-file`, `SLUNG_SIGNING_KEY` or
 //! `[signing] key_file`) both links sign every frame and refuse unsigned (except
@@ -60,6 +62,7 @@ pub mod clock;
 pub mod config;
 pub mod control;
 pub mod failsafe;
+pub mod forwarding;
 pub mod intake;
 pub mod integrator;
 pub mod output;

@@ -14,7 +14,11 @@
 //! Shutdown (Ctrl-C): in flight, the control thread first brings the vehicle to rest under
 //! its own controller (the sequencer's [`Phase::Stop`], a few seconds at most), then hands
 //! it to the `on_shutdown` mode and keeps streaming until the autopilot confirms it (or
-//! `shutdown_timeout_s` passes); only then does the stream stop.
+//! `shutdown_timeout_s` passes); only then does the stream stop. With `--forward-mocap`
+//! the I/O loop then goes on forwarding the vehicle's pose (and sending heartbeats) for
+//! the autopilot's hold or landing until [`super::forwarding`] says it ends: disarmed,
+//! link lost, `FlyOptions::stop_forwarding` (a second Ctrl-C) or
+//! `forward_after_handover_s`.
 //!
 //! Time: seconds since the start of `run` ([`TimeBase`]), in whole microseconds (so the
 //! tick time recorded in the tlog's tick record, see [`super::record`], is bit-identical to
@@ -26,6 +30,7 @@
 //! sent: the same inputs then give the same flight, as fast as both sides compute.
 
 use super::control::{control_loop, ControlOutcome, SharedView, Telemetry, ToIo};
+use super::forwarding::{ForwardEnd, Forwarded, Forwarding};
 use super::intake::{Router, Taken};
 use super::rejects::{Reject, Rejections};
 use super::sequencer::{Phase, Request, SessionView};
@@ -45,6 +50,7 @@ use crate::mpc::{Controller, Reference};
 use crate::validate::ConfigError;
 use std::future::Future;
 use std::path::PathBuf;
+use std::pin::Pin;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use thiserror::Error;
@@ -90,6 +96,10 @@ pub struct FlyOptions {
     pub lockstep: bool,
     /// Raise the control thread to SCHED_FIFO ([`super::realtime`]) where the OS permits.
     pub realtime: bool,
+    /// A second stop (the CLI: a second Ctrl-C): ends the forwarding of the mocap after the
+    /// hand-over at once ([`super::forwarding`]). `None`: only a disarm, a lost link or
+    /// `forward_after_handover_s` end it.
+    pub stop_forwarding: Option<Pin<Box<dyn Future<Output = ()> + Send>>>,
 }
 
 /// What a run did.
@@ -129,6 +139,8 @@ pub struct FlyReport {
     /// With [`FlyOptions::realtime`]: whether the control thread ran under SCHED_FIFO, or
     /// why not.
     pub realtime: Option<Result<(), String>>,
+    /// With `--forward-mocap`: the forwarding after the hand-over, if it went on.
+    pub forwarded: Option<Forwarded>,
 }
 
 /// Why `fly` could not run.
@@ -151,10 +163,11 @@ pub enum FlyError {
 /// which case the vehicle is handed to the `on_shutdown` mode first.
 pub async fn run(
     settings: FlySettings,
-    opts: FlyOptions,
+    mut opts: FlyOptions,
     shutdown: impl Future<Output = ()>,
 ) -> Result<FlyReport, FlyError> {
     settings.validate()?;
+    let mut stop_forwarding = opts.stop_forwarding.take();
     let clock = Arc::new(match (opts.lockstep, settings.fly.clock) {
         (true, _) => TimeBase::lockstep(),
         (false, super::config::ClockKind::Vehicle) => TimeBase::vehicle(),
@@ -364,6 +377,9 @@ pub async fn run(
     let mut answered: Option<i64> = None;
     let mut batch: Vec<(bool, Received)> = Vec::new();
     let mut stall_warned = false;
+    // After the hand-over (`--forward-mocap`): the forwarding that goes on, and its end.
+    let mut forwarding: Option<Forwarding> = None;
+    let mut forward_end: Option<ForwardEnd> = None;
     if clock.is_lockstep() {
         // Say hello at once: a SITL listening with `udpin` learns fly's address from it.
         for m in session.poll(0.0) {
@@ -420,7 +436,15 @@ pub async fn run(
                     batch.push((from_mocap_link, r));
                 }
             }
-            msg = ctl_rx.recv() => {
+            _ = async {
+                match stop_forwarding.as_mut() {
+                    Some(f) => f.await,
+                    None => std::future::pending().await,
+                }
+            }, if forwarding.is_some() => {
+                forward_end = Some(ForwardEnd::Stopped);
+            }
+            msg = ctl_rx.recv(), if outcome.is_none() => {
                 let t = clock.now();
                 match msg {
                     Some(ToIo::Setpoint(ts, sp, newest)) => {
@@ -470,7 +494,21 @@ pub async fn run(
                     }
                     Some(ToIo::Done(o)) => {
                         outcome = Some(*o);
-                        break;
+                        let handed_over = matches!(session.state(), SessionState::HandedOver(_));
+                        forwarding = Forwarding::start(
+                            t,
+                            fly.forward_after_handover_s,
+                            opts.forward_mocap,
+                            handed_over && session.armed(),
+                            clock.is_lockstep(),
+                        );
+                        if forwarding.is_none() {
+                            break;
+                        }
+                        tracing::warn!(
+                            "fly: handed over; still forwarding the vehicle's mocap to the autopilot (its hold or landing may fly on it) until it disarms, for at most {} s; Ctrl-C again stops it, and with it the autopilot's external position",
+                            fly.forward_after_handover_s
+                        );
                     }
                     None => break,
                 }
@@ -549,7 +587,11 @@ pub async fn run(
                                 reset_counter: 0,
                             };
                             if let Ok(msg) = messages::odometry(&pose) {
-                                send(msg, link.clone(), sink.clone()).await;
+                                if send(msg, link.clone(), sink.clone()).await {
+                                    if let Some(f) = forwarding.as_mut() {
+                                        f.poses += 1;
+                                    }
+                                }
                             }
                         }
                     }
@@ -702,10 +744,36 @@ pub async fn run(
                 );
             }
         }
+        if let (Some(t), Some(f)) = (t_io, &forwarding) {
+            forward_end = forward_end.or_else(|| {
+                f.check(
+                    t,
+                    session.armed(),
+                    session.heartbeat_age(t),
+                    fly.session.link_timeout_s,
+                )
+            });
+        }
         if let Some(t) = release {
             clock.release(t);
         }
+        if forwarding.is_some() && forward_end.is_some() {
+            break;
+        }
     }
+    let forwarded = match (&forwarding, forward_end) {
+        (Some(f), Some(end)) => {
+            let done = f.finish(clock.now(), end);
+            tracing::info!(
+                "fly: forwarded {} poses for {:.1} s after the hand-over; ended: {}",
+                done.poses,
+                done.seconds,
+                end.as_str()
+            );
+            Some(done)
+        }
+        _ => None,
+    };
 
     // The controller is done (sequence ended, or handed over after shutdown).
     let t = clock.now();
@@ -773,6 +841,7 @@ pub async fn run(
         estimator: estimator.lock().map(|e| e.stats()).unwrap_or_default(),
         latency: Latency::of(&latencies),
         realtime: rt_rx.try_recv().ok(),
+        forwarded,
     })
 }
 

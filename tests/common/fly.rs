@@ -198,6 +198,7 @@ pub fn fly_options(
         signing: None,
         lockstep: false,
         realtime: false,
+        stop_forwarding: None,
     }
 }
 
