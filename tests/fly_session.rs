@@ -678,6 +678,74 @@ fn px4_hand_over_to_loiter_and_land() {
     );
 }
 
+/// PX4 v1.15 on vision alone (no global position) answers the hold with
+/// TEMPORARILY_REJECTED ("Switching to Hold is currently not available"): the session does
+/// not retry it (the retries' 0.25 + 0.5 + 1 + 2 s would outlast fly's 3 s
+/// `shutdown_timeout_s`, and the stream would stop in offboard) but asks for AUTO.LAND at
+/// once, and says why in PX4's words.
+#[test]
+fn px4_temporarily_rejected_hold_falls_back_to_land_at_once() {
+    let mut s = Session::new(SessionConfig::default(), SessionOptions::default(), 0.0);
+    s.handle_from(
+        0.0,
+        AP.system,
+        &heartbeat(AutopilotKind::Px4, PX4_OFFBOARD, true),
+    );
+    s.hand_over(0.5, Handover::Hold);
+    assert_eq!(
+        commands(&s.poll(0.5)),
+        vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0, 3.0)]
+    );
+    for m in messages::text_messages(
+        1,
+        mavlink::dialects::ardupilotmega::MavSeverity::MAV_SEVERITY_CRITICAL,
+        "Switching to Hold is currently not available",
+    ) {
+        s.handle_from(0.55, AP.system, &decode_from(AP.system, AP.component, &m));
+    }
+    s.handle_from(
+        0.6,
+        AP.system,
+        &ack(
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+        ),
+    );
+    assert_eq!(
+        commands(&s.poll(0.6)),
+        vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0, 6.0)],
+        "AUTO.LAND at once, no retry of the hold"
+    );
+    let said: Vec<String> = s
+        .take_events()
+        .into_iter()
+        .filter_map(|e| match e {
+            slung::link::session::SessionEvent::Info(m) => Some(m),
+            _ => None,
+        })
+        .collect();
+    let m = said
+        .iter()
+        .find(|m| m.contains("falling back to land"))
+        .unwrap_or_else(|| panic!("{said:?}"));
+    assert!(m.contains("the hold is not available now"), "{m}");
+    assert!(
+        m.contains("said: \"Switching to Hold is currently not available\""),
+        "{m}"
+    );
+    s.handle_from(
+        0.7,
+        AP.system,
+        &ack(MavCmd::MAV_CMD_DO_SET_MODE, MavResult::MAV_RESULT_ACCEPTED),
+    );
+    s.handle_from(
+        0.8,
+        AP.system,
+        &heartbeat(AutopilotKind::Px4, px4_custom_mode(4, 6), true),
+    );
+    assert_eq!(*s.state(), SessionState::HandedOver(Handover::Land));
+}
+
 #[test]
 fn link_loss_is_detected_from_the_heartbeat() {
     let cfg = SessionConfig::default();

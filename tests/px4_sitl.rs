@@ -20,8 +20,9 @@
 //! - `killing_slung_on_px4_ends_as_its_defaults_say` (about 1.5 min, beside the first):
 //!   SIGKILL in the hover; PX4's offboard-loss failsafe with its defaults and no RC goes
 //!   to POSCTL and descends at MPC_LAND_SPEED to the ground, then disarms: measured.
-//! - `ctrl_c_holds_on_px4_on_the_forwarded_mocap` (ignored: PX4's hold does not hold yet,
-//!   see there): Ctrl-C mid-figure-eight with the mocap forwarded on after the hand-over.
+//! - `ctrl_c_holds_on_px4_on_the_forwarded_mocap` (ignored: within 0.3 m by 2–7 %, see
+//!   there): Ctrl-C mid-figure-eight on vision alone, the mocap forwarded on after the
+//!   hand-over; AUTO.LOITER holds, then a restarted slung lands.
 //! - `px4s_ekf2_fuses_the_forwarded_mocap` (about 35 s, beside the first): with GPS off in
 //!   EKF2 and the height from vision, PX4's own LOCAL_POSITION_NED goes to the pose
 //!   `--forward-mocap` sends, 3.6 m from where the vehicle started (a mocap origin
@@ -100,6 +101,11 @@ impl Harness {
             .stderr(Stdio::inherit());
         for p in params {
             cmd.args(["--param", p]);
+        }
+        // Without GPS in EKF2, an EKF origin (SIH's own start point), or PX4 refuses AUTO.LOITER
+        // and AUTO.LAND ("currently not available"), as on any vision-only vehicle.
+        if params.contains(&"EKF2_GPS_CTRL=0") {
+            cmd.arg("--ekf-origin=47.397742,8.545594,488.0");
         }
         if let Some(o) = offset {
             cmd.arg(format!("--mocap-offset={},{},{}", o[0], o[1], o[2]));
@@ -463,27 +469,31 @@ fn killing_slung_on_px4_ends_as_its_defaults_say() {
 /// PX4 v1.15's AUTO.LOITER (main mode AUTO = 4, sub-mode LOITER = 3) in custom_mode.
 const PX4_AUTO_LOITER: u64 = (4 << 16) | (3 << 24);
 
-/// Ctrl-C 3.5 s into the figure-eight with the mocap forwarded (`--forward-mocap`) and
-/// EKF2's height from vision (EKF2_HGT_REF = 3; EKF2_EV_CTRL's default, 15, fuses the
-/// pose): slung stops along its path, hands over to AUTO.LOITER and goes on forwarding the
-/// pose (`forward_after_handover_s` = 12 s here) so that PX4's hold can fly on it; the
-/// altitude is to stay within 0.3 m for 10 s (the issue's bound). Then the planned landing:
-/// a restarted slung re-engages the airborne vehicle and lands it, and PX4 disarms.
+/// Ctrl-C 3.5 s into the figure-eight on vision alone: GPS off in EKF2 (`EKF2_GPS_CTRL=0`),
+/// its height from vision (`EKF2_HGT_REF=3`), both set before EKF2 starts, an EKF origin
+/// set (without one PX4 refuses AUTO.LOITER), and the mocap forwarded (`--forward-mocap`).
+/// slung stops along its path, hands over to AUTO.LOITER and goes on forwarding the pose
+/// (`forward_after_handover_s` = 12 s here), on which PX4's hold flies: the altitude stays
+/// within 0.3 m for 10 s (the issue's bound). Then the planned landing: a restarted slung
+/// re-engages the airborne vehicle and lands it, and PX4 disarms (about 40 s; beside the
+/// others).
 ///
-/// Ignored (about 30 s; `cargo test --release --test px4_sitl -- --ignored`) because PX4
-/// does not hold here yet: the forwarding goes on (1200 poses over the 12 s), but EKF2 does
-/// not follow the forwarded pose in flight: it is 0.4–0.6 m off it in height during the
-/// climb and the figure-eight (the table this test prints, EKF2's LOCAL_POSITION_NED
-/// against the truth, which is what slung forwards), so AUTO.LOITER, flying on EKF2, moved
-/// the vehicle 0.30–1.07 m in height over the 10 s (five runs, speed 1 and 2). With GPS and
-/// the barometer off in EKF2 (`EKF2_GPS_CTRL=0`, `EKF2_BARO_CTRL=0`) EKF2 followed the pose
-/// horizontally within 0.1 m on the ground but sat 2.5 m below it in height, and PX4 never
-/// became ready to arm ("Preflight Fail: vertical velocity unstable", 120 s).
+/// Measured 0.281 m and 0.295 m (alone, and beside the three others): within the bound,
+/// but by 2–7 %, so not in CI (`cargo test --release --test px4_sitl -- --ignored`): SIH's
+/// AUTO.LOITER itself wanders about ±0.15 m in height and 0.3 m sideways here. What it
+/// took: with GPS on (EKF2 fusing GPS and vision) EKF2 was 0.4–0.6 m off the pose in
+/// height in flight and the hold spanned 0.30–1.07 m (five runs); with the parameters set
+/// only once PX4 ran, EKF2 kept the barometer as its height reference (2.5 m off) and PX4
+/// was never ready ("vertical velocity unstable"); without an origin PX4 answered the hold
+/// "Switching to Hold is currently not available" (TEMPORARILY_REJECTED), which the
+/// session now turns into a landing at once.
 #[test]
 #[ignore]
 fn ctrl_c_holds_on_px4_on_the_forwarded_mocap() {
-    const INSTANCE: u16 = 10;
-    let Some((dir, h, mocap)) = setup(INSTANCE, &["EKF2_HGT_REF=3"]) else {
+    // At most 9: PX4's offboard link for instance N sends to 14540 + N only up to N = 9
+    // (px4-rc.mavlink sends every instance above 9 to 14549, instance 9's port).
+    const INSTANCE: u16 = 6;
+    let Some((dir, h, mocap)) = setup(INSTANCE, &["EKF2_GPS_CTRL=0", "EKF2_HGT_REF=3"]) else {
         return;
     };
     let clock = if speed() == 1.0 {
@@ -545,7 +555,7 @@ fn ctrl_c_holds_on_px4_on_the_forwarded_mocap() {
     let (span, n) = altitude_span(&truth, loiter, loiter + 10.0);
     let hold = hold_trace(&truth, loiter);
     eprintln!(
-        "Ctrl-C on PX4 (figure-eight, mocap forwarded, EKF2_HGT_REF = vision) at {:.2} m/s; \
+        "Ctrl-C on PX4 (figure-eight, vision only: mocap forwarded, GPS off, EKF2_HGT_REF = vision) at {:.2} m/s; \
          AUTO.LOITER {:.2} s after it at {:.2} m/s; altitude span over the 10 s hold {span:.3} \
          m ({n} samples), horizontal creep from 2 s to 5 s {:.3} m; {forwarded}",
         at_ctrl_c.speed,

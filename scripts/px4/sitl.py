@@ -15,9 +15,11 @@ What it does (issue 18; ../shared/px4/README.md describes the firmware):
 2. Binds 127.0.0.1:19410+N, where PX4's SIH link sends HIL_STATE_QUATERNION (the SIH
    ground truth), asks for it at --truth-hz (default 100 Hz, SET_MESSAGE_INTERVAL), and
    also for LOCAL_POSITION_NED at 50 Hz (EKF2's own estimate, logged beside the truth).
-3. Sets parameters over that link with PARAM_SET, each checked against its PARAM_VALUE
-   echo (--param NAME=VALUE, repeatable; the type is read from PX4 first, integers are sent
-   the way PX4 expects them: the int32's bytes in the float field).
+3. Sets parameters (--param NAME=VALUE, repeatable) twice: at boot, before any module
+   starts, through a `px4-rc.params` in WORKDIR's bin/ (PX4's rcS sources the first one on
+   its PATH), so that EKF2 starts with them; and once running, over that link with
+   PARAM_SET, each checked against its PARAM_VALUE echo (the type is read from PX4 first,
+   integers are sent the way PX4 expects them: the int32's bytes in the float field).
 4. The virtual load: a point mass on a massless cable of --cable m from the vehicle's
    centre, with the model's quadratic air drag (C_D A = --drag-area m², m_L = --load-mass
    kg) and flat ground at the vehicle's start altitude.  Position-based dynamics at 1 kHz:
@@ -122,8 +124,9 @@ class Sitl:
 
     def __init__(self, instance=0, mocap=None, log_path=None, params=(), truth_hz=100.0,
                  cable=1.0, load_mass=0.05, drag_area=0.0142 * 1.2, keep_dir=False, quiet=False,
-                 mocap_offset=(0.0, 0.0, 0.0)):
+                 mocap_offset=(0.0, 0.0, 0.0), ekf_origin=None):
         self.instance, self.mocap, self.params = instance, mocap, list(params)
+        self.ekf_origin = ekf_origin  # (lat deg, lon deg, alt m AMSL) or None
         self.sysid = instance + 1  # PX4's MAV_SYS_ID for instance N (rcS)
         self.truth_hz, self.keep_dir, self.quiet = truth_hz, keep_dir, quiet
         self.mocap_offset = list(mocap_offset)
@@ -178,6 +181,13 @@ class Sitl:
         for name in os.listdir(src):
             target = os.path.join(src, name) if name.endswith(".sh") else exe
             os.symlink(target, os.path.join(bindir, name))
+        # The parameters also at boot, before any module starts: PX4's rcS sources the
+        # first px4-rc.params on its PATH ("user defined params"), and bindir comes first.
+        # Set only once running, EKF2 has already chosen its height reference (baro) by then.
+        with open(os.path.join(bindir, "px4-rc.params"), "w") as f:
+            f.write("#!/bin/sh\n# slung's PX4 harness: --param, set before the modules start\n")
+            for name, value in self.params:
+                f.write(f"param set {name} {value}\n")
         env = dict(os.environ, PX4_SIM_MODEL="sihsim_quadx", PX4_SIMULATOR="sihsim",
                    PATH=bindir + ":" + os.environ.get("PATH", ""))
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -196,7 +206,13 @@ class Sitl:
         self._request_streams()
         for name, value in self.params:
             self.set_param(name, value)
-        self.log("info", started=self.now(), params=dict(self.params))
+        if self.ekf_origin is not None:
+            # Without GPS, EKF2 has no global origin, and PX4 then refuses its AUTO modes
+            # (AUTO.LOITER: "Switching to Hold is currently not available"); a vision-only
+            # lab sets one (QGC's "Set EKF origin", or this).
+            self.px4_command("commander", "set_ekf_origin", *self.ekf_origin)
+            self.say(f"EKF origin set to {self.ekf_origin}")
+        self.log("info", started=self.now(), params=dict(self.params), ekf_origin=self.ekf_origin)
 
     def px4_command(self, *args):
         """Run a PX4 shell command (`px4-NAME ARGS` through PX4's own client) on this instance."""
@@ -384,6 +400,8 @@ def main(argv=None):
     ap.add_argument("--drag-area", type=float, default=0.0142 * 1.2, help="the load's C_D A [m^2]")
     ap.add_argument("--mocap-offset", default="0,0,0",
                     help="X,Y,Z [m]: added to both bodies' mocap (a mocap origin elsewhere); not to the log")
+    ap.add_argument("--ekf-origin", default=None,
+                    help="LAT,LON,ALT (deg, deg, m AMSL): EKF2's global origin, for flight without GPS")
     ap.add_argument("--duration", type=float, default=None)
     ap.add_argument("--keep-dir", action="store_true")
     ap.add_argument("--quiet", action="store_true")
@@ -400,7 +418,8 @@ def main(argv=None):
     signal.signal(signal.SIGUSR2, lambda *_: holder["s"].drop_mocap([1, 2], 2.0) if "s" in holder else None)
     s = Sitl(instance=a.instance, mocap=a.mocap, log_path=a.log, params=a.param, truth_hz=a.truth_hz,
              cable=a.cable, load_mass=a.load_mass, drag_area=a.drag_area, keep_dir=a.keep_dir,
-             quiet=a.quiet, mocap_offset=[float(v) for v in a.mocap_offset.split(",")])
+             quiet=a.quiet, mocap_offset=[float(v) for v in a.mocap_offset.split(",")],
+             ekf_origin=[float(v) for v in a.ekf_origin.split(",")] if a.ekf_origin else None)
     holder["s"] = s
     try:
         s.start()

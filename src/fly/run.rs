@@ -712,7 +712,8 @@ pub async fn run(
             if let Ok(mut s) = shared.lock() {
                 s.session = view;
             }
-            if t >= next_telemetry && session.target().is_some() {
+            // The controller's telemetry, while it flies (not while only forwarding).
+            if t >= next_telemetry && session.target().is_some() && outcome.is_none() {
                 next_telemetry = t + 1.0 / fly.telemetry_rate_hz;
                 let ms = (t * 1e3) as u32;
                 for (name, v) in [

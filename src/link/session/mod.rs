@@ -29,7 +29,7 @@
 //!   temporarily rejected after 5 tries".
 //! - **Hand-over**: PX4 AUTO.LOITER (main 4, sub 3) / AUTO.LAND (main 4, sub 6); ArduPilot
 //!   BRAKE (17, default) or LOITER (5, only with an RC in the loop: see [`ArduPilotHold`])
-//!   / LAND (9). A refused hold falls back to land.
+//!   / LAND (9). A refused hold falls back to land, and so does a temporarily rejected one (PX4: no global position).
 //!
 //! Times are seconds on the caller's monotonic clock.
 
@@ -1044,6 +1044,20 @@ impl Session {
                     arm_until.unwrap_or(t) - t
                 );
                 self.info(m);
+            }
+            // A hold the autopilot cannot take now is not waited for (PX4 v1.15 answers
+            // TEMPORARILY_REJECTED, "Switching to Hold is currently not available", where
+            // it has no global position, e.g. on vision alone): the retries' backoff would
+            // outlast fly's `shutdown_timeout_s`, and the stream would stop with the
+            // vehicle still in offboard. It falls back to land at once, as a refusal does.
+            MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+                if purpose == Purpose::Handover(Handover::Hold) =>
+            {
+                let m = format!(
+                    "{} temporarily rejected {}: the hold is not available now",
+                    family, p.label
+                ) + &self.last_words();
+                self.command_failed(t, purpose, m);
             }
             MavResult::MAV_RESULT_TEMPORARILY_REJECTED if p.tries < max_tries => {
                 let wait = backoff * 2f64.powi(p.tries as i32 - 1);
