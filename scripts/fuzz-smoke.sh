@@ -22,6 +22,9 @@
 #   FUZZ_REPLAY_TIMEOUT  the same for the replay target (default 5)
 #   FUZZ_TARGET_DIR build directory (default fuzz/target, fuzz/target-stable for stable)
 #   FUZZ_CORPUS     corpus root, one folder per target (default fuzz/corpus)
+#   FUZZ_PHASE      all (default): build, then run; build: only build the targets; run:
+#                   only run them (building what is missing first). `.ci/run` builds in
+#                   the background while the tests run, then runs
 set -euo pipefail
 
 cd "$(dirname "$0")/.."
@@ -30,6 +33,14 @@ seconds="${FUZZ_SECONDS:-30}"
 timeout_s="${FUZZ_TIMEOUT:-10}"
 toolchain="${FUZZ_TOOLCHAIN:-auto}"
 corpus="${FUZZ_CORPUS:-fuzz/corpus}"
+phase="${FUZZ_PHASE:-all}"
+case "$phase" in
+all | build | run) ;;
+*)
+    echo "fuzz-smoke: FUZZ_PHASE must be all, build or run, not '$phase'" >&2
+    exit 2
+    ;;
+esac
 
 if ! cargo fuzz --version >/dev/null 2>&1; then
     echo "fuzz-smoke: cargo-fuzz missing, installing it"
@@ -70,7 +81,7 @@ else
 fi
 target_dir="${FUZZ_TARGET_DIR:-$target_dir}"
 flags+=(--target-dir "$target_dir")
-echo "fuzz-smoke: toolchain $toolchain (${cargo[*]} ${flags[*]}), ${seconds} s per target"
+echo "fuzz-smoke: toolchain $toolchain (${cargo[*]} ${flags[*]}), ${seconds} s per target, phase $phase"
 
 start=$(date +%s)
 mkdir -p fuzz/artifacts
@@ -88,6 +99,7 @@ if ! "${cargo[@]}" build "${flags[@]}" 2>&1 | tee "$build_log"; then
     exit 1
 fi
 echo "fuzz-smoke: built in $(($(date +%s) - start)) s"
+[ "$phase" = build ] && exit 0
 
 if [ -n "${FUZZ_TARGETS:-}" ]; then
     read -r -a targets <<<"$FUZZ_TARGETS"

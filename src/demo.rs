@@ -79,7 +79,16 @@ fn out_err(p: &std::path::Path, e: impl ToString) -> DemoError {
 pub async fn run(
     cfg: &Config,
     opts: DemoOptions,
-    shutdown: impl Future<Output = ()>,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<DemoResult, DemoError> {
+    // Not generic below: compiled once in the library (see `fly::run::run`).
+    run_boxed(cfg, opts, Box::pin(shutdown)).await
+}
+
+async fn run_boxed(
+    cfg: &Config,
+    opts: DemoOptions,
+    shutdown: std::pin::Pin<Box<dyn Future<Output = ()> + Send + '_>>,
 ) -> Result<DemoResult, DemoError> {
     std::fs::create_dir_all(&opts.out_dir).map_err(|e| out_err(&opts.out_dir, e))?;
     let tlog = opts.out_dir.join("flight.tlog");

@@ -11,19 +11,21 @@
 //! The firmware is found through `SLUNG_PX4_DIR` (the folder with `bin/px4` and `etc/`;
 //! `.ci/run` sets it to `../shared/px4`). Without it the tests print SKIPPED and pass,
 //! except under `CI`. Each test runs its own PX4 instance (`-i N`: its own ports), so the
-//! tests of this file run side by side.
+//! tests of this file run side by side. The test harness starts them in the order of their
+//! names on two threads: the long flight's name sorts first, so that the two short ones
+//! run one after the other beside it (73 s for all three; 98 s when it started third).
 //!
-//! - `slung_flies_the_real_px4_firmware` (about 2.5 min): slung started 3 s after PX4 boots
+//! - `slung_flies_the_real_px4_firmware` (about 75 s at speed 2): slung started 3 s after PX4 boots
 //!   waits for PX4's preflight checks (37–39 s) and says why, then three full sequences in
 //!   a row (take-off with the resting load, hover, lower, side-step, AUTO.LAND, disarm) with
 //!   no failsafe; the first hovers 15 s within 10 mm (truth).
-//! - `killing_slung_on_px4_ends_as_its_defaults_say` (about 1.5 min, beside the first):
+//! - `when_slung_is_killed_px4_ends_as_its_defaults_say` (about 30 s, beside the first):
 //!   SIGKILL in the hover; PX4's offboard-loss failsafe with its defaults and no RC goes
 //!   to POSCTL and descends at MPC_LAND_SPEED to the ground, then disarms: measured.
 //! - `ctrl_c_holds_on_px4_on_the_forwarded_mocap` (ignored: within 0.3 m by 2–7 %, see
 //!   there): Ctrl-C mid-figure-eight on vision alone, the mocap forwarded on after the
 //!   hand-over; AUTO.LOITER holds, then a restarted slung lands.
-//! - `px4s_ekf2_fuses_the_forwarded_mocap` (about 35 s, beside the first): with GPS off in
+//! - `the_forwarded_mocap_is_what_px4s_ekf2_fuses` (about 25 s, beside the first): with GPS off in
 //!   EKF2 and the height from vision, PX4's own LOCAL_POSITION_NED goes to the pose
 //!   `--forward-mocap` sends, 3.6 m from where the vehicle started (a mocap origin
 //!   elsewhere), on the ground.
@@ -302,7 +304,7 @@ fn slung_flies_the_real_px4_firmware() {
 }
 
 #[test]
-fn px4s_ekf2_fuses_the_forwarded_mocap() {
+fn the_forwarded_mocap_is_what_px4s_ekf2_fuses() {
     const INSTANCE: u16 = 8;
     // No GPS in EKF2, the height from vision: only the forwarded pose can place it. The
     // mocap frame's origin is 3 m south and 2 m east of the vehicle's start (the harness
@@ -383,7 +385,7 @@ fn px4s_ekf2_fuses_the_forwarded_mocap() {
 const PX4_POSCTL: u64 = 3 << 16;
 
 #[test]
-fn killing_slung_on_px4_ends_as_its_defaults_say() {
+fn when_slung_is_killed_px4_ends_as_its_defaults_say() {
     // PX4's own offboard-loss failsafe with its defaults (COM_OF_LOSS_T 1 s,
     // COM_OBL_RC_ACT 0) and no RC: measured, as the README documents it. slung warns about
     // exactly this at engage (COM_OBL_RC_ACT = 0 is no hold without RC).

@@ -160,6 +160,22 @@ async fn recorded_sitl_flight_replays_to_the_recorded_commands() {
         flown.metrics
     );
     assert!(r.reference.starts_with("tlog"), "{}", r.reference);
+    // The re-run estimator's counters (the replay report's "vehicle samples" / "load
+    // samples") are fly's own: the same samples in the same order, so the same verdicts, up
+    // to the samples fly's estimator took after its last tick.
+    let (re, fl) = (&r.estimator.stats, &flown.report.estimator);
+    eprintln!("replay {re:?}\nfly    {fl:?}");
+    for (body, a, b) in [
+        ("vehicle", re.vehicle, fl.vehicle),
+        ("load", re.load, fl.load),
+    ] {
+        assert!(
+            a.accepted > 1000 && a.accepted <= b.accepted && b.accepted - a.accepted <= 10,
+            "{body}: replay {a:?} fly {b:?}"
+        );
+        assert_eq!(a.initialisations, b.initialisations, "{body}");
+        assert_eq!(a.rejections(false), b.rejections(false), "{body}");
+    }
     // Link statistics: the SITL's mocap at its configured rate, nothing lost on loopback.
     let mocap = &r.link.per_message["ATT_POS_MOCAP"];
     assert!(mocap.rate_hz > 100.0, "{mocap:?}");

@@ -85,6 +85,19 @@ fn without_new_keys(r: &ReplayResult) -> String {
         assert!(v < 1e-4, "{k} = {v}");
     }
     assert!(est.remove("taut_ticks").unwrap().as_u64().is_some());
+    // The re-run estimator's counters (newer than the golden file): every vehicle sample
+    // of this clean flight accepted.
+    let stats = est.remove("stats").unwrap();
+    let v = &stats["vehicle"];
+    assert!(v["accepted"].as_u64().unwrap() > 6000, "{stats}");
+    for k in [
+        "rejected_gate",
+        "rejected_cable",
+        "rejected_nonfinite",
+        "rejected_time",
+    ] {
+        assert_eq!(v[k].as_u64(), Some(0), "{k}: {stats}");
+    }
     // Every sender of these flights is a direct peer (the autopilot, the mocap, fly).
     for s in j["link"]["senders"].as_array_mut().unwrap() {
         assert_eq!(

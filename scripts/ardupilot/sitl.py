@@ -535,7 +535,12 @@ class Sitl:
             return
         cov = [float("nan")] + [0.0] * 20
         msg = mav.MAVLink_att_pos_mocap_message(int(round(tb * 1e6)), q, ned[0], ned[1], ned[2], cov)
-        buf = msg.pack(self._mocap_mav[comp])
+        mav_c = self._mocap_mav[comp]
+        buf = msg.pack(mav_c)
+        # pack() does not advance the sequence number (send() does): a mocap whose every
+        # frame carried the same seq looked, in slung replay's per-sender counts, like one
+        # frame and 2996 duplicates.
+        mav_c.seq = (mav_c.seq + 1) % 256
         try:
             self._mocap_sock.sendto(buf, self.mocap_addr)
         except OSError:

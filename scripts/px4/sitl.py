@@ -171,6 +171,7 @@ class Sitl:
     def send(self, msg):
         if self.px4_addr:
             self.sock.sendto(msg.pack(self.mav), self.px4_addr)
+            self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it
 
     def start(self):
         self.dir = tempfile.mkdtemp(prefix="slung-px4-")
@@ -369,6 +370,7 @@ class Sitl:
         p = [ned[i] + self.mocap_offset[i] for i in range(3)]
         msg = mav.MAVLink_att_pos_mocap_message(tu, q, p[0], p[1], p[2])
         self.mocap_sock.sendto(msg.pack(self.mocap_mav), self.mocap)
+        self.mocap_mav.seq = (self.mocap_mav.seq + 1) % 256  # pack() does not advance it
 
     def drop_mocap(self, comps, seconds):
         for c in comps:

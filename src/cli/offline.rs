@@ -242,6 +242,8 @@ pub(super) fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
         e.max_load_position_m,
         e.rms_load_position_m
     );
+    println!("  vehicle samples: {}", e.stats.vehicle.summary());
+    println!("  load samples: {}", e.stats.load.summary());
     println!(
         "link: {:.1} s, lost {} ({:.2} %) from the autopilot and the mocap",
         r.link.span_s,

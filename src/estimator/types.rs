@@ -90,7 +90,7 @@ pub enum RatesSource {
 }
 
 /// Counters of one body's track.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct BodyStats {
     /// Samples fused (including those that initialised the track).
     pub accepted: u64,
@@ -189,7 +189,7 @@ impl BodyStats {
 }
 
 /// Counters of the estimator.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct Stats {
     pub vehicle: BodyStats,
     pub load: BodyStats,

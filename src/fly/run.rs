@@ -163,8 +163,19 @@ pub enum FlyError {
 /// which case the vehicle is handed to the `on_shutdown` mode first.
 pub async fn run(
     settings: FlySettings,
+    opts: FlyOptions,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<FlyReport, FlyError> {
+    // The body below is not generic, so it is compiled once, in the library, rather than
+    // again (at opt-level 3) in every crate that calls `run` with its own future's type:
+    // each test binary did, 10-20 s of build apiece.
+    run_boxed(settings, opts, Box::pin(shutdown)).await
+}
+
+async fn run_boxed(
+    settings: FlySettings,
     mut opts: FlyOptions,
-    shutdown: impl Future<Output = ()>,
+    shutdown: Pin<Box<dyn Future<Output = ()> + Send + '_>>,
 ) -> Result<FlyReport, FlyError> {
     settings.validate()?;
     let mut stop_forwarding = opts.stop_forwarding.take();

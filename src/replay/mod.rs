@@ -132,6 +132,10 @@ pub struct EstimatorCheck {
     pub taut_ticks: usize,
     /// max over ticks and the 13 components of |Δ x_c| (SI units of each component).
     pub max_state_abs: f64,
+    /// The re-run estimator's counters up to the last tick replayed: per body, the samples
+    /// accepted, rejected by reason, and the track's (re)initialisations (what to look at
+    /// when tuning `[estimator]`'s gates on a recorded flight).
+    pub stats: crate::estimator::Stats,
 }
 
 /// The result of a replay.
@@ -827,6 +831,7 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
     let metrics = metrics::compute(&track, &limits, &info);
     check.rms_vehicle_position_m = (sq[0] / check.ticks.max(1) as f64).sqrt();
     check.rms_load_position_m = (sq[1] / check.taut_ticks.max(1) as f64).sqrt();
+    check.stats = feed.est.stats();
     ReplayResult {
         metrics,
         reference: reference_desc,

@@ -166,7 +166,15 @@ impl Server {
     }
 
     /// Run until `shutdown` completes; returns the simulated vehicle as it ended.
-    pub async fn run(self, shutdown: impl Future<Output = ()>) -> Result<Sim, SitlError> {
+    pub async fn run(self, shutdown: impl Future<Output = ()> + Send) -> Result<Sim, SitlError> {
+        // Not generic below: compiled once in the library (see `fly::run::run`).
+        self.run_boxed(Box::pin(shutdown)).await
+    }
+
+    async fn run_boxed(
+        self,
+        shutdown: std::pin::Pin<Box<dyn Future<Output = ()> + Send + '_>>,
+    ) -> Result<Sim, SitlError> {
         let Server {
             mut sim,
             link,
@@ -439,7 +447,7 @@ async fn send(link: &Link, seq: &mut HashMap<(u8, u8), u8>, o: &Outgoing) -> Res
 pub async fn run(
     cfg: SitlConfig,
     link_addr: &str,
-    shutdown: impl Future<Output = ()>,
+    shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), SitlError> {
     let opts = ServerOptions {
         link: link_addr.to_string(),

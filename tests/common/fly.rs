@@ -421,7 +421,7 @@ pub fn read_tlog(tlog: &Path) -> Vec<TlogRecord> {
 pub async fn run_retrying_bind(
     settings: FlySettings,
     make_opts: impl Fn() -> FlyOptions,
-    shutdown: impl std::future::Future<Output = ()>,
+    shutdown: impl std::future::Future<Output = ()> + Send,
 ) -> FlyReport {
     tokio::pin!(shutdown);
     for _ in 0..40 {
