@@ -186,6 +186,22 @@ pub fn compute(ticks: &[Tick], limits: &Limits, info: &RunInfo) -> Metrics {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn latency_intervals_are_between_consecutive_setpoints_leaving() {
+        // 80 Hz with one setpoint 10 ms late (and the next on time again).
+        let mut left: Vec<f64> = (0..200).map(|k| k as f64 * 0.0125).collect();
+        left[100] += 0.010;
+        let per: Vec<(f64, f64, f64)> = left.iter().map(|&t| (t, 0.003, 0.004)).collect();
+        let l = super::Latency::of(&per).unwrap();
+        assert_eq!(l.samples, 200);
+        assert!((l.interval_p50_ms - 12.5).abs() < 1e-9, "{l:?}");
+        assert!((l.interval_max_ms - 22.5).abs() < 1e-9, "{l:?}");
+        assert!((l.arrival_p99_ms - 3.0).abs() < 1e-9 && (l.stamp_max_ms - 4.0).abs() < 1e-9);
+        let one = super::Latency::of(&per[..1]).unwrap();
+        assert_eq!((one.interval_p50_ms, one.interval_max_ms), (0.0, 0.0));
+        assert!(super::Latency::of(&[]).is_none());
+    }
+
     use super::*;
 
     #[test]
@@ -223,12 +239,17 @@ pub struct Latency {
     pub stamp_p50_ms: f64,
     pub stamp_p99_ms: f64,
     pub stamp_max_ms: f64,
+    /// Between consecutive measured setpoints leaving the socket (one control period, 12.5
+    /// ms at 80 Hz, when none is late): median, 99th percentile, maximum [ms].
+    pub interval_p50_ms: f64,
+    pub interval_p99_ms: f64,
+    pub interval_max_ms: f64,
 }
 
 impl Latency {
-    /// The figures of `per_setpoint` = (from arrival [s], from stamp [s]) per setpoint;
-    /// `None` when there is none.
-    pub fn of(per_setpoint: &[(f64, f64)]) -> Option<Latency> {
+    /// The figures of `per_setpoint` = (the time it left the socket [s], from arrival [s],
+    /// from stamp [s]) per setpoint, in the order sent; `None` when there is none.
+    pub fn of(per_setpoint: &[(f64, f64, f64)]) -> Option<Latency> {
         if per_setpoint.is_empty() {
             return None;
         }
@@ -240,8 +261,12 @@ impl Latency {
                 max * 1e3,
             )
         };
-        let a = stats(per_setpoint.iter().map(|p| p.0).collect());
-        let s = stats(per_setpoint.iter().map(|p| p.1).collect());
+        let a = stats(per_setpoint.iter().map(|p| p.1).collect());
+        let s = stats(per_setpoint.iter().map(|p| p.2).collect());
+        let i = match per_setpoint.len() {
+            1 => (0.0, 0.0, 0.0),
+            _ => stats(per_setpoint.windows(2).map(|w| w[1].0 - w[0].0).collect()),
+        };
         Some(Latency {
             samples: per_setpoint.len(),
             arrival_p50_ms: a.0,
@@ -250,19 +275,26 @@ impl Latency {
             stamp_p50_ms: s.0,
             stamp_p99_ms: s.1,
             stamp_max_ms: s.2,
+            interval_p50_ms: i.0,
+            interval_p99_ms: i.1,
+            interval_max_ms: i.2,
         })
     }
 
-    /// One line: `latency from arrival p50 / p99 / max … ms, from stamp … ms (N setpoints)`.
+    /// One line: `latency from arrival p50 / p99 / max … ms, from stamp … ms; setpoint
+    /// interval … ms (N setpoints)`.
     pub fn summary(&self) -> String {
         format!(
-            "command latency from the newest sample's arrival {:.2} / {:.2} / {:.2} ms, from its stamp {:.2} / {:.2} / {:.2} ms (p50 / p99 / max, {} setpoints)",
+            "command latency from the newest sample's arrival {:.2} / {:.2} / {:.2} ms, from its stamp {:.2} / {:.2} / {:.2} ms; setpoint interval {:.2} / {:.2} / {:.2} ms (p50 / p99 / max, {} setpoints)",
             self.arrival_p50_ms,
             self.arrival_p99_ms,
             self.arrival_max_ms,
             self.stamp_p50_ms,
             self.stamp_p99_ms,
             self.stamp_max_ms,
+            self.interval_p50_ms,
+            self.interval_p99_ms,
+            self.interval_max_ms,
             self.samples
         )
     }

@@ -147,6 +147,8 @@ fn check_lockstep_against(
         let lat = r.report.latency.expect("latency");
         assert_eq!(lat.arrival_max_ms, 0.0, "{lat:?}");
         assert!(lat.stamp_max_ms <= 5.0 + 1e-6, "{lat:?}");
+        // One setpoint per 12.5 ms step of the lockstep clock.
+        assert!((lat.interval_p50_ms - 12.5).abs() < 1e-6, "{lat:?}");
     }
     let (ta, tb) = (
         tlog_without_wall_clock(&dirs[0].path().join("flight.tlog")),

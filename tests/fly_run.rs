@@ -177,12 +177,17 @@ async fn px4_airborne_mpc_on_the_wire_and_ctrl_c_hands_over_to_loiter() {
     );
     assert!(lat.arrival_p99_ms <= 25.0, "{lat:?}");
     assert!(lat.stamp_p50_ms >= lat.arrival_p50_ms - 1e-3, "{lat:?}");
+    // The setpoints leave one control period apart on the wall clock.
+    assert!((lat.interval_p50_ms - 12.5).abs() <= 1.0, "{lat:?}");
     let replayed = replay_lqr(&tlog, &Config::default(), false)
         .latency
         .expect("replay reads the latency records");
     assert_eq!(replayed.samples, lat.samples);
     assert!((replayed.arrival_p50_ms - lat.arrival_p50_ms).abs() < 1e-3);
     assert!((replayed.stamp_max_ms - lat.stamp_max_ms).abs() < 1e-3);
+    // From the records' times (µs): the same intervals.
+    assert!((replayed.interval_p50_ms - lat.interval_p50_ms).abs() < 2e-3);
+    assert!((replayed.interval_max_ms - lat.interval_max_ms).abs() < 2e-3);
     let mpc_solved = r.ticks.iter().filter(|t| t.status == "solved").count();
     assert!(
         mpc_solved as f64 > 0.95 * r.ticks.len() as f64,

@@ -62,8 +62,8 @@ fn replay_bytes(bytes: Vec<u8>) -> ReplayResult {
 
 /// The report without the keys added since the golden files were written (the
 /// refused-stamp counts, which are zero on a clean file, and the command latency, which
-/// this older flight did not record, the estimator check's RMS figures), serialised as the
-/// CLI prints it.
+/// this older flight did not record, the estimator check's RMS figures and counters),
+/// serialised as the CLI prints it.
 fn without_new_keys(r: &ReplayResult) -> String {
     let mut j = r.to_json();
     assert_eq!(

@@ -369,7 +369,7 @@ async fn run_boxed(
     let mut setpoints_sent = 0u64;
     // Per setpoint: (from arrival, from stamp) [s], sized like the control thread's
     // per-tick buffers so that the 80 Hz path does not reallocate them.
-    let mut latencies: Vec<(f64, f64)> = Vec::with_capacity(
+    let mut latencies: Vec<(f64, f64, f64)> = Vec::with_capacity(
         super::control::planned_ticks(opts.duration_s, settings.config.controller.tick_s())
             .min(MAX_LATENCIES),
     );
@@ -469,7 +469,7 @@ async fn run_boxed(
                                     let left = clock.now();
                                     let l = (left - arrival, left - stamped);
                                     if latencies.len() < MAX_LATENCIES {
-                                        latencies.push(l);
+                                        latencies.push((left, l.0, l.1));
                                     }
                                     if let Some(s) = &sink {
                                         let m = super::record::latency_message(ts, l.0, l.1);

@@ -852,7 +852,9 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
                 .iter()
                 .filter(|r| r.header.system_id as u8 == gcs)
                 .filter_map(|r| match &r.msg {
-                    MavMessage::DEBUG_VECT(d) => crate::fly::record::latency_from_message(d),
+                    // Left the socket at the record's time (fly writes it then).
+                    MavMessage::DEBUG_VECT(d) => crate::fly::record::latency_from_message(d)
+                        .map(|(a, s)| ((r.timestamp_us as i128 - base) as f64 * 1e-6, a, s)),
                     _ => None,
                 })
                 .collect::<Vec<_>>(),
