@@ -186,23 +186,23 @@ pub fn compute(ticks: &[Tick], limits: &Limits, info: &RunInfo) -> Metrics {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
     #[test]
     fn latency_intervals_are_between_consecutive_setpoints_leaving() {
         // 80 Hz with one setpoint 10 ms late (and the next on time again).
         let mut left: Vec<f64> = (0..200).map(|k| k as f64 * 0.0125).collect();
         left[100] += 0.010;
         let per: Vec<(f64, f64, f64)> = left.iter().map(|&t| (t, 0.003, 0.004)).collect();
-        let l = super::Latency::of(&per).unwrap();
+        let l = Latency::of(&per).unwrap();
         assert_eq!(l.samples, 200);
         assert!((l.interval_p50_ms - 12.5).abs() < 1e-9, "{l:?}");
         assert!((l.interval_max_ms - 22.5).abs() < 1e-9, "{l:?}");
         assert!((l.arrival_p99_ms - 3.0).abs() < 1e-9 && (l.stamp_max_ms - 4.0).abs() < 1e-9);
-        let one = super::Latency::of(&per[..1]).unwrap();
+        let one = Latency::of(&per[..1]).unwrap();
         assert_eq!((one.interval_p50_ms, one.interval_max_ms), (0.0, 0.0));
-        assert!(super::Latency::of(&[]).is_none());
+        assert!(Latency::of(&[]).is_none());
     }
-
-    use super::*;
 
     #[test]
     fn lag_recovers_a_known_delay() {

@@ -167,8 +167,9 @@ pub async fn run(
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<FlyReport, FlyError> {
     // The body below is not generic, so it is compiled once, in the library, rather than
-    // again (at opt-level 3) in every crate that calls `run` with its own future's type:
-    // each test binary did, 10-20 s of build apiece.
+    // again (at opt-level 3) in every crate that calls `run` with its own future's type, as
+    // each test binary did (with demo's and the SITL server's, the release test build went
+    // from 5 m 30 s to 5 m 09 s).
     run_boxed(settings, opts, Box::pin(shutdown)).await
 }
 
@@ -367,7 +368,7 @@ async fn run_boxed(
     let mut reject_log = RejectLog::default();
     let mut events = Vec::new();
     let mut setpoints_sent = 0u64;
-    // Per setpoint: (from arrival, from stamp) [s], sized like the control thread's
+    // Per setpoint: (left the socket, from arrival, from stamp) [s], sized like the control thread's
     // per-tick buffers so that the 80 Hz path does not reallocate them.
     let mut latencies: Vec<(f64, f64, f64)> = Vec::with_capacity(
         super::control::planned_ticks(opts.duration_s, settings.config.controller.tick_s())
