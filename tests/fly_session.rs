@@ -645,8 +645,8 @@ fn ardupilot_with_bit_3_goes_to_guided_nogps() {
     assert_eq!(*s.state(), SessionState::HandedOver(Handover::Land));
 }
 
-#[test]
-fn px4_hand_over_to_loiter_and_land() {
+/// A PX4 session in OFFBOARD asked at 0.5 s to hold: it sends AUTO.LOITER at once.
+fn px4_in_offboard_asked_to_hold() -> Session {
     let mut s = Session::new(SessionConfig::default(), SessionOptions::default(), 0.0);
     s.handle_from(
         0.0,
@@ -659,6 +659,12 @@ fn px4_hand_over_to_loiter_and_land() {
         vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0, 3.0)],
         "AUTO.LOITER: main 4, sub 3"
     );
+    s
+}
+
+#[test]
+fn px4_hand_over_to_loiter_and_land() {
+    let mut s = px4_in_offboard_asked_to_hold();
     s.handle_from(
         0.6,
         AP.system,
@@ -685,17 +691,7 @@ fn px4_hand_over_to_loiter_and_land() {
 /// once, and says why in PX4's words.
 #[test]
 fn px4_temporarily_rejected_hold_falls_back_to_land_at_once() {
-    let mut s = Session::new(SessionConfig::default(), SessionOptions::default(), 0.0);
-    s.handle_from(
-        0.0,
-        AP.system,
-        &heartbeat(AutopilotKind::Px4, PX4_OFFBOARD, true),
-    );
-    s.hand_over(0.5, Handover::Hold);
-    assert_eq!(
-        commands(&s.poll(0.5)),
-        vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0, 3.0)]
-    );
+    let mut s = px4_in_offboard_asked_to_hold();
     for m in messages::text_messages(
         1,
         mavlink::dialects::ardupilotmega::MavSeverity::MAV_SEVERITY_CRITICAL,

@@ -853,8 +853,9 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
                 .filter(|r| r.header.system_id as u8 == gcs)
                 .filter_map(|r| match &r.msg {
                     // Left the socket at the record's time (fly writes it then).
-                    MavMessage::DEBUG_VECT(d) => crate::fly::record::latency_from_message(d)
-                        .map(|(a, s)| ((r.timestamp_us as i128 - base) as f64 * 1e-6, a, s)),
+                    MavMessage::DEBUG_VECT(d) => {
+                        crate::fly::record::latency_from_message(d).map(|(a, s)| (rel(r), a, s))
+                    }
                     _ => None,
                 })
                 .collect::<Vec<_>>(),

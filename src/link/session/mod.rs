@@ -29,7 +29,8 @@
 //!   temporarily rejected after 5 tries".
 //! - **Hand-over**: PX4 AUTO.LOITER (main 4, sub 3) / AUTO.LAND (main 4, sub 6); ArduPilot
 //!   BRAKE (17, default) or LOITER (5, only with an RC in the loop: see [`ArduPilotHold`])
-//!   / LAND (9). A refused hold falls back to land, and so does a temporarily rejected one (PX4: no global position).
+//!   / LAND (9). A refused hold falls back to land, and so does a temporarily rejected one
+//!   (PX4 without a global position).
 //!
 //! Times are seconds on the caller's monotonic clock.
 
