@@ -14,6 +14,7 @@ use common::fly::{
 use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage, COMMAND_LONG_DATA};
 use slung::cli::build_controller_untimed;
 use slung::config::Config;
+use slung::fly::config::TickOn;
 use slung::fly::forwarding::ForwardEnd;
 use slung::fly::run::{run, FlyOptions, FlySettings};
 use slung::fly::Phase;
@@ -803,4 +804,76 @@ async fn forwarded_mocap_goes_on_after_the_hand_over_until_a_second_ctrl_c() {
         }
     }
     assert!(ends[0] > 1.0, "{ends:?}");
+}
+
+/// `[fly] tick_on = "sample"`: two real-time hovers side by side against fresh SITLs (200
+/// Hz mocap), one on the 80 Hz grid, one ticking on sample arrival. On the grid a sample
+/// waits for its tick, half a mocap period at the median; on arrival the tick answers it at
+/// once, and the wire still carries 80 Hz.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ticks_on_samples_answer_each_sample_at_once_and_keep_80_hz() {
+    let dir = tempfile::tempdir().unwrap();
+    let flight = |tick_on: TickOn, name: &str| {
+        let tlog = dir.path().join(name);
+        let mut settings = FlySettings::default();
+        settings.fly.tick_on = tick_on;
+        async move {
+            fly_against_realtime(airborne(), settings, 5.5, |connect| {
+                fly_options(
+                    connect,
+                    ControllerKind::Mpc,
+                    Box::new(Hover::default()),
+                    60.0,
+                    &tlog,
+                )
+            })
+            .await
+        }
+    };
+    let (grid, on_sample) = tokio::join!(
+        flight(TickOn::Clock, "grid.tlog"),
+        flight(TickOn::Sample, "sample.tlog")
+    );
+    let (lg, ls) = (
+        grid.report.latency.expect("latency"),
+        on_sample.report.latency.expect("latency"),
+    );
+    eprintln!(
+        "on the grid: {}\non samples: {}",
+        lg.summary(),
+        ls.summary()
+    );
+    for f in [&grid, &on_sample] {
+        assert!(f.report.failsafe.is_none(), "{:?}", f.report.failsafe);
+        assert!(f.phases().contains(&Phase::Track));
+    }
+    // Half a mocap period (2.5 ms) is the grid's median wait alone.
+    assert!(ls.arrival_p50_ms < 2.5, "{ls:?}");
+    assert!(ls.arrival_p50_ms < lg.arrival_p50_ms, "{ls:?} / {lg:?}");
+    // 80 Hz on the wire while tracking, and the mean interval 12.5 ms.
+    let sp = setpoints(&on_sample.records);
+    let t_track = on_sample.phase_at(Phase::Track).unwrap();
+    let t_a = sp[0].0 + (t_track - on_sample.report.phases[0].0).max(0.0) + 0.5;
+    let t_b = sp.last().unwrap().0 - 0.5;
+    assert!(t_b - t_a > 1.5, "{t_a} .. {t_b}");
+    let n = sp.iter().filter(|s| s.0 >= t_a && s.0 < t_b).count();
+    let rate = n as f64 / (t_b - t_a);
+    assert!(
+        (rate - 80.0).abs() <= 4.0,
+        "{n} setpoints in {} s",
+        t_b - t_a
+    );
+    let t: Vec<f64> = on_sample.report.ticks.iter().map(|k| k.t).collect();
+    let iv: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+    // Against a 200 Hz stream the intervals are 10 and 15 ms, never under half a period.
+    assert!(
+        iv.iter().all(|&d| d >= 0.5 * 0.0125 - 1e-6),
+        "shortest interval {:?} s",
+        iv.iter().copied().reduce(f64::min)
+    );
+    let mean = (t[t.len() - 1] - t[0]) / (t.len() - 1) as f64;
+    assert!(
+        (mean - 0.0125).abs() < 0.0005,
+        "mean tick interval {mean} s"
+    );
 }

@@ -61,6 +61,17 @@ pub enum ClockKind {
     Vehicle,
 }
 
+/// When `slung fly` runs a control tick (see [`super::trigger`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TickOn {
+    /// On the fixed grid of the control period.
+    #[default]
+    Clock,
+    /// On the arrival of a vehicle sample near the grid time.
+    Sample,
+}
+
 /// Settings of `slung fly`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -150,6 +161,12 @@ pub struct FlyConfig {
     /// `time_boot_ms`, for a sped-up SITL: ticks at 80 Hz of vehicle time). `--lockstep`
     /// overrides both [-].
     pub clock: ClockKind,
+    /// When a control tick runs: `clock` (default; on the fixed 80 Hz grid, where a sample
+    /// waits up to a period for its tick) or `sample` (on the arrival of a vehicle sample
+    /// within half a period of the grid time, see [`super::trigger`]: the command answers
+    /// the newest measurement at once, at the price of jittered intervals). Lockstep
+    /// ignores it [-].
+    pub tick_on: TickOn,
     /// NAMED_VALUE_FLOAT telemetry rate (swing angle, solve time, tracking error) [Hz].
     pub telemetry_rate_hz: f64,
     /// Terminal status line rate [Hz].
@@ -195,6 +212,7 @@ impl Default for FlyConfig {
             payload_system_id: 2,
             vehicle_source: VehicleSource::Mocap,
             clock: ClockKind::Wall,
+            tick_on: TickOn::Clock,
             telemetry_rate_hz: 10.0,
             status_rate_hz: 2.0,
             z_integrator: ZIntegratorConfig::default(),

@@ -5,6 +5,7 @@
 //! lockstep, where the thread tells the I/O loop when it is done with each marker's time).
 //! Units SI; frames NED inertial, FRD body.
 
+use super::config::TickOn;
 use super::integrator::ZIntegrator;
 use super::output::to_setpoint;
 use super::run::FlySettings;
@@ -12,6 +13,7 @@ use super::sequencer::{
     controller_state, ControlSource, Observation, Phase, Request, Sequencer, SessionView,
 };
 use super::timebase::TimeBase;
+use super::trigger::{SampleBell, SampleTrigger};
 use crate::estimator::Estimator;
 use crate::link::messages::RateThrustCommand;
 use crate::link::MavMessage;
@@ -19,7 +21,7 @@ use crate::metrics::Tick;
 use crate::model::{self, idx, Input};
 use crate::mpc::{Controller, Fallback, Reference};
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
 
 /// Window of the keep-up check [s of fly's clock].
@@ -60,7 +62,15 @@ pub(super) struct ControlOutcome {
     pub(super) tick_phases: Vec<Phase>,
 }
 
-/// What the I/O loop shares with the control thread.
+/// What the I/O loop shares with the control thread: the view, and the bell it rings on
+/// each vehicle sample (for `tick_on = "sample"`).
+#[derive(Debug, Default)]
+pub(super) struct Shared {
+    pub(super) view: Mutex<SharedView>,
+    pub(super) bell: SampleBell,
+}
+
+/// The I/O loop's state as the control thread sees it.
 #[derive(Debug, Clone, Copy, Default)]
 pub(super) struct SharedView {
     pub(super) session: SessionView,
@@ -77,6 +87,46 @@ pub(super) fn planned_ticks(duration_s: f64, period: f64) -> usize {
     ((duration_s.clamp(0.0, 3600.0) + 60.0) / period).ceil() as usize
 }
 
+/// Longest nap of a control thread waiting for a sample on the vehicle's clock, whose
+/// speed a stamp may change [s of wall time].
+const SAMPLE_NAP_S: f64 = 0.005;
+
+/// `tick_on = "sample"`: block until the tick nominally at `t_k` [s] is due by `tr`'s rule
+/// (a fresh vehicle sample in its window, or the window's end); the caller notes it as
+/// run ([`SampleTrigger::ran`]) with the tick's time and view. The bell is read before the shared view, so a sample that comes between the look and the
+/// wait ends the wait at once.
+fn wait_for_sample(
+    tr: &mut SampleTrigger,
+    t_k: f64,
+    clock: &TimeBase,
+    shared: &Shared,
+    tx: &mpsc::UnboundedSender<ToIo>,
+) {
+    loop {
+        let seen = shared.bell.rings();
+        let newest = shared
+            .view
+            .lock()
+            .ok()
+            .and_then(|s| s.newest_vehicle.map(|n| n.0));
+        let now = clock.now();
+        if tr.due(t_k, now, newest) || tx.is_closed() {
+            return;
+        }
+        let (opens, closes) = tr.window(t_k);
+        if now + 1e-9 < opens {
+            // Nothing counts before the window opens: sleep until then.
+            clock.wait_until(opens);
+            continue;
+        }
+        let mut wall = ((closes - now) / clock.vehicle_speed()).max(0.0);
+        if clock.is_vehicle() {
+            wall = wall.min(SAMPLE_NAP_S);
+        }
+        shared.bell.wait(seen, Duration::from_secs_f64(wall));
+    }
+}
+
 /// The control thread: one tick per control period, pure pieces only, time from `clock`.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn control_loop(
@@ -87,7 +137,7 @@ pub(super) fn control_loop(
     mut lqr: Box<dyn Controller>,
     trajectory: Box<dyn Reference>,
     estimator: Arc<Mutex<Estimator>>,
-    shared: Arc<Mutex<SharedView>>,
+    shared: Arc<Shared>,
     tx: mpsc::UnboundedSender<ToIo>,
 ) {
     let cfg = &settings.config;
@@ -118,13 +168,19 @@ pub(super) fn control_loop(
     let mut n_ticks = 0u64;
     // The keep-up check's window: its start [s], ticks in it, overruns at its start.
     let mut keep_up = (next, 0u64, 0u64);
+    // `tick_on = "sample"` (not in lockstep, whose ticks already answer their step's
+    // samples with no wait).
+    let mut trigger =
+        (fly.tick_on == TickOn::Sample && !clock.is_lockstep()).then(|| SampleTrigger::new(period));
     loop {
         if tx.is_closed() {
             // The I/O loop is gone (the `run` future was dropped): nothing can reach the
             // vehicle any more, so stop rather than compute for no one.
             break;
         }
-        if !clock.is_lockstep() {
+        if let Some(tr) = trigger.as_mut() {
+            wait_for_sample(tr, next, &clock, &shared, &tx);
+        } else if !clock.is_lockstep() {
             while !clock.due(next) && !tx.is_closed() {
                 clock.wait_until(next);
             }
@@ -169,7 +225,10 @@ pub(super) fn control_loop(
         }
         let dt = (t - last_t).clamp(0.0, 0.1);
         last_t = t;
-        let view = shared.lock().map(|s| *s).unwrap_or_default();
+        let view = shared.view.lock().map(|s| *s).unwrap_or_default();
+        if let Some(tr) = trigger.as_mut() {
+            tr.ran(t, view.newest_vehicle.map(|n| n.0));
+        }
         if view.shutdown && shutdown_at.is_none() {
             shutdown_at = Some(t);
             if let Some(r) = seq.shutdown(t, trajectory.as_ref()) {

@@ -8,7 +8,8 @@
 //! [`rejects`] (sender allow-lists and rejection counters), [`intake`] (what the estimator
 //! takes from each message), [`config`] (`[fly]` settings), [`settings`] (the whole
 //! configuration fly runs with), [`timebase`] (fly's clock: wall, the vehicle's, or
-//! lockstep), [`realtime`] (`--realtime` scheduling). The control thread is [`control`]; the thin async adapter that moves packets
+//! lockstep), [`trigger`] (ticks on sample arrival, `tick_on = "sample"`), [`realtime`]
+//! (`--realtime` scheduling). The control thread is [`control`]; the thin async adapter that moves packets
 //! is [`run`].
 //!
 //! Units are SI. Frames: NED inertial (z down, height = −z), FRD body.
@@ -73,6 +74,7 @@ pub mod run;
 pub mod sequencer;
 pub mod settings;
 pub mod timebase;
+pub mod trigger;
 
 pub use config::{FlyConfig, ZIntegratorConfig};
 pub use failsafe::{FailsafeInput, FailsafeReason, Failsafes};

@@ -29,7 +29,7 @@
 //! that time, lets the control thread tick, and answers the marker once its setpoints are
 //! sent: the same inputs then give the same flight, as fast as both sides compute.
 
-use super::control::{control_loop, ControlOutcome, SharedView, Telemetry, ToIo};
+use super::control::{control_loop, ControlOutcome, Shared, Telemetry, ToIo};
 use super::forwarding::{ForwardEnd, Forwarded, Forwarding};
 use super::intake::{Router, Taken};
 use super::rejects::{Reject, Rejections};
@@ -185,6 +185,13 @@ async fn run_boxed(
         (false, super::config::ClockKind::Vehicle) => TimeBase::vehicle(),
         (false, super::config::ClockKind::Wall) => TimeBase::wall(),
     });
+    if settings.fly.tick_on == super::config::TickOn::Sample {
+        if opts.lockstep {
+            tracing::info!("fly: [fly] tick_on = \"sample\" is not needed in lockstep (each step's ticks answer its samples at once): ticks stay on the lockstep grid");
+        } else {
+            tracing::info!("fly: control ticks run on the arrival of a vehicle sample within half a period of the 80 Hz grid ([fly] tick_on = \"sample\")");
+        }
+    }
     // The tlog's clock: Unix µs at the start plus fly's own clock, so that replay recovers every
     // arrival and tick time bit for bit (`(stamp − origin) µs · 1e-6 s`).
     let unix_t0 = unix_time_us_now();
@@ -284,7 +291,7 @@ async fn run_boxed(
         settings.estimator.clone(),
         settings.config.model,
     )?));
-    let shared = Arc::new(Mutex::new(SharedView::default()));
+    let shared = Arc::new(Shared::default());
     let (ctl_tx, mut ctl_rx) = mpsc::unbounded_channel::<ToIo>();
     // The control thread's --realtime outcome.
     let (rt_tx, rt_rx) = std::sync::mpsc::channel::<Result<(), String>>();
@@ -416,7 +423,7 @@ async fn run_boxed(
                 } else {
                     tracing::warn!("shutdown requested: handing the vehicle to {:?}", fly.on_shutdown);
                 }
-                shared.lock().map(|mut s| s.shutdown = true).ok();
+                shared.view.lock().map(|mut s| s.shutdown = true).ok();
             }
             Some((from_mocap_link, r)) = rx_rx.recv() => {
                 let marker = if clock.is_lockstep() && !from_mocap_link && r.from_peer {
@@ -586,8 +593,10 @@ async fn run_boxed(
                         }
                         _ => None,
                     };
-                    if let (Some(n), Ok(mut s)) = (newest, shared.lock()) {
+                    if let (Some(n), Ok(mut s)) = (newest, shared.view.lock()) {
                         s.newest_vehicle = Some(n);
+                        drop(s);
+                        shared.bell.ring();
                     }
                     if let (Taken::Vehicle(_), Inbound::Mocap(m)) = (&taken, &inbound) {
                         if opts.forward_mocap && session.target().is_some() {
@@ -721,7 +730,7 @@ async fn run_boxed(
                 },
                 link_timeout_s: fly.session.link_timeout_s,
             };
-            if let Ok(mut s) = shared.lock() {
+            if let Ok(mut s) = shared.view.lock() {
                 s.session = view;
             }
             // The controller's telemetry, while it flies (not while only forwarding).

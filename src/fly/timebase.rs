@@ -169,6 +169,11 @@ impl TimeBase {
         }
     }
 
+    /// Whether this is the vehicle's clock.
+    pub fn is_vehicle(&self) -> bool {
+        self.vehicle.is_some()
+    }
+
     /// Whether this clock follows lockstep markers.
     pub fn is_lockstep(&self) -> bool {
         self.lockstep.is_some()
