@@ -93,8 +93,8 @@ const SAMPLE_NAP_S: f64 = 0.005;
 
 /// `tick_on = "sample"`: block until the tick nominally at `t_k` [s] is due by `tr`'s rule
 /// (a fresh vehicle sample in its window, or the window's end); the caller notes it as
-/// run ([`SampleTrigger::ran`]) with the tick's time and view. The bell is read before the shared view, so a sample that comes between the look and the
-/// wait ends the wait at once.
+/// run ([`SampleTrigger::ran`]) with the tick's time and view. The bell is read before the
+/// shared view, so a sample that comes between the look and the wait ends the wait at once.
 fn wait_for_sample(
     tr: &mut SampleTrigger,
     t_k: f64,
