@@ -94,10 +94,17 @@ async fn lockstep_survives_lost_datagrams_both_ways() {
     // (a lost marker is resent, never skipped).
     let t: Vec<f64> = report.ticks.iter().map(|k| k.t).collect();
     assert!(t.len() > 300, "{} ticks", t.len());
+    // Where not, which ticks (a lockstep clock that heard no marker for STALL_S of wall
+    // time runs on the wall clock: a stalled process, not a lost datagram, does that).
+    let off: Vec<(f64, f64)> = t
+        .windows(2)
+        .filter(|w| ((w[1] - w[0]) * 80.0 - 1.0).abs() >= 1e-3)
+        .map(|w| (w[0], w[1] - w[0]))
+        .take(8)
+        .collect();
     assert!(
-        t.windows(2)
-            .all(|w| ((w[1] - w[0]) * 80.0 - 1.0).abs() < 1e-3),
-        "ticks off the 80 Hz grid"
+        off.is_empty(),
+        "ticks off the 80 Hz grid (tick time, interval) [s]: {off:?}"
     );
     // The hover held (the start position, [0, 0, -1.5] m NED) over the flight.
     let truth: Vec<_> = trace
