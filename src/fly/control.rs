@@ -21,7 +21,7 @@ use crate::metrics::Tick;
 use crate::model::{self, idx, Input};
 use crate::mpc::{Controller, Fallback, Reference};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 use tokio::sync::mpsc;
 
 /// Window of the keep-up check [s of fly's clock].
@@ -87,10 +87,6 @@ pub(super) fn planned_ticks(duration_s: f64, period: f64) -> usize {
     ((duration_s.clamp(0.0, 3600.0) + 60.0) / period).ceil() as usize
 }
 
-/// Longest nap of a control thread waiting for a sample on the vehicle's clock, whose
-/// speed a stamp may change [s of wall time].
-const SAMPLE_NAP_S: f64 = 0.005;
-
 /// `tick_on = "sample"`: block until the tick nominally at `t_k` [s] is due by `tr`'s rule
 /// (a fresh vehicle sample in its window, or the window's end); the caller notes it as
 /// run ([`SampleTrigger::ran`]) with the tick's time and view. The bell is read before the
@@ -119,11 +115,7 @@ fn wait_for_sample(
             clock.wait_until(opens);
             continue;
         }
-        let mut wall = ((closes - now) / clock.vehicle_speed()).max(0.0);
-        if clock.is_vehicle() {
-            wall = wall.min(SAMPLE_NAP_S);
-        }
-        shared.bell.wait(seen, Duration::from_secs_f64(wall));
+        shared.bell.wait(seen, clock.nap_until(closes));
     }
 }
 

@@ -169,11 +169,6 @@ impl TimeBase {
         }
     }
 
-    /// Whether this is the vehicle's clock.
-    pub fn is_vehicle(&self) -> bool {
-        self.vehicle.is_some()
-    }
-
     /// Whether this clock follows lockstep markers.
     pub fn is_lockstep(&self) -> bool {
         self.lockstep.is_some()
@@ -266,23 +261,31 @@ impl TimeBase {
         }
     }
 
+    /// The wall time to sleep towards `t` [s] on the wall or vehicle clock: until then (0
+    /// once reached); on the vehicle's clock its time turned into wall time, at most
+    /// [`POLL_S`] (a stamp may change the speed).
+    pub fn nap_until(&self, t: f64) -> Duration {
+        let now = self.now();
+        if t <= now {
+            return Duration::ZERO;
+        }
+        let wall = (t - now) / self.vehicle_speed();
+        Duration::from_secs_f64(if self.vehicle.is_some() {
+            wall.min(POLL_S)
+        } else {
+            wall
+        })
+    }
+
     /// Block the calling (control) thread until about `t` [s]: a sleep on the wall clock; on
     /// a lockstep clock, until a marker releases a time ≥ `t`, or at most [`POLL_S`] (the
     /// caller looks again).
     pub fn wait_until(&self, t: f64) {
         match &self.lockstep {
             None => {
-                let now = self.now();
-                if t > now {
-                    // On the vehicle's clock: its time to wall time, in short naps (a
-                    // stamp may change the speed).
-                    let wall = (t - now) / self.vehicle_speed();
-                    let nap = if self.vehicle.is_some() {
-                        wall.min(POLL_S)
-                    } else {
-                        wall
-                    };
-                    std::thread::sleep(Duration::from_secs_f64(nap));
+                let nap = self.nap_until(t);
+                if !nap.is_zero() {
+                    std::thread::sleep(nap);
                 }
             }
             Some((m, cv)) => {
