@@ -4,6 +4,10 @@
 //! process and the same criterion run; afterwards the two are timed solve by solve,
 //! interleaved (so machine load hits both alike), and the medians, p99 and the ratio are
 //! printed. Time limits are off so every solve runs to convergence.
+//!
+//! Also one tick of the offset-free disturbance observer (`mpc::offset_free`: the
+//! residual, the gain, the Newton target) on the same 200 recorded states, timed beside
+//! the Riccati solve.
 use criterion::{criterion_group, criterion_main, Criterion};
 use slung::config::Config;
 use slung::model::State;
@@ -85,6 +89,20 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
+    // The disturbance observer's tick on the same states (the recorded ticks 12.5 ms apart).
+    let mut of = mpc::OffsetFree::new(mpc::OffsetFreeConfig::default(), cfg.model, cfg.limits);
+    let u0 = slung::model::hover_input(&cfg.model);
+    let tick = cfg.controller.tick_s();
+    let mut k = 0usize;
+    group.bench_function("offset_free observe + target", |b| {
+        b.iter(|| {
+            let (x0, _) = &qps[k % TICKS];
+            of.note_command(&u0);
+            of.observe(k as f64 * tick, black_box(x0), true);
+            k += 1;
+            black_box(of.shift().du)
+        })
+    });
     group.finish();
     // Solve by solve, interleaved: 3 passes over the sequence.
     let mut times = [Vec::new(), Vec::new()];
@@ -112,6 +130,25 @@ fn bench(c: &mut Criterion) {
             p99[i]
         );
     }
+    let mut of = mpc::OffsetFree::new(mpc::OffsetFreeConfig::default(), cfg.model, cfg.limits);
+    let mut t_of = Vec::new();
+    for pass in 0..3 {
+        for (k, (x0, _)) in qps.iter().enumerate() {
+            let t = Instant::now();
+            of.note_command(&u0);
+            of.observe((pass * TICKS + k) as f64 * tick, x0, true);
+            black_box(of.shift());
+            t_of.push(t.elapsed().as_secs_f64() * 1e6);
+        }
+    }
+    println!(
+        "offset_free: median {:.2} us, p99 {:.2} us per tick ({} updates, {} targets refused); {:.1} % of the riccati solve's median",
+        percentile(&mut t_of, 50.0),
+        percentile(&mut t_of, 99.0),
+        of.updates,
+        of.target_failures,
+        percentile(&mut t_of, 50.0) * 1e-3 / med[1] * 100.0
+    );
     let rq = RiccatiQp::new(&p);
     let fl = rq.flops_per_iteration();
     let it_med = percentile(&mut iters[1], 50.0);

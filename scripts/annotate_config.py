@@ -18,6 +18,7 @@ STRUCTS = {
     "sitl.uplink": ("src/sitl/netsim.rs", "LinkFaults"),
     "fly": ("src/fly/config.rs", "FlyConfig"),
     "fly.z_integrator": ("src/fly/config.rs", "ZIntegratorConfig"),
+    "fly.offset_free": ("src/mpc/offset_free.rs", "OffsetFreeConfig"),
     "fly.thrust": ("src/link/thrust.rs", "ThrustModel"),
     "fly.session": ("src/link/session/mod.rs", "SessionConfig"),
 }

@@ -6,7 +6,7 @@
 use crate::estimator::EstimatorConfig;
 use crate::fly::config::{FlyConfig, ZIntegratorConfig};
 use crate::model::{Limits, Params};
-use crate::mpc::{ControllerConfig, FigureEight, Hover};
+use crate::mpc::{ControllerConfig, FigureEight, Hover, OffsetFreeConfig};
 use crate::sitl::mocap::MocapConfig;
 use crate::sitl::vehicle::SitlConfig;
 use crate::validate::{self, ConfigError};
@@ -29,8 +29,16 @@ pub struct SimConfig {
     /// estimator's `command_delay` is what compensates it.
     pub command_latency_s: f64,
     /// The z integrator of section 5.1 in parallel to the controller; off by default in
-    /// `sim`, as in the paper's simulation (on by default in `fly`).
+    /// `sim`, as in the paper's simulation (off in `fly` too, where the disturbance
+    /// observer takes its place).
     pub z_integrator: ZIntegratorConfig,
+    /// Offset-free control: the disturbance observer and its target (`[sim.offset_free]`,
+    /// [`crate::mpc::offset_free`]); off by default in `sim` (on in `fly`).
+    pub offset_free: OffsetFreeConfig,
+    /// Steady wind of the simulated plant: the air's velocity, NED [m/s] (where it blows
+    /// to). It acts on the load's drag (eq. 12) and on the vehicle's linear drag
+    /// (`[sim.plant] vehicle_drag`); none in the controller's model.
+    pub wind_ned: [f64; 3],
     /// White-noise PSD of random accelerations on the plant's vehicle body velocity
     /// (u, v, w) [m²/s³] (0 = none, the paper's simulation). With the two below, this is
     /// the process noise the model-based observer assumes (`[estimator] observer_*_psd`),
@@ -58,6 +66,11 @@ impl Default for SimConfig {
                 enabled: false,
                 ..ZIntegratorConfig::default()
             },
+            offset_free: OffsetFreeConfig {
+                enabled: false,
+                ..OffsetFreeConfig::default()
+            },
+            wind_ned: [0.0; 3],
             accel_noise_psd: 0.0,
             rate_noise_psd: 0.0,
             load_accel_noise_psd: 0.0,
@@ -137,6 +150,10 @@ impl Config {
             ("sim.load_accel_noise_psd", self.sim.load_accel_noise_psd),
         ] {
             validate::within(name, v, 0.0, 10.0)?;
+        }
+        self.sim.offset_free.validate("sim.offset_free")?;
+        for (i, v) in self.sim.wind_ned.iter().enumerate() {
+            validate::within(&format!("sim.wind_ned[{i}]"), *v, -30.0, 30.0)?;
         }
         validate::positive("figure8.amplitude", self.figure8.amplitude)?;
         validate::finite("figure8.omega", self.figure8.omega)?;
@@ -316,6 +333,54 @@ impl Config {
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
+    /// Several files, each a partial config, in order: a key in a later file overrides the
+    /// same key of an earlier one (tables merge key by key; any other value, an array
+    /// included, is replaced whole). No file gives the defaults. Errors name the file
+    /// (syntax) or the files merged (unknown keys, invalid values). Validated.
+    pub fn load_all(paths: &[std::path::PathBuf]) -> Result<Config, LoadError> {
+        match paths {
+            [] => Self::load(None),
+            [one] => Self::from_file(one),
+            _ => {
+                let mut texts = Vec::with_capacity(paths.len());
+                for p in paths {
+                    let text = std::fs::read_to_string(p).map_err(|source| LoadError::Io {
+                        path: p.display().to_string(),
+                        source,
+                    })?;
+                    texts.push((p.display().to_string(), text));
+                }
+                Self::from_toml_layers(&texts)
+            }
+        }
+    }
+
+    /// [`Self::load_all`] on texts: (name, TOML text) in order of precedence, lowest first.
+    pub fn from_toml_layers(layers: &[(String, String)]) -> Result<Config, LoadError> {
+        let mut merged = toml::Table::new();
+        for (name, text) in layers {
+            let t: toml::Table = toml::from_str(text).map_err(|e| LoadError::Syntax {
+                path: name.clone(),
+                message: e.to_string(),
+            })?;
+            merge_table(&mut merged, t);
+        }
+        let name = layers
+            .iter()
+            .map(|l| l.0.as_str())
+            .collect::<Vec<_>>()
+            .join(" + ");
+        let cfg: Config = toml::Value::Table(merged)
+            .try_into()
+            .map_err(|e: toml::de::Error| LoadError::Syntax {
+                path: name.clone(),
+                message: e.to_string(),
+            })?;
+        cfg.validate()
+            .map_err(|source| LoadError::Invalid { path: name, source })?;
+        Ok(cfg)
+    }
+
     /// The file if given, else the defaults (validated either way).
     pub fn load(path: Option<&Path>) -> Result<Config, LoadError> {
         match path {
@@ -327,6 +392,18 @@ impl Config {
                     source,
                 })?;
                 Ok(c)
+            }
+        }
+    }
+}
+
+/// Merge `over` into `base`: tables key by key, recursively; every other value replaced.
+fn merge_table(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_table(b, o),
+            (_, v) => {
+                base.insert(k, v);
             }
         }
     }

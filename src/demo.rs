@@ -52,6 +52,8 @@ pub struct DemoResult {
     pub load_lowered: bool,
     /// Whether the vehicle ended disarmed.
     pub disarmed: bool,
+    /// The offset over the last 10 s of the tracking phase (`slung sim`'s `steady_state`).
+    pub steady_state: Option<metrics::SteadyState>,
     /// Files written.
     pub files: Vec<PathBuf>,
 }
@@ -193,6 +195,7 @@ async fn run_boxed(
         wall_s: report.ticks.last().map(|k| k.t).unwrap_or(0.0),
     };
     let m = metrics::compute(&track, &cfg.limits, &info);
+    let steady_state = metrics::steady_state(&track, cfg.model.cable_length, 10.0);
     let mut files = vec![tlog];
     let csv = opts.out_dir.join("trajectory.csv");
     crate::sim::output::write_csv(&csv, &report.ticks).map_err(|e| out_err(&csv, e))?;
@@ -216,6 +219,7 @@ async fn run_boxed(
         max_load_height_m: max_h,
         load_lowered,
         disarmed,
+        steady_state,
         files,
     })
 }

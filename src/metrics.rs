@@ -184,6 +184,51 @@ pub fn compute(ticks: &[Tick], limits: &Limits, info: &RunInfo) -> Metrics {
     }
 }
 
+/// The offset at the end of a run: the error of each body averaged over the last
+/// `window_s` of ticks, as a vector, then its length (noise averages out; an offset does
+/// not). The load's reference is x\*, y\* below the vehicle's by the cable length `l` (the
+/// reference of section 4.2). NED [m].
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct SteadyState {
+    /// The window [s] (from the last tick back).
+    pub window_s: f64,
+    /// |mean(r − r\*)| of the vehicle [m].
+    pub vehicle_m: f64,
+    /// |mean(r_L − r_L\*)| of the load [m].
+    pub load_m: f64,
+    /// mean |r − r\*| of the vehicle, noise included [m].
+    pub vehicle_mean_abs_m: f64,
+    /// mean |r_L − r_L\*| of the load [m].
+    pub load_mean_abs_m: f64,
+}
+
+/// [`SteadyState`] over the last `window_s` [s] of `ticks` (None without ticks in it).
+pub fn steady_state(ticks: &[Tick], cable_length: f64, window_s: f64) -> Option<SteadyState> {
+    let t_end = ticks.last()?.t;
+    let from = t_end - window_s;
+    let (mut sv, mut sl) = (nalgebra::Vector3::zeros(), nalgebra::Vector3::zeros());
+    let (mut av, mut al, mut n) = (0.0, 0.0, 0usize);
+    for k in ticks.iter().filter(|k| k.t > from - 1e-9) {
+        let r_ref = nalgebra::Vector3::new(k.x_ref[idx::X], k.x_ref[idx::Y], k.x_ref[idx::Z]);
+        let ev = nalgebra::Vector3::new(k.x[idx::X], k.x[idx::Y], k.x[idx::Z]) - r_ref;
+        let el = nalgebra::Vector3::new(k.x[idx::XL], k.x[idx::YL], k.z_load)
+            - (r_ref + nalgebra::Vector3::new(0.0, 0.0, cable_length));
+        sv += ev;
+        sl += el;
+        av += ev.norm();
+        al += el.norm();
+        n += 1;
+    }
+    let n = n.max(1) as f64;
+    Some(SteadyState {
+        window_s,
+        vehicle_m: (sv / n).norm(),
+        load_m: (sl / n).norm(),
+        vehicle_mean_abs_m: av / n,
+        load_mean_abs_m: al / n,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

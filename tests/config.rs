@@ -187,3 +187,49 @@ fn out_of_range_values_name_field_value_and_range() {
         assert!(e.contains(want), "{toml}: {e}");
     }
 }
+
+/// `--config A --config B`: B's keys override A's, tables merge key by key (so B may set
+/// one key of a section A also sets), arrays are replaced whole; an error names the
+/// files, or the one file whose syntax is bad.
+#[test]
+fn later_config_files_override_earlier_ones_key_by_key() {
+    let layers = |a: &str, b: &str| {
+        Config::from_toml_layers(&[
+            ("mine.toml".to_string(), a.to_string()),
+            ("identified.toml".to_string(), b.to_string()),
+        ])
+    };
+    let cfg = layers(
+        "[model]\nm_l = 0.25\ncable_length = 1.2\n[sim]\nwind_ned = [1.0, 2.0, 0.0]\n",
+        "[model]\ncable_length = 1.15\n[sim]\nwind_ned = [0.5, 0.0, 0.0]\n",
+    )
+    .unwrap();
+    assert_eq!(cfg.model.m_l, 0.25);
+    assert_eq!(cfg.model.cable_length, 1.15);
+    assert_eq!(cfg.sim.wind_ned, [0.5, 0.0, 0.0]);
+    assert_eq!(cfg.model.m_f, Config::default().model.m_f);
+    let e = layers("[model]\nm_l = 0.25\n", "[model]\nm_l = -1.0\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("mine.toml + identified.toml"), "{e}");
+    assert!(e.contains("model.m_l"), "{e}");
+    let e = layers("[model]\nm_l = 0.25\n", "[model\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("config file identified.toml:"), "{e}");
+    let e = layers("[model]\nm_ll = 0.25\n", "")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("unknown field `m_ll`"), "{e}");
+}
+
+/// The offset-free settings are validated with the field's name.
+#[test]
+fn offset_free_settings_are_checked() {
+    let e = err("[fly.offset_free]\ntime_constant_s = 0.0\n");
+    assert!(e.contains("fly.offset_free.time_constant_s"), "{e}");
+    let e = err("[sim]\nwind_ned = [0.0, 50.0, 0.0]\n");
+    assert!(e.contains("sim.wind_ned[1]"), "{e}");
+    let e = err("[sim.offset_free]\ntarget = \"both\"\n");
+    assert!(e.contains("unknown variant `both`"), "{e}");
+}

@@ -478,52 +478,89 @@ async fn a_300_ms_mocap_dropout_is_coasted_through() {
     assert!(truth < 0.1, "true position error at the end {truth} m");
 }
 
-/// The plant makes 10 % less thrust than commanded (SITL `plant.thrust_factor` = 0.9): with
-/// the z integrator (on by default in fly) the steady hover z error is < 2 cm; without it,
-/// measurably larger. Two 14 s flights. The LQR keeps the solver's
-/// timing on a busy machine out of this test of the integrator.
+/// Offset-free control over MAVLink (issue 14): the SITL's plant makes 15 % less thrust
+/// than commanded and a 2 m/s wind blows north on its load, which no model here has.
+/// Three hovers side by side, 16 s each: fly's default (the disturbance observer), the
+/// paper's z integrator alone, and neither. The offsets are the SITL's truth averaged over
+/// the last 4 s. With the observer the load sits on its reference (within 3 mm: the
+/// estimator's own bias and the mocap's noise over MAVLink; 0.2 mm in `slung sim`),
+/// the vehicle upwind of it by the lean the wind's drag gives the load (l·d_L/g ≈ 21 mm);
+/// the integrator removes the z offset only; with neither the load is off by centimetres.
+/// The LQR keeps the solver's timing on a busy machine out of this test.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn z_integrator_absorbs_a_10_percent_thrust_miscalibration_over_mavlink() {
-    let mut errs = Vec::new();
-    for enabled in [true, false] {
-        let dir = tempfile::tempdir().unwrap();
-        let tlog = dir.path().join("zi.tlog");
-        let mut sitl = airborne();
-        sitl.plant.thrust_factor = 0.9;
-        let mut settings = FlySettings::default();
-        settings.fly.z_integrator.enabled = enabled;
-        let f = hover_with(sitl, settings, ControllerKind::Lqr, 14.0, &tlog).await;
-        let r = &f.report;
-        if std::env::var_os("FLY_DEBUG").is_some() {
-            print_report(r);
-            eprintln!(
-                "sitl end: r {:?} rL {:?} mode {:?} armed {}",
-                f.last.state.r, f.last.state.r_load, f.last.mode, f.last.armed
-            );
-            for (t, p) in r.ticks.iter().zip(&r.tick_phases).step_by(20) {
-                eprintln!(
-                    "t {:.2} {:?} z {:.3} zref {:.3} fT {:.2} status {} fb {}",
-                    t.t, p, t.x[2], t.x_ref[2], t.u[3], t.status, t.fallback
-                );
-            }
+async fn offset_free_holds_the_load_under_wind_and_a_thrust_deficit_over_mavlink() {
+    let dir = tempfile::tempdir().unwrap();
+    let flight = |observer: bool, integrator: bool| {
+        let tlog = dir.path().join(format!("of-{observer}-{integrator}.tlog"));
+        async move {
+            let mut sitl = airborne();
+            sitl.plant.thrust_factor = 0.85;
+            sitl.plant.wind_ned = [2.0, 0.0, 0.0];
+            let mut settings = FlySettings::default();
+            settings.fly.offset_free.enabled = observer;
+            settings.fly.z_integrator.enabled = integrator;
+            hover_with(sitl, settings, ControllerKind::Lqr, 16.0, &tlog).await
         }
-        assert!(r.failsafe.is_none(), "{:?}", r.failsafe);
+    };
+    let (of, zi, none) = tokio::join!(
+        flight(true, false),
+        flight(false, true),
+        flight(false, false)
+    );
+    let p = slung::model::Params::default();
+    let r_ref = Hover::default().position(0.0);
+    let l_ref = r_ref + nalgebra::Vector3::new(0.0, 0.0, p.cable_length);
+    let offsets = |f: &Flown, name: &str| {
+        assert!(
+            f.report.failsafe.is_none(),
+            "{name}: {:?}",
+            f.report.failsafe
+        );
         let track = f.ticks_in(Phase::Track);
         let t_end = track.last().unwrap().t;
-        let late: Vec<f64> = track
+        let truth = f.truth_between(t_end - 4.0, t_end);
+        assert!(truth.len() > 300, "{name}: {} truth samples", truth.len());
+        let n = truth.len() as f64;
+        let v = truth
             .iter()
-            .filter(|t| t.t > t_end - 3.0)
-            .map(|t| (t.x[2] - t.x_ref[2]).abs())
-            .collect();
-        let e = late.iter().sum::<f64>() / late.len() as f64;
-        eprintln!("integrator {enabled}: steady |z - z*| {e:.4} m");
-        errs.push(e);
-    }
-    assert!(errs[0] < 0.02, "with the integrator {} m", errs[0]);
+            .map(|s| s.state.r - r_ref)
+            .sum::<nalgebra::Vector3<f64>>()
+            / n;
+        let l = truth
+            .iter()
+            .map(|s| s.state.r_load - l_ref)
+            .sum::<nalgebra::Vector3<f64>>()
+            / n;
+        eprintln!(
+            "{name}: load offset {:.1} mm ({:+.1}, {:+.1}, {:+.1}), vehicle {:.1} mm ({:+.1}, {:+.1}, {:+.1})",
+            l.norm() * 1e3, l.x * 1e3, l.y * 1e3, l.z * 1e3,
+            v.norm() * 1e3, v.x * 1e3, v.y * 1e3, v.z * 1e3
+        );
+        (l, v)
+    };
+    let (l_of, v_of) = offsets(&of, "observer");
+    let (l_zi, v_zi) = offsets(&zi, "z integrator");
+    let (l_no, _) = offsets(&none, "neither");
+    // The observer's estimate (NED m/s²): the thrust deficit as a push down on the vehicle
+    // (0.15 f_T / m_F ≈ 2.1 m/s²) and the wind's drag on the load (≈ 0.20 m/s² north).
+    let d = of.report.disturbance.expect("the estimate in the report");
+    eprintln!("estimate {d:?}");
+    assert!((d.vehicle[2] - 2.1).abs() < 0.3, "{d:?}");
+    assert!((d.load[0] - 0.2).abs() < 0.05, "{d:?}");
+    assert!(l_of.norm() < 0.003, "observer: load offset {l_of}");
+    // The vehicle leans upwind (south) of the load by l·sin(α), tan α = d_L/g.
+    let lean = p.cable_length * (0.2018f64 / p.g).atan().sin();
     assert!(
-        errs[1] > 3.0 * errs[0] && errs[1] > 0.03,
-        "without {} m",
-        errs[1]
+        (v_of.x + lean).abs() < 0.004,
+        "observer: vehicle {v_of}, lean {lean}"
+    );
+    assert!(v_of.z.abs() < 0.003, "observer: vehicle z {v_of}");
+    // The integrator removes the z offset only.
+    assert!(v_zi.z.abs() < 0.02, "integrator: vehicle z {v_zi}");
+    assert!(l_zi.norm() > 5.0 * l_of.norm(), "integrator: load {l_zi}");
+    assert!(
+        l_no.norm() > 0.03 && l_no.norm() > 10.0 * l_of.norm(),
+        "neither: load {l_no}"
     );
 }
 

@@ -33,10 +33,13 @@ fn data(name: &str) -> PathBuf {
 }
 
 /// The configuration the flight was flown with: the defaults of 3263ca5, whose ψ weight
-/// was still the paper's 1e-6 (now 1e-2, see `ControllerConfig::q_x`).
+/// was still the paper's 1e-6 (now 1e-2, see `ControllerConfig::q_x`), and whose fly ran
+/// the z integrator (now off by default) rather than the disturbance observer.
 fn flown_config() -> Config {
     let mut cfg = Config::default();
     cfg.controller.q_x[8] = 1e-6;
+    cfg.fly.z_integrator.enabled = true;
+    cfg.fly.offset_free.enabled = false;
     cfg
 }
 
@@ -68,6 +71,11 @@ fn without_new_keys(r: &ReplayResult) -> String {
     let mut j = r.to_json();
     assert_eq!(
         j.as_object_mut().unwrap().remove("latency").unwrap(),
+        serde_json::Value::Null
+    );
+    // The disturbance observer's re-run: off, as fly flew.
+    assert_eq!(
+        j.as_object_mut().unwrap().remove("offset_free").unwrap(),
         serde_json::Value::Null
     );
     let tlog = j["tlog"].as_object_mut().unwrap();

@@ -154,3 +154,143 @@ fn a_command_latency_is_compensated_by_command_delay() {
         base.lag_load_s
     );
 }
+
+/// The riccati MPC without a time limit (figures independent of machine load).
+fn riccati_mpc(cfg: &Config) -> MpcController {
+    let mut p = mpc::config::mpc_problem(&cfg.model, &cfg.limits, &cfg.controller);
+    p.time_limit_s = f64::INFINITY;
+    let lqr = mpc::Lqr::new(
+        &cfg.model,
+        &cfg.limits,
+        &cfg.controller.q_x,
+        &cfg.controller.q_u,
+    )
+    .unwrap();
+    let qp = slung::mpc::riccati::RiccatiQp::new(&p);
+    MpcController::new(
+        p,
+        Box::new(qp),
+        lqr,
+        cfg.limits,
+        cfg.controller.fallback_plan_s,
+    )
+}
+
+/// Issue 14's disturbances: a 2 m/s steady wind north (on the load's drag, eq. 12, and
+/// on a vehicle drag of `vehicle_drag` [kg/s] that the model lacks: 0 is the paper's
+/// plant) and a thrust gain 15 % low.
+fn disturbed(mut cfg: Config, vehicle_drag: f64) -> Config {
+    cfg.sim.thrust_factor = 0.85;
+    cfg.sim.wind_ned = [2.0, 0.0, 0.0];
+    cfg.sim.plant = Some(slung::model::Params {
+        vehicle_drag,
+        ..cfg.model
+    });
+    cfg
+}
+
+/// Offset-free MPC in `slung sim`: 30 s of hover under [`disturbed`] (with the vehicle's
+/// drag, so the wind pushes both bodies), the offsets over the
+/// last 10 s. With the disturbance observer the load is on its reference within 2 mm
+/// (measured 0.2 mm) and the vehicle upwind of it by exactly the lean that the wind's drag
+/// gives the load, l·sin(atan(d_L/g)) = 20.6 mm, its z within 2 mm; with
+/// `target = "vehicle"` the roles swap. The paper's z integrator alone and no correction
+/// are reported beside: both leave centimetres.
+#[test]
+fn offset_free_mpc_leaves_no_steady_state_error_under_wind_and_a_thrust_deficit() {
+    let hover = slung::mpc::Hover::default();
+    let run = |of: bool, zi: bool, target: slung::mpc::OffsetTarget| {
+        let mut cfg = disturbed(Config::default(), 0.3);
+        cfg.sim.offset_free.enabled = of;
+        cfg.sim.offset_free.target = target;
+        cfg.sim.z_integrator.enabled = zi;
+        let mut c = riccati_mpc(&cfg);
+        let r = sim::run_with(&cfg, &mut c, &hover, 30.0, Sensors::Ideal).unwrap();
+        assert_eq!(r.metrics.constraint_violations, 0);
+        let s = slung::metrics::steady_state(&r.ticks, cfg.model.cable_length, 10.0).unwrap();
+        let last = r.ticks.last().unwrap();
+        let lean_x = last.x[0] - last.x[9];
+        (s, lean_x, r.disturbance)
+    };
+    use slung::mpc::OffsetTarget::{Load, Vehicle};
+    let (of, lean, d) = run(true, false, Load);
+    let (of_v, _, _) = run(true, false, Vehicle);
+    let (zi, _, _) = run(false, true, Load);
+    let (none, _, _) = run(false, false, Load);
+    for (name, s) in [
+        ("observer (target load)", of),
+        ("observer (target vehicle)", of_v),
+        ("z integrator alone", zi),
+        ("no correction", none),
+    ] {
+        println!(
+            "{name}: last 10 s offset load {:.2} mm, vehicle {:.2} mm",
+            s.load_m * 1e3,
+            s.vehicle_m * 1e3
+        );
+    }
+    let d = d.unwrap();
+    println!("estimate {d:?}");
+    let p = Config::default().model;
+    // The wind's drag on the load, ½ C_D ρ A_L v² / m_L, is what d_L must find.
+    let drag = 0.5 * p.load_drag_coefficient * p.air_density * p.load_area * 4.0 / p.m_l;
+    assert!(
+        (d.load[0] - drag).abs() < 1e-3 * drag,
+        "d_L {:?} vs {drag}",
+        d.load
+    );
+    let want_lean = p.cable_length * (drag / p.g).atan().sin();
+    assert!(of.load_m < 0.002, "observer: load {} m", of.load_m);
+    assert!(
+        (lean + want_lean).abs() < 1e-3,
+        "lean {lean} vs {want_lean}"
+    );
+    assert!(
+        (of.vehicle_m - want_lean).abs() < 2e-3,
+        "vehicle {}",
+        of.vehicle_m
+    );
+    assert!(
+        of_v.vehicle_m < 0.002,
+        "target vehicle: vehicle {}",
+        of_v.vehicle_m
+    );
+    assert!(zi.load_m > 0.02 && none.load_m > 0.1, "{zi:?} {none:?}");
+}
+
+/// The figure-eight under the same disturbances, with the observer: the load's mean
+/// |x − x*| within 1.2 × the undisturbed figure (issue 14; measured 1.05 ×). Without it,
+/// far beyond. A vehicle drag that the model lacks is not a constant disturbance (it
+/// grows with the speed along the path, and the observer follows it 0.5 s late): with it
+/// the observer still removes most of the error, and the figure is reported.
+#[test]
+fn offset_free_mpc_flies_the_figure_eight_under_wind_as_well_as_undisturbed() {
+    let fig = FigureEight::default();
+    let run = |cfg: &Config| {
+        let mut c = riccati_mpc(cfg);
+        let r = sim::run_with(cfg, &mut c, &fig, 40.0, Sensors::Ideal).unwrap();
+        assert_eq!(r.metrics.constraint_violations, 0);
+        r.metrics
+    };
+    let base = run(&Config::default()).mean_abs_x_err_load_mm;
+    let mut figures = Vec::new();
+    for drag in [0.0, 0.3] {
+        let mut cfg = disturbed(Config::default(), drag);
+        let plain = run(&cfg);
+        cfg.sim.offset_free.enabled = true;
+        let of = run(&cfg);
+        println!(
+            "figure-eight load mean |x - x*|: undisturbed {base:.2} mm; wind, thrust -15 %, vehicle drag {drag} kg/s: {:.2} mm, with the observer {:.2} mm (lag {:.3} s)",
+            plain.mean_abs_x_err_load_mm, of.mean_abs_x_err_load_mm, of.lag_load_s
+        );
+        figures.push((plain.mean_abs_x_err_load_mm, of.mean_abs_x_err_load_mm));
+    }
+    let (plain, of) = figures[0];
+    assert!(of <= 1.2 * base, "{of} vs {base}");
+    assert!(plain > 5.0 * base, "{plain} vs {base}");
+    let (plain, of) = figures[1];
+    assert!(
+        of < 0.15 * plain,
+        "with the vehicle's drag: {of} vs {plain}"
+    );
+}

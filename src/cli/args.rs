@@ -17,8 +17,9 @@ pub struct ReplayArgs {
     #[arg(long, default_value = "riccati")]
     pub solver: String,
     /// TOML configuration (the one flown, or other weights to compare).
+    /// Repeatable: later files override the keys of earlier ones.
     #[arg(long)]
-    pub config: Option<PathBuf>,
+    pub config: Vec<PathBuf>,
     /// The reference: `figure8`, `hover`, or a CSV file. Default: the trajectory that
     /// `slung fly` recorded in the tlog, else the config's figure8. fly's tick records give
     /// its start; for other tlogs it is aligned by --t0 or by best fit.
@@ -61,8 +62,9 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 35.0)]
     pub duration: f64,
     /// TOML configuration (`[sitl]` configures the simulated vehicle, `[fly]` the flight).
+    /// Repeatable: later files override the keys of earlier ones.
     #[arg(long)]
-    pub config: Option<PathBuf>,
+    pub config: Vec<PathBuf>,
     /// Run folder for the tlog, trajectory.csv and the figures.
     #[arg(long, default_value = "runs/demo")]
     pub out: PathBuf,
@@ -90,7 +92,7 @@ impl Default for DemoArgs {
             solver: "riccati".into(),
             trajectory: "figure8".into(),
             duration: 35.0,
-            config: None,
+            config: Vec::new(),
             out: PathBuf::from("runs/demo"),
             json: false,
             autopilot: AutopilotArg::Px4,
@@ -117,8 +119,9 @@ pub struct SitlArgs {
     #[arg(long, value_enum)]
     pub autopilot: Option<AutopilotArg>,
     /// TOML configuration file; the `[sitl]` section configures the vehicle.
+    /// Repeatable: later files override the keys of earlier ones.
     #[arg(long)]
-    pub config: Option<PathBuf>,
+    pub config: Vec<PathBuf>,
     /// Send the mocap stream (ATT_POS_MOCAP) to this address instead of the vehicle link.
     #[arg(long)]
     pub mocap_out: Option<String>,
@@ -212,8 +215,9 @@ pub struct FlyArgs {
     #[arg(long, default_value = "riccati")]
     pub solver: String,
     /// TOML configuration: the sections of config/default.toml plus `[fly]` and `[estimator]`.
+    /// Repeatable: later files override the keys of earlier ones.
     #[arg(long)]
-    pub config: Option<PathBuf>,
+    pub config: Vec<PathBuf>,
     /// Record every packet in and out to this .tlog (pymavlink / MAVExplorer readable).
     #[arg(long)]
     pub record: Option<PathBuf>,
@@ -250,8 +254,9 @@ pub struct ControllerArgs {
     #[arg(long, default_value = "figure8")]
     pub trajectory: String,
     /// TOML configuration file (defaults: the paper's values, see config/default.toml).
+    /// Repeatable: later files override the keys of earlier ones.
     #[arg(long)]
-    pub config: Option<PathBuf>,
+    pub config: Vec<PathBuf>,
 }
 
 #[derive(Debug, Args)]

@@ -5,7 +5,7 @@ use super::offline::lag_text;
 use super::*;
 
 pub(super) fn run_sitl(a: SitlArgs) -> Result<(), CliError> {
-    let cfg = Config::load(a.config.as_deref())?;
+    let cfg = Config::load_all(&a.config)?;
     let mut sc = cfg.sitl.clone();
     if let Some(p) = a.autopilot {
         sc.autopilot.personality = match p {
@@ -104,7 +104,7 @@ fn flight_runtime(realtime: bool) -> Result<tokio::runtime::Runtime, CliError> {
 
 pub(super) fn run_fly(a: FlyArgs) -> Result<(), CliError> {
     use crate::fly::run::{FlyOptions, FlySettings};
-    let settings = FlySettings::load(a.config.as_deref())?;
+    let settings = FlySettings::load_all(&a.config)?;
     if !(a.duration.is_finite() && a.duration > 0.0 && a.duration <= 3600.0) {
         return Err(CliError::Usage(format!(
             "--duration {}: must be within (0, 3600] s",
@@ -210,7 +210,7 @@ pub(super) fn run_fly(a: FlyArgs) -> Result<(), CliError> {
 }
 
 pub(super) fn run_demo(a: DemoArgs) -> Result<(), CliError> {
-    let mut cfg = Config::load(a.config.as_deref())?;
+    let mut cfg = Config::load_all(&a.config)?;
     if a.autopilot == AutopilotArg::Ardupilot {
         cfg.sitl.autopilot.personality = crate::sitl::autopilot::Personality::Ardupilot;
         let ap = &mut cfg.sitl.autopilot;
@@ -277,6 +277,8 @@ pub(super) fn run_demo(a: DemoArgs) -> Result<(), CliError> {
         v["latency"] = serde_json::to_value(r.report.latency).expect("latency serialises");
         v["phases"] = phases.into();
         v["sensors"] = "mocap".into();
+        v["steady_state"] = serde_json::to_value(r.steady_state).expect("serialise");
+        v["offset_free"] = serde_json::to_value(r.report.disturbance).expect("serialise");
         if r.report.estimator.observer.starts > 0 {
             v["observer"] =
                 serde_json::to_value(r.report.estimator.observer).expect("observer serialises");

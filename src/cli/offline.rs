@@ -5,7 +5,7 @@ use crate::sim;
 use std::path::PathBuf;
 
 pub(super) fn run_sim(a: SimArgs) -> Result<(), CliError> {
-    let cfg = Config::load(a.common.config.as_deref())?;
+    let cfg = Config::load_all(&a.common.config)?;
     if !(a.duration.is_finite() && a.duration > 0.0 && a.duration <= 3600.0) {
         return Err(CliError::Usage(format!(
             "--duration {}: must be within (0, 3600] s",
@@ -41,12 +41,15 @@ pub(super) fn run_sim(a: SimArgs) -> Result<(), CliError> {
         written.extend(sim::plots::ground_track(dir, &result.ticks, &title)?);
         written.extend(sim::plots::x_of_t(dir, &result.ticks, &title)?);
     }
+    let steady = crate::metrics::steady_state(&result.ticks, cfg.model.cable_length, 10.0);
     if a.json {
         let mut v = serde_json::to_value(&result.metrics).expect("metrics serialise");
         v["sensors"] = serde_json::to_value(a.sensors).expect("serialise");
         if let Some(s) = &result.sensors {
             v["estimator"] = serde_json::to_value(s).expect("serialise");
         }
+        v["steady_state"] = serde_json::to_value(steady).expect("serialise");
+        v["offset_free"] = serde_json::to_value(result.disturbance).expect("serialise");
         println!("{v}");
     } else {
         println!("{}", sim::output::summary(&result.metrics));
@@ -58,6 +61,22 @@ pub(super) fn run_sim(a: SimArgs) -> Result<(), CliError> {
                 s.rejected
             );
         }
+        if let Some(s) = &steady {
+            println!(
+                "last {:.0} s: offset vehicle {:.1} mm, load {:.1} mm (mean |error| {:.1} / {:.1} mm)",
+                s.window_s,
+                s.vehicle_m * 1e3,
+                s.load_m * 1e3,
+                s.vehicle_mean_abs_m * 1e3,
+                s.load_mean_abs_m * 1e3
+            );
+        }
+        if let Some(d) = &result.disturbance {
+            println!(
+                "disturbance estimate: vehicle ({:.3}, {:.3}, {:.3}) m/s² NED, load ({:.3}, {:.3}) m/s²",
+                d.vehicle[0], d.vehicle[1], d.vehicle[2], d.load[0], d.load[1]
+            );
+        }
         for p in written {
             println!("wrote {}", p.display());
         }
@@ -66,7 +85,7 @@ pub(super) fn run_sim(a: SimArgs) -> Result<(), CliError> {
 }
 
 pub(super) fn run_control(a: ControlArgs) -> Result<(), CliError> {
-    let cfg = Config::load(a.common.config.as_deref())?;
+    let cfg = Config::load_all(&a.common.config)?;
     let x = parse_state(&a.state)?;
     if !a.time.is_finite() {
         return Err(CliError::Usage(format!(
@@ -107,7 +126,7 @@ pub(super) fn lag_text(m: &crate::metrics::Metrics) -> String {
 
 pub(super) fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
     use crate::replay::{self, Alignment, Parallel, ReplayOptions};
-    let cfg = Config::load(a.config.as_deref())?;
+    let cfg = Config::load_all(&a.config)?;
     let trajectory = match &a.trajectory {
         Some(name) => Some(reference::from_name(name, &cfg.figure8, &cfg.hover)?),
         None => None,

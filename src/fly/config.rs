@@ -6,6 +6,7 @@
 use crate::link::session::{Handover, SessionConfig};
 use crate::link::thrust::ThrustModel;
 use crate::model::{Limits, Params};
+use crate::mpc::OffsetFreeConfig;
 use crate::validate::{self, ConfigError};
 use serde::{Deserialize, Serialize};
 
@@ -13,7 +14,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ZIntegratorConfig {
-    /// Integrate at all [-] (on by default in `fly`).
+    /// Integrate at all [-] (off by default: `fly` uses `[fly.offset_free]` instead).
     pub enabled: bool,
     /// Integral gain k_i: thrust += k_i ∫ (z − z*) dt [N/(m·s)].
     pub k_i: f64,
@@ -171,8 +172,13 @@ pub struct FlyConfig {
     pub telemetry_rate_hz: f64,
     /// Terminal status line rate [Hz].
     pub status_rate_hz: f64,
-    /// The z integrator.
+    /// The z integrator of section 5.1 (off by default: the disturbance observer below
+    /// takes its place; on, it adds its correction to the observer's shifted thrust).
     pub z_integrator: ZIntegratorConfig,
+    /// Offset-free control (on by default): a disturbance observer whose estimate shifts
+    /// the controller's target, so that a steady wind or a thrust gain off the config
+    /// leaves no offset ([`crate::mpc::offset_free`]).
+    pub offset_free: OffsetFreeConfig,
     /// Newtons → normalised thrust on the wire.
     pub thrust: ThrustModel,
     /// The vehicle session (heartbeats, modes, acks).
@@ -215,7 +221,11 @@ impl Default for FlyConfig {
             tick_on: TickOn::Clock,
             telemetry_rate_hz: 10.0,
             status_rate_hz: 2.0,
-            z_integrator: ZIntegratorConfig::default(),
+            z_integrator: ZIntegratorConfig {
+                enabled: false,
+                ..ZIntegratorConfig::default()
+            },
+            offset_free: OffsetFreeConfig::default(),
             thrust: ThrustModel::default(),
             session: SessionConfig::default(),
         }
@@ -322,6 +332,7 @@ impl FlyConfig {
         validate::within(&f("telemetry_rate_hz"), self.telemetry_rate_hz, 0.1, 50.0)?;
         validate::within(&f("status_rate_hz"), self.status_rate_hz, 0.1, 20.0)?;
         self.z_integrator.validate(&f("z_integrator"))?;
+        self.offset_free.validate(&f("offset_free"))?;
         self.thrust.validate(&f("thrust"))?;
         if self.thrust.max_thrust_n() < limits.thrust_max - 1e-9 {
             return Err(ConfigError::new(

@@ -7,7 +7,7 @@
 
 use super::config::TickOn;
 use super::integrator::ZIntegrator;
-use super::output::to_setpoint;
+use super::output::{as_received, to_setpoint};
 use super::run::FlySettings;
 use super::sequencer::{
     controller_state, ControlSource, Observation, Phase, Request, Sequencer, SessionView,
@@ -19,7 +19,8 @@ use crate::link::messages::RateThrustCommand;
 use crate::link::MavMessage;
 use crate::metrics::Tick;
 use crate::model::{self, idx, Input};
-use crate::mpc::{Controller, Fallback, Reference};
+use crate::mpc::offset_free::Disturbance;
+use crate::mpc::{Controller, Fallback, OffsetFree, Reference};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use tokio::sync::mpsc;
@@ -51,8 +52,11 @@ pub(super) struct Telemetry {
     pub(super) solve_ms: f64,
     pub(super) track_err_m: f64,
     pub(super) fallback: bool,
+    /// The disturbance estimate, with `[fly.offset_free]` on.
+    pub(super) disturbance: Option<Disturbance>,
 }
 
+#[derive(Default)]
 pub(super) struct ControlOutcome {
     pub(super) phases: Vec<(f64, Phase)>,
     pub(super) failsafe: Option<String>,
@@ -60,6 +64,8 @@ pub(super) struct ControlOutcome {
     pub(super) overruns: u64,
     pub(super) ticks: Vec<Tick>,
     pub(super) tick_phases: Vec<Phase>,
+    /// The disturbance estimate at the last controller tick (`[fly.offset_free]` on).
+    pub(super) disturbance: Option<Disturbance>,
 }
 
 /// What the I/O loop shares with the control thread: the view, and the bell it rings on
@@ -139,6 +145,7 @@ pub(super) fn control_loop(
     let period = cfg.controller.tick_s();
     let mut seq = Sequencer::new(fly.clone(), p, limits, trajectory.as_ref(), duration_s);
     let mut zi = ZIntegrator::new();
+    let mut offset_free = OffsetFree::new(fly.offset_free, p, limits);
     let mut next = clock.now();
     // Lockstep: the last time reported done to the I/O loop.
     let mut reported: Option<f64> = None;
@@ -155,6 +162,7 @@ pub(super) fn control_loop(
         overruns: 0,
         ticks: Vec::with_capacity(planned),
         tick_phases: Vec::with_capacity(planned),
+        disturbance: None,
     };
     let mut last_t = next;
     let mut n_ticks = 0u64;
@@ -307,11 +315,20 @@ pub(super) fn control_loop(
             (c, Some(x)) => {
                 let xc = controller_state(&x, step.slack);
                 let started = Instant::now();
-                let cmd = if c == ControlSource::Lqr {
-                    lqr.compute(t_apply, &xc, &reference)
+                let ctrl: &mut dyn Controller = if c == ControlSource::Lqr {
+                    lqr.as_mut()
                 } else {
-                    controller.compute(t_apply, &xc, &reference)
+                    controller.as_mut()
                 };
+                // The disturbance observer takes this state (frozen where the integrator
+                // is, and while the cable is slack: a load resting on the ground is no
+                // disturbance) and shifts the controller to its target (a no-op when off).
+                let active = step.integrate && !step.slack;
+                let cmd = offset_free.compute(ctrl, t_apply, t_apply, &xc, &reference, active);
+                if fly.offset_free.enabled {
+                    tm.disturbance = Some(offset_free.estimate());
+                    out.disturbance = tm.disturbance;
+                }
                 let solve_ms = started.elapsed().as_secs_f64() * 1e3;
                 // The failsafe counts the last resort only: the MPC rides through failed
                 // solves on its shifted plan for `fallback_plan_s`, then falls to the LQR.
@@ -386,6 +403,8 @@ pub(super) fn control_loop(
                     if let Ok(mut e) = estimator.lock() {
                         e.note_command(t, &u);
                     }
+                    // What the vehicle gets (the wire's f32), as replay reads it back.
+                    offset_free.note_command(&as_received(sp.rates(), sp.thrust(), &fly.thrust));
                     let _ = tx.send(ToIo::Setpoint(t, sp, view.newest_vehicle));
                 }
                 Err(e) => {

@@ -59,3 +59,17 @@ pub fn to_setpoint(
     )
     .map_err(|e| OutputError::Encode(e.to_string()))
 }
+
+/// The input as the vehicle gets it from a wire setpoint: the rates and the normalised
+/// thrust rounded to the message's f32, the thrust back in newtons through `thrust`
+/// (p, q, r FRD [rad/s], f_T [N]). fly's disturbance observer takes this, and `slung
+/// replay` forms the same from the recorded SET_ATTITUDE_TARGET, bit for bit.
+pub fn as_received(rates: [f64; 3], thrust_normalised: f64, thrust: &ThrustModel) -> Input {
+    let r = rates.map(|v| v as f32 as f64);
+    Input::new(
+        r[0],
+        r[1],
+        r[2],
+        thrust.thrust_n(thrust_normalised as f32 as f64),
+    )
+}

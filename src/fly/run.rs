@@ -46,6 +46,7 @@ use crate::link::signing::SigningConfig;
 use crate::link::tlog::{unix_time_us_now, TlogRecorder, TlogSink};
 use crate::link::MavMessage;
 use crate::metrics::{Latency, Tick};
+use crate::mpc::offset_free::DISTURBANCE_NAMES;
 use crate::mpc::{Controller, Reference};
 use crate::validate::ConfigError;
 use std::future::Future;
@@ -141,6 +142,9 @@ pub struct FlyReport {
     pub realtime: Option<Result<(), String>>,
     /// With `--forward-mocap`: the forwarding after the hand-over, if it went on.
     pub forwarded: Option<Forwarded>,
+    /// With `[fly.offset_free]` on: the disturbance estimate at the last controller tick
+    /// (d_F NED, d_L north/east) [m/s²].
+    pub disturbance: Option<crate::mpc::offset_free::Disturbance>,
 }
 
 /// Why `fly` could not run.
@@ -746,12 +750,20 @@ async fn run_boxed(
                         send(m, link.clone(), sink.clone()).await;
                     }
                 }
+                // The disturbance estimate (`[fly.offset_free]`), NED [m/s²].
+                if let Some(d) = telemetry.disturbance {
+                    for (name, v) in DISTURBANCE_NAMES.iter().zip(d.components()) {
+                        if let Ok(m) = messages::named_value_float(ms, name, v) {
+                            send(m, link.clone(), sink.clone()).await;
+                        }
+                    }
+                }
             }
             if opts.status_line && t >= next_status {
                 next_status = t + 1.0 / fly.status_rate_hz;
                 let st = link.stats();
                 eprintln!(
-                    "t {:6.1} s | {:<13} | {:<12} | {} | err {:5.3} m | swing {:4.1} deg | solve {:5.2} ms{} | link hb {:.1} s, rx {} tx {}",
+                    "t {:6.1} s | {:<13} | {:<12} | {} | err {:5.3} m | swing {:4.1} deg | solve {:5.2} ms{}{} | link hb {:.1} s, rx {} tx {}",
                     t,
                     telemetry.phase.map(|p| p.as_str()).unwrap_or("-"),
                     session.mode_name(),
@@ -760,6 +772,13 @@ async fn run_boxed(
                     telemetry.swing_deg,
                     telemetry.solve_ms,
                     if telemetry.fallback { " FB" } else { "" },
+                    telemetry
+                        .disturbance
+                        .map(|d| format!(
+                            " | d ({:+.2}, {:+.2}, {:+.2}) m/s²",
+                            d.vehicle[0], d.vehicle[1], d.vehicle[2]
+                        ))
+                        .unwrap_or_default(),
                     session.heartbeat_age(t),
                     st.rx_ok,
                     st.tx,
@@ -816,14 +835,7 @@ async fn run_boxed(
     for r in readers {
         let _ = r.await;
     }
-    let outcome = outcome.unwrap_or(ControlOutcome {
-        phases: Vec::new(),
-        failsafe: None,
-        refused: 0,
-        overruns: 0,
-        ticks: Vec::new(),
-        tick_phases: Vec::new(),
-    });
+    let outcome = outcome.unwrap_or_default();
     drop(sink);
     let tlog_records = match recorder {
         Some(r) => Some(
@@ -864,6 +876,7 @@ async fn run_boxed(
         latency: Latency::of(&latencies),
         realtime: rt_rx.try_recv().ok(),
         forwarded,
+        disturbance: outcome.disturbance,
     })
 }
 

@@ -37,6 +37,28 @@ impl FlySettings {
         Self::from_toml_str(&text, &name)
     }
 
+    /// As [`Self::load`] for several files, later keys overriding earlier ones
+    /// ([`Config::load_all`]).
+    pub fn load_all(paths: &[std::path::PathBuf]) -> Result<FlySettings, LoadError> {
+        if paths.len() < 2 {
+            return Self::load(paths.first().map(|p| p.as_path()));
+        }
+        let config = Config::load_all(paths)?;
+        let name = paths
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(" + ");
+        let s = FlySettings {
+            fly: config.fly.clone(),
+            estimator: config.estimator.clone(),
+            config,
+        };
+        s.validate()
+            .map_err(|source| LoadError::Invalid { path: name, source })?;
+        Ok(s)
+    }
+
     /// Parse and validate TOML text; `name` labels error messages. `[fly]` and
     /// `[estimator]` are sections of the one [`Config`].
     pub fn from_toml_str(text: &str, name: &str) -> Result<FlySettings, LoadError> {

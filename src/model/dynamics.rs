@@ -178,21 +178,74 @@ pub fn eval<T: Real>(p: &Params, x: &[T; NX], u: &[T; NU]) -> Eval<T> {
 /// T = m_red/l (|Δ̇|² − Δ·(f_T R z_F/m_F + f_D,L/m_L − a_ext)).
 #[inline(always)]
 pub fn eval_ext<T: Real>(p: &Params, x: &[T; NX], u: &[T; NU], a_ext: [T; 3]) -> Eval<T> {
+    eval_env(p, x, u, &Env::<T>::with_vehicle(a_ext))
+}
+
+/// What acts on the system besides thrust, gravity and the cable, NED: external
+/// accelerations of the vehicle and of the load, and the air's velocity.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Env<T> {
+    /// External acceleration of the vehicle (a force m_F·a), NED [m/s²].
+    pub a_vehicle: [T; 3],
+    /// External acceleration of the load (a force m_L·a), NED [m/s²]: it acts as the
+    /// load drag does, on the load and, through the tension, on the vehicle.
+    pub a_load: [T; 3],
+    /// Wind: the air's velocity, NED [m/s]. The load drag of eq. (12) and the vehicle's
+    /// linear drag act on the airspeed (v − wind).
+    pub wind: [f64; 3],
+}
+
+impl<T: Real> Env<T> {
+    /// Still air, no external force.
+    pub fn none() -> Self {
+        Env {
+            a_vehicle: [T::c(0.0); 3],
+            a_load: [T::c(0.0); 3],
+            wind: [0.0; 3],
+        }
+    }
+    /// Only an external acceleration of the vehicle, NED [m/s²].
+    pub fn with_vehicle(a: [T; 3]) -> Self {
+        Env {
+            a_vehicle: a,
+            ..Self::none()
+        }
+    }
+}
+
+/// As [`eval`], in an environment: external forces on both bodies and a wind (see
+/// [`Env`]). With `Env::none()` it is [`eval`] bit for bit.
+#[inline(always)]
+pub fn eval_env<T: Real>(p: &Params, x: &[T; NX], u: &[T; NU], env: &Env<T>) -> Eval<T> {
     use idx::*;
     let k = kinematics(p, x);
-    // The vehicle's own linear drag −c_F ṙ (`Params::vehicle_drag`; 0 in the paper) acts as
-    // one more external force on it.
+    let w_air = [T::c(env.wind[0]), T::c(env.wind[1]), T::c(env.wind[2])];
+    // The vehicle's own linear drag −c_F (ṙ − wind) (`Params::vehicle_drag`; 0 in the
+    // paper) acts as one more external force on it.
     let c = T::c(p.vehicle_drag / p.m_f);
+    let a_ext = env.a_vehicle;
     let a_ext = [
-        a_ext[0] - c * k.r_dot[0],
-        a_ext[1] - c * k.r_dot[1],
-        a_ext[2] - c * k.r_dot[2],
+        a_ext[0] - c * (k.r_dot[0] - w_air[0]),
+        a_ext[1] - c * (k.r_dot[1] - w_air[1]),
+        a_ext[2] - c * (k.r_dot[2] - w_air[2]),
     ];
     let l = p.cable_length;
     let (m_f, m_l) = (p.m_f, p.m_l);
     let f_t = u[FT];
     let e3_i = [k.rot[0][2], k.rot[1][2], k.rot[2][2]]; // R z_F in NED
-    let f_dl = load_drag(p.drag_factor(), &k.v_l);
+                                                        // The load drag on the load's airspeed, plus the load's external force m_L a_load.
+    let v_air = [
+        k.v_l[0] - w_air[0],
+        k.v_l[1] - w_air[1],
+        k.v_l[2] - w_air[2],
+    ];
+    let f_dl = load_drag(p.drag_factor(), &v_air);
+    let ml = T::c(m_l);
+    let f_dl = [
+        f_dl[0] + ml * env.a_load[0],
+        f_dl[1] + ml * env.a_load[1],
+        f_dl[2] + ml * env.a_load[2],
+    ];
     // ERRATA closed form: T = m_red/l (|Δ̇|² − Δ·(f_T R z_F/m_F + f_D,L/m_L)).
     let s = [
         f_t * e3_i[0] / T::c(m_f) + f_dl[0] / T::c(m_l) - a_ext[0],
@@ -263,6 +316,12 @@ pub fn f(p: &Params, x: &State, u: &Input) -> State {
 #[inline]
 pub fn f_ext(p: &Params, x: &State, u: &Input, a_ext: &Vector3<f64>) -> State {
     State::from(eval_ext(p, &arr13(x), &arr4(u), [a_ext.x, a_ext.y, a_ext.z]).xdot)
+}
+
+/// ẋ = f(x, u) in the environment `env` (see [`Env`]).
+#[inline]
+pub fn f_env(p: &Params, x: &State, u: &Input, env: &Env<f64>) -> State {
+    State::from(eval_env(p, &arr13(x), &arr4(u), env).xdot)
 }
 
 /// Cable tension T [N] at (x, u). Negative means the taut-cable model would need the cable

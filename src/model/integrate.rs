@@ -1,6 +1,6 @@
 //! Fixed-step integration of ẋ = f(x, u) with the input held constant over the step.
 
-use super::dynamics::{f_ext, Input, State};
+use super::dynamics::{f_env, f_ext, Env, Input, State};
 use super::params::Params;
 use nalgebra::Vector3;
 
@@ -29,5 +29,16 @@ pub fn rk4_ext(p: &Params, x: &State, u: &Input, a_ext: &Vector3<f64>, dt: f64) 
     let k2 = f_ext(p, &(x + k1 * (0.5 * dt)), u, a_ext);
     let k3 = f_ext(p, &(x + k2 * (0.5 * dt)), u, a_ext);
     let k4 = f_ext(p, &(x + k3 * dt), u, a_ext);
+    x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt / 6.0)
+}
+
+/// One RK4 step in the environment `env` (external forces on both bodies and a wind;
+/// [`super::dynamics::Env`]), held over the step.
+#[inline]
+pub fn rk4_env(p: &Params, x: &State, u: &Input, env: &Env<f64>, dt: f64) -> State {
+    let k1 = f_env(p, x, u, env);
+    let k2 = f_env(p, &(x + k1 * (0.5 * dt)), u, env);
+    let k3 = f_env(p, &(x + k2 * (0.5 * dt)), u, env);
+    let k4 = f_env(p, &(x + k3 * dt), u, env);
     x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt / 6.0)
 }

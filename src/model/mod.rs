@@ -15,9 +15,9 @@ pub mod params;
 pub mod scalar;
 
 pub use dynamics::{
-    f, hover_input, hover_state, idx, jacobian, load_position, load_velocity, swing_angle, tension,
-    Input, State, NU, NX,
+    f, f_env, hover_input, hover_state, idx, jacobian, load_position, load_velocity, swing_angle,
+    tension, Env, Input, State, NU, NX,
 };
-pub use integrate::{rk4, rk4_ext};
+pub use integrate::{rk4, rk4_env, rk4_ext};
 pub use linear::{discretise, hover_linearisation, DiscreteModel, LinearModel};
 pub use params::{Limits, Params};

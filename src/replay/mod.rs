@@ -10,11 +10,13 @@
 
 pub mod csv;
 pub mod link_stats;
+mod parallel;
 pub mod stamps;
 
 use crate::config::Config;
 use crate::estimator::Estimator;
 use crate::fly::intake::Router;
+use crate::fly::output::as_received;
 use crate::fly::record::{self, TickRecord};
 use crate::fly::sequencer::{controller_state, ControlSource, PhaseReference, Segment};
 use crate::fly::{to_setpoint, ZIntegrator};
@@ -23,7 +25,7 @@ use crate::link::tlog::{TlogCounts, TlogRecord};
 use crate::link::MavMessage;
 use crate::metrics::{self, Metrics, RunInfo, Tick};
 use crate::model::{self, idx, Input};
-use crate::mpc::{Command, Controller, Fallback, Reference};
+use crate::mpc::{Controller, Fallback, OffsetFree, Reference};
 use nalgebra::Vector3;
 use serde::Serialize;
 
@@ -173,6 +175,36 @@ pub struct ReplayResult {
     pub tick_records: usize,
     /// The command latency fly recorded per setpoint (`None` in files without it).
     pub latency: Option<crate::metrics::Latency>,
+    /// fly's disturbance observer re-run (`None` with `[fly.offset_free]` off).
+    pub offset_free: Option<OffsetFreeReport>,
+}
+
+/// The disturbance observer of `[fly.offset_free]`, re-run on the flight.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct OffsetFreeReport {
+    /// The estimate at the last tick (d_F NED, d_L north/east) [m/s²].
+    pub last: crate::mpc::offset_free::Disturbance,
+    /// The largest |component| of each over the flight [m/s²].
+    pub max_abs: crate::mpc::offset_free::Disturbance,
+    /// Residuals formed (estimate updates) [-].
+    pub updates: u64,
+    /// Targets refused (not converged or outside Table 1; the previous one kept) [-].
+    pub target_failures: u64,
+}
+
+impl OffsetFreeReport {
+    fn take(&mut self, of: &OffsetFree) {
+        let d = of.estimate();
+        self.last = d;
+        for (m, v) in self.max_abs.vehicle.iter_mut().zip(d.vehicle) {
+            *m = m.max(v.abs());
+        }
+        for (m, v) in self.max_abs.load.iter_mut().zip(d.load) {
+            *m = m.max(v.abs());
+        }
+        self.updates = of.updates;
+        self.target_failures = of.target_failures;
+    }
 }
 
 impl ReplayResult {
@@ -195,6 +227,7 @@ impl ReplayResult {
             serde_json::to_value(self.rejected_stamps).expect("serialise");
         v["tlog"]["rejected_tick_records"] = self.rejected_tick_records.into();
         v["latency"] = serde_json::to_value(self.latency).expect("serialise");
+        v["offset_free"] = serde_json::to_value(self.offset_free).expect("serialise");
         v
     }
 }
@@ -273,104 +306,6 @@ struct TickIn {
     rec: Option<TickRecord>,
     /// The command sent at this tick, if recorded.
     sent: Option<Recorded>,
-}
-
-/// One tick's command from the controller fly used on it: the LQR on its solver-failsafe
-/// ticks, else the configured one. Shared by the sequential and the parallel paths.
-fn compute(
-    controller: &mut dyn Controller,
-    lqr: &mut dyn Controller,
-    source: ControlSource,
-    t: f64,
-    xc: &model::State,
-    reference: &dyn Reference,
-) -> Command {
-    if source == ControlSource::Lqr {
-        lqr.compute(t, xc, reference)
-    } else {
-        controller.compute(t, xc, reference)
-    }
-}
-
-/// The commands of every tick that runs a controller on its recorded state, solved in
-/// `par.jobs` contiguous chunks on as many threads, each at least 2 × `warmup_s` long
-/// (index = tick index; None for ground-idle ticks).
-///
-/// Exact: a controller's command at a tick is a function of the state, the reference and
-/// the time (the QP backends start every solve afresh), except that a failed solve falls
-/// back on the last good plan of the `fallback_plan_s` before it
-/// ([`crate::mpc::MpcController`]). So each chunk first re-runs the ticks of the
-/// `warmup_s` (> `fallback_plan_s`) before its first one, and its commands equal a
-/// sequential run's.
-fn solve_chunks(
-    ticks: &[TickIn],
-    trajectory: &dyn Reference,
-    par: &Parallel,
-    warmup_s: f64,
-    command_delay: f64,
-) -> Vec<Option<Command>> {
-    let work: Vec<usize> = ticks
-        .iter()
-        .enumerate()
-        .filter(|(_, k)| k.rec.is_some_and(|r| r.source != ControlSource::Idle))
-        .map(|(i, _)| i)
-        .collect();
-    let mut out: Vec<Option<Command>> = vec![None; ticks.len()];
-    if work.is_empty() {
-        return out;
-    }
-    // Chunks of at least 2 × warmup_s of flight, so that the re-run ticks stay at most
-    // half of a chunk's work however many threads there are.
-    let span = ticks[work[work.len() - 1]].t - ticks[work[0]].t;
-    let most = ((span / (2.0 * warmup_s)).floor() as usize).max(1);
-    let threads = par.jobs.min(MAX_JOBS).clamp(1, most.min(work.len()));
-    let chunk = work.len().div_ceil(threads);
-    let work = &work;
-    let solved: Vec<Vec<(usize, Command)>> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..work.len())
-            .step_by(chunk)
-            .map(|start| {
-                s.spawn(move || {
-                    let (mut controller, mut lqr) = (par.build)();
-                    let end = (start + chunk).min(work.len());
-                    let t_first = ticks[work[start]].t;
-                    let mut from = start;
-                    while from > 0 && ticks[work[from - 1]].t >= t_first - warmup_s {
-                        from -= 1;
-                    }
-                    let mut res = Vec::with_capacity(end - start);
-                    for (pos, &i) in work.iter().enumerate().take(end).skip(from) {
-                        let tk = &ticks[i];
-                        let Some(r) = tk.rec else { continue };
-                        let reference = PhaseReference {
-                            segment: r.segment,
-                            trajectory,
-                        };
-                        let cmd = compute(
-                            controller.as_mut(),
-                            lqr.as_mut(),
-                            r.source,
-                            tk.t + command_delay,
-                            &r.xc,
-                            &reference,
-                        );
-                        if pos >= start {
-                            res.push((i, cmd));
-                        }
-                    }
-                    res
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
-            .collect()
-    });
-    for (i, cmd) in solved.into_iter().flatten() {
-        out[i] = Some(cmd);
-    }
-    out
 }
 
 /// Replay `records` (any order; sorted here by timestamp, file order breaking ties).
@@ -615,15 +550,32 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
     // at its recorded arrival time), so the re-run estimator sees exactly what fly's did.
     // Other files are fed by time.
     let by_intakes = has_ticks && ticks.iter().any(|k| k.rec.is_some_and(|r| r.intakes > 0));
+    let u0 = model::hover_input(&p);
     let solved = match &opts.parallel {
-        Some(par) if has_ticks && !opts.reestimate => Some(solve_chunks(
-            &ticks,
-            trajectory.as_ref(),
-            par,
-            cfg.controller.fallback_plan_s + 0.1,
-            cfg.estimator.command_delay,
-        )),
+        Some(par) if has_ticks && !opts.reestimate => {
+            let shifts = if fly.offset_free.enabled {
+                parallel::offset_free_shifts(&ticks, &cfg)
+            } else {
+                Vec::new()
+            };
+            Some(parallel::solve_chunks(
+                &ticks,
+                trajectory.as_ref(),
+                par,
+                cfg.controller.fallback_plan_s + 0.1,
+                cfg.estimator.command_delay,
+                (&shifts, &limits, u0),
+            ))
+        }
         _ => None,
+    };
+    // fly's disturbance observer, re-run (see `parallel::offset_free_shifts`).
+    let mut offset_free = OffsetFree::new(fly.offset_free, p, limits);
+    let mut of_report = OffsetFreeReport::default();
+    let note_sent = |of: &mut OffsetFree, sent: Option<Recorded>| {
+        if let Some(c) = sent {
+            of.note_command(&as_received(c.rates, c.thrust, &fly.thrust));
+        }
     };
     let mut feed = new_feed();
     let mut next = 0usize;
@@ -675,6 +627,7 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
                 // A ground-idle tick: no controller ran; its command enters the estimator.
                 let idle = Input::new(0.0, 0.0, 0.0, fly.ground_idle_thrust_n);
                 feed.est.note_command(t, &idle);
+                note_sent(&mut offset_free, tk.sent);
                 continue;
             }
             if let Some((x, _)) = est {
@@ -703,23 +656,32 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         let source = tk.rec.map(|r| r.source).unwrap_or(ControlSource::Primary);
         // The state is the one predicted to when the command takes effect (fly's rule).
         let t_apply = t + cfg.estimator.command_delay;
+        let integrate = tk.rec.map(|r| r.integrate).unwrap_or(true);
+        let slack = tk.rec.is_some_and(|r| r.slack);
+        offset_free.observe(t_apply, &xc, integrate && !slack);
+        if fly.offset_free.enabled {
+            of_report.take(&offset_free);
+        }
         let cmd = match solved.as_ref().and_then(|c| c[i]) {
             Some(cmd) => cmd,
-            None => compute(
-                opts.controller.as_mut(),
-                opts.lqr.as_mut(),
-                source,
-                t_apply,
-                &xc,
-                &reference,
-            ),
+            None => {
+                let mut cmd = parallel::compute(
+                    opts.controller.as_mut(),
+                    opts.lqr.as_mut(),
+                    source,
+                    t_apply,
+                    &offset_free.controller_state(&xc),
+                    &reference,
+                );
+                cmd.u = offset_free.vehicle_input(&cmd.u);
+                cmd
+            }
         };
         let dt = match &tk.rec {
             Some(r) => r.dt,
             None => last_t.map(|l| (t - l).clamp(0.0, 0.1)).unwrap_or(0.0),
         };
         last_t = Some(t);
-        let integrate = tk.rec.map(|r| r.integrate).unwrap_or(true);
         let z_err = xc[idx::Z] - reference.position(t_apply).z;
         let u = zi.apply(&fly.z_integrator, dt, z_err, &cmd.u, &limits, integrate);
         if tk.rec.is_some_and(|r| r.fallback) {
@@ -770,6 +732,7 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         if let Some(sent) = sent {
             feed.est.note_command(t, &sent);
         }
+        note_sent(&mut offset_free, tk.sent);
         let x = xc;
         let fallback = cmd.fallback != Fallback::None;
         let tick = Tick {
@@ -864,6 +827,7 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
             .iter()
             .filter(|(r, _)| r.source != ControlSource::Idle)
             .count(),
+        offset_free: fly.offset_free.enabled.then_some(of_report),
     }
 }
 

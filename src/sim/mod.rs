@@ -11,7 +11,7 @@ pub mod plots;
 use crate::config::Config;
 use crate::estimator::{Estimator, LoadSample, VehicleSample};
 use crate::model::{self, idx, Input, State};
-use crate::mpc::{Controller, Reference};
+use crate::mpc::{Controller, OffsetFree, Reference};
 use crate::sitl::mocap::Mocap;
 use crate::validate::ConfigError;
 use metrics::{Metrics, RunInfo, Tick};
@@ -75,6 +75,8 @@ pub struct RunResult {
     pub metrics: Metrics,
     /// With `Sensors::Mocap`: how well the estimator did.
     pub sensors: Option<SensorReport>,
+    /// With `[sim.offset_free] enabled`: the disturbance estimate at the end.
+    pub disturbance: Option<crate::mpc::offset_free::Disturbance>,
 }
 
 /// Run the closed loop for `duration_s` [s] of simulated time on the ideal state.
@@ -251,6 +253,11 @@ pub fn run_with(
     let u0 = model::hover_input(p);
     let mut noise = ProcessNoise(crate::sitl::mocap::Prng::new(cfg.sim.noise_seed));
     let mut zi = crate::fly::ZIntegrator::new();
+    let mut offset_free = OffsetFree::new(cfg.sim.offset_free, *p, cfg.limits);
+    let env = model::Env {
+        wind: cfg.sim.wind_ned,
+        ..model::Env::none()
+    };
     let mut queued: std::collections::VecDeque<(f64, Input)> =
         std::collections::VecDeque::with_capacity(
             (cfg.sim.command_latency_s / tick).ceil() as usize + 2,
@@ -275,6 +282,9 @@ pub fn run_with(
             t
         };
         let cmd = match feedback {
+            Some(xf) if cfg.sim.offset_free.enabled => {
+                offset_free.compute(controller, t_plan, t_plan, &xf, reference, true)
+            }
             Some(xf) => controller.compute(t_plan, &xf, reference),
             None => {
                 // No estimate yet: hold the hover thrust with zero rates.
@@ -303,6 +313,7 @@ pub fn run_with(
         if let Some(m) = sens.as_mut() {
             m.est.note_command(t, &u);
         }
+        offset_free.note_command(&u);
         // The plant's thrust miscalibration.
         let mut u_new = u;
         u_new[idx::FT] *= cfg.sim.thrust_factor;
@@ -337,7 +348,7 @@ pub fn run_with(
         });
         for s in 0..substeps {
             let u_plant = acting_at(t + s as f64 * dt);
-            x = model::rk4(plant, &x, &u_plant, dt);
+            x = model::rk4_env(plant, &x, &u_plant, &env, dt);
             noise.kick(&cfg.sim, &mut x, dt);
             if let Some(m) = sens.as_mut() {
                 m.mocap.observe_state(t + (s + 1) as f64 * dt, &x, plant);
@@ -360,5 +371,6 @@ pub fn run_with(
         ticks,
         metrics,
         sensors: sens.map(MocapLoop::finish),
+        disturbance: cfg.sim.offset_free.enabled.then(|| offset_free.estimate()),
     })
 }
