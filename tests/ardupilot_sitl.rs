@@ -272,7 +272,13 @@ fn setup() -> Option<(
     // horizontal momentum balance of vehicle plus load, m a − f_T R z_F = −c_F ṙ − k_L |ṙ_L| ṙ_L,
     // least squares over 33 s: c_F 0.35–0.41 kg/s over two flights). Without them the
     // figure-eight tracked 44 / 41 mm (vehicle / load), lagging by 65 ms; with them 26 / 18.
+    // The disturbance observer (fly's default) estimates from velocity differences, so its
+    // noise grows with the position noise: at this mocap's σ (4 × an optical one's) its
+    // time constant is 4 × the default's 0.5 s (at 0.5 s the 20 s hover's mean 3D distance
+    // was 10–12 mm against 2–5 mm with the z integrator; the estimate's mean was 0 within
+    // 0.02 m/s², its spread 0.06–0.09 m/s²).
     let common = "[fly.thrust]\ncurve = \"linear\"\nmax_thrust_n = 24.74\n\n\
+                  [fly.offset_free]\ntime_constant_s = 2.0\nload = false\n\n\
                   [estimator]\nposition_sigma = 0.004\ngate_floor = 0.05\n\n\
                   [model]\nvehicle_drag = 0.35\nload_area = 0.07\n\
                   load_drag_coefficient = 1.0\nair_density = 1.225\n";

@@ -143,6 +143,15 @@ async fn recorded_sitl_flight_replays_to_the_recorded_commands() {
             assert!(d <= 1e-5, "{c:?}");
         }
     }
+    // fly's disturbance observer (on by default), re-run from the recorded states and the
+    // setpoints as the vehicle got them: the same estimate at the last tick, bit for bit.
+    let of = r
+        .offset_free
+        .expect("the observer's report (fly's default)");
+    eprintln!("offset-free {of:?}");
+    assert_eq!(Some(of.last), flown.report.disturbance);
+    assert!(of.updates > 100, "{of:?}");
+    assert_eq!(of.target_failures, 0, "{of:?}");
     // The phases fly went through, from its tick records.
     let phases: Vec<&str> = r.phases.iter().map(|e| e.what.as_str()).collect();
     for p in ["takeoff", "track", "land"] {

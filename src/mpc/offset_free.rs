@@ -14,9 +14,14 @@
 //! the five velocity rows (u, v, w of the vehicle, FRD body; u_L, v_L of the load, NED)
 //! give the residual z = (x₁ − x₀)/Δt − ½(g(x₀, u, 0) + g(x₁, u, 0)), and since g is affine
 //! in d, the disturbance that explains it, d_z = M⁻¹ z with M = ∂g/∂d at x₀. A random-walk
-//! disturbance observed in white noise has a constant steady-state Kalman gain: here
-//! K = Δt / (τ + Δt) with τ = `time_constant_s`, d ← d + K (d_z − d). Each component is
-//! clamped to `max_vehicle_accel` / `max_load_accel`.
+//! disturbance observed in white noise has a constant steady-state Kalman gain K; here d
+//! follows d_z through two such stages of time constant τ/2 each (τ = `time_constant_s`;
+//! K = Δt / (τ/2 + Δt)): d₁ ← d₁ + K (d_z − d₁), d ← d + K (d₁ − d). The residual
+//! differences velocities, so its noise is the velocity's over one tick; one stage would
+//! pass the newest velocity's noise through with weight 1/τ, the second smooths it. The
+//! estimate's noise grows with the position noise: τ = 0.5 s suits an optical mocap
+//! (σ ≈ 1 mm), a noisier source wants τ in proportion. Each component is clamped to
+//! `max_vehicle_accel` / `max_load_accel`.
 //!
 //! **The target** (x_s, u_s) is the equilibrium of the model with d: g(x_s, u_s, d) = 0 at
 //! zero velocity and zero rates, with the body chosen by `target` on its reference. Its
@@ -73,8 +78,9 @@ pub enum OffsetTarget {
 pub struct OffsetFreeConfig {
     /// Estimate the disturbance and shift the controller's target [-].
     pub enabled: bool,
-    /// Time constant τ of the disturbance estimate (the steady-state Kalman gain
-    /// K = Δt/(τ + Δt)) [s].
+    /// Time constant τ of the disturbance estimate (two stages of τ/2, each a steady-state
+    /// Kalman gain K = Δt/(τ/2 + Δt)); 0.5 s suits σ ≈ 1 mm, scale it with the position
+    /// noise [s].
     pub time_constant_s: f64,
     /// Which body the target puts on its reference: "load" or "vehicle" [-].
     pub target: OffsetTarget,
@@ -182,6 +188,8 @@ pub struct OffsetFree {
     p: Params,
     limits: Limits,
     u0: Input,
+    /// The first stage of the estimate, and the estimate d.
+    d1: SVector<f64, ND>,
     d: SVector<f64, ND>,
     /// The previous observation (t [s], x) and the input noted since.
     last: Option<(f64, State)>,
@@ -218,6 +226,7 @@ impl OffsetFree {
             p,
             limits,
             u0,
+            d1: SVector::zeros(),
             d: SVector::zeros(),
             last: None,
             u_acting: None,
@@ -280,16 +289,23 @@ impl OffsetFree {
         if !dz.iter().all(|v| v.is_finite()) {
             return;
         }
-        let k = dt / (self.cfg.time_constant_s + dt);
-        self.d += (dz - self.d) * k;
+        // Two first-order stages of τ/2 each: the residual differences velocities, so its
+        // noise is the velocity's over Δt; a single stage would pass the newest velocity's
+        // noise through with weight 1/τ, the second smooths it.
+        let k = dt / (0.5 * self.cfg.time_constant_s + dt);
+        self.d1 += (dz - self.d1) * k;
+        self.d += (self.d1 - self.d) * k;
         let (mv, ml) = (self.cfg.max_vehicle_accel, self.cfg.max_load_accel);
         for i in 0..ND {
             let lim = if i < 3 { mv } else { ml };
+            self.d1[i] = self.d1[i].clamp(-lim, lim);
             self.d[i] = self.d[i].clamp(-lim, lim);
         }
         if !self.cfg.load {
-            self.d[3] = 0.0;
-            self.d[4] = 0.0;
+            for v in [&mut self.d1, &mut self.d] {
+                v[3] = 0.0;
+                v[4] = 0.0;
+            }
         }
         self.updates += 1;
         self.retarget(x[idx::PSI]);
@@ -552,14 +568,19 @@ mod tests {
         let x0 = model::hover_state(Vector3::new(0.0, 0.0, -1.0));
         let u = model::hover_input(&p);
         o.note_command(&u);
-        // A huge northward acceleration of the vehicle: far past Table 1's tilt.
-        let mut x1 = x0;
-        x1[idx::U] = 50.0 * 0.0125;
-        x1[idx::UL] = 50.0 * 0.0125;
-        for k in 0..40 {
-            o.observe(2.0 * k as f64 * 0.0125, &x0, true);
-            o.observe((2 * k + 1) as f64 * 0.0125, &x1, true);
+        // A huge, steady northward acceleration of both bodies (50 m/s²): clamped at
+        // 9 m/s², which still needs a tilt far past Table 1's.
+        for k in 0..80 {
+            let mut x = x0;
+            x[idx::U] = 50.0 * 0.0125 * k as f64;
+            x[idx::UL] = x[idx::U];
+            o.observe(k as f64 * 0.0125, &x, true);
         }
+        assert!(
+            (o.estimate().vehicle[0] - 9.0).abs() < 1e-12,
+            "{:?}",
+            o.estimate()
+        );
         assert!(o.estimate().vehicle.iter().all(|v| v.abs() <= 9.0));
         assert!(o.target_failures > 0);
         let l = Limits::default();
