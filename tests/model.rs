@@ -304,3 +304,42 @@ fn the_vehicles_drag_is_an_external_force_against_its_velocity() {
         assert!((d - want).abs() < 1e-9, "{d} vs {want}");
     }
 }
+
+/// The environment of `model::Env`: still air and no force is eq. (22) bit for bit; the
+/// load drag of eq. (12) acts on the airspeed, so a load drifting with the wind feels none
+/// and a load at rest in a wind feels ½ C_D ρ A_L |w| w; an external force on the load acts
+/// on it as that drag does (through the tension on the vehicle too).
+#[test]
+fn the_environment_moves_the_drag_to_the_airspeed_and_adds_forces() {
+    use slung::model::{f, f_env, hover_input, hover_state, idx, Env, Params};
+    let p = Params::default();
+    let mut x = hover_state(nalgebra::Vector3::new(0.0, 0.0, -1.5));
+    x[idx::THETA] = 0.05;
+    x[idx::XL] += 0.1;
+    x[idx::U] = 0.7;
+    x[idx::UL] = 0.4;
+    let u = hover_input(&p);
+    assert_eq!(f_env(&p, &x, &u, &Env::none()), f(&p, &x, &u));
+    // At rest in a 2 m/s wind north: the load's drag, as an external force, is the wind.
+    let x0 = hover_state(nalgebra::Vector3::new(0.0, 0.0, -1.5));
+    let wind = Env {
+        wind: [2.0, 0.0, 0.0],
+        ..Env::none()
+    };
+    let drag = 0.5 * p.load_drag_coefficient * p.air_density * p.load_area * 4.0;
+    let force = Env {
+        a_load: [drag / p.m_l, 0.0, 0.0],
+        ..Env::none()
+    };
+    let (a, b) = (f_env(&p, &x0, &u, &wind), f_env(&p, &x0, &u, &force));
+    assert!((a - b).amax() < 1e-12, "{a} vs {b}");
+    assert!((a[idx::UL] - drag / p.m_l).abs() < 1e-12, "{}", a[idx::UL]);
+    // A load moving with the air: no drag (the load's horizontal acceleration is the
+    // cable's alone, as in still air at rest).
+    let mut xw = x0;
+    xw[idx::UL] = 2.0;
+    xw[idx::U] = 2.0;
+    let still = f(&p, &x0, &u);
+    let moving = f_env(&p, &xw, &u, &wind);
+    assert!((moving[idx::UL] - still[idx::UL]).abs() < 1e-12);
+}

@@ -10,6 +10,14 @@ use slung::mpc::{self, Controller, FigureEight, MpcController};
 use slung::sim::{self, Sensors};
 
 fn mpc(cfg: &Config) -> MpcController {
+    mpc_with(cfg, |p| Box::new(ClarabelQp::new(p).unwrap()))
+}
+
+/// The MPC on `qp` (built from the problem), without a time limit.
+fn mpc_with(
+    cfg: &Config,
+    qp: impl FnOnce(&mpc::MpcProblem) -> Box<dyn mpc::QpSolver>,
+) -> MpcController {
     let mut p = mpc::config::mpc_problem(&cfg.model, &cfg.limits, &cfg.controller);
     p.time_limit_s = f64::INFINITY;
     let lqr = mpc::Lqr::new(
@@ -19,14 +27,8 @@ fn mpc(cfg: &Config) -> MpcController {
         &cfg.controller.q_u,
     )
     .unwrap();
-    let qp = ClarabelQp::new(&p).unwrap();
-    MpcController::new(
-        p,
-        Box::new(qp),
-        lqr,
-        cfg.limits,
-        cfg.controller.fallback_plan_s,
-    )
+    let qp = qp(&p);
+    MpcController::new(p, qp, lqr, cfg.limits, cfg.controller.fallback_plan_s)
 }
 
 fn run(cfg: &Config, sensors: Sensors) -> sim::RunResult {
@@ -157,23 +159,7 @@ fn a_command_latency_is_compensated_by_command_delay() {
 
 /// The riccati MPC without a time limit (figures independent of machine load).
 fn riccati_mpc(cfg: &Config) -> MpcController {
-    let mut p = mpc::config::mpc_problem(&cfg.model, &cfg.limits, &cfg.controller);
-    p.time_limit_s = f64::INFINITY;
-    let lqr = mpc::Lqr::new(
-        &cfg.model,
-        &cfg.limits,
-        &cfg.controller.q_x,
-        &cfg.controller.q_u,
-    )
-    .unwrap();
-    let qp = slung::mpc::riccati::RiccatiQp::new(&p);
-    MpcController::new(
-        p,
-        Box::new(qp),
-        lqr,
-        cfg.limits,
-        cfg.controller.fallback_plan_s,
-    )
+    mpc_with(cfg, |p| Box::new(slung::mpc::riccati::RiccatiQp::new(p)))
 }
 
 /// Issue 14's disturbances: a 2 m/s steady wind north (on the load's drag, eq. 12, and

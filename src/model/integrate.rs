@@ -1,6 +1,6 @@
 //! Fixed-step integration of ẋ = f(x, u) with the input held constant over the step.
 
-use super::dynamics::{f_env, f_ext, Env, Input, State};
+use super::dynamics::{f_env, Env, Input, State};
 use super::params::Params;
 use nalgebra::Vector3;
 
@@ -25,11 +25,8 @@ pub fn rk4_span(p: &Params, x: &State, u: &Input, duration: f64, steps: usize) -
 /// ([`super::dynamics::eval_ext`]), held over the step.
 #[inline]
 pub fn rk4_ext(p: &Params, x: &State, u: &Input, a_ext: &Vector3<f64>, dt: f64) -> State {
-    let k1 = f_ext(p, x, u, a_ext);
-    let k2 = f_ext(p, &(x + k1 * (0.5 * dt)), u, a_ext);
-    let k3 = f_ext(p, &(x + k2 * (0.5 * dt)), u, a_ext);
-    let k4 = f_ext(p, &(x + k3 * dt), u, a_ext);
-    x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt / 6.0)
+    // f_ext is f_env with only the vehicle's force, bit for bit.
+    rk4_env(p, x, u, &Env::with_vehicle([a_ext.x, a_ext.y, a_ext.z]), dt)
 }
 
 /// One RK4 step in the environment `env` (external forces on both bodies and a wind;
