@@ -70,6 +70,7 @@ pub mod output;
 pub mod realtime;
 pub mod record;
 pub mod rejects;
+pub mod report;
 pub mod run;
 pub mod sequencer;
 pub mod settings;

@@ -12,7 +12,8 @@
 //!   delays only this thread: heartbeats and packet reading go on.
 //!
 //! Shutdown (Ctrl-C): in flight, the control thread first brings the vehicle to rest under
-//! its own controller (the sequencer's [`Phase::Stop`], a few seconds at most), then hands
+//! its own controller (the sequencer's
+//! [`Phase::Stop`](super::sequencer::Phase::Stop), a few seconds at most), then hands
 //! it to the `on_shutdown` mode and keeps streaming until the autopilot confirms it (or
 //! `shutdown_timeout_s` passes); only then does the stream stop. With `--forward-mocap`
 //! the I/O loop then goes on forwarding the vehicle's pose (and sending heartbeats) for
@@ -30,10 +31,10 @@
 //! sent: the same inputs then give the same flight, as fast as both sides compute.
 
 use super::control::{control_loop, ControlOutcome, Shared, Telemetry, ToIo};
-use super::forwarding::{ForwardEnd, Forwarded, Forwarding};
+use super::forwarding::{ForwardEnd, Forwarding};
 use super::intake::{Router, Taken};
 use super::rejects::{Reject, Rejections};
-use super::sequencer::{Phase, Request, SessionView};
+use super::sequencer::{Request, SessionView};
 use super::timebase::TimeBase;
 use crate::estimator::{Estimator, Intake};
 use crate::link::conn::{Link, LinkError, LinkOptions, LinkStats, PinPolicy, Received};
@@ -42,19 +43,14 @@ use crate::link::messages::{self, Inbound, PoseOut};
 use crate::link::reject::RejectLog;
 use crate::link::session::readiness::SEVERITY_WARNING;
 use crate::link::session::{Session, SessionEvent, SessionOptions, SessionState};
-use crate::link::signing::SigningConfig;
 use crate::link::tlog::{unix_time_us_now, TlogRecorder, TlogSink};
 use crate::link::MavMessage;
-use crate::metrics::{Latency, Tick};
+use crate::metrics::Latency;
 use crate::mpc::offset_free::DISTURBANCE_NAMES;
-use crate::mpc::{Controller, Reference};
-use crate::validate::ConfigError;
 use std::future::Future;
-use std::path::PathBuf;
 use std::pin::Pin;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use thiserror::Error;
 use tokio::sync::mpsc;
 
 /// Messages held for the next lockstep marker, at most (beyond it they are taken at once).
@@ -64,104 +60,7 @@ const MAX_LATENCIES: usize = 2_880_000;
 
 pub use super::settings::FlySettings;
 
-/// The run's options (command line) and the objects built from them.
-pub struct FlyOptions {
-    /// Vehicle link address (`udpin:0.0.0.0:14540`, `udpout:…`, `tcpout:…`, `serial:…`).
-    pub connect: String,
-    /// Optional separate mocap link.
-    pub mocap: Option<String>,
-    /// Arm the vehicle (never without it).
-    pub arm: bool,
-    /// How long the trajectory is flown [s].
-    pub duration_s: f64,
-    /// Record every packet in and out to this tlog.
-    pub record: Option<PathBuf>,
-    /// Forward the vehicle's mocap pose to the autopilot as ODOMETRY.
-    pub forward_mocap: bool,
-    /// Print the status line on stderr.
-    pub status_line: bool,
-    /// The controller (MPC or LQR).
-    pub controller: Box<dyn Controller>,
-    /// The LQR used by the solver failsafe.
-    pub lqr: Box<dyn Controller>,
-    /// The trajectory.
-    pub trajectory: Box<dyn Reference>,
-    /// Told the vehicle link's local address once it is bound (e.g. `udpin:127.0.0.1:0`
-    /// for a SITL that is started next and sends to it).
-    pub bound: Option<tokio::sync::oneshot::Sender<Option<std::net::SocketAddr>>>,
-    /// MAVLink 2 signing of the vehicle and mocap links (`--signing-key-file`); `None`:
-    /// unsigned, and unsigned frames accepted.
-    pub signing: Option<SigningConfig>,
-    /// Lockstep with `slung sitl --lockstep` (see [`crate::link::lockstep`]): fly's clock
-    /// is the SITL's plant time. Never for a real vehicle.
-    pub lockstep: bool,
-    /// Raise the control thread to SCHED_FIFO ([`super::realtime`]) where the OS permits.
-    pub realtime: bool,
-    /// A second stop (the CLI: a second Ctrl-C): ends the forwarding of the mocap after the
-    /// hand-over at once ([`super::forwarding`]). `None`: only a disarm, a lost link or
-    /// `forward_after_handover_s` end it.
-    pub stop_forwarding: Option<Pin<Box<dyn Future<Output = ()> + Send>>>,
-}
-
-/// What a run did.
-#[derive(Debug, Clone)]
-pub struct FlyReport {
-    /// Phase changes (time [s], phase).
-    pub phases: Vec<(f64, Phase)>,
-    /// The failsafe that fired, in words.
-    pub failsafe: Option<String>,
-    /// The session's final state, in words.
-    pub session: String,
-    /// Session events in words, in order.
-    pub events: Vec<String>,
-    /// Setpoints sent.
-    pub setpoints_sent: u64,
-    /// Commands refused by the output path (NaN) or with no state to act on.
-    pub commands_refused: u64,
-    /// Control ticks that started later than their slot.
-    pub overruns: u64,
-    /// Per control tick while the controller flew (Primary or LQR).
-    pub ticks: Vec<Tick>,
-    /// Phase of each tick in `ticks`.
-    pub tick_phases: Vec<Phase>,
-    /// Vehicle link counters at the end.
-    pub link: LinkStats,
-    /// Mocap link counters at the end (with `--mocap`).
-    pub mocap_link: Option<LinkStats>,
-    /// Messages refused by the allow-lists, the field checks and signing, by reason.
-    pub rejected: Rejections,
-    /// Records written to the tlog.
-    pub tlog_records: Option<u64>,
-    /// The estimator's counters at the end: samples accepted and rejected, by body and
-    /// reason.
-    pub estimator: crate::estimator::Stats,
-    /// The command latency over the setpoints sent (`None` before the first).
-    pub latency: Option<Latency>,
-    /// With [`FlyOptions::realtime`]: whether the control thread ran under SCHED_FIFO, or
-    /// why not.
-    pub realtime: Option<Result<(), String>>,
-    /// With `--forward-mocap`: the forwarding after the hand-over, if it went on.
-    pub forwarded: Option<Forwarded>,
-    /// With `[fly.offset_free]` on: the disturbance estimate at the last controller tick
-    /// (d_F NED, d_L north/east) [m/s²].
-    pub disturbance: Option<crate::mpc::offset_free::Disturbance>,
-}
-
-/// Why `fly` could not run.
-#[derive(Debug, Error)]
-pub enum FlyError {
-    #[error(transparent)]
-    Config(#[from] ConfigError),
-    #[error("vehicle link: {0}")]
-    Link(#[from] LinkError),
-    #[error("cannot create {path}: {source}")]
-    Record {
-        path: String,
-        source: std::io::Error,
-    },
-    #[error("control thread: {0}")]
-    Thread(String),
-}
+pub use super::report::{FlyError, FlyOptions, FlyReport};
 
 /// Fly until the sequence ends (or a failsafe ends it), or until `shutdown` completes, in
 /// which case the vehicle is handed to the `on_shutdown` mode first.
