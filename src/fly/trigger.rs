@@ -38,10 +38,13 @@ impl SampleTrigger {
         }
     }
 
-    /// The window of the tick nominally at `t_k` [s]: (opens, closes) [s].
+    /// The window of the tick nominally at `t_k` [s]: (opens, closes) [s]. It never closes
+    /// before it opens: after a late tick (a stall) the next waits until half a period
+    /// after it, even when its own grid time has passed, so two ticks are never closer.
     pub fn window(&self, t_k: f64) -> (f64, f64) {
         let half = 0.5 * self.period;
-        ((t_k - half).max(self.last_tick + half), t_k + half)
+        let opens = (t_k - half).max(self.last_tick + half);
+        (opens, (t_k + half).max(opens))
     }
 
     /// Whether the tick nominally at `t_k` runs at `now` [s], given the arrival time [s] of
@@ -100,6 +103,27 @@ impl SampleBell {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn after_a_late_tick_the_next_waits_half_a_period_even_past_its_window() {
+        // ci-main32: a stalled tick ran late, the next one 1.2 ms after it (its window had
+        // closed). Now the window closes no earlier than it opens.
+        let p = 0.0125;
+        let mut tr = SampleTrigger::new(p);
+        // The tick of grid time 0.1 ran 6 ms late, at 0.106 (just before its window's end).
+        tr.ran(0.106, None);
+        let (opens, closes) = tr.window(0.1125);
+        assert!((opens - (0.106 + p / 2.0)).abs() < 1e-12, "{opens}");
+        assert!(closes >= opens, "{opens} {closes}");
+        // Behind schedule (the next grid time already past): not before half a period.
+        let (o2, c2) = tr.window(0.1);
+        assert!(
+            c2 >= o2 && (o2 - (0.106 + p / 2.0)).abs() < 1e-12,
+            "{o2} {c2}"
+        );
+        assert!(!tr.due(0.1, 0.1072, Some(0.107)));
+        assert!(tr.due(0.1, 0.106 + p / 2.0, None));
+    }
 
     const P: f64 = 0.0125;
 
