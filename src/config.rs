@@ -365,11 +365,8 @@ impl Config {
             })?;
             merge_table(&mut merged, t);
         }
-        let name = layers
-            .iter()
-            .map(|l| l.0.as_str())
-            .collect::<Vec<_>>()
-            .join(" + ");
+        let names: Vec<String> = layers.iter().map(|l| l.0.clone()).collect();
+        let name = joined(&names);
         let cfg: Config = toml::Value::Table(merged)
             .try_into()
             .map_err(|e: toml::de::Error| LoadError::Syntax {
@@ -395,6 +392,11 @@ impl Config {
             }
         }
     }
+}
+
+/// How errors name several config files merged in order: "a.toml + b.toml".
+pub fn joined(names: &[String]) -> String {
+    names.join(" + ")
 }
 
 /// Merge `over` into `base`: tables key by key, recursively; every other value replaced.

@@ -324,7 +324,7 @@ pub(super) fn control_loop(
                 // is, and while the cable is slack: a load resting on the ground is no
                 // disturbance) and shifts the controller to its target (a no-op when off).
                 let active = step.integrate && !step.slack;
-                let cmd = offset_free.compute(ctrl, t_apply, t_apply, &xc, &reference, active);
+                let cmd = offset_free.compute(ctrl, t_apply, &xc, &reference, active);
                 if fly.offset_free.enabled {
                     tm.disturbance = Some(offset_free.estimate());
                     out.disturbance = tm.disturbance;

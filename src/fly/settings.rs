@@ -43,26 +43,18 @@ impl FlySettings {
         if paths.len() < 2 {
             return Self::load(paths.first().map(|p| p.as_path()));
         }
-        let config = Config::load_all(paths)?;
-        let name = paths
-            .iter()
-            .map(|p| p.display().to_string())
-            .collect::<Vec<_>>()
-            .join(" + ");
-        let s = FlySettings {
-            fly: config.fly.clone(),
-            estimator: config.estimator.clone(),
-            config,
-        };
-        s.validate()
-            .map_err(|source| LoadError::Invalid { path: name, source })?;
-        Ok(s)
+        let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
+        Self::from_config(Config::load_all(paths)?, &crate::config::joined(&names))
     }
 
     /// Parse and validate TOML text; `name` labels error messages. `[fly]` and
     /// `[estimator]` are sections of the one [`Config`].
     pub fn from_toml_str(text: &str, name: &str) -> Result<FlySettings, LoadError> {
-        let config = Config::from_toml_str(text, name)?;
+        Self::from_config(Config::from_toml_str(text, name)?, name)
+    }
+
+    /// From a loaded config; `name` labels error messages.
+    fn from_config(config: Config, name: &str) -> Result<FlySettings, LoadError> {
         let s = FlySettings {
             fly: config.fly.clone(),
             estimator: config.estimator.clone(),

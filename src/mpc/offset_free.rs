@@ -46,7 +46,7 @@ use super::lqr::clip_input;
 use super::reference::Reference;
 use crate::model::{self, idx, Env, Input, Limits, Params, State};
 use crate::validate::{self, ConfigError};
-use nalgebra::{SMatrix, SVector, Vector2, Vector3};
+use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
 /// Number of disturbance components: d_F (3) and d_L (2).
@@ -237,11 +237,6 @@ impl OffsetFree {
         }
     }
 
-    /// The settings.
-    pub fn config(&self) -> &OffsetFreeConfig {
-        &self.cfg
-    }
-
     /// The disturbance estimate.
     pub fn estimate(&self) -> Disturbance {
         Disturbance {
@@ -414,38 +409,28 @@ impl OffsetFree {
         }
     }
 
-    /// One tick: observe (t, x), then run `controller` on the deviation system at `t_plan`
-    /// (the time the command takes effect) and shift its input back. The caller notes the
-    /// input finally sent with [`Self::note_command`].
+    /// One tick: observe (t, x), with `x` the state at `t` [s], the time the command takes
+    /// effect; then run `controller` on the deviation system at `t` and shift its input
+    /// back. The caller notes the input finally sent with [`Self::note_command`].
     pub fn compute(
         &mut self,
         controller: &mut dyn Controller,
         t: f64,
-        t_plan: f64,
         x: &State,
         reference: &dyn Reference,
         active: bool,
     ) -> Command {
         self.observe(t, x, active);
-        let mut cmd = controller.compute(t_plan, &self.controller_state(x), reference);
+        let mut cmd = controller.compute(t, &self.controller_state(x), reference);
         cmd.u = self.vehicle_input(&cmd.u);
         cmd
-    }
-
-    /// The vehicle's horizontal disturbance as a vector, NED [m/s²] (for reports).
-    pub fn vehicle_accel(&self) -> Vector3<f64> {
-        Vector3::new(self.d[0], self.d[1], self.d[2])
-    }
-
-    /// The load's horizontal disturbance, NED [m/s²].
-    pub fn load_accel(&self) -> Vector2<f64> {
-        Vector2::new(self.d[3], self.d[4])
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector3;
 
     fn of(cfg: OffsetFreeConfig) -> OffsetFree {
         OffsetFree::new(cfg, Params::default(), Limits::default())

@@ -283,7 +283,7 @@ pub fn run_with(
         };
         let cmd = match feedback {
             Some(xf) if cfg.sim.offset_free.enabled => {
-                offset_free.compute(controller, t_plan, t_plan, &xf, reference, true)
+                offset_free.compute(controller, t_plan, &xf, reference, true)
             }
             Some(xf) => controller.compute(t_plan, &xf, reference),
             None => {
