@@ -394,11 +394,7 @@ async fn link_loss_mid_flight_is_recorded_and_land_is_requested() {
     print_report(&r);
     let f = r.failsafe.as_deref().unwrap_or("");
     assert!(f.starts_with("link lost"), "failsafe: {f}");
-    let t_fs = phase_at(&r, Phase::FailsafeLand).expect("failsafe land");
-    assert!(
-        t_fs > 5.0 && t_fs < 5.0 + 1.0 + 0.5,
-        "fires ~1 s after silence: {t_fs}"
-    );
+    assert!(phase_at(&r, Phase::FailsafeLand).is_some(), "failsafe land");
     assert!(r.events.iter().any(|e| e.starts_with("link lost")));
     assert!(
         r.events
@@ -407,10 +403,32 @@ async fn link_loss_mid_flight_is_recorded_and_land_is_requested() {
         "the unacknowledged land request is reported"
     );
     let (records, _) = TlogReader::open(&tlog).unwrap().read_all();
-    let lands = commands(&records, |d| {
-        d.command == MavCmd::MAV_CMD_DO_SET_MODE && d.param2 == 4.0 && d.param3 == 6.0
-    });
+    let is_land = |m: &MavMessage| {
+        matches!(m, MavMessage::COMMAND_LONG(d) if d.command == MavCmd::MAV_CMD_DO_SET_MODE
+            && d.param2 == 4.0 && d.param3 == 6.0)
+    };
+    let lands = records.iter().filter(|rec| is_land(&rec.msg)).count();
     assert_eq!(lands, 2, "AUTO.LAND requested, and retried once");
+    // It fires link_timeout_s (1 s) after the autopilot's last HEARTBEAT, both on the
+    // tlog's clock: the silence is measured, not assumed from the SITL's 5 s (the SITL
+    // stops at the instant of its 1 Hz heartbeat, which it may or may not have sent, and
+    // fly starts later than the SITL, by more on a loaded machine).
+    let t_us = |rec: &TlogRecord| rec.timestamp_us as f64 * 1e-6;
+    let last_heard = records
+        .iter()
+        .filter(|rec| rec.header.system_id == 1 && matches!(rec.msg, MavMessage::HEARTBEAT(_)))
+        .map(t_us)
+        .fold(f64::NAN, f64::max);
+    let first_land = records
+        .iter()
+        .find(|rec| is_land(&rec.msg))
+        .map(t_us)
+        .unwrap();
+    let silence = first_land - last_heard;
+    assert!(
+        (1.0..1.0 + 0.3).contains(&silence),
+        "fires ~1 s after silence: {silence} s"
+    );
 }
 
 /// Mocap stops mid-flight: after `mocap_max_age_s` the stale-mocap failsafe hands the
@@ -780,7 +798,10 @@ async fn forwarded_mocap_goes_on_after_the_hand_over_until_a_second_ctrl_c() {
         let mut settings = FlySettings::default();
         settings.fly.forward_after_handover_s = limit_s;
         // Ctrl-C 3 s in; the second 3 s after the first (the stop and its 1 s settle take
-        // about 1.2 s of them).
+        // about 1.2 s of them). The second stop's wall time, on the tlog's clock, is kept:
+        // the forwarding is measured against it, so a slow start or hand-over on a loaded
+        // machine shortens what is expected rather than failing.
+        let second_stop = unix_s() + 6.0;
         let f = fly_against_realtime(airborne(), settings, 3.0, |connect| FlyOptions {
             forward_mocap: true,
             stop_forwarding: Some(Box::pin(tokio::time::sleep(Duration::from_secs(6)))),
@@ -817,9 +838,17 @@ async fn forwarded_mocap_goes_on_after_the_hand_over_until_a_second_ctrl_c() {
         if limit_s > 0.0 {
             let fw = r.forwarded.expect("forwarding went on after the hand-over");
             assert_eq!(fw.ended, ForwardEnd::Stopped);
-            // From the hand-over (about 4.2 s in) to the second stop (6 s in), at the
-            // SITL's 200 Hz mocap.
-            assert!(fw.seconds > 1.0 && fw.seconds < 3.0, "{fw:?}");
+            // From the hand-over (about 4.2 s in, the last setpoint) to the second stop (6 s
+            // in), at the SITL's 200 Hz mocap.
+            let expected = second_stop - last_setpoint;
+            assert!(
+                expected > 0.3,
+                "the hand-over came {expected} s before the second stop"
+            );
+            assert!(
+                (fw.seconds - expected).abs() < 0.3,
+                "{fw:?}, expected {expected} s"
+            );
             assert!(fw.poses as f64 >= 0.8 * 200.0 * fw.seconds, "{fw:?}");
             // Those, and the ones of the wait for the controller's end after its last
             // setpoint (0.3 s here).
@@ -831,7 +860,13 @@ async fn forwarded_mocap_goes_on_after_the_hand_over_until_a_second_ctrl_c() {
             // Up to the second stop, without a gap.
             let gap = after.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
             assert!(gap < 0.1, "largest gap {gap} s");
-            ends.push(after.last().unwrap() - last_setpoint);
+            // ... and it ended at the second stop.
+            let end = after.last().unwrap();
+            assert!(
+                (end - second_stop).abs() < 0.2,
+                "last pose {end}, stop {second_stop}"
+            );
+            ends.push(end - last_setpoint);
         } else {
             assert!(r.forwarded.is_none(), "{:?}", r.forwarded);
             // The last poses forwarded at the controller's end, within 0.5 s of its last
@@ -840,7 +875,15 @@ async fn forwarded_mocap_goes_on_after_the_hand_over_until_a_second_ctrl_c() {
             assert!(span < 0.5, "forwarded {span} s after the last setpoint");
         }
     }
-    assert!(ends[0] > 1.0, "{ends:?}");
+    assert!(ends[0] > 0.3, "{ends:?}");
+}
+
+/// Now on the tlog's clock: seconds since the Unix epoch.
+fn unix_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64()
 }
 
 /// `[fly] tick_on = "sample"`: two real-time hovers side by side against fresh SITLs (200
