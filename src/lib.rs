@@ -17,6 +17,7 @@ pub mod config;
 pub mod demo;
 pub mod estimator;
 pub mod fly;
+pub mod identify;
 pub mod link;
 pub mod metrics;
 pub mod model;

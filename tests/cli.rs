@@ -172,3 +172,62 @@ fn control_prints_the_documented_keys() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--solver osqp: unknown QP solver"));
 }
+
+/// `slung identify` on a recorded flight: one JSON line with every parameter's value,
+/// standard error, interval and identifiability; identified.toml and the four fit figures
+/// under --out; identified.toml layers over the default config. A missing file is an
+/// error naming it.
+#[test]
+fn identify_writes_the_fragment_and_the_figures_and_prints_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("id");
+    let o = slung(&[
+        "identify",
+        "tests/data/flight.tlog",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8(o.stdout).unwrap();
+    assert_eq!(stdout.lines().count(), 1, "{stdout}");
+    let j: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    for key in [
+        "m_f",
+        "m_l",
+        "cable_length",
+        "drag_area",
+        "rate_tau",
+        "latency",
+    ] {
+        let e = &j[key];
+        for field in [
+            "value",
+            "std_error",
+            "ci95",
+            "unit",
+            "identifiable",
+            "reason",
+        ] {
+            assert!(e.get(field).is_some(), "{key}.{field} in {e}");
+        }
+    }
+    assert!(j["thrust"]["gain_n"]["identifiable"].as_bool().unwrap());
+    // This flight (figure-eight) reaches 0.8 m/s: the drag is named as not identifiable.
+    assert!(!j["drag_area"]["identifiable"].as_bool().unwrap());
+    for f in ["rates", "cable", "thrust", "drag"] {
+        for ext in ["png", "svg"] {
+            let p = out.join(format!("identify_{f}.{ext}"));
+            assert!(p.metadata().unwrap().len() > 1000, "{}", p.display());
+        }
+    }
+    let toml = std::fs::read_to_string(out.join("identified.toml")).unwrap();
+    let cfg = slung::config::Config::from_toml_str(&toml, "identified.toml").unwrap();
+    let l = j["cable_length"]["value"].as_f64().unwrap();
+    assert!((cfg.model.cable_length - l).abs() < 1e-4 && (l - 1.0).abs() < 0.01);
+
+    let o = slung(&["identify", "no-such.tlog"]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("cannot read no-such.tlog"), "{err}");
+}

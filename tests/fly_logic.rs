@@ -928,3 +928,55 @@ fn mocap_forwarding_after_the_hand_over_starts_and_ends_as_documented() {
     assert_eq!(done.seconds, 2.5);
     assert_eq!(done.poses, 0);
 }
+
+/// A load that never lifts (a cable longer than the config's, or too little thrust): at
+/// the top of the climb fly waits TAKEOFF_STALL_S for it, then holds and lands, saying
+/// why, instead of hovering over it for ever.
+#[test]
+fn a_load_that_never_lifts_fails_the_take_off_after_the_stall_time() {
+    use slung::fly::sequencer::TAKEOFF_STALL_S;
+    let start = Vector3::new(0.0, 0.0, 0.0);
+    let f = fly(start, 10.0, 120.0, &mut |_, o| {
+        // The load stays where it rests, on the ground under the vehicle.
+        o.load_position = Some(Vector3::new(0.0, 0.0, 0.0));
+        if let Some(x) = o.x.as_mut() {
+            x[idx::XL] = 0.0;
+            x[idx::YL] = 0.0;
+        }
+    });
+    let fs = fired(&f);
+    assert_eq!(fs.len(), 1, "{fs:?}");
+    let (t_fire, reason) = &fs[0];
+    let FailsafeReason::TakeoffStalled {
+        height_m,
+        top_m,
+        seconds,
+    } = reason
+    else {
+        panic!("{reason:?}");
+    };
+    let cfg = FlyConfig::default();
+    let p = Params::default();
+    assert!(
+        (top_m - (p.cable_length + cfg.lift_m)).abs() < 1e-6,
+        "{reason}"
+    );
+    assert!((height_m - top_m).abs() < 1e-6 && (seconds - TAKEOFF_STALL_S).abs() < 2.0 * TICK);
+    assert!(reason.to_string().contains("cable_length"), "{reason}");
+    // The climb to l + lift_m at climb_speed ends, then the wait.
+    let climb_end = f
+        .steps
+        .iter()
+        .find(|x| x.1.phase == Phase::Takeoff)
+        .map(|x| x.0)
+        .unwrap()
+        + top_m / cfg.climb_speed_m_s;
+    assert!(
+        (t_fire - climb_end - TAKEOFF_STALL_S).abs() < 0.5,
+        "{t_fire} {climb_end}"
+    );
+    let rq = requests(&f);
+    assert_eq!(rq[0].1, Request::HandOver(Handover::Hold));
+    assert_eq!(rq[1].1, Request::HandOver(Handover::Land));
+    assert_eq!(*f.phases.last().unwrap(), Phase::Done);
+}

@@ -20,7 +20,7 @@ pub struct ReplayArgs {
     /// Repeatable: later files override the keys of earlier ones.
     #[arg(long)]
     pub config: Vec<PathBuf>,
-    /// The reference: `figure8`, `hover`, or a CSV file. Default: the trajectory that
+    /// The reference: `figure8`, `hover`, `sysid`, or a CSV file. Default: the trajectory that
     /// `slung fly` recorded in the tlog, else the config's figure8. fly's tick records give
     /// its start; for other tlogs it is aligned by --t0 or by best fit.
     #[arg(long)]
@@ -48,6 +48,26 @@ pub struct ReplayArgs {
 }
 
 #[derive(Debug, Args)]
+pub struct IdentifyArgs {
+    /// The tlog: `slung fly --record`, or any with both bodies' ATT_POS_MOCAP, the
+    /// SET_ATTITUDE_TARGET setpoints and the autopilot's ATTITUDE.
+    pub file: PathBuf,
+    /// TOML configuration: the ids of the mocap bodies and the GCS, the nominal values to
+    /// compare with, the load area and the air density. Repeatable: later files override.
+    #[arg(long)]
+    pub config: Vec<PathBuf>,
+    /// Total mass of vehicle and load, m_F + m_L, from a scale [kg] (default: the config's).
+    #[arg(long)]
+    pub total_mass: Option<f64>,
+    /// Write identified.toml and the fit figures here (default `runs/identify`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print exactly one line of JSON instead of the text report.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
 pub struct DemoArgs {
     /// Controller: the constrained MPC (section 3) or the LQR baseline (section 4.1).
     #[arg(long, value_enum, default_value = "mpc")]
@@ -55,7 +75,7 @@ pub struct DemoArgs {
     /// QP solver backend for the MPC.
     #[arg(long, default_value = "riccati")]
     pub solver: String,
-    /// Reference of the tracking phase: `figure8`, `hover`, or a CSV file.
+    /// Reference of the tracking phase: `figure8`, `hover`, `sysid`, or a CSV file.
     #[arg(long, default_value = "figure8")]
     pub trajectory: String,
     /// Length of the tracking phase [s].
@@ -202,7 +222,7 @@ pub struct FlyArgs {
     /// pilot arms.
     #[arg(long)]
     pub arm: bool,
-    /// Reference: `figure8` (eq. 39), `hover`, or a CSV file of `t,x,y,z[,yaw]` rows.
+    /// Reference: `figure8` (eq. 39), `hover`, `sysid` (the identification flight, 60 s), or a CSV file of `t,x,y,z[,yaw]` rows.
     #[arg(long, default_value = "figure8")]
     pub trajectory: String,
     /// How long the trajectory is flown [s].
@@ -250,7 +270,7 @@ pub struct ControllerArgs {
     /// the default) or `clarabel` (general sparse interior point).
     #[arg(long, default_value = "riccati")]
     pub solver: String,
-    /// Reference: `figure8` (eq. 39), `hover`, or a CSV file of `t,x,y,z[,yaw]` rows.
+    /// Reference: `figure8` (eq. 39), `hover`, `sysid` (the identification flight, 60 s), or a CSV file of `t,x,y,z[,yaw]` rows.
     #[arg(long, default_value = "figure8")]
     pub trajectory: String,
     /// TOML configuration file (defaults: the paper's values, see config/default.toml).

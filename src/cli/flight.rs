@@ -123,6 +123,13 @@ pub(super) fn run_fly(a: FlyArgs) -> Result<(), CliError> {
     };
     let lqr = build_controller(cfg, ControllerKind::Lqr, &a.solver)?;
     init_logging();
+    if let Some(len) = trajectory.duration().filter(|len| a.duration + 1e-9 < *len) {
+        tracing::warn!(
+            "--duration {} s flies only part of the {} reference ({len} s): pass --duration {len}",
+            a.duration,
+            trajectory.name()
+        );
+    }
     let signing = a
         .signing
         .resolve(&cfg.signing, crate::link::signing::FLY_DEFAULT_LINK_ID)?;

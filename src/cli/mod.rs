@@ -12,7 +12,7 @@ mod offline;
 
 pub use args::*;
 use flight::{run_demo, run_fly, run_sitl};
-use offline::{run_control, run_replay, run_sim};
+use offline::{run_control, run_identify, run_replay, run_sim};
 
 use crate::config::{Config, LoadError};
 use crate::mpc::{self, reference, Controller, ControllerKind};
@@ -47,6 +47,10 @@ pub enum Command {
     /// Re-run the estimator and a controller on a recorded flight (.tlog), open loop, and
     /// report tracking, recomputed vs recorded commands, phases, failsafes and the link.
     Replay(ReplayArgs),
+    /// Identify the vehicle from a recorded flight (fly `--trajectory sysid` first): the
+    /// rate loop, cable length, load mass and drag, and the thrust map, with
+    /// uncertainties; writes identified.toml, a config fragment, and fit figures.
+    Identify(IdentifyArgs),
 }
 
 /// Why a command failed. Printed as one line naming what was wrong.
@@ -205,6 +209,7 @@ pub fn main() -> Result<(), CliError> {
         Some(Command::Fly(a)) => run_fly(a),
         Some(Command::Demo(a)) => run_demo(a),
         Some(Command::Replay(a)) => run_replay(a),
+        Some(Command::Identify(a)) => run_identify(a),
         None => run_demo(DemoArgs::default()),
     }
 }

@@ -307,3 +307,42 @@ pub(super) fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
     }
     Ok(())
 }
+
+pub(super) fn run_identify(a: IdentifyArgs) -> Result<(), CliError> {
+    use crate::identify::{self, IdentifyOptions};
+    let cfg = Config::load_all(&a.config)?;
+    let reader = crate::link::tlog::TlogReader::open(&a.file)
+        .map_err(|e| CliError::Usage(format!("cannot read {}: {e}", a.file.display())))?;
+    let (records, _) = reader.read_all();
+    let source = a.file.display().to_string();
+    let opts = IdentifyOptions {
+        total_mass: a.total_mass,
+        source: source.clone(),
+    };
+    let started = std::time::Instant::now();
+    let r =
+        identify::identify(&records, &cfg, &opts).map_err(|e| CliError::Usage(e.to_string()))?;
+    eprintln!(
+        "identify: {} records in {:.2} s",
+        records.len(),
+        started.elapsed().as_secs_f64()
+    );
+    let dir = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs/identify"));
+    std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
+    let toml_path = dir.join("identified.toml");
+    std::fs::write(&toml_path, r.to_toml(&cfg, &source)).map_err(io_err(&toml_path))?;
+    let mut files = vec![toml_path];
+    files.extend(r.write_figures(&dir).map_err(CliError::Controller)?);
+    if a.json {
+        println!("{}", r.to_json());
+        return Ok(());
+    }
+    print!("{}", r.summary());
+    for f in files {
+        println!("wrote {}", f.display());
+    }
+    Ok(())
+}

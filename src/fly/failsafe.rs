@@ -6,6 +6,7 @@
 //! | link lost | no autopilot HEARTBEAT within `session.link_timeout_s` | recorded; autopilot land requested (and repeated) |
 //! | solver | `max_consecutive_fallbacks` consecutive ticks on the last-resort fallback (the MPC's LQR, after `fallback_plan_s` of failed solves) or without a command | hold via the LQR at the current position, then autopilot land |
 //! | geofence | vehicle outside Table 1 z bounds or the configured xy box | autopilot hold, then land |
+//! | take-off stalled | the load still on the ground `TAKEOFF_STALL_S` (10 s) after the take-off's climb ended | autopilot hold, then land |
 //!
 //! Positions NED [m]; ages [s].
 
@@ -25,6 +26,13 @@ pub enum FailsafeReason {
     SolverFallbacks { n: u32 },
     /// The vehicle left the geofence.
     Geofence { position: [f64; 3], rule: String },
+    /// Take-off ended its climb to `top_m` height but the load stayed on the ground for
+    /// `seconds`, the vehicle at `height_m` [m].
+    TakeoffStalled {
+        height_m: f64,
+        top_m: f64,
+        seconds: f64,
+    },
 }
 
 impl fmt::Display for FailsafeReason {
@@ -43,6 +51,17 @@ impl fmt::Display for FailsafeReason {
                 f,
                 "geofence: vehicle at ({:.2}, {:.2}, {:.2}) m NED, {rule}",
                 position[0], position[1], position[2]
+            ),
+            FailsafeReason::TakeoffStalled {
+                height_m,
+                top_m,
+                seconds,
+            } => write!(
+                f,
+                "take-off: the load is still on the ground {seconds:.1} s after the climb to \
+                 {top_m:.2} m height (vehicle at {height_m:.2} m): the cable may be longer, the \
+                 load heavier or the thrust weaker than the config's ([model] cable_length, \
+                 m_l, [fly.thrust]; `slung identify` measures them)"
             ),
         }
     }

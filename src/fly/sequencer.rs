@@ -347,6 +347,10 @@ pub fn controller_state(x: &State, slack: bool) -> State {
 /// Height above its ground at which the vehicle counts as lifted off [m].
 const LIFTED_M: f64 = 0.1;
 
+/// How long take-off waits at the top of its climb for the load to lift before the
+/// take-off failsafe (hold, then land) [s].
+pub const TAKEOFF_STALL_S: f64 = 10.0;
+
 /// The flight sequencer. See the module doc.
 #[derive(Debug, Clone)]
 pub struct Sequencer {
@@ -376,6 +380,8 @@ pub struct Sequencer {
     /// once the vehicle is up at the hop's height), and the top of the climb (after it).
     takeoff_hop_to: Option<Vector3<f64>>,
     takeoff_climb_to: Option<Vector3<f64>>,
+    /// When the take-off's climb ended with the load still down [s].
+    climb_done_at: Option<f64>,
     /// Ctrl-C has been seen (a failsafe hold then hands over instead of waiting to land).
     shutdown: bool,
 }
@@ -414,6 +420,7 @@ impl Sequencer {
             airborne_at_engage: false,
             takeoff_hop_to: None,
             takeoff_climb_to: None,
+            climb_done_at: None,
             engage_hold: None,
             shutdown: false,
         }
@@ -717,6 +724,28 @@ impl Sequencer {
                     let from = self.ref_position(t, trajectory);
                     let seg = self.line(t, from, self.start, self.cfg.ramp_speed_m_s);
                     self.enter(t, Phase::Ramp, seg, &mut log);
+                } else if seg_done && self.takeoff_hop_to.is_none() {
+                    // At the top of the climb with the load still down: a cable longer
+                    // than `cable_length` + `lift_m`, or a thrust short of lifting it (a
+                    // heavier load or a weaker vehicle than the config's). Waiting would
+                    // hover forever: after TAKEOFF_STALL_S, hold and land, saying why.
+                    let since = *self.climb_done_at.get_or_insert(t);
+                    if t - since >= TAKEOFF_STALL_S {
+                        let reason = FailsafeReason::TakeoffStalled {
+                            height_m: -pos.z,
+                            top_m: -self.ref_position(t, trajectory).z,
+                            seconds: t - since,
+                        };
+                        tracing::warn!("failsafe: {reason}");
+                        let hold = Segment::Hold {
+                            p: pos,
+                            yaw: self.start_yaw,
+                        };
+                        self.enter(t, Phase::FailsafeHold, hold, &mut log);
+                        request = Some(Request::HandOver(Handover::Hold));
+                        self.failsafe = Some(reason.clone());
+                        fired = Some(reason);
+                    }
                 }
             }
             Phase::Ramp => {

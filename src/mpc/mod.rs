@@ -12,6 +12,7 @@ pub mod offset_free;
 pub mod problem;
 pub mod reference;
 pub mod riccati;
+pub mod sysid;
 
 pub use config::ControllerConfig;
 pub use controller::{Command, Controller, ControllerKind, Fallback, LqrController, SolveStatus};
@@ -20,3 +21,4 @@ pub use mpc_controller::MpcController;
 pub use offset_free::{OffsetFree, OffsetFreeConfig, OffsetTarget};
 pub use problem::{MpcProblem, Plan, QpSolver, SolveInfo};
 pub use reference::{CsvTrajectory, FigureEight, Hover, Reference};
+pub use sysid::Sysid;

@@ -322,6 +322,11 @@ pub fn from_spec(spec: &str) -> Result<Box<dyn Reference>, String> {
             }
             Ok(Box::new(h))
         }
+        "sysid" => {
+            let s: super::sysid::Sysid = serde_json::from_str(body).map_err(|e| bad(&e))?;
+            s.check().map_err(|e| bad(&e))?;
+            Ok(Box::new(s))
+        }
         "csv" => {
             #[derive(Deserialize)]
             struct Csv {
@@ -353,7 +358,8 @@ pub fn from_spec(spec: &str) -> Result<Box<dyn Reference>, String> {
     }
 }
 
-/// Build a reference from its command-line name: `figure8`, `hover`, or a path to a CSV.
+/// Build a reference from its command-line name: `figure8`, `hover`, `sysid` (the
+/// identification flight, centred on the hover position), or a path to a CSV.
 pub fn from_name(
     name: &str,
     figure8: &FigureEight,
@@ -362,6 +368,10 @@ pub fn from_name(
     match name {
         "figure8" | "figure-eight" => Ok(Box::new(*figure8)),
         "hover" => Ok(Box::new(*hover)),
+        "sysid" => Ok(Box::new(super::sysid::Sysid {
+            centre: hover.position,
+            ..Default::default()
+        })),
         path => Ok(Box::new(CsvTrajectory::from_file(Path::new(path))?)),
     }
 }

@@ -1,0 +1,284 @@
+//! The rigid-body fits of `slung identify`, on a 100 Hz grid of smoothed motion (see
+//! `smooth`), where the cable is taut:
+//! - **cable length** l: the mean vehicle–load distance;
+//! - **load drag** k_D = ½ ρ C_D A_L: the load's equation (eqs. 10–12) across the cable.
+//!   With n the unit vector from the vehicle to the load and P = I − n nᵀ,
+//!   P (a_L − g e₃) = −(k_D / m_L) P |v_L| v_L (the tension acts along n only; still air);
+//! - **thrust map and load mass ratio**: the vehicle's equation with the tension taken
+//!   from the load's, g e₃ − a_F = (f_T(u) / m_F) b₃ + ρ n nᵀ (a_L − g e₃ + β |v_L| v_L),
+//!   ρ = m_L / m_F, β = k_D / m_L, b₃ the body z axis in NED and u the normalised thrust
+//!   sent L before. Linear in ρ and in the coefficients of f_T / m_F. (Not the centre of
+//!   mass's equation: a_F's noise would sit in its response and in its regressor a_L − a_F
+//!   at once and pull the mass ratio towards 1. Here the regressor holds a_L only, whose
+//!   noise is small beside g.) Then μ = m_L / M = ρ / (1 + ρ) and f_T / M = (f_T / m_F) /
+//!   (1 + ρ): M itself (the scale's figure) only sets the units of f_T.
+//!
+//! Units SI; NED inertial, FRD body.
+
+use super::fit::{ols, ols_corrected, Estimate};
+use super::series::{Pose, Series};
+use super::smooth::{self, Motion};
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+
+/// The grid rate [Hz].
+pub const GRID_HZ: f64 = 100.0;
+/// The smallest smoothing half-width [s]: at 200 Hz and 1 mm noise, an acceleration noise
+/// of about 0.1 m/s² per point, and 1 % attenuation of a 0.5 Hz swing.
+pub const H_MIN: f64 = 0.1;
+/// The load speed from which the drag is taken as identifiable [m/s] (the 1.5).
+pub const DRAG_SPEED: f64 = 1.5;
+
+/// The smoothed motion of both bodies at one grid time, where both fit.
+#[derive(Debug, Clone)]
+pub struct GridPoint {
+    /// Time [s].
+    pub t: f64,
+    /// The vehicle.
+    pub f: Motion,
+    /// The load.
+    pub l: Motion,
+    /// Body z axis b₃ in NED (thrust acts along −b₃).
+    pub b3: Vector3<f64>,
+    /// The vehicle fit's acceleration kernel over the vehicle's poses.
+    pub kernel: smooth::Kernel,
+}
+
+fn positions(p: &[Pose]) -> (Vec<f64>, Vec<Vector3<f64>>) {
+    (
+        p.iter().map(|x| x.t).collect(),
+        p.iter().map(|x| x.r).collect(),
+    )
+}
+
+/// The grid over the vehicle's span, where both bodies' fits exist.
+pub fn grid(s: &Series) -> Vec<GridPoint> {
+    let (Some(a), Some(b)) = (s.vehicle.first(), s.vehicle.last()) else {
+        return Vec::new();
+    };
+    if s.load.len() < smooth::MIN_SAMPLES {
+        return Vec::new();
+    }
+    let (tf, rf) = positions(&s.vehicle);
+    let (tl, rl) = positions(&s.load);
+    let hf = smooth::half_width(tf.len(), b.t - a.t, H_MIN);
+    let hl = smooth::half_width(tl.len(), tl[tl.len() - 1] - tl[0], H_MIN);
+    let n = ((b.t - a.t) * GRID_HZ).floor().max(0.0) as usize;
+    let mut out = Vec::with_capacity(n);
+    for k in 0..n {
+        let t = a.t + k as f64 / GRID_HZ;
+        let (Some(f), Some(l), Some(kernel)) = (
+            smooth::fit(&tf, &rf, t, hf),
+            smooth::fit(&tl, &rl, t, hl),
+            smooth::kernel(&tf, t, hf),
+        ) else {
+            continue;
+        };
+        // Attitude: the nearer vehicle pose.
+        let j = tf.partition_point(|&x| x < t).min(tf.len() - 1);
+        let j = if j > 0 && (t - tf[j - 1]) < (tf[j] - t) {
+            j - 1
+        } else {
+            j
+        };
+        let b3 = s.vehicle[j].q * Vector3::z();
+        out.push(GridPoint {
+            t,
+            f,
+            l,
+            b3,
+            kernel,
+        });
+    }
+    out
+}
+
+/// Height above the ground (the load's lowest point while slack) below which the load
+/// may be on it [m].
+pub const GROUND_CLEARANCE: f64 = 0.1;
+
+/// The cable length and the mask of `grid` where the equations hold: the cable taut
+/// (distance within 5 % of the median, the load below the vehicle) and the load clear of
+/// the ground (more than [`GROUND_CLEARANCE`] above its lowest point while slack; no
+/// ground where the cable never went slack).
+pub fn cable(grid: &[GridPoint], config: f64) -> (Estimate, Vec<bool>) {
+    let d: Vec<f64> = grid.iter().map(|g| (g.l.r - g.f.r).norm()).collect();
+    if d.len() < 100 {
+        return (
+            Estimate::none(
+                "m",
+                Some(config),
+                format!(
+                    "only {} grid points with both bodies tracked (100 needed)",
+                    d.len()
+                ),
+            ),
+            vec![false; d.len()],
+        );
+    }
+    let mut sorted = d.clone();
+    sorted.sort_by(f64::total_cmp);
+    let med = sorted[sorted.len() / 2];
+    // The ground, where the flight shows it: the load's highest z (NED: its lowest point)
+    // while the cable is slack (a load resting at take-off or after touchdown). Within
+    // GROUND_CLEARANCE of it the ground's push is a force no equation here has.
+    let ground = grid
+        .iter()
+        .zip(&d)
+        .filter(|(_, &d)| d < 0.95 * med)
+        .map(|(g, _)| g.l.r.z)
+        .fold(
+            f64::INFINITY,
+            |a: f64, z| if a.is_finite() { a.max(z) } else { z },
+        );
+    let taut: Vec<bool> = grid
+        .iter()
+        .zip(&d)
+        .map(|(g, &d)| {
+            (d - med).abs() < 0.05 * med && g.l.r.z > g.f.r.z && g.l.r.z < ground - GROUND_CLEARANCE
+        })
+        .collect();
+    let v: Vec<f64> = d
+        .iter()
+        .zip(&taut)
+        .filter(|(_, &t)| t)
+        .map(|(d, _)| *d)
+        .collect();
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    // Neighbouring grid points share their smoothing window: count windows, not points.
+    let n_eff = (n / (2.0 * H_MIN * GRID_HZ)).max(1.0);
+    let why =
+        (v.len() < 100).then(|| format!("the cable was taut at only {} grid points", v.len()));
+    (
+        Estimate::new(mean, sd / n_eff.sqrt(), "m", Some(config), why),
+        taut,
+    )
+}
+
+/// β = k_D / m_L [1/m] from the load's equation across the cable, and the load's top speed
+/// [m/s]; rows where taut.
+pub fn drag_per_mass(grid: &[GridPoint], taut: &[bool], g: f64) -> (Option<(f64, f64)>, f64) {
+    let mut xs = Vec::new();
+    let mut ys = Vec::new();
+    let mut vmax = 0.0f64;
+    for (p, _) in grid.iter().zip(taut).filter(|(_, &t)| t) {
+        let n = (p.l.r - p.f.r).normalize();
+        let proj = Matrix3::identity() - n * n.transpose();
+        let v = p.l.v;
+        vmax = vmax.max(v.norm());
+        let x = -(proj * (v * v.norm()));
+        let y = proj * (p.l.a - Vector3::new(0.0, 0.0, g));
+        xs.extend_from_slice(x.as_slice());
+        ys.extend_from_slice(y.as_slice());
+    }
+    let x = DMatrix::from_column_slice(xs.len(), 1, &xs);
+    let y = DVector::from_column_slice(&ys);
+    let fit = ols(&x, &y, 3).map(|o| (o.beta[0], o.std_error[0]));
+    (fit, vmax)
+}
+
+/// The thrust map and mass-ratio regression.
+#[derive(Debug, Clone)]
+pub struct ThrustFit {
+    /// μ = m_L / M (M = m_F + m_L) and its standard error.
+    pub mu: (f64, f64),
+    /// Coefficients of f_T(u) / M, lowest order first from u¹ (k₁, or k₁ and k₂) and
+    /// their standard errors [m/s² per unit u^i].
+    pub k: Vec<(f64, f64)>,
+    /// Per row: (t [s], measured, predicted) of the z row of g − a_F, for the figure.
+    pub samples: Vec<(f64, f64, f64)>,
+    /// The normalised thrust's 5th and 95th percentiles [-].
+    pub u_range: (f64, f64),
+}
+
+/// Fit μ and f_T/M = Σ k_i u^i (i = 1..=order) over the taut grid points with a setpoint
+/// sent `lag` before; `beta` the load's k_D/m_L. See the module doc for the equation.
+pub fn thrust(
+    s: &Series,
+    grid: &[GridPoint],
+    taut: &[bool],
+    g: f64,
+    lag: f64,
+    beta: f64,
+    order: usize,
+) -> Option<ThrustFit> {
+    let mut rows: Vec<Vec<f64>> = Vec::new();
+    let mut ys: Vec<f64> = Vec::new();
+    let mut ts: Vec<f64> = Vec::new();
+    let mut us: Vec<f64> = Vec::new();
+    let mut noise_var: Vec<f64> = Vec::new();
+    let first = s.setpoints.first()?.t;
+    for (p, _) in grid.iter().zip(taut).filter(|(_, &t)| t) {
+        let Some(sp) = s.setpoint_at(p.t - lag) else {
+            continue;
+        };
+        // The kernel reaches H_MIN-ish either side: the whole window must be obeyed.
+        let (k0, k1) = (
+            s.vehicle[p.kernel.first].t,
+            s.vehicle[p.kernel.first + p.kernel.weights.len() - 1].t,
+        );
+        if p.t - lag - sp.t > 0.1 || p.t < first + 1.0 || !s.obeys_at(k0 - lag) || !s.obeys_at(k1) {
+            continue;
+        }
+        let u = sp.thrust;
+        let v = p.l.v;
+        let n = (p.l.r - p.f.r).normalize();
+        let ge3 = Vector3::new(0.0, 0.0, g);
+        // The tension per vehicle mass, along n, from the load's equation.
+        let rho_col = n * n.dot(&(p.l.a - ge3 + beta * v * v.norm()));
+        let y = ge3 - p.f.a;
+        // The thrust terms u^k b₃, averaged by the vehicle fit's kernel (as a_F is), with
+        // each pose's attitude and the thrust sent L before it.
+        let mut forcing = vec![Vector3::zeros(); order];
+        for (j, w) in p.kernel.weights.iter().enumerate() {
+            let pose = &s.vehicle[p.kernel.first + j];
+            let uj = s.setpoint_at(pose.t - lag).map_or(u, |sp| sp.thrust);
+            let b3 = pose.q * Vector3::z();
+            for (k, fk) in forcing.iter_mut().enumerate() {
+                *fk += *w * uj.powi(k as i32 + 1) * b3;
+            }
+        }
+        for i in 0..3 {
+            let mut row = vec![rho_col[i]];
+            row.extend(forcing.iter().map(|fk| fk[i]));
+            rows.push(row);
+            ys.push(y[i]);
+        }
+        ts.push(p.t);
+        us.push(u);
+        noise_var.push(p.l.a_noise_var);
+    }
+    let n = rows.len();
+    let cols = 1 + order;
+    let x = DMatrix::from_fn(n, cols, |i, j| rows[i][j]);
+    let y = DVector::from_column_slice(&ys);
+    // The load's acceleration noise sits in ρ's regressor (one axis of it: along n).
+    let mut noise = DMatrix::zeros(cols, cols);
+    noise[(0, 0)] = noise_var.iter().sum::<f64>();
+    let o = ols_corrected(&x, &y, 3, Some(&noise))?;
+    let pred = &x * &o.beta;
+    let samples = (0..n / 3)
+        .map(|k| (ts[k], ys[3 * k + 2], pred[3 * k + 2]))
+        .collect();
+    us.sort_by(f64::total_cmp);
+    let q = |p: f64| us[((us.len() - 1) as f64 * p).round() as usize];
+    // μ = ρ / (1 + ρ); f_T / M = k_F / (1 + ρ) (first-order errors, the covariance
+    // between ρ and k_F neglected).
+    let (rho, rho_se) = (o.beta[0], o.std_error[0]);
+    let mu = rho / (1.0 + rho);
+    let mu_se = rho_se / (1.0 + rho).powi(2);
+    Some(ThrustFit {
+        mu: (mu, mu_se),
+        k: (1..cols)
+            .map(|j| {
+                let k = o.beta[j] / (1.0 + rho);
+                let rel =
+                    ((o.std_error[j] / o.beta[j]).powi(2) + (rho_se / (1.0 + rho)).powi(2)).sqrt();
+                (k, (k * rel).abs())
+            })
+            .collect(),
+        samples,
+        u_range: (q(0.05), q(0.95)),
+    })
+}
