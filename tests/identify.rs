@@ -246,6 +246,41 @@ async fn a_hover_says_what_it_cannot_identify_and_why() {
     // The cable length needs no excitation.
     check("l", &r.cable_length, cfg.model.cable_length, 0.01);
 
+    // Damaged stamps (a vehicle pose dated 300 000 years on, one dated 0): dropped and
+    // said, the rest identified as before, in no longer than the records take.
+    let mut damaged = records.clone();
+    let mut hit = 0;
+    for rec in damaged.iter_mut() {
+        if let MavMessage::ATT_POS_MOCAP(d) = &mut rec.msg {
+            if rec.header.component_id == 1 {
+                hit += 1;
+                if hit == 500 {
+                    d.time_usec = u64::MAX / 2;
+                } else if hit == 900 {
+                    d.time_usec = 0;
+                }
+            }
+        }
+    }
+    let started = std::time::Instant::now();
+    let rd = identify(&damaged, &cfg, &IdentifyOptions::default()).unwrap();
+    let took = started.elapsed().as_secs_f64();
+    assert!(
+        rd.clock
+            .iter()
+            .any(|n| n.starts_with("2 mocap poses dropped")),
+        "{:?}",
+        rd.clock
+    );
+    assert!((rd.cable_length.value - r.cable_length.value).abs() < 1e-4);
+    assert!(
+        rd.counts.grid_points + 2 >= r.counts.grid_points,
+        "{:?} {:?}",
+        rd.counts,
+        r.counts
+    );
+    eprintln!("identify of the damaged hover: {took:.2} s");
+
     let no_load: Vec<TlogRecord> = records
         .iter()
         .filter(|r| !(matches!(r.msg, MavMessage::ATT_POS_MOCAP(_)) && r.header.component_id == 2))

@@ -50,7 +50,8 @@ fn positions(p: &[Pose]) -> (Vec<f64>, Vec<Vector3<f64>>) {
     )
 }
 
-/// The grid over the vehicle's span, where both bodies' fits exist.
+/// The grid over the vehicle's span (at its sample times, at most [`GRID_HZ`]), where both
+/// bodies' fits exist.
 pub fn grid(s: &Series) -> Vec<GridPoint> {
     let (Some(a), Some(b)) = (s.vehicle.first(), s.vehicle.last()) else {
         return Vec::new();
@@ -60,12 +61,17 @@ pub fn grid(s: &Series) -> Vec<GridPoint> {
     }
     let (tf, rf) = positions(&s.vehicle);
     let (tl, rl) = positions(&s.load);
-    let hf = smooth::half_width(tf.len(), b.t - a.t, H_MIN);
-    let hl = smooth::half_width(tl.len(), tl[tl.len() - 1] - tl[0], H_MIN);
-    let n = ((b.t - a.t) * GRID_HZ).floor().max(0.0) as usize;
-    let mut out = Vec::with_capacity(n);
-    for k in 0..n {
-        let t = a.t + k as f64 / GRID_HZ;
+    let hf = smooth::half_width(&tf, H_MIN);
+    let hl = smooth::half_width(&tl, H_MIN);
+    // At the vehicle's own sample times, at most GRID_HZ: the grid is bounded by the
+    // samples, whatever their stamps say (a damaged stamp far off cannot make it longer).
+    let mut out = Vec::with_capacity(tf.len().min(((b.t - a.t) * GRID_HZ) as usize + 1));
+    let mut last = f64::NEG_INFINITY;
+    for &t in &tf {
+        if t < last + 1.0 / GRID_HZ - 1e-9 {
+            continue;
+        }
+        last = t;
         let (Some(f), Some(l), Some(kernel)) = (
             smooth::fit(&tf, &rf, t, hf),
             smooth::fit(&tl, &rl, t, hl),

@@ -16,7 +16,8 @@
 //! the mocap's agree on it.
 //!
 //! Untrusted input: every value is checked finite (the link's decoders), poses whose
-//! stamp does not rise are dropped, and every loop is bounded by the number of records.
+//! stamp stands off its neighbours' trend (replay's rule) or does not rise are dropped,
+//! and every loop is bounded by the number of records.
 
 use crate::config::Config;
 use crate::link::messages::{self, Inbound};
@@ -75,6 +76,35 @@ pub struct Series {
     pub notes: Vec<String>,
 }
 
+/// The mocap records (by index) whose `time_usec` stands off its body's trend.
+fn off_trend_mocap(records: &[TlogRecord], cfg: &Config) -> Vec<bool> {
+    let fly = &cfg.fly;
+    let mut bodies: [(Vec<usize>, Vec<u64>); 2] = Default::default();
+    for (i, rec) in records.iter().enumerate() {
+        if let MavMessage::ATT_POS_MOCAP(d) = &rec.msg {
+            if rec.header.system_id as u8 != fly.mocap_system_id {
+                continue;
+            }
+            let b = if rec.header.component_id == fly.vehicle_component_id {
+                0
+            } else if rec.header.component_id == fly.load_component_id {
+                1
+            } else {
+                continue;
+            };
+            bodies[b].0.push(i);
+            bodies[b].1.push(d.time_usec);
+        }
+    }
+    let mut out = vec![false; records.len()];
+    for (idx, us) in &bodies {
+        for (i, off) in idx.iter().zip(crate::replay::stamps::off_trend(us)) {
+            out[*i] = off;
+        }
+    }
+    out
+}
+
 /// A record's own stamp [s] and the newest mocap stamp before it in the file [s].
 struct Stamped<T> {
     own: Option<f64>,
@@ -125,7 +155,12 @@ impl Series {
         let mut newest: Option<u64> = None;
         // (newest mocap stamp at arrival [µs], obeying) per autopilot heartbeat.
         let mut beats: Vec<(u64, bool)> = Vec::new();
-        for rec in records {
+        // A damaged stamp (a flipped byte the CRC let through) far off its neighbours'
+        // trend is dropped before anything uses it: one such stamp would otherwise end the
+        // rising stream, or date the setpoints after it. Per body, replay's rule.
+        let off = off_trend_mocap(records, cfg);
+        let mut dropped = 0usize;
+        for (i, rec) in records.iter().enumerate() {
             match &rec.msg {
                 MavMessage::ATT_POS_MOCAP(_) => {
                     let Ok(Some(Inbound::Mocap(m))) = messages::decode(&rec.header, &rec.msg)
@@ -133,6 +168,10 @@ impl Series {
                         continue;
                     };
                     if m.sysid != fly.mocap_system_id {
+                        continue;
+                    }
+                    if off[i] {
+                        dropped += 1;
                         continue;
                     }
                     let list = if m.compid == fly.vehicle_component_id {
@@ -206,6 +245,11 @@ impl Series {
             }
         }
         let mut out = Series::default();
+        if dropped > 0 {
+            out.notes.push(format!(
+                "{dropped} mocap poses dropped: their stamps stand off their neighbours' trend"
+            ));
+        }
         let Some(&(us0, _)) = vehicle.first() else {
             return out;
         };

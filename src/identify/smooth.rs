@@ -28,14 +28,18 @@ pub struct Motion {
 /// The fewest samples a window needs.
 pub const MIN_SAMPLES: usize = 7;
 
-/// The window half-width for a stream of `n` samples over `span` seconds [s]: at least
-/// `h_min`, and wide enough to hold about 12 samples.
-pub fn half_width(n: usize, span: f64, h_min: f64) -> f64 {
-    if n < 2 || span <= 0.0 {
+/// The window half-width for samples at times `t` (rising) [s]: at least `h_min`, and
+/// wide enough to hold about 12 samples at their median spacing (at most 1 s: a stream
+/// sparser than 6 Hz gives no accelerations worth fitting). The median, not the span: one
+/// damaged stamp cannot widen every window.
+pub fn half_width(t: &[f64], h_min: f64) -> f64 {
+    if t.len() < 2 {
         return h_min;
     }
-    let dt = span / (n - 1) as f64;
-    h_min.max(6.0 * dt)
+    let mut d: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+    d.sort_by(f64::total_cmp);
+    let dt = d[d.len() / 2];
+    h_min.max(6.0 * dt).min(1.0)
 }
 
 /// The acceleration kernel of one fit: `weights[j]` belongs to sample `first + j`; the
