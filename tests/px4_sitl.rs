@@ -10,10 +10,10 @@
 //!
 //! The firmware is found through `SLUNG_PX4_DIR` (the folder with `bin/px4` and `etc/`;
 //! `.ci/run` sets it to `../shared/px4`). Without it the tests print SKIPPED and pass,
-//! except under `CI`. Each test runs its own PX4 instance (`-i N`: its own ports), so the
-//! tests of this file run side by side. The test harness starts them in the order of their
-//! names on two threads: the long flight's name sorts first, so that the two short ones
-//! run one after the other beside it (73 s for all three; 98 s when it started third).
+//! except under `CI`. Each test runs its own PX4 instance (`-i N`: its own ports), but
+//! they fly one at a time (a lock): side by side on a 2-core CI machine, at twice real
+//! time, fly fell behind the vehicle's clock (ci-main35: 90 of 363 ticks late, the load's
+//! samples stale 0.517 s, a failsafe).
 //!
 //! - `slung_flies_the_real_px4_firmware` (about 75 s at speed 2): slung started 3 s after PX4 boots
 //!   waits for PX4's preflight checks (37–39 s) and says why, then three full sequences in
@@ -234,6 +234,16 @@ fn setup_with(
     Some((dir, h, mocap))
 }
 
+/// One PX4 flight at a time: each is fly against PX4 running at `speed()` × real time,
+/// whose ticks must keep up with the vehicle's clock. Three side by side on a 2-core CI
+/// machine left fly 90 of 363 ticks late at 2× and its load samples stale (ci-main35).
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Take the one-flight-at-a-time lock (a panicked holder does not poison the others).
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// PX4's offboard link for instance N sends to 127.0.0.1:14540 + N.
 fn vehicle_port(instance: u16) -> u16 {
     14540 + instance
@@ -241,6 +251,7 @@ fn vehicle_port(instance: u16) -> u16 {
 
 #[test]
 fn slung_flies_the_real_px4_firmware() {
+    let _one = one_at_a_time();
     const INSTANCE: u16 = 7;
     let Some((dir, h, mocap)) = setup(INSTANCE, &[]) else {
         return;
@@ -305,6 +316,7 @@ fn slung_flies_the_real_px4_firmware() {
 
 #[test]
 fn the_forwarded_mocap_is_what_px4s_ekf2_fuses() {
+    let _one = one_at_a_time();
     const INSTANCE: u16 = 8;
     // No GPS in EKF2, the height from vision: only the forwarded pose can place it. The
     // mocap frame's origin is 3 m south and 2 m east of the vehicle's start (the harness
@@ -386,6 +398,7 @@ const PX4_POSCTL: u64 = 3 << 16;
 
 #[test]
 fn when_slung_is_killed_px4_ends_as_its_defaults_say() {
+    let _one = one_at_a_time();
     // PX4's own offboard-loss failsafe with its defaults (COM_OF_LOSS_T 1 s,
     // COM_OBL_RC_ACT 0) and no RC: measured, as the README documents it. slung warns about
     // exactly this at engage (COM_OBL_RC_ACT = 0 is no hold without RC).
@@ -492,6 +505,7 @@ const PX4_AUTO_LOITER: u64 = (4 << 16) | (3 << 24);
 #[test]
 #[ignore]
 fn ctrl_c_holds_on_px4_on_the_forwarded_mocap() {
+    let _one = one_at_a_time();
     // At most 9: PX4's offboard link for instance N sends to 14540 + N only up to N = 9
     // (px4-rc.mavlink sends every instance above 9 to 14549, instance 9's port).
     const INSTANCE: u16 = 6;
