@@ -94,6 +94,7 @@ fn fly_with(
             load_position: Some(load),
             vehicle_age_s: 0.005,
             load_age_s: 0.005,
+            estimate_fault: None,
             fallback: false,
             session: session(active, handed),
         };
@@ -297,6 +298,40 @@ fn stale_mocap_holds_then_lands() {
     assert_eq!(rq[1].1, Request::HandOver(Handover::Land));
     assert!((rq[1].0 - rq[0].0 - cfg.failsafe_hold_s).abs() < 2.0 * TICK);
     assert!(f.phases.contains(&Phase::FailsafeHold) && f.phases.contains(&Phase::FailsafeLand));
+    assert_eq!(*f.phases.last().unwrap(), Phase::Done);
+}
+
+/// Samples keep arriving, but the estimator says its estimate is not to be flown on (the
+/// load observer diverged, or the cable is not the configured length): the same response
+/// as stale mocap, at the first such tick, with the estimator's words in the reason.
+#[test]
+fn an_estimate_fault_holds_then_lands_with_the_estimators_reason() {
+    use slung::estimator::EstimateFault;
+    let cfg = FlyConfig::default();
+    let fault = EstimateFault::LiftedTooLow {
+        height_m: 1.0,
+        cable_length_m: 1.3,
+    };
+    let f = track_with_fault(&mut |_, o| o.estimate_fault = Some(fault));
+    let fs = fired(&f);
+    assert_eq!(fs.len(), 1, "{fs:?}");
+    assert_eq!(fs[0].1, FailsafeReason::Estimate(fault));
+    assert!(
+        (fs[0].0 - 5.0).abs() < 1.5 * TICK,
+        "fires at once: {}",
+        fs[0].0
+    );
+    assert_eq!(
+        fs[0].1.to_string(),
+        "estimate: the load's weight came onto the vehicle 1.00 m above the ground, but \
+         [model] cable_length is 1.30 m: the cable is shorter than the config's, or the load \
+         lay more than 0.57 m beside the vehicle (the load is not tracked; `slung identify` \
+         measures l)"
+    );
+    let rq = requests(&f);
+    assert_eq!(rq[0].1, Request::HandOver(Handover::Hold));
+    assert_eq!(rq[1].1, Request::HandOver(Handover::Land));
+    assert!((rq[1].0 - rq[0].0 - cfg.failsafe_hold_s).abs() < 2.0 * TICK);
     assert_eq!(*f.phases.last().unwrap(), Phase::Done);
 }
 
@@ -572,6 +607,7 @@ fn shutdown_hands_over_to_the_configured_mode() {
         load_position: Some(load),
         vehicle_age_s: 0.0,
         load_age_s: 0.0,
+        estimate_fault: None,
         fallback: false,
         session: session(false, false),
     };
@@ -829,6 +865,7 @@ fn airborne_while_engaging_never_idles_even_when_the_load_touches_down() {
             load_position: Some(load),
             vehicle_age_s: 0.0,
             load_age_s: 0.0,
+            estimate_fault: None,
             fallback: false,
             session: session(t > 3.0, false),
         };
@@ -979,4 +1016,99 @@ fn a_load_that_never_lifts_fails_the_take_off_after_the_stall_time() {
     assert_eq!(rq[0].1, Request::HandOver(Handover::Hold));
     assert_eq!(rq[1].1, Request::HandOver(Handover::Land));
     assert_eq!(*f.phases.last().unwrap(), Phase::Done);
+}
+
+/// `vehicle_source = "autopilot"`: heights are above the take-off point. The autopilot's
+/// local z of the ground (PX4's EKF2 on SIH put it at +1.5 to +2.2 m NED) is learnt while
+/// it reports itself disarmed and frozen when it arms; x and y stay the autopilot's. Not
+/// with the load from mocap (the two frames must then agree), and not for a vehicle first
+/// seen armed, which fly says.
+#[test]
+fn the_autopilots_pose_is_taken_above_the_ground_it_stood_on() {
+    use mavlink::dialects::ardupilotmega::{MavState, MavType};
+    use slung::estimator::LoadSource;
+    use slung::fly::config::VehicleSource;
+    use slung::fly::intake::{Router, Taken};
+    use slung::link::messages::{
+        AttitudeInfo, AutopilotKind, HeartbeatInfo, Inbound, LocalPositionNed,
+    };
+    let fly = FlyConfig {
+        vehicle_source: VehicleSource::Autopilot,
+        ..Default::default()
+    };
+    let heartbeat = |armed: bool| {
+        Inbound::Heartbeat(HeartbeatInfo {
+            sysid: 1,
+            compid: 1,
+            autopilot: AutopilotKind::Px4,
+            vehicle_type: MavType::MAV_TYPE_QUADROTOR,
+            base_mode: if armed { 128 } else { 0 },
+            armed,
+            custom_mode: 0,
+            system_status: MavState::MAV_STATE_STANDBY,
+        })
+    };
+    // One pose: ATTITUDE, then LOCAL_POSITION_NED at the same boot time.
+    let pose = |r: &mut Router, ms: u32, p: [f64; 3]| -> Vector3<f64> {
+        let t = f64::from(ms) * 1e-3;
+        let att = Inbound::Attitude(AttitudeInfo {
+            sysid: 1,
+            time_boot_ms: ms,
+            euler: [0.0; 3],
+            q: [1.0, 0.0, 0.0, 0.0],
+            body_rates: [0.0; 3],
+        });
+        r.take(t, 1, &att, Some(1)).unwrap();
+        let lp = Inbound::LocalPosition(LocalPositionNed {
+            sysid: 1,
+            time_boot_ms: ms,
+            position_ned: p,
+            velocity_ned: [0.0; 3],
+        });
+        match r.take(t, 1, &lp, Some(1)) {
+            Ok(Some(Taken::Vehicle(v))) => v.position,
+            other => panic!("{other:?}"),
+        }
+    };
+    let mut r = Router::new(&fly, LoadSource::Observer);
+    // Before any heartbeat: the autopilot's z as it is.
+    assert_eq!(pose(&mut r, 1000, [0.1, 0.2, 2.0]).z, 2.0);
+    r.take(1.1, 1, &heartbeat(false), Some(1)).unwrap();
+    // Disarmed: on the ground, whatever its z drifts to.
+    assert_eq!(
+        pose(&mut r, 1200, [0.1, 0.2, 2.1]),
+        Vector3::new(0.1, 0.2, 0.0)
+    );
+    assert_eq!(pose(&mut r, 1300, [0.1, 0.2, 2.2]).z, 0.0);
+    assert_eq!(r.ground_z(), Some(2.2));
+    assert_eq!(r.take_note(), None);
+    // Armed: the ground stays where it was; 1.5 m up is z = -1.5.
+    r.take(1.4, 1, &heartbeat(true), Some(1)).unwrap();
+    let up = pose(&mut r, 5000, [0.3, 0.2, 0.7]);
+    assert!((up - Vector3::new(0.3, 0.2, -1.5)).norm() < 1e-12, "{up}");
+    let note = r.take_note().expect("a note at arming");
+    assert!(
+        note.contains("above the take-off point") && note.contains("+2.20 m"),
+        "{note}"
+    );
+    assert_eq!(r.take_note(), None, "once");
+    // Disarmed again (landed): it learns the new ground.
+    r.take(9.0, 1, &heartbeat(false), Some(1)).unwrap();
+    assert_eq!(pose(&mut r, 9100, [0.3, 0.2, 2.3]).z, 0.0);
+
+    // First seen armed (fly started in the air): no shift, and it says so.
+    let mut r = Router::new(&fly, LoadSource::Observer);
+    r.take(1.0, 1, &heartbeat(true), Some(1)).unwrap();
+    assert_eq!(pose(&mut r, 1100, [0.0, 0.0, 0.7]).z, 0.7);
+    let note = r.take_note().unwrap();
+    assert!(
+        note.contains("armed before fly saw it on the ground"),
+        "{note}"
+    );
+
+    // The load from mocap: both frames as sent.
+    let mut r = Router::new(&fly, LoadSource::Mocap);
+    r.take(1.0, 1, &heartbeat(false), Some(1)).unwrap();
+    assert_eq!(pose(&mut r, 1100, [0.0, 0.0, 2.2]).z, 2.2);
+    assert_eq!(r.ground_z(), None);
 }

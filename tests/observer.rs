@@ -208,7 +208,9 @@ fn a_cable_30_percent_longer_than_configured() {
         s.ticks_stale,
         r.ticks.len()
     );
-    // Load not tracked: nothing measures l; the loop must stay stable.
+    // Load not tracked, and the flight starts in the air (sim's hover): nothing measures l
+    // (the take-off's lift-off watch never arms; see the MAVLink test below); the loop must
+    // stay stable.
     cfg.estimator.load_source = LoadSource::Observer;
     let r = run(&cfg);
     let f = figures(&r);
@@ -216,6 +218,59 @@ fn a_cable_30_percent_longer_than_configured() {
     println!("observer: {:?}", r.sensors.unwrap().observer.unwrap());
     assert!(f.max_swing_deg < 15.0, "swing {:.1} deg", f.max_swing_deg);
     assert!(f.load_mm < 2.0 * PAPER_LOAD_MM, "load {:.2} mm", f.load_mm);
+}
+
+/// Over MAVLink, from the ground, the load not tracked: the config's cable is 30 % longer
+/// than the SITL's (1.3 m against 1.0 m). The load's weight comes onto the vehicle 1.0 m
+/// up, where the observer still believes it rests; the estimator's lift-off watch says so
+/// and fly's failsafe holds, then lands, instead of flying a pendulum it does not have.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_cable_30_percent_longer_than_configured_is_caught_at_take_off() {
+    use slung::fly::Phase;
+    let mut cfg = Config::default();
+    cfg.model.cable_length = 1.3;
+    cfg.estimator.load_source = LoadSource::Observer;
+    cfg.sitl.mocap.track_load = false;
+    assert_eq!(cfg.sitl.params.cable_length, 1.0);
+    let r = demo_lockstep(&cfg).await;
+    let reason = r.report.failsafe.clone().unwrap_or_default();
+    println!(
+        "config l 1.3 m, plant 1.0 m, load not tracked: {reason}; phases {:?}; load lifted to {:.2} m",
+        r.report.phases, r.max_load_height_m
+    );
+    assert!(
+        reason.starts_with("estimate: the load's weight came onto the vehicle")
+            && reason.contains("cable_length is 1.30 m"),
+        "{reason}"
+    );
+    // The weight came on with the vehicle 1.0 m up (the load rests 0.3 m beside it:
+    // √(1 − 0.3²) = 0.95 m), caught within the watch's 0.2 s.
+    let h: f64 = reason
+        .split("vehicle ")
+        .nth(1)
+        .and_then(|s| s.split(" m above").next())
+        .and_then(|s| s.parse().ok())
+        .expect("a height in the reason");
+    assert!((0.9..1.1).contains(&h), "lift-off height {h} m");
+    let phases: Vec<Phase> = r.report.phases.iter().map(|p| p.1).collect();
+    let i = phases.iter().position(|p| *p == Phase::Takeoff).unwrap();
+    assert_eq!(
+        &phases[i..],
+        &[
+            Phase::Takeoff,
+            Phase::FailsafeHold,
+            Phase::FailsafeLand,
+            Phase::Done
+        ],
+        "{:?}",
+        r.report.phases
+    );
+    assert!(r.disarmed, "landed and disarmed");
+    assert!(
+        r.max_load_height_m < 0.3,
+        "no fly-away with a load it does not model: lifted to {:.2} m",
+        r.max_load_height_m
+    );
 }
 
 /// `slung demo --lockstep` with `cfg`: the built-in SITL and fly on loopback UDP, the

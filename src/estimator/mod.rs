@@ -26,10 +26,14 @@
 //! With `load_source = "observer"` (or `model_filter`), the state comes instead from the
 //! model-based observer of [`observer`]: an EKF on the 13 states, walked through the same
 //! command history and fed every sample the tracks accept (the vehicle's only, when the
-//! load is not tracked). The tracks still screen and gate; the observer's divergence test
-//! and a tracked load that keeps hanging nearer than l (the configured cable length is
-//! wrong) turn the estimate stale. Files: `types.rs` (samples, verdicts, the estimate),
-//! `track.rs` (one body's track), `observer.rs` (the EKF), this file (the two together).
+//! load is not tracked). The tracks still screen and gate. The estimate turns stale, with
+//! an [`EstimateFault`] that says why (`slung fly`'s failsafe shows it), when the
+//! observer's divergence test fails, when a tracked load keeps hanging nearer than l, and
+//! when an untracked load's weight comes onto the vehicle lower at take-off than a cable
+//! of length l allows (both: the configured cable length is wrong). Files: `types.rs`
+//! (samples, verdicts, the estimate), `track.rs` (one body's track), `observer.rs` (the
+//! EKF), `observe.rs` (the estimator's side of the EKF, its faults), this file (the
+//! tracks and the prediction).
 //!
 //! Everything is pure: time is always an argument, never read from a clock. No update
 //! allocates (fixed-size ring buffers).
@@ -49,6 +53,7 @@
 pub mod attitude;
 pub mod config;
 pub mod filter;
+mod observe;
 pub mod observer;
 mod track;
 mod types;
@@ -57,8 +62,8 @@ pub use attitude::{euler_from_quaternion, quaternion_angle, quaternion_from_eule
 pub use config::{CableCheck, Differentiator, EstimatorConfig, LoadSource};
 pub use observer::{Observer, ObserverNoise};
 pub use types::{
-    BodyStats, Estimate, Health, Intake, LoadSample, ObserverStats, RatesSource, Stats,
-    VehicleSample,
+    BodyStats, Estimate, EstimateFault, Health, Intake, LoadSample, ObserverStats, RatesSource,
+    Stats, VehicleSample,
 };
 
 use crate::model::{self, idx, Input, Params, State};
@@ -95,13 +100,18 @@ pub struct Estimator {
     /// The model-based observer, once started (only with `cfg.uses_observer()`).
     obs: Option<Observer>,
     obs_stats: ObserverStats,
-    /// The observer's divergence test failed: the estimate stays stale until a reset.
-    obs_diverged: bool,
+    /// A latched fault of the observer (its divergence test failed, or the untracked load
+    /// lifted too low): the estimate stays stale until a reset.
+    obs_fault: Option<EstimateFault>,
     /// A load sample newer than the observer, waiting for the vehicle (time [s], NED [m]).
     pending_load: Option<(f64, [f64; 3])>,
     /// Time of the last load sample that hung at cable length or rested on the ground
     /// (NEG_INFINITY before the first load sample) [s].
     load_plausible_at: f64,
+    /// Distance between vehicle and load at the last load sample that was not so [m].
+    load_implausible_m: f64,
+    /// The take-off's lift-off watch (untracked load): see [`observe`].
+    liftoff: observe::LiftoffWatch,
 }
 
 /// Standard deviation of the vehicle's and the load's velocity when the observer starts [m/s].
@@ -128,9 +138,11 @@ impl Estimator {
             intakes: 0,
             obs: None,
             obs_stats: ObserverStats::default(),
-            obs_diverged: false,
+            obs_fault: None,
             pending_load: None,
             load_plausible_at: f64::NEG_INFINITY,
+            load_implausible_m: f64::NAN,
+            liftoff: observe::LiftoffWatch::default(),
         })
     }
 
@@ -154,9 +166,11 @@ impl Estimator {
             intakes: self.intakes,
             obs: None,
             obs_stats: ObserverStats::default(),
-            obs_diverged: false,
+            obs_fault: None,
             pending_load: None,
             load_plausible_at: f64::NEG_INFINITY,
+            load_implausible_m: f64::NAN,
+            liftoff: observe::LiftoffWatch::default(),
         };
     }
 
@@ -301,16 +315,24 @@ impl Estimator {
         };
         if plausible || self.load_plausible_at == f64::NEG_INFINITY {
             self.load_plausible_at = t;
+        } else if let Some(r) = vehicle {
+            self.load_implausible_m = dist(&r, pos);
         }
     }
 
     /// The load, tracked, has hung nearer the vehicle than the configured cable length l,
     /// off the ground, for longer than `max_slack_s` at `t` [s]: l is wrong (or the cable
     /// caught). The estimate is then stale, the failsafe's cue.
-    pub fn cable_mismatch(&self, t: f64) -> bool {
-        self.cfg.load_source != LoadSource::Observer
-            && self.load.last_accepted - self.load_plausible_at > self.cfg.max_slack_s
-            && t >= self.load.last_accepted
+    pub fn cable_mismatch(&self, t: f64) -> Option<EstimateFault> {
+        let seconds = self.load.last_accepted - self.load_plausible_at;
+        (self.cfg.load_source != LoadSource::Observer
+            && seconds > self.cfg.max_slack_s
+            && t >= self.load.last_accepted)
+            .then_some(EstimateFault::TrackedCableShort {
+                distance_m: self.load_implausible_m,
+                cable_length_m: self.params.cable_length,
+                seconds,
+            })
     }
 
     /// Record the command u = (p, q, r, f_T) [rad/s, N] sent at `t` [s]; it acts from
@@ -439,220 +461,6 @@ impl Estimator {
         }
     }
 
-    /// Whether the observer runs without a load measurement.
-    fn observer_only(&self) -> bool {
-        self.cfg.load_source == LoadSource::Observer
-    }
-
-    /// A hanging load is impossible: the vehicle is less than l above the ground (plus
-    /// [`RESTING_HEIGHT_M`]), so the load rests on it (observer without a load measurement).
-    fn load_must_rest(&self, x: &State) -> bool {
-        -x[idx::Z] < self.params.cable_length + RESTING_HEIGHT_M
-    }
-
-    /// Start the observer at `t` from the tracks: the vehicle as measured, the load as
-    /// measured or, without a load measurement, hanging below the vehicle.
-    fn start_observer(&mut self, t: f64) {
-        let Some(v) = self.vehicle.at(t) else { return };
-        let load = if self.observer_only() {
-            None
-        } else if self.load.initialised {
-            match self.load.at(t) {
-                Some(l) => Some(l),
-                None => return,
-            }
-        } else {
-            return;
-        };
-        let mut x = State::zeros();
-        Self::put_vehicle(&mut x, &v);
-        let c = &self.cfg;
-        let mut sigma = State::zeros();
-        for i in [idx::X, idx::Y, idx::Z, idx::XL, idx::YL] {
-            sigma[i] = c.position_sigma;
-        }
-        for i in [idx::U, idx::V, idx::W, idx::UL, idx::VL] {
-            sigma[i] = OBSERVER_INIT_VEL_SIGMA;
-        }
-        for i in [idx::PHI, idx::THETA, idx::PSI] {
-            sigma[i] = c.attitude_sigma;
-        }
-        let sd = c.observer_disturbance_sigma;
-        let mut o = match load {
-            Some(l) => {
-                Self::put_load(&mut x, &l);
-                Observer::new(t, x, &sigma, sd)
-            }
-            None => {
-                let mut o = Observer::new(t, x, &sigma, sd);
-                let s = c.observer_init_load_sigma;
-                o.hang_load_below(s, s * self.params.swing_frequency());
-                o
-            }
-        };
-        self.settle_load(&mut o, t);
-        self.obs = Some(o);
-        self.obs_stats.starts += 1;
-    }
-
-    /// The standard deviations [m, m/s] of a load carried below the vehicle while it rests:
-    /// measured, the next taut sample corrects it; unmeasured, it may lie anywhere the
-    /// cable reaches when it lifts (`observer_liftoff_load_sigma`, swinging at the
-    /// pendulum's frequency).
-    fn resting_sigma(&self) -> (f64, f64) {
-        if self.observer_only() {
-            let s = self.cfg.observer_liftoff_load_sigma;
-            (s, s * self.params.swing_frequency())
-        } else {
-            (self.cfg.position_sigma, OBSERVER_INIT_VEL_SIGMA)
-        }
-    }
-
-    /// Tell the observer whether the load rests at `t` and, if it does, carry it below the
-    /// vehicle. Returns whether it rests.
-    fn settle_load(&self, o: &mut Observer, t: f64) -> bool {
-        o.set_load_resting(
-            self.slack_for_observer(&o.x, t),
-            self.cfg.observer_disturbance_sigma,
-        );
-        if o.load_resting {
-            let (sp, sv) = self.resting_sigma();
-            o.hang_load_below(sp, sv);
-        }
-        o.load_resting
-    }
-
-    /// Whether the cable is slack at `t` for the observer's state `x`: from the load's
-    /// measurement where there is one, else from the vehicle's height.
-    fn slack_for_observer(&self, x: &State, t: f64) -> bool {
-        if self.observer_only() {
-            return self.load_must_rest(x);
-        }
-        match self.load.at(t) {
-            Some(l) => self.slack(x, &l),
-            None => false,
-        }
-    }
-
-    /// Bring the observer to `t` [s] through the command history. False (and counted) when
-    /// `t` is before the observer's time.
-    fn observer_to(&mut self, o: &mut Observer, t: f64) -> bool {
-        if t < o.t - 1e-9 {
-            self.obs_stats.out_of_sequence += 1;
-            return false;
-        }
-        if t > o.t {
-            let noise = self.cfg.observer_noise();
-            let p = self.params;
-            self.walk(o.t, t, |u, h| {
-                o.step(&p, u, h, &noise);
-                o.stand_on_ground();
-            });
-            o.t = t;
-        }
-        true
-    }
-
-    /// Fuse the vehicle sample just accepted at `t` (`initialised`: its track restarted).
-    fn observe_vehicle(&mut self, t: f64, initialised: bool) {
-        let Some(mut o) = self.obs.take() else {
-            self.start_observer(t);
-            return;
-        };
-        // The vehicle's track restarted (lost, or a long gap): its new samples need not
-        // agree with the observer's prediction, so the observer starts again too. So it
-        // does after more than OBSERVER_MAX_WALK_S without a vehicle sample (the track
-        // restarts after `reinit_after_gap` already), which bounds every walk of the
-        // observer below to OBSERVER_MAX_WALK_S / predict_step steps, whatever the config.
-        if initialised || t - o.t > OBSERVER_MAX_WALK_S {
-            self.start_observer(t);
-            return;
-        }
-        if let Some((tl, pl)) = self.pending_load.take_if(|p| p.0 <= t) {
-            self.obs = Some(o);
-            self.fuse_load(tl, pl);
-            let Some(next) = self.obs.take() else {
-                self.start_observer(t);
-                return;
-            };
-            o = next;
-        }
-        if self.observer_to(&mut o, t) {
-            let noise = self.cfg.observer_noise();
-            // The test runs while the load hangs: on the ground and while the load rests
-            // (the model knows neither), it starts again.
-            let hanging = !self.slack_for_observer(&o.x, t);
-            o.update_vehicle(
-                &self.vehicle.last_pos,
-                &self.vehicle.euler,
-                &noise,
-                self.cfg.observer_nis_window_s,
-                hanging,
-            );
-            self.obs_stats.vehicle_updates += 1;
-            self.settle_load(&mut o, t);
-            let window = self.cfg.observer_nis_window_s;
-            if o.tested(window) {
-                self.obs_stats.nis_mean_max = self.obs_stats.nis_mean_max.max(o.nis_mean);
-                self.obs_stats.bias_max = self.obs_stats.bias_max.max(o.bias_score());
-            }
-            self.obs_stats.disturbance_max = self.obs_stats.disturbance_max.max(o.d.norm());
-            if !self.obs_diverged
-                && (o.diverged(
-                    self.cfg.observer_nis_limit,
-                    self.cfg.observer_bias_limit,
-                    window,
-                ) || (hanging && o.d.norm() > self.cfg.observer_max_disturbance))
-            {
-                self.obs_diverged = true;
-                self.obs_stats.divergences += 1;
-            }
-        }
-        if o.is_sane() {
-            self.obs = Some(o);
-        } else {
-            // Non-finite: count it as a divergence and start again from the tracks.
-            self.obs_diverged = true;
-            self.obs_stats.divergences += 1;
-            self.start_observer(t);
-        }
-    }
-
-    /// Fuse the load sample just accepted at `t` (load measured by mocap).
-    fn observe_load(&mut self, t: f64) {
-        let pos = self.load.last_pos;
-        let Some(o) = self.obs.as_ref() else {
-            // The observer starts on a vehicle sample, once the load is known.
-            return;
-        };
-        if t > o.t + 1e-9 {
-            // Newer than the newest vehicle sample (an unstamped payload sample dated by
-            // its arrival, say): fused once a vehicle sample reaches its time, so that the
-            // vehicle's samples stay in order.
-            self.pending_load = Some((t, pos));
-            return;
-        }
-        self.fuse_load(t, pos);
-    }
-
-    /// Fuse the load position `pos` (NED [m]) measured at `t` [s] ≤ the observer's time
-    /// (or equal to it after [`Self::observer_to`]).
-    fn fuse_load(&mut self, t: f64, pos: [f64; 3]) {
-        let Some(mut o) = self.obs.take() else { return };
-        // A resting load is carried below the vehicle, not fused.
-        if self.observer_to(&mut o, t) && !self.settle_load(&mut o, t) {
-            let noise = self.load_cfg.observer_noise();
-            o.update_load(&self.params, &pos, &noise);
-            self.obs_stats.load_updates += 1;
-        }
-        if o.is_sane() {
-            self.obs = Some(o);
-        } else {
-            self.obs_diverged = true;
-            self.obs_stats.divergences += 1;
-        }
-    }
-
     fn put_vehicle(x: &mut State, v: &Post) {
         x[idx::X] = v.pos[0];
         x[idx::Y] = v.pos[1];
@@ -765,7 +573,8 @@ impl Estimator {
         let vehicle_age = t_now - tv;
         let load_age = t_now - tl;
         let mut health = self.health_of(vehicle_age).max(self.health_of(load_age));
-        if self.cable_mismatch(t_now) {
+        let fault = self.cable_mismatch(t_now);
+        if fault.is_some() {
             health = Health::Stale;
         }
         let (omega, rates_source) = self.rates_at(t_now, t_target);
@@ -783,6 +592,7 @@ impl Estimator {
             cable_taut: self.load.taut,
             load_covariance: None,
             disturbance: None,
+            fault,
         })
     }
 
@@ -808,76 +618,5 @@ impl Estimator {
                 None => (Vector3::zeros(), RatesSource::None),
             },
         }
-    }
-
-    /// [`Self::estimate`] from the model-based observer: its state at its time (the
-    /// newest fused sample), forward-predicted like the tracks' state.
-    fn estimate_observer(&self, o: &Observer, t_now: f64, t_apply: f64) -> Option<Estimate> {
-        let t1 = o.t;
-        let mut x = o.x;
-        let load_now = if self.observer_only() {
-            None
-        } else {
-            Some(self.load.at(t1)?)
-        };
-        let slack = match &load_now {
-            Some(l) => self.slack(&x, l),
-            None => self.load_must_rest(&x),
-        };
-        if slack {
-            Self::hang_below(&mut x);
-        }
-        let mut x_meas = x;
-        let t_target = self.target_time(t1, t_apply);
-        let a_ext = o.external_acceleration(&self.params, slack);
-        let mut x_pred = if t_target > t1 {
-            self.propagate_ext(x, &a_ext, t1, t_target)
-        } else {
-            x
-        };
-        if let (true, Some(l)) = (slack, &load_now) {
-            Self::put_load(&mut x_meas, l);
-            Self::put_load(&mut x_pred, l);
-        }
-        if !x_pred.iter().chain(x_meas.iter()).all(|c| c.is_finite()) {
-            return None;
-        }
-        let vehicle_age = t_now - self.vehicle.last_accepted;
-        let load_age = match load_now {
-            Some(_) => t_now - self.load.last_accepted,
-            None => vehicle_age,
-        };
-        let mut health = self.health_of(vehicle_age).max(self.health_of(load_age));
-        if self.obs_diverged || self.cable_mismatch(t_now) {
-            health = Health::Stale;
-        }
-        let (omega, rates_source) = self.rates_at(t_now, t_target);
-        Some(Estimate {
-            x: x_pred,
-            t: t_target,
-            x_meas,
-            t_meas: t1,
-            omega,
-            rates_source,
-            health,
-            vehicle_age,
-            load_age,
-            load_position: match &load_now {
-                Some(l) => Vector3::from(l.pos),
-                None => model::load_position(&self.params, &x_meas),
-            },
-            cable_taut: match load_now {
-                Some(_) => self.load.taut,
-                None => !slack,
-            },
-            load_covariance: Some(o.load_covariance()),
-            disturbance: Some(o.d),
-        })
-    }
-
-    /// Whether the observer's divergence test has failed (the estimate is stale until
-    /// [`Self::reset`]).
-    pub fn observer_diverged(&self) -> bool {
-        self.obs_diverged
     }
 }

@@ -78,6 +78,86 @@ pub enum Health {
     Stale,
 }
 
+/// Why the estimate is not to be flown on although samples arrive: the failsafe's cue in
+/// `slung fly`, as for stale mocap (the estimate is then [`Health::Stale`]). Lengths [m],
+/// times [s], accelerations [m/s²].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EstimateFault {
+    /// The model-based observer's divergence test failed: the model does not explain the
+    /// vehicle's motion under the commands sent; or its state went non-finite (all three
+    /// NaN). Latched until [`super::Estimator::reset`].
+    ObserverDiverged {
+        /// Weighted mean NIS per degree of freedom of the vehicle updates [-].
+        nis_mean: f64,
+        /// Largest bias of the normalised innovations, in standard deviations [-].
+        bias: f64,
+        /// |d| of the disturbance estimate [m/s²].
+        disturbance: f64,
+    },
+    /// The tracked load has hung `distance_m` from the vehicle, nearer than the configured
+    /// cable length, off the ground, for `seconds`: l is wrong, or the cable caught.
+    TrackedCableShort {
+        /// Distance between vehicle and load at the last such sample [m].
+        distance_m: f64,
+        /// `[model] cable_length` [m].
+        cable_length_m: f64,
+        /// How long the load has hung so [s].
+        seconds: f64,
+    },
+    /// The load is not tracked, and its weight came onto the vehicle at take-off with the
+    /// vehicle `height_m` above the ground, below 0.9 of the configured cable length
+    /// (latched until [`super::Estimator::reset`]; see `estimator/observe.rs`).
+    LiftedTooLow {
+        /// The vehicle's height above the ground when the load's weight came on [m].
+        height_m: f64,
+        /// `[model] cable_length` [m].
+        cable_length_m: f64,
+    },
+}
+
+impl std::fmt::Display for EstimateFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            EstimateFault::ObserverDiverged { nis_mean, .. } if nis_mean.is_nan() => {
+                write!(f, "the load observer's state went non-finite")
+            }
+            EstimateFault::ObserverDiverged {
+                nis_mean,
+                bias,
+                disturbance,
+            } => write!(
+                f,
+                "the load observer diverged: the model does not explain the vehicle's motion \
+                 (mean NIS per dof {nis_mean:.1}, innovation bias {bias:.1} sigma, |d_z| \
+                 {disturbance:.2} m/s^2; [estimator] observer_nis_limit, observer_bias_limit, \
+                 observer_max_disturbance)"
+            ),
+            EstimateFault::TrackedCableShort {
+                distance_m,
+                cable_length_m,
+                seconds,
+            } => write!(
+                f,
+                "the tracked load has hung {distance_m:.2} m from the vehicle, off the ground, \
+                 for {seconds:.1} s, but [model] cable_length is {cable_length_m:.2} m: the \
+                 cable is shorter than the config's, or caught"
+            ),
+            EstimateFault::LiftedTooLow {
+                height_m,
+                cable_length_m,
+            } => write!(
+                f,
+                "the load's weight came onto the vehicle {height_m:.2} m above the ground, \
+                 but [model] cable_length is {cable_length_m:.2} m: the cable is shorter than \
+                 the config's, or the load lay more than {beside:.2} m beside the vehicle (the \
+                 load is not tracked; `slung identify` measures l)",
+                beside = cable_length_m
+                    * (1.0 - super::observe::LIFTOFF_MIN_HEIGHT_RATIO.powi(2)).sqrt()
+            ),
+        }
+    }
+}
+
 /// Where the body rates of an [`Estimate`] come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RatesSource {
@@ -260,4 +340,7 @@ pub struct Estimate {
     /// With the model-based observer: the disturbance estimate d at `t_meas`, an external
     /// acceleration of the vehicle, NED [m/s²].
     pub disturbance: Option<Vector3<f64>>,
+    /// Why the estimate is not to be flown on although samples arrive (`health` is then
+    /// [`Health::Stale`]); `None` otherwise.
+    pub fault: Option<EstimateFault>,
 }

@@ -263,6 +263,7 @@ pub(super) fn control_loop(
             load_position: est.map(|e| e.load_position),
             vehicle_age_s: est.map(|e| e.vehicle_age).unwrap_or(f64::INFINITY),
             load_age_s: est.map(|e| e.load_age).unwrap_or(f64::INFINITY),
+            estimate_fault: est.and_then(|e| e.fault),
             fallback: last_fallback,
             session: view.session,
         };

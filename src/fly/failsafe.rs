@@ -3,6 +3,7 @@
 //! | rule | trigger | response (in [`super::sequencer`]) |
 //! |---|---|---|
 //! | stale mocap | newest vehicle or load sample older than `mocap_max_age_s` | autopilot hold, then land after `failsafe_hold_s` |
+//! | estimate | the estimator's [`EstimateFault`]: the load observer diverged, or the configured cable length is wrong (a tracked load hanging nearer than l; an untracked load lifting too low at take-off) | autopilot hold, then land |
 //! | link lost | no autopilot HEARTBEAT within `session.link_timeout_s` | recorded; autopilot land requested (and repeated) |
 //! | solver | `max_consecutive_fallbacks` consecutive ticks on the last-resort fallback (the MPC's LQR, after `fallback_plan_s` of failed solves) or without a command | hold via the LQR at the current position, then autopilot land |
 //! | geofence | vehicle outside Table 1 z bounds or the configured xy box | autopilot hold, then land |
@@ -11,6 +12,7 @@
 //! Positions NED [m]; ages [s].
 
 use super::config::FlyConfig;
+use crate::estimator::EstimateFault;
 use crate::model::Limits;
 use nalgebra::Vector3;
 use std::fmt;
@@ -20,6 +22,8 @@ use std::fmt;
 pub enum FailsafeReason {
     /// No fresh mocap sample of `body` for `age_s`.
     StaleMocap { body: &'static str, age_s: f64 },
+    /// Samples arrive, but the estimator says the estimate is not to be flown on.
+    Estimate(EstimateFault),
     /// No autopilot heartbeat for `silent_s`.
     LinkLost { silent_s: f64 },
     /// `n` consecutive solver fallbacks.
@@ -41,6 +45,7 @@ impl fmt::Display for FailsafeReason {
             FailsafeReason::StaleMocap { body, age_s } => {
                 write!(f, "stale mocap: no {body} sample for {age_s:.3} s")
             }
+            FailsafeReason::Estimate(fault) => write!(f, "estimate: {fault}"),
             FailsafeReason::LinkLost { silent_s } => {
                 write!(f, "link lost: no autopilot heartbeat for {silent_s:.2} s")
             }
@@ -74,6 +79,8 @@ pub struct FailsafeInput {
     pub vehicle_age_s: f64,
     /// Age of the newest load mocap sample [s] (∞ if none).
     pub load_age_s: f64,
+    /// The estimator's fault, if any ([`crate::estimator::Estimate::fault`]).
+    pub estimate_fault: Option<EstimateFault>,
     /// Seconds since the last autopilot heartbeat.
     pub heartbeat_age_s: f64,
     /// The link timeout [s].
@@ -104,8 +111,8 @@ impl Failsafes {
         self.consecutive_fallbacks
     }
 
-    /// Evaluate the rules, in order of severity (link, mocap, geofence, solver). Call once
-    /// per controller tick.
+    /// Evaluate the rules, in order of severity (link, mocap, estimate, geofence, solver).
+    /// Call once per controller tick.
     pub fn check(
         &mut self,
         cfg: &FlyConfig,
@@ -126,6 +133,9 @@ impl Failsafes {
             if !(age.is_finite() && age <= cfg.mocap_max_age_s) {
                 return Some(FailsafeReason::StaleMocap { body, age_s: age });
             }
+        }
+        if let Some(fault) = i.estimate_fault {
+            return Some(FailsafeReason::Estimate(fault));
         }
         if let Some(rule) = geofence_violation(cfg, limits, &i.position, i.ground_z) {
             return Some(FailsafeReason::Geofence {

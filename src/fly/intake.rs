@@ -1,7 +1,7 @@
 //! What `slung fly` takes from a received message for its estimator, pure: the sender
 //! allow-lists ([`screen`]), the routing of mocap poses (ATT_POS_MOCAP, ODOMETRY, VISION_POSITION_ESTIMATE from the mocap ids) or,
-//! with `vehicle_source = "autopilot"`, of the autopilot's own pose (LOCAL_POSITION_NED
-//! joined with ATTITUDE, or its ODOMETRY), the mapping of their stamps onto the ground
+//! with `vehicle_source = "autopilot"`, of the autopilot's own pose (its ODOMETRY in the
+//! local NED frame, or, until one comes, LOCAL_POSITION_NED joined with ATTITUDE), the mapping of their stamps onto the ground
 //! clock ([`ClockMap`]), and the body rates of ATTITUDE. `fly`'s I/O loop and `slung
 //! replay` share it, so a replay feeds its estimator exactly what `fly`'s was fed.
 //!
@@ -12,6 +12,18 @@
 //! HEARTBEAT); until an origin has arrived such samples are refused, by name
 //! ([`Reject::NoOrigin`]). They carry the payload's own boot time, so they are dated by
 //! their arrival.
+//!
+//! Heights with `vehicle_source = "autopilot"`: an autopilot's local origin need not be on
+//! the ground (PX4's EKF2 put the ground at z = +1.5 to +2.2 m NED on its SIH, its
+//! barometer's offset), and slung's geofence, references and take-off all take z = 0 to
+//! be the ground. So while the autopilot reports itself disarmed (on the ground), the
+//! router takes the z of its local pose as the ground's, and subtracts the last such z
+//! from every position in the autopilot's frame (the vehicle's pose and the payload's
+//! converted positions): heights are then above the take-off point, x and y stay the
+//! autopilot's. The shift freezes when the autopilot arms. It is not applied when the load
+//! comes from mocap (mocap and the autopilot must then share a frame, as when the EKF
+//! fuses the mocap), nor when fly never saw the vehicle disarmed (started in the air):
+//! then z is the autopilot's own, and [`Router::take_note`] says so.
 //!
 //! Input: a decoded message, its header's system id and its arrival time on the ground
 //! clock [s]. Frames: NED inertial, FRD body.
@@ -76,6 +88,20 @@ pub struct Router {
     projection: Projection,
     /// When the origin was last asked for (ground clock [s]).
     origin_asked: Option<f64>,
+    /// Heights above the take-off point (module documentation): vehicle from the
+    /// autopilot, load not from mocap.
+    to_ground: bool,
+    /// The autopilot's local z of the ground, NED [m]: its last pose while disarmed.
+    ground_z: Option<f64>,
+    /// The autopilot's armed state, from its last HEARTBEAT.
+    armed: Option<bool>,
+    /// A note for fly's log and events, once ([`Router::take_note`]).
+    note: Option<String>,
+    /// Whether the note on the ground reference was made.
+    noted: bool,
+    /// The autopilot's ODOMETRY (local NED) has come: its LOCAL_POSITION_NED is not used
+    /// (PX4 sends both, of the same estimate at the same time).
+    odometry_seen: bool,
 }
 
 /// How often the origin is asked for while it is unknown [s].
@@ -109,7 +135,52 @@ impl Router {
             origin: None,
             projection: Projection::Wgs84,
             origin_asked: None,
+            to_ground: fly.vehicle_source == VehicleSource::Autopilot
+                && load_source != LoadSource::Mocap,
+            ground_z: None,
+            armed: None,
+            note: None,
+            noted: false,
+            odometry_seen: false,
         }
+    }
+
+    /// With `vehicle_source = "autopilot"` (load not from mocap): the autopilot's local z
+    /// of the ground the vehicle stood on, NED [m], subtracted from its positions; `None`
+    /// before the vehicle was seen disarmed, or without the shift.
+    pub fn ground_z(&self) -> Option<f64> {
+        self.ground_z
+    }
+
+    /// What the router has to say for fly's log, once: the ground reference it froze when
+    /// the autopilot armed, or that it has none.
+    pub fn take_note(&mut self) -> Option<String> {
+        self.note.take()
+    }
+
+    /// A position in the autopilot's local frame, NED [m], as fly uses it: with the
+    /// shift, z above the ground the vehicle stood on (learnt while disarmed).
+    fn above_ground(&mut self, p: [f64; 3], learn: bool) -> [f64; 3] {
+        if !self.to_ground {
+            return p;
+        }
+        if learn && self.armed == Some(false) && p[2].is_finite() {
+            self.ground_z = Some(p[2]);
+        }
+        if learn && self.armed == Some(true) && !self.noted {
+            self.noted = true;
+            self.note = Some(match self.ground_z {
+                Some(z) => format!(
+                    "vehicle_source = autopilot: heights are above the take-off point, the \
+                     autopilot's local z {z:+.2} m NED (its pose while disarmed)"
+                ),
+                None => "vehicle_source = autopilot: the vehicle was armed before fly saw it on \
+                         the ground; heights are the autopilot's local z, not above the take-off \
+                         point (the geofence and the take-off assume the ground at z = 0)"
+                    .to_string(),
+            });
+        }
+        [p[0], p[1], p[2] - self.ground_z.unwrap_or(0.0)]
     }
 
     /// Whether to ask the autopilot for its local origin at `t` [s]
@@ -196,11 +267,14 @@ impl Router {
                 self.attitude = Some((a.time_boot_ms, a.q));
                 Some(Taken::Rates(t, Vector3::from(a.body_rates)))
             }
-            Inbound::LocalPosition(lp) if self.from_autopilot && Some(lp.sysid) == autopilot => {
+            Inbound::LocalPosition(lp)
+                if self.from_autopilot && Some(lp.sysid) == autopilot && !self.odometry_seen =>
+            {
                 match self.attitude {
                     Some((ta, q)) if lp.time_boot_ms.abs_diff(ta) <= JOIN_MS => {
                         let ts = self.autopilot_time(u64::from(lp.time_boot_ms) * 1000, t)?;
-                        vehicle(ts, lp.position_ned, q)
+                        let p = self.above_ground(lp.position_ned, true);
+                        vehicle(ts, p, q)
                     }
                     _ => None,
                 }
@@ -210,9 +284,15 @@ impl Router {
                     && Some(o.sysid) == autopilot
                     && o.frame == PoseFrame::LocalNed =>
             {
-                vehicle(self.autopilot_time(o.time_usec, t)?, o.position, o.q)
+                // ODOMETRY carries pose and attitude of one instant: once it comes,
+                // LOCAL_POSITION_NED (the same estimate, joined with ATTITUDE) is not used.
+                self.odometry_seen = true;
+                let ts = self.autopilot_time(o.time_usec, t)?;
+                let p = self.above_ground(o.position, true);
+                vehicle(ts, p, o.q)
             }
             Inbound::Heartbeat(h) if Some(h.sysid) == autopilot => {
+                self.armed = Some(h.armed);
                 self.projection = match h.autopilot {
                     AutopilotKind::ArduPilot => Projection::ArduPilot,
                     AutopilotKind::Px4 => Projection::Px4,
@@ -249,10 +329,11 @@ impl Router {
                         alt_m: g.alt_m,
                     },
                 );
+                let r = self.above_ground([r.x, r.y, r.z], false);
                 Some(Taken::Load(LoadSample {
                     t_stamp: None,
                     t_arrival: t,
-                    position: r,
+                    position: Vector3::from(r),
                 }))
             }
             _ => None,

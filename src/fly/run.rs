@@ -578,6 +578,10 @@ async fn run_boxed(
                     }
                 }
             }
+            if let Some(n) = intake.take_note() {
+                tracing::info!("fly: {n}");
+                events.push(n);
+            }
             for e in session.take_events() {
                 let s = match &e {
                     SessionEvent::Discovered { autopilot, target } => format!(

@@ -28,6 +28,7 @@
 
 use super::config::FlyConfig;
 use super::failsafe::{FailsafeInput, FailsafeReason, Failsafes};
+use crate::estimator::EstimateFault;
 use crate::link::session::Handover;
 use crate::model::{self, idx, Limits, Params, State};
 use crate::mpc::Reference;
@@ -296,6 +297,8 @@ pub struct Observation {
     pub vehicle_age_s: f64,
     /// Age of the newest load sample [s].
     pub load_age_s: f64,
+    /// The estimator's fault, if any: the estimate is not to be flown on.
+    pub estimate_fault: Option<EstimateFault>,
     /// The previous tick ran on the controller's last-resort fallback (the MPC's LQR, after
     /// its shifted plan ran out), or had no command (refused, or no state).
     pub fallback: bool,
@@ -613,6 +616,7 @@ impl Sequencer {
             let fi = FailsafeInput {
                 vehicle_age_s: o.vehicle_age_s,
                 load_age_s: o.load_age_s,
+                estimate_fault: o.estimate_fault,
                 heartbeat_age_s: o.session.heartbeat_age_s,
                 link_timeout_s: o.session.link_timeout_s,
                 fallback: o.fallback,
