@@ -130,15 +130,22 @@ fn check_abs(name: &str, e: &Estimate, truth: f64, tol: f64) {
 /// up to 2.5 ms later (the matched flight's dead time is this alone).
 const PLANT_STEP_S: f64 = 1.0 / 400.0;
 
+/// The mismatched plant's 60 s sysid flight, flown once for the two tests that read it
+/// (the second waits for the first's).
+async fn mismatched_sysid() -> &'static [TlogRecord] {
+    static RECORDS: tokio::sync::OnceCell<Vec<TlogRecord>> = tokio::sync::OnceCell::const_new();
+    RECORDS.get_or_init(|| flight(sitl(true), true, 60.0)).await
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sixty_seconds_of_sysid_identify_the_mismatched_vehicle() {
     let truth = sitl(true);
-    let records = flight(truth.clone(), true, 60.0).await;
+    let records = mismatched_sysid().await;
     let cfg = config();
     let p = &truth.params;
     let total = p.m_f + p.m_l;
     let r = identify(
-        &records,
+        records,
         &cfg,
         &IdentifyOptions {
             total_mass: Some(total),
@@ -349,13 +356,13 @@ async fn figure_eight(sitl: SitlConfig, cfg: Config) -> slung::metrics::Metrics 
 /// and the config's own vehicle.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_identified_config_closes_the_flight_test_gap() {
-    let records = flight(sitl(true), true, 60.0).await;
+    let records = mismatched_sysid().await;
     let nominal = config();
     let mut matched_sitl = sitl(false);
     matched_sitl.start_position = [0.0, 0.0, -2.0];
     let truth = sitl(true);
     let r = identify(
-        &records,
+        records,
         &nominal,
         &IdentifyOptions {
             total_mass: Some(truth.params.m_f + truth.params.m_l),

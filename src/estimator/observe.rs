@@ -389,7 +389,7 @@ impl LiftoffWatch {
         }
         if h < LIFTOFF_REFERENCE_TOP * l {
             self.reference_sum += o.d.z;
-            self.reference_n += 1;
+            self.reference_n = self.reference_n.saturating_add(1);
             return None;
         }
         if self.reference_n == 0 || h > LIFTOFF_MIN_HEIGHT_RATIO * l {

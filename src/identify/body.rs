@@ -72,10 +72,9 @@ pub fn grid(s: &Series) -> Vec<GridPoint> {
             continue;
         }
         last = t;
-        let (Some(f), Some(l), Some(kernel)) = (
-            smooth::fit(&tf, &rf, t, hf),
+        let (Some((f, kernel)), Some(l)) = (
+            smooth::fit_with_kernel(&tf, &rf, t, hf),
             smooth::fit(&tl, &rl, t, hl),
-            smooth::kernel(&tf, t, hf),
         ) else {
             continue;
         };

@@ -9,8 +9,9 @@
 //! 3. the **load drag** C_D·A_L, from the load's acceleration across the cable
 //!    ([`body::drag_per_mass`]);
 //! 4. the **thrust map** (normalised thrust → N: gain, hover value, a quadratic term where
-//!    the data supports it) and the **load mass ratio** m_L / M, from the centre of mass's
-//!    acceleration, that is the tension's pull on the vehicle ([`body::thrust`]).
+//!    the data supports it) and the **load mass ratio** m_L / M, from the vehicle's
+//!    acceleration: the thrust and the tension's pull, the tension from the load's own
+//!    acceleration ([`body::thrust`]).
 //!
 //! The total mass M = m_F + m_L is not identifiable from motion (every force scales
 //! with it): it comes from `--total-mass` (a scale's figure) or the config.
@@ -124,7 +125,8 @@ pub struct FigureData {
     pub rates: Vec<(f64, [f64; 3], [f64; 3])>,
     /// (t, vehicle–load distance) and the fitted l.
     pub cable: Vec<(f64, f64)>,
-    /// (t, measured, predicted) of the centre of mass's vertical equation [m/s²].
+    /// (t, measured, predicted) of the z row of the vehicle's equation g e3 − a_F =
+    /// thrust + the load's tension (see [`body::thrust`]) [m/s²].
     pub thrust: Vec<(f64, f64, f64)>,
     /// (t, measured, predicted) of the load's acceleration across the cable, its component
     /// along the velocity [m/s²].
@@ -518,79 +520,60 @@ impl Identified {
             ]
         };
         let f = &self.figures;
-        let mut files = Vec::new();
-        let e = |e: crate::sim::plots::PlotError| e.to_string();
-        let rates = pair(
-            "roll rate p",
-            f.rates.iter().map(|r| (r.0, r.1[0])).collect(),
-            f.rates.iter().map(|r| (r.0, r.2[0])).collect(),
-        );
-        files.extend(
-            line_plot(
-                &dir.join("identify_rates"),
-                &format!(
+        let l = self.cable_length.value;
+        let xy = |v: &[(f64, f64, f64)], k: usize| -> Vec<(f64, f64)> {
+            v.iter()
+                .map(|r| (r.0, if k == 1 { r.1 } else { r.2 }))
+                .collect()
+        };
+        // (file, title, y label, measured against predicted).
+        let figures = [
+            (
+                "identify_rates",
+                format!(
                     "Rate loop: τ = {:.4} s, L = {:.4} s",
                     self.rate_tau.value, self.latency.value
                 ),
-                "t [s]",
                 "p [rad/s]",
-                &rates,
-                false,
-            )
-            .map_err(e)?,
-        );
-        let l = self.cable_length.value;
-        let cable = pair(
-            "distance",
-            f.cable.clone(),
-            f.cable.iter().map(|c| (c.0, l)).collect(),
-        );
-        files.extend(
-            line_plot(
-                &dir.join("identify_cable"),
-                &format!("Cable: l = {l:.4} m"),
-                "t [s]",
+                pair(
+                    "roll rate p",
+                    f.rates.iter().map(|r| (r.0, r.1[0])).collect(),
+                    f.rates.iter().map(|r| (r.0, r.2[0])).collect(),
+                ),
+            ),
+            (
+                "identify_cable",
+                format!("Cable: l = {l:.4} m"),
                 "|r_L - r_F| [m]",
-                &cable,
-                false,
-            )
-            .map_err(e)?,
-        );
-        let thrust = pair(
-            "g - a_z",
-            f.thrust.iter().map(|r| (r.0, r.1)).collect(),
-            f.thrust.iter().map(|r| (r.0, r.2)).collect(),
-        );
-        files.extend(
-            line_plot(
-                &dir.join("identify_thrust"),
-                &format!(
+                pair(
+                    "distance",
+                    f.cable.clone(),
+                    f.cable.iter().map(|c| (c.0, l)).collect(),
+                ),
+            ),
+            (
+                "identify_thrust",
+                format!(
                     "Thrust and mass ratio: gain {:.3} N, m_L/M = {:.4}",
                     self.thrust.gain_n.value, self.mass_ratio.value
                 ),
-                "t [s]",
-                "centre of mass, z row [m/s^2]",
-                &thrust,
-                false,
-            )
-            .map_err(e)?,
-        );
-        let drag = pair(
-            "across-cable accel.",
-            f.drag.iter().map(|r| (r.0, r.1)).collect(),
-            f.drag.iter().map(|r| (r.0, r.2)).collect(),
-        );
-        files.extend(
-            line_plot(
-                &dir.join("identify_drag"),
-                &format!("Load drag: C_D A_L = {:.5} m^2", self.drag_area.value),
-                "t [s]",
+                "vehicle, z row of g e3 - a_F [m/s^2]",
+                pair("g - a_z", xy(&f.thrust, 1), xy(&f.thrust, 2)),
+            ),
+            (
+                "identify_drag",
+                format!("Load drag: C_D A_L = {:.5} m^2", self.drag_area.value),
                 "along the load's velocity [m/s^2]",
-                &drag,
-                false,
-            )
-            .map_err(e)?,
-        );
+                pair("across-cable accel.", xy(&f.drag, 1), xy(&f.drag, 2)),
+            ),
+        ];
+        let mut files = Vec::new();
+        for (file, title, y_label, lines) in &figures {
+            files.extend(
+                line_plot(&dir.join(file), title, "t [s]", y_label, lines, false)
+                    .map_err(|e| e.to_string())?,
+            );
+        }
         Ok(files)
     }
 }

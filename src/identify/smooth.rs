@@ -62,103 +62,132 @@ fn window(t: &[f64], tq: f64, h: f64) -> Option<(usize, usize)> {
     Some((a, b))
 }
 
+/// One window's least-squares quadratic in s = (t − tq)/h (scaled for conditioning): the
+/// window [a, b) and the inverse of its 3×3 normal matrix Σ φ φᵀ, φ = (1, s, s²). The
+/// fitted acceleration is Σ w_k r_k with w_k = [`Solve::accel_weight`].
+struct Solve {
+    a: usize,
+    b: usize,
+    inv: Matrix3<f64>,
+}
+
+impl Solve {
+    fn new(t: &[f64], tq: f64, h: f64) -> Option<Solve> {
+        let (a, b) = window(t, tq, h)?;
+        let mut m = Matrix3::<f64>::zeros();
+        for &tk in &t[a..b] {
+            let s = (tk - tq) / h;
+            let phi = [1.0, s, s * s];
+            for i in 0..3 {
+                for j in 0..3 {
+                    m[(i, j)] += phi[i] * phi[j];
+                }
+            }
+        }
+        Some(Solve {
+            a,
+            b,
+            inv: m.try_inverse()?,
+        })
+    }
+
+    /// The weight of the sample at scaled time `s` in the fitted acceleration [1/s²].
+    fn accel_weight(&self, s: f64, h: f64) -> f64 {
+        let inv = &self.inv;
+        2.0 / (h * h) * (inv[(2, 0)] + inv[(2, 1)] * s + inv[(2, 2)] * s * s)
+    }
+
+    /// The fitted motion of the samples `(t, r)` at `tq`.
+    fn motion(&self, t: &[f64], r: &[Vector3<f64>], tq: f64, h: f64) -> Motion {
+        let (a, b, inv) = (self.a, self.b, &self.inv);
+        let mut rhs = [Vector3::<f64>::zeros(); 3];
+        for k in a..b {
+            let s = (t[k] - tq) / h;
+            for (i, p) in [1.0, s, s * s].into_iter().enumerate() {
+                rhs[i] += p * r[k];
+            }
+        }
+        let mut c = [Vector3::<f64>::zeros(); 3];
+        for (i, ci) in c.iter_mut().enumerate() {
+            for (j, rj) in rhs.iter().enumerate() {
+                *ci += inv[(i, j)] * rj;
+            }
+        }
+        // Residual variance (per axis, n − 3 degrees of freedom) and Σ w_k².
+        let (mut rss, mut w2) = (0.0, 0.0);
+        for k in a..b {
+            let s = (t[k] - tq) / h;
+            let e = r[k] - (c[0] + c[1] * s + c[2] * (s * s));
+            rss += e.norm_squared();
+            w2 += self.accel_weight(s, h).powi(2);
+        }
+        let dof = (b - a - 3) as f64;
+        Motion {
+            r: c[0],
+            v: c[1] / h,
+            a: 2.0 * c[2] / (h * h),
+            a_noise_var: rss / (3.0 * dof) * w2,
+        }
+    }
+
+    /// The fit's acceleration kernel (see [`kernel`]).
+    fn kernel(&self, t: &[f64], tq: f64, h: f64) -> Option<Kernel> {
+        let s: Vec<f64> = t[self.a..self.b].iter().map(|&tk| tk - tq).collect();
+        let w: Vec<f64> = s.iter().map(|&sk| self.accel_weight(sk / h, h)).collect();
+        let n = s.len();
+        let k_at = |sigma: f64| -> f64 {
+            if sigma >= 0.0 {
+                s.iter()
+                    .zip(&w)
+                    .filter(|(sk, _)| **sk > sigma)
+                    .map(|(sk, wk)| wk * (sk - sigma))
+                    .sum()
+            } else {
+                s.iter()
+                    .zip(&w)
+                    .filter(|(sk, _)| **sk < sigma)
+                    .map(|(sk, wk)| wk * (sigma - sk))
+                    .sum()
+            }
+        };
+        let mut weights: Vec<f64> = (0..n)
+            .map(|j| {
+                let lo = if j > 0 { s[j - 1] } else { s[j] };
+                let hi = if j + 1 < n { s[j + 1] } else { s[j] };
+                k_at(s[j]) * 0.5 * (hi - lo)
+            })
+            .collect();
+        let total: f64 = weights.iter().sum();
+        if !(total.is_finite() && total > 0.0) {
+            return None;
+        }
+        for x in &mut weights {
+            *x /= total;
+        }
+        Some(Kernel {
+            first: self.a,
+            weights,
+        })
+    }
+}
+
 /// The fit's acceleration kernel at `tq` (see the module doc): with w_k the weights that
 /// make the fitted acceleration Σ w_k r_k and s_k = t_k − tq, K(σ) = Σ_{s_k > σ} w_k (s_k − σ)
 /// for σ ≥ 0 and Σ_{s_k < σ} w_k (σ − s_k) for σ < 0, by the trapezoid rule at the samples.
 pub fn kernel(t: &[f64], tq: f64, h: f64) -> Option<Kernel> {
-    let (a, b) = window(t, tq, h)?;
-    let mut m = Matrix3::<f64>::zeros();
-    for &tk in &t[a..b] {
-        let s = (tk - tq) / h;
-        let phi = [1.0, s, s * s];
-        for i in 0..3 {
-            for j in 0..3 {
-                m[(i, j)] += phi[i] * phi[j];
-            }
-        }
-    }
-    let inv = m.try_inverse()?;
-    let s: Vec<f64> = t[a..b].iter().map(|&tk| tk - tq).collect();
-    let w: Vec<f64> = s
-        .iter()
-        .map(|&sk| {
-            let u = sk / h;
-            2.0 / (h * h) * (inv[(2, 0)] + inv[(2, 1)] * u + inv[(2, 2)] * u * u)
-        })
-        .collect();
-    let n = s.len();
-    let k_at = |sigma: f64| -> f64 {
-        if sigma >= 0.0 {
-            s.iter()
-                .zip(&w)
-                .filter(|(sk, _)| **sk > sigma)
-                .map(|(sk, wk)| wk * (sk - sigma))
-                .sum()
-        } else {
-            s.iter()
-                .zip(&w)
-                .filter(|(sk, _)| **sk < sigma)
-                .map(|(sk, wk)| wk * (sigma - sk))
-                .sum()
-        }
-    };
-    let mut weights: Vec<f64> = (0..n)
-        .map(|j| {
-            let lo = if j > 0 { s[j - 1] } else { s[j] };
-            let hi = if j + 1 < n { s[j + 1] } else { s[j] };
-            k_at(s[j]) * 0.5 * (hi - lo)
-        })
-        .collect();
-    let total: f64 = weights.iter().sum();
-    if !(total.is_finite() && total > 0.0) {
-        return None;
-    }
-    for x in &mut weights {
-        *x /= total;
-    }
-    Some(Kernel { first: a, weights })
+    Solve::new(t, tq, h)?.kernel(t, tq, h)
 }
 
 /// Fit at `tq` over the samples `(t, r)` (times rising) within ±h; None where the window
 /// holds fewer than [`MIN_SAMPLES`] or does not straddle `tq`.
 pub fn fit(t: &[f64], r: &[Vector3<f64>], tq: f64, h: f64) -> Option<Motion> {
-    let (a, b) = window(t, tq, h)?;
-    // Normal equations in s = (t − tq)/h (scaled for conditioning).
-    let mut m = Matrix3::<f64>::zeros();
-    let mut rhs = [Vector3::<f64>::zeros(); 3];
-    for k in a..b {
-        let s = (t[k] - tq) / h;
-        let phi = [1.0, s, s * s];
-        for i in 0..3 {
-            for j in 0..3 {
-                m[(i, j)] += phi[i] * phi[j];
-            }
-            rhs[i] += phi[i] * r[k];
-        }
-    }
-    let inv = m.try_inverse()?;
-    let mut c = [Vector3::<f64>::zeros(); 3];
-    for (i, ci) in c.iter_mut().enumerate() {
-        for (j, rj) in rhs.iter().enumerate() {
-            *ci += inv[(i, j)] * rj;
-        }
-    }
-    // Residual variance (per axis, n − 3 degrees of freedom) and Σ w_k².
-    let (mut rss, mut w2) = (0.0, 0.0);
-    for k in a..b {
-        let s = (t[k] - tq) / h;
-        let e = r[k] - (c[0] + c[1] * s + c[2] * (s * s));
-        rss += e.norm_squared();
-        let wk = 2.0 / (h * h) * (inv[(2, 0)] + inv[(2, 1)] * s + inv[(2, 2)] * s * s);
-        w2 += wk * wk;
-    }
-    let dof = (b - a - 3) as f64;
-    Some(Motion {
-        r: c[0],
-        v: c[1] / h,
-        a: 2.0 * c[2] / (h * h),
-        a_noise_var: rss / (3.0 * dof) * w2,
-    })
+    Some(Solve::new(t, tq, h)?.motion(t, r, tq, h))
+}
+
+/// [`fit`] and [`kernel`] of the same window, its normal equations solved once.
+pub fn fit_with_kernel(t: &[f64], r: &[Vector3<f64>], tq: f64, h: f64) -> Option<(Motion, Kernel)> {
+    let w = Solve::new(t, tq, h)?;
+    Some((w.motion(t, r, tq, h), w.kernel(t, tq, h)?))
 }
 
 #[cfg(test)]
