@@ -501,6 +501,24 @@ impl Estimator {
         x[idx::VL] = l.vel[1];
     }
 
+    /// The health of an estimate at `t_now` [s] whose newest samples are `vehicle_age` and
+    /// `load_age` old [s], and the fault that makes it stale whatever the ages: `fault`
+    /// (the observer's), else a tracked load hanging short ([`Self::cable_mismatch`]).
+    fn health_and_fault(
+        &self,
+        t_now: f64,
+        vehicle_age: f64,
+        load_age: f64,
+        fault: Option<EstimateFault>,
+    ) -> (Health, Option<EstimateFault>) {
+        let fault = fault.or_else(|| self.cable_mismatch(t_now));
+        let health = match fault {
+            Some(_) => Health::Stale,
+            None => self.health_of(vehicle_age).max(self.health_of(load_age)),
+        };
+        (health, fault)
+    }
+
     fn health_of(&self, age: f64) -> Health {
         if age > self.cfg.stale_after {
             Health::Stale
@@ -572,11 +590,7 @@ impl Estimator {
         }
         let vehicle_age = t_now - tv;
         let load_age = t_now - tl;
-        let mut health = self.health_of(vehicle_age).max(self.health_of(load_age));
-        let fault = self.cable_mismatch(t_now);
-        if fault.is_some() {
-            health = Health::Stale;
-        }
+        let (health, fault) = self.health_and_fault(t_now, vehicle_age, load_age, None);
         let (omega, rates_source) = self.rates_at(t_now, t_target);
         Some(Estimate {
             x: x_pred,

@@ -273,11 +273,7 @@ impl Estimator {
             Some(_) => t_now - self.load.last_accepted,
             None => vehicle_age,
         };
-        let mut health = self.health_of(vehicle_age).max(self.health_of(load_age));
-        let fault = self.obs_fault.or_else(|| self.cable_mismatch(t_now));
-        if fault.is_some() {
-            health = Health::Stale;
-        }
+        let (health, fault) = self.health_and_fault(t_now, vehicle_age, load_age, self.obs_fault);
         let (omega, rates_source) = self.rates_at(t_now, t_target);
         Some(Estimate {
             x: x_pred,
@@ -318,11 +314,6 @@ impl Estimator {
     /// [`Self::reset`]).
     pub fn observer_diverged(&self) -> bool {
         matches!(self.obs_fault, Some(EstimateFault::ObserverDiverged { .. }))
-    }
-
-    /// The observer's latched fault, if any (the estimate is stale until [`Self::reset`]).
-    pub fn observer_fault(&self) -> Option<EstimateFault> {
-        self.obs_fault
     }
 }
 

@@ -76,20 +76,28 @@ pub struct Series {
     pub notes: Vec<String>,
 }
 
+/// Which body a mocap pose from `sysid`/`compid` is, by `[fly]`'s ids: 0 the vehicle, 1
+/// the load, `None` neither.
+fn mocap_body(fly: &crate::fly::config::FlyConfig, sysid: u8, compid: u8) -> Option<usize> {
+    if sysid != fly.mocap_system_id {
+        None
+    } else if compid == fly.vehicle_component_id {
+        Some(0)
+    } else if compid == fly.load_component_id {
+        Some(1)
+    } else {
+        None
+    }
+}
+
 /// The mocap records (by index) whose `time_usec` stands off its body's trend.
 fn off_trend_mocap(records: &[TlogRecord], cfg: &Config) -> Vec<bool> {
     let fly = &cfg.fly;
     let mut bodies: [(Vec<usize>, Vec<u64>); 2] = Default::default();
     for (i, rec) in records.iter().enumerate() {
         if let MavMessage::ATT_POS_MOCAP(d) = &rec.msg {
-            if rec.header.system_id as u8 != fly.mocap_system_id {
-                continue;
-            }
-            let b = if rec.header.component_id == fly.vehicle_component_id {
-                0
-            } else if rec.header.component_id == fly.load_component_id {
-                1
-            } else {
+            let h = &rec.header;
+            let Some(b) = mocap_body(fly, h.system_id as u8, h.component_id) else {
                 continue;
             };
             bodies[b].0.push(i);
@@ -167,20 +175,14 @@ impl Series {
                     else {
                         continue;
                     };
-                    if m.sysid != fly.mocap_system_id {
+                    let Some(b) = mocap_body(fly, m.sysid, m.compid) else {
                         continue;
-                    }
+                    };
                     if off[i] {
                         dropped += 1;
                         continue;
                     }
-                    let list = if m.compid == fly.vehicle_component_id {
-                        &mut vehicle
-                    } else if m.compid == fly.load_component_id {
-                        &mut load
-                    } else {
-                        continue;
-                    };
+                    let list = if b == 0 { &mut vehicle } else { &mut load };
                     if list.last().is_some_and(|(us, _)| m.time_usec <= *us) {
                         continue;
                     }
