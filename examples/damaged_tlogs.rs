@@ -1,4 +1,4 @@
-//! Writes the damaged copies of a tlog that tests/replay_damaged.rs replays (the same
+//! Writes the damaged copies of a tlog that tests/suite/replay_damaged.rs replays (the same
 //! seeded damage), so that `slung replay` can be timed on them from the command line:
 //!
 //! ```sh

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Print the golden MAVLink frames of tests/link_golden.rs as Rust constants.
+"""Print the golden MAVLink frames of tests/suite/link_golden.rs as Rust constants.
 
 Every message slung sends or parses is encoded here by pymavlink (ardupilotmega dialect,
 MAVLink 2; one MAVLink 1 frame for the v1 path) with a fixed sequence number, system id and

@@ -2,7 +2,7 @@
 """Fly a PX4-like vehicle with MAVSDK (v4, the native binding on PyPI) in offboard
 attitude-rate mode, and report what MAVSDK saw as one JSON line on stdout.
 
-Used by tests/mavsdk_interop.rs against `slung sitl`, and usable by hand:
+Used by tests/suite/mavsdk_interop.rs against `slung sitl`, and usable by hand:
 
     slung sitl --connect udpout:127.0.0.1:14540 &
     .venv/bin/python scripts/mavsdk_fly.py --connect udpin://0.0.0.0:14540

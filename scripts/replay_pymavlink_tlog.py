@@ -2,7 +2,7 @@
 with pymavlink, and print the per-message counts pymavlink reports as one JSON line.
 
 Usage: python scripts/replay_pymavlink_tlog.py OUT.tlog
-Used by tests/replay.rs (slung's reader must report the same counts).
+Used by tests/suite/replay.rs (slung's reader must report the same counts).
 """
 import json
 import os

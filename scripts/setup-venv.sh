@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Create (or refresh) the Python venv at <repo>/.venv with the MAVLink peers that the test
 # suite uses: pymavlink (golden vectors, tlog cross-checks), MAVSDK v4, the native binding
-# (tests/mavsdk_interop.rs flies the SITL with it), and MAVProxy (tests/replay.rs reads a
+# (tests/suite/mavsdk_interop.rs flies the SITL with it), and MAVProxy (tests/suite/replay.rs reads a
 # tlog it writes). Idempotent and quiet:
 # a second run with everything present does nothing but check the imports.
 #   Usage: scripts/setup-venv.sh            (from anywhere)

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""pymavlink side of the tlog cross-checks in tests/link_tlog.rs.
+"""pymavlink side of the tlog cross-checks in tests/suite/link_tlog.rs.
 
     tlog_pymavlink.py write PATH   write a tlog with pymavlink (MAVLink 2, ardupilotmega,
                                    plus one MAVLink 1 packet), the way MAVProxy does:

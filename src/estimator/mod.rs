@@ -42,7 +42,7 @@
 //! [m/s]; Euler angles ZYX (φ, θ, ψ) [rad] of eq. (1); body rates FRD [rad/s].
 //!
 //! Choice of the default differentiator: on the figure-eight with 200 Hz mocap and
-//! σ = 1 mm (`cargo test --release --test estimator -- --nocapture velocity`), the
+//! σ = 1 mm (`cargo test --release --test suite estimator::velocity -- --nocapture`), the
 //! constant-acceleration Kalman filter has a velocity RMS error of 2.1 cm/s (vehicle) and
 //! 2.1 cm/s (load) with no measurable delay; the paper's 10-sample moving average has
 //! 5.1 and 4.2 cm/s and lags by 25 ms; a 32-sample Savitzky–Golay fit has 2.6 and
@@ -411,7 +411,7 @@ impl Estimator {
     /// where |t| is so large that its resolution is coarser than the step (an ulp above
     /// 2 · `predict_step`: from |t| ≈ 2^44 s with the default 2.5 ms), `t += h` leaves `t`
     /// unchanged and the loop never ended (found by fuzzing, fuzz/fuzz_targets/estimator.rs;
-    /// regression test in tests/estimator_fuzz.rs). `s` starts at 0 and keeps full
+    /// regression test in tests/suite/estimator_fuzz.rs). `s` starts at 0 and keeps full
     /// resolution over the span, which is at most 2 · `max_prediction`. Absolute time is
     /// only used to find the command acting at `t_from + s`.
     fn propagate(&self, x: State, t_from: f64, t_to: f64) -> State {

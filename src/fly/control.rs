@@ -189,7 +189,7 @@ pub(super) fn control_loop(
             // again here, and the I/O loop may have released the next marker since
             // `due` read it: "done" is said only of a time before the next tick, or the
             // SITL would step on past a tick never run (seen: a tick skipped and the
-            // next run twice, `tests/lockstep.rs` under loss, ci-main27 and ci-main37).
+            // next run twice, `tests/suite/lockstep.rs` under loss, ci-main27 and ci-main37).
             let now = clock.now();
             if clock.started() && now + 1e-9 < next && reported != Some(now) {
                 reported = Some(now);

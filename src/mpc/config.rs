@@ -26,7 +26,7 @@ pub struct ControllerConfig {
     /// held at all. On ArduCopter SITL a yaw disturbance then turned the vehicle 190° in
     /// 10 s, and the ψ = 0 linearisation put roll and pitch on the wrong axes: the vehicle
     /// flew 9 m out of the geofence. With 1e-2 the time constant is about 1 s and the
-    /// other modes are unchanged (tests/lqr.rs).
+    /// other modes are unchanged (tests/suite/lqr.rs).
     pub q_x: [f64; NX],
     /// Input weight Q_u diagonal, eq. (38), order (p q r f_T − f_T,0) [1/(rad/s)², 1/N²].
     pub q_u: [f64; NU],

@@ -1,6 +1,6 @@
 //! Seeded damage to a tlog, as a flaky SD card or a cut radio log does it: stamps hit
 //! (zero, 2⁶³ − 1, far future, far past, a record duplicated far backwards), bytes
-//! flipped, runs of garbage inserted, the tail cut. Shared by tests/replay_damaged.rs and
+//! flipped, runs of garbage inserted, the tail cut. Shared by tests/suite/replay_damaged.rs and
 //! examples/damaged_tlogs.rs (which writes the copies for timing the CLI on them).
 #![allow(dead_code)]
 

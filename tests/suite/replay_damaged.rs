@@ -16,7 +16,7 @@
 //! take-off and landing; the other-GCS file's errors by < 2e-3 mm), and the goldens were
 //! written again.
 
-#[path = "common/damage.rs"]
+#[path = "../common/damage.rs"]
 mod damage;
 
 use slung::cli::build_controller_untimed;

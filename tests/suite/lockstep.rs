@@ -3,9 +3,7 @@
 //! handshake must neither deadlock nor fall out of step: unanswered markers are resent, a
 //! resent marker is answered again, and the hover holds. Plant time, SI, NED.
 
-mod common;
-
-use common::fly::{airborne, error_from, hover_options, start_sitl_with};
+use crate::common::fly::{airborne, error_from, hover_options, start_sitl_with};
 use slung::fly::run::{run, FlySettings};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;

@@ -5,9 +5,7 @@
 //! shutdown future) handing over to a safe mode before the stream stops, and no arming
 //! without `--arm`. Each test runs a few seconds of real time.
 
-mod common;
-
-use common::fly::{
+use crate::common::fly::{
     airborne, airborne_with_dropout, check_stale_mocap_failsafe, fly_against, fly_against_realtime,
     fly_options, fly_with, hover_options, phase_at, phases, print_report, start_sitl, Flown,
 };
@@ -588,7 +586,6 @@ async fn offset_free_holds_the_load_under_wind_and_a_thrust_deficit_over_mavlink
 /// or confuse the session.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn udpin_pins_the_vehicle_and_ignores_a_rogue_sender() {
-    let _ = tracing_subscriber::fmt().with_test_writer().try_init();
     let dir = tempfile::tempdir().unwrap();
     let tlog = dir.path().join("udpin.tlog");
     let (bound_tx, bound_rx) = tokio::sync::oneshot::channel();

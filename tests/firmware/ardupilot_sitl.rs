@@ -29,9 +29,8 @@
 //! `a_load_dropout_holds_in_brake_on_arducopter` (the stale-mocap failsafe's BRAKE, at
 //! speed) and `slung_hovers_on_arducopters_own_ekf` (`vehicle_source = "autopilot"`).
 
-mod common;
-
-use common::firmware::*;
+use crate::common;
+use crate::common::firmware::*;
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -305,8 +304,8 @@ fn setup() -> Option<(
 }
 
 /// `vehicle_source = "autopilot"`: a 10 s hover on ArduCopter's EKF3, on a fresh SITL (about
-/// 1.5 minutes; `--ignored`, one SITL at a time: `cargo test --release --test ardupilot_sitl
-/// -- --ignored`). Not in CI: the vehicle is in the EKF's frame and the load in the truth's,
+/// 1.5 minutes; `--ignored`, one SITL at a time: `cargo test --release --test firmware
+/// ardupilot_sitl:: -- --ignored`). Not in CI: the vehicle is in the EKF's frame and the load in the truth's,
 /// and as the SITL's GPS wanders the two drift apart; after two earlier flights on the same
 /// SITL the estimator re-initialised the vehicle 3 and 7 times and the stale-state failsafe
 /// fired (twice out of two), while on a fresh SITL it flew (twice out of two: the vehicle

@@ -5,9 +5,7 @@
 //! truth: within 5 % (τ and L within 5 ms, C_D·A_L within 20 %), with its 95 % interval
 //! covering the truth. Units SI.
 
-mod common;
-
-use common::fly::*;
+use crate::common::fly::*;
 use slung::cli::build_controller;
 use slung::config::Config;
 use slung::fly::run::FlySettings;

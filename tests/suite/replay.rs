@@ -3,7 +3,7 @@
 //! several; a corrupted copy is read with its damage counted; tlogs written by pymavlink
 //! and by MAVProxy are read with pymavlink's own message counts.
 
-mod common;
+use crate::common;
 use slung::cli::build_controller_untimed;
 use slung::config::Config;
 use slung::demo::{self, DemoOptions};

@@ -16,9 +16,9 @@
 //! Each flight is ≤ 12 s of real time. The controllers are the LQR and the MPC with the
 //! riccati solver, so solver timing does not enter.
 
-mod common;
+use crate::common;
 
-use common::fly::{
+use crate::common::fly::{
     airborne, airborne_with_dropout, check_envelope, check_setpoints_on_the_wire,
     check_stale_mocap_failsafe, error_from, fly_options, fly_with, run_retrying_bind, start_sitl,
     Flown,
@@ -693,7 +693,7 @@ async fn a_restarted_sitl_fails_safe_without_a_panic() {
 /// arrival) or jumping 10 s backwards. fly takes nothing from an address other than the
 /// pinned vehicle's (counted as `rejected.unpinned`); the same kinds from the pinned
 /// address are refused by the decoder, the clock map and the estimator (tests/security.rs
-/// soak, tests/hostile_input.rs). No effect: no failsafe, the hover within the nominal bound
+/// soak, tests/suite/hostile_input.rs). No effect: no failsafe, the hover within the nominal bound
 /// (5 cm), and every setpoint finite and within Table 1.
 async fn hover_with_hostile_sender(frames: Vec<Vec<u8>>, fly_s: f64) -> Flown {
     let dir = tempfile::tempdir().unwrap();

@@ -236,8 +236,8 @@ fn mavlink1_records_are_read() {
 
 // ----- pymavlink cross-checks -----------------------------------------------------------
 
-mod common;
-use common::repo;
+use crate::common;
+use crate::common::repo;
 
 fn python() -> Option<PathBuf> {
     common::python_with("import pymavlink", "pymavlink")

@@ -3,9 +3,7 @@
 //! `time_boot_ms`, so it keeps 80 Hz of vehicle time and flies the figure-eight as at speed
 //! 1. Times are vehicle (plant) seconds; NED, SI.
 
-mod common;
-
-use common::fly::{airborne, fly_against_realtime, fly_options, Flown};
+use crate::common::fly::{airborne, fly_against_realtime, fly_options, Flown};
 use slung::config::Config;
 use slung::fly::config::ClockKind;
 use slung::fly::run::FlySettings;

@@ -2,7 +2,7 @@
 //! personalities, arming only by command, PX4's OFFBOARD stream rule, the offboard-loss
 //! failsafe, ArduPilot's GUID_OPTIONS, which setpoints are obeyed, and plant-time stamps.
 //! (ArduPilot's flight without RC, GUID_TIMEOUT, thrust compensation, parameters and
-//! stream groups: tests/sitl_ardupilot.rs.)
+//! stream groups: tests/suite/sitl_ardupilot.rs.)
 
 use mavlink::dialects::ardupilotmega::{
     AttitudeTargetTypemask, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavType,

@@ -19,8 +19,8 @@ use std::time::{Duration, Instant};
 use slung::sitl::server::{Server, ServerOptions};
 use slung::sitl::{FlightMode, SitlConfig, Snapshot};
 
-mod common;
-use common::repo;
+use crate::common;
+use crate::common::repo;
 
 /// Python with MAVSDK v4 (`mavsdk.asyncio` exists only since v4).
 fn python() -> Option<PathBuf> {

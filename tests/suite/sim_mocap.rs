@@ -2,15 +2,16 @@
 //! (σ = 1 mm). With 20 ms of mocap latency, the estimator's forward prediction brings the
 //! MPC's tracking within 20 % of the ideal-feedback figure.
 //!
-//! Solves run without a time limit, so the figures do not depend on machine load.
+//! The MPC is fly's and sim's default, the Riccati interior point (`solver = "riccati"`,
+//! cross-validated against Clarabel in `fastqp`), and its solves run without a time limit,
+//! so the figures do not depend on machine load.
 
 use slung::config::Config;
-use slung::mpc::clarabel_qp::ClarabelQp;
 use slung::mpc::{self, Controller, FigureEight, MpcController};
 use slung::sim::{self, Sensors};
 
 fn mpc(cfg: &Config) -> MpcController {
-    mpc_with(cfg, |p| Box::new(ClarabelQp::new(p).unwrap()))
+    mpc_with(cfg, |p| Box::new(slung::mpc::riccati::RiccatiQp::new(p)))
 }
 
 /// The MPC on `qp` (built from the problem), without a time limit.
@@ -157,11 +158,6 @@ fn a_command_latency_is_compensated_by_command_delay() {
     );
 }
 
-/// The riccati MPC without a time limit (figures independent of machine load).
-fn riccati_mpc(cfg: &Config) -> MpcController {
-    mpc_with(cfg, |p| Box::new(slung::mpc::riccati::RiccatiQp::new(p)))
-}
-
 /// Issue 14's disturbances: a 2 m/s steady wind north (on the load's drag, eq. 12, and
 /// on a vehicle drag of `vehicle_drag` [kg/s] that the model lacks: 0 is the paper's
 /// plant) and a thrust gain 15 % low.
@@ -190,7 +186,7 @@ fn offset_free_mpc_leaves_no_steady_state_error_under_wind_and_a_thrust_deficit(
         cfg.sim.offset_free.enabled = of;
         cfg.sim.offset_free.target = target;
         cfg.sim.z_integrator.enabled = zi;
-        let mut c = riccati_mpc(&cfg);
+        let mut c = mpc(&cfg);
         let r = sim::run_with(&cfg, &mut c, &hover, 30.0, Sensors::Ideal).unwrap();
         assert_eq!(r.metrics.constraint_violations, 0);
         let s = slung::metrics::steady_state(&r.ticks, cfg.model.cable_length, 10.0).unwrap();
@@ -253,7 +249,7 @@ fn offset_free_mpc_leaves_no_steady_state_error_under_wind_and_a_thrust_deficit(
 fn offset_free_mpc_flies_the_figure_eight_under_wind_as_well_as_undisturbed() {
     let fig = FigureEight::default();
     let run = |cfg: &Config| {
-        let mut c = riccati_mpc(cfg);
+        let mut c = mpc(cfg);
         let r = sim::run_with(cfg, &mut c, &fig, 40.0, Sensors::Ideal).unwrap();
         assert_eq!(r.metrics.constraint_violations, 0);
         r.metrics
