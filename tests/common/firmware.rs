@@ -13,7 +13,6 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// The longest a flight of this test may take.
 /// The firmware folder named by the environment variable `var`, which must hold `exe`; or
 /// `None` (SKIPPED, with `how` saying where to get one) when it is unset outside CI.
 pub fn firmware_dir(var: &str, exe: &str, how: &str) -> Option<PathBuf> {
@@ -28,6 +27,19 @@ pub fn firmware_dir(var: &str, exe: &str, how: &str) -> Option<PathBuf> {
             eprintln!("SKIPPED: {var} is not set ({how})");
             None
         }
+    }
+}
+
+/// How many times real time a SITL runs: the environment variable `var` (`what` names the
+/// firmware's own knob in the error), default 2, within [0.1, 10].
+pub fn speed_from_env(var: &str, what: &str) -> f64 {
+    match std::env::var(var) {
+        Ok(s) => s
+            .parse::<f64>()
+            .ok()
+            .filter(|v| (0.1..=10.0).contains(v))
+            .unwrap_or_else(|| panic!("{var}={s}: {what} in [0.1, 10]")),
+        Err(_) => 2.0,
     }
 }
 

@@ -51,14 +51,7 @@ fn firmware() -> Option<PathBuf> {
 /// ATTITUDE time), as it must against a SITL that runs faster than real time; every figure
 /// below is in SITL time.
 fn speed() -> f64 {
-    match std::env::var("SLUNG_ARDUPILOT_SPEED") {
-        Ok(s) => s
-            .parse::<f64>()
-            .ok()
-            .filter(|v| (0.1..=10.0).contains(v))
-            .unwrap_or_else(|| panic!("SLUNG_ARDUPILOT_SPEED={s}: a speedup in [0.1, 10]")),
-        Err(_) => 2.0,
-    }
+    speed_from_env("SLUNG_ARDUPILOT_SPEED", "a speedup")
 }
 
 /// The wall time that `secs` of SITL time take (nominally: a busy SITL runs slower).

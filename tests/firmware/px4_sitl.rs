@@ -19,13 +19,13 @@
 //!   waits for PX4's preflight checks (37–39 s) and says why, then three full sequences in
 //!   a row (take-off with the resting load, hover, lower, side-step, AUTO.LAND, disarm) with
 //!   no failsafe; the first hovers 15 s within 10 mm (truth).
-//! - `when_slung_is_killed_px4_ends_as_its_defaults_say` (about 30 s, beside the first):
+//! - `when_slung_is_killed_px4_ends_as_its_defaults_say` (about 30 s, after the first):
 //!   SIGKILL in the hover; PX4's offboard-loss failsafe with its defaults and no RC goes
 //!   to POSCTL and descends at MPC_LAND_SPEED to the ground, then disarms: measured.
 //! - `ctrl_c_holds_on_px4_on_the_forwarded_mocap` (ignored: within 0.3 m by 2–7 %, see
 //!   there): Ctrl-C mid-figure-eight on vision alone, the mocap forwarded on after the
 //!   hand-over; AUTO.LOITER holds, then a restarted slung lands.
-//! - `the_forwarded_mocap_is_what_px4s_ekf2_fuses` (about 25 s, beside the first): with GPS off in
+//! - `the_forwarded_mocap_is_what_px4s_ekf2_fuses` (about 25 s, after the first): with GPS off in
 //!   EKF2 and the height from vision, PX4's own LOCAL_POSITION_NED goes to the pose
 //!   `--forward-mocap` sends, 3.6 m from where the vehicle started (a mocap origin
 //!   elsewhere), on the ground.
@@ -50,14 +50,7 @@ fn firmware() -> Option<PathBuf> {
 /// but 1, slung flies on the vehicle's clock (`[fly] clock = "vehicle"`: PX4's ATTITUDE
 /// time), as it must against a simulator that runs faster than real time.
 fn speed() -> f64 {
-    match std::env::var("SLUNG_PX4_SPEED") {
-        Ok(s) => s
-            .parse::<f64>()
-            .ok()
-            .filter(|v| (0.1..=10.0).contains(v))
-            .unwrap_or_else(|| panic!("SLUNG_PX4_SPEED={s}: a speed factor in [0.1, 10]")),
-        Err(_) => 2.0,
-    }
+    speed_from_env("SLUNG_PX4_SPEED", "a speed factor")
 }
 
 /// The test's config: SIH's vehicle (SIH_MASS 1.0 kg, 4 × SIH_T_MAX = 20 N, thrust linear
