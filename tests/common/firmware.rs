@@ -1,8 +1,8 @@
 //! Helpers of the tests that fly slung against real autopilot firmware in its SITL
-//! (`tests/firmware/ardupilot_sitl.rs`, `tests/firmware/px4_sitl.rs`): a harness (Python, in `scripts/`)
-//! starts the firmware and logs its truth as JSON lines; these run `slung fly` as a user
-//! would (the binary, a config file, a tlog), read the flight back from the tlog, and
-//! measure it against the truth.
+//! (`tests/firmware/ardupilot_sitl.rs`, `tests/firmware/px4_sitl.rs`): a harness (Python,
+//! in `scripts/`) starts the firmware and logs its truth as JSON lines; these run `slung
+//! fly` as a user would (the binary, a config file, a tlog), read the flight back from the
+//! tlog, and measure it against the truth.
 #![allow(dead_code)]
 
 use slung::fly::record::TickRecord;

@@ -298,8 +298,8 @@ fn setup() -> Option<(
 
 /// `vehicle_source = "autopilot"`: a 10 s hover on ArduCopter's EKF3, on a fresh SITL (about
 /// 1.5 minutes; `--ignored`, one SITL at a time: `cargo test --release --test firmware
-/// ardupilot_sitl:: -- --ignored`). Not in CI: the vehicle is in the EKF's frame and the load in the truth's,
-/// and as the SITL's GPS wanders the two drift apart; after two earlier flights on the same
+/// ardupilot_sitl:: -- --ignored`). Not in CI: the vehicle is in the EKF's frame and the
+/// load in the truth's, and as the SITL's GPS wanders the two drift apart; after two earlier flights on the same
 /// SITL the estimator re-initialised the vehicle 3 and 7 times and the stale-state failsafe
 /// fired (twice out of two), while on a fresh SITL it flew (twice out of two: the vehicle
 /// 17.7 mm mean |x − x*| from the truth, the load 7.8 mm).

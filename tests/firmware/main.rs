@@ -8,8 +8,8 @@
 //! instead of one after the other. Each module still runs one flight of its own at a time
 //! (ArduCopter's fixed ports; PX4's load on two cores), and the two share no port:
 //! ArduCopter's TCP 5760–5763 and PX4's UDP ports of instance N (14540 + N and up), the
-//! mocap on ephemeral ports. Measured side by side here: both pass, with each flight's
-//! figures (hover, figure-eight, latency) as alone. Run one with its module path, for
+//! mocap on ephemeral ports. Side by side here (six runs, three of them fresh-clone CI)
+//! both passed, every figure within its test's bounds. Run one with its module path, for
 //! example `cargo test --release --test firmware px4_sitl::`.
 
 #[path = "../common/mod.rs"]

@@ -486,8 +486,8 @@ const PX4_AUTO_LOITER: u64 = (4 << 16) | (3 << 24);
 /// others).
 ///
 /// Measured 0.281 m and 0.295 m (alone, and beside the three others): within the bound,
-/// but by 2–7 %, so not in CI (`cargo test --release --test firmware px4_sitl:: -- --ignored`): SIH's
-/// AUTO.LOITER itself wanders about ±0.15 m in height and 0.3 m sideways here. What it
+/// but by 2–7 %, so not in CI (`cargo test --release --test firmware px4_sitl:: --
+/// --ignored`): SIH's AUTO.LOITER itself wanders about ±0.15 m in height and 0.3 m sideways here. What it
 /// took: with GPS on (EKF2 fusing GPS and vision) EKF2 was 0.4–0.6 m off the pose in
 /// height in flight and the hold spanned 0.30–1.07 m (five runs); with the parameters set
 /// only once PX4 ran, EKF2 kept the barometer as its height reference (2.5 m off) and PX4

@@ -6,36 +6,20 @@
 //! cross-validated against Clarabel in `fastqp`), and its solves run without a time limit,
 //! so the figures do not depend on machine load.
 
+use slung::cli::build_controller_untimed;
 use slung::config::Config;
-use slung::mpc::{self, Controller, FigureEight, MpcController};
+use slung::mpc::{self, Controller, ControllerKind, FigureEight};
 use slung::sim::{self, Sensors};
 
-fn mpc(cfg: &Config) -> MpcController {
-    mpc_with(cfg, |p| Box::new(slung::mpc::riccati::RiccatiQp::new(p)))
-}
-
-/// The MPC on `qp` (built from the problem), without a time limit.
-fn mpc_with(
-    cfg: &Config,
-    qp: impl FnOnce(&mpc::MpcProblem) -> Box<dyn mpc::QpSolver>,
-) -> MpcController {
-    let mut p = mpc::config::mpc_problem(&cfg.model, &cfg.limits, &cfg.controller);
-    p.time_limit_s = f64::INFINITY;
-    let lqr = mpc::Lqr::new(
-        &cfg.model,
-        &cfg.limits,
-        &cfg.controller.q_x,
-        &cfg.controller.q_u,
-    )
-    .unwrap();
-    let qp = qp(&p);
-    MpcController::new(p, qp, lqr, cfg.limits, cfg.controller.fallback_plan_s)
+/// fly's and sim's MPC (the Riccati backend) without a time limit, as `slung demo
+/// --lockstep` builds it.
+fn mpc(cfg: &Config) -> Box<dyn Controller> {
+    build_controller_untimed(cfg, ControllerKind::Mpc, "riccati").unwrap()
 }
 
 fn run(cfg: &Config, sensors: Sensors) -> sim::RunResult {
     let mut c = mpc(cfg);
-    let c: &mut dyn Controller = &mut c;
-    sim::run_with(cfg, c, &FigureEight::default(), 20.0, sensors).unwrap()
+    sim::run_with(cfg, c.as_mut(), &FigureEight::default(), 20.0, sensors).unwrap()
 }
 
 #[test]
@@ -187,7 +171,7 @@ fn offset_free_mpc_leaves_no_steady_state_error_under_wind_and_a_thrust_deficit(
         cfg.sim.offset_free.target = target;
         cfg.sim.z_integrator.enabled = zi;
         let mut c = mpc(&cfg);
-        let r = sim::run_with(&cfg, &mut c, &hover, 30.0, Sensors::Ideal).unwrap();
+        let r = sim::run_with(&cfg, c.as_mut(), &hover, 30.0, Sensors::Ideal).unwrap();
         assert_eq!(r.metrics.constraint_violations, 0);
         let s = slung::metrics::steady_state(&r.ticks, cfg.model.cable_length, 10.0).unwrap();
         let last = r.ticks.last().unwrap();
@@ -250,7 +234,7 @@ fn offset_free_mpc_flies_the_figure_eight_under_wind_as_well_as_undisturbed() {
     let fig = FigureEight::default();
     let run = |cfg: &Config| {
         let mut c = mpc(cfg);
-        let r = sim::run_with(cfg, &mut c, &fig, 40.0, Sensors::Ideal).unwrap();
+        let r = sim::run_with(cfg, c.as_mut(), &fig, 40.0, Sensors::Ideal).unwrap();
         assert_eq!(r.metrics.constraint_violations, 0);
         r.metrics
     };
