@@ -202,11 +202,11 @@ async fn run_boxed(
     files.push(csv);
     let title = "demo over MAVLink (SITL)";
     files.extend(
-        crate::sim::plots::ground_track(&opts.out_dir, &track, title)
+        crate::plots::ground_track(&opts.out_dir, &track, title)
             .map_err(|e| out_err(&opts.out_dir, e))?,
     );
     files.extend(
-        crate::sim::plots::x_of_t(&opts.out_dir, &track, title)
+        crate::plots::x_of_t(&opts.out_dir, &track, title)
             .map_err(|e| out_err(&opts.out_dir, e))?,
     );
     let (load_lowered, disarmed) = match last {

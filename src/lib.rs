@@ -22,6 +22,7 @@ pub mod link;
 pub mod metrics;
 pub mod model;
 pub mod mpc;
+pub mod plots;
 pub mod replay;
 pub mod sim;
 pub mod sitl;

@@ -16,7 +16,6 @@ use offline::{run_control, run_identify, run_replay, run_sim};
 
 use crate::config::{Config, LoadError};
 use crate::mpc::{self, reference, Controller, ControllerKind};
-use crate::sim;
 use clap::{Parser, Subcommand};
 use std::path::Path;
 use thiserror::Error;
@@ -67,7 +66,7 @@ pub enum CliError {
     #[error("fly: {0}")]
     Fly(String),
     #[error(transparent)]
-    Plot(#[from] sim::plots::PlotError),
+    Plot(#[from] crate::plots::PlotError),
     #[error("cannot write {path}: {source}")]
     Io {
         path: String,

@@ -38,8 +38,8 @@ pub(super) fn run_sim(a: SimArgs) -> Result<(), CliError> {
             result.metrics.controller.to_uppercase(),
             result.metrics.trajectory
         );
-        written.extend(sim::plots::ground_track(dir, &result.ticks, &title)?);
-        written.extend(sim::plots::x_of_t(dir, &result.ticks, &title)?);
+        written.extend(crate::plots::ground_track(dir, &result.ticks, &title)?);
+        written.extend(crate::plots::x_of_t(dir, &result.ticks, &title)?);
     }
     let steady = crate::metrics::steady_state(&result.ticks, cfg.model.cable_length, 10.0);
     if a.json {

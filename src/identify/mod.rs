@@ -501,7 +501,7 @@ impl Identified {
 
     /// Write the fit figures (SVG and PNG) under `dir`: rates, cable, thrust, drag.
     pub fn write_figures(&self, dir: &Path) -> Result<Vec<PathBuf>, String> {
-        use crate::sim::plots::{line_plot, Series as Line};
+        use crate::plots::{line_plot, Series as Line};
         use plotters::style::RGBColor;
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         let (meas, pred) = (RGBColor(30, 30, 30), RGBColor(220, 50, 50));

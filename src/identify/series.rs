@@ -106,7 +106,7 @@ fn off_trend_mocap(records: &[TlogRecord], cfg: &Config) -> Vec<bool> {
     }
     let mut out = vec![false; records.len()];
     for (idx, us) in &bodies {
-        for (i, off) in idx.iter().zip(crate::replay::stamps::off_trend(us)) {
+        for (i, off) in idx.iter().zip(crate::link::tlog::stamps::off_trend(us)) {
             out[*i] = off;
         }
     }

@@ -11,7 +11,6 @@
 pub mod csv;
 pub mod link_stats;
 mod parallel;
-pub mod stamps;
 
 use crate::config::Config;
 use crate::estimator::Estimator;
@@ -21,6 +20,7 @@ use crate::fly::record::{self, TickRecord};
 use crate::fly::sequencer::{controller_state, ControlSource, PhaseReference, Segment};
 use crate::fly::{to_setpoint, ZIntegrator};
 use crate::link::messages::{self, Inbound};
+use crate::link::tlog::stamps;
 use crate::link::tlog::{TlogCounts, TlogRecord};
 use crate::link::MavMessage;
 use crate::metrics::{self, Metrics, RunInfo, Tick};
@@ -937,7 +937,7 @@ pub fn write_outputs(
     dir: &std::path::Path,
     title: &str,
 ) -> Result<Vec<std::path::PathBuf>, String> {
-    use crate::sim::plots::{self, Series};
+    use crate::plots::{self, Series};
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let mut files = Vec::new();
     let csv = dir.join("trajectory.csv");

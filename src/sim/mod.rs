@@ -6,7 +6,6 @@
 /// The tracking figures, kept below `sim`, `fly` and `replay` (re-exported here).
 pub use crate::metrics;
 pub mod output;
-pub mod plots;
 
 use crate::config::Config;
 use crate::estimator::{Estimator, LoadSample, VehicleSample};

@@ -1,5 +1,5 @@
 //! The record timestamps of a tlog are input too: this module screens them before replay
-//! rebuilds its streams, so that one damaged stamp can neither stretch the flight to years
+//! rebuilds its streams (and identify its series), so that one damaged stamp can neither stretch the flight to years
 //! (every loop of replay is sized by the records, but the report would be nonsense) nor
 //! reorder it. Owns the plausibility rule and its counts by reason ([`StampRejects`]).
 //!

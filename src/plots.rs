@@ -2,7 +2,7 @@
 //! x(t) (Figs. 2b/3b), written as SVG and PNG with plotters. The PNG text uses the DejaVu
 //! Sans font shipped in `assets/`, so no system font is needed.
 
-use super::metrics::Tick;
+use crate::metrics::Tick;
 use crate::model::idx;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -19,7 +19,7 @@ static FONT: Once = Once::new();
 
 fn register_font() {
     FONT.call_once(|| {
-        let bytes: &'static [u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+        let bytes: &'static [u8] = include_bytes!("../assets/DejaVuSans.ttf");
         // The font is compiled in; a failure here would be a build defect, not user input.
         let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
     });

@@ -15,6 +15,9 @@
 //!
 //! It never panics on any input (property-tested), and reads a whole file into memory
 //! (tlogs are megabytes, not gigabytes).
+//!
+//! [`stamps`] screens the records' timestamps (a damaged stamp is left out, counted by
+//! reason) for every reader of a flight: `slung replay` and `slung identify`.
 
 use std::collections::BTreeMap;
 use std::io::{self, Write};
@@ -24,6 +27,8 @@ use mavlink::dialects::ardupilotmega::MavMessage;
 use mavlink::{MavHeader, MavlinkVersion, Message};
 
 use super::frame::{self, FrameError, STX_V1, STX_V2};
+
+pub mod stamps;
 
 /// Timestamps (µs since the Unix epoch) outside [2001-09-09, 2100-01-01) are implausible.
 const PLAUSIBLE_US: std::ops::Range<u64> = 1_000_000_000_000_000..4_102_444_800_000_000;
