@@ -188,6 +188,13 @@ pub(super) fn run_fly(a: FlyArgs) -> Result<(), CliError> {
         "setpoints sent: {}, refused: {}, control overruns: {}",
         report.setpoints_sent, report.commands_refused, report.overruns
     );
+    if report.model_fallback_ticks > 0 {
+        println!(
+            "estimate: {} ticks on each body's own track (the model's prediction from the \
+             samples was not finite)",
+            report.model_fallback_ticks
+        );
+    }
     if let Some(l) = &report.latency {
         println!("{}", l.summary());
     }

@@ -182,6 +182,28 @@ impl Estimator {
         self.intakes
     }
 
+    /// The ages at `t_now` of the newest accepted vehicle and load samples [s], as an
+    /// [`Estimate`] would report them (`vehicle_age`, `load_age`; without a load
+    /// measurement, `load_source = "observer"`, the load's is the vehicle's): `∞` for a body
+    /// never initialised. For a tick without an estimate, to tell stale samples from
+    /// fresh ones that gave no finite state.
+    pub fn sample_ages(&self, t_now: f64) -> (f64, f64) {
+        let age = |t: f64| {
+            if t.is_finite() {
+                t_now - t
+            } else {
+                f64::INFINITY
+            }
+        };
+        let vehicle = age(self.vehicle.last_accepted);
+        let load = if self.cfg.load_source == LoadSource::Observer {
+            vehicle
+        } else {
+            age(self.load.last_accepted)
+        };
+        (vehicle, load)
+    }
+
     /// The time at which a command sent at `t_now` takes effect: `t_now + command_delay` [s].
     pub fn apply_time(&self, t_now: f64) -> f64 {
         t_now + self.cfg.command_delay
@@ -531,7 +553,9 @@ impl Estimator {
 
     /// The state for a command computed at `t_now` that takes effect at `t_apply` [s]
     /// (typically [`Estimator::apply_time`]`(t_now)`). `None` until both bodies have been
-    /// initialised, or for non-finite times. Never returns a non-finite state.
+    /// initialised, or for non-finite times. Never returns a non-finite state: where the
+    /// coupled model's prediction is not finite, each body's own track instead
+    /// ([`Estimate::model_fallback`]).
     pub fn estimate(&self, t_now: f64, t_apply: f64) -> Option<Estimate> {
         if !t_now.is_finite() || !t_apply.is_finite() {
             return None;
@@ -585,12 +609,19 @@ impl Estimator {
             Self::put_load(&mut x_meas, &load_now);
             Self::put_load(&mut x_pred, &load_now);
         }
-        if !x_pred.iter().chain(x_meas.iter()).all(|c| c.is_finite()) {
-            return None;
-        }
         let vehicle_age = t_now - tv;
         let load_age = t_now - tl;
-        let (health, fault) = self.health_and_fault(t_now, vehicle_age, load_age, None);
+        let (mut health, fault) = self.health_and_fault(t_now, vehicle_age, load_age, None);
+        let finite = |x: &State| x.iter().all(|c| c.is_finite());
+        let model_fallback = !(finite(&x_pred) && finite(&x_meas));
+        if model_fallback {
+            // The coupled model blew up from these two states (a load far out on its
+            // swing, where eq. 15 divides by Δ_z → 0, or a body's velocity far off just
+            // after a re-initialisation): each body on its own track instead, as the
+            // paper's filtered differentiation has it, and never better than Coasting.
+            (x_meas, x_pred) = self.tracks_alone(t1, t_target, slack)?;
+            health = health.max(Health::Coasting);
+        }
         let (omega, rates_source) = self.rates_at(t_now, t_target);
         Some(Estimate {
             x: x_pred,
@@ -607,7 +638,25 @@ impl Estimator {
             load_covariance: None,
             disturbance: None,
             fault,
+            model_fallback,
         })
+    }
+
+    /// Each body's own track at `t1` and at `t_target` [s], without the coupled model (the
+    /// load below the vehicle while the cable is `slack`, as [`Self::hang_below`]): the
+    /// states `(x_meas, x_pred)` of an estimate whose model prediction is not finite.
+    /// `None` if the tracks are not finite either.
+    fn tracks_alone(&self, t1: f64, t_target: f64, slack: bool) -> Option<(State, State)> {
+        let at = |t: f64| -> Option<State> {
+            let mut x = State::zeros();
+            Self::put_vehicle(&mut x, &self.vehicle.at(t)?);
+            Self::put_load(&mut x, &self.load.at(t)?);
+            if slack {
+                Self::hang_below(&mut x);
+            }
+            x.iter().all(|c| c.is_finite()).then_some(x)
+        };
+        Some((at(t1)?, at(t_target)?))
     }
 
     /// The time of a forward-predicted estimate from a state at `t1` for a command applied

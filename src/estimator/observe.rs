@@ -296,6 +296,7 @@ impl Estimator {
             load_covariance: Some(o.load_covariance()),
             disturbance: Some(o.d),
             fault,
+            model_fallback: false,
         })
     }
 

@@ -343,4 +343,9 @@ pub struct Estimate {
     /// Why the estimate is not to be flown on although samples arrive (`health` is then
     /// [`Health::Stale`]); `None` otherwise.
     pub fault: Option<EstimateFault>,
+    /// The coupled model's prediction from the bodies' states was not finite, so `x` and
+    /// `x_meas` are each body's own track, extrapolated without the model (`health` is then
+    /// at best [`Health::Coasting`]). Tracked load only; `fly` fails safe when it lasts
+    /// longer than `mocap_max_age_s`.
+    pub model_fallback: bool,
 }

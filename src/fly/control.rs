@@ -62,6 +62,8 @@ pub(super) struct ControlOutcome {
     pub(super) failsafe: Option<String>,
     pub(super) refused: u64,
     pub(super) overruns: u64,
+    /// Ticks flown on each body's own track ([`crate::estimator::Estimate::model_fallback`]).
+    pub(super) model_fallback_ticks: u64,
     pub(super) ticks: Vec<Tick>,
     pub(super) tick_phases: Vec<Phase>,
     /// The disturbance estimate at the last controller tick (`[fly.offset_free]` on).
@@ -150,6 +152,8 @@ pub(super) fn control_loop(
     // Lockstep: the last time reported done to the I/O loop.
     let mut reported: Option<f64> = None;
     let mut last_fallback = false;
+    // Since when the estimate has been on each body's own track (its model fallback).
+    let mut model_fallback_since: Option<f64> = None;
     let mut shutdown_at: Option<f64> = None;
     let mut handover_at: Option<f64> = None;
     // The report's per-tick buffers, sized for the planned flight, so that the 80 Hz loop
@@ -160,6 +164,7 @@ pub(super) fn control_loop(
         failsafe: None,
         refused: 0,
         overruns: 0,
+        model_fallback_ticks: 0,
         ticks: Vec::with_capacity(planned),
         tick_phases: Vec::with_capacity(planned),
         disturbance: None,
@@ -254,19 +259,41 @@ pub(super) fn control_loop(
         }
         // The state is predicted to when this tick's command takes effect, t + the
         // uplink delay; the controller plans from there, against the reference then.
-        let (est, intakes, t_apply) = estimator
+        let (est, intakes, t_apply, ages) = estimator
             .lock()
             .map(|e| {
                 let ta = e.apply_time(t);
-                (e.estimate(t, ta), e.intakes(), ta)
+                (e.estimate(t, ta), e.intakes(), ta, e.sample_ages(t))
             })
-            .unwrap_or((None, 0, t));
+            .unwrap_or((None, 0, t, (f64::INFINITY, f64::INFINITY)));
+        // An estimate on each body's own track (the coupled model's prediction from the
+        // samples was not finite) is flown for at most `mocap_max_age_s` in a row, as a
+        // stale sample would be; after that the tick has no estimate, and the failsafe
+        // says so.
+        let est = match est {
+            Some(e) if e.model_fallback => {
+                out.model_fallback_ticks += 1;
+                let since = *model_fallback_since.get_or_insert_with(|| {
+                    tracing::warn!(
+                        "estimate: the model's prediction from the samples is not finite at \
+                         t = {t:.2} s; flying on each body's own track (at most {} s)",
+                        fly.mocap_max_age_s
+                    );
+                    t
+                });
+                (t - since <= fly.mocap_max_age_s).then_some(e)
+            }
+            other => {
+                model_fallback_since = None;
+                other
+            }
+        };
         let obs = Observation {
             t,
             x: est.map(|e| e.x),
             load_position: est.map(|e| e.load_position),
-            vehicle_age_s: est.map(|e| e.vehicle_age).unwrap_or(f64::INFINITY),
-            load_age_s: est.map(|e| e.load_age).unwrap_or(f64::INFINITY),
+            vehicle_age_s: est.map_or(ages.0, |e| e.vehicle_age),
+            load_age_s: est.map_or(ages.1, |e| e.load_age),
             estimate_fault: est.and_then(|e| e.fault),
             fallback: last_fallback,
             session: view.session,

@@ -3,6 +3,7 @@
 //! | rule | trigger | response (in [`super::sequencer`]) |
 //! |---|---|---|
 //! | stale mocap | newest vehicle or load sample older than `mocap_max_age_s` | autopilot hold, then land after `failsafe_hold_s` |
+//! | no estimate | fresh samples of both bodies, but no finite state from them (the model's prediction blew up) | autopilot hold, then land |
 //! | estimate | the estimator's [`EstimateFault`]: the load observer diverged, or the configured cable length is wrong (a tracked load hanging nearer than l; an untracked load lifting too low at take-off) | autopilot hold, then land |
 //! | link lost | no autopilot HEARTBEAT within `session.link_timeout_s` | recorded; autopilot land requested (and repeated) |
 //! | solver | `max_consecutive_fallbacks` consecutive ticks on the last-resort fallback (the MPC's LQR, after `fallback_plan_s` of failed solves) or without a command | hold via the LQR at the current position, then autopilot land |
@@ -22,6 +23,9 @@ use std::fmt;
 pub enum FailsafeReason {
     /// No fresh mocap sample of `body` for `age_s`.
     StaleMocap { body: &'static str, age_s: f64 },
+    /// Samples of both bodies are fresh (newest `vehicle_age_s`, `load_age_s` old), but
+    /// the estimator gave no finite state from them.
+    NoEstimate { vehicle_age_s: f64, load_age_s: f64 },
     /// Samples arrive, but the estimator says the estimate is not to be flown on.
     Estimate(EstimateFault),
     /// No autopilot heartbeat for `silent_s`.
@@ -45,6 +49,14 @@ impl fmt::Display for FailsafeReason {
             FailsafeReason::StaleMocap { body, age_s } => {
                 write!(f, "stale mocap: no {body} sample for {age_s:.3} s")
             }
+            FailsafeReason::NoEstimate {
+                vehicle_age_s,
+                load_age_s,
+            } => write!(
+                f,
+                "estimate: no finite state from fresh samples (vehicle {vehicle_age_s:.3} s, load \
+                 {load_age_s:.3} s old): the model's prediction from them is not finite"
+            ),
             FailsafeReason::Estimate(fault) => write!(f, "estimate: {fault}"),
             FailsafeReason::LinkLost { silent_s } => {
                 write!(f, "link lost: no autopilot heartbeat for {silent_s:.2} s")
@@ -79,6 +91,8 @@ pub struct FailsafeInput {
     pub vehicle_age_s: f64,
     /// Age of the newest load mocap sample [s] (∞ if none).
     pub load_age_s: f64,
+    /// The estimator gave a state this tick.
+    pub estimated: bool,
     /// The estimator's fault, if any ([`crate::estimator::Estimate::fault`]).
     pub estimate_fault: Option<EstimateFault>,
     /// Seconds since the last autopilot heartbeat.
@@ -133,6 +147,12 @@ impl Failsafes {
             if !(age.is_finite() && age <= cfg.mocap_max_age_s) {
                 return Some(FailsafeReason::StaleMocap { body, age_s: age });
             }
+        }
+        if !i.estimated {
+            return Some(FailsafeReason::NoEstimate {
+                vehicle_age_s: i.vehicle_age_s,
+                load_age_s: i.load_age_s,
+            });
         }
         if let Some(fault) = i.estimate_fault {
             return Some(FailsafeReason::Estimate(fault));

@@ -73,6 +73,9 @@ pub struct FlyReport {
     pub commands_refused: u64,
     /// Control ticks that started later than their slot.
     pub overruns: u64,
+    /// Control ticks flown on each body's own track because the coupled model's prediction
+    /// from the samples was not finite ([`crate::estimator::Estimate::model_fallback`]).
+    pub model_fallback_ticks: u64,
     /// Per control tick while the controller flew (Primary or LQR).
     pub ticks: Vec<Tick>,
     /// Phase of each tick in `ticks`.

@@ -764,6 +764,7 @@ async fn run_boxed(
         setpoints_sent,
         commands_refused: outcome.refused,
         overruns: outcome.overruns,
+        model_fallback_ticks: outcome.model_fallback_ticks,
         ticks: outcome.ticks,
         tick_phases: outcome.tick_phases,
         link: link.stats(),

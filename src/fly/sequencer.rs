@@ -293,9 +293,11 @@ pub struct Observation {
     pub x: Option<State>,
     /// Load position NED [m], including z_L (the taut-cable state does not carry it).
     pub load_position: Option<Vector3<f64>>,
-    /// Age of the newest vehicle sample [s].
+    /// Age of the newest accepted vehicle sample [s] (∞ if none), with or without an
+    /// estimate.
     pub vehicle_age_s: f64,
-    /// Age of the newest load sample [s].
+    /// Age of the newest accepted load sample [s] (∞ if none; without a load measurement,
+    /// the vehicle's).
     pub load_age_s: f64,
     /// The estimator's fault, if any: the estimate is not to be flown on.
     pub estimate_fault: Option<EstimateFault>,
@@ -616,6 +618,7 @@ impl Sequencer {
             let fi = FailsafeInput {
                 vehicle_age_s: o.vehicle_age_s,
                 load_age_s: o.load_age_s,
+                estimated: o.x.is_some(),
                 estimate_fault: o.estimate_fault,
                 heartbeat_age_s: o.session.heartbeat_age_s,
                 link_timeout_s: o.session.link_timeout_s,

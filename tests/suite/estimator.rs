@@ -1165,3 +1165,85 @@ fn a_take_off_beside_a_resting_load_keeps_its_estimate() {
         e.x[idx::XL]
     );
 }
+
+/// A load far out on its swing (80° amplitude, a 2 s period, sampled at 10 Hz as a
+/// payload reports): the coupled model's prediction from such a state is not finite (eq. 15
+/// divides by Δ_z → 0), and the estimate used to be refused, which `fly` reported as "stale
+/// mocap: no vehicle sample for inf s" while both bodies' samples arrived. Now every tick
+/// has an estimate: on those ticks each body on its own track (`model_fallback`, at best
+/// Coasting), with the load where its track has it; a load hanging still never needs it.
+#[test]
+fn a_load_far_out_on_its_swing_keeps_an_estimate_on_its_own_track() {
+    let run = |amplitude: f64| {
+        let p = Params::default();
+        let l = p.cable_length;
+        // The ArduCopter SITL test's settings (`[estimator]` of `tests/system/ardupilot_sitl.rs`).
+        let cfg = EstimatorConfig {
+            position_sigma: 0.004,
+            gate_floor: 0.05,
+            ..EstimatorConfig::default()
+        };
+        let mut est = Estimator::new(cfg, p).unwrap();
+        let q = quaternion_from_euler(0.0, 0.0, 0.0);
+        let load = |t: f64| {
+            let th = amplitude * (std::f64::consts::PI * t).sin();
+            Vector3::new(l * th.sin(), 0.0, -1.5 + l * th.cos())
+        };
+        let (mut none, mut fallback, mut worst) = (0, 0, 0.0f64);
+        for k in 0..1600 {
+            let t = k as f64 / 400.0;
+            if k % 8 == 0 {
+                est.push_vehicle(&VehicleSample {
+                    t_stamp: Some(t),
+                    t_arrival: t,
+                    position: Vector3::new(0.0, 0.0, -1.5),
+                    quaternion: q,
+                });
+            }
+            if k % 40 == 0 {
+                est.push_load(&LoadSample {
+                    t_stamp: Some(t),
+                    t_arrival: t,
+                    position: load(t),
+                });
+            }
+            if k % 5 != 0 || t < 0.5 {
+                continue;
+            }
+            match est.estimate(t, est.apply_time(t)) {
+                None => none += 1,
+                Some(e) => {
+                    assert!(e.x.iter().chain(e.x_meas.iter()).all(|c| c.is_finite()));
+                    if e.model_fallback {
+                        fallback += 1;
+                        assert!(e.health >= Health::Coasting, "{:?}", e.health);
+                        // Each body where its own track has it: the vehicle where it
+                        // hovers, the load's state at its track's position.
+                        let xm = &e.x_meas;
+                        let v = Vector3::new(xm[idx::X], xm[idx::Y], xm[idx::Z]);
+                        worst = worst.max((v - Vector3::new(0.0, 0.0, -1.5)).norm());
+                        worst = worst.max((xm[idx::XL] - e.load_position.x).abs());
+                        worst = worst.max((xm[idx::YL] - e.load_position.y).abs());
+                    }
+                }
+            }
+        }
+        (none, fallback, worst)
+    };
+    let (none, fallback, worst) = run(1.4);
+    println!(
+        "80° swing: {none} ticks without an estimate, {fallback} on the tracks alone, \
+         each body within {worst:.4} m of its track"
+    );
+    assert_eq!(none, 0, "ticks without an estimate");
+    assert!(
+        fallback > 0,
+        "the model's prediction blew up on none: test not exercised"
+    );
+    assert!(worst < 0.005, "{worst} m from the tracks");
+    assert_eq!(
+        run(0.0),
+        (0, 0, 0.0),
+        "a hanging load never needs the fallback"
+    );
+}

@@ -335,6 +335,50 @@ fn an_estimate_fault_holds_then_lands_with_the_estimators_reason() {
     assert_eq!(*f.phases.last().unwrap(), Phase::Done);
 }
 
+/// Both bodies' samples are fresh, but the estimator gives no state (its model's prediction
+/// from them is not finite): a hold at once, then land, and the reason says so. On
+/// ArduCopter SITL this was reported as "stale mocap: no vehicle sample for inf s" while
+/// the vehicle's samples arrived at 50 Hz (the ages came from the missing estimate).
+#[test]
+fn fresh_samples_without_an_estimate_hold_with_that_reason_not_stale_mocap() {
+    let cfg = FlyConfig::default();
+    let f = track_with_fault(&mut |_, o| {
+        o.x = None;
+        o.load_position = None;
+    });
+    let fs = fired(&f);
+    assert_eq!(fs.len(), 1, "{fs:?}");
+    assert_eq!(
+        fs[0].1,
+        FailsafeReason::NoEstimate {
+            vehicle_age_s: 0.005,
+            load_age_s: 0.005
+        }
+    );
+    assert!((fs[0].0 - 5.0).abs() < 1.5 * TICK, "at once: {}", fs[0].0);
+    assert_eq!(
+        fs[0].1.to_string(),
+        "estimate: no finite state from fresh samples (vehicle 0.005 s, load 0.005 s old): \
+         the model's prediction from them is not finite"
+    );
+    let rq = requests(&f);
+    assert_eq!(rq[0].1, Request::HandOver(Handover::Hold));
+    assert_eq!(rq[1].1, Request::HandOver(Handover::Land));
+    assert!((rq[1].0 - rq[0].0 - cfg.failsafe_hold_s).abs() < 2.0 * TICK);
+    // Without an estimate and with old samples, it is stale mocap, as before.
+    let f = track_with_fault(&mut |_, o| {
+        o.x = None;
+        o.load_position = None;
+        o.vehicle_age_s = f64::INFINITY;
+        o.load_age_s = f64::INFINITY;
+    });
+    let fs = fired(&f);
+    assert_eq!(
+        fs[0].1.to_string(),
+        "stale mocap: no vehicle sample for inf s"
+    );
+}
+
 #[test]
 fn link_loss_requests_land() {
     let f = track_with_fault(&mut |t, o| {
