@@ -1,4 +1,4 @@
-"""A MAVLink 2 peer in another process for tests/security.rs: pymavlink sends
+"""A MAVLink 2 peer in another process for tests/system/security.rs: pymavlink sends
 SET_ATTITUDE_TARGET streams and an OFFBOARD request to a SITL that requires signing,
 first unsigned, then signed with a wrong key, then signed with the right key; then it
 replays its last signed frame byte for byte. It prints what it sent and every COMMAND_ACK

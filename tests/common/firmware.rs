@@ -1,5 +1,5 @@
 //! Helpers of the tests that fly slung against real autopilot firmware in its SITL
-//! (`tests/firmware/ardupilot_sitl.rs`, `tests/firmware/px4_sitl.rs`): a harness (Python,
+//! (`tests/system/ardupilot_sitl.rs`, `tests/system/px4_sitl.rs`): a harness (Python,
 //! in `scripts/`) starts the firmware and logs its truth as JSON lines; these run `slung
 //! fly` as a user would (the binary, a config file, a tlog), read the flight back from the
 //! tlog, and measure it against the truth.

@@ -692,7 +692,7 @@ async fn a_restarted_sitl_fails_safe_without_a_panic() {
 /// ±∞ field, (b) mocap of the vehicle at the hover point stamped 0 (no stamp: dated by
 /// arrival) or jumping 10 s backwards. fly takes nothing from an address other than the
 /// pinned vehicle's (counted as `rejected.unpinned`); the same kinds from the pinned
-/// address are refused by the decoder, the clock map and the estimator (tests/security.rs
+/// address are refused by the decoder, the clock map and the estimator (tests/system/security.rs
 /// soak, tests/suite/hostile_input.rs). No effect: no failsafe, the hover within the nominal bound
 /// (5 cm), and every setpoint finite and within Table 1.
 async fn hover_with_hostile_sender(frames: Vec<Vec<u8>>, fly_s: f64) -> Flown {
@@ -841,7 +841,7 @@ async fn hostile_frames_over_udp_never_command() {
 }
 
 // A far-future mocap stamp from the pinned address is refused by fly's clock map without
-// moving it (src/fly/clock.rs unit tests; the soak in tests/security.rs sends 10⁴ absurd
+// moving it (src/fly/clock.rs unit tests; the soak in tests/system/security.rs sends 10⁴ absurd
 // stamps through the pinned address while flying).
 
 /// 50 ms of mocap latency (`sitl.mocap.latency`: poses arrive 50 ms after the time they

@@ -15,13 +15,15 @@
 //! time, fly fell behind the vehicle's clock (ci-main35: 90 of 363 ticks late, the load's
 //! samples stale 0.517 s, a failsafe).
 //!
-//! - `slung_flies_the_real_px4_firmware` (about 75 s at speed 2): slung started 3 s after PX4 boots
-//!   waits for PX4's preflight checks (37–39 s) and says why, then three full sequences in
-//!   a row (take-off with the resting load, hover, lower, side-step, AUTO.LAND, disarm) with
-//!   no failsafe; the first hovers 15 s within 10 mm (truth).
-//! - `when_slung_is_killed_px4_ends_as_its_defaults_say` (about 30 s, after the first):
-//!   SIGKILL in the hover; PX4's offboard-loss failsafe with its defaults and no RC goes
-//!   to POSCTL and descends at MPC_LAND_SPEED to the ground, then disarms: measured.
+//! - `slung_flies_the_real_px4_firmware` (about 90 s at speed 2): slung started 3 s after
+//!   PX4 boots waits for PX4's preflight checks (37–39 s) and says why, then three full
+//!   sequences in a row (take-off with the resting load, hover, lower, side-step,
+//!   AUTO.LAND, disarm) with no failsafe; the first hovers 15 s within 10 mm (truth). Then,
+//!   on the same PX4, slung killed (SIGKILL) in a hover: PX4's offboard-loss failsafe with
+//!   its defaults and no RC goes to POSCTL and descends at MPC_LAND_SPEED to the ground,
+//!   then disarms: measured.
+//! - `when_slung_is_killed_px4_ends_as_its_defaults_say` (ignored: the kill alone, on a
+//!   fresh PX4; the first test flies it after its sequences, which saves a PX4 boot).
 //! - `ctrl_c_holds_on_px4_on_the_forwarded_mocap` (ignored: within 0.3 m by 2–7 %, see
 //!   there): Ctrl-C mid-figure-eight on vision alone, the mocap forwarded on after the
 //!   hand-over; AUTO.LOITER holds, then a restarted slung lands.
@@ -304,6 +306,9 @@ fn slung_flies_the_real_px4_firmware() {
         }
         h.wait_disarmed(Duration::from_secs(30));
     }
+    // Then slung killed in a hover, on the same PX4 (one boot fewer than a fresh one):
+    // PX4's offboard-loss failsafe, measured.
+    killed_px4_ends_as_its_defaults_say(&dir, &h, INSTANCE, mocap);
 }
 
 #[test]
@@ -388,21 +393,35 @@ fn the_forwarded_mocap_is_what_px4s_ekf2_fuses() {
 /// PX4 v1.15's `COM_OBL_RC_ACT` = 0 (Position mode), its default, in POSCTL's custom_mode.
 const PX4_POSCTL: u64 = 3 << 16;
 
+/// slung killed (SIGKILL) in a hover, on a fresh PX4 (`--ignored`; the CI flight does the
+/// same after its three sequences): see [`killed_px4_ends_as_its_defaults_say`].
 #[test]
+#[ignore]
 fn when_slung_is_killed_px4_ends_as_its_defaults_say() {
     let _one = one_at_a_time();
-    // PX4's own offboard-loss failsafe with its defaults (COM_OF_LOSS_T 1 s,
-    // COM_OBL_RC_ACT 0) and no RC: measured, as the README documents it. slung warns about
-    // exactly this at engage (COM_OBL_RC_ACT = 0 is no hold without RC).
     const INSTANCE: u16 = 9;
     let Some((dir, h, mocap)) = setup(INSTANCE, &[]) else {
         return;
     };
+    killed_px4_ends_as_its_defaults_say(&dir, &h, INSTANCE, mocap);
+}
+
+/// PX4's own offboard-loss failsafe with its defaults (COM_OF_LOSS_T 1 s, COM_OBL_RC_ACT
+/// 0) and no RC, after slung is killed (SIGKILL) 5 s into a hover: measured, as the README
+/// documents it. slung warns about exactly this at engage (COM_OBL_RC_ACT = 0 is no hold
+/// without RC). PX4 goes to POSCTL after about COM_OF_LOSS_T, descends below 1 m/s
+/// (MPC_LAND_SPEED) to the ground and disarms.
+fn killed_px4_ends_as_its_defaults_say(
+    dir: &tempfile::TempDir,
+    h: &Harness,
+    instance: u16,
+    mocap: u16,
+) {
     let f = fly(
         dir.path(),
         "killed",
         "px4.toml",
-        vehicle_port(INSTANCE),
+        vehicle_port(instance),
         mocap,
         &["--arm", "--trajectory", "hover", "--duration", "60"],
         Some(Signal {
@@ -486,7 +505,7 @@ const PX4_AUTO_LOITER: u64 = (4 << 16) | (3 << 24);
 /// others).
 ///
 /// Measured 0.281 m and 0.295 m (alone, and beside the three others): within the bound,
-/// but by 2–7 %, so not in CI (`cargo test --release --test firmware px4_sitl:: --
+/// but by 2–7 %, so not in CI (`cargo test --release --test system px4_sitl:: --
 /// --ignored`): SIH's AUTO.LOITER itself wanders about ±0.15 m in height and 0.3 m sideways here. What it
 /// took: with GPS on (EKF2 fusing GPS and vision) EKF2 was 0.4–0.6 m off the pose in
 /// height in flight and the hold spanned 0.30–1.07 m (five runs); with the parameters set

@@ -10,7 +10,7 @@
 //! frames injected from its socket arrive from the address each side has pinned (an
 //! insider on the path), while a second socket is an outsider at another address.
 
-mod common;
+use crate::common;
 
 use mavlink::dialects::ardupilotmega::{self as apm, MavMessage};
 use mavlink::MavHeader;
@@ -32,8 +32,10 @@ use tokio::sync::{mpsc, oneshot, watch};
 
 const KEY: [u8; 32] = [0x5a; 32];
 
-/// The soak takes this exclusively and the other real-time tests shared, so that the soak's
-/// setpoint-rate bound is not measured while other flights load the two cores.
+/// The soak takes this exclusively and the other real-time tests of this module shared, so
+/// that the soak's setpoint-rate bound is not measured while they load the two cores (the
+/// firmware flights of the `system` binary fly beside it: child processes that leave most
+/// of the CPU idle).
 static REAL_TIME: tokio::sync::RwLock<()> = tokio::sync::RwLock::const_new(());
 const WRONG_KEY: [u8; 32] = [0xa5; 32];
 
@@ -1063,8 +1065,8 @@ async fn pour(
 /// per ms from the pinned address; 12 000 in six floods from another address). Both stay
 /// alive and fly on: the setpoint rate at the SITL stays within 5 % of 80 Hz, the hover
 /// within 5 cm (estimated and true), and every kind is counted. About 31 s of wall time;
-/// it runs alone in this binary (see [`REAL_TIME`]). Run it by itself with
-/// `cargo test --release --test security -- --nocapture soak`.
+/// no other test of this module runs beside it (see [`REAL_TIME`]). Run it by itself with
+/// `cargo test --release --test system security::soak -- --nocapture`.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn soak_1e5_hostile_datagrams_to_each_process_while_flying() {
     let _alone = REAL_TIME.write().await;

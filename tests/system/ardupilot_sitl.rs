@@ -297,7 +297,7 @@ fn setup() -> Option<(
 }
 
 /// `vehicle_source = "autopilot"`: a 10 s hover on ArduCopter's EKF3, on a fresh SITL (about
-/// 1.5 minutes; `--ignored`, one SITL at a time: `cargo test --release --test firmware
+/// 1.5 minutes; `--ignored`, one SITL at a time: `cargo test --release --test system
 /// ardupilot_sitl:: -- --ignored`). Not in CI: the vehicle is in the EKF's frame and the
 /// load in the truth's, and as the SITL's GPS wanders the two drift apart; after two earlier flights on the same
 /// SITL the estimator re-initialised the vehicle 3 and 7 times and the stale-state failsafe
