@@ -11,7 +11,8 @@
 //! - no panic and no hang (libFuzzer's `-timeout`);
 //! - every `Some(estimate)` is usable: state, predicted state, rates, times, ages and load
 //!   position all finite; `t` within [`t_meas`, `t_meas` + `max_prediction`] when
-//!   predicting, else `t_meas`; health consistent with the ages;
+//!   predicting, else `t_meas`; health consistent with the ages (at best Coasting on
+//!   the tracks alone, `model_fallback`);
 //! - the intake counters agree with what each push returned, and `note_command`'s refusals
 //!   with `commands_rejected`.
 
@@ -324,13 +325,18 @@ fuzz_target!(|case: Case| {
                     assert_eq!(e.t, e.t_meas);
                 }
                 let worst = e.vehicle_age.max(e.load_age);
-                let health = if worst > cfg.stale_after {
+                let mut health = if worst > cfg.stale_after {
                     Health::Stale
                 } else if worst > cfg.coast_after {
                     Health::Coasting
                 } else {
                     Health::Fresh
                 };
+                if e.model_fallback {
+                    // Each body on its own track (the model's prediction was not finite):
+                    // at best Coasting.
+                    health = health.max(Health::Coasting);
+                }
                 assert_eq!(e.health, health);
             }
             Op::Reset => {
