@@ -291,9 +291,92 @@ fn setup() -> Option<(
         format!("[fly]\n{clock}vehicle_source = \"autopilot\"\n\n{common}"),
     )
     .unwrap();
+    // The load from the payload's own telemetry (its GLOBAL_POSITION_INT from system 2,
+    // SIM_SLUP_SYSID, through ArduCopter's routing; `[fly] payload_system_id` = 2 is the
+    // default), fused with the model-based observer; the vehicle still from the test's mocap.
+    std::fs::write(
+        dir.path().join("payload.toml"),
+        format!(
+            "[fly]\n{clock}\n{}",
+            common.replace("[estimator]\n", "[estimator]\nload_source = \"payload\"\n")
+        ),
+    )
+    .unwrap();
     let (port, mocap) = (free_udp_port(), free_udp_port());
     let h = Harness::start(&py, &fw, dir.path(), port, mocap);
     Some((one, dir, h, port, mocap))
+}
+
+/// `load_source = "payload"` (issue 15): the full sequence on the payload's own telemetry,
+/// ArduPilot's slung payload reporting GLOBAL_POSITION_INT at 10 Hz as system 2 through
+/// ArduCopter's routing, converted by slung from ArduCopter's GPS_GLOBAL_ORIGIN and fused
+/// with the observer; the vehicle from the test's mocap. The hover's sequence, then the
+/// figure-eight's, on a fresh SITL (about 1.5 minutes; `--ignored`, one SITL at a time:
+/// `cargo test --release --test system ardupilot_sitl::slung_flies_on -- --ignored
+/// --nocapture`).
+#[test]
+#[ignore]
+fn slung_flies_on_arducopters_own_payload_telemetry() {
+    let Some((_one, dir, h, port, mocap)) = setup() else {
+        return;
+    };
+    let hover_ref = [0.0, 0.0, -1.5];
+    let f = fly(
+        dir.path(),
+        "payload_hover",
+        "payload.toml",
+        port,
+        mocap,
+        &["--arm", "--trajectory", "hover", "--duration", "15"],
+        None,
+    );
+    assert_full_sequence(&f, 1);
+    // The last 10 s of the 15 s hover.
+    let (_, b) = f.phase_window("track").unwrap();
+    let (t0, t1) = (b - 10.0 - f.offset, b - f.offset);
+    let truth = h.truth();
+    let (vx, v3, nv) = hover_error(&truth, Body::Vehicle, hover_ref, t0, t1);
+    let load_ref = [hover_ref[0], hover_ref[1], hover_ref[2] + 1.0];
+    let (lx, l3, nl) = hover_error(&truth, Body::Load, load_ref, t0, t1);
+    eprintln!(
+        "hover on the payload's own telemetry (load_source = \"payload\"; truth, 10 s): mean \
+         |x - x*| vehicle {:.1} mm, load {:.1} mm; mean 3D distance vehicle {:.1} mm, \
+         load {:.1} mm ({nv} / {nl} samples)",
+        vx * 1e3,
+        lx * 1e3,
+        v3 * 1e3,
+        l3 * 1e3
+    );
+    for l in f
+        .stdout
+        .lines()
+        .filter(|l| l.contains("load samples") || l.contains("payload"))
+    {
+        eprintln!("  {l}");
+    }
+    assert!(nv > 400 && nl > 80, "{nv} {nl}");
+    assert!(vx <= 0.010 && lx <= 0.010, "{vx} {lx}");
+    // Then the 35 s figure-eight on the same telemetry, within the paper's 34.6 mm for both
+    // bodies (the truth), as the CI flight on the test's mocap.
+    std::thread::sleep(wall(4.0));
+    let f = fly(
+        dir.path(),
+        "payload_figure8",
+        "payload.toml",
+        port,
+        mocap,
+        &["--arm", "--trajectory", "figure8", "--duration", "35"],
+        None,
+    );
+    assert_full_sequence(&f, 2);
+    for l in f
+        .stdout
+        .lines()
+        .filter(|l| l.contains("load samples") || l.contains("observer:"))
+    {
+        eprintln!("  {l}");
+    }
+    figure_eight_report(&f, &h.truth());
 }
 
 /// `vehicle_source = "autopilot"`: a 10 s hover on ArduCopter's EKF3, on a fresh SITL (about
