@@ -161,7 +161,9 @@ impl Drop for Harness {
 /// the truth, over the 35 s of the track) against the paper's 34.6 mm and 10.3 mm, and the
 /// largest tilt around each phase change (from 0.5 s before to 2 s after) against Table 1's
 /// 30°: asserted, as the issue asks, for the phase changes.
-fn figure_eight_report(f: &Flight, truth: &[(f64, Body, [f64; 3])]) {
+/// The figure-eight's errors against the truth, printed; with `check`, asserted within the
+/// paper's 34.6 mm for both bodies and Table 1's tilt at every phase change.
+fn figure_eight_report(f: &Flight, truth: &[(f64, Body, [f64; 3])], check: bool) {
     use slung::mpc::Reference;
     let fig = slung::mpc::FigureEight::default();
     let t0 = f.track_t0.expect("a trajectory segment");
@@ -204,6 +206,9 @@ fn figure_eight_report(f: &Flight, truth: &[(f64, Body, [f64; 3])]) {
         l3 * 1e3,
         max_tilt(a, b)
     );
+    if !check {
+        return;
+    }
     assert!(nv > 1500 && nl > 300, "{nv} {nl}");
     // The paper's vehicle figure, for both bodies (issue 17); the load's 10.3 mm is the
     // identification's aim.
@@ -302,9 +307,105 @@ fn setup() -> Option<(
         ),
     )
     .unwrap();
+    // What a new user knows of this vehicle: the masses (a scale), the cable (a tape) and
+    // the hover thrust; not the frame's drag, the payload's, or the rate loop: slung's
+    // defaults for those (Table 3: no vehicle drag, C_D 1.2 on 0.0142 m²).
+    let nominal = "[fly.thrust]\ncurve = \"linear\"\nmax_thrust_n = 24.74\n\n\
+                   [fly.offset_free]\ntime_constant_s = 2.0\nload = false\n\n\
+                   [estimator]\nposition_sigma = 0.004\ngate_floor = 0.05\n";
+    std::fs::write(
+        dir.path().join("nominal.toml"),
+        format!("[fly]\n{clock}\n{nominal}"),
+    )
+    .unwrap();
     let (port, mocap) = (free_udp_port(), free_udp_port());
     let h = Harness::start(&py, &fw, dir.path(), port, mocap);
     Some((one, dir, h, port, mocap))
+}
+
+/// Issue 14's "a vehicle that no one here modelled": 60 s of `--trajectory sysid` on
+/// ArduCopter with the nominal config (`nominal.toml`: masses, cable and hover thrust
+/// only), `slung identify` on its tlog, then the figure-eight with the nominal config, with
+/// `--config nominal.toml --config identified.toml`, and with the frame's drag on top, each
+/// against the SITL's truth (reported, not bounded: see the README's ArduPilot section for
+/// what it showed). A fresh SITL (about 3 minutes; `--ignored`: `cargo test --release
+/// --test system ardupilot_sitl::sysid -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn sysid_identifies_arducopter_and_flies_the_figure_eight_with_it() {
+    let Some((_one, dir, h, port, mocap)) = setup() else {
+        return;
+    };
+    let f = fly(
+        dir.path(),
+        "sysid",
+        "nominal.toml",
+        port,
+        mocap,
+        &["--arm", "--trajectory", "sysid", "--duration", "60"],
+        None,
+    );
+    assert_full_sequence(&f, 1);
+    std::thread::sleep(wall(4.0));
+    let out = dir.path().join("identify");
+    let o = Command::new(env!("CARGO_BIN_EXE_slung"))
+        .arg("identify")
+        .arg(dir.path().join("sysid.tlog"))
+        .arg("--config")
+        .arg(dir.path().join("nominal.toml"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let report = String::from_utf8_lossy(&o.stdout);
+    eprintln!("{report}{}", String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "identify failed");
+    let identified = std::fs::read_to_string(out.join("identified.toml")).unwrap();
+    eprintln!("identified.toml:\n{identified}");
+    std::fs::write(dir.path().join("identified.toml"), &identified).unwrap();
+    // What identify does not fit: the frame's own drag (its model has none), fitted by hand
+    // to an earlier figure-eight (see setup).
+    std::fs::write(
+        dir.path().join("drag.toml"),
+        "[model]\nvehicle_drag = 0.35\n",
+    )
+    .unwrap();
+    for (k, configs) in [
+        (2, vec!["nominal.toml"]),
+        (3, vec!["nominal.toml", "identified.toml"]),
+        (4, vec!["nominal.toml", "identified.toml", "drag.toml"]),
+    ] {
+        let mut args = vec!["--arm", "--trajectory", "figure8", "--duration", "35"];
+        for c in &configs[1..] {
+            args.push("--config");
+            args.push(c);
+        }
+        // fly's first --config is the helper's; the rest are layered over it.
+        let paths: Vec<String> = args
+            .iter()
+            .map(|a| {
+                if a.ends_with(".toml") {
+                    dir.path().join(a).display().to_string()
+                } else {
+                    a.to_string()
+                }
+            })
+            .collect();
+        let refs: Vec<&str> = paths.iter().map(|s| s.as_str()).collect();
+        let f = fly(
+            dir.path(),
+            &format!("figure8_{k}"),
+            configs[0],
+            port,
+            mocap,
+            &refs,
+            None,
+        );
+        assert_full_sequence(&f, k);
+        eprintln!("with {configs:?}:");
+        figure_eight_report(&f, &h.truth(), false);
+        std::thread::sleep(wall(4.0));
+    }
 }
 
 /// `load_source = "payload"` (issue 15): the full sequence on the payload's own telemetry,
@@ -376,7 +477,7 @@ fn slung_flies_on_arducopters_own_payload_telemetry() {
     {
         eprintln!("  {l}");
     }
-    figure_eight_report(&f, &h.truth());
+    figure_eight_report(&f, &h.truth(), true);
 }
 
 /// `vehicle_source = "autopilot"`: a 10 s hover on ArduCopter's EKF3, on a fresh SITL (about
@@ -485,7 +586,7 @@ fn slung_flies_the_real_arducopter_firmware() {
             assert!(att >= 45.0 && lpos >= 25.0, "{att} {lpos}");
         }
         if trajectory == "figure8" {
-            figure_eight_report(&f, &h.truth());
+            figure_eight_report(&f, &h.truth(), true);
         }
         // ArduCopter disarms a few seconds after LAND touches down.
         std::thread::sleep(wall(4.0));
