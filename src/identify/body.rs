@@ -4,13 +4,14 @@
 //! - **load drag** k_D = ½ ρ C_D A_L: the load's equation (eqs. 10–12) across the cable.
 //!   With n the unit vector from the vehicle to the load and P = I − n nᵀ,
 //!   P (a_L − g e₃) = −(k_D / m_L) P |v_L| v_L (the tension acts along n only; still air);
-//! - **thrust map and load mass ratio**: the vehicle's equation with the tension taken
-//!   from the load's, g e₃ − a_F = (f_T(u) / m_F) b₃ + ρ n nᵀ (a_L − g e₃ + β |v_L| v_L),
-//!   ρ = m_L / m_F, β = k_D / m_L, b₃ the body z axis in NED and u the normalised thrust
-//!   sent L before. Linear in ρ and in the coefficients of f_T / m_F. (Not the centre of
-//!   mass's equation: a_F's noise would sit in its response and in its regressor a_L − a_F
-//!   at once and pull the mass ratio towards 1. Here the regressor holds a_L only, whose
-//!   noise is small beside g.) Then μ = m_L / M = ρ / (1 + ρ) and f_T / M = (f_T / m_F) /
+//! - **thrust map, load mass ratio and the vehicle's drag**: the vehicle's equation with
+//!   the tension taken from the load's, g e₃ − a_F = (f_T(u) / m_F) b₃ + ρ n nᵀ (a_L −
+//!   g e₃ + β |v_L| v_L) + γ v_F, ρ = m_L / m_F, β = k_D / m_L, γ = c_F / m_F (the frame's
+//!   linear drag, `vehicle_drag`; still air), b₃ the body z axis in NED and u the
+//!   normalised thrust sent L before. Linear in ρ, γ and the coefficients of f_T / m_F.
+//!   (Not the centre of mass's equation: a_F's noise would sit in its response and in its
+//!   regressor a_L − a_F at once and pull the mass ratio towards 1. Here the regressor
+//!   holds a_L only, whose noise is small beside g.) Then μ = m_L / M = ρ / (1 + ρ) and f_T / M = (f_T / m_F) /
 //!   (1 + ρ): M itself (the scale's figure) only sets the units of f_T.
 //!
 //! Units SI; NED inertial, FRD body.
@@ -188,6 +189,10 @@ pub fn drag_per_mass(grid: &[GridPoint], taut: &[bool], g: f64) -> (Option<(f64,
 pub struct ThrustFit {
     /// μ = m_L / M (M = m_F + m_L) and its standard error.
     pub mu: (f64, f64),
+    /// The vehicle's linear drag per total mass c_F / M and its standard error [1/s].
+    pub drag_per_mass: (f64, f64),
+    /// The vehicle's top speed over the rows [m/s].
+    pub speed_max: f64,
     /// Coefficients of f_T(u) / M, lowest order first from u¹ (k₁, or k₁ and k₂) and
     /// their standard errors [m/s² per unit u^i].
     pub k: Vec<(f64, f64)>,
@@ -213,6 +218,7 @@ pub fn thrust(
     let mut ts: Vec<f64> = Vec::new();
     let mut us: Vec<f64> = Vec::new();
     let mut noise_var: Vec<f64> = Vec::new();
+    let mut speed_max: f64 = 0.0;
     let first = s.setpoints.first()?.t;
     for (p, _) in grid.iter().zip(taut).filter(|(_, &t)| t) {
         let Some(sp) = s.setpoint_at(p.t - lag) else {
@@ -244,8 +250,9 @@ pub fn thrust(
                 *fk += *w * uj.powi(k as i32 + 1) * b3;
             }
         }
+        speed_max = speed_max.max(p.f.v.norm());
         for i in 0..3 {
-            let mut row = vec![rho_col[i]];
+            let mut row = vec![rho_col[i], p.f.v[i]];
             row.extend(forcing.iter().map(|fk| fk[i]));
             rows.push(row);
             ys.push(y[i]);
@@ -255,7 +262,7 @@ pub fn thrust(
         noise_var.push(p.l.a_noise_var);
     }
     let n = rows.len();
-    let cols = 1 + order;
+    let cols = 2 + order;
     let x = DMatrix::from_fn(n, cols, |i, j| rows[i][j]);
     let y = DVector::from_column_slice(&ys);
     // The load's acceleration noise sits in ρ's regressor (one axis of it: along n).
@@ -273,9 +280,13 @@ pub fn thrust(
     let (rho, rho_se) = (o.beta[0], o.std_error[0]);
     let mu = rho / (1.0 + rho);
     let mu_se = rho_se / (1.0 + rho).powi(2);
+    // c_F / M = γ / (1 + ρ), as for the thrust coefficients.
+    let (gamma, gamma_se) = (o.beta[1], o.std_error[1]);
     Some(ThrustFit {
         mu: (mu, mu_se),
-        k: (1..cols)
+        drag_per_mass: (gamma / (1.0 + rho), gamma_se / (1.0 + rho)),
+        speed_max,
+        k: (2..cols)
             .map(|j| {
                 let k = o.beta[j] / (1.0 + rho);
                 let rel =

@@ -9,9 +9,9 @@
 //! 3. the **load drag** C_D·A_L, from the load's acceleration across the cable
 //!    ([`body::drag_per_mass`]);
 //! 4. the **thrust map** (normalised thrust → N: gain, hover value, a quadratic term where
-//!    the data supports it) and the **load mass ratio** m_L / M, from the vehicle's
-//!    acceleration: the thrust and the tension's pull, the tension from the load's own
-//!    acceleration ([`body::thrust`]).
+//!    the data supports it), the **load mass ratio** m_L / M and the vehicle's own linear
+//!    **drag** c_F, from the vehicle's acceleration: the thrust, the tension's pull (the
+//!    tension from the load's own acceleration) and the drag ([`body::thrust`]).
 //!
 //! The total mass M = m_F + m_L is not identifiable from motion (every force scales
 //! with it): it comes from `--total-mass` (a scale's figure) or the config.
@@ -32,6 +32,10 @@ pub use fit::Estimate;
 use serde::Serialize;
 pub use series::Series;
 use std::fmt::Write as _;
+
+/// The vehicle speed from which its own drag is taken as identifiable [m/s]: at 0.5 m/s a
+/// c_F of 0.35 kg/s on 1 kg is 0.18 m/s², about the acceleration noise of a grid point.
+pub const VEHICLE_DRAG_SPEED: f64 = 0.5;
 use std::path::{Path, PathBuf};
 
 /// Options of `slung identify`.
@@ -90,6 +94,8 @@ pub struct Identified {
     pub cable_length: Estimate,
     /// The load's C_D·A_L [m²].
     pub drag_area: Estimate,
+    /// The vehicle's own linear drag c_F, `[model] vehicle_drag` [kg/s].
+    pub vehicle_drag: Estimate,
     /// The load's top speed over the flight [m/s].
     pub load_speed_max: f64,
     /// The thrust map.
@@ -182,6 +188,29 @@ pub fn identify(
     let quad = body::thrust(&s, &grid, &taut, g, lag, beta_v, 2);
     let config_gain = cfg.fly.thrust.thrust_n(1.0);
     let none_all = |why: &str| Estimate::none("", None, why.to_string());
+    let vehicle_drag = match &lin {
+        None => Estimate::none(
+            "kg/s",
+            Some(p.vehicle_drag),
+            "too few taut grid points with a setpoint in force".into(),
+        ),
+        Some(f) => {
+            let (c, c_se) = f.drag_per_mass;
+            let why = (f.speed_max < VEHICLE_DRAG_SPEED).then(|| {
+                format!(
+                    "the vehicle reached only {:.2} m/s (< {VEHICLE_DRAG_SPEED} m/s): its drag is too small to see",
+                    f.speed_max
+                )
+            });
+            Estimate::new(
+                c * total_mass,
+                c_se * total_mass,
+                "kg/s",
+                Some(p.vehicle_drag),
+                why,
+            )
+        }
+    };
     let (mass_ratio, m_f, m_l, thrust, thrust_samples) = match &lin {
         None => {
             let why = "too few taut grid points with a setpoint in force";
@@ -312,6 +341,7 @@ pub fn identify(
         m_l,
         cable_length,
         drag_area,
+        vehicle_drag,
         load_speed_max: vmax,
         thrust,
         rate_tau: rl.tau,
@@ -408,6 +438,14 @@ impl Identified {
             self.drag_area.value / area,
             4,
         );
+        // The model's drag is not negative: an estimate below 0 (noise about none) is 0.
+        line(
+            &mut s,
+            "vehicle_drag",
+            &self.vehicle_drag,
+            self.vehicle_drag.value.max(0.0),
+            4,
+        );
         let _ = writeln!(s, "\n[fly.thrust]");
         let t = &self.thrust;
         if t.quadratic_n.identifiable && t.quadratic_c1_n.is_finite() {
@@ -469,7 +507,7 @@ impl Identified {
     /// The report as text, one parameter a line.
     pub fn summary(&self) -> String {
         let mut s = String::new();
-        let rows: [(&str, &Estimate); 10] = [
+        let rows: [(&str, &Estimate); 11] = [
             ("rate-loop τ", &self.rate_tau),
             ("dead time L", &self.latency),
             ("cable length l", &self.cable_length),
@@ -477,6 +515,7 @@ impl Identified {
             ("m_F", &self.m_f),
             ("m_L", &self.m_l),
             ("C_D·A_L", &self.drag_area),
+            ("vehicle drag c_F", &self.vehicle_drag),
             ("thrust gain", &self.thrust.gain_n),
             ("hover thrust", &self.thrust.hover_thrust),
             ("quadratic c₂", &self.thrust.quadratic_n),

@@ -174,6 +174,9 @@ async fn sixty_seconds_of_sysid_identify_the_mismatched_vehicle() {
         0.2,
     );
     check_abs("τ", &r.rate_tau, truth.plant.rate_time_constant, 0.005);
+    // The plant's frame has no drag of its own: c_F ≈ 0 (a grid point's acceleration noise
+    // over the flight's speeds puts its standard error near 0.006 kg/s).
+    check_abs("c_F", &r.vehicle_drag, 0.0, 0.02);
     check_abs(
         "L",
         &r.latency,
@@ -220,6 +223,9 @@ async fn sysid_on_the_matched_vehicle_gives_back_the_config() {
         0.2,
     );
     check_abs("τ", &r.rate_tau, truth.plant.rate_time_constant, 0.005);
+    // The plant's frame has no drag of its own: c_F ≈ 0 (a grid point's acceleration noise
+    // over the flight's speeds puts its standard error near 0.006 kg/s).
+    check_abs("c_F", &r.vehicle_drag, 0.0, 0.02);
     check_abs("L", &r.latency, 0.5 * PLANT_STEP_S, 0.005);
 }
 
@@ -416,4 +422,37 @@ async fn the_identified_config_closes_the_flight_test_gap() {
         after.lag_load_s,
         matched.lag_load_s
     );
+}
+
+/// A frame with its own linear drag, c_F = 0.35 kg/s (what ArduCopter's SITL frame needed,
+/// fitted by hand there: `tests/system/ardupilot_sitl.rs`), on the mismatched plant: 60 s of
+/// sysid identify it within 5 %, the interval covering it, and the rest as without it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_frame_with_its_own_drag_is_identified() {
+    let mut truth = sitl(true);
+    truth.params.vehicle_drag = 0.35;
+    let records = flight(truth.clone(), true, 60.0).await;
+    let cfg = config();
+    let p = &truth.params;
+    let r = identify(
+        &records,
+        &cfg,
+        &IdentifyOptions {
+            total_mass: Some(p.m_f + p.m_l),
+            source: "test".into(),
+        },
+    )
+    .unwrap();
+    eprintln!("{}", r.summary());
+    check("c_F", &r.vehicle_drag, 0.35, 0.05);
+    check("m_L", &r.m_l, p.m_l, 0.05);
+    check(
+        "thrust gain",
+        &r.thrust.gain_n,
+        MAX_THRUST_N * truth.plant.thrust_factor,
+        0.05,
+    );
+    // The fragment carries it.
+    let toml = r.to_toml(&cfg, "test");
+    assert!(toml.contains("vehicle_drag = 0.3"), "{toml}");
 }

@@ -325,11 +325,11 @@ fn setup() -> Option<(
 
 /// Issue 14's "a vehicle that no one here modelled": 60 s of `--trajectory sysid` on
 /// ArduCopter with the nominal config (`nominal.toml`: masses, cable and hover thrust
-/// only), `slung identify` on its tlog, then the figure-eight with the nominal config, with
-/// `--config nominal.toml --config identified.toml`, and with the frame's drag on top, each
-/// against the SITL's truth (reported, not bounded: see the README's ArduPilot section for
-/// what it showed). A fresh SITL (about 3 minutes; `--ignored`: `cargo test --release
-/// --test system ardupilot_sitl::sysid -- --ignored --nocapture`).
+/// only), `slung identify` on its tlog, then the figure-eight with the nominal config and
+/// with `--config nominal.toml --config identified.toml`, each against the SITL's truth
+/// (reported, not bounded: see the README's ArduPilot section for what it showed). A fresh
+/// SITL (about 2 minutes; `--ignored`: `cargo test --release --test system
+/// ardupilot_sitl::sysid -- --ignored --nocapture`).
 #[test]
 #[ignore]
 fn sysid_identifies_arducopter_and_flies_the_figure_eight_with_it() {
@@ -363,17 +363,9 @@ fn sysid_identifies_arducopter_and_flies_the_figure_eight_with_it() {
     let identified = std::fs::read_to_string(out.join("identified.toml")).unwrap();
     eprintln!("identified.toml:\n{identified}");
     std::fs::write(dir.path().join("identified.toml"), &identified).unwrap();
-    // What identify does not fit: the frame's own drag (its model has none), fitted by hand
-    // to an earlier figure-eight (see setup).
-    std::fs::write(
-        dir.path().join("drag.toml"),
-        "[model]\nvehicle_drag = 0.35\n",
-    )
-    .unwrap();
     for (k, configs) in [
         (2, vec!["nominal.toml"]),
         (3, vec!["nominal.toml", "identified.toml"]),
-        (4, vec!["nominal.toml", "identified.toml", "drag.toml"]),
     ] {
         let mut args = vec!["--arm", "--trajectory", "figure8", "--duration", "35"];
         for c in &configs[1..] {
