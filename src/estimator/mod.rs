@@ -182,11 +182,11 @@ impl Estimator {
         self.intakes
     }
 
-    /// The ages at `t_now` of the newest accepted vehicle and load samples [s], as an
-    /// [`Estimate`] would report them (`vehicle_age`, `load_age`; without a load
-    /// measurement, `load_source = "observer"`, the load's is the vehicle's): `∞` for a body
-    /// never initialised. For a tick without an estimate, to tell stale samples from
-    /// fresh ones that gave no finite state.
+    /// The ages at `t_now` of the newest accepted vehicle and load samples [s], as every
+    /// [`Estimate`] reports them (`vehicle_age`, `load_age`; without a load measurement,
+    /// `load_source = "observer"`, the load's is the vehicle's): `∞` for a body never
+    /// initialised. Also for a tick without an estimate, to tell stale samples from fresh
+    /// ones that gave no finite state.
     pub fn sample_ages(&self, t_now: f64) -> (f64, f64) {
         let age = |t: f64| {
             if t.is_finite() {
@@ -609,8 +609,7 @@ impl Estimator {
             Self::put_load(&mut x_meas, &load_now);
             Self::put_load(&mut x_pred, &load_now);
         }
-        let vehicle_age = t_now - tv;
-        let load_age = t_now - tl;
+        let (vehicle_age, load_age) = self.sample_ages(t_now);
         let (mut health, fault) = self.health_and_fault(t_now, vehicle_age, load_age, None);
         let finite = |x: &State| x.iter().all(|c| c.is_finite());
         let model_fallback = !(finite(&x_pred) && finite(&x_meas));

@@ -268,11 +268,7 @@ impl Estimator {
         if !x_pred.iter().chain(x_meas.iter()).all(|c| c.is_finite()) {
             return None;
         }
-        let vehicle_age = t_now - self.vehicle.last_accepted;
-        let load_age = match load_now {
-            Some(_) => t_now - self.load.last_accepted,
-            None => vehicle_age,
-        };
+        let (vehicle_age, load_age) = self.sample_ages(t_now);
         let (health, fault) = self.health_and_fault(t_now, vehicle_age, load_age, self.obs_fault);
         let (omega, rates_source) = self.rates_at(t_now, t_target);
         Some(Estimate {

@@ -16,6 +16,7 @@ use super::timebase::TimeBase;
 use super::trigger::{SampleBell, SampleTrigger};
 use crate::estimator::Estimator;
 use crate::link::messages::RateThrustCommand;
+use crate::link::reject::RejectLog;
 use crate::link::MavMessage;
 use crate::metrics::Tick;
 use crate::model::{self, idx, Input};
@@ -152,8 +153,10 @@ pub(super) fn control_loop(
     // Lockstep: the last time reported done to the I/O loop.
     let mut reported: Option<f64> = None;
     let mut last_fallback = false;
-    // Since when the estimate has been on each body's own track (its model fallback).
+    // Since when the estimate has been on each body's own track (its model fallback), and
+    // the rate limit of its warning (the first at once, then one line per 5 s).
     let mut model_fallback_since: Option<f64> = None;
+    let mut model_fallback_log = RejectLog::default();
     let mut shutdown_at: Option<f64> = None;
     let mut handover_at: Option<f64> = None;
     // The report's per-tick buffers, sized for the planned flight, so that the 80 Hz loop
@@ -273,14 +276,7 @@ pub(super) fn control_loop(
         let est = match est {
             Some(e) if e.model_fallback => {
                 out.model_fallback_ticks += 1;
-                let since = *model_fallback_since.get_or_insert_with(|| {
-                    tracing::warn!(
-                        "estimate: the model's prediction from the samples is not finite at \
-                         t = {t:.2} s; flying on each body's own track (at most {} s)",
-                        fly.mocap_max_age_s
-                    );
-                    t
-                });
+                let since = *model_fallback_since.get_or_insert(t);
                 (t - since <= fly.mocap_max_age_s).then_some(e)
             }
             other => {
@@ -288,12 +284,29 @@ pub(super) fn control_loop(
                 other
             }
         };
+        if let Some(l) = model_fallback_log.update("model fallback", out.model_fallback_ticks, t) {
+            if l.first {
+                tracing::warn!(
+                    "estimate: the model's prediction from the samples is not finite at t = \
+                     {t:.2} s; flying on each body's own track (at most {} s in a row)",
+                    fly.mocap_max_age_s
+                );
+            } else {
+                tracing::warn!(
+                    "estimate: {} more ticks on each body's own track in {:.1} s ({} in total)",
+                    l.new,
+                    l.window_s,
+                    l.total
+                );
+            }
+        }
         let obs = Observation {
             t,
             x: est.map(|e| e.x),
             load_position: est.map(|e| e.load_position),
-            vehicle_age_s: est.map_or(ages.0, |e| e.vehicle_age),
-            load_age_s: est.map_or(ages.1, |e| e.load_age),
+            // The estimate's own ages are these (Estimator::sample_ages).
+            vehicle_age_s: ages.0,
+            load_age_s: ages.1,
             estimate_fault: est.and_then(|e| e.fault),
             fallback: last_fallback,
             session: view.session,

@@ -28,6 +28,9 @@ pub const GRID_HZ: f64 = 100.0;
 pub const H_MIN: f64 = 0.1;
 /// The load speed from which the drag is taken as identifiable [m/s] (the 1.5).
 pub const DRAG_SPEED: f64 = 1.5;
+/// The vehicle speed from which its own drag is taken as identifiable [m/s]: at 0.5 m/s a
+/// c_F of 0.35 kg/s on 1 kg is 0.18 m/s², about the acceleration noise of a grid point.
+pub const VEHICLE_DRAG_SPEED: f64 = 0.5;
 
 /// The smoothed motion of both bodies at one grid time, where both fit.
 #[derive(Debug, Clone)]

@@ -32,10 +32,6 @@ pub use fit::Estimate;
 use serde::Serialize;
 pub use series::Series;
 use std::fmt::Write as _;
-
-/// The vehicle speed from which its own drag is taken as identifiable [m/s]: at 0.5 m/s a
-/// c_F of 0.35 kg/s on 1 kg is 0.18 m/s², about the acceleration noise of a grid point.
-pub const VEHICLE_DRAG_SPEED: f64 = 0.5;
 use std::path::{Path, PathBuf};
 
 /// Options of `slung identify`.
@@ -188,18 +184,17 @@ pub fn identify(
     let quad = body::thrust(&s, &grid, &taut, g, lag, beta_v, 2);
     let config_gain = cfg.fly.thrust.thrust_n(1.0);
     let none_all = |why: &str| Estimate::none("", None, why.to_string());
+    // Why nothing of the vehicle's equation can be fitted.
+    let no_rows = "too few taut grid points with a setpoint in force";
     let vehicle_drag = match &lin {
-        None => Estimate::none(
-            "kg/s",
-            Some(p.vehicle_drag),
-            "too few taut grid points with a setpoint in force".into(),
-        ),
+        None => Estimate::none("kg/s", Some(p.vehicle_drag), no_rows.into()),
         Some(f) => {
             let (c, c_se) = f.drag_per_mass;
-            let why = (f.speed_max < VEHICLE_DRAG_SPEED).then(|| {
+            let why = (f.speed_max < body::VEHICLE_DRAG_SPEED).then(|| {
                 format!(
-                    "the vehicle reached only {:.2} m/s (< {VEHICLE_DRAG_SPEED} m/s): its drag is too small to see",
-                    f.speed_max
+                    "the vehicle reached only {:.2} m/s (< {} m/s): its drag is too small to see",
+                    f.speed_max,
+                    body::VEHICLE_DRAG_SPEED
                 )
             });
             Estimate::new(
@@ -213,7 +208,7 @@ pub fn identify(
     };
     let (mass_ratio, m_f, m_l, thrust, thrust_samples) = match &lin {
         None => {
-            let why = "too few taut grid points with a setpoint in force";
+            let why = no_rows;
             (
                 none_all(why),
                 Estimate::none("kg", Some(p.m_f), why.into()),

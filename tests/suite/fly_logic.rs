@@ -273,6 +273,14 @@ fn requests(f: &Flight) -> Vec<(f64, Request)> {
         .collect()
 }
 
+/// The failsafe's response: a hold requested first, then land `failsafe_hold_s` later.
+fn assert_holds_then_lands(f: &Flight, cfg: &FlyConfig) {
+    let rq = requests(f);
+    assert_eq!(rq[0].1, Request::HandOver(Handover::Hold));
+    assert_eq!(rq[1].1, Request::HandOver(Handover::Land));
+    assert!((rq[1].0 - rq[0].0 - cfg.failsafe_hold_s).abs() < 2.0 * TICK);
+}
+
 #[test]
 fn stale_mocap_holds_then_lands() {
     let cfg = FlyConfig::default();
@@ -293,10 +301,7 @@ fn stale_mocap_holds_then_lands() {
         (*t_fire - 5.0 - cfg.mocap_max_age_s).abs() < 2.0 * TICK,
         "fires when the sample is older than mocap_max_age_s: {t_fire}"
     );
-    let rq = requests(&f);
-    assert_eq!(rq[0].1, Request::HandOver(Handover::Hold));
-    assert_eq!(rq[1].1, Request::HandOver(Handover::Land));
-    assert!((rq[1].0 - rq[0].0 - cfg.failsafe_hold_s).abs() < 2.0 * TICK);
+    assert_holds_then_lands(&f, &cfg);
     assert!(f.phases.contains(&Phase::FailsafeHold) && f.phases.contains(&Phase::FailsafeLand));
     assert_eq!(*f.phases.last().unwrap(), Phase::Done);
 }
@@ -328,10 +333,7 @@ fn an_estimate_fault_holds_then_lands_with_the_estimators_reason() {
          lay more than 0.57 m beside the vehicle (the load is not tracked; `slung identify` \
          measures l)"
     );
-    let rq = requests(&f);
-    assert_eq!(rq[0].1, Request::HandOver(Handover::Hold));
-    assert_eq!(rq[1].1, Request::HandOver(Handover::Land));
-    assert!((rq[1].0 - rq[0].0 - cfg.failsafe_hold_s).abs() < 2.0 * TICK);
+    assert_holds_then_lands(&f, &cfg);
     assert_eq!(*f.phases.last().unwrap(), Phase::Done);
 }
 
@@ -361,10 +363,7 @@ fn fresh_samples_without_an_estimate_hold_with_that_reason_not_stale_mocap() {
         "estimate: no finite state from fresh samples (vehicle 0.005 s, load 0.005 s old): \
          the model's prediction from them is not finite"
     );
-    let rq = requests(&f);
-    assert_eq!(rq[0].1, Request::HandOver(Handover::Hold));
-    assert_eq!(rq[1].1, Request::HandOver(Handover::Land));
-    assert!((rq[1].0 - rq[0].0 - cfg.failsafe_hold_s).abs() < 2.0 * TICK);
+    assert_holds_then_lands(&f, &cfg);
     // Without an estimate and with old samples, it is stale mocap, as before.
     let f = track_with_fault(&mut |_, o| {
         o.x = None;

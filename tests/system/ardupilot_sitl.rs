@@ -161,6 +161,46 @@ impl Drop for Harness {
 /// the truth, over the 35 s of the track) against the paper's 34.6 mm and 10.3 mm, and the
 /// largest tilt around each phase change (from 0.5 s before to 2 s after) against Table 1's
 /// 30°: asserted, as the issue asks, for the phase changes.
+/// The hover's errors against the SITL's truth over the last `secs` of `f`'s track phase
+/// (a hover at `HOVER_REF`, the load 1 m below), printed as "hover on {what}": mean
+/// |x − x*| and mean 3D distance [m] of the vehicle and the load, and their sample counts.
+struct HoverErrors {
+    vx: f64,
+    v3: f64,
+    nv: usize,
+    lx: f64,
+    l3: f64,
+    nl: usize,
+}
+
+/// The hover reference of these tests, NED [m].
+const HOVER_REF: [f64; 3] = [0.0, 0.0, -1.5];
+
+fn hover_errors(f: &Flight, h: &Harness, secs: f64, what: &str) -> HoverErrors {
+    let (_, b) = f.phase_window("track").unwrap();
+    let (t0, t1) = (b - secs - f.offset, b - f.offset);
+    let truth = h.truth();
+    let (vx, v3, nv) = hover_error(&truth, Body::Vehicle, HOVER_REF, t0, t1);
+    let load_ref = [HOVER_REF[0], HOVER_REF[1], HOVER_REF[2] + 1.0];
+    let (lx, l3, nl) = hover_error(&truth, Body::Load, load_ref, t0, t1);
+    eprintln!(
+        "hover on {what} (truth, {secs} s): mean |x - x*| vehicle {:.1} mm, load {:.1} mm; \
+         mean 3D distance vehicle {:.1} mm, load {:.1} mm ({nv} / {nl} samples)",
+        vx * 1e3,
+        lx * 1e3,
+        v3 * 1e3,
+        l3 * 1e3
+    );
+    HoverErrors {
+        vx,
+        v3,
+        nv,
+        lx,
+        l3,
+        nl,
+    }
+}
+
 /// The figure-eight's errors against the truth, printed; with `check`, asserted within the
 /// paper's 34.6 mm for both bodies and Table 1's tilt at every phase change.
 fn figure_eight_report(f: &Flight, truth: &[(f64, Body, [f64; 3])], check: bool) {
@@ -360,41 +400,25 @@ fn sysid_identifies_arducopter_and_flies_the_figure_eight_with_it() {
     let report = String::from_utf8_lossy(&o.stdout);
     eprintln!("{report}{}", String::from_utf8_lossy(&o.stderr));
     assert!(o.status.success(), "identify failed");
-    let identified = std::fs::read_to_string(out.join("identified.toml")).unwrap();
-    eprintln!("identified.toml:\n{identified}");
-    std::fs::write(dir.path().join("identified.toml"), &identified).unwrap();
-    for (k, configs) in [
-        (2, vec!["nominal.toml"]),
-        (3, vec!["nominal.toml", "identified.toml"]),
-    ] {
+    let fragment = out.join("identified.toml");
+    let text = std::fs::read_to_string(&fragment).unwrap();
+    eprintln!("identified.toml:\n{text}");
+    // fly's --config is the helper's (nominal.toml); identified.toml is layered over it.
+    let fragment = fragment.display().to_string();
+    for (k, extra) in [(2, vec![]), (3, vec!["--config", fragment.as_str()])] {
         let mut args = vec!["--arm", "--trajectory", "figure8", "--duration", "35"];
-        for c in &configs[1..] {
-            args.push("--config");
-            args.push(c);
-        }
-        // fly's first --config is the helper's; the rest are layered over it.
-        let paths: Vec<String> = args
-            .iter()
-            .map(|a| {
-                if a.ends_with(".toml") {
-                    dir.path().join(a).display().to_string()
-                } else {
-                    a.to_string()
-                }
-            })
-            .collect();
-        let refs: Vec<&str> = paths.iter().map(|s| s.as_str()).collect();
+        args.extend(&extra);
         let f = fly(
             dir.path(),
             &format!("figure8_{k}"),
-            configs[0],
+            "nominal.toml",
             port,
             mocap,
-            &refs,
+            &args,
             None,
         );
         assert_full_sequence(&f, k);
-        eprintln!("with {configs:?}:");
+        eprintln!("with nominal.toml {extra:?}:");
         figure_eight_report(&f, &h.truth(), false);
         std::thread::sleep(wall(4.0));
     }
@@ -413,7 +437,6 @@ fn slung_flies_on_arducopters_own_payload_telemetry() {
     let Some((_one, dir, h, port, mocap)) = setup() else {
         return;
     };
-    let hover_ref = [0.0, 0.0, -1.5];
     let f = fly(
         dir.path(),
         "payload_hover",
@@ -425,20 +448,11 @@ fn slung_flies_on_arducopters_own_payload_telemetry() {
     );
     assert_full_sequence(&f, 1);
     // The last 10 s of the 15 s hover.
-    let (_, b) = f.phase_window("track").unwrap();
-    let (t0, t1) = (b - 10.0 - f.offset, b - f.offset);
-    let truth = h.truth();
-    let (vx, v3, nv) = hover_error(&truth, Body::Vehicle, hover_ref, t0, t1);
-    let load_ref = [hover_ref[0], hover_ref[1], hover_ref[2] + 1.0];
-    let (lx, l3, nl) = hover_error(&truth, Body::Load, load_ref, t0, t1);
-    eprintln!(
-        "hover on the payload's own telemetry (load_source = \"payload\"; truth, 10 s): mean \
-         |x - x*| vehicle {:.1} mm, load {:.1} mm; mean 3D distance vehicle {:.1} mm, \
-         load {:.1} mm ({nv} / {nl} samples)",
-        vx * 1e3,
-        lx * 1e3,
-        v3 * 1e3,
-        l3 * 1e3
+    let e = hover_errors(
+        &f,
+        &h,
+        10.0,
+        "the payload's own telemetry (load_source = \"payload\")",
     );
     for l in f
         .stdout
@@ -447,8 +461,8 @@ fn slung_flies_on_arducopters_own_payload_telemetry() {
     {
         eprintln!("  {l}");
     }
-    assert!(nv > 400 && nl > 80, "{nv} {nl}");
-    assert!(vx <= 0.010 && lx <= 0.010, "{vx} {lx}");
+    assert!(e.nv > 400 && e.nl > 80, "{} {}", e.nv, e.nl);
+    assert!(e.vx <= 0.010 && e.lx <= 0.010, "{} {}", e.vx, e.lx);
     // Then the 35 s figure-eight on the same telemetry, within the paper's 34.6 mm for both
     // bodies (the truth), as the CI flight on the test's mocap.
     std::thread::sleep(wall(4.0));
@@ -485,7 +499,6 @@ fn slung_hovers_on_arducopters_own_ekf() {
     let Some((_one, dir, h, port, mocap)) = setup() else {
         return;
     };
-    let hover_ref = [0.0, 0.0, -1.5];
     let f = fly(
         dir.path(),
         "ekf_hover",
@@ -502,24 +515,15 @@ fn slung_hovers_on_arducopters_own_ekf() {
         f.stdout
     );
     // The last 7 s of the 10 s hover.
-    let (_, b) = f.phase_window("track").unwrap();
-    let (t0, t1) = (b - 7.0 - f.offset, b - f.offset);
-    let truth = h.truth();
-    let (vx, v3, nv) = hover_error(&truth, Body::Vehicle, hover_ref, t0, t1);
-    let load_ref = [hover_ref[0], hover_ref[1], hover_ref[2] + 1.0];
-    let (lx, l3, nl) = hover_error(&truth, Body::Load, load_ref, t0, t1);
-    eprintln!(
-        "hover on ArduCopter's EKF3 (vehicle_source = \"autopilot\"; truth, 7 s): mean \
-         |x - x*| vehicle {:.1} mm, load {:.1} mm; mean 3D distance vehicle {:.1} mm, \
-         load {:.1} mm ({nv} / {nl} samples)",
-        vx * 1e3,
-        lx * 1e3,
-        v3 * 1e3,
-        l3 * 1e3
+    let e = hover_errors(
+        &f,
+        &h,
+        7.0,
+        "ArduCopter's EKF3 (vehicle_source = \"autopilot\")",
     );
-    assert!(nv > 250 && nl > 50, "{nv} {nl}");
+    assert!(e.nv > 250 && e.nl > 50, "{} {}", e.nv, e.nl);
     // GPS-grade, not mocap-grade: the EKF's own error is in it.
-    assert!(vx <= 0.05 && v3 <= 0.10, "{vx} {v3}");
+    assert!(e.vx <= 0.05 && e.v3 <= 0.10, "{} {}", e.vx, e.v3);
 }
 
 #[test]
@@ -527,8 +531,6 @@ fn slung_flies_the_real_arducopter_firmware() {
     let Some((_one, dir, h, port, mocap)) = setup() else {
         return;
     };
-    let hover_ref = [0.0, 0.0, -1.5];
-
     // 1. Three full sequences in a row, no failsafe; the first hovers 20 s, the third flies
     //    the 35 s figure-eight.
     let runs = [
@@ -549,24 +551,12 @@ fn slung_flies_the_real_arducopter_firmware() {
         assert_full_sequence(&f, k);
         if k == 1 {
             let (a, b) = f.phase_window("track").unwrap();
-            // The last 15 s of the 20 s hover (the first seconds settle the ramp).
-            let (t0, t1) = (b - 15.0 - f.offset, b - f.offset);
             assert!(b - a > 19.0, "{a} {b}");
-            let truth = h.truth();
-            let (vx, v3, nv) = hover_error(&truth, Body::Vehicle, hover_ref, t0, t1);
-            let load_ref = [hover_ref[0], hover_ref[1], hover_ref[2] + 1.0];
-            let (lx, l3, nl) = hover_error(&truth, Body::Load, load_ref, t0, t1);
-            eprintln!(
-                "hover on ArduCopter (truth, 15 s): mean |x - x*| vehicle {:.1} mm, load {:.1} mm; \
-                 mean 3D distance vehicle {:.1} mm, load {:.1} mm ({nv} / {nl} samples)",
-                vx * 1e3,
-                lx * 1e3,
-                v3 * 1e3,
-                l3 * 1e3
-            );
-            assert!(nv > 600 && nl > 120, "{nv} {nl}");
-            assert!(vx <= 0.010 && lx <= 0.010, "{vx} {lx}");
-            assert!(v3 <= 0.010 && l3 <= 0.010, "{v3} {l3}");
+            // The last 15 s of the 20 s hover (the first seconds settle the ramp).
+            let e = hover_errors(&f, &h, 15.0, "ArduCopter");
+            assert!(e.nv > 600 && e.nl > 120, "{} {}", e.nv, e.nl);
+            assert!(e.vx <= 0.010 && e.lx <= 0.010, "{} {}", e.vx, e.lx);
+            assert!(e.v3 <= 0.010 && e.l3 <= 0.010, "{} {}", e.v3, e.l3);
             // What slung asked for at engage (SET_MESSAGE_INTERVAL), as it arrived over
             // the hover.
             let rate =
