@@ -112,6 +112,7 @@ pub(super) fn run_fly(a: FlyArgs) -> Result<(), CliError> {
         )));
     }
     let cfg = &settings.config;
+    let settings_solve_ahead = settings.fly.solve_ahead;
     let trajectory = reference::from_name(&a.trajectory, &cfg.figure8, &cfg.hover)?;
     // In lockstep the vehicle's clock waits for the solve: no wall-clock limit, so that a
     // lockstep flight depends on its data only (a busy machine would otherwise cut a
@@ -193,6 +194,13 @@ pub(super) fn run_fly(a: FlyArgs) -> Result<(), CliError> {
             "estimate: {} ticks on each body's own track (the model's prediction from the \
              samples was not finite)",
             report.model_fallback_ticks
+        );
+    }
+    if settings_solve_ahead {
+        println!(
+            "solve ahead: {} of {} controller ticks corrected from their ahead solve (the others solved after their sample)",
+            report.ahead_ticks,
+            report.ticks.len()
         );
     }
     if let Some(l) = &report.latency {
@@ -288,6 +296,7 @@ pub(super) fn run_demo(a: DemoArgs) -> Result<(), CliError> {
         v["disarmed"] = r.disarmed.into();
         v["failsafe"] = r.report.failsafe.clone().into();
         v["setpoints_sent"] = r.report.setpoints_sent.into();
+        v["ahead_ticks"] = r.report.ahead_ticks.into();
         v["latency"] = serde_json::to_value(r.report.latency).expect("latency serialises");
         v["phases"] = phases.into();
         v["sensors"] = "mocap".into();

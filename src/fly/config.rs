@@ -168,6 +168,14 @@ pub struct FlyConfig {
     /// the newest measurement at once, at the price of jittered intervals). Lockstep
     /// ignores it [-].
     pub tick_on: TickOn,
+    /// Solve each tick's QP ahead, once the previous tick is sent, on the state the
+    /// estimator predicts for the tick, and only correct that command when the tick's
+    /// sample comes, through the MPC's stage-0 feedback gain ([`crate::mpc::ahead`]): the
+    /// setpoint then leaves a few tens of µs after the sample, not a solve (≈ 1 ms) later.
+    /// A tick whose reference segment (other than one hold for another) or cable state
+    /// changed since, or whose ahead solve failed, solves afresh. Off by default (each tick solves after its
+    /// sample, as the paper's loop); best with `tick_on = "sample"` [-].
+    pub solve_ahead: bool,
     /// NAMED_VALUE_FLOAT telemetry rate (swing angle, solve time, tracking error) [Hz].
     pub telemetry_rate_hz: f64,
     /// Terminal status line rate [Hz].
@@ -219,6 +227,7 @@ impl Default for FlyConfig {
             vehicle_source: VehicleSource::Mocap,
             clock: ClockKind::Wall,
             tick_on: TickOn::Clock,
+            solve_ahead: false,
             telemetry_rate_hz: 10.0,
             status_rate_hz: 2.0,
             z_integrator: ZIntegratorConfig {

@@ -10,7 +10,7 @@ use super::integrator::ZIntegrator;
 use super::output::{as_received, to_setpoint};
 use super::run::FlySettings;
 use super::sequencer::{
-    controller_state, ControlSource, Observation, Phase, Request, Sequencer, SessionView,
+    controller_state, ControlSource, Observation, Phase, Request, Segment, Sequencer, SessionView,
 };
 use super::timebase::TimeBase;
 use super::trigger::{SampleBell, SampleTrigger};
@@ -21,10 +21,14 @@ use crate::link::MavMessage;
 use crate::metrics::Tick;
 use crate::model::{self, idx, Input};
 use crate::mpc::offset_free::Disturbance;
-use crate::mpc::{Controller, Fallback, OffsetFree, Reference};
+use crate::mpc::{Ahead, Controller, Fallback, OffsetFree, Reference};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use tokio::sync::mpsc;
+
+/// Longest wait for the I/O loop to send a setpoint before solving the next tick ahead
+/// (wall clock).
+const SENT_WAIT: std::time::Duration = std::time::Duration::from_millis(2);
 
 /// Window of the keep-up check [s of fly's clock].
 const KEEP_UP_WINDOW_S: f64 = 5.0;
@@ -63,6 +67,8 @@ pub(super) struct ControlOutcome {
     pub(super) failsafe: Option<String>,
     pub(super) refused: u64,
     pub(super) overruns: u64,
+    /// Ticks whose command was solved ahead and corrected (`[fly] solve_ahead`).
+    pub(super) ahead_ticks: u64,
     /// Ticks flown on each body's own track ([`crate::estimator::Estimate::model_fallback`]).
     pub(super) model_fallback_ticks: u64,
     pub(super) ticks: Vec<Tick>,
@@ -71,12 +77,16 @@ pub(super) struct ControlOutcome {
     pub(super) disturbance: Option<Disturbance>,
 }
 
-/// What the I/O loop shares with the control thread: the view, and the bell it rings on
-/// each vehicle sample (for `tick_on = "sample"`).
+/// What the I/O loop shares with the control thread: the view, the bell it rings on each
+/// vehicle sample (for `tick_on = "sample"`), and the one it rings on each setpoint sent.
 #[derive(Debug, Default)]
 pub(super) struct Shared {
     pub(super) view: Mutex<SharedView>,
     pub(super) bell: SampleBell,
+    /// Rung by the I/O loop once it has handled a setpoint (sent it): the control thread
+    /// waits for it before solving the next tick ahead, so that on a machine with few
+    /// cores the solve does not keep the I/O loop from the socket.
+    pub(super) sent: SampleBell,
 }
 
 /// The I/O loop's state as the control thread sees it.
@@ -168,6 +178,7 @@ pub(super) fn control_loop(
         refused: 0,
         overruns: 0,
         model_fallback_ticks: 0,
+        ahead_ticks: 0,
         ticks: Vec::with_capacity(planned),
         tick_phases: Vec::with_capacity(planned),
         disturbance: None,
@@ -180,6 +191,20 @@ pub(super) fn control_loop(
     // samples with no wait).
     let mut trigger =
         (fly.tick_on == TickOn::Sample && !clock.is_lockstep()).then(|| SampleTrigger::new(period));
+    // `solve_ahead`: the controller's K₀, and the next tick's command solved ahead.
+    let gain = if fly.solve_ahead {
+        let g = controller.feedback_gain();
+        if g.is_none() {
+            tracing::warn!(
+                "fly: [fly] solve_ahead is on, but the {} controller has no feedback gain to correct an ahead solve with: every tick solves after its sample",
+                controller.name()
+            );
+        }
+        g
+    } else {
+        None
+    };
+    let mut pending: Option<Pending> = None;
     loop {
         if tx.is_closed() {
             // The I/O loop is gone (the `run` future was dropped): nothing can reach the
@@ -237,6 +262,8 @@ pub(super) fn control_loop(
         }
         let dt = (t - last_t).clamp(0.0, 0.1);
         last_t = t;
+        // Whatever this tick does, the ahead solve was for it alone.
+        let ahead = pending.take();
         let view = shared.view.lock().map(|s| *s).unwrap_or_default();
         if let Some(tr) = trigger.as_mut() {
             tr.ran(t, view.newest_vehicle.map(|n| n.0));
@@ -369,12 +396,38 @@ pub(super) fn control_loop(
                 // is, and while the cable is slack: a load resting on the ground is no
                 // disturbance) and shifts the controller to its target (a no-op when off).
                 let active = step.integrate && !step.slack;
-                let cmd = offset_free.compute(ctrl, t_apply, &xc, &reference, active);
+                // Solved ahead: corrected to this tick's state, if the ahead solve was for
+                // this tick's reference segment (or a hold, for another hold) and cable
+                // state and succeeded; else solved now. The tick's solve time is then the ahead solve's.
+                let usable = ahead.as_ref().zip(gain.as_ref()).filter(|(a, _)| {
+                    c == ControlSource::Primary
+                        && corrects_to(&a.segment, &reference.segment)
+                        && a.slack == step.slack
+                        && a.ahead.cmd.fallback == Fallback::None
+                });
+                let (cmd, solve_ms) = match usable {
+                    Some((a, k)) => {
+                        out.ahead_ticks += 1;
+                        let cmd = offset_free
+                            .compute_ahead(&a.ahead, k, t_apply, &xc, &reference, active);
+                        (cmd, a.solve_ms)
+                    }
+                    None => {
+                        let cmd = offset_free.compute(ctrl, t_apply, &xc, &reference, active);
+                        (cmd, started.elapsed().as_secs_f64() * 1e3)
+                    }
+                };
+                let ahead_rec = ahead.as_ref().map(|a| super::record::AheadRecord {
+                    time_us: (t * 1e6).round() as u64,
+                    t_plan: a.ahead.t,
+                    xc: a.ahead.x,
+                    solve_ms: a.solve_ms,
+                    used: usable.is_some(),
+                });
                 if fly.offset_free.enabled {
                     tm.disturbance = Some(offset_free.estimate());
                     out.disturbance = tm.disturbance;
                 }
-                let solve_ms = started.elapsed().as_secs_f64() * 1e3;
                 // The failsafe counts the last resort only: the MPC rides through failed
                 // solves on its shifted plan for `fallback_plan_s`, then falls to the LQR.
                 last_fallback = cmd.fallback == Fallback::Lqr;
@@ -427,6 +480,10 @@ pub(super) fn control_loop(
                     intakes,
                 };
                 let _ = tx.send(ToIo::Record(rec.t(), Box::new(rec.to_message())));
+                // The ahead solve's record follows its tick's (replay pairs them).
+                if let Some(a) = ahead_rec {
+                    let _ = tx.send(ToIo::Record(rec.t(), Box::new(a.to_message())));
+                }
                 if n_ticks.is_multiple_of(8) {
                     if let Some(m) = super::record::reference_message(&reference, t) {
                         let _ = tx.send(ToIo::Record(t, Box::new(m)));
@@ -442,6 +499,8 @@ pub(super) fn control_loop(
                 None
             }
         };
+        // The setpoint queued for the I/O loop (the sent bell's count before it).
+        let mut queued: Option<u64> = None;
         if let Some(u) = u {
             match to_setpoint(&u, &limits, &fly.thrust) {
                 Ok(sp) => {
@@ -450,6 +509,7 @@ pub(super) fn control_loop(
                     }
                     // What the vehicle gets (the wire's f32), as replay reads it back.
                     offset_free.note_command(&as_received(sp.rates(), sp.thrust(), &fly.thrust));
+                    queued = Some(shared.sent.rings());
                     let _ = tx.send(ToIo::Setpoint(t, sp, view.newest_vehicle));
                 }
                 Err(e) => {
@@ -460,6 +520,54 @@ pub(super) fn control_loop(
             }
         }
         let _ = tx.send(ToIo::Telemetry(tm));
+        // Solve the next tick ahead, on the state predicted for when it is expected to run,
+        // while the control thread would otherwise wait for its sample.
+        // (An ahead solve whose tick then runs no controller, a ground-idle tick or one
+        // without a state, is not recorded: replay does not re-run it.)
+        if let (Some(_), ControlSource::Primary, Some(_)) = (gain, step.control, u) {
+            // The setpoint leaves first (bounded: the I/O loop may be gone).
+            if let Some(seen) = queued {
+                shared.sent.wait(seen, SENT_WAIT);
+            }
+            let t_next = trigger.as_ref().map_or(next, |tr| tr.expected(next));
+            let predicted = estimator.lock().ok().and_then(|e| {
+                let ta = e.apply_time(t_next);
+                e.estimate(t_next, ta).map(|est| (ta, est))
+            });
+            if let Some((ta, est)) = predicted.filter(|(_, e)| !e.model_fallback) {
+                let started = Instant::now();
+                let xc = controller_state(&est.x, step.slack);
+                let ahead = offset_free.ahead(controller.as_mut(), ta, &xc, &reference);
+                pending = Some(Pending {
+                    ahead,
+                    segment: reference.segment,
+                    slack: step.slack,
+                    solve_ms: started.elapsed().as_secs_f64() * 1e3,
+                });
+            }
+        }
     }
     let _ = tx.send(ToIo::Done(Box::new(out)));
+}
+
+/// Whether a command solved ahead against segment `from` may be corrected to one against
+/// `to`: the same segment, or two holds with the same yaw (before the autopilot obeys,
+/// the engage hold follows the vehicle). The correction's error coordinates take up a
+/// constant shift of the reference exactly: the hover model is the same at every position
+/// (eq. 33).
+fn corrects_to(from: &Segment, to: &Segment) -> bool {
+    match (from, to) {
+        (Segment::Hold { yaw: a, .. }, Segment::Hold { yaw: b, .. }) => a == b,
+        _ => from == to,
+    }
+}
+
+/// A tick's command solved ahead, with what it was solved for.
+struct Pending {
+    ahead: Ahead,
+    /// The reference segment and cable state it was solved with.
+    segment: Segment,
+    slack: bool,
+    /// Its solve time [ms] (wall clock).
+    solve_ms: f64,
 }

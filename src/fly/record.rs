@@ -83,6 +83,30 @@ fn join(hi: f32, lo: f32) -> f64 {
     f64::from_bits((hi.to_bits() as u64) << 32 | lo.to_bits() as u64)
 }
 
+/// Store `v` bit-exact in the slots `i`, `i + 1` of a DEBUG_FLOAT_ARRAY's data.
+fn put(d: &mut [f32; 58], i: usize, v: f64) {
+    let (h, l) = split(v);
+    d[i] = h;
+    d[i + 1] = l;
+}
+
+/// A record-only DEBUG_FLOAT_ARRAY named `name` (at most 10 bytes).
+fn float_array(name: &str, array_id: u16, time_usec: u64, data: [f32; 58]) -> MavMessage {
+    let mut n = [0u8; 10];
+    n[..name.len()].copy_from_slice(name.as_bytes());
+    MavMessage::DEBUG_FLOAT_ARRAY(apm::DEBUG_FLOAT_ARRAY_DATA {
+        time_usec,
+        array_id,
+        name: n.into(),
+        data,
+    })
+}
+
+/// Whether `m` is the record-only array `name` / `array_id`.
+fn is_array(m: &apm::DEBUG_FLOAT_ARRAY_DATA, name: &str, array_id: u16) -> bool {
+    m.array_id == array_id && m.name.to_str().is_ok_and(|n| n == name)
+}
+
 const SEG: usize = 32;
 
 impl TickRecord {
@@ -94,15 +118,10 @@ impl TickRecord {
     /// Encode as a DEBUG_FLOAT_ARRAY.
     pub fn to_message(&self) -> MavMessage {
         let mut d = [0f32; 58];
-        let mut put = |i: usize, v: f64| {
-            let (h, l) = split(v);
-            d[i] = h;
-            d[i + 1] = l;
-        };
         for k in 0..NX {
-            put(2 * k, self.xc[k]);
+            put(&mut d, 2 * k, self.xc[k]);
         }
-        put(26, self.dt);
+        put(&mut d, 26, self.dt);
         let mut seg = [0f64; 9];
         let kind = match self.segment {
             Segment::Hold { p, yaw } => {
@@ -144,10 +163,10 @@ impl TickRecord {
             }
         };
         for (k, v) in seg.iter().enumerate() {
-            put(SEG + 2 * k, *v);
+            put(&mut d, SEG + 2 * k, *v);
         }
-        put(50, self.solve_ms);
-        put(53, self.intakes as f64);
+        put(&mut d, 50, self.solve_ms);
+        put(&mut d, 53, self.intakes as f64);
         d[28] = match self.source {
             ControlSource::Lqr => 2.0,
             ControlSource::Idle => 3.0,
@@ -157,20 +176,13 @@ impl TickRecord {
         d[30] = PHASES.iter().position(|p| *p == self.phase).unwrap_or(0) as f32;
         d[31] = (self.failsafe as u8 | (self.slack as u8) << 1 | (self.fallback as u8) << 2) as f32;
         d[52] = kind;
-        let mut name = [0u8; 10];
-        name.copy_from_slice(TICK_NAME.as_bytes());
-        MavMessage::DEBUG_FLOAT_ARRAY(apm::DEBUG_FLOAT_ARRAY_DATA {
-            time_usec: self.time_us,
-            array_id: TICK_ARRAY_ID,
-            name: name.into(),
-            data: d,
-        })
+        float_array(TICK_NAME, TICK_ARRAY_ID, self.time_us, d)
     }
 
     /// Decode a DEBUG_FLOAT_ARRAY written by [`TickRecord::to_message`]; `None` for any
     /// other array or an inconsistent one (untrusted file input: never panics).
     pub fn from_message(m: &apm::DEBUG_FLOAT_ARRAY_DATA) -> Option<TickRecord> {
-        if m.array_id != TICK_ARRAY_ID || m.name.to_str().ok()? != TICK_NAME {
+        if !is_array(m, TICK_NAME, TICK_ARRAY_ID) {
             return None;
         }
         let d = &m.data;
@@ -234,6 +246,63 @@ impl TickRecord {
             && r.dt.is_finite()
             && seg.iter().all(|v| v.is_finite()))
         .then_some(r)
+    }
+}
+
+/// DEBUG_FLOAT_ARRAY name of the ahead-solve record.
+pub const AHEAD_NAME: &str = "slung_ahd";
+/// DEBUG_FLOAT_ARRAY array_id of the ahead-solve record.
+pub const AHEAD_ARRAY_ID: u16 = 0x5119;
+
+/// A tick's command solved ahead (`[fly] solve_ahead`, [`crate::mpc::ahead`]), as
+/// recorded beside the tick's own [`TickRecord`] (same `time_usec`): the state and time
+/// the ahead solve planned from, bit-exact as the tick record's fields, so that replay
+/// solves the same QP and corrects it to the tick record's state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AheadRecord {
+    /// The tick's time [µs since the start of `fly`], as its tick record's.
+    pub time_us: u64,
+    /// The time the ahead solve planned from [s of fly's clock].
+    pub t_plan: f64,
+    /// The state handed to the controller then (the target shift of `[fly.offset_free]`
+    /// applied), NED/FRD, SI.
+    pub xc: State,
+    /// The ahead solve's compute time [ms] (wall clock; informational).
+    pub solve_ms: f64,
+    /// Whether the tick's command was corrected from it (else the tick solved afresh).
+    pub used: bool,
+}
+
+impl AheadRecord {
+    /// Encode as a DEBUG_FLOAT_ARRAY.
+    pub fn to_message(&self) -> MavMessage {
+        let mut d = [0f32; 58];
+        for k in 0..NX {
+            put(&mut d, 2 * k, self.xc[k]);
+        }
+        put(&mut d, 26, self.t_plan);
+        put(&mut d, 28, self.solve_ms);
+        d[30] = self.used as u8 as f32;
+        float_array(AHEAD_NAME, AHEAD_ARRAY_ID, self.time_us, d)
+    }
+
+    /// Decode a DEBUG_FLOAT_ARRAY written by [`AheadRecord::to_message`]; `None` for any
+    /// other array or a non-finite one (untrusted file input: never panics).
+    pub fn from_message(m: &apm::DEBUG_FLOAT_ARRAY_DATA) -> Option<AheadRecord> {
+        if !is_array(m, AHEAD_NAME, AHEAD_ARRAY_ID) {
+            return None;
+        }
+        let d = &m.data;
+        let get = |i: usize| join(d[i], d[i + 1]);
+        let xc = State::from_fn(|k, _| get(2 * k));
+        let r = AheadRecord {
+            time_us: m.time_usec,
+            t_plan: get(26),
+            xc,
+            solve_ms: get(28),
+            used: d[30] != 0.0,
+        };
+        (r.xc.iter().all(|v| v.is_finite()) && r.t_plan.is_finite()).then_some(r)
     }
 }
 

@@ -76,6 +76,9 @@ pub struct FlyReport {
     /// Control ticks flown on each body's own track because the coupled model's prediction
     /// from the samples was not finite ([`crate::estimator::Estimate::model_fallback`]).
     pub model_fallback_ticks: u64,
+    /// Controller ticks whose command was solved ahead and corrected to the tick's sample
+    /// (`[fly] solve_ahead`); the others solved after their sample.
+    pub ahead_ticks: u64,
     /// Per control tick while the controller flew (Primary or LQR).
     pub ticks: Vec<Tick>,
     /// Phase of each tick in `ticks`.

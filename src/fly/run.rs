@@ -389,6 +389,8 @@ async fn run_boxed(
                                 }
                             }
                         }
+                        // The control thread may now solve the next tick ahead.
+                        shared.sent.ring();
                     }
                     Some(ToIo::Request(Request::Engage)) => session.engage(t),
                     Some(ToIo::Request(Request::HandOver(h))) => session.hand_over(t, h),
@@ -765,6 +767,7 @@ async fn run_boxed(
         commands_refused: outcome.refused,
         overruns: outcome.overruns,
         model_fallback_ticks: outcome.model_fallback_ticks,
+        ahead_ticks: outcome.ahead_ticks,
         ticks: outcome.ticks,
         tick_phases: outcome.tick_phases,
         link: link.stats(),

@@ -58,6 +58,13 @@ impl SampleTrigger {
             && newest_arrival.is_some_and(|a| a + 1e-9 >= opens && a > self.last_arrival)
     }
 
+    /// When the tick nominally at `t_k` is expected to run [s]: a period after the last
+    /// tick, within its window (the time `solve_ahead` predicts the state for).
+    pub fn expected(&self, t_k: f64) -> f64 {
+        let (opens, closes) = self.window(t_k);
+        (self.last_tick + self.period).clamp(opens, closes)
+    }
+
     /// The tick ran at `now` [s] with this newest sample (its arrival [s]).
     pub fn ran(&mut self, now: f64, newest_arrival: Option<f64>) {
         self.last_tick = now;

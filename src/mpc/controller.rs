@@ -4,7 +4,8 @@
 
 use super::lqr::{clip_input, Lqr};
 use super::reference::Reference;
-use crate::model::{Input, Limits, State};
+use crate::model::{Input, Limits, State, NU, NX};
+use nalgebra::SMatrix;
 use serde::Serialize;
 
 /// How a QP solve ended (mirrors the solver's own status; the LQR reports `NotApplicable`).
@@ -77,6 +78,11 @@ pub trait Controller: Send {
     }
     /// The command at time `t` [s] along `reference`, from state `x` (NED/FRD, eq. 19).
     fn compute(&mut self, t: f64, x: &State, reference: &dyn Reference) -> Command;
+    /// ∂u/∂x of the command where no bound is active, for correcting a command solved
+    /// ahead ([`crate::mpc::ahead`]); `None`: this controller cannot be solved ahead.
+    fn feedback_gain(&self) -> Option<SMatrix<f64, NU, NX>> {
+        None
+    }
 }
 
 /// The controller chosen on the command line.
@@ -102,6 +108,10 @@ impl LqrController {
 impl Controller for LqrController {
     fn name(&self) -> &'static str {
         "lqr"
+    }
+    fn feedback_gain(&self) -> Option<SMatrix<f64, NU, NX>> {
+        // u = u₀ − K (x − x*).
+        Some(-self.lqr.k)
     }
     fn compute(&mut self, t: f64, x: &State, reference: &dyn Reference) -> Command {
         let u = self.lqr.control(x, &reference.state(t));

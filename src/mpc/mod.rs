@@ -3,6 +3,7 @@
 //!
 //! Units are SI. Frames: NED inertial (z down, height = −z), FRD body rates.
 
+pub mod ahead;
 pub mod clarabel_qp;
 pub mod config;
 pub mod controller;
@@ -14,6 +15,7 @@ pub mod reference;
 pub mod riccati;
 pub mod sysid;
 
+pub use ahead::{stage_gain, Ahead};
 pub use config::ControllerConfig;
 pub use controller::{Command, Controller, ControllerKind, Fallback, LqrController, SolveStatus};
 pub use lqr::Lqr;

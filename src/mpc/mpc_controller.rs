@@ -8,7 +8,8 @@ use super::controller::{Command, Controller, Fallback, SolveStatus};
 use super::lqr::{clip_input, wrap_angle, Lqr};
 use super::problem::{MpcProblem, Plan, QpSolver};
 use super::reference::Reference;
-use crate::model::{idx, Input, Limits, State};
+use crate::model::{idx, Input, Limits, State, NU, NX};
+use nalgebra::SMatrix;
 
 /// The MPC as a [`Controller`].
 pub struct MpcController {
@@ -21,6 +22,8 @@ pub struct MpcController {
     good: Plan,
     good_t: Option<f64>,
     fallback_plan_s: f64,
+    /// K₀ of the unconstrained problem ([`super::ahead::stage_gain`]).
+    gain: Option<SMatrix<f64, NU, NX>>,
     /// Ticks that applied a fallback.
     pub fallbacks: u64,
 }
@@ -35,6 +38,7 @@ impl MpcController {
     ) -> Self {
         let plan = Plan::new(&problem);
         MpcController {
+            gain: super::ahead::stage_gain(&problem),
             refs: vec![State::zeros(); problem.n + 1],
             good: plan.clone(),
             plan,
@@ -83,6 +87,9 @@ impl Controller for MpcController {
     }
     fn solver_name(&self) -> &'static str {
         self.solver.name()
+    }
+    fn feedback_gain(&self) -> Option<SMatrix<f64, NU, NX>> {
+        self.gain
     }
 
     fn compute(&mut self, t: f64, x: &State, reference: &dyn Reference) -> Command {

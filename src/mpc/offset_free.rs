@@ -41,10 +41,11 @@
 //!
 //! Pure: time is an argument. Units SI; frames NED inertial, FRD body.
 
+use super::ahead::Ahead;
 use super::controller::{Command, Controller};
 use super::lqr::clip_input;
 use super::reference::Reference;
-use crate::model::{self, idx, Env, Input, Limits, Params, State};
+use crate::model::{self, idx, Env, Input, Limits, Params, State, NU, NX};
 use crate::validate::{self, ConfigError};
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
@@ -422,6 +423,35 @@ impl OffsetFree {
     ) -> Command {
         self.observe(t, x, active);
         let mut cmd = controller.compute(t, &self.controller_state(x), reference);
+        cmd.u = self.vehicle_input(&cmd.u);
+        cmd
+    }
+
+    /// Solve ahead ([`super::ahead`]): `controller` on the deviation system at `t` [s] from
+    /// the predicted state `x`, with the target as it stands (nothing is observed).
+    pub fn ahead(
+        &self,
+        controller: &mut dyn Controller,
+        t: f64,
+        x: &State,
+        reference: &dyn Reference,
+    ) -> Ahead {
+        Ahead::solve(controller, t, &self.controller_state(x), reference)
+    }
+
+    /// [`Self::compute`] from a command solved ahead: observe (t, x), correct `ahead` to
+    /// the deviation state that x gives under the target now (K₀ = `gain`), shift back.
+    pub fn compute_ahead(
+        &mut self,
+        ahead: &Ahead,
+        gain: &SMatrix<f64, NU, NX>,
+        t: f64,
+        x: &State,
+        reference: &dyn Reference,
+        active: bool,
+    ) -> Command {
+        self.observe(t, x, active);
+        let mut cmd = ahead.correct(gain, t, &self.controller_state(x), reference, &self.limits);
         cmd.u = self.vehicle_input(&cmd.u);
         cmd
     }

@@ -16,7 +16,7 @@ use crate::config::Config;
 use crate::estimator::Estimator;
 use crate::fly::intake::Router;
 use crate::fly::output::as_received;
-use crate::fly::record::{self, TickRecord};
+use crate::fly::record::{self, AheadRecord, TickRecord};
 use crate::fly::sequencer::{controller_state, ControlSource, PhaseReference, Segment};
 use crate::fly::{to_setpoint, ZIntegrator};
 use crate::link::messages::{self, Inbound};
@@ -304,6 +304,8 @@ struct Recorded {
 struct TickIn {
     t: f64,
     rec: Option<TickRecord>,
+    /// The tick's ahead solve (`[fly] solve_ahead`), if fly recorded one.
+    ahead: Option<AheadRecord>,
     /// The command sent at this tick, if recorded.
     sent: Option<Recorded>,
 }
@@ -390,18 +392,25 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
     let tick_off = stamps::off_trend(&tick_times);
     let rejected_tick_records = tick_off.iter().filter(|off| **off).count() as u64;
     let mut tick_off = tick_off.into_iter();
-    let mut ticks_in: Vec<(TickRecord, Option<Recorded>)> = Vec::new();
+    let mut ticks_in: Vec<(TickRecord, Option<Recorded>, Option<AheadRecord>)> = Vec::new();
     let mut sent: Vec<(u32, Recorded)> = Vec::new();
     let mut base: Option<i128> = None;
     for r in records {
         match &r.msg {
-            MavMessage::DEBUG_FLOAT_ARRAY(_) => {
+            MavMessage::DEBUG_FLOAT_ARRAY(d) => {
                 if let Some(tr) = tick_of(r).filter(|_| tick_off.next() == Some(false)) {
                     // The record is written after its tick: the smallest difference is
                     // the clock origin.
                     let b = r.timestamp_us as i128 - tr.time_us as i128;
                     base = Some(base.map_or(b, |x: i128| x.min(b)));
-                    ticks_in.push((tr, None));
+                    ticks_in.push((tr, None, None));
+                } else if let Some(a) = AheadRecord::from_message(d) {
+                    // An ahead solve's record follows its tick's.
+                    if let Some(last) = ticks_in.last_mut() {
+                        if last.0.time_us == a.time_us && last.2.is_none() {
+                            last.2 = Some(a);
+                        }
+                    }
                 }
             }
             MavMessage::SET_ATTITUDE_TARGET(d) if r.header.system_id as u8 == gcs => {
@@ -439,9 +448,10 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
     let mut ticks: Vec<TickIn> = if has_ticks {
         ticks_in
             .iter()
-            .map(|(tr, sp)| TickIn {
+            .map(|(tr, sp, ahead)| TickIn {
                 t: tr.t(),
                 rec: Some(*tr),
+                ahead: *ahead,
                 sent: *sp,
             })
             .collect()
@@ -450,6 +460,7 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
             .map(|(_, r)| TickIn {
                 t: r.t,
                 rec: None,
+                ahead: None,
                 sent: Some(*r),
             })
             .collect()
@@ -467,6 +478,7 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
                 out.push(TickIn {
                     t: k as f64 * tick_s,
                     rec: None,
+                    ahead: None,
                     sent: None,
                 });
                 k += 1;
@@ -665,13 +677,19 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         let cmd = match solved.as_ref().and_then(|c| c[i]) {
             Some(cmd) => cmd,
             None => {
-                let mut cmd = parallel::compute(
+                let before = PhaseReference {
+                    segment: parallel::previous_segment(&ticks, i).unwrap_or(segment),
+                    trajectory: trajectory.as_ref(),
+                };
+                let mut cmd = parallel::tick_command(
                     opts.controller.as_mut(),
                     opts.lqr.as_mut(),
                     source,
+                    tk.ahead.as_ref().map(|a| (a, &before as &dyn Reference)),
                     t_apply,
                     &offset_free.controller_state(&xc),
                     &reference,
+                    &limits,
                 );
                 cmd.u = offset_free.vehicle_input(&cmd.u);
                 cmd
@@ -825,7 +843,7 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
         ),
         tick_records: ticks_in
             .iter()
-            .filter(|(r, _)| r.source != ControlSource::Idle)
+            .filter(|(r, _, _)| r.source != ControlSource::Idle)
             .count(),
         offset_free: fly.offset_free.enabled.then_some(of_report),
     }

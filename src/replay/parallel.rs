@@ -4,10 +4,11 @@
 use super::{Parallel, TickIn, MAX_JOBS};
 use crate::config::Config;
 use crate::fly::output::as_received;
+use crate::fly::record::AheadRecord;
 use crate::fly::sequencer::{ControlSource, PhaseReference};
 use crate::model::{self, Input, Limits};
 use crate::mpc::offset_free::TargetShift;
-use crate::mpc::{Command, Controller, OffsetFree, Reference};
+use crate::mpc::{Ahead, Command, Controller, OffsetFree, Reference};
 
 /// The disturbance observer fly ran, re-run on the recorded ticks in their order: each
 /// tick's target shift (index = tick index; the default shift where none ran). It takes
@@ -49,6 +50,47 @@ pub(super) fn compute(
     } else {
         controller.compute(t, xc, reference)
     }
+}
+
+/// A tick's ahead solve as fly ran it (`[fly] solve_ahead`): its record, and the reference
+/// it was solved against (the previous tick's segment).
+pub(super) type AheadIn<'a> = (&'a AheadRecord, &'a dyn Reference);
+
+/// [`compute`] for a tick that fly may have solved ahead: the ahead QP is solved again on
+/// its recorded state and time (it moves the MPC's fallback plan as fly's did, used or
+/// not); a used one is corrected to `xc` at `t` through the controller's K₀ and clipped to
+/// `limits`, otherwise the tick solves on `xc`. `xc` is the controller's state (any target
+/// shift applied); the result is the controller's command (not shifted back).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn tick_command(
+    controller: &mut dyn Controller,
+    lqr: &mut dyn Controller,
+    source: ControlSource,
+    ahead: Option<AheadIn>,
+    t: f64,
+    xc: &model::State,
+    reference: &dyn Reference,
+    limits: &Limits,
+) -> Command {
+    if let Some((rec, solved_against)) = ahead.filter(|_| source == ControlSource::Primary) {
+        let a = Ahead::solve(controller, rec.t_plan, &rec.xc, solved_against);
+        if let (true, Some(k)) = (rec.used, controller.feedback_gain()) {
+            return a.correct(&k, t, xc, reference, limits);
+        }
+    }
+    compute(controller, lqr, source, t, xc, reference)
+}
+
+/// The reference segment of the tick before tick `i` (that an ahead solve for tick `i`
+/// was solved against).
+pub(super) fn previous_segment(
+    ticks: &[TickIn],
+    i: usize,
+) -> Option<crate::fly::sequencer::Segment> {
+    i.checked_sub(1)
+        .and_then(|j| ticks.get(j))
+        .and_then(|k| k.rec)
+        .map(|r| r.segment)
 }
 
 /// The commands of every tick that runs a controller on its recorded state, solved in
@@ -111,13 +153,19 @@ pub(super) fn solve_chunks(
                             trajectory,
                         };
                         let shift = shifts.get(i).copied().unwrap_or_default();
-                        let mut cmd = compute(
+                        let before = PhaseReference {
+                            segment: previous_segment(ticks, i).unwrap_or(r.segment),
+                            trajectory,
+                        };
+                        let mut cmd = tick_command(
                             controller.as_mut(),
                             lqr.as_mut(),
                             r.source,
+                            tk.ahead.as_ref().map(|a| (a, &before as &dyn Reference)),
                             tk.t + command_delay,
                             &shift.state(&r.xc),
                             &reference,
+                            limits,
                         );
                         if !shifts.is_empty() {
                             cmd.u = shift.input(&cmd.u, limits, &u0);

@@ -883,17 +883,18 @@ fn unix_s() -> f64 {
         .as_secs_f64()
 }
 
-/// `[fly] tick_on = "sample"`: two real-time hovers side by side against fresh SITLs (200
-/// Hz mocap), one on the 80 Hz grid, one ticking on sample arrival. On the grid a sample
-/// waits for its tick, half a mocap period at the median; on arrival the tick answers it at
-/// once, and the wire still carries 80 Hz.
+/// `[fly] tick_on = "sample"`: three real-time hovers side by side against fresh SITLs (200
+/// Hz mocap), one on the 80 Hz grid, one ticking on sample arrival, one ticking on arrival
+/// and solved ahead. On the grid a sample waits for its tick, half a mocap period at the
+/// median; on arrival the tick answers it at once, and the wire still carries 80 Hz.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn ticks_on_samples_answer_each_sample_at_once_and_keep_80_hz() {
     let dir = tempfile::tempdir().unwrap();
-    let flight = |tick_on: TickOn, name: &str| {
+    let flight = |tick_on: TickOn, solve_ahead: bool, name: &str| {
         let tlog = dir.path().join(name);
         let mut settings = FlySettings::default();
         settings.fly.tick_on = tick_on;
+        settings.fly.solve_ahead = solve_ahead;
         async move {
             fly_against_realtime(airborne(), settings, 5.5, |connect| {
                 fly_options(
@@ -907,23 +908,72 @@ async fn ticks_on_samples_answer_each_sample_at_once_and_keep_80_hz() {
             .await
         }
     };
-    let (grid, on_sample) = tokio::join!(
-        flight(TickOn::Clock, "grid.tlog"),
-        flight(TickOn::Sample, "sample.tlog")
+    let (grid, on_sample, ahead) = tokio::join!(
+        flight(TickOn::Clock, false, "grid.tlog"),
+        flight(TickOn::Sample, false, "sample.tlog"),
+        flight(TickOn::Sample, true, "ahead.tlog")
     );
     let (lg, ls) = (
         grid.report.latency.expect("latency"),
         on_sample.report.latency.expect("latency"),
     );
     eprintln!(
-        "on the grid: {}\non samples: {}",
+        "on the grid: {}\non samples: {}\non samples, solved ahead: {}",
         lg.summary(),
-        ls.summary()
+        ls.summary(),
+        ahead
+            .report
+            .latency
+            .map(|l| l.summary())
+            .unwrap_or_default()
     );
-    for f in [&grid, &on_sample] {
+    for f in [&grid, &on_sample, &ahead] {
         assert!(f.report.failsafe.is_none(), "{:?}", f.report.failsafe);
         assert!(f.phases().contains(&Phase::Track));
     }
+    // Solved ahead (`[fly] solve_ahead`): nearly every tick corrected from its ahead solve,
+    // although its tick ran when its sample came, not when predicted; and replay reproduces
+    // the commands from the recorded ahead solves (up to a solve that hit fly's wall-clock
+    // limit on a busy machine, which replay counts and cannot reproduce).
+    let n = ahead.report.ticks.len() as u64;
+    assert!(
+        ahead.report.ahead_ticks * 10 >= n * 9,
+        "{} of {n} ticks corrected",
+        ahead.report.ahead_ticks
+    );
+    assert!(
+        ahead.report.latency.expect("latency").arrival_p50_ms < 2.5,
+        "{:?}",
+        ahead.report.latency
+    );
+    let mut cfg = Config::default();
+    cfg.fly.tick_on = TickOn::Sample;
+    cfg.fly.solve_ahead = true;
+    let (records, counts) = TlogReader::open(&dir.path().join("ahead.tlog"))
+        .unwrap()
+        .read_all();
+    let r = super::replay::run_replay_jobs(
+        &cfg,
+        &records,
+        counts,
+        Some(Box::new(Hover::default())),
+        false,
+        1,
+    );
+    eprintln!("solved ahead, replayed: {:?}", r.commands);
+    assert!(
+        r.commands.compared_before_fallback > 300,
+        "{:?}",
+        r.commands
+    );
+    assert!(
+        r.commands
+            .max_abs_before_fallback
+            .iter()
+            .all(|d| *d <= 1e-5),
+        "{:?}",
+        r.commands
+    );
     // Half a mocap period (2.5 ms) is the grid's median wait alone.
     assert!(ls.arrival_p50_ms < 2.5, "{ls:?}");
     assert!(ls.arrival_p50_ms < lg.arrival_p50_ms, "{ls:?} / {lg:?}");

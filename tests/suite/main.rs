@@ -47,3 +47,4 @@ mod sitl_golden;
 mod sitl_plant;
 mod sitl_server;
 mod sitl_vehicle;
+mod solve_ahead;

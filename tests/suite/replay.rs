@@ -33,7 +33,7 @@ fn run_replay_with(
 }
 
 /// Replay with the riccati MPC, solved on `jobs` threads (1: sequentially).
-fn run_replay_jobs(
+pub(crate) fn run_replay_jobs(
     cfg: &Config,
     records: &[TlogRecord],
     counts: TlogCounts,
@@ -83,7 +83,7 @@ fn run_script(py: &std::path::Path, name: &str, args: &[&std::ffi::OsStr]) -> Ve
 }
 
 /// The first tick where two replays differ (index, the two ticks), if any.
-fn first_difference(
+pub(crate) fn first_difference(
     a: &ReplayResult,
     b: &ReplayResult,
 ) -> Option<(usize, slung::metrics::Tick, slung::metrics::Tick)> {
@@ -436,6 +436,58 @@ fn tick_record_round_trips_bit_exact_through_the_wire() {
     let mut other = d.clone();
     other.array_id = 1;
     assert!(TickRecord::from_message(&other).is_none());
+}
+
+/// `[fly] solve_ahead`'s record: bit-exact through the wire, told apart from a tick record
+/// and from another tool's array, and a damaged (non-finite) one refused.
+#[test]
+fn ahead_record_round_trips_bit_exact_and_is_not_a_tick_record() {
+    use slung::fly::record::{AheadRecord, TickRecord, AHEAD_ARRAY_ID};
+    use slung::link::frame;
+    let mut xc = slung::model::State::zeros();
+    for k in 0..13 {
+        xc[k] = (k as f64 + 0.3).cos() * 9.876_543_210_987e-4 - 1.0 / 7.0;
+    }
+    let rec = AheadRecord {
+        time_us: 9_876_543,
+        t_plan: 9.876_543_210_987_6,
+        xc,
+        solve_ms: 0.731,
+        used: true,
+    };
+    let h = slung::link::MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    let bytes = frame::encode_v2(&h, &rec.to_message());
+    // MAVLink 2, DEBUG_FLOAT_ARRAY (350) from 255/190, array_id 0x5119, name "slung_ahd".
+    assert_eq!(&bytes[5..10], &[255, 190, 0x5E, 0x01, 0x00]);
+    let f = frame::parse_frame(&bytes).unwrap();
+    let slung::link::MavMessage::DEBUG_FLOAT_ARRAY(d) = f.decode().unwrap() else {
+        panic!("not a DEBUG_FLOAT_ARRAY")
+    };
+    assert_eq!(d.array_id, AHEAD_ARRAY_ID);
+    assert_eq!(d.name.to_str().unwrap(), "slung_ahd");
+    let back = AheadRecord::from_message(&d).unwrap();
+    for k in 0..13 {
+        assert_eq!(back.xc[k].to_bits(), rec.xc[k].to_bits(), "x[{k}]");
+    }
+    assert_eq!(back.t_plan.to_bits(), rec.t_plan.to_bits());
+    assert_eq!(back, rec);
+    assert!(TickRecord::from_message(&d).is_none());
+    let unused = AheadRecord { used: false, ..rec };
+    let slung::link::MavMessage::DEBUG_FLOAT_ARRAY(u) = unused.to_message() else {
+        unreachable!()
+    };
+    assert_eq!(AheadRecord::from_message(&u), Some(unused));
+    // x[0]'s high word made that of an f64 NaN.
+    let mut nan = d.clone();
+    nan.data[0] = f32::from_bits(0x7FF8_0000);
+    assert!(AheadRecord::from_message(&nan).is_none());
+    let mut other = d.clone();
+    other.array_id = 1;
+    assert!(AheadRecord::from_message(&other).is_none());
 }
 
 #[test]
