@@ -369,7 +369,13 @@ async fn px4_full_sequence_from_the_ground_with_the_load() {
 async fn link_loss_mid_flight_is_recorded_and_land_is_requested() {
     let dir = tempfile::tempdir().unwrap();
     let tlog = dir.path().join("lost.tlog");
-    let sitl = start_sitl(airborne(), "udpin:127.0.0.1:0", Instant::now()).await;
+    // HEARTBEAT at 4 Hz: with PX4's 1 Hz a 1 s link timeout fires on any jitter of the
+    // heartbeat before the SITL stops (seen on a loaded CI machine, ci-main49: "link lost:
+    // no heartbeat for 1.00 s", then "link restored", then an AUTO.LAND that was
+    // acknowledged).
+    let mut sitl_cfg = airborne();
+    sitl_cfg.autopilot.rates.heartbeat_hz = Some(4.0);
+    let sitl = start_sitl(sitl_cfg, "udpin:127.0.0.1:0", Instant::now()).await;
     let port = sitl.port;
     // The SITL stops 5 s after it started.
     let sitl_task = tokio::spawn(async move {
@@ -409,8 +415,8 @@ async fn link_loss_mid_flight_is_recorded_and_land_is_requested() {
     assert_eq!(lands, 2, "AUTO.LAND requested, and retried once");
     // It fires link_timeout_s (1 s) after the autopilot's last HEARTBEAT, both on the
     // tlog's clock: the silence is measured, not assumed from the SITL's 5 s (the SITL
-    // stops at the instant of its 1 Hz heartbeat, which it may or may not have sent, and
-    // fly starts later than the SITL, by more on a loaded machine).
+    // stops at the instant of a heartbeat, which it may or may not have sent, and fly
+    // starts later than the SITL, by more on a loaded machine).
     let t_us = |rec: &TlogRecord| rec.timestamp_us as f64 * 1e-6;
     let last_heard = records
         .iter()
