@@ -11,7 +11,7 @@
 //! - no panic and no hang (libFuzzer's `-timeout`);
 //! - every `Some(estimate)` is usable: state, predicted state, rates, times, ages and load
 //!   position all finite; `t` within [`t_meas`, `t_meas` + `max_prediction`] when
-//!   predicting, else `t_meas`; health consistent with the ages (at best Coasting on
+//!   predicting, else `t_meas`; health consistent with the ages and faults (at best Coasting on
 //!   the tracks alone, `model_fallback`);
 //! - the intake counters agree with what each push returned, and `note_command`'s refusals
 //!   with `commands_rejected`.
@@ -336,6 +336,11 @@ fuzz_target!(|case: Case| {
                     // Each body on its own track (the model's prediction was not finite):
                     // at best Coasting.
                     health = health.max(Health::Coasting);
+                }
+                if e.fault.is_some() {
+                    // A fault (a lost load track, a cable shorter than the config's, a
+                    // diverged observer) is not to be flown on, whatever the ages.
+                    health = Health::Stale;
                 }
                 assert_eq!(e.health, health);
             }

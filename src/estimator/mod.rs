@@ -80,6 +80,14 @@ const DELAY_SMOOTHING: f64 = 0.02;
 pub const SLACK_MARGIN_M: f64 = 0.05;
 /// A load within this height of the ground (z = 0, NED) rests on it [m].
 pub const RESTING_HEIGHT_M: f64 = 0.05;
+/// The window over which a tracked load's gate rejections are counted [s].
+pub const LOST_TRACK_WINDOW_S: f64 = 2.0;
+/// A tracked load is lost when at least this many of its samples in the window were
+/// rejected at the gate [-] …
+pub const LOST_TRACK_MIN_REJECTED: u32 = 5;
+/// … and at least this share of those gated [-] (a healthy track rejects only outliers:
+/// none in the ArduCopter figure-eights, 5 % in the suite's worst outlier stream).
+pub const LOST_TRACK_SHARE: f64 = 0.2;
 
 /// The mocap estimator for vehicle and load. See the module documentation.
 #[derive(Debug, Clone)]
@@ -342,6 +350,22 @@ impl Estimator {
         }
     }
 
+    /// The tracked load's samples have fallen outside its track's gate too often in the
+    /// last [`LOST_TRACK_WINDOW_S`] at `t` [s] ([`EstimateFault::LoadTrackLost`]).
+    pub fn load_track_lost(&self, t: f64) -> Option<EstimateFault> {
+        if self.cfg.load_source != LoadSource::Mocap {
+            return None;
+        }
+        let (rejected, samples) = self.load.gate_rejections(t, LOST_TRACK_WINDOW_S);
+        (rejected >= LOST_TRACK_MIN_REJECTED
+            && rejected as f64 >= LOST_TRACK_SHARE * samples as f64)
+            .then_some(EstimateFault::LoadTrackLost {
+                rejected,
+                samples,
+                seconds: LOST_TRACK_WINDOW_S,
+            })
+    }
+
     /// The load, tracked, has hung nearer the vehicle than the configured cable length l,
     /// off the ground, for longer than `max_slack_s` at `t` [s]: l is wrong (or the cable
     /// caught). The estimate is then stale, the failsafe's cue.
@@ -533,7 +557,9 @@ impl Estimator {
         load_age: f64,
         fault: Option<EstimateFault>,
     ) -> (Health, Option<EstimateFault>) {
-        let fault = fault.or_else(|| self.cable_mismatch(t_now));
+        let fault = fault
+            .or_else(|| self.cable_mismatch(t_now))
+            .or_else(|| self.load_track_lost(t_now));
         let health = match fault {
             Some(_) => Health::Stale,
             None => self.health_of(vehicle_age).max(self.health_of(load_age)),

@@ -16,6 +16,8 @@ const DUPLICATE_EPS: f64 = 1e-6;
 const HISTORY: usize = 128;
 /// Recent stamps remembered for duplicate detection.
 const SEEN: usize = 8;
+/// Gate verdicts remembered for [`Track::gate_rejections`].
+pub(super) const VERDICTS: usize = 128;
 /// Standard deviation of the acceleration at (re)initialisation [m/s²].
 const INIT_ACCEL_SIGMA: f64 = 10.0;
 /// Beyond this extrapolation a body is extrapolated at constant velocity, not acceleration [s].
@@ -66,6 +68,8 @@ pub(super) struct Track {
     pub(super) quat: Quaternion,
     pub(super) euler: [f64; 3],
     pub(super) taut: bool,
+    /// The tracking samples' Mahalanobis-gate verdicts: (time [s], rejected), newest last.
+    pub(super) verdicts: Ring<(f64, bool), VERDICTS>,
 }
 
 pub(super) fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {
@@ -91,7 +95,24 @@ impl Track {
             quat: [1.0, 0.0, 0.0, 0.0],
             euler: [0.0; 3],
             taut: false,
+            verdicts: Ring::new((f64::NEG_INFINITY, false)),
         }
+    }
+
+    /// Of the samples gated while tracking in the `window` [s] up to `t` (at most the last
+    /// [`VERDICTS`]): (rejected at the Mahalanobis gate, gated in all).
+    pub(super) fn gate_rejections(&self, t: f64, window: f64) -> (u32, u32) {
+        let (mut rejected, mut all) = (0, 0);
+        for i in 0..self.verdicts.len() {
+            match self.verdicts.back(i) {
+                Some(&(ti, r)) if ti >= t - window => {
+                    all += 1;
+                    rejected += r as u32;
+                }
+                _ => break,
+            }
+        }
+        (rejected, all)
     }
 
     /// Duplicate and out-of-order screening; records `t` as seen when it passes.
@@ -297,7 +318,9 @@ impl Track {
         let pred = self.kf.predict(t, self.q_jerk);
         let r = cfg.position_sigma * cfg.position_sigma;
         let (d2, norm) = CaKalman::mahalanobis(&pred, &pos, r);
-        let verdict = if norm > cfg.gate_floor && d2 > cfg.gate_chi2 {
+        let outside = norm > cfg.gate_floor && d2 > cfg.gate_chi2;
+        self.verdicts.push((t, outside));
+        let verdict = if outside {
             Err(Intake::RejectedGate)
         } else {
             match extra {

@@ -113,6 +113,19 @@ pub enum EstimateFault {
         /// `[model] cable_length` [m].
         cable_length_m: f64,
     },
+    /// The tracked load's samples fall outside its track's Mahalanobis gate too often: of
+    /// those gated in the last `seconds`, `rejected` of `samples` (at least
+    /// [`super::LOST_TRACK_MIN_REJECTED`] and [`super::LOST_TRACK_SHARE`] of them). The track
+    /// no longer follows the load, and the controller would fly on a load that is not there
+    /// (seen once on ArduCopter SITL: the figure-eight ran out to the geofence).
+    LoadTrackLost {
+        /// Samples rejected at the gate [-].
+        rejected: u32,
+        /// Samples gated [-].
+        samples: u32,
+        /// The window [s].
+        seconds: f64,
+    },
 }
 
 impl std::fmt::Display for EstimateFault {
@@ -153,6 +166,14 @@ impl std::fmt::Display for EstimateFault {
                  load is not tracked; `slung identify` measures l)",
                 beside = cable_length_m
                     * (1.0 - super::observe::LIFTOFF_MIN_HEIGHT_RATIO.powi(2)).sqrt()
+            ),
+            EstimateFault::LoadTrackLost {
+                rejected,
+                samples,
+                seconds,
+            } => write!(
+                f,
+                "the load's track rejected {rejected} of its last {samples} samples at the                  Mahalanobis gate in {seconds:.1} s: it no longer follows the load                  ([estimator] position_sigma, gate_chi2, gate_floor)"
             ),
         }
     }

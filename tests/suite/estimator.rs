@@ -1247,3 +1247,76 @@ fn a_load_far_out_on_its_swing_keeps_an_estimate_on_its_own_track() {
         "a hanging load never needs the fallback"
     );
 }
+
+/// A tracked load whose samples keep falling outside its gate is reported as lost
+/// (`EstimateFault::LoadTrackLost`, the failsafe's cue), naming the counts; a stream with
+/// the suite's worst outlier rate (5 %, and 10 %) never is. A still load at 10 Hz below a
+/// hovering vehicle (50 Hz), each displaced sample 15 cm off (the ArduCopter test's
+/// settings: position_sigma 4 mm, gate_floor 5 cm).
+#[test]
+fn a_load_track_that_keeps_rejecting_its_samples_is_reported_lost() {
+    use slung::estimator::EstimateFault;
+    let run = |percent: u64| {
+        let p = Params::default();
+        let cfg = EstimatorConfig {
+            position_sigma: 0.004,
+            gate_floor: 0.05,
+            ..EstimatorConfig::default()
+        };
+        let mut est = Estimator::new(cfg, p).unwrap();
+        let q = quaternion_from_euler(0.0, 0.0, 0.0);
+        let hang = Vector3::new(0.0, 0.0, -1.5 + p.cable_length);
+        let mut first_lost: Option<(f64, EstimateFault)> = None;
+        let mut lost_ticks = 0;
+        for k in 0..1000u64 {
+            let t = k as f64 / 50.0;
+            est.push_vehicle(&VehicleSample {
+                t_stamp: Some(t),
+                t_arrival: t,
+                position: Vector3::new(0.0, 0.0, -1.5),
+                quaternion: q,
+            });
+            if k % 5 == 0 {
+                // After a clean start (2 s), `percent` % of the samples 15 cm off.
+                let j = k / 5;
+                let off = j >= 20 && (j * 7919 + 13) % 100 < percent;
+                let d = if off {
+                    Vector3::new(0.15, 0.0, 0.0)
+                } else {
+                    Vector3::zeros()
+                };
+                est.push_load(&LoadSample {
+                    t_stamp: Some(t),
+                    t_arrival: t,
+                    position: hang + d,
+                });
+            }
+            if let Some(e) = est.estimate(t, est.apply_time(t)) {
+                if let Some(f @ EstimateFault::LoadTrackLost { .. }) = e.fault {
+                    lost_ticks += 1;
+                    first_lost.get_or_insert((t, f));
+                }
+            }
+        }
+        (first_lost, lost_ticks, est.stats().load.rejected_gate)
+    };
+    for percent in [5, 10] {
+        let (lost, _, rejected) = run(percent);
+        println!("{percent} % off: {rejected} gate rejections, lost: {lost:?}");
+        assert!(
+            rejected > 0,
+            "{percent} %: the displaced samples were gated"
+        );
+        assert!(lost.is_none(), "{percent} %: {lost:?}");
+    }
+    let (lost, ticks, rejected) = run(40);
+    println!("40 % off: {rejected} gate rejections, lost at {lost:?} ({ticks} ticks)");
+    let (t, f) = lost.expect("a track rejecting 40 % of its samples is lost");
+    assert!(t < 6.0, "reported at {t} s (displaced from 2 s)");
+    let text = f.to_string();
+    assert!(
+        text.starts_with("the load's track rejected")
+            && text.contains("no longer follows the load"),
+        "{text}"
+    );
+}
