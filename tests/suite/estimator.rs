@@ -1166,6 +1166,27 @@ fn a_take_off_beside_a_resting_load_keeps_its_estimate() {
     );
 }
 
+/// An estimator with the ArduCopter SITL test's settings (`[estimator]` of
+/// `tests/system/ardupilot_sitl.rs`: position_sigma 4 mm, gate_floor 5 cm).
+fn arducopter_estimator(p: Params) -> Estimator {
+    let cfg = EstimatorConfig {
+        position_sigma: 0.004,
+        gate_floor: 0.05,
+        ..EstimatorConfig::default()
+    };
+    Estimator::new(cfg, p).unwrap()
+}
+
+/// The vehicle's sample at `t` [s], hovering level at (0, 0, −1.5) m NED.
+fn hover_at(est: &mut Estimator, t: f64) {
+    est.push_vehicle(&VehicleSample {
+        t_stamp: Some(t),
+        t_arrival: t,
+        position: Vector3::new(0.0, 0.0, -1.5),
+        quaternion: quaternion_from_euler(0.0, 0.0, 0.0),
+    });
+}
+
 /// A load far out on its swing (80° amplitude, a 2 s period, sampled at 10 Hz as a
 /// payload reports): the coupled model's prediction from such a state is not finite (eq. 15
 /// divides by Δ_z → 0), and the estimate used to be refused, which `fly` reported as "stale
@@ -1177,14 +1198,7 @@ fn a_load_far_out_on_its_swing_keeps_an_estimate_on_its_own_track() {
     let run = |amplitude: f64| {
         let p = Params::default();
         let l = p.cable_length;
-        // The ArduCopter SITL test's settings (`[estimator]` of `tests/system/ardupilot_sitl.rs`).
-        let cfg = EstimatorConfig {
-            position_sigma: 0.004,
-            gate_floor: 0.05,
-            ..EstimatorConfig::default()
-        };
-        let mut est = Estimator::new(cfg, p).unwrap();
-        let q = quaternion_from_euler(0.0, 0.0, 0.0);
+        let mut est = arducopter_estimator(p);
         let load = |t: f64| {
             let th = amplitude * (std::f64::consts::PI * t).sin();
             Vector3::new(l * th.sin(), 0.0, -1.5 + l * th.cos())
@@ -1193,12 +1207,7 @@ fn a_load_far_out_on_its_swing_keeps_an_estimate_on_its_own_track() {
         for k in 0..1600 {
             let t = k as f64 / 400.0;
             if k % 8 == 0 {
-                est.push_vehicle(&VehicleSample {
-                    t_stamp: Some(t),
-                    t_arrival: t,
-                    position: Vector3::new(0.0, 0.0, -1.5),
-                    quaternion: q,
-                });
+                hover_at(&mut est, t);
             }
             if k % 40 == 0 {
                 est.push_load(&LoadSample {
@@ -1258,24 +1267,13 @@ fn a_load_track_that_keeps_rejecting_its_samples_is_reported_lost() {
     use slung::estimator::EstimateFault;
     let run = |percent: u64| {
         let p = Params::default();
-        let cfg = EstimatorConfig {
-            position_sigma: 0.004,
-            gate_floor: 0.05,
-            ..EstimatorConfig::default()
-        };
-        let mut est = Estimator::new(cfg, p).unwrap();
-        let q = quaternion_from_euler(0.0, 0.0, 0.0);
+        let mut est = arducopter_estimator(p);
         let hang = Vector3::new(0.0, 0.0, -1.5 + p.cable_length);
         let mut first_lost: Option<(f64, EstimateFault)> = None;
         let mut lost_ticks = 0;
         for k in 0..1000u64 {
             let t = k as f64 / 50.0;
-            est.push_vehicle(&VehicleSample {
-                t_stamp: Some(t),
-                t_arrival: t,
-                position: Vector3::new(0.0, 0.0, -1.5),
-                quaternion: q,
-            });
+            hover_at(&mut est, t);
             if k % 5 == 0 {
                 // After a clean start (2 s), `percent` % of the samples 15 cm off.
                 let j = k / 5;
