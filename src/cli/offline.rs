@@ -228,6 +228,12 @@ pub(super) fn run_replay(a: ReplayArgs) -> Result<(), CliError> {
         ),
         None => println!("  fly's controller never fell back: every tick is comparable"),
     }
+    if r.ahead_ticks.0 > 0 {
+        println!(
+            "  fly solved {} ticks ahead ([fly] solve_ahead) and corrected {} of them from the ahead solve; replay did the same",
+            r.ahead_ticks.0, r.ahead_ticks.1
+        );
+    }
     let ph: Vec<String> = r
         .phases
         .iter()

@@ -173,6 +173,10 @@ pub struct ReplayResult {
     pub rejected_tick_records: u64,
     /// Records with tick records (`fly` files).
     pub tick_records: usize,
+    /// Ticks fly solved ahead (`[fly] solve_ahead`, their `slung_ahd` records), and of
+    /// those the ones whose command it corrected from the ahead solve (else it solved the
+    /// tick afresh); (0, 0) in files without them.
+    pub ahead_ticks: (usize, usize),
     /// The command latency fly recorded per setpoint (`None` in files without it).
     pub latency: Option<crate::metrics::Latency>,
     /// fly's disturbance observer re-run (`None` with `[fly.offset_free]` off).
@@ -216,6 +220,10 @@ impl ReplayResult {
         v["state_source"] = self.state_source.clone().into();
         v["ticks"] = self.ticks.len().into();
         v["tick_records"] = self.tick_records.into();
+        v["ahead_ticks"] = serde_json::json!({
+            "recorded": self.ahead_ticks.0,
+            "corrected": self.ahead_ticks.1,
+        });
         v["commands"] = serde_json::to_value(&self.commands).expect("serialise");
         v["phases"] = serde_json::to_value(&self.phases).expect("serialise");
         v["modes"] = serde_json::to_value(&self.modes).expect("serialise");
@@ -845,6 +853,13 @@ pub fn replay(records: &[TlogRecord], counts: TlogCounts, mut opts: ReplayOption
             .iter()
             .filter(|(r, _, _)| r.source != ControlSource::Idle)
             .count(),
+        ahead_ticks: (
+            ticks_in.iter().filter(|k| k.2.is_some()).count(),
+            ticks_in
+                .iter()
+                .filter(|k| k.2.is_some_and(|a| a.used))
+                .count(),
+        ),
         offset_free: fly.offset_free.enabled.then_some(of_report),
     }
 }

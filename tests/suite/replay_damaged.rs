@@ -73,6 +73,11 @@ fn without_new_keys(r: &ReplayResult) -> String {
         j.as_object_mut().unwrap().remove("latency").unwrap(),
         serde_json::Value::Null
     );
+    // This flight was not solved ahead ([fly] solve_ahead): no ahead records.
+    assert_eq!(
+        j.as_object_mut().unwrap().remove("ahead_ticks").unwrap(),
+        serde_json::json!({"recorded": 0, "corrected": 0})
+    );
     // The disturbance observer's re-run: off, as fly flew.
     assert_eq!(
         j.as_object_mut().unwrap().remove("offset_free").unwrap(),

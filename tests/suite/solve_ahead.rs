@@ -129,6 +129,13 @@ async fn a_flight_solved_ahead_tracks_as_one_solved_at_each_tick_and_replays_exa
     let c = &seq.commands;
     eprintln!("replayed: {c:?}");
     assert_eq!(c.compared, b.report.ticks.len(), "{c:?}");
+    // The report says how many ticks fly solved ahead and corrected.
+    assert_eq!(seq.ahead_ticks.1 as u64, b.report.ahead_ticks);
+    assert!(seq.ahead_ticks.0 >= seq.ahead_ticks.1 && seq.ahead_ticks.0 > 0);
+    assert_eq!(
+        seq.to_json()["ahead_ticks"]["corrected"],
+        b.report.ahead_ticks
+    );
     assert!(c.max_abs.iter().all(|d| *d <= 1e-5), "{c:?}");
     let par = run_replay_jobs(&ahead, &records, counts.clone(), fig(), false, 2);
     assert_eq!(first_difference(&par, &seq), None);
@@ -147,6 +154,7 @@ async fn a_flight_solved_ahead_tracks_as_one_solved_at_each_tick_and_replays_exa
     assert!(stripped.len() + 1000 < records.len());
     let fresh = run_replay_jobs(&ahead, &stripped, counts, fig(), false, 1);
     eprintln!("without the ahead records: {:?}", fresh.commands);
+    assert_eq!(fresh.ahead_ticks, (0, 0));
     let worst = seq
         .ticks
         .iter()
