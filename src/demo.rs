@@ -171,6 +171,12 @@ async fn run_boxed(
     let _ = sitl_task.await;
     let (max_h, last) = truth.await.unwrap_or((0.0, None));
     let report = report?;
+    if report.tlog_dropped > 0 {
+        tracing::warn!(
+            "demo: {} packets were not recorded in flight.tlog (its queue was full: a disk slower than the link)",
+            report.tlog_dropped
+        );
+    }
 
     // The tracking phase, re-based to the trajectory's own time.
     let t0 = report

@@ -222,6 +222,12 @@ pub(super) fn run_fly(a: FlyArgs) -> Result<(), CliError> {
     }
     if let (Some(p), Some(n)) = (&a.record, report.tlog_records) {
         println!("wrote {} ({n} packets)", p.display());
+        if report.tlog_dropped > 0 {
+            println!(
+                "warning: {} packets were not recorded: the tlog's queue was full (a disk slower than the link); replay will count them as lost",
+                report.tlog_dropped
+            );
+        }
     }
     if let Some(m) = report.session.strip_prefix("Failed(") {
         return Err(CliError::Fly(

@@ -91,6 +91,9 @@ pub struct FlyReport {
     pub rejected: Rejections,
     /// Records written to the tlog.
     pub tlog_records: Option<u64>,
+    /// Records not written because the tlog's queue was full (a disk slower than the link;
+    /// never in lockstep, where the recording waits for room).
+    pub tlog_dropped: u64,
     /// The estimator's counters at the end: samples accepted and rejected, by body and
     /// reason.
     pub estimator: crate::estimator::Stats,

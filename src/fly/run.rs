@@ -129,7 +129,12 @@ async fn run_boxed(
         })?),
         None => None,
     };
-    let sink = recorder.as_ref().map(|r| r.sink());
+    // In lockstep the recording waits for room rather than drop a record: the plant waits
+    // for fly anyway, and replay and two runs' identical tlogs need every record.
+    let sink = recorder.as_ref().map(|r| match opts.lockstep {
+        true => r.sink().lossless(),
+        false => r.sink(),
+    });
     // fly's ids on the records written to the tlog only (tick records, texts, latencies).
     let gcs_header = crate::link::MavHeader {
         system_id: fly.session.gcs_system_id as u32,
@@ -293,10 +298,11 @@ async fn run_boxed(
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     tokio::pin!(shutdown);
     // Lockstep: what came since the last marker; the marker being worked on (wire ns, fly
-    // time) and the last one answered (wire ns).
+    // time) and the last one answered (wire ns) with the reply's header and message.
     let mut pending: Vec<(bool, Received)> = Vec::new();
     let mut awaiting: Option<(i64, f64)> = None;
     let mut answered: Option<i64> = None;
+    let mut last_reply: Option<(crate::link::MavHeader, MavMessage)> = None;
     let mut batch: Vec<(bool, Received)> = Vec::new();
     let mut stall_warned = false;
     // After the hand-over (`--forward-mocap`): the forwarding that goes on, and its end.
@@ -337,9 +343,12 @@ async fn run_boxed(
                 if let Some((t_plant, ns)) = marker {
                     if answered == Some(ns) {
                         // A resend of a marker already answered (the reply was lost):
-                        // answered again, neither recorded (resends depend on the wall
-                        // clock; the tlog of a lockstep flight does not).
-                        send(lockstep::reply(ns, clock.now()), link.clone(), None).await;
+                        // answered again with a copy of the reply (same sequence number),
+                        // neither recorded (resends depend on the wall clock; the tlog of a
+                        // lockstep flight does not).
+                        if let Some((h, m)) = &last_reply {
+                            let _ = link.send_with_header(h, m).await;
+                        }
                     } else if awaiting.is_none() {
                         let tm = clock.marker_time(t_plant);
                         std::mem::swap(&mut batch, &mut pending);
@@ -412,7 +421,17 @@ async fn run_boxed(
                             if tt + 1e-9 >= tm {
                                 awaiting = None;
                                 answered = Some(ns);
-                                send(lockstep::reply(ns, tt), link.clone(), sink.clone()).await;
+                                let m = lockstep::reply(ns, tt);
+                                match link.send_numbered(gs, gc, &m).await {
+                                    Ok((h, bytes)) => {
+                                        if let Some(s) = &sink {
+                                            s.record(stamp(tb.now()), &bytes);
+                                        }
+                                        last_reply = Some((h, m));
+                                    }
+                                    Err(LinkError::NoPeer(_)) => {}
+                                    Err(e) => tracing::warn!("send: {e}"),
+                                }
                             }
                         }
                     }
@@ -741,6 +760,7 @@ async fn run_boxed(
         let _ = r.await;
     }
     let outcome = outcome.unwrap_or_default();
+    let tlog_dropped = sink.as_ref().map_or(0, |s| s.dropped());
     drop(sink);
     let tlog_records = match recorder {
         Some(r) => Some(
@@ -779,6 +799,7 @@ async fn run_boxed(
                 .collect::<Vec<_>>(),
         ),
         tlog_records,
+        tlog_dropped,
         estimator: estimator.lock().map(|e| e.stats()).unwrap_or_default(),
         latency: Latency::of(&latencies),
         realtime: rt_rx.try_recv().ok(),

@@ -464,12 +464,25 @@ impl Link {
         compid: u8,
         msg: &MavMessage,
     ) -> Result<Vec<u8>, LinkError> {
+        self.send_numbered(sysid, compid, msg).await.map(|(_, b)| b)
+    }
+
+    /// [`Link::send`], also returning the header it went with, so that the frame can be
+    /// sent again as a copy (same sequence number) with [`Link::send_with_header`].
+    pub async fn send_numbered(
+        &self,
+        sysid: u8,
+        compid: u8,
+        msg: &MavMessage,
+    ) -> Result<(MavHeader, Vec<u8>), LinkError> {
         let header = MavHeader {
             system_id: sysid as u32,
             component_id: compid,
             sequence: self.seq.fetch_add(1, Ordering::Relaxed),
         };
-        self.send_with_header(&header, msg).await
+        self.send_with_header(&header, msg)
+            .await
+            .map(|b| (header, b))
     }
 
     /// Send `msg` with an explicit header (sequence included).

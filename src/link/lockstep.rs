@@ -18,7 +18,9 @@
 //!    advances to the next step.
 //!
 //! A lost datagram cannot deadlock: the SITL resends an unanswered marker every
-//! [`RESEND_S`] of wall time, and fly answers a repeated marker again. If fly stays silent
+//! [`RESEND_S`] of wall time, and fly answers a repeated marker again. Both resends are
+//! copies of the first frame, sequence number included, and fly records neither, so a
+//! lockstep tlog (and the losses replay counts in it) does not depend on the wall clock. If fly stays silent
 //! for [`STALL_S`] (it was stopped or killed), the SITL runs on in real time, still sending
 //! markers, and goes back to lockstep at the first answer. fly, if no marker comes for
 //! [`STALL_S`], runs on its wall clock from the last vehicle time (so its link-loss

@@ -324,7 +324,7 @@ async fn lockstep(
     let t_of = |k: u64| k as f64 * step;
     let mut k: u64 = 0;
     // The first step is plant time 0: whatever is due then, and its marker.
-    let mut marker_ns = lockstep_step(sim, io, from, t_of(k)).await;
+    let (mut marker_ns, mut marker_frame) = lockstep_step(sim, io, from, t_of(k)).await;
     let mut sent_at = Instant::now();
     let mut first_sent = sent_at;
     let mut answered = false;
@@ -339,7 +339,7 @@ async fn lockstep(
                     let target = p0 + w0.elapsed().as_secs_f64();
                     while t_of(k + 1) <= target {
                         k += 1;
-                        marker_ns = lockstep_step(sim, io, from, t_of(k)).await;
+                        (marker_ns, marker_frame) = lockstep_step(sim, io, from, t_of(k)).await;
                     }
                 } else if answered && first_sent.elapsed().as_secs_f64() > lockstep::STALL_S {
                     tracing::warn!(
@@ -348,7 +348,15 @@ async fn lockstep(
                     );
                     free_run = Some((Instant::now(), t_of(k)));
                 } else if sent_at.elapsed().as_secs_f64() > lockstep::RESEND_S {
-                    let _ = send(&io.link, &mut io.seq, &marker_out(from, t_of(k))).await;
+                    // The same frame again, sequence number included (signed afresh on a
+                    // signed link): a resend is a copy, so the GCS's loss count and its
+                    // tlog do not depend on the wall clock.
+                    let _ = match &marker_frame {
+                        Some(h) => io.link.send_with_header(h, &lockstep::marker(t_of(k))).await.map(|_| ()),
+                        None => send(&io.link, &mut io.seq, &marker_out(from, t_of(k)))
+                            .await
+                            .map(|h| marker_frame = Some(h)),
+                    };
                     sent_at = Instant::now();
                 }
             }
@@ -360,7 +368,7 @@ async fn lockstep(
                         }
                         answered = true;
                         k += 1;
-                        marker_ns = lockstep_step(sim, io, from, t_of(k)).await;
+                        (marker_ns, marker_frame) = lockstep_step(sim, io, from, t_of(k)).await;
                         sent_at = Instant::now();
                         first_sent = sent_at;
                     }
@@ -374,14 +382,20 @@ async fn lockstep(
 }
 
 /// One lockstep step: advance to `t` [s], send what came due, publish, send the marker;
-/// returns the marker's wire time [ns].
-async fn lockstep_step(sim: &mut Sim, io: &mut Io, from: (u8, u8), t: f64) -> i64 {
+/// returns the marker's wire time [ns] and the header it went with (`None` if the send
+/// failed).
+async fn lockstep_step(
+    sim: &mut Sim,
+    io: &mut Io,
+    from: (u8, u8),
+    t: f64,
+) -> (i64, Option<MavHeader>) {
     let out = sim.advance_to(t);
     io.send_all(out).await;
     io.publish(sim);
     let m = marker_out(from, t);
-    let _ = send(&io.link, &mut io.seq, &m).await;
-    lockstep::to_ns(t)
+    let frame = send(&io.link, &mut io.seq, &m).await.ok();
+    (lockstep::to_ns(t), frame)
 }
 
 fn marker_out(from: (u8, u8), t: f64) -> Outgoing {
@@ -431,7 +445,12 @@ pub fn rejections(snap: &Snapshot, link: &Link) -> [(&'static str, u64); 12] {
     ]
 }
 
-async fn send(link: &Link, seq: &mut HashMap<(u8, u8), u8>, o: &Outgoing) -> Result<(), LinkError> {
+/// Send `o` with its sender's next sequence number; the header it went with.
+async fn send(
+    link: &Link,
+    seq: &mut HashMap<(u8, u8), u8>,
+    o: &Outgoing,
+) -> Result<MavHeader, LinkError> {
     let s = seq.entry((o.system_id, o.component_id)).or_insert(0);
     let header = MavHeader {
         system_id: o.system_id as u32,
@@ -439,7 +458,7 @@ async fn send(link: &Link, seq: &mut HashMap<(u8, u8), u8>, o: &Outgoing) -> Res
         sequence: *s,
     };
     *s = s.wrapping_add(1);
-    link.send_with_header(&header, &o.msg).await.map(|_| ())
+    link.send_with_header(&header, &o.msg).await.map(|_| header)
 }
 
 /// Serve one simulated vehicle on `link_addr` (e.g. [`DEFAULT_LINK`]) until `shutdown`

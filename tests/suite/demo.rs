@@ -36,9 +36,9 @@ async fn demo_8s(dir: PathBuf, lockstep: bool) -> DemoResult {
 
 /// A tlog as (µs since its first record, sender, sequence, message), with the fields that
 /// hold wall-clock figures zeroed: the solve time in fly's tick record (DEBUG_FLOAT_ARRAY
-/// data[50..52]) and its `solve_ms` NAMED_VALUE_FLOAT. The sequence numbers are kept but
-/// compared apart (see [`check_sequences`]): a lockstep marker resent after 20 ms of wall
-/// time without an answer takes one, and is not recorded.
+/// data[50..52]) and its `solve_ms` NAMED_VALUE_FLOAT. Sequence numbers are kept: a lockstep
+/// marker or reply resent after 20 ms of wall time without an answer is a copy (same number)
+/// and is not recorded, so they do not depend on the wall clock (see [`check_sequences`]).
 fn tlog_without_wall_clock(path: &Path) -> Vec<(u64, u8, u8, u8, String)> {
     let (records, counts) = TlogReader::open(path).unwrap().read_all();
     assert!(counts.is_clean(), "{counts:?}");
@@ -158,12 +158,10 @@ fn check_lockstep_against(
     );
     assert!(ta.len() > 10_000, "{} records", ta.len());
     assert_eq!(ta.len(), tb.len(), "record counts");
-    let without_seq = |r: &(u64, u8, u8, u8, String)| (r.0, r.1, r.2, r.4.clone());
-    if let Some(i) = (0..ta.len()).find(|&i| without_seq(&ta[i]) != without_seq(&tb[i])) {
+    if let Some(i) = (0..ta.len()).find(|&i| ta[i] != tb[i]) {
         panic!("record {i} differs:\n{:?}\n{:?}", ta[i], tb[i]);
     }
-    let resent = [check_sequences(&ta), check_sequences(&tb)];
-    eprintln!("lockstep marker resends (sequence gaps after a marker): {resent:?}");
+    check_sequences(&ta);
     // The stamps are plant time: the tick records sit on the 80 Hz grid exactly.
     let ticks: Vec<f64> = a.report.ticks.iter().map(|k| k.t).collect();
     assert!(ticks
@@ -183,28 +181,20 @@ fn check_lockstep_against(
 
 /// The SITL's sequence numbers in a lockstep tlog (`records` from
 /// [`tlog_without_wall_clock`]): each of its records follows the one before by exactly 1,
-/// except right after a lockstep marker (TIMESYNC with `tc1` = 0), where the numbers taken
-/// by resends of that marker (unrecorded, wall-clock events) may be missing. Returns how
-/// many numbers those resends took.
-fn check_sequences(records: &[(u64, u8, u8, u8, String)]) -> u32 {
+/// markers included. A marker resent on the wall clock (20 ms without an answer) is a copy
+/// with the same number, so it takes none: replay counts no losses on a lockstep flight
+/// however busy the machine was.
+fn check_sequences(records: &[(u64, u8, u8, u8, String)]) {
     let sitl: Vec<&(u64, u8, u8, u8, String)> =
         records.iter().filter(|r| (r.1, r.2) == (1, 1)).collect();
     assert!(sitl.len() > 5_000, "{} records from the SITL", sitl.len());
-    let mut resent = 0;
     for w in sitl.windows(2) {
-        let step = w[1].3.wrapping_sub(w[0].3);
-        let after_marker = w[0].4.starts_with("TIMESYNC") && w[0].4.contains("tc1: 0,");
-        if after_marker {
-            assert!(
-                step >= 1,
-                "sequence {} repeated after the marker {:?}",
-                w[1].3,
-                w[0]
-            );
-            resent += u32::from(step - 1);
-        } else {
-            assert_eq!(step, 1, "sequence gap between\n{:?}\n{:?}", w[0], w[1]);
-        }
+        assert_eq!(
+            w[1].3,
+            w[0].3.wrapping_add(1),
+            "sequence gap between\n{:?}\n{:?}",
+            w[0],
+            w[1]
+        );
     }
-    resent
 }

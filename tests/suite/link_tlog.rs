@@ -330,3 +330,45 @@ fn recorder_thread_writes_what_two_producers_queue() {
     want.sort();
     assert_eq!(got, want);
 }
+
+/// A lockstep flight's recording: a burst several times the queue's size, from producers
+/// faster than the writer, is written whole (the sink waits for room), in order per
+/// producer.
+#[test]
+fn a_lossless_sink_writes_a_burst_larger_than_its_queue() {
+    use slung::link::tlog::RECORDER_QUEUE;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("burst.tlog");
+    let rec = slung::link::tlog::TlogRecorder::create(&path).unwrap();
+    let one = flight(1);
+    let base = one[0].0;
+    let n = 4 * RECORDER_QUEUE;
+    let sink = rec.sink().lossless();
+    let sinks = [sink.clone(), sink];
+    std::thread::scope(|s| {
+        for (k, sink) in sinks.iter().enumerate() {
+            let one = &one;
+            s.spawn(move || {
+                for i in 0..n / 2 {
+                    let (_, raw) = &one[i % one.len()];
+                    sink.record(base + (k * n + i) as u64, raw);
+                }
+            });
+        }
+    });
+    assert_eq!(sinks[0].dropped(), 0);
+    drop(sinks);
+    assert_eq!(rec.finish().unwrap(), n as u64);
+    let (got, c) = TlogReader::open(&path).unwrap().read_all();
+    assert!(c.is_clean(), "{c:?}");
+    assert_eq!(got.len(), n);
+    for k in 0..2u64 {
+        let stamps: Vec<u64> = got
+            .iter()
+            .map(|r| r.timestamp_us - base)
+            .filter(|t| (t / n as u64) == k)
+            .collect();
+        assert_eq!(stamps.len(), n / 2);
+        assert!(stamps.windows(2).all(|w| w[1] == w[0] + 1));
+    }
+}

@@ -371,12 +371,14 @@ struct Queued {
 }
 
 /// A cheap, clonable handle that queues records for a [`TlogRecorder`]'s writer thread.
-/// `record` never blocks: when the queue is full the record is dropped and counted, so a slow
-/// disk can never delay the I/O tasks that call it.
+/// By default `record` never blocks: when the queue is full the record is dropped and
+/// counted, so a slow disk can never delay the I/O tasks that call it. A
+/// [`TlogSink::lossless`] sink waits for room instead.
 #[derive(Clone)]
 pub struct TlogSink {
     tx: std::sync::mpsc::SyncSender<Queued>,
     dropped: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    lossless: bool,
 }
 
 impl TlogSink {
@@ -386,10 +388,26 @@ impl TlogSink {
             timestamp_us,
             raw: raw.to_vec(),
         };
-        if self.tx.try_send(q).is_err() {
+        let sent = if self.lossless {
+            self.tx.send(q).is_ok()
+        } else {
+            self.tx.try_send(q).is_ok()
+        };
+        if !sent {
             self.dropped
                 .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         }
+    }
+
+    /// This sink, waiting for room in a full queue instead of dropping the record (it drops
+    /// one only when the writer has stopped). For a flight on a simulated clock (lockstep),
+    /// whose plant waits for the controller anyway: there a burst of records can outrun the
+    /// writer thread on a busy machine, and a gap in the file would break replay and the
+    /// byte-identical tlogs of two runs. The writer thread drains the queue by itself, so
+    /// the wait is bounded by the disk, never by the link.
+    pub fn lossless(mut self) -> Self {
+        self.lossless = true;
+        self
     }
 
     /// Records dropped because the queue was full (or the writer had stopped).
@@ -431,6 +449,7 @@ impl TlogRecorder {
             sink: TlogSink {
                 tx,
                 dropped: Default::default(),
+                lossless: false,
             },
             thread: Some(thread),
         })
