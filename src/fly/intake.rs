@@ -45,6 +45,10 @@ pub enum Taken {
     Load(LoadSample),
     /// Body rates measured by the autopilot (FRD) [rad/s], at the arrival time [s].
     Rates(f64, Vector3<f64>),
+    /// The vehicle's mocap pose (NED, FRD→NED) while its estimate comes from the autopilot
+    /// (`vehicle_source = "autopilot"`): not for the estimator, only for `--forward-mocap`,
+    /// so that the autopilot's EKF fuses it and its estimate shares the mocap's frame.
+    MocapOnly(VehicleSample),
 }
 
 impl Taken {
@@ -60,6 +64,7 @@ impl Taken {
             Taken::Rates(t, w) => {
                 est.note_attitude_rates(*t, *w);
             }
+            Taken::MocapOnly(_) => {}
         }
     }
 }
@@ -225,14 +230,13 @@ impl Router {
             self.allow.vehicle_component,
             self.allow.load_component,
         );
-        let vehicle = |ts: Option<f64>, p: [f64; 3], q: [f64; 4]| {
-            Some(Taken::Vehicle(VehicleSample {
-                t_stamp: ts,
-                t_arrival: t,
-                position: Vector3::from(p),
-                quaternion: q,
-            }))
+        let sample = |ts: Option<f64>, p: [f64; 3], q: [f64; 4]| VehicleSample {
+            t_stamp: ts,
+            t_arrival: t,
+            position: Vector3::from(p),
+            quaternion: q,
         };
+        let vehicle = |ts, p, q| Some(Taken::Vehicle(sample(ts, p, q)));
         let mocap_vehicle = |sysid: u8, compid: u8| {
             sysid == mocap_system && compid == vehicle_component && !self.from_autopilot
         };
@@ -242,11 +246,11 @@ impl Router {
                 // vehicle's when the vehicle's pose comes from the autopilot.
                 let ts = self.mocap_time(m.time_usec, t)?;
                 if m.compid == vehicle_component {
-                    if self.from_autopilot {
-                        None
-                    } else {
-                        vehicle(ts, m.position_ned, m.q)
-                    }
+                    let v = sample(ts, m.position_ned, m.q);
+                    Some(match self.from_autopilot {
+                        true => Taken::MocapOnly(v),
+                        false => Taken::Vehicle(v),
+                    })
                 } else if m.compid == load_component && self.payload_system.is_none() {
                     Some(Taken::Load(LoadSample {
                         t_stamp: ts,

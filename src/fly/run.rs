@@ -522,7 +522,9 @@ async fn run_boxed(
                         drop(s);
                         shared.bell.ring();
                     }
-                    if let (Taken::Vehicle(_), Inbound::Mocap(m)) = (&taken, &inbound) {
+                    if let (Taken::Vehicle(_) | Taken::MocapOnly(_), Inbound::Mocap(m)) =
+                        (&taken, &inbound)
+                    {
                         if opts.forward_mocap && session.target().is_some() {
                             let pose = PoseOut {
                                 time_usec: m.time_usec,

@@ -86,6 +86,7 @@ fn sim_writes_csv_and_figures() {
 
 #[test]
 fn bad_config_and_trajectory_are_reported_by_name() {
+    crate::common::yield_to_real_time();
     let dir = tempfile::tempdir().unwrap();
     let cfg = dir.path().join("bad.toml");
     std::fs::write(&cfg, "[limits]\nthrust_max = 9.0\n").unwrap();
@@ -130,6 +131,7 @@ fn csv_trajectory_is_flown() {
 
 #[test]
 fn control_prints_the_documented_keys() {
+    crate::common::yield_to_real_time();
     for controller in ["lqr", "mpc"] {
         let out = slung(&[
             "control",
@@ -179,6 +181,7 @@ fn control_prints_the_documented_keys() {
 /// error naming it.
 #[test]
 fn identify_writes_the_fragment_and_the_figures_and_prints_json() {
+    crate::common::yield_to_real_time();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("id");
     let o = slung(&[

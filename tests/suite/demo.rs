@@ -72,8 +72,10 @@ fn tlog_without_wall_clock(path: &Path) -> Vec<(u64, u8, u8, u8, String)> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn px4_demo_takes_off_tracks_lowers_and_lands_and_lockstep_repeats_it() {
     let dir = tempfile::tempdir().unwrap();
-    // The lockstep flights fly while the real-time one does (they need no wall clock).
-    let lockstep = tokio::spawn(lockstep_twice());
+    // The lockstep flights fly while the real-time one does (they need no wall clock), on
+    // a thread of their own under SCHED_IDLE, so that they take only what the real-time
+    // flight leaves.
+    let lockstep = std::thread::spawn(|| crate::common::in_the_background(lockstep_twice()));
     let r = demo_8s(dir.path().to_path_buf(), false).await;
     let phases: Vec<&str> = r.report.phases.iter().map(|p| p.1.as_str()).collect();
     eprintln!("phases {phases:?}, failsafe {:?}", r.report.failsafe);
@@ -119,7 +121,7 @@ async fn px4_demo_takes_off_tracks_lowers_and_lands_and_lockstep_repeats_it() {
         "{lat:?}"
     );
     // The same demo in lockstep (one real-time flight per test run is enough).
-    let (a, b, dirs) = lockstep.await.unwrap();
+    let (a, b, dirs) = lockstep.join().unwrap();
     check_lockstep_against(&r, &a, &b, &dirs);
 }
 

@@ -152,6 +152,7 @@ fn tight() -> (Config, FigureEight) {
 
 #[test]
 fn agrees_with_clarabel_on_the_papers_figure_eight() {
+    crate::common::yield_to_real_time();
     let cfg = Config::default();
     let fig = FigureEight::default();
     let qps = record(&cfg, &fig, 35.0, 50);
@@ -161,6 +162,7 @@ fn agrees_with_clarabel_on_the_papers_figure_eight() {
 
 #[test]
 fn agrees_with_clarabel_with_active_bounds() {
+    crate::common::yield_to_real_time();
     let (cfg, fig) = tight();
     let qps = record(&cfg, &fig, 12.0, 16);
     let seen = cross_validate(&cfg, &qps);
@@ -170,6 +172,7 @@ fn agrees_with_clarabel_with_active_bounds() {
 
 #[test]
 fn agrees_with_clarabel_when_the_control_horizon_is_shorter() {
+    crate::common::yield_to_real_time();
     let (mut cfg, fig) = tight();
     cfg.controller.control_horizon_s = 2.0;
     let p = problem(&cfg);
@@ -186,6 +189,7 @@ fn agrees_with_clarabel_when_the_control_horizon_is_shorter() {
 
 #[test]
 fn agrees_with_clarabel_from_states_outside_the_bounds() {
+    crate::common::yield_to_real_time();
     let cfg = Config::default();
     let fig = FigureEight::default();
     let mut qps = record(&cfg, &fig, 10.0, 100);
@@ -213,6 +217,7 @@ fn agrees_with_clarabel_from_states_outside_the_bounds() {
 
 #[test]
 fn closed_loop_tracking_matches_clarabel_within_half_a_millimetre() {
+    crate::common::yield_to_real_time();
     let cfg = Config::default();
     let fig = FigureEight::default();
     let p = problem(&cfg);
@@ -246,6 +251,7 @@ fn closed_loop_tracking_matches_clarabel_within_half_a_millimetre() {
 
 #[test]
 fn limits_give_max_iterations_and_max_time_and_the_controller_falls_back() {
+    crate::common::yield_to_real_time();
     let cfg = Config::default();
     let fig = FigureEight::default();
     let qps = record(&cfg, &fig, 8.0, 200);

@@ -17,6 +17,7 @@ fn slung(args: &[&str]) -> (bool, String, String) {
 
 #[test]
 fn fly_refuses_bad_options_in_words() {
+    crate::common::yield_to_real_time();
     let (ok, _, err) = slung(&["fly", "--duration", "0"]);
     assert!(!ok);
     assert!(
@@ -43,6 +44,7 @@ fn fly_refuses_bad_options_in_words() {
 
 #[test]
 fn fly_refuses_a_bad_fly_section() {
+    crate::common::yield_to_real_time();
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("bad.toml");
     std::fs::write(&p, "[fly]\nsidestep_m = [0.1, 0.0]\n").unwrap();

@@ -101,37 +101,39 @@ fn no_failsafe_and_tracked(f: &Flown) {
 
 /// The figures the bounds of this file are derived from: hover and the sidestep with no
 /// fault. Two flights of 9 s of plant time, in lockstep (a second or two of wall time).
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn nominal_hover_and_sidestep() {
-    let dir = tempfile::tempdir().unwrap();
-    let f = fly_with(
-        airborne(),
-        FlySettings::default(),
-        ControllerKind::Lqr,
-        Box::new(Hover::default()),
-        60.0,
-        9.0,
-        &dir.path().join("hover.tlog"),
-    )
-    .await;
-    no_failsafe_and_tracked(&f);
-    let (worst, mean) = error_from(&tracking_truth(&f, 1.0), HOVER);
-    eprintln!("nominal hover (LQR): worst {worst:.4} m, mean {mean:.4} m");
-    assert!(worst < 0.03, "{worst}");
-    let f = fly_with(
-        airborne(),
-        FlySettings::default(),
-        ControllerKind::Mpc,
-        sidestep(),
-        4.5,
-        9.0,
-        &dir.path().join("side.tlog"),
-    )
-    .await;
-    eprintln!("phases {:?}", f.report.phases);
-    let e = sidestep_error(&f);
-    eprintln!("nominal sidestep (MPC/riccati): worst {e:.4} m");
-    assert!(e < 0.2, "{e}");
+#[test]
+fn nominal_hover_and_sidestep() {
+    crate::common::in_the_background(async {
+        let dir = tempfile::tempdir().unwrap();
+        let f = fly_with(
+            airborne(),
+            FlySettings::default(),
+            ControllerKind::Lqr,
+            Box::new(Hover::default()),
+            60.0,
+            9.0,
+            &dir.path().join("hover.tlog"),
+        )
+        .await;
+        no_failsafe_and_tracked(&f);
+        let (worst, mean) = error_from(&tracking_truth(&f, 1.0), HOVER);
+        eprintln!("nominal hover (LQR): worst {worst:.4} m, mean {mean:.4} m");
+        assert!(worst < 0.03, "{worst}");
+        let f = fly_with(
+            airborne(),
+            FlySettings::default(),
+            ControllerKind::Mpc,
+            sidestep(),
+            4.5,
+            9.0,
+            &dir.path().join("side.tlog"),
+        )
+        .await;
+        eprintln!("phases {:?}", f.report.phases);
+        let e = sidestep_error(&f);
+        eprintln!("nominal sidestep (MPC/riccati): worst {e:.4} m");
+        assert!(e < 0.2, "{e}");
+    })
 }
 
 /// Settings for a lossy link. At 30 % loss a 1 Hz heartbeat is missed three times in a row
@@ -221,20 +223,24 @@ async fn hover_with_loss(loss: f64) -> (f64, Flown) {
 /// 1/200 s prediction (the effective mocap rate is still 180 Hz); neither moves a hovering
 /// vehicle measurably. Bound: the
 /// nominal hover's worst 1.2 cm, with margin, 5 cm.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn ten_percent_loss_on_both_links_still_hovers_within_5_cm() {
-    let (worst, _) = hover_with_loss(0.10).await;
-    assert!(worst < 0.05, "worst true error {worst} m");
+#[test]
+fn ten_percent_loss_on_both_links_still_hovers_within_5_cm() {
+    crate::common::in_the_background(async {
+        let (worst, _) = hover_with_loss(0.10).await;
+        assert!(worst < 0.05, "worst true error {worst} m");
+    })
 }
 
 /// 30 % loss on both links: the same argument (setpoints still arrive at 56 Hz, mocap at
 /// 140 Hz); a run of k lost setpoints holds a rate command k × 12.5 ms longer, and runs of
 /// 4 (p = 0.8 %) hold it 50 ms: at the hover's rate commands (≲ 0.05 rad/s) that tilts
 /// 2.5 mrad, i.e. < 1 mm of drift. Bound as for 10 %: 5 cm.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn thirty_percent_loss_on_both_links_still_hovers_within_5_cm() {
-    let (worst, _) = hover_with_loss(0.30).await;
-    assert!(worst < 0.05, "worst true error {worst} m");
+#[test]
+fn thirty_percent_loss_on_both_links_still_hovers_within_5_cm() {
+    crate::common::in_the_background(async {
+        let (worst, _) = hover_with_loss(0.30).await;
+        assert!(worst < 0.05, "worst true error {worst} m");
+    })
 }
 
 /// 50 ms added one-way latency on both vehicle links (setpoints reach the autopilot 50 ms
@@ -249,55 +255,59 @@ async fn thirty_percent_loss_on_both_links_still_hovers_within_5_cm() {
 /// Table 1's π/6, because fly's clock map absorbs a constant mocap latency into its
 /// offset and so cannot compensate it; with `estimator.command_delay` = 0.05 it is
 /// 0.55 rad, still past π/6.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn fifty_ms_latency_on_both_links_still_tracks_the_sidestep() {
-    let dir = tempfile::tempdir().unwrap();
-    let mut c = airborne();
-    c.uplink.latency = 0.05;
-    c.downlink.latency = 0.05;
-    let f = fly_with(
-        c,
-        FlySettings::default(),
-        ControllerKind::Mpc,
-        sidestep(),
-        4.5,
-        9.0,
-        &dir.path().join("lat.tlog"),
-    )
-    .await;
-    no_failsafe_and_tracked(&f);
-    let e = sidestep_error(&f);
-    let env = check_envelope(&tracking_truth(&f, 0.0), &limits(), 0.0, HOVER);
-    check_setpoints_on_the_wire(&f.records, &limits());
-    eprintln!("latency 50 ms up and down: worst sidestep error {e:.4} m, {env:?}");
-    assert!(e < 0.21, "worst true error {e} m");
-    assert!(f.last.dropped == (0, 0), "latency only, no loss");
+#[test]
+fn fifty_ms_latency_on_both_links_still_tracks_the_sidestep() {
+    crate::common::in_the_background(async {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = airborne();
+        c.uplink.latency = 0.05;
+        c.downlink.latency = 0.05;
+        let f = fly_with(
+            c,
+            FlySettings::default(),
+            ControllerKind::Mpc,
+            sidestep(),
+            4.5,
+            9.0,
+            &dir.path().join("lat.tlog"),
+        )
+        .await;
+        no_failsafe_and_tracked(&f);
+        let e = sidestep_error(&f);
+        let env = check_envelope(&tracking_truth(&f, 0.0), &limits(), 0.0, HOVER);
+        check_setpoints_on_the_wire(&f.records, &limits());
+        eprintln!("latency 50 ms up and down: worst sidestep error {e:.4} m, {env:?}");
+        assert!(e < 0.21, "worst true error {e} m");
+        assert!(f.last.dropped == (0, 0), "latency only, no loss");
+    })
 }
 
 /// 2× the model's load drag (`plant.load_drag_factor` = 2) on the sidestep: the drag on
 /// the load is k v² with k = ½ C_D ρ A_L = 0.0101 kg/m, at 0.5 m/s 2.5 mN; doubling it
 /// adds 2.5 mN, which deflects the load by l ΔF/(m_L g) = 1.3 mm. Bound: the nominal
 /// worst 11.3 cm + 1.3 mm, with 3.5 cm of margin for run-to-run scatter: 15 cm.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn double_load_drag_still_tracks_the_sidestep() {
-    let dir = tempfile::tempdir().unwrap();
-    let mut c = airborne();
-    c.plant.load_drag_factor = 2.0;
-    let f = fly_with(
-        c,
-        FlySettings::default(),
-        ControllerKind::Mpc,
-        sidestep(),
-        4.5,
-        9.0,
-        &dir.path().join("drag.tlog"),
-    )
-    .await;
-    no_failsafe_and_tracked(&f);
-    let e = sidestep_error(&f);
-    check_envelope(&tracking_truth(&f, 0.0), &limits(), 0.0, HOVER);
-    eprintln!("load drag x2: worst sidestep error {e:.4} m");
-    assert!(e < 0.15, "worst true error {e} m");
+#[test]
+fn double_load_drag_still_tracks_the_sidestep() {
+    crate::common::in_the_background(async {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = airborne();
+        c.plant.load_drag_factor = 2.0;
+        let f = fly_with(
+            c,
+            FlySettings::default(),
+            ControllerKind::Mpc,
+            sidestep(),
+            4.5,
+            9.0,
+            &dir.path().join("drag.tlog"),
+        )
+        .await;
+        no_failsafe_and_tracked(&f);
+        let e = sidestep_error(&f);
+        check_envelope(&tracking_truth(&f, 0.0), &limits(), 0.0, HOVER);
+        eprintln!("load drag x2: worst sidestep error {e:.4} m");
+        assert!(e < 0.15, "worst true error {e} m");
+    })
 }
 
 /// The plant makes 15 % less thrust than commanded (`plant.thrust_factor` = 0.85). Hover
@@ -360,64 +370,66 @@ async fn fifteen_percent_thrust_loss_is_integrated_out() {
 /// x(D) = ∫₀ᴰ (D − s) a(s) ds ≈ 0.24 m by its end (computed below) and keep drifting; the
 /// controller must keep the worst error below half of that, and be back within the nominal
 /// hover bound (5 cm, with margin) 2 s after the gust.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_three_m_s_gust_is_rejected() {
-    let dir = tempfile::tempdir().unwrap();
-    let mut c = airborne();
-    let (w, start, dur) = (3.0, 5.0, 2.0);
-    c.plant.vehicle_drag = 0.5 * 1.184 * 1.0 * 0.05;
-    c.plant.gust_ned = [w, 0.0, 0.0];
-    c.plant.gust_start = start;
-    c.plant.gust_duration = dur;
-    let k = c.plant.vehicle_drag + c.params.drag_factor();
-    let m = c.params.m_f + c.params.m_l;
-    // Open-loop displacement at the gust's end, by quadrature.
-    let n = 2000;
-    let h = dur / n as f64;
-    let open_loop: f64 = (0..n)
-        .map(|i| {
-            let s = (i as f64 + 0.5) * h;
-            let g = w * 0.5 * (1.0 - (2.0 * std::f64::consts::PI * s / dur).cos());
-            (dur - s) * k * g * g / m * h
-        })
-        .sum();
-    let f = fly_with(
-        c,
-        FlySettings::default(),
-        ControllerKind::Mpc,
-        Box::new(Hover::default()),
-        60.0,
-        11.0,
-        &dir.path().join("gust.tlog"),
-    )
-    .await;
-    no_failsafe_and_tracked(&f);
-    // The plant clock started with the SITL, just before fly: plant time ≈ fly time.
-    let during: Vec<_> = f
-        .trace
-        .iter()
-        .filter(|s| s.snap.t >= start && s.snap.t <= start + dur + 2.0)
-        .map(|s| s.snap)
-        .collect();
-    let after: Vec<_> = f
-        .trace
-        .iter()
-        .filter(|s| s.snap.t >= start + dur + 2.0 && s.wall - f.fly_start < 10.9)
-        .map(|s| s.snap)
-        .collect();
-    assert!(
-        f.phase_at(Phase::Track).unwrap() < start - 0.5,
-        "tracking before the gust"
-    );
-    let (worst, _) = error_from(&during, HOVER);
-    let (after_worst, _) = error_from(&after, HOVER);
-    let env = check_envelope(&during, &limits(), 0.0, HOVER);
-    eprintln!(
+#[test]
+fn a_three_m_s_gust_is_rejected() {
+    crate::common::in_the_background(async {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = airborne();
+        let (w, start, dur) = (3.0, 5.0, 2.0);
+        c.plant.vehicle_drag = 0.5 * 1.184 * 1.0 * 0.05;
+        c.plant.gust_ned = [w, 0.0, 0.0];
+        c.plant.gust_start = start;
+        c.plant.gust_duration = dur;
+        let k = c.plant.vehicle_drag + c.params.drag_factor();
+        let m = c.params.m_f + c.params.m_l;
+        // Open-loop displacement at the gust's end, by quadrature.
+        let n = 2000;
+        let h = dur / n as f64;
+        let open_loop: f64 = (0..n)
+            .map(|i| {
+                let s = (i as f64 + 0.5) * h;
+                let g = w * 0.5 * (1.0 - (2.0 * std::f64::consts::PI * s / dur).cos());
+                (dur - s) * k * g * g / m * h
+            })
+            .sum();
+        let f = fly_with(
+            c,
+            FlySettings::default(),
+            ControllerKind::Mpc,
+            Box::new(Hover::default()),
+            60.0,
+            11.0,
+            &dir.path().join("gust.tlog"),
+        )
+        .await;
+        no_failsafe_and_tracked(&f);
+        // The plant clock started with the SITL, just before fly: plant time ≈ fly time.
+        let during: Vec<_> = f
+            .trace
+            .iter()
+            .filter(|s| s.snap.t >= start && s.snap.t <= start + dur + 2.0)
+            .map(|s| s.snap)
+            .collect();
+        let after: Vec<_> = f
+            .trace
+            .iter()
+            .filter(|s| s.snap.t >= start + dur + 2.0 && s.wall - f.fly_start < 10.9)
+            .map(|s| s.snap)
+            .collect();
+        assert!(
+            f.phase_at(Phase::Track).unwrap() < start - 0.5,
+            "tracking before the gust"
+        );
+        let (worst, _) = error_from(&during, HOVER);
+        let (after_worst, _) = error_from(&after, HOVER);
+        let env = check_envelope(&during, &limits(), 0.0, HOVER);
+        eprintln!(
         "gust {w} m/s: open-loop {open_loop:.3} m, worst {worst:.4} m, 2 s after {after_worst:.4} m, {env:?}"
     );
-    assert!(open_loop > 0.2, "the gust matters: {open_loop} m");
-    assert!(worst < 0.5 * open_loop, "worst {worst} m");
-    assert!(after_worst < 0.05, "after {after_worst} m");
+        assert!(open_loop > 0.2, "the gust matters: {open_loop} m");
+        assert!(worst < 0.5 * open_loop, "worst {worst} m");
+        assert!(after_worst < 0.05, "after {after_worst} m");
+    })
 }
 
 /// A 2 s mocap dropout (both bodies) from plant time 4.5 s: after `mocap_max_age_s`
@@ -852,45 +864,47 @@ async fn hostile_frames_over_udp_never_command() {
 /// worst 13.1 cm and roll up to 0.33 rad; with, 11.5 cm and 0.23 rad, the nominal flight's
 /// 11.3 cm): with the latency given it tracks like the nominal flight (bound 15 cm) within
 /// Table 1, and swings the vehicle less than without.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_known_mocap_latency_is_compensated() {
-    let dir = tempfile::tempdir().unwrap();
-    let mut c = airborne();
-    c.mocap.latency = 0.05;
-    let mut rolls = Vec::new();
-    for known in [0.0, 0.05] {
-        let mut settings = FlySettings::default();
-        settings.fly.mocap_latency_s = known;
-        let f = fly_with(
-            c.clone(),
-            settings,
-            ControllerKind::Mpc,
-            sidestep(),
-            4.5,
-            9.0,
-            &dir.path().join(format!("mocap_lat_{known}.tlog")),
-        )
-        .await;
-        no_failsafe_and_tracked(&f);
-        let e = sidestep_error(&f);
-        let truth = tracking_truth(&f, 0.0);
-        let roll = truth
-            .iter()
-            .map(|s| s.state.euler.x.abs())
-            .fold(0.0, f64::max);
-        eprintln!(
+#[test]
+fn a_known_mocap_latency_is_compensated() {
+    crate::common::in_the_background(async {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = airborne();
+        c.mocap.latency = 0.05;
+        let mut rolls = Vec::new();
+        for known in [0.0, 0.05] {
+            let mut settings = FlySettings::default();
+            settings.fly.mocap_latency_s = known;
+            let f = fly_with(
+                c.clone(),
+                settings,
+                ControllerKind::Mpc,
+                sidestep(),
+                4.5,
+                9.0,
+                &dir.path().join(format!("mocap_lat_{known}.tlog")),
+            )
+            .await;
+            no_failsafe_and_tracked(&f);
+            let e = sidestep_error(&f);
+            let truth = tracking_truth(&f, 0.0);
+            let roll = truth
+                .iter()
+                .map(|s| s.state.euler.x.abs())
+                .fold(0.0, f64::max);
+            eprintln!(
             "mocap latency 50 ms, mocap_latency_s {known}: worst {e:.4} m, max roll {roll:.3} rad"
         );
-        if known > 0.0 {
-            check_envelope(&truth, &limits(), 0.0, HOVER);
-            assert!(e < 0.15, "worst true error {e} m");
+            if known > 0.0 {
+                check_envelope(&truth, &limits(), 0.0, HOVER);
+                assert!(e < 0.15, "worst true error {e} m");
+            }
+            rolls.push(roll);
         }
-        rolls.push(roll);
-    }
-    assert!(
-        rolls[1] < rolls[0],
-        "max roll compensated {} vs not {}",
-        rolls[1],
-        rolls[0]
-    );
+        assert!(
+            rolls[1] < rolls[0],
+            "max roll compensated {} vs not {}",
+            rolls[1],
+            rolls[0]
+        );
+    })
 }

@@ -294,72 +294,74 @@ async fn ardupilot_with_bit_3_flies_guided_nogps_and_hands_over_to_brake() {
 /// The whole sequence from the ground with `--arm`: take off with the load resting on the
 /// ground, hover, lower the load until it touches down, move sideways, land. About 30 s of
 /// plant time, flown in lockstep (a few seconds of wall time).
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn px4_full_sequence_from_the_ground_with_the_load() {
-    let dir = tempfile::tempdir().unwrap();
-    let tlog = dir.path().join("full.tlog");
-    let mut settings = FlySettings::default();
-    settings.fly.hover_s = 1.0;
-    // Started as the vehicle boots: the SITL's PX4 fails its preflight checks for the first
-    // 5 s (heartbeat UNINIT, ARM refused), as PX4 v1.15 does for 37-39 s.
-    let mut sitl = SitlConfig::default();
-    sitl.autopilot.preflight_s = 5.0;
-    let f = fly_against(sitl, settings, 60.0, |connect| FlyOptions {
-        arm: true,
-        ..fly_options(
-            connect,
-            ControllerKind::Mpc,
-            Box::new(Hover::default()),
-            4.0,
-            &tlog,
-        )
+#[test]
+fn px4_full_sequence_from_the_ground_with_the_load() {
+    crate::common::in_the_background(async {
+        let dir = tempfile::tempdir().unwrap();
+        let tlog = dir.path().join("full.tlog");
+        let mut settings = FlySettings::default();
+        settings.fly.hover_s = 1.0;
+        // Started as the vehicle boots: the SITL's PX4 fails its preflight checks for the first
+        // 5 s (heartbeat UNINIT, ARM refused), as PX4 v1.15 does for 37-39 s.
+        let mut sitl = SitlConfig::default();
+        sitl.autopilot.preflight_s = 5.0;
+        let f = fly_against(sitl, settings, 60.0, |connect| FlyOptions {
+            arm: true,
+            ..fly_options(
+                connect,
+                ControllerKind::Mpc,
+                Box::new(Hover::default()),
+                4.0,
+                &tlog,
+            )
+        })
+        .await;
+        let r = &f.report;
+        print_report(r);
+        assert_eq!(
+            f.phases(),
+            vec![
+                Phase::WaitState,
+                Phase::Engage,
+                Phase::Takeoff,
+                Phase::Ramp,
+                Phase::Track,
+                Phase::Hover,
+                Phase::Lower,
+                Phase::Sidestep,
+                Phase::Land,
+                Phase::Handover,
+                Phase::Done
+            ]
+        );
+        // fly waited for the autopilot (no ARM refused), then took off.
+        let waited = r
+            .events
+            .iter()
+            .filter(|e| e.contains("waiting for PX4 to be ready to arm"))
+            .count();
+        assert_eq!(waited, 1, "{:?}", r.events);
+        assert!(
+            !r.events.iter().any(|e| e.contains("rejected ARM")),
+            "{:?}",
+            r.events
+        );
+        let takeoff = f.phase_at(Phase::Takeoff).unwrap();
+        assert!((5.0..6.5).contains(&takeoff), "take-off at {takeoff} s");
+        // The load was lifted: during tracking it hangs about l below the vehicle.
+        let track = f.ticks_in(Phase::Track);
+        let lifted = track.iter().filter(|t| t.z_load < -0.3).count();
+        assert!(lifted as f64 > 0.9 * track.len() as f64, "load lifted");
+        let zerr = track
+            .iter()
+            .map(|t| (t.x[2] - t.x_ref[2]).abs())
+            .fold(0.0, f64::max);
+        assert!(zerr < 0.15, "z error while hovering {zerr}");
+        // After the hand-over to AUTO.LAND, the vehicle descends.
+        assert_eq!(f.last.mode, FlightMode::Land);
+        let d = (f.last.state.r.xy() - f.last.state.r_load.xy()).norm();
+        assert!(d >= 0.5, "the vehicle lands {d} m from the load");
     })
-    .await;
-    let r = &f.report;
-    print_report(r);
-    assert_eq!(
-        f.phases(),
-        vec![
-            Phase::WaitState,
-            Phase::Engage,
-            Phase::Takeoff,
-            Phase::Ramp,
-            Phase::Track,
-            Phase::Hover,
-            Phase::Lower,
-            Phase::Sidestep,
-            Phase::Land,
-            Phase::Handover,
-            Phase::Done
-        ]
-    );
-    // fly waited for the autopilot (no ARM refused), then took off.
-    let waited = r
-        .events
-        .iter()
-        .filter(|e| e.contains("waiting for PX4 to be ready to arm"))
-        .count();
-    assert_eq!(waited, 1, "{:?}", r.events);
-    assert!(
-        !r.events.iter().any(|e| e.contains("rejected ARM")),
-        "{:?}",
-        r.events
-    );
-    let takeoff = f.phase_at(Phase::Takeoff).unwrap();
-    assert!((5.0..6.5).contains(&takeoff), "take-off at {takeoff} s");
-    // The load was lifted: during tracking it hangs about l below the vehicle.
-    let track = f.ticks_in(Phase::Track);
-    let lifted = track.iter().filter(|t| t.z_load < -0.3).count();
-    assert!(lifted as f64 > 0.9 * track.len() as f64, "load lifted");
-    let zerr = track
-        .iter()
-        .map(|t| (t.x[2] - t.x_ref[2]).abs())
-        .fold(0.0, f64::max);
-    assert!(zerr < 0.15, "z error while hovering {zerr}");
-    // After the hand-over to AUTO.LAND, the vehicle descends.
-    assert_eq!(f.last.mode, FlightMode::Land);
-    let d = (f.last.state.r.xy() - f.last.state.r_load.xy()).norm();
-    assert!(d >= 0.5, "the vehicle lands {d} m from the load");
 }
 
 /// The vehicle goes silent mid-flight (the SITL stops): the link-loss failsafe fires, fly
@@ -509,81 +511,83 @@ async fn a_300_ms_mocap_dropout_is_coasted_through() {
 /// the vehicle upwind of it by the lean the wind's drag gives the load (l·d_L/g ≈ 21 mm);
 /// the integrator removes the z offset only; with neither the load is off by centimetres.
 /// The LQR keeps the solver's timing on a busy machine out of this test.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn offset_free_holds_the_load_under_wind_and_a_thrust_deficit_over_mavlink() {
-    let dir = tempfile::tempdir().unwrap();
-    let flight = |observer: bool, integrator: bool| {
-        let tlog = dir.path().join(format!("of-{observer}-{integrator}.tlog"));
-        async move {
-            let mut sitl = airborne();
-            sitl.plant.thrust_factor = 0.85;
-            sitl.plant.wind_ned = [2.0, 0.0, 0.0];
-            let mut settings = FlySettings::default();
-            settings.fly.offset_free.enabled = observer;
-            settings.fly.z_integrator.enabled = integrator;
-            hover_with(sitl, settings, ControllerKind::Lqr, 16.0, &tlog).await
-        }
-    };
-    let (of, zi, none) = tokio::join!(
-        flight(true, false),
-        flight(false, true),
-        flight(false, false)
-    );
-    let p = slung::model::Params::default();
-    let r_ref = Hover::default().position(0.0);
-    let l_ref = r_ref + nalgebra::Vector3::new(0.0, 0.0, p.cable_length);
-    let offsets = |f: &Flown, name: &str| {
-        assert!(
-            f.report.failsafe.is_none(),
-            "{name}: {:?}",
-            f.report.failsafe
+#[test]
+fn offset_free_holds_the_load_under_wind_and_a_thrust_deficit_over_mavlink() {
+    crate::common::in_the_background(async {
+        let dir = tempfile::tempdir().unwrap();
+        let flight = |observer: bool, integrator: bool| {
+            let tlog = dir.path().join(format!("of-{observer}-{integrator}.tlog"));
+            async move {
+                let mut sitl = airborne();
+                sitl.plant.thrust_factor = 0.85;
+                sitl.plant.wind_ned = [2.0, 0.0, 0.0];
+                let mut settings = FlySettings::default();
+                settings.fly.offset_free.enabled = observer;
+                settings.fly.z_integrator.enabled = integrator;
+                hover_with(sitl, settings, ControllerKind::Lqr, 16.0, &tlog).await
+            }
+        };
+        let (of, zi, none) = tokio::join!(
+            flight(true, false),
+            flight(false, true),
+            flight(false, false)
         );
-        let track = f.ticks_in(Phase::Track);
-        let t_end = track.last().unwrap().t;
-        let truth = f.truth_between(t_end - 4.0, t_end);
-        assert!(truth.len() > 300, "{name}: {} truth samples", truth.len());
-        let n = truth.len() as f64;
-        let v = truth
-            .iter()
-            .map(|s| s.state.r - r_ref)
-            .sum::<nalgebra::Vector3<f64>>()
-            / n;
-        let l = truth
-            .iter()
-            .map(|s| s.state.r_load - l_ref)
-            .sum::<nalgebra::Vector3<f64>>()
-            / n;
-        eprintln!(
+        let p = slung::model::Params::default();
+        let r_ref = Hover::default().position(0.0);
+        let l_ref = r_ref + nalgebra::Vector3::new(0.0, 0.0, p.cable_length);
+        let offsets = |f: &Flown, name: &str| {
+            assert!(
+                f.report.failsafe.is_none(),
+                "{name}: {:?}",
+                f.report.failsafe
+            );
+            let track = f.ticks_in(Phase::Track);
+            let t_end = track.last().unwrap().t;
+            let truth = f.truth_between(t_end - 4.0, t_end);
+            assert!(truth.len() > 300, "{name}: {} truth samples", truth.len());
+            let n = truth.len() as f64;
+            let v = truth
+                .iter()
+                .map(|s| s.state.r - r_ref)
+                .sum::<nalgebra::Vector3<f64>>()
+                / n;
+            let l = truth
+                .iter()
+                .map(|s| s.state.r_load - l_ref)
+                .sum::<nalgebra::Vector3<f64>>()
+                / n;
+            eprintln!(
             "{name}: load offset {:.1} mm ({:+.1}, {:+.1}, {:+.1}), vehicle {:.1} mm ({:+.1}, {:+.1}, {:+.1})",
             l.norm() * 1e3, l.x * 1e3, l.y * 1e3, l.z * 1e3,
             v.norm() * 1e3, v.x * 1e3, v.y * 1e3, v.z * 1e3
         );
-        (l, v)
-    };
-    let (l_of, v_of) = offsets(&of, "observer");
-    let (l_zi, v_zi) = offsets(&zi, "z integrator");
-    let (l_no, _) = offsets(&none, "neither");
-    // The observer's estimate (NED m/s²): the thrust deficit as a push down on the vehicle
-    // (0.15 f_T / m_F ≈ 2.1 m/s²) and the wind's drag on the load (≈ 0.20 m/s² north).
-    let d = of.report.disturbance.expect("the estimate in the report");
-    eprintln!("estimate {d:?}");
-    assert!((d.vehicle[2] - 2.1).abs() < 0.3, "{d:?}");
-    assert!((d.load[0] - 0.2).abs() < 0.05, "{d:?}");
-    assert!(l_of.norm() < 0.003, "observer: load offset {l_of}");
-    // The vehicle leans upwind (south) of the load by l·sin(α), tan α = d_L/g.
-    let lean = p.cable_length * (0.2018f64 / p.g).atan().sin();
-    assert!(
-        (v_of.x + lean).abs() < 0.004,
-        "observer: vehicle {v_of}, lean {lean}"
-    );
-    assert!(v_of.z.abs() < 0.003, "observer: vehicle z {v_of}");
-    // The integrator removes the z offset only.
-    assert!(v_zi.z.abs() < 0.02, "integrator: vehicle z {v_zi}");
-    assert!(l_zi.norm() > 5.0 * l_of.norm(), "integrator: load {l_zi}");
-    assert!(
-        l_no.norm() > 0.03 && l_no.norm() > 10.0 * l_of.norm(),
-        "neither: load {l_no}"
-    );
+            (l, v)
+        };
+        let (l_of, v_of) = offsets(&of, "observer");
+        let (l_zi, v_zi) = offsets(&zi, "z integrator");
+        let (l_no, _) = offsets(&none, "neither");
+        // The observer's estimate (NED m/s²): the thrust deficit as a push down on the vehicle
+        // (0.15 f_T / m_F ≈ 2.1 m/s²) and the wind's drag on the load (≈ 0.20 m/s² north).
+        let d = of.report.disturbance.expect("the estimate in the report");
+        eprintln!("estimate {d:?}");
+        assert!((d.vehicle[2] - 2.1).abs() < 0.3, "{d:?}");
+        assert!((d.load[0] - 0.2).abs() < 0.05, "{d:?}");
+        assert!(l_of.norm() < 0.003, "observer: load offset {l_of}");
+        // The vehicle leans upwind (south) of the load by l·sin(α), tan α = d_L/g.
+        let lean = p.cable_length * (0.2018f64 / p.g).atan().sin();
+        assert!(
+            (v_of.x + lean).abs() < 0.004,
+            "observer: vehicle {v_of}, lean {lean}"
+        );
+        assert!(v_of.z.abs() < 0.003, "observer: vehicle z {v_of}");
+        // The integrator removes the z offset only.
+        assert!(v_zi.z.abs() < 0.02, "integrator: vehicle z {v_zi}");
+        assert!(l_zi.norm() > 5.0 * l_of.norm(), "integrator: load {l_zi}");
+        assert!(
+            l_no.norm() > 0.03 && l_no.norm() > 10.0 * l_of.norm(),
+            "neither: load {l_no}"
+        );
+    })
 }
 
 /// The real PX4-SITL topology: fly listens (`udpin`, here on an ephemeral port), the vehicle
@@ -695,6 +699,68 @@ async fn the_vehicle_state_can_come_from_the_autopilot() {
     for d in rep.commands.max_abs {
         assert!(d <= 1e-5, "{:?}", rep.commands);
     }
+}
+
+/// `vehicle_source = "autopilot"` with `--forward-mocap`: the vehicle's mocap is not what
+/// fly estimates from (the autopilot's pose is), but it is what fly forwards, so that the
+/// autopilot's EKF fuses it and its estimate, which fly then flies on, shares the mocap's
+/// frame with the tracked load (PX4 on vision: `tests/system/px4_sitl.rs`). In lockstep:
+/// every one of the SITL's 200 Hz vehicle samples after discovery is forwarded once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn on_the_autopilots_pose_the_vehicles_mocap_is_still_forwarded() {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("ap_forward.tlog");
+    let mut settings = FlySettings::default();
+    settings.fly.vehicle_source = slung::fly::config::VehicleSource::Autopilot;
+    let f = fly_against(airborne(), settings, 3.0, |connect| FlyOptions {
+        forward_mocap: true,
+        ..hover_options(connect, &tlog)
+    })
+    .await;
+    let r = &f.report;
+    assert!(r.failsafe.is_none(), "{:?}", r.failsafe);
+    assert!(phases(r).contains(&Phase::Track), "{:?}", phases(r));
+    let from = |sys: u32, what: fn(&MavMessage) -> bool| {
+        f.records
+            .iter()
+            .filter(|x| x.header.system_id == sys && what(&x.msg))
+            .count()
+    };
+    let mocap_vehicle = f
+        .records
+        .iter()
+        .filter(|x| matches!(&x.msg, MavMessage::ATT_POS_MOCAP(_)) && x.header.component_id == 1)
+        .count();
+    let gcs = u32::from(
+        slung::fly::config::FlyConfig::default()
+            .session
+            .gcs_system_id,
+    );
+    let forwarded = from(gcs, |m| matches!(m, MavMessage::ODOMETRY(_)));
+    let own = from(1, |m| {
+        matches!(
+            m,
+            MavMessage::ODOMETRY(_) | MavMessage::LOCAL_POSITION_NED(_)
+        )
+    });
+    eprintln!(
+        "{mocap_vehicle} vehicle mocap samples, {forwarded} forwarded; {own} autopilot poses; \
+         vehicle samples accepted {}",
+        r.estimator.vehicle.accepted
+    );
+    // Forwarded: each vehicle sample once, from discovery on (a few before it, none after).
+    assert!(mocap_vehicle > 500, "{mocap_vehicle}");
+    assert!(
+        forwarded <= mocap_vehicle && forwarded + 20 >= mocap_vehicle,
+        "{forwarded} of {mocap_vehicle}"
+    );
+    // Estimated from: the autopilot's pose (30 Hz ODOMETRY), not the 200 Hz mocap.
+    let accepted = r.estimator.vehicle.accepted as usize;
+    assert!(accepted * 3 < mocap_vehicle, "{accepted} accepted");
+    assert!(
+        accepted <= own,
+        "{accepted} accepted of {own} autopilot poses"
+    );
 }
 
 /// The controller dies mid-flight (its task is aborted: no hand-over, the setpoint stream

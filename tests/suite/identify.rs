@@ -135,187 +135,195 @@ async fn mismatched_sysid() -> &'static [TlogRecord] {
     RECORDS.get_or_init(|| flight(sitl(true), true, 60.0)).await
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn sixty_seconds_of_sysid_identify_the_mismatched_vehicle() {
-    let truth = sitl(true);
-    let records = mismatched_sysid().await;
-    let cfg = config();
-    let p = &truth.params;
-    let total = p.m_f + p.m_l;
-    let r = identify(
-        records,
-        &cfg,
-        &IdentifyOptions {
-            total_mass: Some(total),
-            source: "test".into(),
-        },
-    )
-    .unwrap();
-    eprintln!("{}", r.summary());
-    check("m_L", &r.m_l, p.m_l, 0.05);
-    check("m_F", &r.m_f, p.m_f, 0.05);
-    check("l", &r.cable_length, p.cable_length, 0.05);
-    check(
-        "thrust gain",
-        &r.thrust.gain_n,
-        MAX_THRUST_N * truth.plant.thrust_factor,
-        0.05,
-    );
-    assert!(
-        !r.thrust.quadratic_n.identifiable,
-        "the plant's map is linear"
-    );
-    // The sysid chirp drives the load past 1.5 m/s: its drag is identifiable.
-    assert!(r.load_speed_max >= 1.5, "{}", r.load_speed_max);
-    check(
-        "C_D·A_L",
-        &r.drag_area,
-        p.load_drag_coefficient * p.load_area,
-        0.2,
-    );
-    check_abs("τ", &r.rate_tau, truth.plant.rate_time_constant, 0.005);
-    // The plant's frame has no drag of its own: c_F ≈ 0 (a grid point's acceleration noise
-    // over the flight's speeds puts its standard error near 0.006 kg/s).
-    check_abs("c_F", &r.vehicle_drag, 0.0, 0.02);
-    check_abs(
-        "L",
-        &r.latency,
-        truth.uplink.latency + 0.5 * PLANT_STEP_S,
-        0.005,
-    );
-    // The fragment flies: it parses over the config, and holds the identified values.
-    let toml = r.to_toml(&cfg, "test");
-    // Over this vehicle's own config (an 18 N limit, which the identified 17 N of full
-    // throttle cannot reach: the fragment lowers it).
-    let mine = "[limits]\nthrust_max = 18.0\n[fly.thrust]\nmax_thrust_n = 20.0\n";
-    let layered = Config::from_toml_layers(&[
-        ("mine.toml".into(), mine.into()),
-        ("identified.toml".into(), toml.clone()),
-    ])
-    .unwrap_or_else(|e| panic!("{e}\n{toml}"));
-    assert!((layered.model.m_l - r.m_l.value).abs() < 1e-3, "{toml}");
-    assert!((layered.model.cable_length - r.cable_length.value).abs() < 1e-3);
-    assert!((layered.fly.thrust.max_thrust_n - r.thrust.gain_n.value).abs() < 1e-3);
-    assert!(layered.limits.thrust_max <= r.thrust.gain_n.value, "{toml}");
-    let delay = r.latency.value + r.rate_tau.value;
-    assert!(
-        (layered.estimator.command_delay - delay).abs() < 1e-3,
-        "{toml}"
-    );
+#[test]
+fn sixty_seconds_of_sysid_identify_the_mismatched_vehicle() {
+    crate::common::in_the_background(async {
+        let truth = sitl(true);
+        let records = mismatched_sysid().await;
+        let cfg = config();
+        let p = &truth.params;
+        let total = p.m_f + p.m_l;
+        let r = identify(
+            records,
+            &cfg,
+            &IdentifyOptions {
+                total_mass: Some(total),
+                source: "test".into(),
+            },
+        )
+        .unwrap();
+        eprintln!("{}", r.summary());
+        check("m_L", &r.m_l, p.m_l, 0.05);
+        check("m_F", &r.m_f, p.m_f, 0.05);
+        check("l", &r.cable_length, p.cable_length, 0.05);
+        check(
+            "thrust gain",
+            &r.thrust.gain_n,
+            MAX_THRUST_N * truth.plant.thrust_factor,
+            0.05,
+        );
+        assert!(
+            !r.thrust.quadratic_n.identifiable,
+            "the plant's map is linear"
+        );
+        // The sysid chirp drives the load past 1.5 m/s: its drag is identifiable.
+        assert!(r.load_speed_max >= 1.5, "{}", r.load_speed_max);
+        check(
+            "C_D·A_L",
+            &r.drag_area,
+            p.load_drag_coefficient * p.load_area,
+            0.2,
+        );
+        check_abs("τ", &r.rate_tau, truth.plant.rate_time_constant, 0.005);
+        // The plant's frame has no drag of its own: c_F ≈ 0 (a grid point's acceleration noise
+        // over the flight's speeds puts its standard error near 0.006 kg/s).
+        check_abs("c_F", &r.vehicle_drag, 0.0, 0.02);
+        check_abs(
+            "L",
+            &r.latency,
+            truth.uplink.latency + 0.5 * PLANT_STEP_S,
+            0.005,
+        );
+        // The fragment flies: it parses over the config, and holds the identified values.
+        let toml = r.to_toml(&cfg, "test");
+        // Over this vehicle's own config (an 18 N limit, which the identified 17 N of full
+        // throttle cannot reach: the fragment lowers it).
+        let mine = "[limits]\nthrust_max = 18.0\n[fly.thrust]\nmax_thrust_n = 20.0\n";
+        let layered = Config::from_toml_layers(&[
+            ("mine.toml".into(), mine.into()),
+            ("identified.toml".into(), toml.clone()),
+        ])
+        .unwrap_or_else(|e| panic!("{e}\n{toml}"));
+        assert!((layered.model.m_l - r.m_l.value).abs() < 1e-3, "{toml}");
+        assert!((layered.model.cable_length - r.cable_length.value).abs() < 1e-3);
+        assert!((layered.fly.thrust.max_thrust_n - r.thrust.gain_n.value).abs() < 1e-3);
+        assert!(layered.limits.thrust_max <= r.thrust.gain_n.value, "{toml}");
+        let delay = r.latency.value + r.rate_tau.value;
+        assert!(
+            (layered.estimator.command_delay - delay).abs() < 1e-3,
+            "{toml}"
+        );
+    })
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn sysid_on_the_matched_vehicle_gives_back_the_config() {
-    let truth = sitl(false);
-    let records = flight(truth.clone(), true, 60.0).await;
-    let cfg = config();
-    // The total mass from the config, as it is right here.
-    let r = identify(&records, &cfg, &IdentifyOptions::default()).unwrap();
-    eprintln!("{}", r.summary());
-    let p = &cfg.model;
-    check("m_L", &r.m_l, p.m_l, 0.05);
-    check("l", &r.cable_length, p.cable_length, 0.05);
-    check("thrust gain", &r.thrust.gain_n, MAX_THRUST_N, 0.05);
-    check(
-        "C_D·A_L",
-        &r.drag_area,
-        p.load_drag_coefficient * p.load_area,
-        0.2,
-    );
-    check_abs("τ", &r.rate_tau, truth.plant.rate_time_constant, 0.005);
-    // The plant's frame has no drag of its own: c_F ≈ 0 (a grid point's acceleration noise
-    // over the flight's speeds puts its standard error near 0.006 kg/s).
-    check_abs("c_F", &r.vehicle_drag, 0.0, 0.02);
-    check_abs("L", &r.latency, 0.5 * PLANT_STEP_S, 0.005);
+#[test]
+fn sysid_on_the_matched_vehicle_gives_back_the_config() {
+    crate::common::in_the_background(async {
+        let truth = sitl(false);
+        let records = flight(truth.clone(), true, 60.0).await;
+        let cfg = config();
+        // The total mass from the config, as it is right here.
+        let r = identify(&records, &cfg, &IdentifyOptions::default()).unwrap();
+        eprintln!("{}", r.summary());
+        let p = &cfg.model;
+        check("m_L", &r.m_l, p.m_l, 0.05);
+        check("l", &r.cable_length, p.cable_length, 0.05);
+        check("thrust gain", &r.thrust.gain_n, MAX_THRUST_N, 0.05);
+        check(
+            "C_D·A_L",
+            &r.drag_area,
+            p.load_drag_coefficient * p.load_area,
+            0.2,
+        );
+        check_abs("τ", &r.rate_tau, truth.plant.rate_time_constant, 0.005);
+        // The plant's frame has no drag of its own: c_F ≈ 0 (a grid point's acceleration noise
+        // over the flight's speeds puts its standard error near 0.006 kg/s).
+        check_abs("c_F", &r.vehicle_drag, 0.0, 0.02);
+        check_abs("L", &r.latency, 0.5 * PLANT_STEP_S, 0.005);
+    })
 }
 
 /// A hover excites too little: the drag and the thrust's curve are reported as not
 /// identifiable, with the reason, and left out of identified.toml; a tlog without the
 /// load's poses is refused with a message naming what is missing.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_hover_says_what_it_cannot_identify_and_why() {
-    let records = flight(sitl(false), false, 8.0).await;
-    let cfg = config();
-    let r = identify(&records, &cfg, &IdentifyOptions::default()).unwrap();
-    eprintln!("{}", r.summary());
-    assert!(!r.drag_area.identifiable);
-    let why = r.drag_area.reason.as_deref().unwrap();
-    assert!(
-        why.contains("reached only") && why.contains("1.5 m/s"),
-        "{why}"
-    );
-    assert!(r.drag_area.std_error.is_finite() || r.drag_area.value.is_nan());
-    let toml = r.to_toml(&cfg, "hover");
-    assert!(
-        toml.lines()
-            .any(|l| l.starts_with("# load_drag_coefficient: the load reached only")),
-        "{toml}"
-    );
-    assert!(!toml
-        .lines()
-        .any(|l| l.starts_with("load_drag_coefficient =")));
-    // The cable length needs no excitation.
-    check("l", &r.cable_length, cfg.model.cable_length, 0.01);
+#[test]
+fn a_hover_says_what_it_cannot_identify_and_why() {
+    crate::common::in_the_background(async {
+        let records = flight(sitl(false), false, 8.0).await;
+        let cfg = config();
+        let r = identify(&records, &cfg, &IdentifyOptions::default()).unwrap();
+        eprintln!("{}", r.summary());
+        assert!(!r.drag_area.identifiable);
+        let why = r.drag_area.reason.as_deref().unwrap();
+        assert!(
+            why.contains("reached only") && why.contains("1.5 m/s"),
+            "{why}"
+        );
+        assert!(r.drag_area.std_error.is_finite() || r.drag_area.value.is_nan());
+        let toml = r.to_toml(&cfg, "hover");
+        assert!(
+            toml.lines()
+                .any(|l| l.starts_with("# load_drag_coefficient: the load reached only")),
+            "{toml}"
+        );
+        assert!(!toml
+            .lines()
+            .any(|l| l.starts_with("load_drag_coefficient =")));
+        // The cable length needs no excitation.
+        check("l", &r.cable_length, cfg.model.cable_length, 0.01);
 
-    // Damaged stamps (a vehicle pose dated 300 000 years on, one dated 0): dropped and
-    // said, the rest identified as before, in no longer than the records take.
-    let mut damaged = records.clone();
-    let mut hit = 0;
-    for rec in damaged.iter_mut() {
-        if let MavMessage::ATT_POS_MOCAP(d) = &mut rec.msg {
-            if rec.header.component_id == 1 {
-                hit += 1;
-                if hit == 500 {
-                    d.time_usec = u64::MAX / 2;
-                } else if hit == 900 {
-                    d.time_usec = 0;
+        // Damaged stamps (a vehicle pose dated 300 000 years on, one dated 0): dropped and
+        // said, the rest identified as before, in no longer than the records take.
+        let mut damaged = records.clone();
+        let mut hit = 0;
+        for rec in damaged.iter_mut() {
+            if let MavMessage::ATT_POS_MOCAP(d) = &mut rec.msg {
+                if rec.header.component_id == 1 {
+                    hit += 1;
+                    if hit == 500 {
+                        d.time_usec = u64::MAX / 2;
+                    } else if hit == 900 {
+                        d.time_usec = 0;
+                    }
                 }
             }
         }
-    }
-    let started = std::time::Instant::now();
-    let rd = identify(&damaged, &cfg, &IdentifyOptions::default()).unwrap();
-    let took = started.elapsed().as_secs_f64();
-    assert!(
-        rd.clock
-            .iter()
-            .any(|n| n.starts_with("2 mocap poses dropped")),
-        "{:?}",
-        rd.clock
-    );
-    assert!((rd.cable_length.value - r.cable_length.value).abs() < 1e-4);
-    assert!(
-        rd.counts.grid_points + 2 >= r.counts.grid_points,
-        "{:?} {:?}",
-        rd.counts,
-        r.counts
-    );
-    eprintln!("identify of the damaged hover: {took:.2} s");
+        let started = std::time::Instant::now();
+        let rd = identify(&damaged, &cfg, &IdentifyOptions::default()).unwrap();
+        let took = started.elapsed().as_secs_f64();
+        assert!(
+            rd.clock
+                .iter()
+                .any(|n| n.starts_with("2 mocap poses dropped")),
+            "{:?}",
+            rd.clock
+        );
+        assert!((rd.cable_length.value - r.cable_length.value).abs() < 1e-4);
+        assert!(
+            rd.counts.grid_points + 2 >= r.counts.grid_points,
+            "{:?} {:?}",
+            rd.counts,
+            r.counts
+        );
+        eprintln!("identify of the damaged hover: {took:.2} s");
 
-    let no_load: Vec<TlogRecord> = records
-        .iter()
-        .filter(|r| !(matches!(r.msg, MavMessage::ATT_POS_MOCAP(_)) && r.header.component_id == 2))
-        .cloned()
-        .collect();
-    let e = identify(&no_load, &cfg, &IdentifyOptions::default()).unwrap_err();
-    assert!(matches!(e, IdentifyError::NoLoad { .. }));
-    assert_eq!(
+        let no_load: Vec<TlogRecord> = records
+            .iter()
+            .filter(|r| {
+                !(matches!(r.msg, MavMessage::ATT_POS_MOCAP(_)) && r.header.component_id == 2)
+            })
+            .cloned()
+            .collect();
+        let e = identify(&no_load, &cfg, &IdentifyOptions::default()).unwrap_err();
+        assert!(matches!(e, IdentifyError::NoLoad { .. }));
+        assert_eq!(
         e.to_string(),
         "the tlog has no load pose (ATT_POS_MOCAP from system 200, component 2): the load cannot be identified"
     );
-    let e = identify(
-        &records,
-        &cfg,
-        &IdentifyOptions {
-            total_mass: Some(-1.0),
-            source: String::new(),
-        },
-    )
-    .unwrap_err();
-    assert_eq!(
-        e.to_string(),
-        "--total-mass -1: must be a mass within (0, 100] kg"
-    );
+        let e = identify(
+            &records,
+            &cfg,
+            &IdentifyOptions {
+                total_mass: Some(-1.0),
+                source: String::new(),
+            },
+        )
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "--total-mass -1: must be a mass within (0, 100] kg"
+        );
+    })
 }
 
 /// Fly the figure-eight (at 2 m height) in lockstep against `sitl` with `cfg` for 30 s;
@@ -358,101 +366,108 @@ async fn figure_eight(sitl: SitlConfig, cfg: Config) -> slung::metrics::Metrics 
 /// identify` wrote from a sysid flight flies as with the plant's true values. Printed for
 /// the record: the nominal config on the same plant (offset-free MPC on, fly's default)
 /// and the config's own vehicle.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_identified_config_closes_the_flight_test_gap() {
-    let records = mismatched_sysid().await;
-    let nominal = config();
-    let mut matched_sitl = sitl(false);
-    matched_sitl.start_position = [0.0, 0.0, -2.0];
-    let truth = sitl(true);
-    let r = identify(
-        records,
-        &nominal,
-        &IdentifyOptions {
-            total_mass: Some(truth.params.m_f + truth.params.m_l),
-            source: "sysid".into(),
-        },
-    )
-    .unwrap();
-    let fragment = r.to_toml(&nominal, "sysid");
-    let mine = "[limits]\nthrust_max = 18.0\n[fly.thrust]\nmax_thrust_n = 20.0\n";
-    let identified = Config::from_toml_layers(&[
-        ("mine.toml".into(), mine.into()),
-        ("identified.toml".into(), fragment.clone()),
-    ])
-    .unwrap();
-    // The matched figure: this plant flown with its true values in the config.
-    let mut exact = identified.clone();
-    exact.model.m_f = truth.params.m_f;
-    exact.model.m_l = truth.params.m_l;
-    exact.model.cable_length = truth.params.cable_length;
-    exact.model.load_drag_coefficient = truth.params.load_drag_coefficient;
-    exact.fly.thrust.max_thrust_n = MAX_THRUST_N * truth.plant.thrust_factor;
-    exact.limits.thrust_max = 16.9;
-    exact.estimator.command_delay = truth.uplink.latency + truth.plant.rate_time_constant;
-    let (before, after, matched, paper) = tokio::join!(
-        figure_eight(sitl(true), nominal.clone()),
-        figure_eight(sitl(true), identified),
-        figure_eight(sitl(true), exact),
-        figure_eight(matched_sitl, nominal.clone()),
-    );
-    for (name, m) in [
-        ("nominal config", &before),
-        ("identified.toml", &after),
-        ("true values", &matched),
-        ("the config's own vehicle", &paper),
-    ] {
-        eprintln!(
-            "{name}: load {:.1} mm, vehicle {:.1} mm, lag load {:.3} s, vehicle {:.3} s",
-            m.mean_abs_x_err_load_mm, m.mean_abs_x_err_vehicle_mm, m.lag_load_s, m.lag_vehicle_s
+#[test]
+fn the_identified_config_closes_the_flight_test_gap() {
+    crate::common::in_the_background(async {
+        let records = mismatched_sysid().await;
+        let nominal = config();
+        let mut matched_sitl = sitl(false);
+        matched_sitl.start_position = [0.0, 0.0, -2.0];
+        let truth = sitl(true);
+        let r = identify(
+            records,
+            &nominal,
+            &IdentifyOptions {
+                total_mass: Some(truth.params.m_f + truth.params.m_l),
+                source: "sysid".into(),
+            },
+        )
+        .unwrap();
+        let fragment = r.to_toml(&nominal, "sysid");
+        let mine = "[limits]\nthrust_max = 18.0\n[fly.thrust]\nmax_thrust_n = 20.0\n";
+        let identified = Config::from_toml_layers(&[
+            ("mine.toml".into(), mine.into()),
+            ("identified.toml".into(), fragment.clone()),
+        ])
+        .unwrap();
+        // The matched figure: this plant flown with its true values in the config.
+        let mut exact = identified.clone();
+        exact.model.m_f = truth.params.m_f;
+        exact.model.m_l = truth.params.m_l;
+        exact.model.cable_length = truth.params.cable_length;
+        exact.model.load_drag_coefficient = truth.params.load_drag_coefficient;
+        exact.fly.thrust.max_thrust_n = MAX_THRUST_N * truth.plant.thrust_factor;
+        exact.limits.thrust_max = 16.9;
+        exact.estimator.command_delay = truth.uplink.latency + truth.plant.rate_time_constant;
+        let (before, after, matched, paper) = tokio::join!(
+            figure_eight(sitl(true), nominal.clone()),
+            figure_eight(sitl(true), identified),
+            figure_eight(sitl(true), exact),
+            figure_eight(matched_sitl, nominal.clone()),
         );
-    }
-    eprintln!("{fragment}");
-    // identified.toml flies as the true values do: the load's error within 10 %, and the
-    // same lag (0.020 s for both here: the bound of 0.02 s, met to its 3rd digit).
-    assert!(
-        after.mean_abs_x_err_load_mm <= 1.1 * matched.mean_abs_x_err_load_mm,
-        "identified {} mm against the true values' {} mm",
-        after.mean_abs_x_err_load_mm,
-        matched.mean_abs_x_err_load_mm
-    );
-    assert!(
-        (after.lag_load_s - matched.lag_load_s).abs() <= 0.005 && after.lag_load_s <= 0.021,
-        "lag {} against the true values' {}",
-        after.lag_load_s,
-        matched.lag_load_s
-    );
+        for (name, m) in [
+            ("nominal config", &before),
+            ("identified.toml", &after),
+            ("true values", &matched),
+            ("the config's own vehicle", &paper),
+        ] {
+            eprintln!(
+                "{name}: load {:.1} mm, vehicle {:.1} mm, lag load {:.3} s, vehicle {:.3} s",
+                m.mean_abs_x_err_load_mm,
+                m.mean_abs_x_err_vehicle_mm,
+                m.lag_load_s,
+                m.lag_vehicle_s
+            );
+        }
+        eprintln!("{fragment}");
+        // identified.toml flies as the true values do: the load's error within 10 %, and the
+        // same lag (0.020 s for both here: the bound of 0.02 s, met to its 3rd digit).
+        assert!(
+            after.mean_abs_x_err_load_mm <= 1.1 * matched.mean_abs_x_err_load_mm,
+            "identified {} mm against the true values' {} mm",
+            after.mean_abs_x_err_load_mm,
+            matched.mean_abs_x_err_load_mm
+        );
+        assert!(
+            (after.lag_load_s - matched.lag_load_s).abs() <= 0.005 && after.lag_load_s <= 0.021,
+            "lag {} against the true values' {}",
+            after.lag_load_s,
+            matched.lag_load_s
+        );
+    })
 }
 
 /// A frame with its own linear drag, c_F = 0.35 kg/s (what ArduCopter's SITL frame needed,
 /// fitted by hand there: `tests/system/ardupilot_sitl.rs`), on the mismatched plant: 60 s of
 /// sysid identify it within 5 %, the interval covering it, and the rest as without it.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_frame_with_its_own_drag_is_identified() {
-    let mut truth = sitl(true);
-    truth.params.vehicle_drag = 0.35;
-    let records = flight(truth.clone(), true, 60.0).await;
-    let cfg = config();
-    let p = &truth.params;
-    let r = identify(
-        &records,
-        &cfg,
-        &IdentifyOptions {
-            total_mass: Some(p.m_f + p.m_l),
-            source: "test".into(),
-        },
-    )
-    .unwrap();
-    eprintln!("{}", r.summary());
-    check("c_F", &r.vehicle_drag, 0.35, 0.05);
-    check("m_L", &r.m_l, p.m_l, 0.05);
-    check(
-        "thrust gain",
-        &r.thrust.gain_n,
-        MAX_THRUST_N * truth.plant.thrust_factor,
-        0.05,
-    );
-    // The fragment carries it.
-    let toml = r.to_toml(&cfg, "test");
-    assert!(toml.contains("vehicle_drag = 0.3"), "{toml}");
+#[test]
+fn a_frame_with_its_own_drag_is_identified() {
+    crate::common::in_the_background(async {
+        let mut truth = sitl(true);
+        truth.params.vehicle_drag = 0.35;
+        let records = flight(truth.clone(), true, 60.0).await;
+        let cfg = config();
+        let p = &truth.params;
+        let r = identify(
+            &records,
+            &cfg,
+            &IdentifyOptions {
+                total_mass: Some(p.m_f + p.m_l),
+                source: "test".into(),
+            },
+        )
+        .unwrap();
+        eprintln!("{}", r.summary());
+        check("c_F", &r.vehicle_drag, 0.35, 0.05);
+        check("m_L", &r.m_l, p.m_l, 0.05);
+        check(
+            "thrust gain",
+            &r.thrust.gain_n,
+            MAX_THRUST_N * truth.plant.thrust_factor,
+            0.05,
+        );
+        // The fragment carries it.
+        let toml = r.to_toml(&cfg, "test");
+        assert!(toml.contains("vehicle_drag = 0.3"), "{toml}");
+    })
 }

@@ -104,6 +104,7 @@ fn unconstrained_mpc_equals_the_finite_horizon_lq_law() {
 
 #[test]
 fn bounds_hold_when_they_are_hit() {
+    crate::common::yield_to_real_time();
     let cfg = Config::default();
     let mut c = controller(&cfg);
     // A 6 m step to the side and 2 m up: the inputs and the tilt saturate.
@@ -250,6 +251,7 @@ fn failed_solves_fall_back_to_the_shifted_plan_then_lqr() {
 
 #[test]
 fn mpc_beats_the_papers_figures_on_the_figure_eight() {
+    crate::common::yield_to_real_time();
     let cfg = Config::default();
     let mut c = controller(&cfg);
     let run = slung::sim::run(&cfg, &mut c, &FigureEight::default(), 35.0);

@@ -68,6 +68,7 @@ fn low_rate(rate: f64, model_filter: bool) -> Config {
 
 #[test]
 fn ten_hz_mocap_of_both_bodies_flies_within_the_papers_figures() {
+    crate::common::yield_to_real_time();
     for rate in [200.0, 50.0, 20.0, 10.0] {
         for model_filter in [false, true] {
             let f = figures(&run(&low_rate(rate, model_filter)));
@@ -100,6 +101,7 @@ fn ten_hz_mocap_of_both_bodies_flies_within_the_papers_figures() {
 
 #[test]
 fn the_untracked_load_is_observed_from_the_vehicle_alone() {
+    crate::common::yield_to_real_time();
     let tracked = figures(&run(&Config::default()));
     print("tracked load (200 Hz, 1 mm)", &tracked);
     let mut cfg = Config::default();
@@ -130,6 +132,7 @@ fn the_untracked_load_is_observed_from_the_vehicle_alone() {
 
 #[test]
 fn the_observer_flies_on_an_autopilot_grade_vehicle_pose() {
+    crate::common::yield_to_real_time();
     // The vehicle as an autopilot's EKF reports it: 30 Hz, σ = 2 cm, 50 ms old on arrival
     // (stamped, so the estimator dates it); the load not tracked.
     let mut cfg = Config::default();
@@ -152,6 +155,7 @@ fn the_observer_flies_on_an_autopilot_grade_vehicle_pose() {
 
 #[test]
 fn the_observers_covariance_is_honest() {
+    crate::common::yield_to_real_time();
     // The plant is shaken with exactly the process noise the observer assumes; then its
     // errors must be as large as its covariance says: NEES over (x_L, y_L, u_L, v_L).
     for load_source in [LoadSource::Observer, LoadSource::Mocap] {
@@ -187,6 +191,7 @@ fn the_observers_covariance_is_honest() {
 
 #[test]
 fn a_cable_30_percent_longer_than_configured() {
+    crate::common::yield_to_real_time();
     // The controller and the estimator believe l = 1.3 m; the plant's cable is 1.0 m.
     let mut cfg = Config::default();
     cfg.model.cable_length = 1.3;
@@ -312,14 +317,15 @@ fn assert_clean_flight(r: &slung::demo::DemoResult) {
 /// the SITL's mocap sending the vehicle only and fly's estimator on the observer: the full
 /// sequence from the ground (take-off with the load resting beside the feet, the 35 s
 /// figure-eight, lowering, side-step, landing) without a failsafe.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_demo_flies_the_untracked_load_over_mavlink() {
-    let mut cfg = Config::default();
-    cfg.estimator.load_source = LoadSource::Observer;
-    cfg.sitl.mocap.track_load = false;
-    let r = demo_lockstep(&cfg).await;
-    let e = &r.report.estimator;
-    println!(
+#[test]
+fn the_demo_flies_the_untracked_load_over_mavlink() {
+    crate::common::in_the_background(async {
+        let mut cfg = Config::default();
+        cfg.estimator.load_source = LoadSource::Observer;
+        cfg.sitl.mocap.track_load = false;
+        let r = demo_lockstep(&cfg).await;
+        let e = &r.report.estimator;
+        println!(
         "demo, load not tracked: load {:.2} mm, vehicle {:.2} mm, max swing {:.1} deg, load lifted to {:.2} m; observer {:?}; load samples seen {}",
         r.metrics.mean_abs_x_err_load_mm,
         r.metrics.mean_abs_x_err_vehicle_mm,
@@ -328,16 +334,17 @@ async fn the_demo_flies_the_untracked_load_over_mavlink() {
         e.observer,
         e.load.accepted + e.load.pending
     );
-    assert_clean_flight(&r);
-    assert_eq!(
-        e.load.accepted + e.load.pending,
-        0,
-        "no load sample was sent"
-    );
-    assert!(e.observer.vehicle_updates > 1000);
-    // Margins to the divergence test's limits through take-off and landing.
-    assert!(e.observer.nis_mean_max < cfg.estimator.observer_nis_limit / 3.0);
-    assert!(e.observer.bias_max < cfg.estimator.observer_bias_limit / 2.0);
+        assert_clean_flight(&r);
+        assert_eq!(
+            e.load.accepted + e.load.pending,
+            0,
+            "no load sample was sent"
+        );
+        assert!(e.observer.vehicle_updates > 1000);
+        // Margins to the divergence test's limits through take-off and landing.
+        assert!(e.observer.nis_mean_max < cfg.estimator.observer_nis_limit / 3.0);
+        assert!(e.observer.bias_max < cfg.estimator.observer_bias_limit / 2.0);
+    })
 }
 
 /// The divergence test: a vehicle that does not do what it is commanded (here: hovering
@@ -398,6 +405,7 @@ fn an_observer_that_cannot_explain_the_vehicle_goes_stale() {
 /// per-body tracks take them alone.
 #[test]
 fn a_payload_grade_load_is_fused_with_the_vehicles_motion() {
+    crate::common::yield_to_real_time();
     let mut results = Vec::new();
     for model_filter in [false, true] {
         let mut cfg = Config::default();
@@ -434,6 +442,7 @@ fn a_payload_grade_load_is_fused_with_the_vehicles_motion() {
 /// load estimate against the tracked state fly flew on, over the ticks with a taut cable.
 #[test]
 fn replay_reruns_a_tracked_flight_with_the_observer() {
+    crate::common::yield_to_real_time();
     let dir = tempfile::tempdir().unwrap();
     let cfg = dir.path().join("observer.toml");
     std::fs::write(&cfg, "[estimator]\nload_source = \"observer\"\n").unwrap();
@@ -580,15 +589,16 @@ fn the_payloads_position_is_put_into_the_autopilots_local_frame() {
 /// autopilot sending GPS_GLOBAL_ORIGIN only when asked (as ArduCopter): fly asks for it,
 /// and its estimator on `load_source = "payload"` fuses the payload with the vehicle's
 /// motion through the whole sequence.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_demo_flies_on_the_payloads_own_telemetry() {
-    let mut cfg = Config::default();
-    cfg.estimator.load_source = LoadSource::Payload;
-    cfg.sitl.mocap.track_load = false;
-    cfg.sitl.payload.enabled = true;
-    let r = demo_lockstep(&cfg).await;
-    let e = &r.report.estimator;
-    println!(
+#[test]
+fn the_demo_flies_on_the_payloads_own_telemetry() {
+    crate::common::in_the_background(async {
+        let mut cfg = Config::default();
+        cfg.estimator.load_source = LoadSource::Payload;
+        cfg.sitl.mocap.track_load = false;
+        cfg.sitl.payload.enabled = true;
+        let r = demo_lockstep(&cfg).await;
+        let e = &r.report.estimator;
+        println!(
         "demo on the payload's telemetry: load {:.2} mm, vehicle {:.2} mm, max swing {:.1} deg; load samples {}; observer {:?}; refused before the origin {}",
         r.metrics.mean_abs_x_err_load_mm,
         r.metrics.mean_abs_x_err_vehicle_mm,
@@ -597,16 +607,17 @@ async fn the_demo_flies_on_the_payloads_own_telemetry() {
         e.observer,
         r.report.rejected.no_origin
     );
-    assert_clean_flight(&r);
-    // Asked for at the first heartbeat: at most the samples of the first second wait.
-    assert!(
-        r.report.rejected.no_origin <= 10,
-        "{}",
-        r.report.rejected.no_origin
-    );
-    // 10 Hz over a flight of about a minute, nearly all of them used.
-    assert!(e.load.accepted > 400, "{}", e.load.summary());
-    assert!(e.observer.load_updates > 300, "{:?}", e.observer);
+        assert_clean_flight(&r);
+        // Asked for at the first heartbeat: at most the samples of the first second wait.
+        assert!(
+            r.report.rejected.no_origin <= 10,
+            "{}",
+            r.report.rejected.no_origin
+        );
+        // 10 Hz over a flight of about a minute, nearly all of them used.
+        assert!(e.load.accepted > 400, "{}", e.load.summary());
+        assert!(e.observer.load_updates > 300, "{:?}", e.observer);
+    })
 }
 
 /// The payload lands in the autopilot's own local frame: ArduPilot's flat-Earth offset, not

@@ -97,242 +97,244 @@ pub(crate) fn first_difference(
 
 /// One SITL flight (the demo sequence with a 2 s figure-eight, about 22 s of plant time,
 /// flown in lockstep) serves the reproduction, determinism and corruption checks.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn recorded_sitl_flight_replays_to_the_recorded_commands() {
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = Config::default();
-    let opts = DemoOptions {
-        // fly's solver without its wall-clock limit: on a loaded CI machine a timed solve
-        // can fall back (the one input of the controller that is not in the data), which
-        // replay accounts for but cannot reproduce; untimed, every tick is reproducible.
-        controller: build_controller_untimed(&cfg, ControllerKind::Mpc, "riccati").unwrap(),
-        lqr: build_controller_untimed(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
-        trajectory: Box::new(FigureEight::default()),
-        duration_s: 2.0,
-        out_dir: dir.path().to_path_buf(),
-        status_line: false,
-        lockstep: true,
-        realtime: false,
-    };
-    let flown = demo::run(&cfg, opts, std::future::pending()).await.unwrap();
-    let tlog = dir.path().join("flight.tlog");
-    let bytes = std::fs::read(&tlog).unwrap();
-    let (records, counts) = TlogReader::from_bytes(bytes.clone()).read_all();
-    assert!(counts.is_clean(), "{counts:?}");
-
-    let r = run_replay(&cfg, &records, counts.clone());
-    let c = &r.commands;
-    eprintln!("commands {c:?}");
-    // Every controller tick fly ran is in the file and was re-run.
-    assert_eq!(r.tick_records, flown.report.ticks.len());
-    assert_eq!(r.ticks.len(), flown.report.ticks.len());
-    // Each has its setpoint (fly streams one per tick once the vehicle is discovered).
-    assert_eq!(c.compared, flown.report.ticks.len(), "{c:?}");
-    // The controller is deterministic: equal to 1e-5 (the wire's f32 rounding is ~1e-7)
-    // on every tick (fly's solver was untimed, so it never fell back).
-    assert_eq!(c.fly_fallback_ticks, 0, "{c:?}");
-    assert_eq!(c.compared_before_fallback, c.compared, "{c:?}");
-    for (axis, d) in ["p", "q", "r", "thrust"]
-        .iter()
-        .zip(c.max_abs_before_fallback)
-    {
-        assert!(d <= 1e-5, "{axis}: recomputed differs by {d}: {c:?}");
-    }
-    if c.fly_fallback_ticks == 0 {
-        for d in c.max_abs {
-            assert!(d <= 1e-5, "{c:?}");
-        }
-    }
-    // fly's disturbance observer (on by default), re-run from the recorded states and the
-    // setpoints as the vehicle got them: the same estimate at the last tick, bit for bit.
-    let of = r
-        .offset_free
-        .expect("the observer's report (fly's default)");
-    eprintln!("offset-free {of:?}");
-    assert_eq!(Some(of.last), flown.report.disturbance);
-    assert!(of.updates > 100, "{of:?}");
-    assert_eq!(of.target_failures, 0, "{of:?}");
-    // The phases fly went through, from its tick records.
-    let phases: Vec<&str> = r.phases.iter().map(|e| e.what.as_str()).collect();
-    for p in ["takeoff", "track", "land"] {
-        assert!(phases.contains(&p), "{p} missing from {phases:?}");
-    }
-    assert_eq!(
-        r.metrics.constraint_violations,
-        flown.metrics.constraint_violations
-    );
-    // Tracking from the recorded states equals what fly measured on the same ticks.
-    assert!(
-        (r.metrics.mean_abs_x_err_load_mm - flown.metrics.mean_abs_x_err_load_mm).abs() < 1e-6,
-        "replay {:?} fly {:?}",
-        r.metrics,
-        flown.metrics
-    );
-    assert!(r.reference.starts_with("tlog"), "{}", r.reference);
-    // The re-run estimator's counters (the replay report's "vehicle samples" / "load
-    // samples") are fly's own: the same samples in the same order, so the same verdicts, up
-    // to the samples fly's estimator took after its last tick.
-    let (re, fl) = (&r.estimator.stats, &flown.report.estimator);
-    eprintln!("replay {re:?}\nfly    {fl:?}");
-    for (body, a, b) in [
-        ("vehicle", re.vehicle, fl.vehicle),
-        ("load", re.load, fl.load),
-    ] {
-        assert!(
-            a.accepted > 1000 && a.accepted <= b.accepted && b.accepted - a.accepted <= 10,
-            "{body}: replay {a:?} fly {b:?}"
-        );
-        assert_eq!(a.initialisations, b.initialisations, "{body}");
-        assert_eq!(a.rejections(false), b.rejections(false), "{body}");
-    }
-    // Link statistics: the SITL's mocap at its configured rate, nothing lost on loopback.
-    let mocap = &r.link.per_message["ATT_POS_MOCAP"];
-    assert!(mocap.rate_hz > 100.0, "{mocap:?}");
-    assert_eq!(r.link.lost, 0, "{:?}", r.link);
-
-    // Without --trajectory the reference is the one fly recorded (its spec in the tlog):
-    // the same report.
-    let own = run_replay_with(&cfg, &records, counts.clone(), None, false);
-    assert!(
-        own.reference
-            .contains("the tlog's recorded trajectory figure8"),
-        "{}",
-        own.reference
-    );
-    assert_eq!(own.commands, r.commands);
-    // --trajectory hover overrides it, and says what the tlog had.
-    let hover = run_replay_with(
-        &cfg,
-        &records,
-        counts.clone(),
-        Some(Box::new(slung::mpc::Hover::default())),
-        false,
-    );
-    assert!(
-        hover
-            .reference
-            .contains("--trajectory hover (the tlog records `figure8"),
-        "{}",
-        hover.reference
-    );
-
-    // Re-estimation: fly records each arrival on its own clock and, with every tick, how
-    // many samples its estimator had been offered, so the re-run estimator is fed exactly
-    // what fly's was and reproduces the state fly's controller used.
-    let re = run_replay_with(&cfg, &records, counts.clone(), None, true);
-    eprintln!(
-        "re-estimated: {:?} commands {:?}",
-        re.estimator, re.commands
-    );
-    assert_eq!(re.estimator.ticks, flown.report.ticks.len());
-    // Bit for bit: the same samples at the same times, in the same order, with the same
-    // commands (idle ticks included) give the same state. On a loaded machine fly's solve
-    // can hit its wall-clock limit and fall back: replay then notes fly's command as the
-    // wire has it (f32), and the state agrees to the f32 rounding of that command only.
-    if c.fly_fallback_ticks == 0 {
-        assert_eq!(re.estimator.max_state_abs, 0.0, "{:?}", re.estimator);
-    } else {
-        assert!(
-            re.estimator.max_vehicle_position_m < 1e-4,
-            "{:?}",
-            re.estimator
-        );
-    }
-    for d in re.commands.max_abs_before_fallback {
-        assert!(d <= 1e-5, "{:?}", re.commands);
-    }
-    // Another controller on the same data (the LQR, open loop, on the re-run estimator's
-    // state): its commands differ from the ones flown, but the estimator still predicts
-    // with what the vehicle was sent (the recorded commands), so its state stays fly's, to
-    // the f32 rounding of those commands on the wire.
-    let other = replay::replay(
-        &records,
-        counts.clone(),
-        ReplayOptions {
-            config: cfg.clone(),
-            controller: build_controller_untimed(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
+#[test]
+fn recorded_sitl_flight_replays_to_the_recorded_commands() {
+    crate::common::in_the_background(async {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = Config::default();
+        let opts = DemoOptions {
+            // fly's solver without its wall-clock limit: on a loaded CI machine a timed solve
+            // can fall back (the one input of the controller that is not in the data), which
+            // replay accounts for but cannot reproduce; untimed, every tick is reproducible.
+            controller: build_controller_untimed(&cfg, ControllerKind::Mpc, "riccati").unwrap(),
             lqr: build_controller_untimed(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
-            trajectory: None,
-            alignment: Alignment::BestFit,
-            reestimate: true,
-            parallel: None,
-        },
-    );
-    eprintln!(
-        "LQR on the same data: {:?} commands {:?}",
-        other.estimator, other.commands
-    );
-    assert!(other.commands.max_abs[1] > 1e-2, "{:?}", other.commands);
-    // Measured: 2.3e-9 (fed the LQR's own commands instead, as before this was fixed:
-    // 1.8e-2, the body rates predicted through commands that were never flown).
-    assert!(
-        other.estimator.max_state_abs < 1e-6,
-        "{:?}",
-        other.estimator
-    );
+            trajectory: Box::new(FigureEight::default()),
+            duration_s: 2.0,
+            out_dir: dir.path().to_path_buf(),
+            status_line: false,
+            lockstep: true,
+            realtime: false,
+        };
+        let flown = demo::run(&cfg, opts, std::future::pending()).await.unwrap();
+        let tlog = dir.path().join("flight.tlog");
+        let bytes = std::fs::read(&tlog).unwrap();
+        let (records, counts) = TlogReader::from_bytes(bytes.clone()).read_all();
+        assert!(counts.is_clean(), "{counts:?}");
 
-    // Deterministic: the same file and config give byte-identical JSON.
-    let a = r.to_json().to_string();
-    let b = run_replay(&cfg, &records, counts.clone())
-        .to_json()
-        .to_string();
-    assert_eq!(a, b);
-    // Solved on several threads: the same report, byte for byte. Also when solves fail
-    // (an iteration limit of 6, the typical count: about 40 % of the ticks fall back on the
-    // last good plan or the LQR, the one state a controller carries from tick to tick).
-    let figure8 =
-        || -> Option<Box<dyn slung::mpc::Reference>> { Some(Box::new(FigureEight::default())) };
-    for jobs in [2, 3, 7] {
-        let p = run_replay_jobs(&cfg, &records, counts.clone(), figure8(), false, jobs);
-        assert_eq!(p.to_json().to_string(), a, "jobs {jobs}");
-        assert_eq!(first_difference(&p, &r), None, "jobs {jobs}");
-    }
-    let mut starved = cfg.clone();
-    starved.controller.max_iterations = 6;
-    let seq = run_replay_jobs(&starved, &records, counts.clone(), figure8(), false, 1);
-    let fell_back = seq.ticks.iter().filter(|k| k.fallback).count();
-    let solved = seq.ticks.iter().filter(|k| k.status == "solved").count();
-    eprintln!(
-        "6 iterations: {fell_back} fallbacks, {solved} solved of {}",
-        seq.ticks.len()
-    );
-    assert!(
-        fell_back > seq.ticks.len() / 10 && solved > seq.ticks.len() / 10,
-        "{fell_back} {solved}"
-    );
-    for jobs in 2..=9 {
-        let p = run_replay_jobs(&starved, &records, counts.clone(), figure8(), false, jobs);
+        let r = run_replay(&cfg, &records, counts.clone());
+        let c = &r.commands;
+        eprintln!("commands {c:?}");
+        // Every controller tick fly ran is in the file and was re-run.
+        assert_eq!(r.tick_records, flown.report.ticks.len());
+        assert_eq!(r.ticks.len(), flown.report.ticks.len());
+        // Each has its setpoint (fly streams one per tick once the vehicle is discovered).
+        assert_eq!(c.compared, flown.report.ticks.len(), "{c:?}");
+        // The controller is deterministic: equal to 1e-5 (the wire's f32 rounding is ~1e-7)
+        // on every tick (fly's solver was untimed, so it never fell back).
+        assert_eq!(c.fly_fallback_ticks, 0, "{c:?}");
+        assert_eq!(c.compared_before_fallback, c.compared, "{c:?}");
+        for (axis, d) in ["p", "q", "r", "thrust"]
+            .iter()
+            .zip(c.max_abs_before_fallback)
+        {
+            assert!(d <= 1e-5, "{axis}: recomputed differs by {d}: {c:?}");
+        }
+        if c.fly_fallback_ticks == 0 {
+            for d in c.max_abs {
+                assert!(d <= 1e-5, "{c:?}");
+            }
+        }
+        // fly's disturbance observer (on by default), re-run from the recorded states and the
+        // setpoints as the vehicle got them: the same estimate at the last tick, bit for bit.
+        let of = r
+            .offset_free
+            .expect("the observer's report (fly's default)");
+        eprintln!("offset-free {of:?}");
+        assert_eq!(Some(of.last), flown.report.disturbance);
+        assert!(of.updates > 100, "{of:?}");
+        assert_eq!(of.target_failures, 0, "{of:?}");
+        // The phases fly went through, from its tick records.
+        let phases: Vec<&str> = r.phases.iter().map(|e| e.what.as_str()).collect();
+        for p in ["takeoff", "track", "land"] {
+            assert!(phases.contains(&p), "{p} missing from {phases:?}");
+        }
         assert_eq!(
-            first_difference(&p, &seq),
-            None,
-            "jobs {jobs}, 6 iterations"
+            r.metrics.constraint_violations,
+            flown.metrics.constraint_violations
         );
-        assert_eq!(p.to_json().to_string(), seq.to_json().to_string());
-    }
+        // Tracking from the recorded states equals what fly measured on the same ticks.
+        assert!(
+            (r.metrics.mean_abs_x_err_load_mm - flown.metrics.mean_abs_x_err_load_mm).abs() < 1e-6,
+            "replay {:?} fly {:?}",
+            r.metrics,
+            flown.metrics
+        );
+        assert!(r.reference.starts_with("tlog"), "{}", r.reference);
+        // The re-run estimator's counters (the replay report's "vehicle samples" / "load
+        // samples") are fly's own: the same samples in the same order, so the same verdicts, up
+        // to the samples fly's estimator took after its last tick.
+        let (re, fl) = (&r.estimator.stats, &flown.report.estimator);
+        eprintln!("replay {re:?}\nfly    {fl:?}");
+        for (body, a, b) in [
+            ("vehicle", re.vehicle, fl.vehicle),
+            ("load", re.load, fl.load),
+        ] {
+            assert!(
+                a.accepted > 1000 && a.accepted <= b.accepted && b.accepted - a.accepted <= 10,
+                "{body}: replay {a:?} fly {b:?}"
+            );
+            assert_eq!(a.initialisations, b.initialisations, "{body}");
+            assert_eq!(a.rejections(false), b.rejections(false), "{body}");
+        }
+        // Link statistics: the SITL's mocap at its configured rate, nothing lost on loopback.
+        let mocap = &r.link.per_message["ATT_POS_MOCAP"];
+        assert!(mocap.rate_hz > 100.0, "{mocap:?}");
+        assert_eq!(r.link.lost, 0, "{:?}", r.link);
 
-    // A corrupted copy: bytes flipped in the middle, garbage inserted, the tail cut.
-    let mut bad = bytes.clone();
-    for k in 1..20 {
-        let at = k * bad.len() / 23;
-        bad[at] ^= 0x5A;
-    }
-    let at = bad.len() / 3;
-    bad.splice(at..at, (0..777u32).map(|i| (i * 31 % 251) as u8));
-    bad.truncate(bad.len() - 7);
-    let (bad_records, bad_counts) = TlogReader::from_bytes(bad).read_all();
-    eprintln!("corrupted: {bad_counts:?}");
-    assert!(bad_counts.truncated_tail || bad_counts.garbage_bytes > 0);
-    assert!(
-        bad_counts.bad_crc + bad_counts.resyncs > 0,
-        "{bad_counts:?}"
-    );
-    assert!(bad_counts.garbage_bytes >= 777, "{bad_counts:?}");
-    assert!(bad_records.len() < records.len());
-    assert!(bad_records.len() > records.len() * 9 / 10);
-    let rb = run_replay(&cfg, &bad_records, bad_counts.clone());
-    let j = rb.to_json();
-    assert_eq!(j["tlog"]["garbage_bytes"], bad_counts.garbage_bytes);
-    assert!(rb.ticks.len() > r.ticks.len() * 9 / 10);
+        // Without --trajectory the reference is the one fly recorded (its spec in the tlog):
+        // the same report.
+        let own = run_replay_with(&cfg, &records, counts.clone(), None, false);
+        assert!(
+            own.reference
+                .contains("the tlog's recorded trajectory figure8"),
+            "{}",
+            own.reference
+        );
+        assert_eq!(own.commands, r.commands);
+        // --trajectory hover overrides it, and says what the tlog had.
+        let hover = run_replay_with(
+            &cfg,
+            &records,
+            counts.clone(),
+            Some(Box::new(slung::mpc::Hover::default())),
+            false,
+        );
+        assert!(
+            hover
+                .reference
+                .contains("--trajectory hover (the tlog records `figure8"),
+            "{}",
+            hover.reference
+        );
+
+        // Re-estimation: fly records each arrival on its own clock and, with every tick, how
+        // many samples its estimator had been offered, so the re-run estimator is fed exactly
+        // what fly's was and reproduces the state fly's controller used.
+        let re = run_replay_with(&cfg, &records, counts.clone(), None, true);
+        eprintln!(
+            "re-estimated: {:?} commands {:?}",
+            re.estimator, re.commands
+        );
+        assert_eq!(re.estimator.ticks, flown.report.ticks.len());
+        // Bit for bit: the same samples at the same times, in the same order, with the same
+        // commands (idle ticks included) give the same state. On a loaded machine fly's solve
+        // can hit its wall-clock limit and fall back: replay then notes fly's command as the
+        // wire has it (f32), and the state agrees to the f32 rounding of that command only.
+        if c.fly_fallback_ticks == 0 {
+            assert_eq!(re.estimator.max_state_abs, 0.0, "{:?}", re.estimator);
+        } else {
+            assert!(
+                re.estimator.max_vehicle_position_m < 1e-4,
+                "{:?}",
+                re.estimator
+            );
+        }
+        for d in re.commands.max_abs_before_fallback {
+            assert!(d <= 1e-5, "{:?}", re.commands);
+        }
+        // Another controller on the same data (the LQR, open loop, on the re-run estimator's
+        // state): its commands differ from the ones flown, but the estimator still predicts
+        // with what the vehicle was sent (the recorded commands), so its state stays fly's, to
+        // the f32 rounding of those commands on the wire.
+        let other = replay::replay(
+            &records,
+            counts.clone(),
+            ReplayOptions {
+                config: cfg.clone(),
+                controller: build_controller_untimed(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
+                lqr: build_controller_untimed(&cfg, ControllerKind::Lqr, "riccati").unwrap(),
+                trajectory: None,
+                alignment: Alignment::BestFit,
+                reestimate: true,
+                parallel: None,
+            },
+        );
+        eprintln!(
+            "LQR on the same data: {:?} commands {:?}",
+            other.estimator, other.commands
+        );
+        assert!(other.commands.max_abs[1] > 1e-2, "{:?}", other.commands);
+        // Measured: 2.3e-9 (fed the LQR's own commands instead, as before this was fixed:
+        // 1.8e-2, the body rates predicted through commands that were never flown).
+        assert!(
+            other.estimator.max_state_abs < 1e-6,
+            "{:?}",
+            other.estimator
+        );
+
+        // Deterministic: the same file and config give byte-identical JSON.
+        let a = r.to_json().to_string();
+        let b = run_replay(&cfg, &records, counts.clone())
+            .to_json()
+            .to_string();
+        assert_eq!(a, b);
+        // Solved on several threads: the same report, byte for byte. Also when solves fail
+        // (an iteration limit of 6, the typical count: about 40 % of the ticks fall back on the
+        // last good plan or the LQR, the one state a controller carries from tick to tick).
+        let figure8 =
+            || -> Option<Box<dyn slung::mpc::Reference>> { Some(Box::new(FigureEight::default())) };
+        for jobs in [2, 3, 7] {
+            let p = run_replay_jobs(&cfg, &records, counts.clone(), figure8(), false, jobs);
+            assert_eq!(p.to_json().to_string(), a, "jobs {jobs}");
+            assert_eq!(first_difference(&p, &r), None, "jobs {jobs}");
+        }
+        let mut starved = cfg.clone();
+        starved.controller.max_iterations = 6;
+        let seq = run_replay_jobs(&starved, &records, counts.clone(), figure8(), false, 1);
+        let fell_back = seq.ticks.iter().filter(|k| k.fallback).count();
+        let solved = seq.ticks.iter().filter(|k| k.status == "solved").count();
+        eprintln!(
+            "6 iterations: {fell_back} fallbacks, {solved} solved of {}",
+            seq.ticks.len()
+        );
+        assert!(
+            fell_back > seq.ticks.len() / 10 && solved > seq.ticks.len() / 10,
+            "{fell_back} {solved}"
+        );
+        for jobs in 2..=9 {
+            let p = run_replay_jobs(&starved, &records, counts.clone(), figure8(), false, jobs);
+            assert_eq!(
+                first_difference(&p, &seq),
+                None,
+                "jobs {jobs}, 6 iterations"
+            );
+            assert_eq!(p.to_json().to_string(), seq.to_json().to_string());
+        }
+
+        // A corrupted copy: bytes flipped in the middle, garbage inserted, the tail cut.
+        let mut bad = bytes.clone();
+        for k in 1..20 {
+            let at = k * bad.len() / 23;
+            bad[at] ^= 0x5A;
+        }
+        let at = bad.len() / 3;
+        bad.splice(at..at, (0..777u32).map(|i| (i * 31 % 251) as u8));
+        bad.truncate(bad.len() - 7);
+        let (bad_records, bad_counts) = TlogReader::from_bytes(bad).read_all();
+        eprintln!("corrupted: {bad_counts:?}");
+        assert!(bad_counts.truncated_tail || bad_counts.garbage_bytes > 0);
+        assert!(
+            bad_counts.bad_crc + bad_counts.resyncs > 0,
+            "{bad_counts:?}"
+        );
+        assert!(bad_counts.garbage_bytes >= 777, "{bad_counts:?}");
+        assert!(bad_records.len() < records.len());
+        assert!(bad_records.len() > records.len() * 9 / 10);
+        let rb = run_replay(&cfg, &bad_records, bad_counts.clone());
+        let j = rb.to_json();
+        assert_eq!(j["tlog"]["garbage_bytes"], bad_counts.garbage_bytes);
+        assert!(rb.ticks.len() > r.ticks.len() * 9 / 10);
+    })
 }
 
 #[test]

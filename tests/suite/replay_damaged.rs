@@ -127,6 +127,7 @@ fn flight() -> Vec<u8> {
 
 #[test]
 fn the_undamaged_flight_reports_as_before_byte_for_byte() {
+    crate::common::yield_to_real_time();
     let fly = flight();
     let golden = std::fs::read_to_string(data("flight.replay.json")).unwrap();
     assert_eq!(
@@ -195,6 +196,7 @@ fn check(name: &str, clean: &ReplayResult, bytes: Vec<u8>) -> ReplayResult {
 
 #[test]
 fn damaged_stamps_are_refused_and_counted_by_reason() {
+    crate::common::yield_to_real_time();
     let fly = flight();
     for (label, src) in [
         ("fly", fly.clone()),
@@ -218,6 +220,7 @@ fn damaged_stamps_are_refused_and_counted_by_reason() {
 
 #[test]
 fn garbage_flips_and_a_cut_tail_with_damaged_stamps_replay() {
+    crate::common::yield_to_real_time();
     let fly = flight();
     for (label, src) in [
         ("fly", fly.clone()),
@@ -250,6 +253,7 @@ fn garbage_flips_and_a_cut_tail_with_damaged_stamps_replay() {
 /// when killed after 30 s). Now refused, and the report counts it.
 #[test]
 fn one_far_future_stamp_no_longer_stretches_the_flight() {
+    crate::common::yield_to_real_time();
     let src = damage::as_other_gcs(&flight());
     // The middle SET_ATTITUDE_TARGET: its stamp is a tick of the replay.
     let (records, _) = TlogReader::from_bytes(src.clone()).read_all();

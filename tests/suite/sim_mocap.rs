@@ -24,6 +24,7 @@ fn run(cfg: &Config, sensors: Sensors) -> sim::RunResult {
 
 #[test]
 fn latency_compensation_keeps_mpc_tracking_within_20_percent() {
+    crate::common::yield_to_real_time();
     let ideal = run(&Config::default(), Sensors::Ideal).metrics;
     let mut cfg = Config::default();
     cfg.mocap.latency = 0.020;
@@ -103,6 +104,7 @@ fn z_integrator_absorbs_a_thrust_miscalibration_in_sim() {
 /// it tracks within 20 % of the plant without latency (measured: 10 %), with no added lag.
 #[test]
 fn a_command_latency_is_compensated_by_command_delay() {
+    crate::common::yield_to_real_time();
     let mut cfg = Config::default();
     cfg.mocap.position_sigma = 1e-3;
     let base = run(&cfg, Sensors::Mocap).metrics;
@@ -164,6 +166,7 @@ fn disturbed(mut cfg: Config, vehicle_drag: f64) -> Config {
 /// are reported beside: both leave centimetres.
 #[test]
 fn offset_free_mpc_leaves_no_steady_state_error_under_wind_and_a_thrust_deficit() {
+    crate::common::yield_to_real_time();
     let hover = slung::mpc::Hover::default();
     let run = |of: bool, zi: bool, target: slung::mpc::OffsetTarget| {
         let mut cfg = disturbed(Config::default(), 0.3);
@@ -231,6 +234,7 @@ fn offset_free_mpc_leaves_no_steady_state_error_under_wind_and_a_thrust_deficit(
 /// the observer still removes most of the error, and the figure is reported.
 #[test]
 fn offset_free_mpc_flies_the_figure_eight_under_wind_as_well_as_undisturbed() {
+    crate::common::yield_to_real_time();
     let fig = FigureEight::default();
     let run = |cfg: &Config| {
         let mut c = mpc(cfg);

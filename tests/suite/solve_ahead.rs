@@ -78,18 +78,19 @@ async fn lockstep_demo(cfg: &Config, dir: &std::path::Path, duration_s: f64) -> 
 /// tick corrected from its ahead solve, and each correction the command a solve at the
 /// tick gives; and replay, which solves each recorded ahead QP again and corrects it to
 /// the recorded state, reproduces every command flown.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_flight_solved_ahead_tracks_as_one_solved_at_each_tick_and_replays_exactly() {
-    let (dir_at, dir_ahead) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
-    let at_tick = Config::default();
-    let mut ahead = Config::default();
-    ahead.fly.solve_ahead = true;
-    let (a, b) = tokio::join!(
-        lockstep_demo(&at_tick, dir_at.path(), 4.0),
-        lockstep_demo(&ahead, dir_ahead.path(), 4.0)
-    );
-    let (ma, mb) = (&a.metrics, &b.metrics);
-    eprintln!(
+#[test]
+fn a_flight_solved_ahead_tracks_as_one_solved_at_each_tick_and_replays_exactly() {
+    crate::common::in_the_background(async {
+        let (dir_at, dir_ahead) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        let at_tick = Config::default();
+        let mut ahead = Config::default();
+        ahead.fly.solve_ahead = true;
+        let (a, b) = tokio::join!(
+            lockstep_demo(&at_tick, dir_at.path(), 4.0),
+            lockstep_demo(&ahead, dir_ahead.path(), 4.0)
+        );
+        let (ma, mb) = (&a.metrics, &b.metrics);
+        eprintln!(
         "at each tick: vehicle {:.3} mm, load {:.3} mm, max pitch {:.2}°; ahead: {:.3} / {:.3} mm, {:.2}°; {} of {} ticks corrected",
         ma.mean_abs_x_err_vehicle_mm,
         ma.mean_abs_x_err_load_mm,
@@ -100,67 +101,68 @@ async fn a_flight_solved_ahead_tracks_as_one_solved_at_each_tick_and_replays_exa
         b.report.ahead_ticks,
         b.report.ticks.len()
     );
-    for r in [&a, &b] {
-        assert!(r.report.failsafe.is_none(), "{:?}", r.report.failsafe);
-        assert!(r.disarmed && r.load_lowered);
-    }
-    assert_eq!(a.report.ahead_ticks, 0);
-    // Only a tick whose reference segment or cable state changed solves afresh.
-    let n = b.report.ticks.len() as u64;
-    assert!(
-        b.report.ahead_ticks * 100 >= n * 95,
-        "{} of {n}",
-        b.report.ahead_ticks
-    );
-    assert!(
-        (ma.mean_abs_x_err_vehicle_mm - mb.mean_abs_x_err_vehicle_mm).abs() <= 0.5
-            && (ma.mean_abs_x_err_load_mm - mb.mean_abs_x_err_load_mm).abs() <= 0.5,
-        "{ma:?}\n{mb:?}"
-    );
-    assert_eq!(mb.constraint_violations, ma.constraint_violations);
+        for r in [&a, &b] {
+            assert!(r.report.failsafe.is_none(), "{:?}", r.report.failsafe);
+            assert!(r.disarmed && r.load_lowered);
+        }
+        assert_eq!(a.report.ahead_ticks, 0);
+        // Only a tick whose reference segment or cable state changed solves afresh.
+        let n = b.report.ticks.len() as u64;
+        assert!(
+            b.report.ahead_ticks * 100 >= n * 95,
+            "{} of {n}",
+            b.report.ahead_ticks
+        );
+        assert!(
+            (ma.mean_abs_x_err_vehicle_mm - mb.mean_abs_x_err_vehicle_mm).abs() <= 0.5
+                && (ma.mean_abs_x_err_load_mm - mb.mean_abs_x_err_load_mm).abs() <= 0.5,
+            "{ma:?}\n{mb:?}"
+        );
+        assert_eq!(mb.constraint_violations, ma.constraint_violations);
 
-    // Replay: the recorded ahead solves, re-solved and corrected, give the commands flown,
-    // on one thread and on two.
-    let bytes = std::fs::read(dir_ahead.path().join("flight.tlog")).unwrap();
-    let (records, counts) = TlogReader::from_bytes(bytes).read_all();
-    let fig =
-        || -> Option<Box<dyn slung::mpc::Reference>> { Some(Box::new(FigureEight::default())) };
-    let seq = run_replay_jobs(&ahead, &records, counts.clone(), fig(), false, 1);
-    let c = &seq.commands;
-    eprintln!("replayed: {c:?}");
-    assert_eq!(c.compared, b.report.ticks.len(), "{c:?}");
-    // The report says how many ticks fly solved ahead and corrected.
-    assert_eq!(seq.ahead_ticks.1 as u64, b.report.ahead_ticks);
-    assert!(seq.ahead_ticks.0 >= seq.ahead_ticks.1 && seq.ahead_ticks.0 > 0);
-    assert_eq!(
-        seq.to_json()["ahead_ticks"]["corrected"],
-        b.report.ahead_ticks
-    );
-    assert!(c.max_abs.iter().all(|d| *d <= 1e-5), "{c:?}");
-    let par = run_replay_jobs(&ahead, &records, counts.clone(), fig(), false, 2);
-    assert_eq!(first_difference(&par, &seq), None);
-    assert_eq!(par.to_json().to_string(), seq.to_json().to_string());
-    // In lockstep a tick runs exactly when its ahead solve predicted, and no bound is
-    // active on this flight: the corrected command is the one a solve from the tick's own
-    // state gives, to the solver's tolerance (the same file replayed without its ahead
-    // records solves each tick afresh, and matches the commands flown as closely).
-    let stripped: Vec<_> = records
+        // Replay: the recorded ahead solves, re-solved and corrected, give the commands flown,
+        // on one thread and on two.
+        let bytes = std::fs::read(dir_ahead.path().join("flight.tlog")).unwrap();
+        let (records, counts) = TlogReader::from_bytes(bytes).read_all();
+        let fig =
+            || -> Option<Box<dyn slung::mpc::Reference>> { Some(Box::new(FigureEight::default())) };
+        let seq = run_replay_jobs(&ahead, &records, counts.clone(), fig(), false, 1);
+        let c = &seq.commands;
+        eprintln!("replayed: {c:?}");
+        assert_eq!(c.compared, b.report.ticks.len(), "{c:?}");
+        // The report says how many ticks fly solved ahead and corrected.
+        assert_eq!(seq.ahead_ticks.1 as u64, b.report.ahead_ticks);
+        assert!(seq.ahead_ticks.0 >= seq.ahead_ticks.1 && seq.ahead_ticks.0 > 0);
+        assert_eq!(
+            seq.to_json()["ahead_ticks"]["corrected"],
+            b.report.ahead_ticks
+        );
+        assert!(c.max_abs.iter().all(|d| *d <= 1e-5), "{c:?}");
+        let par = run_replay_jobs(&ahead, &records, counts.clone(), fig(), false, 2);
+        assert_eq!(first_difference(&par, &seq), None);
+        assert_eq!(par.to_json().to_string(), seq.to_json().to_string());
+        // In lockstep a tick runs exactly when its ahead solve predicted, and no bound is
+        // active on this flight: the corrected command is the one a solve from the tick's own
+        // state gives, to the solver's tolerance (the same file replayed without its ahead
+        // records solves each tick afresh, and matches the commands flown as closely).
+        let stripped: Vec<_> = records
         .iter()
         .filter(
             |r| !matches!(&r.msg, MavMessage::DEBUG_FLOAT_ARRAY(d) if d.array_id == AHEAD_ARRAY_ID),
         )
         .cloned()
         .collect();
-    assert!(stripped.len() + 1000 < records.len());
-    let fresh = run_replay_jobs(&ahead, &stripped, counts, fig(), false, 1);
-    eprintln!("without the ahead records: {:?}", fresh.commands);
-    assert_eq!(fresh.ahead_ticks, (0, 0));
-    let worst = seq
-        .ticks
-        .iter()
-        .zip(&fresh.ticks)
-        .map(|(x, y)| (x.u - y.u).amax())
-        .fold(0.0, f64::max);
-    assert_eq!(seq.ticks.len(), fresh.ticks.len());
-    assert!(worst < 1e-6, "corrected against solved afresh: {worst}");
+        assert!(stripped.len() + 1000 < records.len());
+        let fresh = run_replay_jobs(&ahead, &stripped, counts, fig(), false, 1);
+        eprintln!("without the ahead records: {:?}", fresh.commands);
+        assert_eq!(fresh.ahead_ticks, (0, 0));
+        let worst = seq
+            .ticks
+            .iter()
+            .zip(&fresh.ticks)
+            .map(|(x, y)| (x.u - y.u).amax())
+            .fold(0.0, f64::max);
+        assert_eq!(seq.ticks.len(), fresh.ticks.len());
+        assert!(worst < 1e-6, "corrected against solved afresh: {worst}");
+    })
 }

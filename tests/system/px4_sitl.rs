@@ -27,6 +27,9 @@
 //! - `ctrl_c_holds_on_px4_on_the_forwarded_mocap` (ignored: within 0.3 m by 2–7 %, see
 //!   there): Ctrl-C mid-figure-eight on vision alone, the mocap forwarded on after the
 //!   hand-over; AUTO.LOITER holds, then a restarted slung lands.
+//! - `slung_hovers_on_px4s_own_estimate_of_the_forwarded_mocap` (ignored: see there):
+//!   `vehicle_source = "autopilot"`, EKF2 on the forwarded mocap alone; the full sequence,
+//!   a 15 s hover within 10 mm (truth).
 //! - `the_forwarded_mocap_is_what_px4s_ekf2_fuses` (about 25 s, after the first): with GPS off in
 //!   EKF2 and the height from vision, PX4's own LOCAL_POSITION_NED goes to the pose
 //!   `--forward-mocap` sends, 3.6 m from where the vehicle started (a mocap origin
@@ -309,6 +312,110 @@ fn slung_flies_the_real_px4_firmware() {
     // Then slung killed in a hover, on the same PX4 (one boot fewer than a fresh one):
     // PX4's offboard-loss failsafe, measured.
     killed_px4_ends_as_its_defaults_say(&dir, &h, INSTANCE, mocap);
+}
+
+/// `vehicle_source = "autopilot"` on PX4: slung flies on PX4's own estimate (its
+/// ODOMETRY, or LOCAL_POSITION_NED with ATTITUDE), the load from mocap. The two must share
+/// one frame, so EKF2 fuses the mocap that `--forward-mocap` sends, on vision alone (GPS off,
+/// the height from vision, set at boot, with an EKF origin). The full sequence with a 15 s
+/// hover, measured against SIH's truth.
+///
+/// Ignored: not yet flown through. Its first run here (PX4 at 2×) armed 10 s after boot,
+/// with EKF2's position still (-1.89, -3.57, 0.01) m against the forwarded (0, 0, 0) (EKF2
+/// converges on a vision pose over about 10 s), and slung's geofence failed safe at take-off
+/// (hold, land, disarmed). fly does not yet wait for the autopilot's estimate to agree with
+/// the mocap before it engages.
+#[test]
+#[ignore]
+fn slung_hovers_on_px4s_own_estimate_of_the_forwarded_mocap() {
+    let _one = one_at_a_time();
+    const INSTANCE: u16 = 5;
+    let Some((dir, h, mocap)) = setup(INSTANCE, &["EKF2_GPS_CTRL=0", "EKF2_HGT_REF=3"]) else {
+        return;
+    };
+    let clock = if speed() == 1.0 {
+        ""
+    } else {
+        "clock = \"vehicle\"\n"
+    };
+    std::fs::write(
+        dir.path().join("autopilot.toml"),
+        format!("[fly]\n{clock}vehicle_source = \"autopilot\"\n\n{PX4_TOML}"),
+    )
+    .unwrap();
+    let f = fly(
+        dir.path(),
+        "autopilot",
+        "autopilot.toml",
+        vehicle_port(INSTANCE),
+        mocap,
+        &[
+            "--arm",
+            "--forward-mocap",
+            "--trajectory",
+            "hover",
+            "--duration",
+            "15",
+        ],
+        None,
+    );
+    assert_full_sequence(&f, 1);
+    let hover_ref = [0.0, 0.0, -1.5];
+    let (a, b) = f.phase_window("track").unwrap();
+    assert!(b - a > 14.0, "{a} {b}");
+    let (t0, t1) = (b - 12.0 - f.offset, b - f.offset);
+    let truth = truth(&h.log);
+    let (vx, v3, nv) = hover_error(&truth, Body::Vehicle, hover_ref, t0, t1);
+    let load_ref = [hover_ref[0], hover_ref[1], hover_ref[2] + 1.0];
+    let (lx, l3, nl) = hover_error(&truth, Body::Load, load_ref, t0, t1);
+    // EKF2's estimate against the truth over the same window.
+    let lpos = h.local_position();
+    let veh: Vec<&(f64, Body, [f64; 3])> = truth
+        .iter()
+        .filter(|s| s.1 == Body::Vehicle && s.0 >= t0 && s.0 <= t1)
+        .collect();
+    let ekf_err: Vec<f64> = lpos
+        .iter()
+        .filter(|l| l.0 >= t0 && l.0 <= t1)
+        .filter_map(|l| {
+            let k = veh
+                .partition_point(|s| s.0 < l.0)
+                .min(veh.len().checked_sub(1)?);
+            let v = veh[k].2;
+            Some(((0..3).map(|i| (l.1[i] - v[i]).powi(2)).sum::<f64>()).sqrt())
+        })
+        .collect();
+    let ekf_mean = ekf_err.iter().sum::<f64>() / ekf_err.len().max(1) as f64;
+    eprintln!(
+        "hover on PX4's own estimate (vision only, mocap forwarded; truth, 12 s): mean |x - x*| \
+         vehicle {:.1} mm, load {:.1} mm; mean 3D distance vehicle {:.1} mm, load {:.1} mm \
+         ({nv} / {nl} samples); EKF2 from the truth: mean {:.1} mm over {} estimates",
+        vx * 1e3,
+        lx * 1e3,
+        v3 * 1e3,
+        l3 * 1e3,
+        ekf_mean * 1e3,
+        ekf_err.len()
+    );
+    // Flown on PX4's pose (LOCAL_POSITION_NED at about 30 Hz of PX4's time), not on the
+    // 100 Hz mocap: fly's count of vehicle samples accepted against the span it flew.
+    let accepted: f64 = f
+        .stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("vehicle samples: "))
+        .and_then(|l| l.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no vehicle sample count: {}", f.stdout));
+    let span = f.ticks.last().map_or(0.0, |t| t.0) - f.ticks.first().map_or(0.0, |t| t.0);
+    eprintln!(
+        "{accepted} vehicle samples accepted over {span:.1} s ({:.1} Hz)",
+        accepted / span
+    );
+    assert!(accepted / span < 60.0, "{accepted} over {span} s");
+    assert!(nv > 1000 && nl > 1000, "{nv} {nl}");
+    assert!(ekf_err.len() > 100, "{} EKF2 estimates", ekf_err.len());
+    assert!(vx <= 0.010, "vehicle {vx} m");
+    h.wait_disarmed(Duration::from_secs(30));
 }
 
 #[test]
