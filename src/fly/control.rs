@@ -97,6 +97,8 @@ pub(super) struct SharedView {
     /// The newest vehicle sample handed to the estimator: (arrival, stamp on fly's
     /// clock) [s].
     pub(super) newest_vehicle: Option<(f64, f64)>,
+    /// The autopilot's vehicle position from the mocap's [m] ([`super::agreement`]).
+    pub(super) estimate_offset_m: Option<f64>,
 }
 
 /// Ticks of a planned flight: the trajectory (`duration_s`, at most an hour) plus a minute
@@ -337,6 +339,7 @@ pub(super) fn control_loop(
             estimate_fault: est.and_then(|e| e.fault),
             fallback: last_fallback,
             session: view.session,
+            estimate_offset_m: view.estimate_offset_m,
         };
         let step = seq.step(&obs, trajectory.as_ref());
         if out.phases.last().map(|x| x.1) != Some(step.phase) {

@@ -59,6 +59,7 @@
 //! ([`rejects`]); every refusal is counted by reason in [`run::FlyReport::rejected`] and
 //! logged at a rate limit.
 
+pub mod agreement;
 pub mod clock;
 pub mod config;
 pub mod control;

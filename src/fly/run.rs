@@ -303,6 +303,11 @@ async fn run_boxed(
     let mut awaiting: Option<(i64, f64)> = None;
     let mut answered: Option<i64> = None;
     let mut last_reply: Option<(crate::link::MavHeader, MavMessage)> = None;
+    // vehicle_source = "autopilot" with the load from mocap: the autopilot's and the mocap's
+    // vehicle positions, which must share one frame.
+    let from_autopilot = fly.vehicle_source == super::config::VehicleSource::Autopilot
+        && settings.estimator.load_source == crate::estimator::LoadSource::Mocap;
+    let mut agreement = super::agreement::Agreement::default();
     let mut batch: Vec<(bool, Received)> = Vec::new();
     let mut stall_warned = false;
     // After the hand-over (`--forward-mocap`): the forwarding that goes on, and its end.
@@ -506,6 +511,21 @@ async fn run_boxed(
             }
             match intake.take(t, sysid, &inbound, session.target().map(|x| x.system)) {
                 Ok(Some(taken)) => {
+                    match &taken {
+                        Taken::Vehicle(v) if from_autopilot => {
+                            agreement.autopilot(v.t_arrival, v.position)
+                        }
+                        Taken::MocapOnly(m) => {
+                            let d = agreement.mocap(m.t_arrival, m.position);
+                            if let Ok(mut s) = shared.view.lock() {
+                                s.estimate_offset_m = d;
+                            }
+                            if let Some(w) = agreement.warning(t) {
+                                tracing::warn!("{w}");
+                            }
+                        }
+                        _ => {}
+                    }
                     let newest = match (&taken, estimator.lock()) {
                         (Taken::Vehicle(v), Ok(mut e)) => {
                             matches!(e.push_vehicle(v), Intake::Accepted | Intake::Initialised)

@@ -306,6 +306,10 @@ pub struct Observation {
     pub fallback: bool,
     /// The session.
     pub session: SessionView,
+    /// With `vehicle_source = "autopilot"` and the vehicle's mocap also received: the
+    /// distance between the two vehicle positions [m] ([`super::agreement`]); `None`
+    /// otherwise. fly does not engage while it exceeds [`super::agreement::AGREEMENT_M`].
+    pub estimate_offset_m: Option<f64>,
 }
 
 /// One tick's output.
@@ -667,7 +671,7 @@ impl Sequencer {
         let seg_done = t >= self.segment.end_time();
         match self.phase {
             Phase::WaitState => {
-                if fresh {
+                if fresh && super::agreement::agrees(o.estimate_offset_m) {
                     self.airborne_at_engage = -pos.z > self.cfg.airborne_height_m;
                     self.engage_hold = None;
                     self.enter(

@@ -97,6 +97,7 @@ fn fly_with(
             estimate_fault: None,
             fallback: false,
             session: session(active, handed),
+            estimate_offset_m: None,
         };
         tweak(t, &mut o);
         let mut request = None;
@@ -632,6 +633,37 @@ fn end_of_track_comes_to_rest_along_the_path_before_the_return() {
     assert!(f.phases.contains(&Phase::Lower), "{:?}", f.phases);
 }
 
+/// `vehicle_source = "autopilot"` with a tracked load: fly does not engage while the
+/// autopilot's vehicle position is more than 0.1 m from the mocap's (on PX4 SIH on vision,
+/// EKF2 was 4.04 m off when PX4 first allowed arming), and engages once they agree.
+#[test]
+fn no_engage_while_the_autopilots_estimate_and_the_mocap_disagree() {
+    use slung::fly::agreement::AGREEMENT_M;
+    let p = Params::default();
+    let traj = Hover::default();
+    let mut seq = Sequencer::new(FlyConfig::default(), p, Limits::default(), &traj, 10.0);
+    let (x, load) = kinematic(&p, Vector3::new(0.0, 0.0, -1.5), None);
+    let obs = |t: f64, d: Option<f64>| Observation {
+        t,
+        x: Some(x),
+        load_position: Some(load),
+        vehicle_age_s: 0.0,
+        load_age_s: 0.0,
+        estimate_fault: None,
+        fallback: false,
+        session: session(false, false),
+        estimate_offset_m: d,
+    };
+    for (k, d) in [4.04, 0.5, AGREEMENT_M + 0.01].into_iter().enumerate() {
+        let s = seq.step(&obs(k as f64 * 0.0125, Some(d)), &traj);
+        assert_eq!(s.phase, Phase::WaitState, "{d} m apart");
+        assert_eq!(s.request, None);
+    }
+    let s = seq.step(&obs(0.05, Some(AGREEMENT_M - 0.01)), &traj);
+    assert_eq!(s.phase, Phase::Engage);
+    assert_eq!(s.request, Some(Request::Engage));
+}
+
 #[test]
 fn shutdown_hands_over_to_the_configured_mode() {
     let p = Params::default();
@@ -653,6 +685,7 @@ fn shutdown_hands_over_to_the_configured_mode() {
         estimate_fault: None,
         fallback: false,
         session: session(false, false),
+        estimate_offset_m: None,
     };
     seq.step(&o, &traj);
     assert_eq!(seq.phase(), Phase::Engage);
@@ -911,6 +944,7 @@ fn airborne_while_engaging_never_idles_even_when_the_load_touches_down() {
             estimate_fault: None,
             fallback: false,
             session: session(t > 3.0, false),
+            estimate_offset_m: None,
         };
         let s = seq.step(&o, &traj);
         if s.phase == Phase::Engage {

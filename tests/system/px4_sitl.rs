@@ -320,11 +320,14 @@ fn slung_flies_the_real_px4_firmware() {
 /// the height from vision, set at boot, with an EKF origin). The full sequence with a 15 s
 /// hover, measured against SIH's truth.
 ///
-/// Ignored: not yet flown through. Its first run here (PX4 at 2×) armed 10 s after boot,
-/// with EKF2's position still (-1.89, -3.57, 0.01) m against the forwarded (0, 0, 0) (EKF2
-/// converges on a vision pose over about 10 s), and slung's geofence failed safe at take-off
-/// (hold, land, disarmed). fly does not yet wait for the autopilot's estimate to agree with
-/// the mocap before it engages.
+/// Ignored: it flies, but not within the bound. Its first run here (PX4 at 2×) armed 10 s
+/// after boot with EKF2's position still (-1.89, -3.57, 0.01) m against the forwarded
+/// (0, 0, 0), and slung's geofence failed safe at take-off; so fly now waits until the two
+/// agree within 0.1 m ([`slung::fly::agreement`]). Then (one run): it waited 14 s (488 m,
+/// 3.55 m, 48.9 m, then 0.10 m apart as EKF2 converged), flew the full sequence with no
+/// failsafe, on PX4's pose at 30.6 Hz, but the 15 s hover was 128.5 mm (vehicle) and 313.2
+/// mm (load) in truth, with EKF2 73 mm from SIH's truth on average: on vision alone EKF2 on
+/// SIH is not a 10 mm estimate, and fly flies where EKF2 says the vehicle is.
 #[test]
 #[ignore]
 fn slung_hovers_on_px4s_own_estimate_of_the_forwarded_mocap() {
