@@ -49,7 +49,8 @@ impl Agreement {
         self.offset_m
     }
 
-    /// A warning at `t` [s] while they disagree, at most every [`WARN_EVERY_S`].
+    /// A warning at `t` [s] while they disagree, at most every [`WARN_EVERY_S`] (the I/O
+    /// loop logs it only until the session first becomes active: it is about engaging).
     pub fn warning(&mut self, t: f64) -> Option<String> {
         let d = self.offset_m.filter(|d| !agrees(Some(*d)))?;
         if self.warned_at.is_some_and(|w| t - w < WARN_EVERY_S) {

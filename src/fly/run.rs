@@ -308,6 +308,8 @@ async fn run_boxed(
     let from_autopilot = fly.vehicle_source == super::config::VehicleSource::Autopilot
         && settings.estimator.load_source == crate::estimator::LoadSource::Mocap;
     let mut agreement = super::agreement::Agreement::default();
+    // Whether the session was ever active: the agreement's warning is about engaging.
+    let mut was_active = false;
     let mut batch: Vec<(bool, Received)> = Vec::new();
     let mut stall_warned = false;
     // After the hand-over (`--forward-mocap`): the forwarding that goes on, and its end.
@@ -520,7 +522,8 @@ async fn run_boxed(
                             if let Ok(mut s) = shared.view.lock() {
                                 s.estimate_offset_m = d;
                             }
-                            if let Some(w) = agreement.warning(t) {
+                            was_active |= session.is_active();
+                            if let Some(w) = agreement.warning(t).filter(|_| !was_active) {
                                 tracing::warn!("{w}");
                             }
                         }
