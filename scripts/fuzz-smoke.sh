@@ -22,6 +22,8 @@
 #   FUZZ_REPLAY_TIMEOUT  the same for the replay target (default 5)
 #   FUZZ_TARGET_DIR build directory (default fuzz/target, fuzz/target-stable for stable)
 #   FUZZ_CORPUS     corpus root, one folder per target (default fuzz/corpus)
+#   FUZZ_JOBS       how many targets run at a time (default 1; `.ci/run` sets 2, one per
+#                   core)
 #   FUZZ_PHASE      all (default): build, then run; build: only build the targets; run:
 #                   only run them (building what is missing first). `.ci/run` builds in
 #                   the background while the tests run, then runs
@@ -34,6 +36,13 @@ timeout_s="${FUZZ_TIMEOUT:-10}"
 toolchain="${FUZZ_TOOLCHAIN:-auto}"
 corpus="${FUZZ_CORPUS:-fuzz/corpus}"
 phase="${FUZZ_PHASE:-all}"
+jobs="${FUZZ_JOBS:-1}"
+case "$jobs" in
+'' | *[!0-9]* | 0)
+    echo "fuzz-smoke: FUZZ_JOBS must be a whole number of at least 1, not '$jobs'" >&2
+    exit 2
+    ;;
+esac
 case "$phase" in
 all | build | run) ;;
 *)
@@ -107,8 +116,9 @@ else
     mapfile -t targets < <("${cargo[@]}" list)
 fi
 
-failed=()
-for t in "${targets[@]}"; do
+# One target: its libFuzzer run, its log, and a status file that says whether it passed.
+run_target() {
+    local t=$1 log dirs extra t_timeout
     mkdir -p "$corpus/$t" "fuzz/artifacts/$t"
     dirs=("$corpus/$t")
     [ -d "fuzz/seeds/$t" ] && dirs+=("fuzz/seeds/$t")
@@ -124,10 +134,26 @@ for t in "${targets[@]}"; do
         ;;
     esac
     log="fuzz/artifacts/$t/smoke.log"
-    echo "fuzz-smoke: $t for ${seconds} s"
+    rm -f "fuzz/artifacts/$t/smoke.ok"
     if "${cargo[@]}" run "${flags[@]}" "$t" "${dirs[@]}" -- \
         -max_total_time="$seconds" -timeout="$t_timeout" -rss_limit_mb=2048 \
         -print_final_stats=1 "${extra[@]}" >"$log" 2>&1; then
+        touch "fuzz/artifacts/$t/smoke.ok"
+    fi
+}
+
+# FUZZ_JOBS targets at a time (each is one libFuzzer process, one core); the results are
+# printed in the targets' order once all have run.
+for t in "${targets[@]}"; do
+    echo "fuzz-smoke: $t for ${seconds} s"
+    run_target "$t" &
+    while [ "$(jobs -rp | wc -l)" -ge "$jobs" ]; do wait -n || true; done
+done
+wait
+failed=()
+for t in "${targets[@]}"; do
+    log="fuzz/artifacts/$t/smoke.log"
+    if [ -f "fuzz/artifacts/$t/smoke.ok" ]; then
         # The last status line: executions, coverage, features, corpus.
         grep -E '^#[0-9]+' "$log" | tail -n 1 | sed "s/^/fuzz-smoke: $t: /"
     else

@@ -12,6 +12,7 @@
 // runs without AddressSanitizer (scripts/fuzz-smoke.sh, FUZZ_SANITIZER).
 #![forbid(unsafe_code)]
 
+#[cfg(feature = "cli")]
 pub mod cli;
 pub mod config;
 pub mod demo;

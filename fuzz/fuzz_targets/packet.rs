@@ -202,7 +202,10 @@ fn check_inbound(inb: &Inbound) {
         Inbound::GlobalOrigin(o) => {
             finite_within(o.lat_deg, 90.0);
             finite_within(o.lon_deg, 180.0);
-            o.home_ned.iter().flatten().for_each(|&v| finite_within(v, P));
+            o.home_ned
+                .iter()
+                .flatten()
+                .for_each(|&v| finite_within(v, P));
         }
         Inbound::ParamValue(p) => {
             assert!(!p.name.is_empty() && p.name.len() <= 16);

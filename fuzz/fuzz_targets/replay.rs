@@ -19,9 +19,9 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use slung::cli::build_controller_untimed;
 use slung::config::Config;
 use slung::link::tlog::TlogReader;
+use slung::mpc::build::{controller, SolveTime};
 use slung::mpc::ControllerKind;
 use slung::replay::{self, Alignment, Parallel, ReplayOptions};
 
@@ -33,7 +33,17 @@ fuzz_target!(|data: &[u8]| {
     let cfg = Config::default();
     let (records, counts) = TlogReader::from_bytes(file.to_vec()).read_all();
     let n = records.len();
-    let build = |k| build_controller_untimed(&cfg, k, "riccati").expect("default controller");
+    let build = |k| {
+        controller(
+            &cfg.model,
+            &cfg.limits,
+            &cfg.controller,
+            k,
+            "riccati",
+            SolveTime::Unlimited,
+        )
+        .expect("default controller")
+    };
     let worker_cfg = cfg.clone();
     let r = replay::replay(
         &records,
@@ -48,9 +58,8 @@ fuzz_target!(|data: &[u8]| {
                 ControllerKind::Lqr
             }),
             lqr: build(ControllerKind::Lqr),
-            trajectory: (opts & 2 != 0).then(|| {
-                Box::new(slung::mpc::Hover::default()) as Box<dyn slung::mpc::Reference>
-            }),
+            trajectory: (opts & 2 != 0)
+                .then(|| Box::new(slung::mpc::Hover::default()) as Box<dyn slung::mpc::Reference>),
             alignment: if opts & 4 != 0 {
                 Alignment::Given(t0 as f64 * 0.5 - 10.0)
             } else {
@@ -60,18 +69,35 @@ fuzz_target!(|data: &[u8]| {
             parallel: (opts & 16 != 0).then(|| Parallel {
                 jobs: 2,
                 build: Box::new(move || {
-                    let b = |k| build_controller_untimed(&worker_cfg, k, "riccati").unwrap();
+                    let b = |k| {
+                        controller(
+                            &worker_cfg.model,
+                            &worker_cfg.limits,
+                            &worker_cfg.controller,
+                            k,
+                            "riccati",
+                            SolveTime::Unlimited,
+                        )
+                        .unwrap()
+                    };
                     (b(ControllerKind::Lqr), b(ControllerKind::Lqr))
                 }),
             }),
         },
     );
-    assert!(r.ticks.len() <= 81 * n + 1, "{} ticks from {n} records", r.ticks.len());
+    assert!(
+        r.ticks.len() <= 81 * n + 1,
+        "{} ticks from {n} records",
+        r.ticks.len()
+    );
     assert!(r.ticks.iter().all(|k| k.t.is_finite()));
     assert!(r.rejected_stamps.total() <= n as u64);
     let text = r.to_json().to_string();
     let back: serde_json::Value = serde_json::from_str(&text).expect("the report is JSON");
-    assert_eq!(back["tlog"]["rejected_stamps"]["zero"], r.rejected_stamps.zero);
+    assert_eq!(
+        back["tlog"]["rejected_stamps"]["zero"],
+        r.rejected_stamps.zero
+    );
 
     // The writers on about one input in 16 (the figures' raster encoding, a fixed cost
     // of ~2 s under the sanitizer whatever the input, would otherwise be most of the run).

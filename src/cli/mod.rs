@@ -81,42 +81,34 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> CliError + '_ {
     }
 }
 
-/// Build the controller named on the command line.
+impl From<mpc::build::BuildError> for CliError {
+    fn from(e: mpc::build::BuildError) -> Self {
+        match e {
+            mpc::build::BuildError::UnknownSolver(name) => CliError::Usage(format!(
+                "--solver {name}: unknown QP solver; available: {}",
+                SOLVERS.join(", ")
+            )),
+            mpc::build::BuildError::Setup(why) => CliError::Controller(why),
+        }
+    }
+}
+
+/// Build the controller named on the command line ([`mpc::build::controller`], with the
+/// solver's wall-clock limit).
 pub fn build_controller(
     cfg: &Config,
     kind: ControllerKind,
     solver: &str,
 ) -> Result<Box<dyn Controller>, CliError> {
-    match kind {
-        ControllerKind::Lqr => {
-            let lqr = mpc::Lqr::new(
-                &cfg.model,
-                &cfg.limits,
-                &cfg.controller.q_x,
-                &cfg.controller.q_u,
-            )
-            .map_err(|e| CliError::Controller(e.to_string()))?;
-            Ok(Box::new(mpc::LqrController::new(lqr, cfg.limits)))
-        }
-        ControllerKind::Mpc => {
-            let lqr = mpc::Lqr::new(
-                &cfg.model,
-                &cfg.limits,
-                &cfg.controller.q_x,
-                &cfg.controller.q_u,
-            )
-            .map_err(|e| CliError::Controller(e.to_string()))?;
-            let problem = mpc::config::mpc_problem(&cfg.model, &cfg.limits, &cfg.controller);
-            let backend = build_solver(&problem, solver)?;
-            Ok(Box::new(mpc::MpcController::new(
-                problem,
-                backend,
-                lqr,
-                cfg.limits,
-                cfg.controller.fallback_plan_s,
-            )))
-        }
-    }
+    let time = mpc::build::SolveTime::Limited;
+    Ok(mpc::build::controller(
+        &cfg.model,
+        &cfg.limits,
+        &cfg.controller,
+        kind,
+        solver,
+        time,
+    )?)
 }
 
 /// As [`build_controller`], without the solver's wall-clock limit: for `slung replay`,
@@ -126,47 +118,26 @@ pub fn build_controller_untimed(
     kind: ControllerKind,
     solver: &str,
 ) -> Result<Box<dyn Controller>, CliError> {
-    if kind == ControllerKind::Lqr {
-        return build_controller(cfg, kind, solver);
-    }
-    let lqr = mpc::Lqr::new(
+    let time = mpc::build::SolveTime::Unlimited;
+    Ok(mpc::build::controller(
         &cfg.model,
         &cfg.limits,
-        &cfg.controller.q_x,
-        &cfg.controller.q_u,
-    )
-    .map_err(|e| CliError::Controller(e.to_string()))?;
-    let mut problem = mpc::config::mpc_problem(&cfg.model, &cfg.limits, &cfg.controller);
-    problem.time_limit_s = f64::INFINITY;
-    let backend = build_solver(&problem, solver)?;
-    Ok(Box::new(mpc::MpcController::new(
-        problem,
-        backend,
-        lqr,
-        cfg.limits,
-        cfg.controller.fallback_plan_s,
-    )))
+        &cfg.controller,
+        kind,
+        solver,
+        time,
+    )?)
 }
 
 /// The QP backends `--solver` accepts.
-pub const SOLVERS: [&str; 2] = ["clarabel", "riccati"];
+pub use mpc::build::SOLVERS;
 
 /// Build the QP backend named by `--solver`.
 pub fn build_solver(
     problem: &mpc::MpcProblem,
     name: &str,
 ) -> Result<Box<dyn mpc::QpSolver>, CliError> {
-    match name {
-        "clarabel" => Ok(Box::new(
-            mpc::clarabel_qp::ClarabelQp::new(problem)
-                .map_err(|e| CliError::Controller(e.to_string()))?,
-        )),
-        "riccati" => Ok(Box::new(mpc::riccati::RiccatiQp::new(problem))),
-        other => Err(CliError::Usage(format!(
-            "--solver {other}: unknown QP solver; available: {}",
-            SOLVERS.join(", ")
-        ))),
-    }
+    Ok(mpc::build::solver(problem, name)?)
 }
 
 /// Parse `--state`: 13 comma-separated finite numbers.

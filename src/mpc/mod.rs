@@ -4,6 +4,7 @@
 //! Units are SI. Frames: NED inertial (z down, height = −z), FRD body rates.
 
 pub mod ahead;
+pub mod build;
 pub mod clarabel_qp;
 pub mod config;
 pub mod controller;

@@ -17,7 +17,8 @@ use metrics::{Metrics, RunInfo, Tick};
 use std::time::Instant;
 
 /// What the controller is fed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Sensors {
     /// The true plant state, without noise or delay (the paper's section 4).
