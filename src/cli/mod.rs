@@ -100,15 +100,7 @@ pub fn build_controller(
     kind: ControllerKind,
     solver: &str,
 ) -> Result<Box<dyn Controller>, CliError> {
-    let time = mpc::build::SolveTime::Limited;
-    Ok(mpc::build::controller(
-        &cfg.model,
-        &cfg.limits,
-        &cfg.controller,
-        kind,
-        solver,
-        time,
-    )?)
+    build_from(cfg, kind, solver, mpc::build::SolveTime::Limited)
 }
 
 /// As [`build_controller`], without the solver's wall-clock limit: for `slung replay`,
@@ -118,14 +110,18 @@ pub fn build_controller_untimed(
     kind: ControllerKind,
     solver: &str,
 ) -> Result<Box<dyn Controller>, CliError> {
-    let time = mpc::build::SolveTime::Unlimited;
+    build_from(cfg, kind, solver, mpc::build::SolveTime::Unlimited)
+}
+
+fn build_from(
+    cfg: &Config,
+    kind: ControllerKind,
+    solver: &str,
+    time: mpc::build::SolveTime,
+) -> Result<Box<dyn Controller>, CliError> {
+    let (model, limits, weights) = (&cfg.model, &cfg.limits, &cfg.controller);
     Ok(mpc::build::controller(
-        &cfg.model,
-        &cfg.limits,
-        &cfg.controller,
-        kind,
-        solver,
-        time,
+        model, limits, weights, kind, solver, time,
     )?)
 }
 

@@ -65,6 +65,18 @@ fn speed() -> f64 {
 const PX4_TOML: &str = "[model]\nm_f = 0.95\nm_l = 0.05\ncable_length = 1.0\n\n\
                         [fly.thrust]\ncurve = \"linear\"\nmax_thrust_n = 20.0\n";
 
+/// Write `dir/name`: [`PX4_TOML`] with `fly_lines` in its `[fly]` table, and the vehicle's
+/// clock when PX4 runs faster than real time.
+fn write_config(dir: &Path, name: &str, fly_lines: &str) {
+    let clock = if speed() == 1.0 {
+        ""
+    } else {
+        "clock = \"vehicle\"\n"
+    };
+    let text = format!("[fly]\n{clock}{fly_lines}\n{PX4_TOML}");
+    std::fs::write(dir.join(name), text).unwrap();
+}
+
 /// The harness process (PX4's parent); stopped on drop.
 struct Harness {
     child: Child,
@@ -202,6 +214,15 @@ impl Harness {
 impl Drop for Harness {
     fn drop(&mut self) {
         stop_harness(&mut self.child);
+        // SLUNG_TEST_KEEP=DIR keeps the harness's log (truth, EKF2's position, heartbeats)
+        // beside the flights' tlogs, as px4-<instance>.jsonl.
+        if let Some(keep) = std::env::var_os("SLUNG_TEST_KEEP") {
+            let to = Path::new(&keep).join(format!("px4-{}.jsonl", self.sysid - 1));
+            let _ = std::fs::create_dir_all(&keep);
+            if std::fs::copy(&self.log, &to).is_ok() {
+                eprintln!("px4 harness: kept {}", to.display());
+            }
+        }
     }
 }
 
@@ -220,12 +241,7 @@ fn setup_with(
     let fw = firmware()?;
     let py = common::python_with("import pymavlink", "pymavlink")?;
     let dir = tempfile::tempdir().unwrap();
-    let clock = if speed() == 1.0 {
-        ""
-    } else {
-        "[fly]\nclock = \"vehicle\"\n\n"
-    };
-    std::fs::write(dir.path().join("px4.toml"), format!("{clock}{PX4_TOML}")).unwrap();
+    write_config(dir.path(), "px4.toml", "");
     let mocap = free_udp_port();
     let h = Harness::start(&py, &fw, dir.path(), instance, mocap, params, offset);
     Some((dir, h, mocap))
@@ -336,16 +352,11 @@ fn slung_hovers_on_px4s_own_estimate_of_the_forwarded_mocap() {
     let Some((dir, h, mocap)) = setup(INSTANCE, &["EKF2_GPS_CTRL=0", "EKF2_HGT_REF=3"]) else {
         return;
     };
-    let clock = if speed() == 1.0 {
-        ""
-    } else {
-        "clock = \"vehicle\"\n"
-    };
-    std::fs::write(
-        dir.path().join("autopilot.toml"),
-        format!("[fly]\n{clock}vehicle_source = \"autopilot\"\n\n{PX4_TOML}"),
-    )
-    .unwrap();
+    write_config(
+        dir.path(),
+        "autopilot.toml",
+        "vehicle_source = \"autopilot\"\n",
+    );
     let f = fly(
         dir.path(),
         "autopilot",
@@ -633,16 +644,11 @@ fn ctrl_c_holds_on_px4_on_the_forwarded_mocap() {
     let Some((dir, h, mocap)) = setup(INSTANCE, &["EKF2_GPS_CTRL=0", "EKF2_HGT_REF=3"]) else {
         return;
     };
-    let clock = if speed() == 1.0 {
-        ""
-    } else {
-        "clock = \"vehicle\"\n"
-    };
-    std::fs::write(
-        dir.path().join("forward.toml"),
-        format!("[fly]\n{clock}forward_after_handover_s = 12.0\n\n{PX4_TOML}"),
-    )
-    .unwrap();
+    write_config(
+        dir.path(),
+        "forward.toml",
+        "forward_after_handover_s = 12.0\n",
+    );
     let f = fly(
         dir.path(),
         "ctrl_c",
