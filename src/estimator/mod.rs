@@ -120,7 +120,14 @@ pub struct Estimator {
     load_implausible_m: f64,
     /// The take-off's lift-off watch (untracked load): see [`observe`].
     liftoff: observe::LiftoffWatch,
+    /// The vehicle's newest mocap position while its estimate comes from elsewhere (the
+    /// autopilot): time [s], NED [m] ([`Self::note_vehicle_mocap`]).
+    vehicle_mocap: Option<(f64, [f64; 3])>,
 }
+
+/// A load sample and a vehicle mocap pose stamped this close together are of one mocap
+/// frame [s].
+pub const SAME_FRAME_S: f64 = 0.002;
 
 /// Standard deviation of the vehicle's and the load's velocity when the observer starts [m/s].
 const OBSERVER_INIT_VEL_SIGMA: f64 = 0.1;
@@ -151,6 +158,7 @@ impl Estimator {
             load_plausible_at: f64::NEG_INFINITY,
             load_implausible_m: f64::NAN,
             liftoff: observe::LiftoffWatch::default(),
+            vehicle_mocap: None,
         })
     }
 
@@ -179,6 +187,7 @@ impl Estimator {
             load_plausible_at: f64::NEG_INFINITY,
             load_implausible_m: f64::NAN,
             liftoff: observe::LiftoffWatch::default(),
+            vehicle_mocap: None,
         };
     }
 
@@ -282,6 +291,22 @@ impl Estimator {
         verdict
     }
 
+    /// Note the vehicle's own mocap pose while the vehicle's estimate comes from elsewhere
+    /// (`vehicle_source = "autopilot"`; not an intake, and not fused). A load sample of the
+    /// same mocap frame (stamped within [`SAME_FRAME_S`]) is then taken relative to it and
+    /// placed on the vehicle's tracked position: the load's offset from the vehicle, which
+    /// the cable check and the swing estimate rest on, comes from one sensor, not from the
+    /// difference of the mocap's load and the autopilot's vehicle (whose estimate wanders
+    /// by centimetres about the mocap's).
+    pub fn note_vehicle_mocap(&mut self, s: &VehicleSample) {
+        let pos = [s.position.x, s.position.y, s.position.z];
+        if pos.iter().all(|c| c.is_finite()) {
+            if let Ok(t) = self.sample_time(s.t_stamp, s.t_arrival) {
+                self.vehicle_mocap = Some((t, pos));
+            }
+        }
+    }
+
     /// Feed one load sample.
     pub fn push_load(&mut self, s: &LoadSample) -> Intake {
         self.intakes += 1;
@@ -311,6 +336,13 @@ impl Estimator {
             && (t - self.vehicle.last_accepted).abs() <= self.cfg.coast_after)
             .then(|| self.vehicle.at(t).map(|p| p.pos))
             .flatten();
+        // Of the vehicle's own mocap frame: relative to the vehicle's mocap pose.
+        let pos = match (vehicle, self.vehicle_mocap) {
+            (Some(v), Some((tm, m))) if (t - tm).abs() <= SAME_FRAME_S => {
+                [0, 1, 2].map(|i| v[i] + pos[i] - m[i])
+            }
+            _ => pos,
+        };
         let l = self.params.cable_length;
         let verdict = self.load.intake(
             &self.load_cfg,

@@ -173,7 +173,9 @@ impl std::fmt::Display for EstimateFault {
                 seconds,
             } => write!(
                 f,
-                "the load's track rejected {rejected} of its last {samples} samples at the                  Mahalanobis gate in {seconds:.1} s: it no longer follows the load                  ([estimator] position_sigma, gate_chi2, gate_floor)"
+                "the load's track rejected {rejected} of its last {samples} samples at the \
+                 Mahalanobis gate in {seconds:.1} s: it no longer follows the load \
+                 ([estimator] position_sigma, gate_chi2, gate_floor)"
             ),
         }
     }

@@ -46,8 +46,10 @@ pub enum Taken {
     /// Body rates measured by the autopilot (FRD) [rad/s], at the arrival time [s].
     Rates(f64, Vector3<f64>),
     /// The vehicle's mocap pose (NED, FRD→NED) while its estimate comes from the autopilot
-    /// (`vehicle_source = "autopilot"`): not for the estimator, only for `--forward-mocap`,
-    /// so that the autopilot's EKF fuses it and its estimate shares the mocap's frame.
+    /// (`vehicle_source = "autopilot"`): not fused; the estimator places the load samples
+    /// of the same mocap frame relative to it ([`Estimator::note_vehicle_mocap`]), and
+    /// `--forward-mocap` sends it so that the autopilot's EKF fuses it and its estimate
+    /// shares the mocap's frame.
     MocapOnly(VehicleSample),
 }
 
@@ -64,7 +66,7 @@ impl Taken {
             Taken::Rates(t, w) => {
                 est.note_attitude_rates(*t, *w);
             }
-            Taken::MocapOnly(_) => {}
+            Taken::MocapOnly(v) => est.note_vehicle_mocap(v),
         }
     }
 }

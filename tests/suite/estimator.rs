@@ -777,6 +777,63 @@ fn cable_check_accepts_a_resting_load_and_rejects_an_impossible_one() {
     }
 }
 
+/// `vehicle_source = "autopilot"` with the load from mocap: the vehicle's estimate is the
+/// autopilot's (here 0.5 m off the mocap's, as an EKF that has not converged), the load's
+/// sample is the mocap's. With the vehicle's own mocap pose noted, a load sample of the
+/// same mocap frame is placed by its offset from that pose: the cable check passes and the
+/// load hangs straight below the autopilot's vehicle, as it does in the mocap. Without the
+/// note, or with the vehicle's pose from another frame (5 ms apart), the difference of the
+/// two sources is 1.118 m for a 1 m cable, and the cable check rejects the load (what
+/// fly's counters showed on PX4's EKF2: 858–1016 cable rejections in a flight).
+#[test]
+fn on_the_autopilots_vehicle_the_load_is_placed_by_its_offset_from_the_vehicles_mocap() {
+    let p = Params::default();
+    assert_eq!(p.cable_length, 1.0);
+    let run = |note: Option<f64>| {
+        let mut est = Estimator::new(EstimatorConfig::default(), p).unwrap();
+        let mut last = None;
+        for k in 0..200 {
+            let t = k as f64 / 100.0;
+            let vehicle = |x: f64, t: f64| VehicleSample {
+                t_stamp: Some(t),
+                t_arrival: t + 0.01,
+                position: Vector3::new(x, 0.0, -1.5),
+                quaternion: [1.0, 0.0, 0.0, 0.0],
+            };
+            // The autopilot's pose at about 33 Hz, 0.5 m north of the mocap's.
+            if k % 3 == 0 {
+                est.push_vehicle(&vehicle(0.5, t));
+            }
+            if let Some(shift) = note {
+                est.note_vehicle_mocap(&vehicle(0.0, t + shift));
+            }
+            let load = LoadSample {
+                t_stamp: Some(t),
+                t_arrival: t + 0.01,
+                position: Vector3::new(0.0, 0.0, -0.5),
+            };
+            est.push_load(&load);
+            last = est.estimate(t + 0.01, t + 0.01);
+        }
+        assert_eq!(est.stats().vehicle.rejected_gate, 0);
+        (est.stats().load, last)
+    };
+    let (stats, e) = run(Some(0.0));
+    assert_eq!(stats.rejected_cable, 0, "{stats:?}");
+    let x = e.expect("an estimate").x;
+    let (dx, dy) = (x[idx::XL] - x[idx::X], x[idx::YL] - x[idx::Y]);
+    assert!(
+        dx.abs() < 0.005 && dy.abs() < 0.005,
+        "load offset {dx} {dy}"
+    );
+    assert!((x[idx::X] - 0.5).abs() < 0.005, "vehicle x {}", x[idx::X]);
+    for note in [None, Some(0.005)] {
+        let (stats, _) = run(note);
+        // Most of the 200 (175 here; the track re-initialises from the others).
+        assert!(stats.rejected_cable >= 150, "{note:?}: {stats:?}");
+    }
+}
+
 #[test]
 fn unstamped_samples_are_dated_by_arrival_minus_the_configured_delay() {
     let cfg = EstimatorConfig {
@@ -1314,7 +1371,9 @@ fn a_load_track_that_keeps_rejecting_its_samples_is_reported_lost() {
     let text = f.to_string();
     assert!(
         text.starts_with("the load's track rejected")
-            && text.contains("no longer follows the load"),
+            && text.contains("at the Mahalanobis gate in")
+            && text.contains("no longer follows the load (")
+            && !text.contains("  "),
         "{text}"
     );
 }

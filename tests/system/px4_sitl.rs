@@ -343,7 +343,9 @@ fn slung_flies_the_real_px4_firmware() {
 /// 3.55 m, 48.9 m, then 0.10 m apart as EKF2 converged), flew the full sequence with no
 /// failsafe, on PX4's pose at 30.6 Hz, but the 15 s hover was 128.5 mm (vehicle) and 313.2
 /// mm (load) in truth, with EKF2 73 mm from SIH's truth on average: on vision alone EKF2 on
-/// SIH is not a 10 mm estimate, and fly flies where EKF2 says the vehicle is.
+/// SIH is not a 10 mm estimate, and fly flies where EKF2 says the vehicle is. With the load
+/// placed by its offset from the vehicle's mocap (no more cable rejections): 122–242 mm in
+/// four runs, EKF2 61–103 mm off, the vehicle in a ±0.3 m limit cycle (README, PX4 section).
 #[test]
 #[ignore]
 fn slung_hovers_on_px4s_own_estimate_of_the_forwarded_mocap() {
