@@ -284,10 +284,17 @@ async fn mavsdk_arms_enters_offboard_and_flies_attitude_rates() {
         q0.cmd[1]
     );
     let t_pulse = q1.t - q0.t;
-    // 3 τ after the pulse (rate lag τ = 0.02 s), still in offboard (the script waits 0.1 s
-    // before offboard.stop(), after which Hold levels the vehicle).
-    let settled = at(&trace, q1.t + 3.0 * cfg.plant.rate_time_constant.max(0.01));
-    assert_eq!(settled.mode, FlightMode::Offboard);
+    // 3 τ after the pulse (rate lag τ = 0.02 s), or the last offboard sample before that:
+    // the script waits 0.1 s of its own wall time before offboard.stop(), after which Hold
+    // levels the vehicle, and on a loaded machine the pulse's last setpoints reached the
+    // plant late enough that Hold came 3 τ after them (ci-main61). Whatever of the lag is
+    // left at the pulse's end (q·τ = 0.007 rad at most) is within the bound below.
+    let t_settle = q1.t + 3.0 * cfg.plant.rate_time_constant.max(0.01);
+    let settled = *trace
+        .iter()
+        .rev()
+        .find(|s| s.t >= q1.t && s.t <= t_settle && s.mode == FlightMode::Offboard)
+        .expect("in offboard at the pulse's end");
     let dtheta = settled.state.euler.y - q0.state.euler.y;
     assert!(
         (dtheta - q_cmd * t_pulse).abs() < 0.01,
