@@ -22,7 +22,7 @@
 #   FUZZ_REPLAY_TIMEOUT  the same for the replay target (default 5)
 #   FUZZ_TARGET_DIR build directory (default fuzz/target, fuzz/target-stable for stable)
 #   FUZZ_CORPUS     corpus root, one folder per target (default fuzz/corpus)
-#   FUZZ_JOBS       how many targets run at a time (default 1; `.ci/run` sets 2, one per
+#   FUZZ_JOBS       how many targets run at a time (1 to 64, default 1; `.ci/run` sets 2, one per
 #                   core)
 #   FUZZ_PHASE      all (default): build, then run; build: only build the targets; run:
 #                   only run them (building what is missing first). `.ci/run` builds in
@@ -37,12 +37,19 @@ toolchain="${FUZZ_TOOLCHAIN:-auto}"
 corpus="${FUZZ_CORPUS:-fuzz/corpus}"
 phase="${FUZZ_PHASE:-all}"
 jobs="${FUZZ_JOBS:-1}"
+# Digits only, read in base 10 (00 is 0, refused; 08 is 8, not an octal error), and at most
+# 64: each job is a libFuzzer process of its own.
 case "$jobs" in
-'' | *[!0-9]* | 0)
-    echo "fuzz-smoke: FUZZ_JOBS must be a whole number of at least 1, not '$jobs'" >&2
-    exit 2
+'' | *[!0-9]*) jobs=bad ;;
+*)
+    jobs="${jobs#"${jobs%%[!0]*}"}" # without its leading zeros
+    [ "${#jobs}" -le 2 ] && jobs=$((10#${jobs:-0})) || jobs=bad
     ;;
 esac
+if [ "$jobs" = bad ] || [ "$jobs" -lt 1 ] || [ "$jobs" -gt 64 ]; then
+    echo "fuzz-smoke: FUZZ_JOBS must be a whole number from 1 to 64, not '${FUZZ_JOBS}'" >&2
+    exit 2
+fi
 case "$phase" in
 all | build | run) ;;
 *)

@@ -27,6 +27,22 @@ fn session(active: bool, handed_over: bool) -> SessionView {
     }
 }
 
+/// A tick's input at `t` [s] with the vehicle at `x` and the load at `load` (NED [m]),
+/// both measured just now, no fault and no fallback, in `session`.
+fn observation(t: f64, x: State, load: Vector3<f64>, session: SessionView) -> Observation {
+    Observation {
+        t,
+        x: Some(x),
+        load_position: Some(load),
+        vehicle_age_s: 0.0,
+        load_age_s: 0.0,
+        estimate_fault: None,
+        fallback: false,
+        session,
+        estimate_offset_m: None,
+    }
+}
+
 /// A vehicle that follows the reference exactly, its load hanging l below it, or resting on
 /// the ground (z = 0) when the vehicle is lower than l.
 fn kinematic(p: &Params, r: Vector3<f64>, load_xy: Option<[f64; 2]>) -> (State, Vector3<f64>) {
@@ -89,15 +105,9 @@ fn fly_with(
             load_rest = None;
         }
         let mut o = Observation {
-            t,
-            x: Some(x),
-            load_position: Some(load),
             vehicle_age_s: 0.005,
             load_age_s: 0.005,
-            estimate_fault: None,
-            fallback: false,
-            session: session(active, handed),
-            estimate_offset_m: None,
+            ..observation(t, x, load, session(active, handed))
         };
         tweak(t, &mut o);
         let mut request = None;
@@ -644,15 +654,8 @@ fn no_engage_while_the_autopilots_estimate_and_the_mocap_disagree() {
     let mut seq = Sequencer::new(FlyConfig::default(), p, Limits::default(), &traj, 10.0);
     let (x, load) = kinematic(&p, Vector3::new(0.0, 0.0, -1.5), None);
     let obs = |t: f64, d: Option<f64>| Observation {
-        t,
-        x: Some(x),
-        load_position: Some(load),
-        vehicle_age_s: 0.0,
-        load_age_s: 0.0,
-        estimate_fault: None,
-        fallback: false,
-        session: session(false, false),
         estimate_offset_m: d,
+        ..observation(t, x, load, session(false, false))
     };
     for (k, d) in [4.04, 0.5, AGREEMENT_M + 0.01].into_iter().enumerate() {
         let s = seq.step(&obs(k as f64 * 0.0125, Some(d)), &traj);
@@ -676,17 +679,7 @@ fn shutdown_hands_over_to_the_configured_mode() {
     );
     let mut seq = Sequencer::new(FlyConfig::default(), p, Limits::default(), &traj, 10.0);
     let (x, load) = kinematic(&p, Vector3::new(0.0, 0.0, -1.5), None);
-    let o = Observation {
-        t: 0.0,
-        x: Some(x),
-        load_position: Some(load),
-        vehicle_age_s: 0.0,
-        load_age_s: 0.0,
-        estimate_fault: None,
-        fallback: false,
-        session: session(false, false),
-        estimate_offset_m: None,
-    };
+    let o = observation(0.0, x, load, session(false, false));
     seq.step(&o, &traj);
     assert_eq!(seq.phase(), Phase::Engage);
     assert_eq!(
@@ -935,17 +928,7 @@ fn airborne_while_engaging_never_idles_even_when_the_load_touches_down() {
     while t < 4.0 {
         z = (z + 0.25 * TICK).min(-0.95); // sinks to 0.95 m height: load on the ground
         let (x, load) = kinematic(&p, Vector3::new(0.0, 0.0, z), None);
-        let o = Observation {
-            t,
-            x: Some(x),
-            load_position: Some(load),
-            vehicle_age_s: 0.0,
-            load_age_s: 0.0,
-            estimate_fault: None,
-            fallback: false,
-            session: session(t > 3.0, false),
-            estimate_offset_m: None,
-        };
+        let o = observation(t, x, load, session(t > 3.0, false));
         let s = seq.step(&o, &traj);
         if s.phase == Phase::Engage {
             assert_eq!(s.control, ControlSource::Primary, "at t = {t}, z = {z}");
