@@ -244,9 +244,12 @@ pub(super) fn run_demo(a: DemoArgs) -> Result<(), CliError> {
         let ap = &mut cfg.sitl.autopilot;
         ap.guid_options |= 8;
         // Thrust as thrust all the way to the motors: no angle boost, no battery-voltage
-        // compensation (fly requires both off).
+        // compensation (fly requires both off); body rates as sent: no input shaping (fly
+        // warns otherwise).
         ap.atc_angle_boost = 0;
         ap.mot_bat_volt_max = 0.0;
+        ap.atc_accel_r_max = 0.0;
+        ap.atc_accel_p_max = 0.0;
         // The rates fly flies with, until fly requests them itself (SET_MESSAGE_INTERVAL):
         // ArduPilot's defaults are 10 Hz ATTITUDE and no LOCAL_POSITION_NED.
         ap.rates.attitude_hz.get_or_insert(50.0);

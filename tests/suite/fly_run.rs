@@ -234,11 +234,14 @@ fn ardupilot(guid_options: u32) -> SitlConfig {
     c.autopilot.personality = slung::sitl::Personality::Ardupilot;
     c.autopilot.guid_options = guid_options;
     // What fly needs of ArduPilot besides GUID_OPTIONS: thrust reaches the motors as sent
-    // (no angle boost, no battery-voltage compensation), and, until fly requests them with
+    // (no angle boost, no battery-voltage compensation), body rates flown as sent (no input
+    // shaping; fly warns otherwise), and, until fly requests them with
     // SET_MESSAGE_INTERVAL, the telemetry rates it flies with (ArduPilot's defaults are
     // 10 Hz ATTITUDE and no LOCAL_POSITION_NED).
     c.autopilot.atc_angle_boost = 0;
     c.autopilot.mot_bat_volt_max = 0.0;
+    c.autopilot.atc_accel_r_max = 0.0;
+    c.autopilot.atc_accel_p_max = 0.0;
     c.autopilot.rates.attitude_hz = Some(50.0);
     c.autopilot.rates.local_position_hz = Some(30.0);
     c

@@ -419,6 +419,8 @@ fn ardupilot_refuses_without_guid_options_bit_3() {
     assert!(s.failure().unwrap().contains("set GUID_OPTIONS to 15"));
 }
 
+const F32: MavParamType = MavParamType::MAV_PARAM_TYPE_REAL32;
+
 /// The PARAM_REQUEST_READ in `out`, which must be for `name`, answered with `v` of type
 /// `ty` at `t`; what the session sends next.
 fn answer(
@@ -459,24 +461,68 @@ fn answer_thrust_params(
     t: f64,
     hover: f32,
 ) -> Vec<MavMessage> {
-    use MavParamType::{MAV_PARAM_TYPE_INT8 as I8, MAV_PARAM_TYPE_REAL32 as F32};
+    use MavParamType::MAV_PARAM_TYPE_INT8 as I8;
     let out = answer(s, out, t, "ATC_ANGLE_BOOST", 0.0, I8);
     let out = answer(s, &out, t, "MOT_BAT_VOLT_MAX", 0.0, F32);
     let out = answer(s, &out, t, "MOT_THST_HOVER", hover, F32);
     answer(s, &out, t, "MOT_THST_EXPO", 0.65, F32)
 }
 
-/// The thrust parameters answered well, then `GUID_TIMEOUT` = `v`.
+/// The thrust parameters answered well, then `GUID_TIMEOUT` = `v`, then no input shaping
+/// (`ATC_ACCEL_R_MAX` = `ATC_ACCEL_P_MAX` = 0).
 fn answer_guid_timeout(s: &mut Session, out: &[MavMessage], t: f64, v: f32) -> Vec<MavMessage> {
     let out = answer_thrust_params(s, out, t, HOVER as f32);
-    answer(
-        s,
-        &out,
-        t,
-        "GUID_TIMEOUT",
-        v,
-        MavParamType::MAV_PARAM_TYPE_REAL32,
-    )
+    let out = answer(s, &out, t, "GUID_TIMEOUT", v, F32);
+    answer_accel_max(s, &out, t, 0.0, 0.0)
+}
+
+/// `ATC_ACCEL_R_MAX` = `r`, then `ATC_ACCEL_P_MAX` = `p` [cdeg/s²]; what the session sends next.
+fn answer_accel_max(
+    s: &mut Session,
+    out: &[MavMessage],
+    t: f64,
+    r: f32,
+    p: f32,
+) -> Vec<MavMessage> {
+    let out = answer(s, out, t, "ATC_ACCEL_R_MAX", r, F32);
+    answer(s, &out, t, "ATC_ACCEL_P_MAX", p, F32)
+}
+
+/// ArduCopter's input shaping slews the body rates slung commands (measured on ArduCopter
+/// 4.7 SITL at its default 110000 cdeg/s²: the pitch rate ramped at 17–19 rad/s², and 1
+/// figure-eight in 5 ended in a ±0.5 rad pitch oscillation): each of `ATC_ACCEL_R_MAX` and
+/// `ATC_ACCEL_P_MAX` above 0 is a warning naming the limit in rad/s² and the value to set;
+/// the flight goes on.
+#[test]
+fn ardupilot_input_shaping_of_body_rates_is_warned_about() {
+    let (mut s, out) = ardupilot_to_param(8.0);
+    let out = answer_thrust_params(&mut s, &out, 0.15, HOVER as f32);
+    let out = answer(&mut s, &out, 0.15, "GUID_TIMEOUT", 0.5, F32);
+    let out = answer_accel_max(&mut s, &out, 0.15, 110000.0, 110000.0);
+    assert_eq!(
+        commands(&out),
+        vec![(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 20.0, 0.0)],
+        "warned, not refused"
+    );
+    let w = warnings(&mut s);
+    assert_eq!(w.len(), 2, "{w:?}");
+    for (w, name, axis) in [
+        (&w[0], "ATC_ACCEL_R_MAX", "roll"),
+        (&w[1], "ATC_ACCEL_P_MAX", "pitch"),
+    ] {
+        assert!(w.contains(&format!("{name} = 110000 cdeg/s²")), "{w}");
+        assert!(
+            w.contains(&format!("slews slung's {axis} rate at most 19.2 rad/s²")),
+            "{w}"
+        );
+        assert!(w.contains(&format!("set {name} to 0")), "{w}");
+        assert!(!w.contains("  "), "{w}");
+    }
+    // Off: quiet.
+    let (mut s, out) = ardupilot_to_param(8.0);
+    let out = answer_guid_timeout(&mut s, &out, 0.15, 0.5);
+    assert_eq!(commands(&out).len(), 1);
+    assert!(warnings(&mut s).is_empty());
 }
 
 fn warnings(s: &mut Session) -> Vec<String> {
@@ -541,7 +587,7 @@ fn ardupilot_guid_timeout_is_read_and_warned_above_1_s() {
 /// naming the parameter and the value to set, as for GUID_OPTIONS; unanswered, the same.
 #[test]
 fn ardupilot_thrust_scaling_is_refused_and_hover_thrust_cross_checked() {
-    use MavParamType::{MAV_PARAM_TYPE_INT8 as I8, MAV_PARAM_TYPE_REAL32 as F32};
+    use MavParamType::MAV_PARAM_TYPE_INT8 as I8;
     // ArduCopter's defaults: ATC_ANGLE_BOOST 1.
     let (mut s, out) = ardupilot_to_param(8.0);
     let out = answer(&mut s, &out, 0.15, "ATC_ANGLE_BOOST", 1.0, I8);

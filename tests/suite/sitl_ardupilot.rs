@@ -290,6 +290,74 @@ fn guid_timeout_keeps_the_last_setpoint_then_levels_and_holds_altitude_in_guided
     assert!(!sim.snapshot().failsafe);
 }
 
+/// ArduCopter's input shaping of body-rate targets in GUIDED_NOGPS: each roll and pitch
+/// rate step is slewed at `ATC_ACCEL_R_MAX` / `ATC_ACCEL_P_MAX` (measured on ArduCopter 4.7
+/// SITL at its default 110000 cdeg/s², 19.2 rad/s²: the pitch rate ramped at 17–19 rad/s²
+/// through a 3 rad/s swing), so a 2 rad/s pitch step takes 0.10 s; 0 passes it as sent.
+/// Yaw is not shaped.
+#[test]
+fn guided_nogps_slews_body_rate_steps_at_atc_accel_max_unless_0() {
+    // (ATC_ACCEL_R_MAX, ATC_ACCEL_P_MAX) [cdeg/s²] as set, None: the default. The
+    // plant command's (p, q, r) 0.05 s and 0.15 s after a step to (1, 2, 0.5) rad/s.
+    let step = |accel: Option<(f32, f32)>| {
+        let mut cfg = airborne_at(-2.0);
+        cfg.autopilot.guid_options = 8;
+        cfg.autopilot.atc_angle_boost = 0;
+        cfg.autopilot.mot_bat_volt_max = 0.0;
+        let mut sim = Sim::new(cfg).unwrap();
+        if let Some((r, p)) = accel {
+            sim.receive(GCS, param_set("ATC_ACCEL_R_MAX", r));
+            sim.receive(GCS, param_set("ATC_ACCEL_P_MAX", p));
+        }
+        sim.advance_to(0.5);
+        sim.receive(GCS, set_mode(ardupilot::GUIDED_NOGPS));
+        let hover = (Params::default().hover_thrust() / 14.0) as f32;
+        sim.receive(GCS, rate_sp(0.0, hover));
+        sim.advance_to(0.6);
+        let sp = MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+            body_roll_rate: 1.0,
+            body_pitch_rate: 2.0,
+            body_yaw_rate: 0.5,
+            thrust: hover,
+            target_system: 1,
+            target_component: 1,
+            type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE,
+            q: [1.0, 0.0, 0.0, 0.0],
+            ..SET_ATTITUDE_TARGET_DATA::DEFAULT
+        });
+        sim.receive(GCS, sp.clone());
+        sim.advance_to(0.65);
+        let a = sim.snapshot().cmd;
+        sim.receive(GCS, sp);
+        sim.advance_to(0.75);
+        let b = sim.snapshot().cmd;
+        ([a[0], a[1], a[2]], [b[0], b[1], b[2]])
+    };
+    let close = |got: f64, want: f64, tol: f64| (got - want).abs() <= tol;
+    // ArduCopter's defaults, 19.2 rad/s² on both axes: 0.96 rad/s after 0.05 s (within
+    // one 400 Hz plant step, 0.048), the step's full value after 0.15 s; yaw at once.
+    let a = 110000f64 / 100.0 * std::f64::consts::PI / 180.0;
+    let (early, late) = step(None);
+    assert!(close(early[0], a * 0.05, a * 0.0026), "roll {early:?}");
+    assert!(close(early[1], a * 0.05, a * 0.0026), "pitch {early:?}");
+    assert!(close(early[2], 0.5, 1e-6), "yaw unshaped {early:?}");
+    assert!(
+        close(late[0], 1.0, 1e-6) && close(late[1], 2.0, 1e-6),
+        "{late:?}"
+    );
+    // Roll at 54000 (9.4 rad/s²), pitch off: the pitch step at once.
+    let (early, _) = step(Some((54000.0, 0.0)));
+    let a_r = 540f64 * std::f64::consts::PI / 180.0;
+    assert!(close(early[0], a_r * 0.05, a_r * 0.0026), "roll {early:?}");
+    assert!(close(early[1], 2.0, 1e-6), "pitch unshaped {early:?}");
+    // Both off (what slung asks for): flown as sent.
+    let (early, _) = step(Some((0.0, 0.0)));
+    assert!(
+        close(early[0], 1.0, 1e-6) && close(early[1], 2.0, 1e-6),
+        "{early:?}"
+    );
+}
+
 fn guided_nogps(settings: AutopilotSettings) -> Autopilot {
     let st = level();
     let mut a = Autopilot::new(AutopilotSettings {
@@ -424,6 +492,8 @@ fn the_new_parameters_are_readable_by_name_and_index_listable_and_settable() {
         ("GUID_OPTIONS", 0.0),
         ("GUID_TIMEOUT", 3.0),
         ("ATC_ANGLE_BOOST", 1.0),
+        ("ATC_ACCEL_R_MAX", 110000.0),
+        ("ATC_ACCEL_P_MAX", 110000.0),
         ("MOT_BAT_VOLT_MAX", 12.8),
         ("MOT_BAT_VOLT_MIN", 9.6),
         ("MOT_THST_HOVER", 0.39),
@@ -442,9 +512,9 @@ fn the_new_parameters_are_readable_by_name_and_index_listable_and_settable() {
         // The same parameter by its index.
         let (n2, v2, i2, count2) = read(&mut a, "", i as i16).unwrap();
         assert_eq!((n2.as_str(), v2, i2, count2), (name, v, i, count));
-        assert_eq!(count, 14);
+        assert_eq!(count, 16);
     }
-    assert!(read(&mut a, "", 14).is_none(), "index past the end");
+    assert!(read(&mut a, "", 16).is_none(), "index past the end");
     // PARAM_REQUEST_LIST: every one, indices 0..count.
     let list = a.handle(
         0.0,
@@ -462,7 +532,7 @@ fn the_new_parameters_are_readable_by_name_and_index_listable_and_settable() {
             _ => None,
         })
         .collect();
-    assert_eq!(idx, (0..14).collect::<Vec<_>>());
+    assert_eq!(idx, (0..16).collect::<Vec<_>>());
     // PARAM_SET answered with the new value; integers C-cast in the float.
     for (name, v) in [
         ("ATC_ANGLE_BOOST", 0.0),
@@ -472,6 +542,8 @@ fn the_new_parameters_are_readable_by_name_and_index_listable_and_settable() {
         ("PILOT_SPEED_DN", 150.0),
         ("DISARM_DELAY", 5.0),
         ("MOT_THST_HOVER", 0.45),
+        ("ATC_ACCEL_P_MAX", 0.0),
+        ("ATC_ACCEL_R_MAX", 54000.0),
     ] {
         let out = a.handle(0.0, &GCS, &param_set(name, v), &level());
         assert!(

@@ -81,6 +81,13 @@ impl Harness {
             // `[fly.thrust]`): ArduCopter's own holds (GUID_TIMEOUT's, BRAKE, LAND) start
             // from it; with copter.parm's 0.39 a killed slung's hold sank 0.56 m.
             .args(["--param", "MOT_THST_HOVER=0.448"])
+            // No input shaping of slung's body rates (fly warns otherwise): at ArduCopter's
+            // default 110000 cdeg/s² the pitch rate ramped at 17-19 rad/s², the largest tilt
+            // around the figure-eight's change to hover was 18.8-20.4° (4 runs), and in a
+            // fifth the pitch went into a 1.8 Hz oscillation of ±0.5 rad that ended in the
+            // lost-load-track failsafe; with 0, 13.6-15.3° (3 runs).
+            .args(["--param", "ATC_ACCEL_R_MAX=0"])
+            .args(["--param", "ATC_ACCEL_P_MAX=0"])
             .args(["--speedup", &speed().to_string()])
             .arg("--quiet")
             .env("ARDUPILOT_DIR", fw)

@@ -11,6 +11,7 @@
 //! | `MOT_THST_HOVER` | within 10 % of the hover thrust `[fly.thrust]` implies | warned: one of the two is wrong (and ArduPilot's own BRAKE/LAND start from it) |
 //! | `MOT_THST_EXPO` | the motors' real curve (ArduPilot linearises with it) | reported |
 //! | `GUID_TIMEOUT` | ≤ 1 s | warned: a dead controller's last rates act this long |
+//! | `ATC_ACCEL_R_MAX`, `ATC_ACCEL_P_MAX` | 0 (no input shaping of body-rate targets) | warned: ArduCopter slews slung's roll and pitch rates at most this fast (cdeg/s²), which the MPC's model does not know |
 //!
 //! Telemetry: the session asks with SET_MESSAGE_INTERVAL; where ArduPilot refuses it, or
 //! ATTITUDE still arrives too slowly, it falls back once to REQUEST_DATA_STREAM
@@ -45,13 +46,15 @@ pub fn request_data_stream(target: Target, stream_id: apm::MavDataStream, hz: u1
 }
 
 /// The parameters read at engage, in order.
-pub const ENGAGE_PARAMS: [&str; 6] = [
+pub const ENGAGE_PARAMS: [&str; 8] = [
     "GUID_OPTIONS",
     "ATC_ANGLE_BOOST",
     "MOT_BAT_VOLT_MAX",
     "MOT_THST_HOVER",
     "MOT_THST_EXPO",
     "GUID_TIMEOUT",
+    "ATC_ACCEL_R_MAX",
+    "ATC_ACCEL_P_MAX",
 ];
 
 /// The `GUID_OPTIONS` bit that makes ArduPilot read SET_ATTITUDE_TARGET thrust as thrust.
@@ -151,6 +154,28 @@ pub fn judge(name: &str, value: f64, hover_thrust: Option<f64>) -> Verdict {
                 ))
             } else {
                 Verdict::Info(what)
+            }
+        }
+        "ATC_ACCEL_R_MAX" | "ATC_ACCEL_P_MAX" => {
+            let axis = if name == "ATC_ACCEL_R_MAX" {
+                "roll"
+            } else {
+                "pitch"
+            };
+            if value > 0.0 {
+                Verdict::Warn(format!(
+                    "ArduPilot {name} = {shown} cdeg/s²: ArduCopter slews slung's {axis} rate \
+                     at most {:.1} rad/s², which the MPC's model (the rate flown as \
+                     commanded) does not know: in a hard manoeuvre the rate lags more the \
+                     larger the command (on ArduCopter's SITL at its default 110000, 1 \
+                     figure-eight in 5 ended in a 1.8 Hz pitch oscillation of ±0.5 rad); set \
+                     {name} to 0",
+                    (value / 100.0).to_radians()
+                ))
+            } else {
+                Verdict::Info(format!(
+                    "ArduPilot {name} = {shown}: no input shaping of slung's {axis} rate"
+                ))
             }
         }
         _ => Verdict::Info(format!("ArduPilot {name} = {shown}")),

@@ -16,7 +16,9 @@
 //!   "thrust as thrust") the session refuses (ArduPilot would read our thrust as a climb
 //!   rate), likewise unless `ATC_ANGLE_BOOST` and `MOT_BAT_VOLT_MAX` are 0 (thrust scaled on
 //!   its way to the motors); `MOT_THST_HOVER` is cross-checked against the configured hover
-//!   thrust, `GUID_TIMEOUT` reported (a warning above [`GUID_TIMEOUT_WARN_S`]); ATTITUDE and
+//!   thrust, `GUID_TIMEOUT` reported (a warning above [`GUID_TIMEOUT_WARN_S`]), and
+//!   `ATC_ACCEL_R_MAX` / `ATC_ACCEL_P_MAX` warned about unless 0 (input shaping slews the
+//!   body rates slung commands); ATTITUDE and
 //!   LOCAL_POSITION_NED are requested at discovery ([`TELEMETRY_REQUEST`]; both families
 //!   have their rates measured, ArduPilot after discovery, PX4 once armed; ArduPilot falls back once to REQUEST_DATA_STREAM where
 //!   SET_MESSAGE_INTERVAL is refused or falls short, then a warning under

@@ -174,6 +174,9 @@ impl Autopilot {
 
     fn control_ardupilot(&mut self, state: &PlantState, dt: f64) -> Input {
         let landed = Self::landed(state);
+        if self.mode != FlightMode::Offboard {
+            self.rates_shaped = None;
+        }
         match self.mode {
             // Throttle at minimum: the motors idle (ground idle thrust taken as 0), the
             // attitude loop levels.
@@ -234,9 +237,11 @@ impl Autopilot {
                     }
                     self.vertical_thrust(state, -climb)
                 };
-                Input::new(sp.rates.x, sp.rates.y, sp.rates.z, f_t)
+                let rates = self.shape_rates(state, &sp.rates, dt);
+                Input::new(rates.x, rates.y, rates.z, f_t)
             }
             None => {
+                self.rates_shaped = None;
                 if landed {
                     return Input::zeros();
                 }
@@ -251,6 +256,30 @@ impl Autopilot {
                 self.law(state, Horizontal::Level, Vertical::Hold(z), dt)
             }
         }
+    }
+
+    /// ArduCopter's input shaping of body-rate targets (`input_rate_bf_roll_pitch_yaw` with
+    /// rate feed-forward on, `input_shaping_ang_vel` without a time constant): the roll and
+    /// pitch rate targets move toward the commanded `rates` (FRD [rad/s]) by at most
+    /// `ATC_ACCEL_R_MAX` and `ATC_ACCEL_P_MAX` times `dt` [s] per step, from the vehicle's
+    /// own rates when rate control starts; 0 = unshaped. Yaw is passed through
+    /// (`ATC_ACCEL_Y_MAX` is not simulated).
+    fn shape_rates(&mut self, state: &PlantState, rates: &Vector3<f64>, dt: f64) -> Vector3<f64> {
+        let prev = *self.rates_shaped.get_or_insert(state.rates);
+        let slew = |prev: f64, cmd: f64, accel_max: f64| {
+            if accel_max > 0.0 {
+                cmd.clamp(prev - accel_max * dt, prev + accel_max * dt)
+            } else {
+                cmd
+            }
+        };
+        let out = Vector3::new(
+            slew(prev.x, rates.x, self.params.atc_accel_r_max),
+            slew(prev.y, rates.y, self.params.atc_accel_p_max),
+            rates.z,
+        );
+        self.rates_shaped = Some(out);
+        out
     }
 
     /// GUIDED: hold where it entered until a target arrives, then the position target,

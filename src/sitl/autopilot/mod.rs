@@ -104,6 +104,9 @@ pub struct Autopilot {
     guided_target: Option<GuidedTarget>,
     /// ArduPilot: the vertical rate target as ramped so far (NED, down positive) [m/s].
     vz_shaped: Option<f64>,
+    /// ArduPilot GUIDED_NOGPS: the body-rate target as input shaping has slewed it so far
+    /// (`ATC_ACCEL_R_MAX`, `ATC_ACCEL_P_MAX`), FRD [rad/s]; None outside rate control.
+    rates_shaped: Option<Vector3<f64>>,
     /// When PX4's offboard-loss failsafe started (None = not in failsafe).
     failsafe_since: Option<f64>,
     /// Since when the vehicle has stood on the ground with the motors idle [s].
@@ -146,6 +149,7 @@ impl Autopilot {
             last_setpoint: None,
             stream_start: None,
             hold_target: Vector3::zeros(),
+            rates_shaped: None,
             hold_yaw: 0.0,
             level_hold_z: None,
             guided_target: None,

@@ -4,7 +4,7 @@
 //! MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST), in ArduPilot's own units (cm/s, cm).
 
 use super::modes::Personality;
-use super::settings::AutopilotSettings;
+use super::settings::{AutopilotSettings, ATC_ACCEL_MAX_RADSS};
 use super::{Autopilot, Outgoing};
 use crate::link::messages as m;
 use mavlink::dialects::ardupilotmega::MavParamType;
@@ -24,6 +24,10 @@ pub(super) struct ParamValues {
     /// [s]
     pub guid_timeout: f64,
     pub atc_angle_boost: u8,
+    /// [rad/s²], 0 = off
+    pub atc_accel_r_max: f64,
+    /// [rad/s²], 0 = off
+    pub atc_accel_p_max: f64,
     /// [V]
     pub mot_bat_volt_max: f64,
     /// [V]
@@ -60,6 +64,8 @@ impl ParamValues {
             guid_options: s.guid_options,
             guid_timeout: s.guid_timeout,
             atc_angle_boost: s.atc_angle_boost,
+            atc_accel_r_max: s.atc_accel_r_max,
+            atc_accel_p_max: s.atc_accel_p_max,
             mot_bat_volt_max: s.mot_bat_volt_max,
             mot_bat_volt_min: s.mot_bat_volt_min,
             mot_thst_hover: s.mot_thst_hover,
@@ -118,6 +124,8 @@ impl Autopilot {
     pub(super) fn param_table(&self) -> Vec<(&'static str, f32, MavParamType)> {
         let p = &self.params;
         let cm = |v: f64| (v * 100.0).round() as f32;
+        // rad/s² as ArduPilot's cdeg/s².
+        let cdss = |v: f64| (v.to_degrees() * 100.0).round() as f32;
         match self.settings.personality {
             // PX4 sends integers bytewise (the int32's bytes in the float).
             Personality::Px4 => vec![
@@ -133,6 +141,8 @@ impl Autopilot {
                 ("GUID_OPTIONS", p.guid_options as f32, I32),
                 ("GUID_TIMEOUT", p.guid_timeout as f32, F32),
                 ("ATC_ANGLE_BOOST", p.atc_angle_boost as f32, I8),
+                ("ATC_ACCEL_R_MAX", cdss(p.atc_accel_r_max), F32),
+                ("ATC_ACCEL_P_MAX", cdss(p.atc_accel_p_max), F32),
                 ("MOT_BAT_VOLT_MAX", p.mot_bat_volt_max as f32, F32),
                 ("MOT_BAT_VOLT_MIN", p.mot_bat_volt_min as f32, F32),
                 ("MOT_THST_HOVER", p.mot_thst_hover as f32, F32),
@@ -164,6 +174,8 @@ impl Autopilot {
         }
         let v = v as f64;
         let cm = |v: f64, lo: f64, hi: f64| (v.round() / 100.0).clamp(lo, hi);
+        // ArduPilot's cdeg/s² (0 to 180000) as rad/s².
+        let radss = |v: f64| (v / 100.0).to_radians().clamp(0.0, ATC_ACCEL_MAX_RADSS);
         let p = &mut self.params;
         match name {
             "COM_OF_LOSS_T" => p.com_of_loss_t = v.clamp(0.05, 60.0),
@@ -172,6 +184,8 @@ impl Autopilot {
             "GUID_TIMEOUT" => p.guid_timeout = v.clamp(0.1, 5.0),
             "GUID_OPTIONS" if v >= 0.0 => p.guid_options = v as u32,
             "ATC_ANGLE_BOOST" => p.atc_angle_boost = u8::from(v as i64 != 0),
+            "ATC_ACCEL_R_MAX" => p.atc_accel_r_max = radss(v),
+            "ATC_ACCEL_P_MAX" => p.atc_accel_p_max = radss(v),
             "MOT_BAT_VOLT_MAX" => p.mot_bat_volt_max = v.clamp(0.0, 100.0),
             "MOT_BAT_VOLT_MIN" => p.mot_bat_volt_min = v.clamp(0.0, 100.0),
             "MOT_THST_HOVER" => p.mot_thst_hover = v.clamp(0.125, 0.6875),

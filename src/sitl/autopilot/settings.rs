@@ -133,6 +133,10 @@ pub struct AutopilotSettings {
     pub guid_timeout: f64,
     /// ArduPilot `ATC_ANGLE_BOOST`: 1 multiplies thrust-as-thrust by 1/cos(tilt), 0 = off [-].
     pub atc_angle_boost: u8,
+    /// ArduPilot `ATC_ACCEL_R_MAX` (cdeg/s² on the wire): GUIDED_NOGPS slews its roll-rate target toward the commanded rate at most this fast, 0 = off (ArduPilot's default 110000 cdeg/s², 19.2) [rad/s²].
+    pub atc_accel_r_max: f64,
+    /// ArduPilot `ATC_ACCEL_P_MAX`: the same for the pitch rate [rad/s²].
+    pub atc_accel_p_max: f64,
     /// ArduPilot `MOT_BAT_VOLT_MAX`: thrust-as-thrust is scaled up as the battery sags below it, 0 = off [V].
     pub mot_bat_volt_max: f64,
     /// ArduPilot `MOT_BAT_VOLT_MIN`: lowest voltage the compensation assumes [V].
@@ -171,6 +175,12 @@ pub struct AutopilotSettings {
     pub mocap_load_component: u8,
 }
 
+/// ArduCopter's default `ATC_ACCEL_R_MAX` and `ATC_ACCEL_P_MAX` [cdeg/s²]
+/// (AC_AttitudeControl: `AC_ATTITUDE_CONTROL_ACCEL_RP_MAX_DEFAULT_CDSS`).
+pub const ATC_ACCEL_RP_DEFAULT_CDSS: f64 = 110_000.0;
+/// The largest `ATC_ACCEL_R_MAX` / `ATC_ACCEL_P_MAX` ArduPilot allows, 180000 cdeg/s² [rad/s²].
+pub const ATC_ACCEL_MAX_RADSS: f64 = 1800.0 * std::f64::consts::PI / 180.0;
+
 impl Default for AutopilotSettings {
     fn default() -> Self {
         AutopilotSettings {
@@ -191,6 +201,8 @@ impl Default for AutopilotSettings {
             guid_options: 0,
             guid_timeout: 3.0,
             atc_angle_boost: 1,
+            atc_accel_r_max: ATC_ACCEL_RP_DEFAULT_CDSS.to_radians() / 100.0,
+            atc_accel_p_max: ATC_ACCEL_RP_DEFAULT_CDSS.to_radians() / 100.0,
             // ArduPilot's firmware default is 0, its SITL's copter.parm sets 12.8.
             mot_bat_volt_max: 12.8,
             mot_bat_volt_min: 9.6,
@@ -256,6 +268,18 @@ impl AutopilotSettings {
                 1000.0,
             ),
             ("guid_timeout", self.guid_timeout, 0.1, 5.0),
+            (
+                "atc_accel_r_max",
+                self.atc_accel_r_max,
+                0.0,
+                ATC_ACCEL_MAX_RADSS,
+            ),
+            (
+                "atc_accel_p_max",
+                self.atc_accel_p_max,
+                0.0,
+                ATC_ACCEL_MAX_RADSS,
+            ),
             ("mot_bat_volt_max", self.mot_bat_volt_max, 0.0, 100.0),
             ("mot_bat_volt_min", self.mot_bat_volt_min, 0.0, 100.0),
             ("mot_thst_hover", self.mot_thst_hover, 0.125, 0.6875),
