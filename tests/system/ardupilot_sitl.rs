@@ -21,7 +21,10 @@
 //!    rates slung asked for; the figure-eight within the paper's 34.6 mm for both, with no
 //!    tilt beyond Table 1 around a phase change;
 //! 2. slung killed (SIGKILL) in a hover: ArduCopter's GUID_TIMEOUT hold keeps the altitude
-//!    within 0.3 m, and a restarted slung lands it below 1 m/s.
+//!    within 0.3 m, and a restarted slung lands it below 1 m/s;
+//! 3. Ctrl-C 3.5 s into a figure-eight: slung stops along the path and hands over to
+//!    BRAKE, which holds the altitude within 0.3 m for 5 s, and a restarted slung lands it
+//!    below 1 m/s.
 //!
 //! Four more, ignored (see each for why), each on a fresh SITL:
 //! `killed_slung_guid_timeout_holds_on_arducopter` (2. alone),
@@ -85,7 +88,7 @@ impl Harness {
             // default 110000 cdeg/s² the pitch rate ramped at 17-19 rad/s², the largest tilt
             // around the figure-eight's change to hover was 18.8-20.4° (4 runs), and in a
             // fifth the pitch went into a 1.8 Hz oscillation of ±0.5 rad that ended in the
-            // lost-load-track failsafe; with 0, 13.6-15.3° (3 runs).
+            // lost-load-track failsafe; with 0, 13.6-19.6° (9 runs), no oscillation.
             .args(["--param", "ATC_ACCEL_R_MAX=0"])
             .args(["--param", "ATC_ACCEL_P_MAX=0"])
             .args(["--speedup", &speed().to_string()])
@@ -584,6 +587,12 @@ fn slung_flies_the_real_arducopter_firmware() {
     // 2. slung killed in a hover: ArduCopter's GUID_TIMEOUT hold, then a restarted slung
     //    lands it.
     killed_then_relanded(&dir, &h, port, mocap);
+
+    // 3. Ctrl-C 3.5 s into a figure-eight, after all of that: slung stops along the path,
+    //    holds and hands over to BRAKE, which holds the altitude; then a restarted slung
+    //    lands it.
+    ctrl_c(&dir, &h, port, mocap, "figure8", 3.5, 0.4);
+    relanded(&dir, &h, port, mocap, "land_after_ctrl_c");
 }
 
 /// slung killed (SIGKILL) 3 s into a hover, on a fresh SITL (`--ignored`; the CI flight
@@ -641,11 +650,16 @@ fn killed_then_relanded(dir: &tempfile::TempDir, h: &Harness, port: u16, mocap: 
         "held at z = {z_mean} m, not at the hover's -1.5 m"
     );
 
-    // A restarted slung re-engages the airborne vehicle and lands it; the vertical speed at
-    // contact.
+    // A restarted slung re-engages the airborne vehicle and lands it.
+    relanded(dir, h, port, mocap, "land");
+}
+
+/// A slung started (`name`) on the airborne vehicle that ArduCopter holds re-engages it,
+/// hovers 1 s and lands it without a failsafe, below 1 m/s at contact.
+fn relanded(dir: &tempfile::TempDir, h: &Harness, port: u16, mocap: u16, name: &str) {
     let f = fly(
         dir.path(),
-        "land",
+        name,
         "ardupilot.toml",
         port,
         mocap,
@@ -661,7 +675,7 @@ fn killed_then_relanded(dir: &tempfile::TempDir, h: &Harness, port: u16, mocap: 
     std::thread::sleep(wall(4.0));
     let truth = h.truth();
     let vz = contact_speed(&truth);
-    eprintln!("landed: vertical speed before contact {vz:.2} m/s (down positive)");
+    eprintln!("{name}: vertical speed before contact {vz:.2} m/s (down positive)");
     assert!(vz < 1.0, "{vz}");
 }
 
@@ -795,14 +809,12 @@ fn ctrl_c(
 }
 
 /// Ctrl-C 3.5 s into the figure-eight (about 0.6 m/s), and in a hover, on a fresh SITL
-/// (`--ignored`). After the CI flight's three sequences the same figure-eight Ctrl-C held
-/// in 3 of 4 runs (0.06–0.08 m) and failed in one fresh-clone CI run (1.68 m/s at the
-/// Ctrl-C, 1.62 m/s into BRAKE, the load's track re-initialised 16 times in that flight),
-/// so it is not in CI. The failure of earlier stops (the truth at 1.67 m/s at the Ctrl-C while fly's stop began
-/// at 0.64 m/s, 1.89 m/s into BRAKE) was the flight before the Ctrl-C, not the stop: the
-/// 10 Hz load's track re-initialised 12 times in it (24 samples outside the gate) and the
-/// vehicle swung with a load estimate it could not follow. With the frame's and the
-/// payload's drag in the model (`setup`) the figure-eight tracks at 26 / 18 mm.
+/// (`--ignored`; the CI flight does the figure-eight's after its other flights). Before
+/// `setup` turned ArduCopter's input shaping off (`ATC_ACCEL_R_MAX` = `ATC_ACCEL_P_MAX` =
+/// 0), the same Ctrl-C after the three sequences failed in one fresh-clone CI run of four
+/// (1.68 m/s at the Ctrl-C, 1.62 m/s into BRAKE, the load's track re-initialised 16 times
+/// in that flight): the vehicle swung with a load estimate it could not follow, as the
+/// shaped pitch rate's oscillation does (FINDINGS.md, G).
 #[test]
 #[ignore]
 fn ctrl_c_stops_then_brake_holds_on_arducopter() {
