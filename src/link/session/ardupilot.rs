@@ -67,6 +67,12 @@ pub const GUID_TIMEOUT_WARN_S: f64 = 1.0;
 /// about [-].
 pub const HOVER_MISMATCH_WARN: f64 = 0.10;
 
+/// An ArduPilot angular acceleration in its units, cdeg/s² (`ATC_ACCEL_R_MAX`,
+/// `ATC_ACCEL_P_MAX`), as rad/s².
+pub const fn radss_from_cdss(cdss: f64) -> f64 {
+    (cdss / 100.0).to_radians()
+}
+
 /// What the session does with a parameter's value.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Verdict {
@@ -170,7 +176,7 @@ pub fn judge(name: &str, value: f64, hover_thrust: Option<f64>) -> Verdict {
                      larger the command (on ArduCopter's SITL at its default 110000, 1 \
                      figure-eight in 5 ended in a 1.8 Hz pitch oscillation of ±0.5 rad); set \
                      {name} to 0",
-                    (value / 100.0).to_radians()
+                    radss_from_cdss(value)
                 ))
             } else {
                 Verdict::Info(format!(

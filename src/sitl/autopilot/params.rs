@@ -7,6 +7,7 @@ use super::modes::Personality;
 use super::settings::{AutopilotSettings, ATC_ACCEL_MAX_RADSS};
 use super::{Autopilot, Outgoing};
 use crate::link::messages as m;
+use crate::link::session::ardupilot::radss_from_cdss;
 use mavlink::dialects::ardupilotmega::MavParamType;
 
 /// The live parameter values (settable over PARAM_SET), SI units.
@@ -175,7 +176,7 @@ impl Autopilot {
         let v = v as f64;
         let cm = |v: f64, lo: f64, hi: f64| (v.round() / 100.0).clamp(lo, hi);
         // ArduPilot's cdeg/s² (0 to 180000) as rad/s².
-        let radss = |v: f64| (v / 100.0).to_radians().clamp(0.0, ATC_ACCEL_MAX_RADSS);
+        let radss = |v: f64| radss_from_cdss(v).clamp(0.0, ATC_ACCEL_MAX_RADSS);
         let p = &mut self.params;
         match name {
             "COM_OF_LOSS_T" => p.com_of_loss_t = v.clamp(0.05, 60.0),

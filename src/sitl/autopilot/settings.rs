@@ -2,6 +2,7 @@
 //! failsafe timing, ArduPilot's parameters, and the telemetry rates.
 
 use super::modes::Personality;
+use crate::link::session::ardupilot::radss_from_cdss;
 use crate::link::thrust::ThrustModel;
 use crate::validate::{self, ConfigError};
 use serde::{Deserialize, Serialize};
@@ -179,7 +180,7 @@ pub struct AutopilotSettings {
 /// (AC_AttitudeControl: `AC_ATTITUDE_CONTROL_ACCEL_RP_MAX_DEFAULT_CDSS`).
 pub const ATC_ACCEL_RP_DEFAULT_CDSS: f64 = 110_000.0;
 /// The largest `ATC_ACCEL_R_MAX` / `ATC_ACCEL_P_MAX` ArduPilot allows, 180000 cdeg/s² [rad/s²].
-pub const ATC_ACCEL_MAX_RADSS: f64 = 1800.0 * std::f64::consts::PI / 180.0;
+pub const ATC_ACCEL_MAX_RADSS: f64 = radss_from_cdss(180_000.0);
 
 impl Default for AutopilotSettings {
     fn default() -> Self {
@@ -201,8 +202,8 @@ impl Default for AutopilotSettings {
             guid_options: 0,
             guid_timeout: 3.0,
             atc_angle_boost: 1,
-            atc_accel_r_max: ATC_ACCEL_RP_DEFAULT_CDSS.to_radians() / 100.0,
-            atc_accel_p_max: ATC_ACCEL_RP_DEFAULT_CDSS.to_radians() / 100.0,
+            atc_accel_r_max: radss_from_cdss(ATC_ACCEL_RP_DEFAULT_CDSS),
+            atc_accel_p_max: radss_from_cdss(ATC_ACCEL_RP_DEFAULT_CDSS),
             // ArduPilot's firmware default is 0, its SITL's copter.parm sets 12.8.
             mot_bat_volt_max: 12.8,
             mot_bat_volt_min: 9.6,
