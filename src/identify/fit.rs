@@ -8,6 +8,9 @@
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
+/// The 95 % two-sided quantile of the standard normal: an interval is value ± Z95 σ.
+pub const Z95: f64 = 1.96;
+
 /// One identified parameter.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Estimate {
@@ -45,7 +48,7 @@ impl Estimate {
         Estimate {
             value,
             std_error,
-            ci95: [value - 1.96 * std_error, value + 1.96 * std_error],
+            ci95: [value - Z95 * std_error, value + Z95 * std_error],
             unit,
             config,
             identifiable: reason.is_none(),
@@ -64,7 +67,7 @@ impl Estimate {
             format!(
                 "{:.5} ± {:.5} {} (95 %)",
                 self.value,
-                1.96 * self.std_error,
+                Z95 * self.std_error,
                 self.unit
             )
         } else {

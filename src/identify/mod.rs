@@ -28,7 +28,7 @@ pub mod smooth;
 
 use crate::config::Config;
 use crate::link::tlog::TlogRecord;
-pub use fit::Estimate;
+pub use fit::{Estimate, Z95};
 use serde::Serialize;
 pub use series::Series;
 use std::fmt::Write as _;
@@ -225,12 +225,25 @@ pub fn identify(
         }
         Some(f) => {
             let (mu, mu_se) = f.mu;
-            // The load must swing against the vehicle for its pull to show.
+            let config_mu = p.m_l / (p.m_f + p.m_l);
+            // The load must swing against the vehicle for its pull to show. An estimate
+            // too small to fix to 10 % but far more precise than the config's ratio is a
+            // different finding: the vehicle feels far less pull than the config says (a
+            // very light load, or one that pulls nothing, such as a test's virtual load).
             let mu_why = (mu_se > 0.1 * mu.abs().max(1e-3)).then(|| {
-                "the load hardly swung relative to the vehicle (its pull is lost in the noise)"
-                    .to_string()
+                if Z95 * mu_se < 0.5 * config_mu {
+                    format!(
+                        "the vehicle feels far less pull than the config's m_L/M = \
+                         {config_mu:.4}: m_L/M = {mu:.4} ± {:.4} (95 %), too small to fix to \
+                         10 % (a very light load, or one that pulls nothing)",
+                        Z95 * mu_se
+                    )
+                } else {
+                    "the load hardly swung relative to the vehicle (its pull is lost in the noise)"
+                        .to_string()
+                }
             });
-            let mr = Estimate::new(mu, mu_se, "", Some(p.m_l / (p.m_f + p.m_l)), mu_why.clone());
+            let mr = Estimate::new(mu, mu_se, "", Some(config_mu), mu_why.clone());
             let m_f = Estimate::new(
                 (1.0 - mu) * total_mass,
                 mu_se * total_mass,
@@ -399,7 +412,7 @@ impl Identified {
                 let _ = writeln!(
                     s,
                     "{key} = {value:.digits$}    # ± {:.digits$} {}",
-                    1.96 * e.std_error,
+                    Z95 * e.std_error,
                     e.unit
                 );
             } else {
@@ -478,7 +491,7 @@ impl Identified {
             let _ = writeln!(
                 s,
                 "command_delay = {d:.4}    # ± {:.4} s: dead time L = {:.4} s + rate-loop τ = {:.4} s",
-                1.96 * se,
+                Z95 * se,
                 self.latency.value,
                 self.rate_tau.value
             );

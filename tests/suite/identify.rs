@@ -233,6 +233,55 @@ fn sysid_on_the_matched_vehicle_gives_back_the_config() {
     })
 }
 
+/// A load that the vehicle hardly feels (2 g on the plant against the config's 0.2 kg; PX4's
+/// SIH test flies a virtual load that pulls nothing): the load swings, its pull is far
+/// below the config's, too small to fix to 10 %, and identify says so (not that the load
+/// hardly swung), its interval covering the truth; the cable and the thrust are identified
+/// as ever, and identified.toml leaves m_l out, saying why.
+#[test]
+fn a_load_the_vehicle_hardly_feels_is_reported_as_such() {
+    crate::common::in_the_background(async {
+        let mut truth = sitl(false);
+        truth.params.m_l = 0.002;
+        // No drag on so light a load (its drag per mass would be 100 × the config's).
+        truth.params.load_drag_coefficient = 0.0;
+        let records = flight(truth.clone(), true, 60.0).await;
+        let cfg = config();
+        let p = &truth.params;
+        let r = identify(
+            &records,
+            &cfg,
+            &IdentifyOptions {
+                total_mass: Some(p.m_f + p.m_l),
+                source: "test".into(),
+            },
+        )
+        .unwrap();
+        eprintln!("{}", r.summary());
+        assert!(!r.mass_ratio.identifiable);
+        let why = r.mass_ratio.reason.clone().unwrap();
+        assert!(
+            why.starts_with("the vehicle feels far less pull than the config's m_L/M = 0.17"),
+            "{why}"
+        );
+        let mu = p.m_l / (p.m_f + p.m_l);
+        assert!(
+            r.mass_ratio.ci95[0] <= mu && mu <= r.mass_ratio.ci95[1],
+            "{:?} misses {mu}",
+            r.mass_ratio.ci95
+        );
+        assert_eq!(r.m_l.reason.as_deref(), Some(why.as_str()));
+        check("l", &r.cable_length, p.cable_length, 0.05);
+        check("thrust gain", &r.thrust.gain_n, MAX_THRUST_N, 0.05);
+        let toml = r.to_toml(&cfg, "test");
+        assert!(
+            toml.contains("# m_l: the vehicle feels far less pull"),
+            "{toml}"
+        );
+        assert!(!toml.contains("\nm_l ="), "{toml}");
+    })
+}
+
 /// A hover excites too little: the drag and the thrust's curve are reported as not
 /// identifiable, with the reason, and left out of identified.toml; a tlog without the
 /// load's poses is refused with a message naming what is missing.
