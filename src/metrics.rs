@@ -119,6 +119,93 @@ pub fn lag(t: &[f64], y: &[f64], r: &[f64], dt: f64, t_from: f64, max_shift: f64
     shift * dt
 }
 
+/// The quantile of χ² with `k` degrees of freedom at the standard normal quantile `z`, by
+/// the Wilson–Hilferty cube-root approximation k (1 − 2/(9k) + z √(2/(9k)))³: within
+/// 0.1 % of the exact value for k ≥ 20 (χ²(40): 24.42 and 59.34 at z = ∓1.96 against
+/// 24.433 and 59.342).
+pub fn chi2_quantile(k: f64, z: f64) -> f64 {
+    let a = 2.0 / (9.0 * k);
+    k * (1.0 - a + z * a.sqrt()).powi(3)
+}
+
+/// The Monte-Carlo NEES test of a filter's covariance (Bar-Shalom, Li and Kirubarajan,
+/// *Estimation with Applications to Tracking and Navigation*, 2001, §5.4.2): N runs that
+/// differ only in their noise; at each time the average of the N runs' NEES ε̄ = (1/N) Σ ε_i
+/// is, for a consistent filter on `dof` states, χ²(N·dof)/N distributed, so it lies within
+/// the two-sided 95 % bounds at 95 % of the times. One run alone is a weak test where the
+/// errors stay correlated for seconds: its NEES wanders slowly, and the fraction of one
+/// run's ticks within the χ²(dof) interval spreads widely around 95 %.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct MonteCarloNees {
+    /// Runs N.
+    pub runs: usize,
+    /// Times at which all N runs evaluated their NEES (from `from_s` on).
+    pub times: usize,
+    /// Mean NEES over those times and runs [-] (dof for a consistent filter).
+    pub mean: f64,
+    /// The 95 % bounds of ε̄: the 2.5 % and 97.5 % quantiles of χ²(N·dof), over N [-].
+    pub bounds: (f64, f64),
+    /// Fractions of the times with ε̄ within, below and above the bounds [-].
+    pub within: f64,
+    pub below: f64,
+    pub above: f64,
+}
+
+/// [`MonteCarloNees`] of `runs`, each a series of (time [s], NEES [-]) on `dof` states,
+/// over the times ≥ `from_s` [s] that every run has (times equal to 1 µs). `None` with
+/// fewer than two runs or no common time.
+pub fn monte_carlo_nees(runs: &[&[(f64, f64)]], dof: usize, from_s: f64) -> Option<MonteCarloNees> {
+    let n = runs.len();
+    if n < 2 {
+        return None;
+    }
+    let key = |t: f64| (t * 1e6).round() as i64;
+    // ε̄ at the first run's times that each other run has too (every series is in time
+    // order: a merge walk per run).
+    let mut sums: Vec<(i64, f64, usize)> = runs[0]
+        .iter()
+        .filter(|s| s.0 >= from_s)
+        .map(|s| (key(s.0), s.1, 1))
+        .collect();
+    for r in &runs[1..] {
+        let mut j = 0;
+        for s in sums.iter_mut() {
+            while j < r.len() && key(r[j].0) < s.0 {
+                j += 1;
+            }
+            if j < r.len() && key(r[j].0) == s.0 {
+                s.1 += r[j].1;
+                s.2 += 1;
+            }
+        }
+    }
+    let avg: Vec<f64> = sums
+        .iter()
+        .filter(|s| s.2 == n)
+        .map(|s| s.1 / n as f64)
+        .collect();
+    if avg.is_empty() {
+        return None;
+    }
+    let k = (n * dof) as f64;
+    let bounds = (
+        chi2_quantile(k, -1.959964) / n as f64,
+        chi2_quantile(k, 1.959964) / n as f64,
+    );
+    let m = avg.len() as f64;
+    let below = avg.iter().filter(|&&a| a < bounds.0).count() as f64 / m;
+    let above = avg.iter().filter(|&&a| a > bounds.1).count() as f64 / m;
+    Some(MonteCarloNees {
+        runs: n,
+        times: avg.len(),
+        mean: avg.iter().sum::<f64>() / m,
+        bounds,
+        within: 1.0 - below - above,
+        below,
+        above,
+    })
+}
+
 /// Whether `x` lies outside the state bounds of Table 1.
 pub fn violates(x: &State, limits: &Limits) -> bool {
     let eps = 1e-9;
@@ -259,6 +346,37 @@ mod tests {
         assert!((l - 0.8).abs() < 0.01, "lag {l}");
         let l0 = lag(&t, &r, &r, dt, 8.0, 2.0);
         assert!(l0.abs() < 1e-9);
+    }
+
+    #[test]
+    fn chi2_quantiles_match_the_tables() {
+        // χ²(40) and χ²(4·10): 24.433, 59.342; χ²(20): 9.591, 34.170.
+        for (k, lo, hi) in [(40.0, 24.433, 59.342), (20.0, 9.591, 34.170)] {
+            let (a, b) = (chi2_quantile(k, -1.959964), chi2_quantile(k, 1.959964));
+            assert!(
+                (a - lo).abs() < 2e-3 * lo && (b - hi).abs() < 2e-3 * hi,
+                "{k}: {a} {b}"
+            );
+        }
+    }
+
+    #[test]
+    fn monte_carlo_nees_averages_the_runs_at_common_times() {
+        // Two runs: a consistent one (ε = dof everywhere) and one twice as large; the second
+        // lacks t = 0.2 s, and t < 0.1 s is left out.
+        let a = [(0.0, 4.0), (0.1, 4.0), (0.2, 4.0), (0.3, 4.0)];
+        let b = [(0.0, 8.0), (0.1, 8.0), (0.3, 8.0)];
+        let m = monte_carlo_nees(&[&a, &b], 4, 0.1).unwrap();
+        assert_eq!((m.runs, m.times), (2, 2));
+        assert!((m.mean - 6.0).abs() < 1e-12, "{m:?}");
+        // χ²(8)/2: [1.09, 8.77]: 6 lies within.
+        assert!(m.bounds.0 > 1.0 && m.bounds.0 < 1.2 && m.bounds.1 > 8.6 && m.bounds.1 < 8.9);
+        assert_eq!((m.within, m.below, m.above), (1.0, 0.0, 0.0));
+        let c = [(0.1, 40.0), (0.3, 40.0)];
+        let m = monte_carlo_nees(&[&a, &c], 4, 0.0).unwrap();
+        assert_eq!((m.times, m.above), (2, 1.0));
+        assert!(monte_carlo_nees(&[&a], 4, 0.0).is_none());
+        assert!(monte_carlo_nees(&[&a, &[]], 4, 0.0).is_none());
     }
 
     #[test]

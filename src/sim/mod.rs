@@ -77,6 +77,10 @@ pub struct RunResult {
     pub sensors: Option<SensorReport>,
     /// With `[sim.offset_free] enabled`: the disturbance estimate at the end.
     pub disturbance: Option<crate::mpc::offset_free::Disturbance>,
+    /// The load's NEES at each tick where it was evaluated (see [`SensorReport::nees`]):
+    /// (tick time [s], NEES [-]); empty where none was. Several runs that differ only in
+    /// their noise seeds make the Monte-Carlo test of [`crate::metrics::monte_carlo_nees`].
+    pub nees_series: Vec<(f64, f64)>,
 }
 
 /// Run the closed loop for `duration_s` [s] of simulated time on the ideal state.
@@ -102,6 +106,8 @@ struct MocapLoop {
     nees_sum: f64,
     nees_in: u64,
     nees_n: u64,
+    /// (t [s], NEES [-]) per evaluated tick (at most one per tick: allocated up front).
+    nees_series: Vec<(f64, f64)>,
 }
 
 impl MocapLoop {
@@ -158,6 +164,7 @@ impl MocapLoop {
                 let nees = (err.transpose() * inv * err)[0];
                 self.nees_sum += nees;
                 self.nees_n += 1;
+                self.nees_series.push((t, nees));
                 if (CHI2_4_95.0..=CHI2_4_95.1).contains(&nees) {
                     self.nees_in += 1;
                 }
@@ -166,7 +173,7 @@ impl MocapLoop {
         Some(e.x)
     }
 
-    fn finish(mut self) -> SensorReport {
+    fn finish(mut self) -> (SensorReport, Vec<(f64, f64)>) {
         let n = self.n.max(1) as f64;
         self.report.vel_rms_vehicle = (self.sq[0] / n).sqrt();
         self.report.vel_rms_load = (self.sq[1] / n).sqrt();
@@ -188,7 +195,7 @@ impl MocapLoop {
             + s.vehicle.rejected_cable
             + s.load.rejected_gate
             + s.load.rejected_cable;
-        self.report
+        (self.report, self.nees_series)
     }
 }
 
@@ -245,6 +252,7 @@ pub fn run_with(
                 nees_sum: 0.0,
                 nees_in: 0,
                 nees_n: 0,
+                nees_series: Vec::with_capacity(n_ticks),
             };
             m.mocap.observe_state(0.0, &x, plant);
             Some(m)
@@ -367,10 +375,15 @@ pub fn run_with(
             wall_s,
         },
     );
+    let (sensors, nees_series) = match sens.map(MocapLoop::finish) {
+        Some((r, s)) => (Some(r), s),
+        None => (None, Vec::new()),
+    };
     Ok(RunResult {
         ticks,
         metrics,
-        sensors: sens.map(MocapLoop::finish),
+        sensors,
         disturbance: cfg.sim.offset_free.enabled.then(|| offset_free.estimate()),
+        nees_series,
     })
 }

@@ -153,11 +153,20 @@ fn the_observer_flies_on_an_autopilot_grade_vehicle_pose() {
     );
 }
 
+/// Runs of the Monte-Carlo NEES test, and the start of its window [s]: the first seconds
+/// carry the initial covariance (deliberately wide), which the test is not about.
+const NEES_RUNS: u64 = 10;
+const NEES_FROM_S: f64 = 5.0;
+
 #[test]
 fn the_observers_covariance_is_honest() {
     crate::common::yield_to_real_time();
     // The plant is shaken with exactly the process noise the observer assumes; then its
-    // errors must be as large as its covariance says: NEES over (x_L, y_L, u_L, v_L).
+    // errors must be as large as its covariance says: NEES over (x_L, y_L, u_L, v_L), the
+    // average of ten runs that differ only in their noise seeds against the 95 % bounds of
+    // χ²(40)/10 (Bar-Shalom et al. §5.4.2: one run's errors stay correlated for seconds, so
+    // its NEES wanders, and the fraction of its ticks within the χ²(4) interval is a weak
+    // test: 89 % for the observer with the default seeds, 88–99 % over these ten).
     for load_source in [LoadSource::Observer, LoadSource::Mocap] {
         let mut cfg = Config::default();
         cfg.estimator.load_source = load_source;
@@ -165,26 +174,48 @@ fn the_observers_covariance_is_honest() {
         cfg.sim.accel_noise_psd = cfg.estimator.observer_accel_psd;
         cfg.sim.rate_noise_psd = cfg.estimator.observer_rate_psd;
         cfg.sim.load_accel_noise_psd = cfg.estimator.observer_load_accel_psd;
-        let r = run(&cfg);
-        let n = r.sensors.unwrap().nees.expect("NEES with the observer");
+        let mut series = Vec::new();
+        for seed in 1..=NEES_RUNS {
+            let mut c = cfg.clone();
+            c.sim.noise_seed = cfg.sim.noise_seed + seed;
+            c.mocap.seed = cfg.mocap.seed + seed;
+            let r = run(&c);
+            let n = r.sensors.unwrap().nees.expect("NEES with the observer");
+            assert!(n.ticks > 1000, "{} ticks", n.ticks);
+            println!(
+                "{load_source:?} seed {seed}: NEES mean {:.2}, {:.1} % of {} ticks within the 95 % chi2(4) interval [{}, {}]",
+                n.mean,
+                100.0 * n.in_bounds_95,
+                n.ticks,
+                CHI2_4_95.0,
+                CHI2_4_95.1
+            );
+            series.push(r.nees_series);
+        }
+        let runs: Vec<&[(f64, f64)]> = series.iter().map(|s| s.as_slice()).collect();
+        let m = slung::metrics::monte_carlo_nees(&runs, 4, NEES_FROM_S).unwrap();
         println!(
-            "{load_source:?}: NEES mean {:.2} (4 if consistent), {:.1} % of {} ticks within the 95 % chi2(4) interval [{}, {}]",
-            n.mean,
-            100.0 * n.in_bounds_95,
-            n.ticks,
-            CHI2_4_95.0,
-            CHI2_4_95.1
+            "{load_source:?}: the {}-run average NEES from {NEES_FROM_S} s: mean {:.2} (4 if consistent); \
+             within its 95 % bounds [{:.2}, {:.2}] at {:.1} % of {} times ({:.1} % below, {:.1} % above)",
+            m.runs,
+            m.mean,
+            m.bounds.0,
+            m.bounds.1,
+            100.0 * m.within,
+            m.times,
+            100.0 * m.below,
+            100.0 * m.above
         );
-        assert!(n.ticks > 1000, "{} ticks", n.ticks);
+        assert!(m.times > 1000, "{} common times", m.times);
         assert!(
-            (3.0..=5.0).contains(&n.mean),
-            "{load_source:?}: mean NEES {:.2} outside [3, 5]",
-            n.mean
+            (3.5..=4.5).contains(&m.mean),
+            "{load_source:?}: mean NEES {:.2} outside [3.5, 4.5]",
+            m.mean
         );
+        // 95 % for a consistent filter; the ten runs' average still wanders over seconds.
         assert!(
-            n.in_bounds_95 >= 0.88,
-            "{load_source:?}: {:.1} % within the 95 % interval",
-            100.0 * n.in_bounds_95
+            m.within >= 0.90 && m.below <= 0.05 && m.above <= 0.05,
+            "{load_source:?}: {m:?}"
         );
     }
 }
