@@ -422,3 +422,149 @@ pub fn truth(log: &Path) -> Vec<(f64, Body, [f64; 3])> {
         })
         .collect()
 }
+
+/// The figure-eight's tracking on `vehicle` (its name, for the report) against the truth
+/// over the track: mean |x − x*| and mean 3D distance of the vehicle and the load (the load's
+/// reference 1 m below the vehicle's), against the paper's 34.6 / 10.3 mm, and the largest
+/// tilt over the track, printed and returned as (vehicle, load) mean |x − x*| [m]. With
+/// `check`, asserted: both within the paper's 34.6 mm, and the largest tilt around each
+/// phase change (from 0.5 s before to 2 s after) within Table 1's 30°.
+pub fn figure_eight_report(
+    vehicle: &str,
+    f: &Flight,
+    truth: &[(f64, Body, [f64; 3])],
+    check: bool,
+) -> (f64, f64) {
+    use slung::mpc::Reference;
+    let fig = slung::mpc::FigureEight::default();
+    let t0 = f.track_t0.expect("a trajectory segment");
+    let (a, b) = f.phase_window("track").unwrap();
+    // Mean |e_x|, mean 3D distance, the count, and mean |e_y|, |e_z| [m].
+    let err = |body: Body| {
+        let (mut e, mut e3, mut n) = ([0.0; 3], 0.0, 0usize);
+        for s in truth.iter().filter(|s| s.1 == body) {
+            let t = s.0 + f.offset;
+            if t < a || t > b {
+                continue;
+            }
+            let mut r = fig.position(t - t0);
+            if body == Body::Load {
+                r.z += 1.0;
+            }
+            let d = [s.2[0] - r.x, s.2[1] - r.y, s.2[2] - r.z];
+            for i in 0..3 {
+                e[i] += d[i].abs();
+            }
+            e3 += (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            n += 1;
+        }
+        let m = n.max(1) as f64;
+        (e[0] / m, e3 / m, n, e[1] / m, e[2] / m)
+    };
+    let (vx, v3, nv, vy, vz) = err(Body::Vehicle);
+    let (lx, l3, nl, ly, lz) = err(Body::Load);
+    // The lag of each body's x behind the reference's (`slung::metrics::lag`, after the
+    // first 8 s of the track), on the truth resampled at 100 Hz.
+    let lag = |body: Body| {
+        let s: Vec<(f64, f64)> = truth
+            .iter()
+            .filter(|s| s.1 == body)
+            .map(|s| (s.0 + f.offset, s.2[0]))
+            .collect();
+        let dt = 0.01;
+        let (mut t, mut y, mut r) = (Vec::new(), Vec::new(), Vec::new());
+        let mut ti = a;
+        while ti <= b {
+            let k = s.partition_point(|p| p.0 < ti);
+            if k > 0 && k < s.len() {
+                let (p, q) = (s[k - 1], s[k]);
+                let w = (ti - p.0) / (q.0 - p.0).max(1e-9);
+                t.push(ti);
+                y.push(p.1 + w * (q.1 - p.1));
+                r.push(fig.position(ti - t0).x);
+            }
+            ti += dt;
+        }
+        slung::metrics::lag(&t, &y, &r, dt, a + 8.0, 2.0)
+    };
+    let (lag_v, lag_l) = (lag(Body::Vehicle), lag(Body::Load));
+    let max_tilt = |from: f64, to: f64| {
+        f.tilt
+            .iter()
+            .filter(|x| x.0 >= from && x.0 <= to)
+            .map(|x| x.1)
+            .fold(0.0, f64::max)
+            .to_degrees()
+    };
+    eprintln!(
+        "figure-eight on {vehicle} (truth, {:.1} s of track): mean |x - x*| vehicle {:.1} mm, \
+         load {:.1} mm (paper 34.6 / 10.3); mean 3D distance vehicle {:.1} mm, load {:.1} mm \
+         ({nv} / {nl} samples); mean |y - y*|, |z - z*| vehicle {:.1}, {:.1} mm, load {:.1}, \
+         {:.1} mm; lag vehicle {:.3} s, load {:.3} s; largest tilt over the track {:.1}°",
+        b - a,
+        vx * 1e3,
+        lx * 1e3,
+        v3 * 1e3,
+        l3 * 1e3,
+        vy * 1e3,
+        vz * 1e3,
+        ly * 1e3,
+        lz * 1e3,
+        lag_v,
+        lag_l,
+        max_tilt(a, b)
+    );
+    if !check {
+        return (vx, lx);
+    }
+    assert!(nv > 1500 && nl > 300, "{nv} {nl}");
+    // The paper's vehicle figure, for both bodies (issue 17); the load's 10.3 mm is the
+    // identification's aim.
+    assert!(
+        vx <= 0.0346 && lx <= 0.0346,
+        "vehicle {:.1} mm, load {:.1} mm: beyond the paper's 34.6 mm",
+        vx * 1e3,
+        lx * 1e3
+    );
+    let changes: Vec<(f64, &str)> = f
+        .ticks
+        .windows(2)
+        .filter(|w| w[0].1 != w[1].1)
+        .map(|w| (w[1].0, w[1].1))
+        .collect();
+    let mut worst: f64 = 0.0;
+    for (tc, p) in &changes {
+        let tilt = max_tilt(tc - 0.5, tc + 2.0);
+        eprintln!("  largest tilt around -> {p} at {tc:.1} s: {tilt:.1}°");
+        if *p != "handover" && *p != "done" {
+            worst = worst.max(tilt);
+        }
+    }
+    assert!(
+        worst <= 30.0,
+        "tilt {worst}° at a phase change, beyond Table 1's 30°"
+    );
+    (vx, lx)
+}
+
+/// `slung identify dir/tlog --config dir/config --out dir/identify` as a user runs it; its
+/// report printed, and the path of the `identified.toml` it wrote (printed too).
+pub fn identify(dir: &Path, tlog: &str, config: &str) -> PathBuf {
+    let out = dir.join("identify");
+    let o = Command::new(env!("CARGO_BIN_EXE_slung"))
+        .arg("identify")
+        .arg(dir.join(tlog))
+        .arg("--config")
+        .arg(dir.join(config))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let report = String::from_utf8_lossy(&o.stdout);
+    eprintln!("{report}{}", String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "identify failed");
+    let fragment = out.join("identified.toml");
+    let text = std::fs::read_to_string(&fragment).unwrap();
+    eprintln!("identified.toml:\n{text}");
+    fragment
+}

@@ -167,10 +167,6 @@ impl Drop for Harness {
     }
 }
 
-/// The figure-eight's tracking (mean |x − x*| and mean 3D distance, vehicle and load, from
-/// the truth, over the 35 s of the track) against the paper's 34.6 mm and 10.3 mm, and the
-/// largest tilt around each phase change (from 0.5 s before to 2 s after) against Table 1's
-/// 30°: asserted, as the issue asks, for the phase changes.
 /// The hover's errors against the SITL's truth over the last `secs` of `f`'s track phase
 /// (a hover at `HOVER_REF`, the load 1 m below), printed as "hover on {what}": mean
 /// |x − x*| and mean 3D distance [m] of the vehicle and the load, and their sample counts.
@@ -209,83 +205,6 @@ fn hover_errors(f: &Flight, h: &Harness, secs: f64, what: &str) -> HoverErrors {
         l3,
         nl,
     }
-}
-
-/// The figure-eight's errors against the truth, printed; with `check`, asserted within the
-/// paper's 34.6 mm for both bodies and Table 1's tilt at every phase change.
-fn figure_eight_report(f: &Flight, truth: &[(f64, Body, [f64; 3])], check: bool) {
-    use slung::mpc::Reference;
-    let fig = slung::mpc::FigureEight::default();
-    let t0 = f.track_t0.expect("a trajectory segment");
-    let (a, b) = f.phase_window("track").unwrap();
-    let err = |body: Body| {
-        let (mut ex, mut e3, mut n) = (0.0, 0.0, 0usize);
-        for s in truth.iter().filter(|s| s.1 == body) {
-            let t = s.0 + f.offset;
-            if t < a || t > b {
-                continue;
-            }
-            let mut r = fig.position(t - t0);
-            if body == Body::Load {
-                r.z += 1.0;
-            }
-            ex += (s.2[0] - r.x).abs();
-            e3 += ((s.2[0] - r.x).powi(2) + (s.2[1] - r.y).powi(2) + (s.2[2] - r.z).powi(2)).sqrt();
-            n += 1;
-        }
-        (ex / n.max(1) as f64, e3 / n.max(1) as f64, n)
-    };
-    let (vx, v3, nv) = err(Body::Vehicle);
-    let (lx, l3, nl) = err(Body::Load);
-    let max_tilt = |from: f64, to: f64| {
-        f.tilt
-            .iter()
-            .filter(|x| x.0 >= from && x.0 <= to)
-            .map(|x| x.1)
-            .fold(0.0, f64::max)
-            .to_degrees()
-    };
-    eprintln!(
-        "figure-eight on ArduCopter (truth, {:.1} s of track): mean |x - x*| vehicle {:.1} mm, \
-         load {:.1} mm (paper 34.6 / 10.3); mean 3D distance vehicle {:.1} mm, load {:.1} mm \
-         ({nv} / {nl} samples); largest tilt over the track {:.1}°",
-        b - a,
-        vx * 1e3,
-        lx * 1e3,
-        v3 * 1e3,
-        l3 * 1e3,
-        max_tilt(a, b)
-    );
-    if !check {
-        return;
-    }
-    assert!(nv > 1500 && nl > 300, "{nv} {nl}");
-    // The paper's vehicle figure, for both bodies (issue 17); the load's 10.3 mm is the
-    // identification's aim.
-    assert!(
-        vx <= 0.0346 && lx <= 0.0346,
-        "vehicle {:.1} mm, load {:.1} mm: beyond the paper's 34.6 mm",
-        vx * 1e3,
-        lx * 1e3
-    );
-    let changes: Vec<(f64, &str)> = f
-        .ticks
-        .windows(2)
-        .filter(|w| w[0].1 != w[1].1)
-        .map(|w| (w[1].0, w[1].1))
-        .collect();
-    let mut worst: f64 = 0.0;
-    for (tc, p) in &changes {
-        let tilt = max_tilt(tc - 0.5, tc + 2.0);
-        eprintln!("  largest tilt around -> {p} at {tc:.1} s: {tilt:.1}°");
-        if *p != "handover" && *p != "done" {
-            worst = worst.max(tilt);
-        }
-    }
-    assert!(
-        worst <= 30.0,
-        "tilt {worst}° at a phase change, beyond Table 1's 30°"
-    );
 }
 
 /// The firmware and pymavlink (None: SKIPPED), a scratch folder with the test's configs
@@ -397,22 +316,7 @@ fn sysid_identifies_arducopter_and_flies_the_figure_eight_with_it() {
     );
     assert_full_sequence(&f, 1);
     std::thread::sleep(wall(4.0));
-    let out = dir.path().join("identify");
-    let o = Command::new(env!("CARGO_BIN_EXE_slung"))
-        .arg("identify")
-        .arg(dir.path().join("sysid.tlog"))
-        .arg("--config")
-        .arg(dir.path().join("nominal.toml"))
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    let report = String::from_utf8_lossy(&o.stdout);
-    eprintln!("{report}{}", String::from_utf8_lossy(&o.stderr));
-    assert!(o.status.success(), "identify failed");
-    let fragment = out.join("identified.toml");
-    let text = std::fs::read_to_string(&fragment).unwrap();
-    eprintln!("identified.toml:\n{text}");
+    let fragment = identify(dir.path(), "sysid.tlog", "nominal.toml");
     // fly's --config is the helper's (nominal.toml); identified.toml is layered over it.
     let fragment = fragment.display().to_string();
     for (k, extra) in [(2, vec![]), (3, vec!["--config", fragment.as_str()])] {
@@ -429,7 +333,7 @@ fn sysid_identifies_arducopter_and_flies_the_figure_eight_with_it() {
         );
         assert_full_sequence(&f, k);
         eprintln!("with nominal.toml {extra:?}:");
-        figure_eight_report(&f, &h.truth(), false);
+        figure_eight_report("ArduCopter", &f, &h.truth(), false);
         std::thread::sleep(wall(4.0));
     }
 }
@@ -493,7 +397,7 @@ fn slung_flies_on_arducopters_own_payload_telemetry() {
     {
         eprintln!("  {l}");
     }
-    figure_eight_report(&f, &h.truth(), true);
+    figure_eight_report("ArduCopter", &f, &h.truth(), true);
 }
 
 /// `vehicle_source = "autopilot"`: a 10 s hover on ArduCopter's EKF3, on a fresh SITL (about
@@ -578,7 +482,7 @@ fn slung_flies_the_real_arducopter_firmware() {
             assert!(att >= 45.0 && lpos >= 25.0, "{att} {lpos}");
         }
         if trajectory == "figure8" {
-            figure_eight_report(&f, &h.truth(), true);
+            figure_eight_report("ArduCopter", &f, &h.truth(), true);
         }
         // ArduCopter disarms a few seconds after LAND touches down.
         std::thread::sleep(wall(4.0));

@@ -30,6 +30,9 @@
 //! - `slung_hovers_on_px4s_own_estimate_of_the_forwarded_mocap` (ignored: see there):
 //!   `vehicle_source = "autopilot"`, EKF2 on the forwarded mocap alone; the full sequence,
 //!   a 15 s hover within 10 mm (truth).
+//! - `sysid_identifies_px4_sih_and_flies_the_figure_eight_with_it` (ignored: reported, not
+//!   bounded): `--trajectory sysid`, `slung identify`, and the figure-eight with the config
+//!   and with the identified config.
 //! - `the_forwarded_mocap_is_what_px4s_ekf2_fuses` (about 25 s, after the first): with GPS off in
 //!   EKF2 and the height from vision, PX4's own LOCAL_POSITION_NED goes to the pose
 //!   `--forward-mocap` sends, 3.6 m from where the vehicle started (a mocap origin
@@ -764,4 +767,62 @@ fn ctrl_c_holds_on_px4_on_the_forwarded_mocap() {
         f.stdout
     );
     h.wait_disarmed(Duration::from_secs(30));
+}
+
+/// Issue 18's figure-eight, and issue 14's "a vehicle that no one here modelled", on PX4:
+/// 60 s of `--trajectory sysid` on SIH with the test's nominal config (SIH's mass and
+/// thrust, the virtual load: what a new user knows), `slung identify` on its tlog, then the
+/// 35 s figure-eight with the nominal config and with `--config px4.toml --config
+/// identified.toml`, each against SIH's truth (reported, not bounded: see the README's PX4
+/// section for what it showed). SIH's vehicle has a linear drag (`SIH_KDV`, 1 N/(m/s)) that
+/// the nominal model lacks, and its virtual load pulls nothing on it. A fresh PX4 (about
+/// 2 minutes at 2×; `--ignored`: `cargo test --release --test system px4_sitl::sysid --
+/// --ignored --nocapture`).
+#[test]
+#[ignore]
+fn sysid_identifies_px4_sih_and_flies_the_figure_eight_with_it() {
+    let _one = one_at_a_time();
+    const INSTANCE: u16 = 4;
+    let Some((dir, h, mocap)) = setup(INSTANCE, &[]) else {
+        return;
+    };
+    let f = fly(
+        dir.path(),
+        "sysid",
+        "px4.toml",
+        vehicle_port(INSTANCE),
+        mocap,
+        &["--arm", "--trajectory", "sysid", "--duration", "60"],
+        None,
+    );
+    assert_full_sequence(&f, 1);
+    h.wait_disarmed(Duration::from_secs(30));
+    let fragment = identify(dir.path(), "sysid.tlog", "px4.toml");
+    let fragment = fragment.display().to_string();
+    let mut errors = Vec::new();
+    for (k, extra) in [(2, vec![]), (3, vec!["--config", fragment.as_str()])] {
+        let mut args = vec!["--arm", "--trajectory", "figure8", "--duration", "35"];
+        args.extend(&extra);
+        let f = fly(
+            dir.path(),
+            &format!("figure8_{k}"),
+            "px4.toml",
+            vehicle_port(INSTANCE),
+            mocap,
+            &args,
+            None,
+        );
+        assert_full_sequence(&f, k);
+        eprintln!("with px4.toml {extra:?}:");
+        errors.push(figure_eight_report("PX4 SIH", &f, &truth(&h.log), false));
+        h.wait_disarmed(Duration::from_secs(30));
+    }
+    eprintln!(
+        "figure-eight on PX4 SIH, mean |x - x*| vehicle / load: nominal {:.1} / {:.1} mm, \
+         identified {:.1} / {:.1} mm (paper 34.6 / 10.3)",
+        errors[0].0 * 1e3,
+        errors[0].1 * 1e3,
+        errors[1].0 * 1e3,
+        errors[1].1 * 1e3
+    );
 }
