@@ -327,6 +327,8 @@ const LIFTOFF_SUSTAIN_S: f64 = 0.2;
 pub const LIFTOFF_MIN_HALF_WEIGHT: f64 = 0.5;
 /// The rise must also be this many of d_z's own standard deviations [-].
 const LIFTOFF_SIGMAS: f64 = 3.0;
+/// How long after the observer hangs the load the watch looks for its weight missing [s].
+const LIFTOFF_LATE_WINDOW_S: f64 = 2.0;
 
 /// The take-off's lift-off watch, for a load that nothing tracks (`load_source =
 /// "observer"`), where only the vehicle's motion can tell the cable's length.
@@ -340,10 +342,24 @@ const LIFTOFF_SIGMAS: f64 = 3.0;
 /// [`LIFTOFF_REFERENCE_TOP`] l (a thrust gain or mass error is there too), and from there
 /// to [`LIFTOFF_MIN_HEIGHT_RATIO`] l reports [`EstimateFault::LiftedTooLow`] once d_z
 /// has stood more than m_L g / (2 m_F), and [`LIFTOFF_SIGMAS`] of its own standard
-/// deviation, above that level for [`LIFTOFF_SUSTAIN_S`]. Not caught here: a cable
-/// shorter than 0.4 l, a flight that starts in the air, and a load whose half-weight is
-/// under [`LIFTOFF_MIN_HALF_WEIGHT`] (on PX4's SIH with a 0.05 kg load, 0.26 m/s², d_z
-/// on EKF2's pose wandered by ±1 m/s² in the climb).
+/// deviation, above that level for [`LIFTOFF_SUSTAIN_S`].
+///
+/// The other way round, a cable longer than the config's: once the climb has passed that
+/// band, the observer hangs the load at l + 5 cm, and a weight that has not come on by
+/// then shows as d_z standing the same amount *below* the level (the model pulls the
+/// vehicle down with a weight the cable does not carry yet). Within
+/// [`LIFTOFF_LATE_WINDOW_S`] of that, the same test with the sign turned reports
+/// [`EstimateFault::LiftedTooHigh`]. The observer resets d_z's variance when it hangs the
+/// load, so the 3 σ floor holds the test off for its first quarter second. Seen in `slung
+/// demo --lockstep`, the load not tracked, on the SITL's 1.0 m cable: with l = 0.7 m
+/// configured, d_z stood 1.8–1.9 m/s² (the full m_L g / m_F = 1.96) below the level from
+/// 0.78 to 0.96 m; with l = 1.0 m its lowest was 0.07 m/s² below it. l = 0.7, 0.75 and
+/// 0.8 m are caught; 0.85 and 0.9 m are not (the real load lifts before the test can
+/// fire).
+///
+/// Not caught here: a cable shorter than 0.4 l, a flight that starts in the air, and a
+/// load whose half-weight is under [`LIFTOFF_MIN_HALF_WEIGHT`] (on PX4's SIH with a 0.05 kg
+/// load, 0.26 m/s², d_z on EKF2's pose wandered by ±1 m/s² in the climb).
 #[derive(Debug, Clone, Copy, Default)]
 pub(super) struct LiftoffWatch {
     /// The vehicle stood on the ground with the load resting: a take-off is watched.
@@ -351,8 +367,14 @@ pub(super) struct LiftoffWatch {
     /// Sum of d_z over the reference band [m/s²], and the number of updates in it.
     reference_sum: f64,
     reference_n: u32,
-    /// Time [s] and height [m] at which d_z rose above the reference, while it stays so.
+    /// Time [s] and height [m] at which d_z rose above the reference (fell below it, once
+    /// the load hangs), while it stays so.
     rise: Option<(f64, f64)>,
+    /// The climb passed the band below [`LIFTOFF_MIN_HEIGHT_RATIO`] l with the weight
+    /// watched: the observer's hanging of the load is watched next.
+    passed: bool,
+    /// When [s] the observer hung the load, while its weight is watched for.
+    hung_at: Option<f64>,
 }
 
 impl LiftoffWatch {
@@ -361,9 +383,10 @@ impl LiftoffWatch {
         let h = -o.x[idx::Z];
         let l = p.cable_length;
         if !o.load_resting {
-            // The observer's load hangs: the take-off is over (or this is no take-off).
+            // The observer's load hangs: the take-off is over (or this is no take-off),
+            // but for the watch of a weight that has not come on yet.
             self.armed = false;
-            return None;
+            return self.watch_hung(p, o, h);
         }
         if h < RESTING_HEIGHT_M {
             *self = LiftoffWatch {
@@ -380,13 +403,15 @@ impl LiftoffWatch {
             self.reference_n = self.reference_n.saturating_add(1);
             return None;
         }
-        if self.reference_n == 0 || h > LIFTOFF_MIN_HEIGHT_RATIO * l {
+        let half_weight = 0.5 * p.m_l * p.g / p.m_f;
+        if self.reference_n == 0 || half_weight < LIFTOFF_MIN_HALF_WEIGHT {
             self.armed = false;
             return None;
         }
-        let half_weight = 0.5 * p.m_l * p.g / p.m_f;
-        if half_weight < LIFTOFF_MIN_HALF_WEIGHT {
+        if h > LIFTOFF_MIN_HEIGHT_RATIO * l {
             self.armed = false;
+            self.passed = true;
+            self.rise = None;
             return None;
         }
         let reference = self.reference_sum / f64::from(self.reference_n);
@@ -398,6 +423,37 @@ impl LiftoffWatch {
                 return Some(EstimateFault::LiftedTooLow {
                     height_m: h0,
                     cable_length_m: l,
+                });
+            }
+        } else {
+            self.rise = None;
+        }
+        None
+    }
+
+    /// One vehicle update of `o` at height `h` [m] with the observer's load hanging: within
+    /// [`LIFTOFF_LATE_WINDOW_S`] of its hanging after a watched climb, d_z standing half the
+    /// load's weight (and 3 σ) below the climb's level for [`LIFTOFF_SUSTAIN_S`] is a
+    /// weight that has not come on: [`EstimateFault::LiftedTooHigh`].
+    fn watch_hung(&mut self, p: &Params, o: &Observer, h: f64) -> Option<EstimateFault> {
+        if std::mem::take(&mut self.passed) {
+            self.hung_at = Some(o.t);
+        }
+        let t_hung = self.hung_at?;
+        if o.t - t_hung > LIFTOFF_LATE_WINDOW_S || self.reference_n == 0 {
+            self.hung_at = None;
+            return None;
+        }
+        let half_weight = 0.5 * p.m_l * p.g / p.m_f;
+        let reference = self.reference_sum / f64::from(self.reference_n);
+        let sigma = o.p[(D, D)].max(0.0).sqrt();
+        if reference - o.d.z > half_weight.max(LIFTOFF_SIGMAS * sigma) {
+            let (t0, _) = *self.rise.get_or_insert((o.t, h));
+            if o.t - t0 >= LIFTOFF_SUSTAIN_S {
+                self.hung_at = None;
+                return Some(EstimateFault::LiftedTooHigh {
+                    height_m: h,
+                    cable_length_m: p.cable_length,
                 });
             }
         } else {

@@ -113,6 +113,16 @@ pub enum EstimateFault {
         /// `[model] cable_length` [m].
         cable_length_m: f64,
     },
+    /// The load is not tracked, and its weight had still not come onto the vehicle at take-off
+    /// with the vehicle `height_m` above the ground, past the configured cable length,
+    /// where the observer hung it (latched until [`super::Estimator::reset`]; see
+    /// `estimator/observe.rs`).
+    LiftedTooHigh {
+        /// The vehicle's height above the ground with the weight still missing [m].
+        height_m: f64,
+        /// `[model] cable_length` [m].
+        cable_length_m: f64,
+    },
     /// The tracked load's samples fall outside its track's Mahalanobis gate too often: of
     /// those gated in the last `seconds`, `rejected` of `samples` (at least
     /// [`super::LOST_TRACK_MIN_REJECTED`] and [`super::LOST_TRACK_SHARE`] of them). The track
@@ -166,6 +176,15 @@ impl std::fmt::Display for EstimateFault {
                  load is not tracked; `slung identify` measures l)",
                 beside = cable_length_m
                     * (1.0 - super::observe::LIFTOFF_MIN_HEIGHT_RATIO.powi(2)).sqrt()
+            ),
+            EstimateFault::LiftedTooHigh {
+                height_m,
+                cable_length_m,
+            } => write!(
+                f,
+                "the load's weight had not come onto the vehicle {height_m:.2} m above the \
+                 ground, but [model] cable_length is {cable_length_m:.2} m: the cable is longer \
+                 than the config's (the load is not tracked; `slung identify` measures l)"
             ),
             EstimateFault::LoadTrackLost {
                 rejected,

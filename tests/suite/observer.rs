@@ -309,6 +309,62 @@ async fn a_cable_30_percent_longer_than_configured_is_caught_at_take_off() {
     );
 }
 
+/// The other way round: the config's cable 30 % shorter than the SITL's (0.7 m against
+/// 1.0 m), the load not tracked. The observer hangs the load at 0.75 m, where the real one
+/// still rests: left alone, the flight went on with the load believed 0.3 m higher than it
+/// hung, and "touched down" with it still 0.25 m up, before the side-step and the landing.
+/// The lift-off watch sees the weight missing and fly's failsafe holds, then lands, the
+/// load never lifted.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_cable_30_percent_shorter_than_configured_is_caught_at_take_off() {
+    use slung::fly::Phase;
+    let mut cfg = Config::default();
+    cfg.model.cable_length = 0.7;
+    cfg.estimator.load_source = LoadSource::Observer;
+    cfg.sitl.mocap.track_load = false;
+    assert_eq!(cfg.sitl.params.cable_length, 1.0);
+    let r = demo_lockstep(&cfg).await;
+    let reason = r.report.failsafe.clone().unwrap_or_default();
+    println!(
+        "config l 0.7 m, plant 1.0 m, load not tracked: {reason}; phases {:?}; load lifted to {:.2} m",
+        r.report.phases, r.max_load_height_m
+    );
+    assert!(
+        reason.starts_with("estimate: the load's weight had not come onto the vehicle")
+            && reason.contains("cable_length is 0.70 m")
+            && reason.contains("the cable is longer than the config's"),
+        "{reason}"
+    );
+    // Caught above where the observer hung the load (0.75 m) and below where the real one
+    // lifts (0.95 m: it rests 0.3 m beside the vehicle).
+    let h: f64 = reason
+        .split("vehicle ")
+        .nth(1)
+        .and_then(|s| s.split(" m above").next())
+        .and_then(|s| s.parse().ok())
+        .expect("a height in the reason");
+    assert!((0.75..0.95).contains(&h), "caught at {h} m");
+    let phases: Vec<Phase> = r.report.phases.iter().map(|p| p.1).collect();
+    let i = phases.iter().position(|p| *p == Phase::Takeoff).unwrap();
+    assert_eq!(
+        &phases[i..],
+        &[
+            Phase::Takeoff,
+            Phase::FailsafeHold,
+            Phase::FailsafeLand,
+            Phase::Done
+        ],
+        "{:?}",
+        r.report.phases
+    );
+    assert!(r.disarmed, "landed and disarmed");
+    assert!(
+        r.max_load_height_m < 0.3,
+        "the load stays on the ground: lifted to {:.2} m",
+        r.max_load_height_m
+    );
+}
+
 /// `slung demo --lockstep` with `cfg`: the built-in SITL and fly on loopback UDP, the
 /// 35 s figure-eight between take-off and landing.
 async fn demo_lockstep(cfg: &Config) -> slung::demo::DemoResult {
