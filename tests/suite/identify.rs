@@ -124,6 +124,27 @@ fn check_abs(name: &str, e: &Estimate, truth: f64, tol: f64) {
     );
 }
 
+/// `slung identify` on `records` with `cfg`, the total mass weighed: the plant's (`truth`).
+/// Its summary printed.
+fn identify_weighed(
+    records: &[TlogRecord],
+    cfg: &Config,
+    truth: &SitlConfig,
+) -> slung::identify::Identified {
+    let p = &truth.params;
+    let r = identify(
+        records,
+        cfg,
+        &IdentifyOptions {
+            total_mass: Some(p.m_f + p.m_l),
+            source: "test".into(),
+        },
+    )
+    .unwrap();
+    eprintln!("{}", r.summary());
+    r
+}
+
 /// The plant's 400 Hz step: a command acts from the first plant step after it arrives,
 /// up to 2.5 ms later (the matched flight's dead time is this alone).
 const PLANT_STEP_S: f64 = 1.0 / 400.0;
@@ -248,16 +269,7 @@ fn a_load_the_vehicle_hardly_feels_is_reported_as_such() {
         let records = flight(truth.clone(), true, 60.0).await;
         let cfg = config();
         let p = &truth.params;
-        let r = identify(
-            &records,
-            &cfg,
-            &IdentifyOptions {
-                total_mass: Some(p.m_f + p.m_l),
-                source: "test".into(),
-            },
-        )
-        .unwrap();
-        eprintln!("{}", r.summary());
+        let r = identify_weighed(&records, &cfg, &truth);
         assert!(!r.mass_ratio.identifiable);
         let why = r.mass_ratio.reason.clone().unwrap();
         assert!(
@@ -497,16 +509,7 @@ fn a_frame_with_its_own_drag_is_identified() {
         let records = flight(truth.clone(), true, 60.0).await;
         let cfg = config();
         let p = &truth.params;
-        let r = identify(
-            &records,
-            &cfg,
-            &IdentifyOptions {
-                total_mass: Some(p.m_f + p.m_l),
-                source: "test".into(),
-            },
-        )
-        .unwrap();
-        eprintln!("{}", r.summary());
+        let r = identify_weighed(&records, &cfg, &truth);
         check("c_F", &r.vehicle_drag, 0.35, 0.05);
         check("m_L", &r.m_l, p.m_l, 0.05);
         check(

@@ -262,7 +262,6 @@ fn a_cable_30_percent_longer_than_configured() {
 /// and fly's failsafe holds, then lands, instead of flying a pendulum it does not have.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_cable_30_percent_longer_than_configured_is_caught_at_take_off() {
-    use slung::fly::Phase;
     let mut cfg = Config::default();
     cfg.model.cable_length = 1.3;
     cfg.estimator.load_source = LoadSource::Observer;
@@ -281,69 +280,22 @@ async fn a_cable_30_percent_longer_than_configured_is_caught_at_take_off() {
     );
     // The weight came on with the vehicle 1.0 m up (the load rests 0.3 m beside it:
     // √(1 − 0.3²) = 0.95 m), caught within the watch's 0.2 s.
-    let h: f64 = reason
-        .split("vehicle ")
-        .nth(1)
-        .and_then(|s| s.split(" m above").next())
-        .and_then(|s| s.parse().ok())
-        .expect("a height in the reason");
-    assert!((0.9..1.1).contains(&h), "lift-off height {h} m");
-    let phases: Vec<Phase> = r.report.phases.iter().map(|p| p.1).collect();
-    let i = phases.iter().position(|p| *p == Phase::Takeoff).unwrap();
-    assert_eq!(
-        &phases[i..],
-        &[
-            Phase::Takeoff,
-            Phase::FailsafeHold,
-            Phase::FailsafeLand,
-            Phase::Done
-        ],
-        "{:?}",
-        r.report.phases
-    );
-    assert!(r.disarmed, "landed and disarmed");
-    assert!(
-        r.max_load_height_m < 0.3,
-        "no fly-away with a load it does not model: lifted to {:.2} m",
-        r.max_load_height_m
-    );
+    assert_caught_at_take_off(&r, 0.9..1.1);
 }
 
-/// The other way round: the config's cable 30 % shorter than the SITL's (0.7 m against
-/// 1.0 m), the load not tracked. The observer hangs the load at 0.75 m, where the real one
-/// still rests: left alone, the flight went on with the load believed 0.3 m higher than it
-/// hung, and "touched down" with it still 0.25 m up, before the side-step and the landing.
-/// The lift-off watch sees the weight missing and fly's failsafe holds, then lands, the
-/// load never lifted.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_cable_30_percent_shorter_than_configured_is_caught_at_take_off() {
+/// A take-off that the lift-off watch stopped: the height in its reason within `heights`
+/// [m], then hold, land, disarmed, and the load never lifted (no fly-away with a load the
+/// model gets wrong).
+fn assert_caught_at_take_off(r: &slung::demo::DemoResult, heights: std::ops::Range<f64>) {
     use slung::fly::Phase;
-    let mut cfg = Config::default();
-    cfg.model.cable_length = 0.7;
-    cfg.estimator.load_source = LoadSource::Observer;
-    cfg.sitl.mocap.track_load = false;
-    assert_eq!(cfg.sitl.params.cable_length, 1.0);
-    let r = demo_lockstep(&cfg).await;
     let reason = r.report.failsafe.clone().unwrap_or_default();
-    println!(
-        "config l 0.7 m, plant 1.0 m, load not tracked: {reason}; phases {:?}; load lifted to {:.2} m",
-        r.report.phases, r.max_load_height_m
-    );
-    assert!(
-        reason.starts_with("estimate: the load's weight had not come onto the vehicle")
-            && reason.contains("cable_length is 0.70 m")
-            && reason.contains("the cable is longer than the config's"),
-        "{reason}"
-    );
-    // Caught above where the observer hung the load (0.75 m) and below where the real one
-    // lifts (0.95 m: it rests 0.3 m beside the vehicle).
     let h: f64 = reason
         .split("vehicle ")
         .nth(1)
         .and_then(|s| s.split(" m above").next())
         .and_then(|s| s.parse().ok())
         .expect("a height in the reason");
-    assert!((0.75..0.95).contains(&h), "caught at {h} m");
+    assert!(heights.contains(&h), "caught at {h} m: {reason}");
     let phases: Vec<Phase> = r.report.phases.iter().map(|p| p.1).collect();
     let i = phases.iter().position(|p| *p == Phase::Takeoff).unwrap();
     assert_eq!(
@@ -363,6 +315,36 @@ async fn a_cable_30_percent_shorter_than_configured_is_caught_at_take_off() {
         "the load stays on the ground: lifted to {:.2} m",
         r.max_load_height_m
     );
+}
+
+/// The other way round: the config's cable 30 % shorter than the SITL's (0.7 m against
+/// 1.0 m), the load not tracked. The observer hangs the load at 0.75 m, where the real one
+/// still rests: left alone, the flight went on with the load believed 0.3 m higher than it
+/// hung, and "touched down" with it still 0.25 m up, before the side-step and the landing.
+/// The lift-off watch sees the weight missing and fly's failsafe holds, then lands, the
+/// load never lifted.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_cable_30_percent_shorter_than_configured_is_caught_at_take_off() {
+    let mut cfg = Config::default();
+    cfg.model.cable_length = 0.7;
+    cfg.estimator.load_source = LoadSource::Observer;
+    cfg.sitl.mocap.track_load = false;
+    assert_eq!(cfg.sitl.params.cable_length, 1.0);
+    let r = demo_lockstep(&cfg).await;
+    let reason = r.report.failsafe.clone().unwrap_or_default();
+    println!(
+        "config l 0.7 m, plant 1.0 m, load not tracked: {reason}; phases {:?}; load lifted to {:.2} m",
+        r.report.phases, r.max_load_height_m
+    );
+    assert!(
+        reason.starts_with("estimate: the load's weight had not come onto the vehicle")
+            && reason.contains("cable_length is 0.70 m")
+            && reason.contains("the cable is longer than the config's"),
+        "{reason}"
+    );
+    // Caught above where the observer hung the load (0.75 m) and below where the real one
+    // lifts (0.95 m: it rests 0.3 m beside the vehicle).
+    assert_caught_at_take_off(&r, 0.75..0.95);
 }
 
 /// `slung demo --lockstep` with `cfg`: the built-in SITL and fly on loopback UDP, the
