@@ -294,6 +294,48 @@ fn a_load_the_vehicle_hardly_feels_is_reported_as_such() {
     })
 }
 
+/// A thrust map that is not the config's straight line: the SITL's autopilot turns the
+/// normalised thrust u into f_T = 14 u + 6 u² N (20 N at u = 1, as the config's linear map
+/// says, but 12 % weaker at the config's hover), fly flies on the linear map (its offset-free
+/// MPC takes up the difference). 60 s of sysid: the quadratic term is significant and
+/// identified, its interval covering the truth, and identified.toml carries the curve.
+/// Measured: over u in [0.61, 0.65] c₂ 6.69 ± 0.71 N and c₁ 13.56 N (their errors cancel
+/// at the hover; 20.26 N at u = 1): the interval's low end, 5.98, is near the truth, since
+/// so narrow a range leaves c₁ and c₂ strongly correlated.
+#[test]
+fn a_curved_thrust_map_is_identified() {
+    crate::common::in_the_background(async {
+        let (c1, c2) = (14.0, 6.0);
+        let mut truth = sitl(false);
+        truth.autopilot.thrust = slung::link::thrust::ThrustModel::polynomial(vec![0.0, c1, c2]);
+        let records = flight(truth.clone(), true, 60.0).await;
+        let cfg = config();
+        let r = identify_weighed(&records, &cfg, &truth);
+        let t = &r.thrust;
+        eprintln!(
+            "thrust sent over u in [{:.3}, {:.3}]; c1 {:.3} N (truth {c1})",
+            t.u_range[0], t.u_range[1], t.quadratic_c1_n
+        );
+        check("c₂", &t.quadratic_n, c2, 0.25);
+        assert!(
+            (t.quadratic_c1_n - c1).abs() <= 0.1 * c1,
+            "c₁ {} against {c1}",
+            t.quadratic_c1_n
+        );
+        // At the thrust it hovered on, the fitted curve is the truth's within 1 %.
+        let p = &truth.params;
+        let f_hover = (p.m_f + p.m_l) * p.g;
+        let u_h = (-c1 + (c1 * c1 + 4.0 * c2 * f_hover).sqrt()) / (2.0 * c2);
+        let fitted = t.quadratic_c1_n * u_h + t.quadratic_n.value * u_h * u_h;
+        assert!(
+            (fitted - f_hover).abs() <= 0.01 * f_hover,
+            "the fit gives {fitted:.3} N at u = {u_h:.3}, the truth {f_hover:.3} N"
+        );
+        let toml = r.to_toml(&cfg, "test");
+        assert!(toml.contains("curve = \"polynomial\""), "{toml}");
+    })
+}
+
 /// A hover excites too little: the drag and the thrust's curve are reported as not
 /// identifiable, with the reason, and left out of identified.toml; a tlog without the
 /// load's poses is refused with a message naming what is missing.
