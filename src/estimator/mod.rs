@@ -205,9 +205,12 @@ impl Estimator {
     /// initialised. Also for a tick without an estimate, to tell stale samples from fresh
     /// ones that gave no finite state.
     pub fn sample_ages(&self, t_now: f64) -> (f64, f64) {
+        // Saturated to ±f64::MAX: far apart near the ends of the f64 range, the difference
+        // of two finite times overflows to an infinity (found by the estimator fuzz target
+        // in CI: t_now ≈ −1.8e308 against a load sample at 1.8e308 gave an age of −inf).
         let age = |t: f64| {
             if t.is_finite() {
-                t_now - t
+                (t_now - t).clamp(-f64::MAX, f64::MAX)
             } else {
                 f64::INFINITY
             }

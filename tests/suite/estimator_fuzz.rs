@@ -7,6 +7,10 @@
 //! `t += h` that no longer changed `t`. The fuzzer's input had a load sample arriving at
 //! t = 1e16 s next to a vehicle tracked near t = 0.
 //!
+//! Found 2026-12-25 (CI's fuzz smoke): a sample's age, now minus its time, overflowed to
+//! −inf where both were finite but near the opposite ends of the f64 range (t_now ≈
+//! −1.8e308 against a load sample at 1.8e308): a non-finite value in the estimate.
+//!
 //! Each case runs the estimator on a worker thread and fails if no answer comes within
 //! `DEADLINE` (a hang cannot be caught otherwise); the work itself takes microseconds.
 
@@ -149,4 +153,24 @@ fn estimate_predicts_at_2_pow_45_s() {
             e.x[a]
         );
     }
+}
+
+/// Both bodies tracked near 1e308 s, the estimate asked for at −1e308 s: the ages (−2e308,
+/// beyond f64::MAX) are saturated, not −inf, and the estimate stays finite.
+#[test]
+fn sample_ages_do_not_overflow_at_the_ends_of_the_f64_range() {
+    let p = Params::default();
+    let mut est = Estimator::new(EstimatorConfig::default(), p).unwrap();
+    let t0 = 1e308;
+    // 1e293 apart: about five ulps at this magnitude.
+    for k in 0..5 {
+        let t = t0 * (1.0 + k as f64 * 1e-15);
+        est.push_vehicle(&vehicle(t));
+        est.push_load(&load(t, p.cable_length));
+    }
+    let (va, la) = est.sample_ages(-t0);
+    assert_eq!((va, la), (-f64::MAX, -f64::MAX));
+    let e = within_deadline("estimate at t = -1e308 s", move || est.estimate(-t0, -t0))
+        .expect("both bodies are tracked");
+    assert_finite(&e);
 }
