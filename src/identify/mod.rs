@@ -409,11 +409,15 @@ impl Identified {
         );
         let line = |s: &mut String, key: &str, e: &Estimate, value: f64, digits: usize| {
             if e.identifiable {
+                let unit = if e.unit.is_empty() {
+                    String::new()
+                } else {
+                    format!(" {}", e.unit)
+                };
                 let _ = writeln!(
                     s,
-                    "{key} = {value:.digits$}    # ± {:.digits$} {}",
-                    Z95 * e.std_error,
-                    e.unit
+                    "{key} = {value:.digits$}    # ± {:.digits$}{unit}",
+                    Z95 * e.std_error
                 );
             } else {
                 let _ = writeln!(
@@ -434,8 +438,10 @@ impl Identified {
             4,
         );
         let area = cfg.model.load_area;
+        // C_D is a pure number: its line carries no unit (it said m², C_D·A_L's).
         let cd = Estimate {
             std_error: self.drag_area.std_error / area,
+            unit: "",
             ..self.drag_area.clone()
         };
         let _ = writeln!(s, "# C_D·A_L = C_D × load_area ({area} m²)");

@@ -251,6 +251,17 @@ fn sysid_on_the_matched_vehicle_gives_back_the_config() {
         // over the flight's speeds puts its standard error near 0.006 kg/s).
         check_abs("c_F", &r.vehicle_drag, 0.0, 0.02);
         check_abs("L", &r.latency, 0.5 * PLANT_STEP_S, 0.005);
+        // identified.toml: the drag coefficient is a pure number, the length in metres.
+        let toml = r.to_toml(&cfg, "test");
+        let key = |k: &str| {
+            toml.lines()
+                .find(|l| l.starts_with(&format!("{k} = ")))
+                .unwrap_or_else(|| panic!("no {k} in {toml}"))
+                .to_string()
+        };
+        let cd = key("load_drag_coefficient");
+        assert!(!cd.contains('m'), "{cd}");
+        assert!(key("cable_length").ends_with(" m"), "{toml}");
     })
 }
 
