@@ -403,7 +403,7 @@ impl LiftoffWatch {
             self.reference_n = self.reference_n.saturating_add(1);
             return None;
         }
-        let half_weight = 0.5 * p.m_l * p.g / p.m_f;
+        let half_weight = Self::half_weight(p);
         if self.reference_n == 0 || half_weight < LIFTOFF_MIN_HALF_WEIGHT {
             self.armed = false;
             return None;
@@ -414,21 +414,38 @@ impl LiftoffWatch {
             self.rise = None;
             return None;
         }
-        let reference = self.reference_sum / f64::from(self.reference_n);
+        let (off, threshold) = self.excursion(o, half_weight);
+        let (_, h0) = self.sustained(off > threshold, o.t, h)?;
+        self.armed = false;
+        Some(EstimateFault::LiftedTooLow {
+            height_m: h0,
+            cable_length_m: l,
+        })
+    }
+
+    /// m_L g / (2 m_F): half the load's weight as an acceleration of the vehicle [m/s²].
+    fn half_weight(p: &Params) -> f64 {
+        0.5 * p.m_l * p.g / p.m_f
+    }
+
+    /// d_z's offset from the level learned over the climb, and the offset that counts:
+    /// half the load's weight, or [`LIFTOFF_SIGMAS`] of d_z's own standard deviation if
+    /// larger [m/s²].
+    fn excursion(&self, o: &Observer, half_weight: f64) -> (f64, f64) {
+        let level = self.reference_sum / f64::from(self.reference_n);
         let sigma = o.p[(D, D)].max(0.0).sqrt();
-        if o.d.z - reference > half_weight.max(LIFTOFF_SIGMAS * sigma) {
-            let (t0, h0) = *self.rise.get_or_insert((o.t, h));
-            if o.t - t0 >= LIFTOFF_SUSTAIN_S {
-                self.armed = false;
-                return Some(EstimateFault::LiftedTooLow {
-                    height_m: h0,
-                    cable_length_m: l,
-                });
-            }
-        } else {
+        (o.d.z - level, half_weight.max(LIFTOFF_SIGMAS * sigma))
+    }
+
+    /// Whether an excursion (`beyond` at time `t` [s], height `h` [m]) has lasted
+    /// [`LIFTOFF_SUSTAIN_S`]: then the time and height at which it began.
+    fn sustained(&mut self, beyond: bool, t: f64, h: f64) -> Option<(f64, f64)> {
+        if !beyond {
             self.rise = None;
+            return None;
         }
-        None
+        let start = *self.rise.get_or_insert((t, h));
+        (t - start.0 >= LIFTOFF_SUSTAIN_S).then_some(start)
     }
 
     /// One vehicle update of `o` at height `h` [m] with the observer's load hanging: within
@@ -439,26 +456,17 @@ impl LiftoffWatch {
         if std::mem::take(&mut self.passed) {
             self.hung_at = Some(o.t);
         }
-        let t_hung = self.hung_at?;
-        if o.t - t_hung > LIFTOFF_LATE_WINDOW_S || self.reference_n == 0 {
+        if o.t - self.hung_at? > LIFTOFF_LATE_WINDOW_S {
             self.hung_at = None;
             return None;
         }
-        let half_weight = 0.5 * p.m_l * p.g / p.m_f;
-        let reference = self.reference_sum / f64::from(self.reference_n);
-        let sigma = o.p[(D, D)].max(0.0).sqrt();
-        if reference - o.d.z > half_weight.max(LIFTOFF_SIGMAS * sigma) {
-            let (t0, _) = *self.rise.get_or_insert((o.t, h));
-            if o.t - t0 >= LIFTOFF_SUSTAIN_S {
-                self.hung_at = None;
-                return Some(EstimateFault::LiftedTooHigh {
-                    height_m: h,
-                    cable_length_m: p.cable_length,
-                });
-            }
-        } else {
-            self.rise = None;
-        }
-        None
+        // `passed` is set only after a learned level and a watched weight.
+        let (off, threshold) = self.excursion(o, Self::half_weight(p));
+        self.sustained(-off > threshold, o.t, h)?;
+        self.hung_at = None;
+        Some(EstimateFault::LiftedTooHigh {
+            height_m: h,
+            cable_length_m: p.cable_length,
+        })
     }
 }

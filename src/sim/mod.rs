@@ -103,9 +103,6 @@ struct MocapLoop {
     /// cable-direction angle.
     sq: [f64; 5],
     n: u64,
-    nees_sum: f64,
-    nees_in: u64,
-    nees_n: u64,
     /// (t [s], NEES [-]) per evaluated tick (at most one per tick: allocated up front).
     nees_series: Vec<(f64, f64)>,
 }
@@ -162,12 +159,7 @@ impl MocapLoop {
             let err = nalgebra::Vector4::from_fn(|i, _| e.x_meas[ix[i]] - truth[ix[i]]);
             if let Some(inv) = pl.try_inverse() {
                 let nees = (err.transpose() * inv * err)[0];
-                self.nees_sum += nees;
-                self.nees_n += 1;
                 self.nees_series.push((t, nees));
-                if (CHI2_4_95.0..=CHI2_4_95.1).contains(&nees) {
-                    self.nees_in += 1;
-                }
             }
         }
         Some(e.x)
@@ -180,11 +172,18 @@ impl MocapLoop {
         self.report.pos_rms_vehicle = (self.sq[2] / n).sqrt();
         self.report.pos_rms_load = (self.sq[3] / n).sqrt();
         self.report.swing_rms_deg = (self.sq[4] / n).sqrt().to_degrees();
-        if self.nees_n > 0 {
+        // The summary of the series (summed in the same order as ever).
+        if !self.nees_series.is_empty() {
+            let n = self.nees_series.len();
+            let inside = self
+                .nees_series
+                .iter()
+                .filter(|s| (CHI2_4_95.0..=CHI2_4_95.1).contains(&s.1))
+                .count();
             self.report.nees = Some(Nees {
-                mean: self.nees_sum / self.nees_n as f64,
-                in_bounds_95: self.nees_in as f64 / self.nees_n as f64,
-                ticks: self.nees_n,
+                mean: self.nees_series.iter().map(|s| s.1).sum::<f64>() / n as f64,
+                in_bounds_95: inside as f64 / n as f64,
+                ticks: n as u64,
             });
         }
         let s = self.est.stats();
@@ -249,9 +248,6 @@ pub fn run_with(
                 report: SensorReport::default(),
                 sq: [0.0; 5],
                 n: 0,
-                nees_sum: 0.0,
-                nees_in: 0,
-                nees_n: 0,
                 nees_series: Vec::with_capacity(n_ticks),
             };
             m.mocap.observe_state(0.0, &x, plant);

@@ -262,17 +262,7 @@ fn a_cable_30_percent_longer_than_configured() {
 /// and fly's failsafe holds, then lands, instead of flying a pendulum it does not have.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_cable_30_percent_longer_than_configured_is_caught_at_take_off() {
-    let mut cfg = Config::default();
-    cfg.model.cable_length = 1.3;
-    cfg.estimator.load_source = LoadSource::Observer;
-    cfg.sitl.mocap.track_load = false;
-    assert_eq!(cfg.sitl.params.cable_length, 1.0);
-    let r = demo_lockstep(&cfg).await;
-    let reason = r.report.failsafe.clone().unwrap_or_default();
-    println!(
-        "config l 1.3 m, plant 1.0 m, load not tracked: {reason}; phases {:?}; load lifted to {:.2} m",
-        r.report.phases, r.max_load_height_m
-    );
+    let (r, reason) = take_off_untracked_with_cable(1.3).await;
     assert!(
         reason.starts_with("estimate: the load's weight came onto the vehicle")
             && reason.contains("cable_length is 1.30 m"),
@@ -281,6 +271,24 @@ async fn a_cable_30_percent_longer_than_configured_is_caught_at_take_off() {
     // The weight came on with the vehicle 1.0 m up (the load rests 0.3 m beside it:
     // √(1 − 0.3²) = 0.95 m), caught within the watch's 0.2 s.
     assert_caught_at_take_off(&r, 0.9..1.1);
+}
+
+/// `slung demo --lockstep` with the load not tracked and `[model] cable_length` = `l` [m]
+/// on the SITL's 1.0 m cable: the flight, and its failsafe's reason (empty if none), both
+/// printed.
+async fn take_off_untracked_with_cable(l: f64) -> (slung::demo::DemoResult, String) {
+    let mut cfg = Config::default();
+    cfg.model.cable_length = l;
+    cfg.estimator.load_source = LoadSource::Observer;
+    cfg.sitl.mocap.track_load = false;
+    assert_eq!(cfg.sitl.params.cable_length, 1.0);
+    let r = demo_lockstep(&cfg).await;
+    let reason = r.report.failsafe.clone().unwrap_or_default();
+    println!(
+        "config l {l} m, plant 1.0 m, load not tracked: {reason}; phases {:?}; load lifted to {:.2} m",
+        r.report.phases, r.max_load_height_m
+    );
+    (r, reason)
 }
 
 /// A take-off that the lift-off watch stopped: the height in its reason within `heights`
@@ -325,17 +333,7 @@ fn assert_caught_at_take_off(r: &slung::demo::DemoResult, heights: std::ops::Ran
 /// load never lifted.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_cable_30_percent_shorter_than_configured_is_caught_at_take_off() {
-    let mut cfg = Config::default();
-    cfg.model.cable_length = 0.7;
-    cfg.estimator.load_source = LoadSource::Observer;
-    cfg.sitl.mocap.track_load = false;
-    assert_eq!(cfg.sitl.params.cable_length, 1.0);
-    let r = demo_lockstep(&cfg).await;
-    let reason = r.report.failsafe.clone().unwrap_or_default();
-    println!(
-        "config l 0.7 m, plant 1.0 m, load not tracked: {reason}; phases {:?}; load lifted to {:.2} m",
-        r.report.phases, r.max_load_height_m
-    );
+    let (r, reason) = take_off_untracked_with_cable(0.7).await;
     assert!(
         reason.starts_with("estimate: the load's weight had not come onto the vehicle")
             && reason.contains("cable_length is 0.70 m")
