@@ -30,6 +30,7 @@ fn frame(t: f64) -> (VehicleSample, LoadSample, Input) {
             t_arrival: ta,
             position: r,
             quaternion: quaternion_from_euler(phi, theta, 0.0),
+            velocity: None,
         },
         LoadSample {
             t_stamp: Some(t),

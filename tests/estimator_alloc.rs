@@ -50,6 +50,7 @@ fn an_update_does_not_allocate() {
             t_arrival: t + 0.02,
             position: r,
             quaternion: quaternion_from_euler(0.02 * t.sin(), 0.0, 0.0),
+            velocity: None,
         };
         let l = LoadSample {
             t_stamp: Some(t),

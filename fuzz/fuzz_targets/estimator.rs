@@ -275,6 +275,7 @@ fuzz_target!(|case: Case| {
                     t_arrival: or_at(arrival, clock),
                     position: Vector3::from(p),
                     quaternion: vec_at(q, [1.0, 0.0, 0.0, 0.0]),
+                    velocity: None,
                 };
                 tv.add(est.push_vehicle(&s));
             }

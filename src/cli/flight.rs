@@ -131,6 +131,13 @@ pub(super) fn run_fly(a: FlyArgs) -> Result<(), CliError> {
             trajectory.name()
         );
     }
+    if settings.fly.vehicle_source == crate::fly::config::VehicleSource::Autopilot
+        && settings.estimator.command_delay == 0.0
+    {
+        tracing::warn!(
+            "vehicle_source = \"autopilot\" with [estimator] command_delay = 0: the autopilot's pose comes at about 30 Hz, and on a vehicle whose body rates answer late the hover can go unstable (PX4 SIH: 144 mm and ±25° of roll without it, 20–26 mm with it); set it to what `slung identify` reports (τ + the dead time; PX4 SIH 0.088 s)"
+        );
+    }
     let signing = a
         .signing
         .resolve(&cfg.signing, crate::link::signing::FLY_DEFAULT_LINK_ID)?;
@@ -212,6 +219,12 @@ pub(super) fn run_fly(a: FlyArgs) -> Result<(), CliError> {
             f.poses,
             f.seconds,
             f.ended.as_str()
+        );
+    }
+    if report.timesyncs_answered > 0 {
+        println!(
+            "timesync: {} of the autopilot's requests answered",
+            report.timesyncs_answered
         );
     }
     println!("{}", report.rejected.summary());

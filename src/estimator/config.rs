@@ -69,6 +69,8 @@ pub struct EstimatorConfig {
     pub position_sigma: f64,
     /// The load's own position noise per axis, where its source differs from the vehicle's (a payload's own GPS: about 0.01); absent: `position_sigma` [m].
     pub load_position_sigma: Option<f64>,
+    /// Standard deviation per axis of the velocity an autopilot reports with its pose (`[fly] vehicle_source = "autopilot"`: its EKF's, from the IMU; PX4's EKF2 on forwarded mocap: about 0.07), fused beside the positions; 0: not fused, the velocity differentiated from the positions alone [m/s].
+    pub vehicle_velocity_sigma: f64,
     /// White-jerk power spectral density of the vehicle's constant-acceleration model [m²/s⁵]; larger follows faster manoeuvres, smaller smooths more.
     pub vehicle_jerk_psd: f64,
     /// White-jerk power spectral density of the load's constant-acceleration model [m²/s⁵].
@@ -160,6 +162,7 @@ impl Default for EstimatorConfig {
             savitzky_golay_window: 32,
             position_sigma: 1e-3,
             load_position_sigma: None,
+            vehicle_velocity_sigma: 0.1,
             vehicle_jerk_psd: 2.0,
             load_jerk_psd: 5.0,
             gate_chi2: 25.0,
@@ -265,6 +268,12 @@ impl EstimatorConfig {
         if let Some(sg) = self.load_position_sigma {
             validate::within(&f("load_position_sigma"), sg, 1e-6, 10.0)?;
         }
+        validate::within(
+            &f("vehicle_velocity_sigma"),
+            self.vehicle_velocity_sigma,
+            0.0,
+            10.0,
+        )?;
         validate::positive(&f("vehicle_jerk_psd"), self.vehicle_jerk_psd)?;
         validate::positive(&f("load_jerk_psd"), self.load_jerk_psd)?;
         validate::positive(&f("gate_chi2"), self.gate_chi2)?;

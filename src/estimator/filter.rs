@@ -170,21 +170,46 @@ impl CaKalman {
                 self.p[i][j] = pp[i][j] - k[i] * pp[0][j];
             }
         }
-        // Keep P symmetric against rounding.
-        for i in 0..3 {
-            for j in (i + 1)..3 {
-                let m = 0.5 * (self.p[i][j] + self.p[j][i]);
-                self.p[i][j] = m;
-                self.p[j][i] = m;
+        symmetrise(&mut self.p);
+        self.t = t;
+    }
+
+    /// Measurement update with the velocity `z` [m/s] and variance `r` [(m/s)²], at the
+    /// posterior's own time (a sender's velocity of the instant whose position was just
+    /// fused): the second half of a sequential (position, velocity) update.
+    pub fn update_velocity(&mut self, z: &[f64; 3], r: f64) {
+        let pp = self.p;
+        let s = pp[1][1] + r;
+        let k = [pp[0][1] / s, pp[1][1] / s, pp[2][1] / s];
+        for ax in 0..3 {
+            let nu = z[ax] - self.s[ax][1];
+            for i in 0..3 {
+                self.s[ax][i] += k[i] * nu;
             }
         }
-        self.t = t;
+        for i in 0..3 {
+            for j in 0..3 {
+                self.p[i][j] = pp[i][j] - k[i] * pp[1][j];
+            }
+        }
+        symmetrise(&mut self.p);
     }
 
     /// Posterior position, velocity and acceleration as three NED vectors.
     pub fn pva(&self) -> ([f64; 3], [f64; 3], [f64; 3]) {
         let g = |i: usize| [self.s[0][i], self.s[1][i], self.s[2][i]];
         (g(0), g(1), g(2))
+    }
+}
+
+/// Keep a covariance symmetric against rounding.
+fn symmetrise(p: &mut M3) {
+    for i in 0..3 {
+        for j in (i + 1)..3 {
+            let m = 0.5 * (p[i][j] + p[j][i]);
+            p[i][j] = m;
+            p[j][i] = m;
+        }
     }
 }
 

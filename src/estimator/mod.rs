@@ -288,6 +288,16 @@ impl Estimator {
         let verdict = self
             .vehicle
             .intake(&self.cfg, l, t, pos, q, Extra::Attitude);
+        if let (true, Some(v)) = (verdict.is_accepted(), s.velocity) {
+            if self.vehicle.fuse_velocity(
+                t,
+                &[v.x, v.y, v.z],
+                self.cfg.vehicle_velocity_sigma,
+                &self.cfg,
+            ) {
+                self.vehicle.stats.velocities += 1;
+            }
+        }
         if verdict.is_accepted() && self.cfg.uses_observer() {
             self.observe_vehicle(t, verdict == Intake::Initialised);
         }

@@ -230,7 +230,43 @@ impl Track {
 
     /// Append the current output (per the chosen differentiator) to the history.
     pub(super) fn record(&mut self, cfg: &EstimatorConfig) {
-        let post = match cfg.differentiator {
+        let post = self.output(cfg);
+        self.history.push(post);
+    }
+
+    /// Fuse the velocity `v` (NED [m/s], standard deviation `sigma` per axis) that the
+    /// sender measured at the instant of the sample accepted at `t` (an autopilot's EKF):
+    /// the Kalman track's velocity update, and that sample's history entry rewritten. With
+    /// the other differentiators, or if `t` is not the newest sample, nothing happens.
+    /// Whether it was fused.
+    pub(super) fn fuse_velocity(
+        &mut self,
+        t: f64,
+        v: &[f64; 3],
+        sigma: f64,
+        cfg: &EstimatorConfig,
+    ) -> bool {
+        if cfg.differentiator != Differentiator::Kalman
+            || !self.tracking
+            || self.kf.t != t
+            || sigma.is_nan()
+            || sigma <= 0.0
+            || !v.iter().all(|c| c.is_finite())
+        {
+            return false;
+        }
+        self.kf.update_velocity(v, sigma * sigma);
+        let post = self.output(cfg);
+        match self.history.newest_mut() {
+            Some(h) if h.t == t => *h = post,
+            _ => self.history.push(post),
+        }
+        true
+    }
+
+    /// The current output per the chosen differentiator.
+    fn output(&self, cfg: &EstimatorConfig) -> Post {
+        match cfg.differentiator {
             Differentiator::Kalman => {
                 let (pos, vel, acc) = self.kf.pva();
                 Post {
@@ -258,8 +294,7 @@ impl Track {
                     euler: self.euler,
                 }
             }
-        };
-        self.history.push(post);
+        }
     }
 
     /// The cable check of `cfg.cable_check`; `hard_only` (a lost or new load track in

@@ -21,6 +21,11 @@ pub struct VehicleSample {
     pub position: Vector3<f64>,
     /// Attitude quaternion (w, x, y, z), rotating body FRD vectors into NED.
     pub quaternion: Quaternion,
+    /// The sender's own velocity estimate of the same instant, NED [m/s], where it has one
+    /// (an autopilot's EKF: LOCAL_POSITION_NED or ODOMETRY, `vehicle_source = "autopilot"`);
+    /// fused with `[estimator] vehicle_velocity_sigma`. `None`: the velocity is
+    /// differentiated from the positions alone (mocap).
+    pub velocity: Option<Vector3<f64>>,
 }
 
 /// One mocap sample of the load: its position in NED.
@@ -232,6 +237,9 @@ pub struct BodyStats {
     pub pending: u64,
     /// (Re)initialisations of the track, the first one included.
     pub initialisations: u64,
+    /// Accepted samples whose sender's own velocity was fused with them (an autopilot's
+    /// EKF, [`VehicleSample::velocity`]).
+    pub velocities: u64,
 }
 
 /// The rejection counters of [`BodyStats`] in words, vehicle then load, for the
@@ -289,8 +297,12 @@ impl BodyStats {
     /// One line for the end-of-run summary.
     pub fn summary(&self) -> String {
         format!(
-            "{} accepted, {} pending, {} initialisations; rejected: {} gate, {} cable, {} non-finite, {} time, {} out of order, {} duplicates",
+            "{} accepted{}, {} pending, {} initialisations; rejected: {} gate, {} cable, {} non-finite, {} time, {} out of order, {} duplicates",
             self.accepted,
+            match self.velocities {
+                0 => String::new(),
+                n => format!(" ({n} with the sender's velocity)"),
+            },
             self.pending,
             self.initialisations,
             self.rejected_gate,

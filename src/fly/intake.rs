@@ -32,7 +32,7 @@ use super::clock::ClockMap;
 use super::config::{FlyConfig, VehicleSource};
 use super::rejects::{screen, AllowList, Reject};
 use crate::estimator::{Estimator, LoadSample, LoadSource, VehicleSample};
-use crate::link::messages::{AutopilotKind, Inbound, PoseFrame};
+use crate::link::messages::{AutopilotKind, Inbound, PoseFrame, VelocityFrame};
 use crate::model::geo::{Geodetic, Projection};
 use nalgebra::Vector3;
 
@@ -237,8 +237,16 @@ impl Router {
             t_arrival: t,
             position: Vector3::from(p),
             quaternion: q,
+            velocity: None,
         };
         let vehicle = |ts, p, q| Some(Taken::Vehicle(sample(ts, p, q)));
+        // The autopilot's own pose, with its EKF's velocity (NED) where it is finite.
+        let autopilot_vehicle = |ts, p, q, v: Option<Vector3<f64>>| {
+            Some(Taken::Vehicle(VehicleSample {
+                velocity: v.filter(|v| v.iter().all(|c| c.is_finite())),
+                ..sample(ts, p, q)
+            }))
+        };
         let mocap_vehicle = |sysid: u8, compid: u8| {
             sysid == mocap_system && compid == vehicle_component && !self.from_autopilot
         };
@@ -280,7 +288,7 @@ impl Router {
                     Some((ta, q)) if lp.time_boot_ms.abs_diff(ta) <= JOIN_MS => {
                         let ts = self.autopilot_time(u64::from(lp.time_boot_ms) * 1000, t)?;
                         let p = self.above_ground(lp.position_ned, true);
-                        vehicle(ts, p, q)
+                        autopilot_vehicle(ts, p, q, Some(Vector3::from(lp.velocity_ned)))
                     }
                     _ => None,
                 }
@@ -295,7 +303,12 @@ impl Router {
                 self.odometry_seen = true;
                 let ts = self.autopilot_time(o.time_usec, t)?;
                 let p = self.above_ground(o.position, true);
-                vehicle(ts, p, o.q)
+                let v = o.velocity.map(|v| match o.velocity_frame {
+                    VelocityFrame::Local => Vector3::from(v),
+                    // PX4 sends its ODOMETRY's velocity in the body frame.
+                    VelocityFrame::BodyFrd => body_to_ned(&o.q, &Vector3::from(v)),
+                });
+                autopilot_vehicle(ts, p, o.q, v)
             }
             Inbound::Heartbeat(h) if Some(h.sysid) == autopilot => {
                 self.armed = Some(h.armed);
@@ -357,4 +370,12 @@ impl Router {
             .map(stamp_us, t)
             .map_err(|_| Reject::ImplausibleTime)
     }
+}
+
+/// `v` in the FRD body frame → NED, by the attitude `q` (w, x, y, z; body FRD → NED).
+fn body_to_ned(q: &[f64; 4], v: &Vector3<f64>) -> Vector3<f64> {
+    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        q[0], q[1], q[2], q[3],
+    ));
+    q * v
 }

@@ -104,6 +104,9 @@ pub struct FlyReport {
     pub realtime: Option<Result<(), String>>,
     /// With `--forward-mocap`: the forwarding after the hand-over, if it went on.
     pub forwarded: Option<Forwarded>,
+    /// The autopilot's TIMESYNC requests answered (PX4 sends 10 a second of its clock and
+    /// dates the forwarded poses by the answers; none in lockstep) [-].
+    pub timesyncs_answered: u64,
     /// With `[fly.offset_free]` on: the disturbance estimate at the last controller tick
     /// (d_F NED, d_L north/east) [m/s²].
     pub disturbance: Option<crate::mpc::offset_free::Disturbance>,

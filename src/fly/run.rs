@@ -38,13 +38,13 @@ use super::sequencer::{Request, SessionView};
 use super::timebase::TimeBase;
 use crate::estimator::{Estimator, Intake};
 use crate::link::conn::{Link, LinkError, LinkOptions, LinkStats, PinPolicy, Received};
-use crate::link::lockstep;
 use crate::link::messages::{self, Inbound, PoseOut};
 use crate::link::reject::RejectLog;
 use crate::link::session::readiness::SEVERITY_WARNING;
 use crate::link::session::{Session, SessionEvent, SessionOptions, SessionState};
 use crate::link::tlog::{unix_time_us_now, TlogRecorder, TlogSink};
 use crate::link::MavMessage;
+use crate::link::{lockstep, timesync};
 use crate::metrics::Latency;
 use crate::mpc::offset_free::DISTURBANCE_NAMES;
 use std::future::Future;
@@ -283,6 +283,8 @@ async fn run_boxed(
     let mut reject_log = RejectLog::default();
     let mut events = Vec::new();
     let mut setpoints_sent = 0u64;
+    // The autopilot's TIMESYNC requests answered.
+    let mut timesyncs_answered = 0u64;
     // Per setpoint: (left the socket, from arrival, from stamp) [s], sized like the control thread's
     // per-tick buffers so that the 80 Hz path does not reallocate them.
     let mut latencies: Vec<(f64, f64, f64)> = Vec::with_capacity(
@@ -496,6 +498,26 @@ async fn run_boxed(
             if let Some(s) = &sink {
                 s.record(stamp(t), &r.raw);
             }
+            // The autopilot's TIMESYNC requests (PX4 dates the forwarded poses by them),
+            // answered at once on fly's clock, the clock the forwarded poses carry, once
+            // that clock is steady; not in lockstep, where the SITL's requests are its
+            // markers (above). A request not answered is dropped like any TIMESYNC.
+            if clock.steady()
+                && !from_mocap_link
+                && session.target().map(|x| x.system) == Some(r.header.system_id as u8)
+            {
+                if let Some(m) = timesync::answer(
+                    &r.msg,
+                    r.header.system_id as u8,
+                    r.header.component_id,
+                    tb.now(),
+                ) {
+                    if send(m, link.clone(), sink.clone()).await {
+                        timesyncs_answered += 1;
+                    }
+                    continue;
+                }
+            }
             let inbound = match messages::decode(&r.header, &r.msg) {
                 Ok(Some(i)) => i,
                 Ok(None) => continue,
@@ -549,8 +571,17 @@ async fn run_boxed(
                         (&taken, &inbound)
                     {
                         if opts.forward_mocap && session.target().is_some() {
+                            // Dated on fly's clock (the sample's own time, mapped), the
+                            // clock of fly's TIMESYNC answers, so that an autopilot synced
+                            // to it dates the pose as true when it was.
+                            let sample = match &taken {
+                                Taken::Vehicle(v) | Taken::MocapOnly(v) => {
+                                    v.t_stamp.unwrap_or(v.t_arrival)
+                                }
+                                _ => t,
+                            };
                             let pose = PoseOut {
-                                time_usec: m.time_usec,
+                                time_usec: timesync::stamp_us(sample),
                                 position_ned: m.position_ned,
                                 q: m.q,
                                 velocity_ned: None,
@@ -829,6 +860,7 @@ async fn run_boxed(
         latency: Latency::of(&latencies),
         realtime: rt_rx.try_recv().ok(),
         forwarded,
+        timesyncs_answered,
         disturbance: outcome.disturbance,
     })
 }

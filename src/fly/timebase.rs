@@ -55,6 +55,8 @@ struct VehicleClock {
     speed: f64,
     /// The last value returned (the clock never runs back) [s].
     returned: f64,
+    /// Whether `speed` has been measured (a whole window of stamps), not assumed.
+    measured: bool,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -101,6 +103,7 @@ impl TimeBase {
                 window: (0.0, 0.0),
                 speed: 1.0,
                 returned: 0.0,
+                measured: false,
             })),
         }
     }
@@ -130,12 +133,30 @@ impl TimeBase {
                 let (v0, w0) = c.window;
                 if w - w0 >= SPEED_WINDOW_S && v > v0 {
                     c.speed = ((v - v0) / (w - w0)).clamp(0.01, 1000.0);
+                    c.measured = true;
                     // Slide: the window keeps about its length.
                     c.window = (c.last.0, c.last.1);
                 }
             }
         }
         c.last = (v, w);
+    }
+
+    /// Whether the clock runs at the rate of the one it follows, so that another system
+    /// may sync to it (fly's TIMESYNC answers, [`crate::link::timesync`]): the wall clock
+    /// always; a vehicle clock once it has the vehicle's stamps and their measured speed
+    /// (before, it runs on the wall clock: an autopilot that synced to it then would track
+    /// a clock that later changes its rate, as PX4 at 2× did, dating the forwarded mocap
+    /// up to 0.1 s off); a lockstep clock never (its markers are the sync).
+    pub fn steady(&self) -> bool {
+        match (&self.vehicle, &self.lockstep) {
+            (Some(m), _) => {
+                let c = m.lock().unwrap_or_else(|e| e.into_inner());
+                c.offset.is_some() && c.measured
+            }
+            (None, Some(_)) => false,
+            (None, None) => true,
+        }
     }
 
     /// The measured speed of the vehicle's clock K̂ [vehicle s / wall s] (1 on the wall
@@ -331,15 +352,20 @@ mod tests {
     #[test]
     fn a_vehicle_clock_follows_the_stamps_at_their_speed() {
         let c = TimeBase::vehicle();
-        // Before the first stamp: the wall clock.
+        // Before the first stamp: the wall clock, not steady (no TIMESYNC answers on it).
         let a = c.now();
         assert!(a < 0.1, "{a}");
+        assert!(!c.steady());
         // A vehicle at 5x: stamps 100 s + 5 × wall, every 2 ms of wall for 1.2 s.
         let w0 = Instant::now();
         let mut last = 0.0;
         while w0.elapsed().as_secs_f64() < 1.2 {
             let v = 100.0 + 5.0 * w0.elapsed().as_secs_f64();
             c.vehicle_stamp(v);
+            // Steady only once the vehicle's speed has been measured over a window.
+            if w0.elapsed().as_secs_f64() < 0.9 * SPEED_WINDOW_S {
+                assert!(!c.steady(), "at {} s of stamps", w0.elapsed().as_secs_f64());
+            }
             last = v;
             let t = c.now();
             assert!(t >= a, "monotonic");
@@ -350,6 +376,8 @@ mod tests {
             "speed {}",
             c.vehicle_speed()
         );
+        assert!(c.steady(), "the speed measured");
+        assert!(TimeBase::wall().steady() && !TimeBase::lockstep().steady());
         // fly time advances as the vehicle's does: 1.2 s of wall ≈ 6 s.
         let fly_span = c.now() - a;
         assert!((fly_span - (last - 100.0)).abs() < 0.1, "{fly_span}");

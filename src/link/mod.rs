@@ -7,6 +7,7 @@
 //! - [`thrust`]: newtons ↔ normalised thrust.
 //! - [`signing`]: MAVLink 2 signing and verification.
 //! - [`lockstep`]: the lockstep handshake of `sitl --lockstep` and `fly --lockstep` (TIMESYNC).
+//! - [`timesync`]: answering an autopilot's TIMESYNC requests (its clock sync) outside lockstep.
 //! - [`conn`]: async connections (`udpin:`, `udpout:`, `tcpout:`, `serial:`) with stats.
 //! - [`tlog`]: `.tlog` writer, tolerant reader, and a recorder thread.
 //! - [`seq`]: packet loss from sequence numbers, per sender.
@@ -23,6 +24,7 @@ pub mod seq;
 pub mod session;
 pub mod signing;
 pub mod thrust;
+pub mod timesync;
 pub mod tlog;
 
 /// The MAVLink dialect we speak.

@@ -124,6 +124,7 @@ impl MocapLoop {
                     t_arrival: fr.t_delivery,
                     position: v.position,
                     quaternion: v.quaternion,
+                    velocity: None,
                 });
             }
             if let Some(l) = fr.load {

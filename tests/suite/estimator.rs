@@ -127,6 +127,7 @@ fn to_vehicle_sample(fr: &MocapFrame, t_arrival: f64) -> Option<VehicleSample> {
         t_arrival,
         position: v.position,
         quaternion: v.quaternion,
+        velocity: None,
     })
 }
 
@@ -696,6 +697,7 @@ fn takeoff_samples(k: usize) -> (VehicleSample, LoadSample) {
             t_arrival: t,
             position: Vector3::new(0.0, 0.0, zv),
             quaternion: q,
+            velocity: None,
         },
         LoadSample {
             t_stamp: Some(t),
@@ -761,6 +763,7 @@ fn cable_check_accepts_a_resting_load_and_rejects_an_impossible_one() {
                 t_arrival: t,
                 position: Vector3::new(0.0, 0.0, -1.5),
                 quaternion: [1.0, 0.0, 0.0, 0.0],
+                velocity: None,
             };
             est.push_vehicle(&v);
             let dzk = if k == 199 { dz } else { 0.0 };
@@ -799,6 +802,7 @@ fn on_the_autopilots_vehicle_the_load_is_placed_by_its_offset_from_the_vehicles_
                 t_arrival: t + 0.01,
                 position: Vector3::new(x, 0.0, -1.5),
                 quaternion: [1.0, 0.0, 0.0, 0.0],
+                velocity: None,
             };
             // The autopilot's pose at about 33 Hz, 0.5 m north of the mocap's.
             if k % 3 == 0 {
@@ -1023,6 +1027,7 @@ fn savitzky_golay_is_exact_on_a_parabola() {
                 t_arrival: t,
                 position: r(t),
                 quaternion: q,
+                velocity: None,
             })
             .is_accepted()
                 || k < 2
@@ -1192,6 +1197,7 @@ fn a_take_off_beside_a_resting_load_keeps_its_estimate() {
             t_arrival: t,
             position: Vector3::new(0.0, 0.0, z),
             quaternion: q,
+            velocity: None,
         });
         if k % 20 == 0 {
             est.push_load(&LoadSample {
@@ -1241,6 +1247,7 @@ fn hover_at(est: &mut Estimator, t: f64) {
         t_arrival: t,
         position: Vector3::new(0.0, 0.0, -1.5),
         quaternion: quaternion_from_euler(0.0, 0.0, 0.0),
+        velocity: None,
     });
 }
 
@@ -1376,4 +1383,83 @@ fn a_load_track_that_keeps_rejecting_its_samples_is_reported_lost() {
             && !text.contains("  "),
         "{text}"
     );
+}
+
+/// `vehicle_source = "autopilot"`: an autopilot's EKF reports its velocity with its pose
+/// (LOCAL_POSITION_NED, ODOMETRY), from the IMU. Fused beside the positions
+/// (`[estimator] vehicle_velocity_sigma`), it gives the vehicle's velocity better than
+/// differentiating a 30 Hz, centimetre-grade position can. A vehicle swinging ±0.2 m at
+/// 0.5 Hz in x, its pose at 30 Hz with σ = 2 cm (`position_sigma` 0.02), the EKF's velocity
+/// with σ = 0.05 m/s; the load hanging below it, tracked exactly.
+#[test]
+fn the_autopilots_own_velocity_is_fused_with_its_pose() {
+    let p = Params::default();
+    // A deterministic standard normal (Box–Muller on a 64-bit LCG).
+    let mut state = 0x2545_f491_4f6c_dd1d_u64;
+    let mut gauss = move || {
+        let mut u = || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let (a, b) = (u(), u());
+        (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+    };
+    let noise: Vec<[f64; 2]> = (0..600).map(|_| [gauss(), gauss()]).collect();
+    let run = |sigma_v: f64| {
+        let cfg = EstimatorConfig {
+            position_sigma: 0.02,
+            load_position_sigma: Some(0.001),
+            vehicle_velocity_sigma: sigma_v,
+            predict: false,
+            ..EstimatorConfig::default()
+        };
+        let mut est = Estimator::new(cfg, p).unwrap();
+        let w = std::f64::consts::TAU * 0.5;
+        let mut err2 = 0.0;
+        let mut n = 0;
+        for (k, z) in noise.iter().enumerate() {
+            let t = k as f64 / 30.0;
+            let (x, u) = (0.2 * (w * t).sin(), 0.2 * w * (w * t).cos());
+            est.push_vehicle(&VehicleSample {
+                t_stamp: Some(t),
+                t_arrival: t,
+                position: Vector3::new(x + 0.02 * z[0], 0.0, -1.5),
+                quaternion: [1.0, 0.0, 0.0, 0.0],
+                velocity: Some(Vector3::new(u + 0.05 * z[1], 0.0, 0.0)),
+            });
+            est.push_load(&LoadSample {
+                t_stamp: Some(t),
+                t_arrival: t,
+                position: Vector3::new(x, 0.0, -0.5),
+            });
+            if t > 5.0 {
+                let e = est.estimate(t, t).expect("an estimate");
+                err2 += (e.x[idx::U] - u).powi(2);
+                n += 1;
+            }
+        }
+        ((err2 / n as f64).sqrt(), est.stats().vehicle)
+    };
+    let (fused, stats) = run(0.05);
+    let (alone, stats_alone) = run(0.0);
+    eprintln!(
+        "vehicle velocity RMS error: {fused:.4} m/s with the EKF's velocity, {alone:.4} m/s from \
+         the positions alone; {}",
+        stats.summary()
+    );
+    assert_eq!(
+        stats.velocities, stats.accepted,
+        "every accepted pose with its velocity"
+    );
+    assert_eq!(
+        stats_alone.velocities, 0,
+        "vehicle_velocity_sigma = 0: not fused"
+    );
+    assert!(
+        fused < 0.05,
+        "fused: {fused} m/s, no worse than the EKF's own 0.05"
+    );
+    assert!(fused < 0.5 * alone, "fused {fused} against {alone} m/s");
 }

@@ -33,6 +33,7 @@ fn vehicle(t: f64) -> VehicleSample {
         t_arrival: t,
         position: Vector3::from(HOVER),
         quaternion: [1.0, 0.0, 0.0, 0.0],
+        velocity: None,
     }
 }
 

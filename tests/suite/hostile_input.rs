@@ -336,6 +336,7 @@ fn vehicle(t: f64) -> VehicleSample {
         t_arrival: t + 0.002,
         position: Vector3::new(0.02 * (0.5 * t).sin(), 0.0, -1.5),
         quaternion: [1.0, 0.0, 0.0, 0.0],
+        velocity: None,
     }
 }
 

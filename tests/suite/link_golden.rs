@@ -39,6 +39,10 @@ const ATT_POS_MOCAP_LOAD: &str = "fd28000065c8028a0000b168de3a000000000000803f00
 const REQUEST_DATA_STREAM_EXTRA1: &str = "fd0600001bffbe420000320001010a01cb55";
 const TIMESYNC_LOCKSTEP_MARKER: &str = "fd0d00001c01016f00000000000000000000e03f5ae2022299";
 const TIMESYNC_LOCKSTEP_REPLY: &str = "fd0d00001dffbe6f0000e03f5ae202000000e03f5ae202bd2f";
+/// fly's answer to an autopilot's TIMESYNC request (outside lockstep), addressed to it
+/// (1/1): tc1 = 12.345678 s of fly's clock, ts1 = its 38.7 s echoed. MAVLink 2 with the
+/// target extension; CRC computed with pymavlink's x25crc (crc_extra 34).
+const TIMESYNC_ANSWER: &str = "fd12000021ffbe6f0000b018dcdf020000000023b302090000000101470d";
 const COMMAND_ACK_TEMP_REJECTED: &str = "fd0a00001201014d0000b000010000000000ffbec5f8";
 const COMMAND_ACK_ACCEPTED: &str = "fd0a00001301014d00009001000000000000ffbe9a6b";
 const ATTITUDE_SAMPLE: &str =
@@ -279,6 +283,25 @@ fn timesync_lockstep_marker_and_reply() {
     );
     assert_eq!(lockstep::parse_reply(&r), Some(12_387_500_000));
     assert_eq!(lockstep::parse_marker(&r), None);
+}
+
+/// fly's answer to the autopilot's clock-sync request (PX4 sends one at 10 Hz): our clock,
+/// their stamp, addressed back to them.
+#[test]
+fn timesync_answer_to_the_autopilot() {
+    let request = MavMessage::TIMESYNC(apm::TIMESYNC_DATA {
+        tc1: 0,
+        ts1: 38_700_000_000,
+        target_system: 0,
+        target_component: 0,
+    });
+    let answer = slung::link::timesync::answer(&request, 1, 1, 12.345_678).expect("an answer");
+    let back = check(TIMESYNC_ANSWER, hdr(GCS.0, GCS.1, 33), &answer);
+    assert_eq!(
+        slung::link::timesync::answer(&back, 1, 1, 1.0),
+        None,
+        "an answer is not a request"
+    );
 }
 
 #[test]

@@ -444,6 +444,7 @@ fn an_observer_that_cannot_explain_the_vehicle_goes_stale() {
                 t_arrival: t,
                 position: nalgebra::Vector3::new(0.0, 0.0, -2.0),
                 quaternion: quaternion_from_euler(0.0, 0.0, 0.0),
+                velocity: None,
             });
             est.note_command(t, &u);
             if let Some(e) = est.estimate(t, t) {

@@ -349,12 +349,22 @@ fn slung_flies_the_real_px4_firmware() {
 /// SIH is not a 10 mm estimate, and fly flies where EKF2 says the vehicle is. With the load
 /// placed by its offset from the vehicle's mocap (no more cable rejections): 122–242 mm in
 /// four runs, EKF2 61–103 mm off, the vehicle in a ±0.3 m limit cycle (README, PX4 section).
+/// That cycle was fly's: on the 30 Hz pose, a prediction that let the commands act at once
+/// led SIH's late rates (τ + dead time 0.088 s) into ±25° of roll at saturated rates. With
+/// `[estimator] command_delay` = 0.088 s (identify's), `EKF2_EVP_NOISE` = 0.01 m and EKF2's
+/// velocity fused: 16.8–26.2 mm in six runs, EKF2 35.5–41.8 mm from the truth; the 10 mm
+/// is EKF2's to reach, not fly's. Three more runs ended in the load gate's failsafe (hold,
+/// land), all while fly still answered PX4's TIMESYNC on a clock that changed its rate
+/// (none in the two since it answers only on a steady one).
 #[test]
 #[ignore]
 fn slung_hovers_on_px4s_own_estimate_of_the_forwarded_mocap() {
     let _one = one_at_a_time();
     const INSTANCE: u16 = 5;
-    let Some((dir, h, mocap)) = setup(INSTANCE, &["EKF2_GPS_CTRL=0", "EKF2_HGT_REF=3"]) else {
+    let Some((dir, h, mocap)) = setup(
+        INSTANCE,
+        &["EKF2_GPS_CTRL=0", "EKF2_HGT_REF=3", "EKF2_EVP_NOISE=0.01"],
+    ) else {
         return;
     };
     write_config(
@@ -362,6 +372,15 @@ fn slung_hovers_on_px4s_own_estimate_of_the_forwarded_mocap() {
         "autopilot.toml",
         "vehicle_source = \"autopilot\"\n",
     );
+    // The commands' delay as `slung identify` measured it on SIH (τ + dead time): on the
+    // autopilot's 30 Hz pose the hover is unstable without it (fly_on_autopilot::).
+    let path = dir.path().join("autopilot.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(
+        &path,
+        format!("{text}\n[estimator]\ncommand_delay = 0.088\n"),
+    )
+    .unwrap();
     let f = fly(
         dir.path(),
         "autopilot",
@@ -431,6 +450,13 @@ fn slung_hovers_on_px4s_own_estimate_of_the_forwarded_mocap() {
         accepted / span
     );
     assert!(accepted / span < 60.0, "{accepted} over {span} s");
+    // fly answered PX4's TIMESYNC requests (once its clock followed PX4's).
+    assert!(
+        f.stdout.contains("timesync: ")
+            && f.stdout.contains("of the autopilot's requests answered"),
+        "{}",
+        f.stdout
+    );
     assert!(nv > 1000 && nl > 1000, "{nv} {nl}");
     assert!(ekf_err.len() > 100, "{} EKF2 estimates", ekf_err.len());
     assert!(vx <= 0.010, "vehicle {vx} m");
