@@ -5,10 +5,12 @@
 //! time: a few seconds.
 
 use mavlink::dialects::ardupilotmega::{
-    MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, ATT_POS_MOCAP_DATA, HEARTBEAT_DATA,
-    TIMESYNC_DATA,
+    MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, ATTITUDE_DATA, ATT_POS_MOCAP_DATA,
+    HEARTBEAT_DATA, TIMESYNC_DATA,
 };
 use mavlink::MavHeader;
+use slung::fly::config::ClockKind;
+use slung::fly::report::FlyReport;
 use slung::fly::run::{run, FlySettings};
 use slung::link::frame::{encode_v2, parse_frame};
 use std::time::{Duration, Instant};
@@ -20,39 +22,40 @@ use crate::common::fly::hover_options;
 const MAX_RTT_S: f64 = 0.010;
 
 /// What the fake autopilot saw: its TIMESYNC answers (round trip [s], offset its clock −
-/// fly's [s]) and the forwarded poses (fly's `time_usec` [s], the x [m] that names the mocap
-/// sample).
+/// fly's [s], its clock at the answer [s]) and the forwarded poses (fly's `time_usec` [s],
+/// the x [m] that names the mocap sample), and when each mocap sample was taken (its
+/// clock [s]).
 #[derive(Default)]
 struct Seen {
-    answers: Vec<(f64, f64)>,
+    answers: Vec<(f64, f64, f64)>,
+    taken: Vec<f64>,
     wrong_answers: Vec<String>,
     poses: Vec<(f64, f32)>,
 }
 
-/// fly answers the autopilot's TIMESYNC requests at once, addressed to it, with its stamp
-/// echoed and fly's clock, and stamps the ODOMETRY it forwards (`--forward-mocap`) on that
-/// same clock: an autopilot that syncs to the answers as PX4 does dates each forwarded pose
-/// within a few milliseconds of when the mocap took it (before, `time_usec` was the mocap
-/// system's own clock, which the answers' offset says nothing about). The mocap clock here
-/// runs 1000 s ahead of the autopilot's, which is 5 s ahead of fly's start.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_autopilots_timesync_is_answered_on_the_clock_of_the_forwarded_poses() {
+/// fly (`[fly] clock`) against a hand-made PX4 whose clock runs `speed` × the wall clock
+/// from 5 s, for 3 s of wall time: a mocap sample every 10 ms, its clock 1000 s ahead of
+/// the autopilot's; every 100 ms a heartbeat, an ATTITUDE stamped on its clock and a
+/// TIMESYNC request. What it saw, and fly's report.
+async fn fake_px4(speed: f64, clock: ClockKind) -> (Seen, FlyReport) {
     let dir = tempfile::tempdir().unwrap();
     let tlog = dir.path().join("timesync.tlog");
     let (bound_tx, bound_rx) = tokio::sync::oneshot::channel();
     let mut opts = hover_options("udpin:127.0.0.1:0".into(), &tlog);
     opts.bound = Some(bound_tx);
     opts.forward_mocap = true;
+    let mut settings = FlySettings::default();
+    settings.fly.clock = clock;
     let fly = tokio::spawn(run(
-        FlySettings::default(),
+        settings,
         opts,
         tokio::time::sleep(Duration::from_secs(4)),
     ));
     let fly_addr = bound_rx.await.unwrap().expect("a UDP address");
-    let ap = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let ap = std::sync::Arc::new(UdpSocket::bind("127.0.0.1:0").await.unwrap());
     let epoch = Instant::now();
     // The autopilot's clock [s] and the mocap's [s], on one wall clock.
-    let ap_now = |at: Instant| 5.0 + at.duration_since(epoch).as_secs_f64();
+    let ap_now = move |at: Instant| 5.0 + speed * at.duration_since(epoch).as_secs_f64();
     let mocap_offset = 1000.0;
     let header = |system_id, component_id, sequence| MavHeader {
         system_id,
@@ -67,8 +70,7 @@ async fn the_autopilots_timesync_is_answered_on_the_clock_of_the_forwarded_poses
         system_status: MavState::MAV_STATE_STANDBY,
         mavlink_version: 3,
     });
-    // Mocap sample k (every 10 ms): x = k mm names it; taken at ap time `taken[k]`.
-    let mut taken: Vec<f64> = Vec::new();
+    // Mocap sample k (every 10 ms): x = k mm names it; taken at ap time `seen.taken[k]`.
     let mut seen = Seen::default();
     let mut buf = [0u8; 2048];
     let mut seq = 0u8;
@@ -77,9 +79,9 @@ async fn the_autopilots_timesync_is_answered_on_the_clock_of_the_forwarded_poses
     while Instant::now() < end {
         let now = Instant::now();
         if now >= next {
-            let k = taken.len();
+            let k = seen.taken.len();
             let t_ap = ap_now(now);
-            taken.push(t_ap);
+            seen.taken.push(t_ap);
             let mocap = MavMessage::ATT_POS_MOCAP(ATT_POS_MOCAP_DATA {
                 time_usec: ((t_ap + mocap_offset) * 1e6) as u64,
                 q: [1.0, 0.0, 0.0, 0.0],
@@ -94,6 +96,18 @@ async fn the_autopilots_timesync_is_answered_on_the_clock_of_the_forwarded_poses
                 .unwrap();
             if k.is_multiple_of(10) {
                 ap.send_to(&encode_v2(&header(1, 1, seq), &heartbeat), fly_addr)
+                    .await
+                    .unwrap();
+                let attitude = MavMessage::ATTITUDE(ATTITUDE_DATA {
+                    time_boot_ms: (t_ap * 1e3) as u32,
+                    roll: 0.0,
+                    pitch: 0.0,
+                    yaw: 0.0,
+                    rollspeed: 0.0,
+                    pitchspeed: 0.0,
+                    yawspeed: 0.0,
+                });
+                ap.send_to(&encode_v2(&header(1, 1, seq), &attitude), fly_addr)
                     .await
                     .unwrap();
                 let request = MavMessage::TIMESYNC(TIMESYNC_DATA {
@@ -126,17 +140,56 @@ async fn the_autopilots_timesync_is_answered_on_the_clock_of_the_forwarded_poses
                 let ts1 = ts.ts1 as f64 * 1e-9;
                 let tc1 = ts.tc1 as f64 * 1e-9;
                 seen.answers
-                    .push((t_recv - ts1, (ts1 + t_recv) / 2.0 - tc1));
+                    .push((t_recv - ts1, (ts1 + t_recv) / 2.0 - tc1, t_recv));
             }
             Ok(MavMessage::ODOMETRY(o)) => seen.poses.push((o.time_usec as f64 * 1e-6, o.x)),
             _ => {}
         }
     }
+    // The autopilot stays alive (heartbeat, ATTITUDE) while fly hands over and stops: a
+    // vehicle clock without stamps stands still.
+    let alive = {
+        let ap = ap.clone();
+        tokio::spawn(async move {
+            let mut k = 0u8;
+            loop {
+                k = k.wrapping_add(1);
+                let t_ap = ap_now(Instant::now());
+                let attitude = MavMessage::ATTITUDE(ATTITUDE_DATA {
+                    time_boot_ms: (t_ap * 1e3) as u32,
+                    roll: 0.0,
+                    pitch: 0.0,
+                    yaw: 0.0,
+                    rollspeed: 0.0,
+                    pitchspeed: 0.0,
+                    yawspeed: 0.0,
+                });
+                for m in [&heartbeat, &attitude] {
+                    let _ = ap.send_to(&encode_v2(&header(1, 1, k), m), fly_addr).await;
+                }
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        })
+    };
     let report = tokio::time::timeout(Duration::from_secs(10), fly)
         .await
         .expect("fly ends after the shutdown")
         .unwrap()
         .expect("fly runs");
+    alive.abort();
+    (seen, report)
+}
+
+/// fly answers the autopilot's TIMESYNC requests at once, addressed to it, with its stamp
+/// echoed and fly's clock, and stamps the ODOMETRY it forwards (`--forward-mocap`) on that
+/// same clock: an autopilot that syncs to the answers as PX4 does dates each forwarded pose
+/// within a few milliseconds of when the mocap took it (before, `time_usec` was the mocap
+/// system's own clock, which the answers' offset says nothing about). The mocap clock here
+/// runs 1000 s ahead of the autopilot's, which is 5 s ahead of fly's start.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_autopilots_timesync_is_answered_on_the_clock_of_the_forwarded_poses() {
+    let (seen, report) = fake_px4(1.0, ClockKind::Wall).await;
+    let taken = &seen.taken;
     assert!(seen.wrong_answers.is_empty(), "{:?}", seen.wrong_answers);
     // 30 requests over 3 s; the first come before fly has pinned the autopilot (its first
     // heartbeat rides with them), and are not answered.
@@ -183,5 +236,39 @@ async fn the_autopilots_timesync_is_answered_on_the_clock_of_the_forwarded_poses
         "dating errors {:?} .. {:?} s",
         err[0],
         err[err.len() - 1]
+    );
+}
+
+/// On `[fly] clock = "vehicle"` (a SITL faster than real time) fly's clock is the wall
+/// clock until it has the vehicle's stamps and their speed: answers given on it would show
+/// the autopilot a clock that later changes its rate (PX4 at 2×: its offset estimate chased
+/// it, and it dated the forwarded mocap up to 0.1 s off). So fly answers only once its
+/// clock follows the vehicle's, and then every answer shows one offset: here an autopilot
+/// at 2×, whose requests of the first speed window (1 s of stamps) go unanswered.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn on_the_vehicles_clock_timesync_is_answered_only_once_that_clock_is_steady() {
+    let (seen, report) = fake_px4(2.0, ClockKind::Vehicle).await;
+    assert!(seen.wrong_answers.is_empty(), "{:?}", seen.wrong_answers);
+    let n = seen.answers.len();
+    assert_eq!(report.timesyncs_answered, n as u64, "fly's count");
+    // The autopilot's clock runs from 5 s at 2×; fly's speed window is 1 s of wall time.
+    let first = seen.answers.first().map(|a| a.2).unwrap_or(f64::NAN);
+    let mut offsets: Vec<f64> = seen.answers.iter().map(|a| a.1).collect();
+    offsets.sort_by(f64::total_cmp);
+    let spread = offsets.last().zip(offsets.first()).map(|(a, b)| a - b);
+    eprintln!(
+        "{n} of 30 requests answered, the first at the autopilot's {first:.2} s; offsets \
+         (its clock − fly's) within {:.2} ms",
+        spread.unwrap_or(f64::NAN) * 1e3
+    );
+    assert!(
+        first >= 5.0 + 2.0 * 1.0,
+        "answered at {first} s, before a speed window"
+    );
+    assert!((10..=20).contains(&n), "{n} answers");
+    // Answered at wall rate, consecutive offsets would part by 0.1 s a request.
+    assert!(
+        spread.is_some_and(|s| s < 0.010),
+        "offsets spread {spread:?} s"
     );
 }
