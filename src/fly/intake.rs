@@ -33,6 +33,7 @@ use super::config::{FlyConfig, VehicleSource};
 use super::rejects::{screen, AllowList, Reject};
 use crate::estimator::{Estimator, LoadSample, LoadSource, VehicleSample};
 use crate::link::messages::{AutopilotKind, Inbound, PoseFrame, VelocityFrame};
+use crate::model::attitude::unit_quaternion;
 use crate::model::geo::{Geodetic, Projection};
 use nalgebra::Vector3;
 
@@ -240,10 +241,10 @@ impl Router {
             velocity: None,
         };
         let vehicle = |ts, p, q| Some(Taken::Vehicle(sample(ts, p, q)));
-        // The autopilot's own pose, with its EKF's velocity (NED) where it is finite.
+        // The autopilot's own pose, with its EKF's velocity (NED; the estimator screens it).
         let autopilot_vehicle = |ts, p, q, v: Option<Vector3<f64>>| {
             Some(Taken::Vehicle(VehicleSample {
-                velocity: v.filter(|v| v.iter().all(|c| c.is_finite())),
+                velocity: v,
                 ..sample(ts, p, q)
             }))
         };
@@ -306,7 +307,7 @@ impl Router {
                 let v = o.velocity.map(|v| match o.velocity_frame {
                     VelocityFrame::Local => Vector3::from(v),
                     // PX4 sends its ODOMETRY's velocity in the body frame.
-                    VelocityFrame::BodyFrd => body_to_ned(&o.q, &Vector3::from(v)),
+                    VelocityFrame::BodyFrd => unit_quaternion(&o.q) * Vector3::from(v),
                 });
                 autopilot_vehicle(ts, p, o.q, v)
             }
@@ -370,12 +371,4 @@ impl Router {
             .map(stamp_us, t)
             .map_err(|_| Reject::ImplausibleTime)
     }
-}
-
-/// `v` in the FRD body frame → NED, by the attitude `q` (w, x, y, z; body FRD → NED).
-fn body_to_ned(q: &[f64; 4], v: &Vector3<f64>) -> Vector3<f64> {
-    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-        q[0], q[1], q[2], q[3],
-    ));
-    q * v
 }

@@ -567,21 +567,15 @@ async fn run_boxed(
                         drop(s);
                         shared.bell.ring();
                     }
-                    if let (Taken::Vehicle(_) | Taken::MocapOnly(_), Inbound::Mocap(m)) =
+                    if let (Taken::Vehicle(v) | Taken::MocapOnly(v), Inbound::Mocap(m)) =
                         (&taken, &inbound)
                     {
                         if opts.forward_mocap && session.target().is_some() {
                             // Dated on fly's clock (the sample's own time, mapped), the
                             // clock of fly's TIMESYNC answers, so that an autopilot synced
                             // to it dates the pose as true when it was.
-                            let sample = match &taken {
-                                Taken::Vehicle(v) | Taken::MocapOnly(v) => {
-                                    v.t_stamp.unwrap_or(v.t_arrival)
-                                }
-                                _ => t,
-                            };
                             let pose = PoseOut {
-                                time_usec: timesync::stamp_us(sample),
+                                time_usec: timesync::stamp_us(v.t_stamp.unwrap_or(v.t_arrival)),
                                 position_ned: m.position_ned,
                                 q: m.q,
                                 velocity_ned: None,

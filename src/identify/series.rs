@@ -23,6 +23,7 @@ use crate::config::Config;
 use crate::link::messages::{self, Inbound};
 use crate::link::tlog::TlogRecord;
 use crate::link::MavMessage;
+use crate::model::attitude::unit_quaternion;
 use nalgebra::{UnitQuaternion, Vector3};
 
 /// A mocap pose on the identify clock.
@@ -186,8 +187,7 @@ impl Series {
                     if list.last().is_some_and(|(us, _)| m.time_usec <= *us) {
                         continue;
                     }
-                    let [w, x, y, z] = m.q;
-                    let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+                    let q = unit_quaternion(&m.q);
                     list.push((
                         m.time_usec,
                         Pose {

@@ -79,7 +79,8 @@ pub fn parse_reply(msg: &MavMessage) -> Option<i64> {
     }
 }
 
-/// Plant time [s] → wire nanoseconds, clamped to 0 ..= [`MAX_T_S`] (NaN → 0).
+/// A clock's time [s] (plant time here; fly's clock in [`super::timesync`]) → wire
+/// nanoseconds, clamped to 0 ..= [`MAX_T_S`] (NaN → 0).
 pub fn to_ns(t: f64) -> i64 {
     let t = if t.is_finite() { t } else { 0.0 };
     (t.clamp(0.0, MAX_T_S) * 1e9).round() as i64

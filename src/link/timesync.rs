@@ -13,10 +13,8 @@
 //! nothing there.
 
 use super::dialect::TIMESYNC_DATA;
+use super::lockstep::to_ns;
 use super::MavMessage;
-
-/// Latest time an answer may carry: ten days [s] (the clock is seconds since fly started).
-const MAX_T_S: f64 = 864_000.0;
 
 /// The answer to `msg`, if it is a TIMESYNC request (`tc1` = 0), from system `sysid`,
 /// component `compid`, with the responder's clock `t` [s since its start] (clamped to
@@ -25,7 +23,7 @@ const MAX_T_S: f64 = 864_000.0;
 pub fn answer(msg: &MavMessage, sysid: u8, compid: u8, t: f64) -> Option<MavMessage> {
     match msg {
         MavMessage::TIMESYNC(ts) if ts.tc1 == 0 => Some(MavMessage::TIMESYNC(TIMESYNC_DATA {
-            tc1: ((stamp_us(t) as i64) * 1000).max(1),
+            tc1: to_ns(t).max(1),
             ts1: ts.ts1,
             target_system: sysid,
             target_component: compid,
@@ -35,10 +33,9 @@ pub fn answer(msg: &MavMessage, sysid: u8, compid: u8, t: f64) -> Option<MavMess
 }
 
 /// The responder's clock `t` [s] as a pose stamp [µs] on the same clock as [`answer`]'s
-/// `tc1`: clamped to 0 ..= ten days, NaN as 0.
+/// `tc1` (the same clamp: 0 ..= ten days, NaN as 0).
 pub fn stamp_us(t: f64) -> u64 {
-    let t = if t.is_finite() { t } else { 0.0 };
-    (t.clamp(0.0, MAX_T_S) * 1e6).round() as u64
+    ((to_ns(t) + 500) / 1000) as u64
 }
 
 #[cfg(test)]

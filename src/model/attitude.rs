@@ -44,6 +44,12 @@ pub fn quaternion_angle(a: &Quaternion, b: &Quaternion) -> f64 {
     2.0 * d.min(1.0).acos()
 }
 
+/// `q` (w, x, y, z) as nalgebra's unit quaternion, normalised (the caller has checked it
+/// is finite and non-zero): `unit_quaternion(q) * v` turns a body FRD vector into NED.
+pub fn unit_quaternion(q: &Quaternion) -> nalgebra::UnitQuaternion<f64> {
+    nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]))
+}
+
 /// `q` normalised to unit length (the caller has checked it is finite and non-zero).
 pub fn normalised(q: &Quaternion) -> Quaternion {
     let n = q.iter().map(|c| c * c).sum::<f64>().sqrt();

@@ -568,3 +568,21 @@ pub fn identify(dir: &Path, tlog: &str, config: &str) -> PathBuf {
     eprintln!("identified.toml:\n{text}");
     fragment
 }
+
+/// The 35 s figure-eight twice after a sysid flight, as a user compares: flight 2 with the
+/// test's config alone, flight 3 with identify's `fragment` layered over it. `fly_one(k,
+/// args)` flies flight `k` with fly's `args` (those past `--config`); its results in order.
+pub fn figure_eight_before_and_after<R>(
+    fragment: &Path,
+    mut fly_one: impl FnMut(usize, &[&str]) -> R,
+) -> Vec<R> {
+    let fragment = fragment.display().to_string();
+    [(2, vec![]), (3, vec!["--config", fragment.as_str()])]
+        .into_iter()
+        .map(|(k, extra)| {
+            let mut args = vec!["--arm", "--trajectory", "figure8", "--duration", "35"];
+            args.extend(&extra);
+            fly_one(k, &args)
+        })
+        .collect()
+}

@@ -33,6 +33,19 @@ struct Seen {
     poses: Vec<(f64, f32)>,
 }
 
+/// The hand-made PX4's ATTITUDE at its time `t` [s]: level, still.
+fn level(t: f64) -> MavMessage {
+    MavMessage::ATTITUDE(ATTITUDE_DATA {
+        time_boot_ms: (t * 1e3) as u32,
+        roll: 0.0,
+        pitch: 0.0,
+        yaw: 0.0,
+        rollspeed: 0.0,
+        pitchspeed: 0.0,
+        yawspeed: 0.0,
+    })
+}
+
 /// fly (`[fly] clock`) against a hand-made PX4 whose clock runs `speed` × the wall clock
 /// from 5 s, for 3 s of wall time: a mocap sample every 10 ms, its clock 1000 s ahead of
 /// the autopilot's; every 100 ms a heartbeat, an ATTITUDE stamped on its clock and a
@@ -98,16 +111,7 @@ async fn fake_px4(speed: f64, clock: ClockKind) -> (Seen, FlyReport) {
                 ap.send_to(&encode_v2(&header(1, 1, seq), &heartbeat), fly_addr)
                     .await
                     .unwrap();
-                let attitude = MavMessage::ATTITUDE(ATTITUDE_DATA {
-                    time_boot_ms: (t_ap * 1e3) as u32,
-                    roll: 0.0,
-                    pitch: 0.0,
-                    yaw: 0.0,
-                    rollspeed: 0.0,
-                    pitchspeed: 0.0,
-                    yawspeed: 0.0,
-                });
-                ap.send_to(&encode_v2(&header(1, 1, seq), &attitude), fly_addr)
+                ap.send_to(&encode_v2(&header(1, 1, seq), &level(t_ap)), fly_addr)
                     .await
                     .unwrap();
                 let request = MavMessage::TIMESYNC(TIMESYNC_DATA {
@@ -154,16 +158,7 @@ async fn fake_px4(speed: f64, clock: ClockKind) -> (Seen, FlyReport) {
             let mut k = 0u8;
             loop {
                 k = k.wrapping_add(1);
-                let t_ap = ap_now(Instant::now());
-                let attitude = MavMessage::ATTITUDE(ATTITUDE_DATA {
-                    time_boot_ms: (t_ap * 1e3) as u32,
-                    roll: 0.0,
-                    pitch: 0.0,
-                    yaw: 0.0,
-                    rollspeed: 0.0,
-                    pitchspeed: 0.0,
-                    yawspeed: 0.0,
-                });
+                let attitude = level(ap_now(Instant::now()));
                 for m in [&heartbeat, &attitude] {
                     let _ = ap.send_to(&encode_v2(&header(1, 1, k), m), fly_addr).await;
                 }

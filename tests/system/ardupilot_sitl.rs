@@ -318,24 +318,21 @@ fn sysid_identifies_arducopter_and_flies_the_figure_eight_with_it() {
     std::thread::sleep(wall(4.0));
     let fragment = identify(dir.path(), "sysid.tlog", "nominal.toml");
     // fly's --config is the helper's (nominal.toml); identified.toml is layered over it.
-    let fragment = fragment.display().to_string();
-    for (k, extra) in [(2, vec![]), (3, vec!["--config", fragment.as_str()])] {
-        let mut args = vec!["--arm", "--trajectory", "figure8", "--duration", "35"];
-        args.extend(&extra);
+    figure_eight_before_and_after(&fragment, |k, args| {
         let f = fly(
             dir.path(),
             &format!("figure8_{k}"),
             "nominal.toml",
             port,
             mocap,
-            &args,
+            args,
             None,
         );
         assert_full_sequence(&f, k);
-        eprintln!("with nominal.toml {extra:?}:");
+        eprintln!("with nominal.toml {:?}:", &args[5..]);
         figure_eight_report("ArduCopter", &f, &h.truth(), false);
         std::thread::sleep(wall(4.0));
-    }
+    });
 }
 
 /// `load_source = "payload"` (issue 15): the full sequence on the payload's own telemetry,

@@ -824,25 +824,22 @@ fn sysid_identifies_px4_sih_and_flies_the_figure_eight_with_it() {
     assert_full_sequence(&f, 1);
     h.wait_disarmed(Duration::from_secs(30));
     let fragment = identify(dir.path(), "sysid.tlog", "px4.toml");
-    let fragment = fragment.display().to_string();
-    let mut errors = Vec::new();
-    for (k, extra) in [(2, vec![]), (3, vec!["--config", fragment.as_str()])] {
-        let mut args = vec!["--arm", "--trajectory", "figure8", "--duration", "35"];
-        args.extend(&extra);
+    let errors = figure_eight_before_and_after(&fragment, |k, args| {
         let f = fly(
             dir.path(),
             &format!("figure8_{k}"),
             "px4.toml",
             vehicle_port(INSTANCE),
             mocap,
-            &args,
+            args,
             None,
         );
         assert_full_sequence(&f, k);
-        eprintln!("with px4.toml {extra:?}:");
-        errors.push(figure_eight_report("PX4 SIH", &f, &truth(&h.log), false));
+        eprintln!("with px4.toml {:?}:", &args[5..]);
+        let e = figure_eight_report("PX4 SIH", &f, &truth(&h.log), false);
         h.wait_disarmed(Duration::from_secs(30));
-    }
+        e
+    });
     eprintln!(
         "figure-eight on PX4 SIH, mean |x - x*| vehicle / load: nominal {:.1} / {:.1} mm, \
          identified {:.1} / {:.1} mm (paper 34.6 / 10.3)",
