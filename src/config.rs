@@ -24,10 +24,20 @@ pub struct SimConfig {
     /// Thrust miscalibration of the simulated plant: it produces this factor times the
     /// commanded thrust [-] (1 = calibrated, as in the paper's simulation).
     pub thrust_factor: f64,
+    /// The plant's own thrust map, `[sim.thrust]`: normalised thrust u ∈ [0, 1] → f_T [N]
+    /// (keys as in `[fly.thrust]`). Set, a commanded f_T goes through the controller's
+    /// belief `[fly.thrust]` to u, as on the wire, and the plant delivers thrust_factor ×
+    /// this map's f_T(u), whatever the belief: the world a layered `identified.toml` cannot
+    /// change. Absent: the plant delivers thrust_factor × the commanded f_T.
+    pub thrust: Option<crate::link::thrust::ThrustModel>,
     /// Command latency of the simulated plant: a command computed at t acts from t + this
     /// [s] (0 = at once, the paper's simulation; at most 0.5). With `--sensors mocap` the
     /// estimator's `command_delay` is what compensates it.
     pub command_latency_s: f64,
+    /// Time constant τ of the plant's first-order low-level rate loop [s]: its FRD body
+    /// rates follow the commanded ones as ω̇ = (ω_cmd − ω)/τ (0 = at once, the paper's
+    /// simulation; at most 1). `[sitl.plant] rate_time_constant` is the SITL's own.
+    pub rate_time_constant_s: f64,
     /// The z integrator of section 5.1 in parallel to the controller; off by default in
     /// `sim`, as in the paper's simulation (off in `fly` too, where the disturbance
     /// observer takes its place).
@@ -61,7 +71,9 @@ impl Default for SimConfig {
         SimConfig {
             plant_rate_hz: 400.0,
             thrust_factor: 1.0,
+            thrust: None,
             command_latency_s: 0.0,
+            rate_time_constant_s: 0.0,
             z_integrator: ZIntegratorConfig {
                 enabled: false,
                 ..ZIntegratorConfig::default()
@@ -138,11 +150,20 @@ impl Config {
         if let Some(pp) = &self.sim.plant {
             pp.validate("sim.plant")?;
         }
+        if let Some(t) = &self.sim.thrust {
+            t.validate("sim.thrust")?;
+        }
         validate::within(
             "sim.command_latency_s",
             self.sim.command_latency_s,
             0.0,
             0.5,
+        )?;
+        validate::within(
+            "sim.rate_time_constant_s",
+            self.sim.rate_time_constant_s,
+            0.0,
+            1.0,
         )?;
         for (name, v) in [
             ("sim.accel_noise_psd", self.sim.accel_noise_psd),

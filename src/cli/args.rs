@@ -296,6 +296,11 @@ pub struct SimArgs {
     /// simulated mocap (`[mocap]`) and the estimator (`[estimator]`).
     #[arg(long, value_enum, default_value = "ideal")]
     pub sensors: sim::Sensors,
+    /// Write the flight as a MAVLink tlog for `slung identify`: the poses fed to the
+    /// controller (ATT_POS_MOCAP), the setpoints (SET_ATTITUDE_TARGET) and the plant's body
+    /// rates (ATTITUDE), on the simulated clock.
+    #[arg(long)]
+    pub tlog: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]

@@ -14,14 +14,38 @@ pub(super) fn run_sim(a: SimArgs) -> Result<(), CliError> {
     }
     let reference = reference::from_name(&a.common.trajectory, &cfg.figure8, &cfg.hover)?;
     let mut controller = build_controller(&cfg, a.common.controller, &a.common.solver)?;
-    let result = sim::run_with(
+    let mut tlog = match &a.tlog {
+        Some(path) => {
+            let file = std::fs::File::create(path).map_err(io_err(path))?;
+            Some(sim::tlog::SimTlog::new(file, &cfg))
+        }
+        None => None,
+    };
+    let result = sim::run_recorded(
         &cfg,
         controller.as_mut(),
         reference.as_ref(),
         a.duration,
         a.sensors,
+        tlog.as_mut(),
     )
     .map_err(|e| CliError::Controller(e.to_string()))?;
+    let tlog_note = match (tlog, &a.tlog) {
+        (Some(w), Some(path)) => {
+            let skipped = w.skipped();
+            let records = w.finish().map_err(io_err(path))?;
+            let left_out = if skipped > 0 {
+                format!(" ({skipped} left out: their values did not fit the messages)")
+            } else {
+                String::new()
+            };
+            Some(format!(
+                "wrote {} ({records} records{left_out})",
+                path.display()
+            ))
+        }
+        _ => None,
+    };
     let out = match (&a.out, a.json) {
         (Some(d), _) => Some(d.clone()),
         (None, false) => Some(PathBuf::from("runs/sim")),
@@ -79,6 +103,14 @@ pub(super) fn run_sim(a: SimArgs) -> Result<(), CliError> {
         }
         for p in written {
             println!("wrote {}", p.display());
+        }
+    }
+    if let Some(note) = tlog_note {
+        // On stderr under --json, whose stdout is its one line.
+        if a.json {
+            eprintln!("{note}");
+        } else {
+            println!("{note}");
         }
     }
     Ok(())

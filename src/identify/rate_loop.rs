@@ -1,7 +1,8 @@
 //! The low-level rate loop: a first-order lag τ behind a dead time L,
 //! ω̇ = (ω_cmd(t − L) − ω)/τ, per FRD axis, fitted to the autopilot's measured body rates
-//! (ATTITUDE) against the setpoints sent. Nonlinear in (τ, L): a grid search, a finer grid
-//! around its best, then the Gauss–Newton covariance at the optimum.
+//! (ATTITUDE) against the setpoints sent. Nonlinear in (τ, L): a grid search, finer grids
+//! around its best, then the Gauss–Newton covariance at the optimum, with the stamps'
+//! resolution added to it (`STAMP_UNCERTAINTY_S`).
 
 use super::fit::{correlation_inflation, Estimate};
 use super::series::{Rates, Series};
@@ -22,6 +23,15 @@ pub struct RateLoopFit {
 const STREAM_GAP_S: f64 = 0.1;
 /// The least commanded-rate spread (std, any axis) that excites the loop [rad/s].
 const MIN_EXCITATION: f64 = 0.05;
+/// The resolution of both streams' stamps (SET_ATTITUDE_TARGET's and ATTITUDE's
+/// `time_boot_ms`) [s].
+const STAMP_RESOLUTION_S: f64 = 1e-3;
+/// The standard uncertainty that resolution leaves on any time read from the two streams
+/// [s]: each stamp rounded within ±q/2 (uniform, q/√12), two streams, so q/√6 = 0.41 ms.
+/// It is added (in quadrature) to the statistical standard errors of τ and L, which alone
+/// are tenths of a millisecond on a minute's flight and missed the truth by about as much
+/// (in `slung sim`, with every sample's time exact but its stamp rounded to the ms).
+const STAMP_UNCERTAINTY_S: f64 = STAMP_RESOLUTION_S / 2.449_489_742_783_178;
 
 /// The measured samples the fit uses: those with a setpoint in force (sent within
 /// STREAM_GAP_S before t − L_max), obeyed by the autopilot (its mode) from t − L_max to
@@ -146,12 +156,16 @@ pub fn fit(s: &Series, config_delay: f64) -> RateLoopFit {
             }
         }
     }
-    for _ in 0..2 {
+    // Each finer grid spans two steps of the one before (1.5 % of τ and 0.2 ms of L at
+    // first, a fifth of that each round): the last steps, 0.0024 % of τ and 0.3 µs of L, lie
+    // far inside the standard errors, so the grid does not bias the estimate.
+    for round in 0..5 {
         let (_, tau0, lag0) = best;
+        let shrink = 0.2f64.powi(round);
         for i in -10..=10 {
-            let tau = tau0 * (1.0 + 0.015 * i as f64);
+            let tau = tau0 * (1.0 + 0.015 * shrink * i as f64);
             for j in -10..=10 {
-                let lag = (lag0 + 0.0002 * j as f64).clamp(0.0, L_MAX);
+                let lag = (lag0 + 0.0002 * shrink * j as f64).clamp(0.0, L_MAX);
                 let e = eval(tau, lag, &mut pred);
                 if e < best.0 {
                     best = (e, tau, lag);
@@ -198,7 +212,8 @@ pub fn fit(s: &Series, config_delay: f64) -> RateLoopFit {
         dot(&j_lag, &j_lag),
     );
     let cov = jtj.try_inverse().unwrap_or(Matrix2::from_element(f64::NAN)) * (s2 * inflation);
-    let se = Vector2::new(cov[(0, 0)].max(0.0).sqrt(), cov[(1, 1)].max(0.0).sqrt());
+    let se = Vector2::new(cov[(0, 0)].max(0.0), cov[(1, 1)].max(0.0))
+        .map(|var| (var + STAMP_UNCERTAINTY_S * STAMP_UNCERTAINTY_S).sqrt());
     let why = if spread < MIN_EXCITATION {
         Some(format!(
             "the commanded body rates hardly vary (std {spread:.3} rad/s < {MIN_EXCITATION})"

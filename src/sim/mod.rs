@@ -6,6 +6,7 @@
 /// The tracking figures, kept below `sim`, `fly` and `replay` (re-exported here).
 pub use crate::metrics;
 pub mod output;
+pub mod tlog;
 
 use crate::config::Config;
 use crate::estimator::{Estimator, LoadSample, VehicleSample};
@@ -14,7 +15,10 @@ use crate::mpc::{Controller, OffsetFree, Reference};
 use crate::sitl::mocap::Mocap;
 use crate::validate::ConfigError;
 use metrics::{Metrics, RunInfo, Tick};
+use nalgebra::Vector3;
+use std::io::Write;
 use std::time::Instant;
+use tlog::SimTlog;
 
 /// What the controller is fed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -110,14 +114,24 @@ struct MocapLoop {
 impl MocapLoop {
     /// Deliver the frames that arrived by `t` and return the state to feed back.
     /// `p`: what the estimator believes; `plant`: the world (for the truth's load).
-    fn feedback(
+    fn feedback<W: Write>(
         &mut self,
         p: &model::Params,
         plant: &model::Params,
         t: f64,
         truth: &State,
+        mut rec: Option<&mut SimTlog<W>>,
     ) -> Option<State> {
         while let Some(fr) = self.mocap.poll(t) {
+            if let Some(r) = rec.as_deref_mut() {
+                let vehicle = fr.vehicle.map(|v| (v.position, v.quaternion));
+                r.mocap(
+                    fr.t_delivery,
+                    fr.t_stamp.unwrap_or(fr.t_delivery),
+                    vehicle,
+                    fr.load,
+                );
+            }
             if let Some(v) = fr.vehicle {
                 self.est.push_vehicle(&VehicleSample {
                     t_stamp: fr.t_stamp,
@@ -228,6 +242,20 @@ pub fn run_with(
     duration_s: f64,
     sensors: Sensors,
 ) -> Result<RunResult, ConfigError> {
+    run_recorded::<std::io::Sink>(cfg, controller, reference, duration_s, sensors, None)
+}
+
+/// As [`run_with`], writing the flight to `tlog` as it goes (see [`tlog`]): the poses the
+/// controller was fed (each delivered mocap frame, or the true state at each tick with
+/// `Sensors::Ideal`), then each tick's plant attitude and body rates and its setpoint.
+pub fn run_recorded<W: Write>(
+    cfg: &Config,
+    controller: &mut dyn Controller,
+    reference: &dyn Reference,
+    duration_s: f64,
+    sensors: Sensors,
+    mut tlog: Option<&mut SimTlog<W>>,
+) -> Result<RunResult, ConfigError> {
     let wall = Instant::now();
     let p = &cfg.model;
     // The world (`[sim.plant]`, else `[model]`); the controller and the estimator believe `p`.
@@ -267,18 +295,45 @@ pub fn run_with(
         std::collections::VecDeque::with_capacity(
             (cfg.sim.command_latency_s / tick).ceil() as usize + 2,
         );
+    // The thrust the plant delivers for a commanded f_T [N] (`[sim] thrust_factor` and
+    // `[sim.thrust]`; a non-finite command delivers nothing).
+    let delivered = |f_t: f64| -> f64 {
+        let f = match &cfg.sim.thrust {
+            Some(world) => world.thrust_n(cfg.fly.thrust.normalise(f_t).unwrap_or(0.0)),
+            None => f_t,
+        };
+        f * cfg.sim.thrust_factor
+    };
     let mut u_acting = {
         let mut u = u0;
-        u[idx::FT] *= cfg.sim.thrust_factor;
+        u[idx::FT] = delivered(u[idx::FT]);
         u
     };
+    // The plant's FRD body rates [rad/s]: the commanded ones through the first-order rate
+    // loop of `[sim] rate_time_constant_s` (at rest in hover at the start).
+    let tau = cfg.sim.rate_time_constant_s;
+    let mut rates = Vector3::zeros();
     for k in 0..n_ticks {
         let t = k as f64 * tick;
         let started = Instant::now();
         let feedback = match sens.as_mut() {
-            None => Some(x),
-            Some(m) => m.feedback(p, plant, t, &x),
+            None => {
+                if let Some(r) = tlog.as_deref_mut() {
+                    let q = crate::link::messages::quat_from_euler(
+                        x[idx::PHI],
+                        x[idx::THETA],
+                        x[idx::PSI],
+                    );
+                    let vehicle = Some((x.fixed_rows::<3>(0).into_owned(), q));
+                    r.mocap(t, t, vehicle, Some(model::load_position(plant, &x)));
+                }
+                Some(x)
+            }
+            Some(m) => m.feedback(p, plant, t, &x, tlog.as_deref_mut()),
         };
+        if let Some(r) = tlog.as_deref_mut() {
+            r.attitude(t, [x[idx::PHI], x[idx::THETA], x[idx::PSI]], rates.into());
+        }
         // With sensors, the estimate is predicted to when this command takes effect
         // (t + command_delay): the controller plans from there.
         let t_plan = if sens.is_some() {
@@ -315,13 +370,16 @@ pub fn run_with(
             feedback.is_some(),
         );
         let solve_ms = started.elapsed().as_secs_f64() * 1e3;
+        if let Some(r) = tlog.as_deref_mut() {
+            r.setpoint(t, &u);
+        }
         if let Some(m) = sens.as_mut() {
             m.est.note_command(t, &u);
         }
         offset_free.note_command(&u);
         // The plant's thrust miscalibration.
         let mut u_new = u;
-        u_new[idx::FT] *= cfg.sim.thrust_factor;
+        u_new[idx::FT] = delivered(u[idx::FT]);
         // Its command latency: what it flies at t' was computed `command_latency_s` before
         // t' (the hover input before the first), switched at the plant's own steps. At
         // most latency / tick + 2 commands wait.
@@ -352,7 +410,20 @@ pub fn run_with(
             fallback: cmd.fallback != crate::mpc::Fallback::None,
         });
         for s in 0..substeps {
-            let u_plant = acting_at(t + s as f64 * dt);
+            let mut u_plant = acting_at(t + s as f64 * dt);
+            let w_cmd = Vector3::new(u_plant[idx::P], u_plant[idx::Q], u_plant[idx::R]);
+            if tau > 0.0 {
+                // Exact for the held command: the rates at the step's end, and their mean
+                // over the step, which the RK4 step flies.
+                let decay = (-dt / tau).exp();
+                let mean = w_cmd + (rates - w_cmd) * (tau / dt * (1.0 - decay));
+                rates = w_cmd + (rates - w_cmd) * decay;
+                for (i, v) in [idx::P, idx::Q, idx::R].into_iter().zip(mean.iter()) {
+                    u_plant[i] = *v;
+                }
+            } else {
+                rates = w_cmd;
+            }
             x = model::rk4_env(plant, &x, &u_plant, &env, dt);
             noise.kick(&cfg.sim, &mut x, dt);
             if let Some(m) = sens.as_mut() {

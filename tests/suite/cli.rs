@@ -234,3 +234,68 @@ fn identify_writes_the_fragment_and_the_figures_and_prints_json() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("cannot read no-such.tlog"), "{err}");
 }
+
+/// `slung sim --tlog` writes an identification flight that `slung identify` reads: 60 s of
+/// sysid on a plant whose cable is 1.15 m, rate loop 0.05 s, latency 0.02 s and thrust 15 %
+/// weak (`[sim.plant]`, `[sim]`, `[sim.thrust]`), the config believing 1.0 m, none, none and
+/// 20 N; identify finds the plant's. The --json line stays alone on stdout; an unwritable
+/// --tlog is an error naming the file, before anything is flown.
+#[test]
+fn sim_writes_a_tlog_that_identify_reads() {
+    crate::common::yield_to_real_time();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("plant.toml");
+    std::fs::write(
+        &cfg,
+        "[fly.thrust]\nmax_thrust_n = 20.0\n[limits]\nthrust_max = 18.0\n\
+         [mocap]\nposition_sigma = 0.001\n[hover]\nposition = [0.0, 0.0, -2.0]\n\
+         [estimator]\ncable_tolerance = 0.3\n\
+         [sim]\nthrust_factor = 0.85\nrate_time_constant_s = 0.05\ncommand_latency_s = 0.02\n\
+         [sim.offset_free]\nenabled = true\n[sim.thrust]\nmax_thrust_n = 20.0\n\
+         [sim.plant]\ncable_length = 1.15\n",
+    )
+    .unwrap();
+    let tlog = dir.path().join("sysid.tlog");
+    let (cfg, tlog) = (cfg.to_str().unwrap(), tlog.to_str().unwrap());
+    let o = slung(&[
+        "sim",
+        "--controller",
+        "mpc",
+        "--trajectory",
+        "sysid",
+        "--duration",
+        "60",
+        "--sensors",
+        "mocap",
+        "--config",
+        cfg,
+        "--tlog",
+        tlog,
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(String::from_utf8(o.stdout).unwrap().lines().count(), 1);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(&format!("wrote {tlog} (")) && err.contains(" records)"),
+        "{err}"
+    );
+    let o = slung(&["identify", tlog, "--config", cfg, "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let value = |k: &str| j[k]["value"].as_f64().unwrap();
+    assert!((value("cable_length") - 1.15).abs() < 1e-3, "{j}");
+    assert!((value("rate_tau") - 0.05).abs() < 0.005, "{j}");
+    assert!((value("latency") - 0.02).abs() < 0.005, "{j}");
+    let gain = j["thrust"]["gain_n"]["value"].as_f64().unwrap();
+    assert!((gain - 17.0).abs() < 0.05 * 17.0, "{j}");
+
+    let bad = dir.path().join("no-such-dir").join("x.tlog");
+    let o = slung(&["sim", "--duration", "1", "--tlog", bad.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(&format!("cannot write {}", bad.display())),
+        "{err}"
+    );
+}

@@ -29,6 +29,7 @@ mod fly_speed;
 mod fly_timesync;
 mod hostile_input;
 mod identify;
+mod identify_sim;
 mod link_conn;
 mod link_golden;
 mod link_messages;
