@@ -17,7 +17,7 @@
 //! Units SI; NED inertial, FRD body.
 
 use super::fit::{ols, ols_corrected, Estimate};
-use super::series::{Pose, Series};
+use super::series::{Pose, Series, Setpoint};
 use super::smooth::{self, Motion};
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
@@ -187,6 +187,34 @@ pub fn drag_per_mass(grid: &[GridPoint], taut: &[bool], g: f64) -> (Option<(f64,
     (fit, vmax)
 }
 
+/// The taut grid points the vehicle's equations use, with the setpoint in force `lag`
+/// before each: sent within 0.1 s of it, at least 1 s after the first setpoint, and the
+/// autopilot obeying over the whole smoothing window (the kernel reaches H_MIN-ish either
+/// side).
+fn equation_rows<'a>(
+    s: &'a Series,
+    grid: &'a [GridPoint],
+    taut: &'a [bool],
+    lag: f64,
+) -> impl Iterator<Item = (&'a GridPoint, &'a Setpoint)> + 'a {
+    let first = s.setpoints.first().map_or(f64::INFINITY, |sp| sp.t);
+    grid.iter()
+        .zip(taut)
+        .filter(|(_, &t)| t)
+        .filter_map(move |(p, _)| {
+            let sp = s.setpoint_at(p.t - lag)?;
+            let (k0, k1) = (
+                s.vehicle[p.kernel.first].t,
+                s.vehicle[p.kernel.first + p.kernel.weights.len() - 1].t,
+            );
+            let ok = p.t - lag - sp.t <= 0.1
+                && p.t >= first + 1.0
+                && s.obeys_at(k0 - lag)
+                && s.obeys_at(k1);
+            ok.then_some((p, sp))
+        })
+}
+
 /// The thrust map and mass-ratio regression.
 #[derive(Debug, Clone)]
 pub struct ThrustFit {
@@ -222,19 +250,8 @@ pub fn thrust(
     let mut us: Vec<f64> = Vec::new();
     let mut noise_var: Vec<f64> = Vec::new();
     let mut speed_max: f64 = 0.0;
-    let first = s.setpoints.first()?.t;
-    for (p, _) in grid.iter().zip(taut).filter(|(_, &t)| t) {
-        let Some(sp) = s.setpoint_at(p.t - lag) else {
-            continue;
-        };
-        // The kernel reaches H_MIN-ish either side: the whole window must be obeyed.
-        let (k0, k1) = (
-            s.vehicle[p.kernel.first].t,
-            s.vehicle[p.kernel.first + p.kernel.weights.len() - 1].t,
-        );
-        if p.t - lag - sp.t > 0.1 || p.t < first + 1.0 || !s.obeys_at(k0 - lag) || !s.obeys_at(k1) {
-            continue;
-        }
+    s.setpoints.first()?;
+    for (p, sp) in equation_rows(s, grid, taut, lag) {
         let u = sp.thrust;
         let v = p.l.v;
         let n = (p.l.r - p.f.r).normalize();
@@ -299,5 +316,139 @@ pub fn thrust(
             .collect(),
         samples,
         u_range: (q(0.05), q(0.95)),
+    })
+}
+
+/// The mass ratio from the swing: the fit of the load's swing against the vehicle.
+#[derive(Debug, Clone)]
+pub struct SwingFit {
+    /// μ = m_L / M and its standard error.
+    pub mu: (f64, f64),
+    /// The free swing's angular frequency at the hover, ω_s = √((g / l) M / m_F), and its
+    /// standard error [rad/s].
+    pub omega: (f64, f64),
+    /// Per row: (t [s], measured, predicted) of the relative acceleration across the cable
+    /// along its largest component, for the figure [m/s²].
+    pub samples: Vec<(f64, f64, f64)>,
+}
+
+/// The mass ratio from the swing frequency. Across the cable (P = I − n nᵀ) the relative
+/// acceleration of the load has no tension in it:
+/// P (a_L − a_F + β |v_L| v_L) = (f_T(u) / m_F) P b₃ + (c_F / m_F) P v_F,
+/// which linearised about the hover is d̈ + ω_s² d = ω_s² l θ with d the load's offset
+/// from under the vehicle, θ the vehicle's tilt against the cable and ω_s² = (g / l)
+/// (1 + m_L / m_F), the swing's frequency on a vehicle free to move (not the one the
+/// closed loop shows). The fit gives f_T / m_F per unit of the thrust map's shape s(u)
+/// (`k2_over_k1`: s = u + (k₂/k₁) u², as the vehicle's equation found it); the vertical
+/// balance of the centre of mass over the flight, f_T b₃,z = M (g − a_cm,z) on average
+/// (accelerations and vertical drag average out over a flight that starts and ends at
+/// rest), gives f_T / M per unit s(u), independently of the masses; their ratio is M / m_F,
+/// so μ = 1 − (f_T / M) / (f_T / m_F). Only a_L − a_F sits in the response; the regressors
+/// hold the attitude, the thrust sent and v_F. Rows as for [`thrust`]. `cable` is l [m].
+#[allow(clippy::too_many_arguments)]
+pub fn swing(
+    s: &Series,
+    grid: &[GridPoint],
+    taut: &[bool],
+    g: f64,
+    lag: f64,
+    beta: f64,
+    k2_over_k1: f64,
+    cable: f64,
+) -> Result<SwingFit, String> {
+    const FEW: &str = "too few taut grid points with a setpoint in force";
+    let shape = |u: f64| u + k2_over_k1 * u * u;
+    let mut rows: Vec<[f64; 2]> = Vec::new();
+    let mut ys: Vec<f64> = Vec::new();
+    let mut ts: Vec<f64> = Vec::new();
+    // Per row, for the vertical balance: the z accelerations of both bodies and s(u) b₃,z.
+    let mut vertical: Vec<(f64, f64, f64)> = Vec::new();
+    for (p, sp) in equation_rows(s, grid, taut, lag) {
+        // s(u) P b₃, averaged by the vehicle fit's kernel as a_F is (as in `thrust`), with
+        // each pose's own cable direction (the load where its fit puts it at that time):
+        // P turns with the swing within the window, and taking it out of the average
+        // biased the ratio by a few per cent.
+        let mut x_thrust = Vector3::zeros();
+        let mut forcing_z = 0.0;
+        for (j, w) in p.kernel.weights.iter().enumerate() {
+            let pose = &s.vehicle[p.kernel.first + j];
+            let uj = s
+                .setpoint_at(pose.t - lag)
+                .map_or(sp.thrust, |sp| sp.thrust);
+            let dt = pose.t - p.t;
+            let r_l = p.l.r + p.l.v * dt + p.l.a * (0.5 * dt * dt);
+            let Some(nj) = (r_l - pose.r).try_normalize(1e-6) else {
+                continue;
+            };
+            let b3 = pose.q * Vector3::z();
+            x_thrust += *w * shape(uj) * (b3 - nj * nj.dot(&b3));
+            forcing_z += *w * shape(uj) * b3.z;
+        }
+        let n = (p.l.r - p.f.r).normalize();
+        let proj = Matrix3::identity() - n * n.transpose();
+        let v = p.l.v;
+        let y = proj * (p.l.a - p.f.a + beta * v * v.norm());
+        let x_drag = proj * p.f.v;
+        for i in 0..3 {
+            rows.push([x_thrust[i], x_drag[i]]);
+            ys.push(y[i]);
+        }
+        ts.push(p.t);
+        vertical.push((p.f.a.z, p.l.a.z, forcing_z));
+    }
+    let n_rows = rows.len();
+    let x = DMatrix::from_fn(n_rows, 2, |i, j| rows[i][j]);
+    let y = DVector::from_column_slice(&ys);
+    let o = ols(&x, &y, 3).ok_or(FEW)?;
+    let (c, c_se) = (o.beta[0], o.std_error[0]);
+    if c.is_nan() || c <= 0.0 {
+        return Err(format!(
+            "the load hardly swung against the vehicle (f_T/m_F fitted as {c:.3} m/s² per unit thrust)"
+        ));
+    }
+    // f_T / M per unit s(u): κ Σ s b₃,z = Σ (g − a_cm,z), a_cm = (1 − μ) a_F + μ a_L,
+    // with μ from the fit (twice: the acceleration term is small).
+    let n = vertical.len() as f64;
+    let den: f64 = vertical.iter().map(|v| v.2).sum();
+    if den.is_nan() || den <= 0.0 {
+        return Err("the thrust sent never held the vehicle up (no vertical balance)".into());
+    }
+    let mut mu = 0.0;
+    let mut kappa = 0.0;
+    for _ in 0..3 {
+        let num: f64 = vertical
+            .iter()
+            .map(|v| g - ((1.0 - mu) * v.0 + mu * v.1))
+            .sum();
+        kappa = num / den;
+        mu = 1.0 - kappa / c;
+    }
+    // κ's standard error from the rows' scatter about the balance, per smoothing window.
+    let scatter = vertical
+        .iter()
+        .map(|v| (g - ((1.0 - mu) * v.0 + mu * v.1) - kappa * v.2).powi(2))
+        .sum::<f64>()
+        / (n - 1.0).max(1.0);
+    let n_eff = (n / (2.0 * H_MIN * GRID_HZ)).max(1.0);
+    let kappa_se = scatter.sqrt() / (den / n) / n_eff.sqrt();
+    let ratio = kappa / c;
+    let mu_se = ratio * ((c_se / c).powi(2) + (kappa_se / kappa).powi(2)).sqrt();
+    // ω_s² = (g / l) M / m_F = (g / l) / (1 − μ).
+    let omega = (g / cable / (1.0 - mu)).sqrt();
+    let omega_se = 0.5 * omega * mu_se / (1.0 - mu);
+    // The figure: each row's largest-component axis, measured against predicted.
+    let pred = &x * &o.beta;
+    let samples = (0..n_rows / 3)
+        .map(|k| {
+            let i = (0..3)
+                .max_by(|&a, &b| ys[3 * k + a].abs().total_cmp(&ys[3 * k + b].abs()))
+                .unwrap_or(0);
+            (ts[k], ys[3 * k + i], pred[3 * k + i])
+        })
+        .collect();
+    Ok(SwingFit {
+        mu: (mu, mu_se),
+        omega: (omega, omega_se),
+        samples,
     })
 }

@@ -11,7 +11,10 @@
 //! 4. the **thrust map** (normalised thrust → N: gain, hover value, a quadratic term where
 //!    the data supports it), the **load mass ratio** m_L / M and the vehicle's own linear
 //!    **drag** c_F, from the vehicle's acceleration: the thrust, the tension's pull (the
-//!    tension from the load's own acceleration) and the drag ([`body::thrust`]).
+//!    tension from the load's own acceleration) and the drag ([`body::thrust`]);
+//! 5. the **mass ratio again, from the swing frequency**: the load's swing against the
+//!    vehicle, whose free frequency is √((g / l)(1 + m_L / m_F)) ([`body::swing`]), with
+//!    the thrust per total mass from the vertical balance; the two ratios are compared.
 //!
 //! The total mass M = m_F + m_L is not identifiable from motion (every force scales
 //! with it): it comes from `--total-mass` (a scale's figure) or the config.
@@ -31,6 +34,7 @@ use crate::link::tlog::TlogRecord;
 pub use fit::{Estimate, Z95};
 use serde::Serialize;
 pub use series::Series;
+use std::f64::consts::TAU;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -80,8 +84,15 @@ pub struct Identified {
     pub total_mass_kg: f64,
     /// "--total-mass" or "config".
     pub total_mass_source: String,
-    /// Load mass ratio m_L / M [-].
+    /// Load mass ratio m_L / M [-], from the tension's pull on the vehicle (the vehicle's
+    /// equation, [`body::thrust`]); m_F and m_L below are from it.
     pub mass_ratio: Estimate,
+    /// Load mass ratio m_L / M [-] from the swing frequency (the load's swing against the
+    /// vehicle, [`body::swing`]): a second estimate, independent of the first's regressors.
+    pub mass_ratio_swing: Estimate,
+    /// The swing's frequency on a vehicle free to move, ω_s / 2π = √((g / l) M / m_F) / 2π
+    /// [Hz], from that fit (the closed loop's own swing is another).
+    pub swing_frequency: Estimate,
     /// m_F = (1 − μ) M [kg].
     pub m_f: Estimate,
     /// m_L = μ M [kg].
@@ -133,6 +144,9 @@ pub struct FigureData {
     /// (t, measured, predicted) of the load's acceleration across the cable, its component
     /// along the velocity [m/s²].
     pub drag: Vec<(f64, f64, f64)>,
+    /// (t, measured, predicted) of the relative acceleration across the cable (see
+    /// [`body::swing`]), its largest component [m/s²].
+    pub swing: Vec<(f64, f64, f64)>,
 }
 
 /// Identify from `records` with the ids and the nominal values of `cfg`.
@@ -206,6 +220,7 @@ pub fn identify(
             )
         }
     };
+    let config_mu = p.m_l / (p.m_f + p.m_l);
     let (mass_ratio, m_f, m_l, thrust, thrust_samples) = match &lin {
         None => {
             let why = no_rows;
@@ -225,13 +240,13 @@ pub fn identify(
         }
         Some(f) => {
             let (mu, mu_se) = f.mu;
-            let config_mu = p.m_l / (p.m_f + p.m_l);
             // The load must swing against the vehicle for its pull to show. An estimate
             // too small to fix to 10 % but far more precise than the config's ratio is a
             // different finding: the vehicle feels far less pull than the config says (a
             // very light load, or one that pulls nothing, such as a test's virtual load).
             let mu_why = (mu_se > 0.1 * mu.abs().max(1e-3)).then(|| {
-                if Z95 * mu_se < 0.5 * config_mu {
+                // Only where the whole interval lies below half the config's ratio.
+                if mu.abs() + Z95 * mu_se < 0.5 * config_mu {
                     format!(
                         "the vehicle feels far less pull than the config's m_L/M = \
                          {config_mu:.4}: m_L/M = {mu:.4} ± {:.4} (95 %), too small to fix to \
@@ -314,6 +329,54 @@ pub fn identify(
             )
         }
     };
+    // 5. The mass ratio again, from the swing frequency, with the thrust map's shape
+    // (c₂/c₁ where the quadratic is significant) and the cable's length.
+    let k2_over_k1 = match &quad {
+        Some(q) if thrust.quadratic_n.identifiable && q.k.len() == 2 => q.k[1].0 / q.k[0].0,
+        _ => 0.0,
+    };
+    let swing = if cable_length.value.is_finite() {
+        body::swing(
+            &s,
+            &grid,
+            &taut,
+            g,
+            lag,
+            beta_v,
+            k2_over_k1,
+            cable_length.value,
+        )
+    } else {
+        Err("it needs the cable's length, which is not identifiable here".to_string())
+    };
+    let config_swing_hz = (g / p.cable_length * (1.0 + p.m_l / p.m_f)).sqrt() / TAU;
+    let (mass_ratio_swing, swing_frequency, swing_samples) = match swing {
+        Err(why) => (
+            Estimate::none("", Some(config_mu), why.clone()),
+            Estimate::none("Hz", Some(config_swing_hz), why),
+            Vec::new(),
+        ),
+        Ok(f) => {
+            let (mu, mu_se) = f.mu;
+            let why = (mu_se > 0.1 * mu.abs().max(1e-3)).then(|| {
+                format!(
+                    "the load's swing against the vehicle does not fix m_L/M to 10 % ({mu:.4} ± {:.4}, 95 %)",
+                    Z95 * mu_se
+                )
+            });
+            (
+                Estimate::new(mu, mu_se, "", Some(config_mu), why.clone()),
+                Estimate::new(
+                    f.omega.0 / TAU,
+                    f.omega.1 / TAU,
+                    "Hz",
+                    Some(config_swing_hz),
+                    why,
+                ),
+                f.samples,
+            )
+        }
+    };
     // C_D·A_L = 2 β m_L / ρ.
     let config_cda = p.load_drag_coefficient * p.load_area;
     let drag_area = match beta {
@@ -340,11 +403,14 @@ pub fn identify(
         cable: grid.iter().map(|g| (g.t, (g.l.r - g.f.r).norm())).collect(),
         thrust: thrust_samples,
         drag: drag_samples(&grid, &taut, g, beta_v),
+        swing: swing_samples,
     };
     Ok(Identified {
         total_mass_kg: total_mass,
         total_mass_source,
         mass_ratio,
+        mass_ratio_swing,
+        swing_frequency,
         m_f,
         m_l,
         cable_length,
@@ -430,6 +496,17 @@ impl Identified {
         let _ = writeln!(s, "\n[model]");
         line(&mut s, "m_f", &self.m_f, self.m_f.value, 4);
         line(&mut s, "m_l", &self.m_l, self.m_l.value, 4);
+        let sw = &self.mass_ratio_swing;
+        if sw.identifiable {
+            let _ = writeln!(
+                s,
+                "# m_l above: the tension's pull. From the swing frequency ({:.3} Hz free): m_L/M = {:.4} ± {:.4}, m_l = {:.4} kg",
+                self.swing_frequency.value,
+                sw.value,
+                Z95 * sw.std_error,
+                sw.value * self.total_mass_kg
+            );
+        }
         line(
             &mut s,
             "cable_length",
@@ -521,11 +598,13 @@ impl Identified {
     /// The report as text, one parameter a line.
     pub fn summary(&self) -> String {
         let mut s = String::new();
-        let rows: [(&str, &Estimate); 11] = [
+        let rows: [(&str, &Estimate); 13] = [
             ("rate-loop τ", &self.rate_tau),
             ("dead time L", &self.latency),
             ("cable length l", &self.cable_length),
             ("mass ratio m_L/M", &self.mass_ratio),
+            ("m_L/M (swing)", &self.mass_ratio_swing),
+            ("free swing", &self.swing_frequency),
             ("m_F", &self.m_f),
             ("m_L", &self.m_l),
             ("C_D·A_L", &self.drag_area),
@@ -546,13 +625,36 @@ impl Identified {
                 .unwrap_or_default();
             let _ = writeln!(s, "{name:>18}: {}{cfg}", e.summary());
         }
+        if let Some(a) = self.mass_ratio_agreement() {
+            let _ = writeln!(s, "  {a}");
+        }
         for n in &self.clock {
             let _ = writeln!(s, "  clock: {n}");
         }
         s
     }
 
-    /// Write the fit figures (SVG and PNG) under `dir`: rates, cable, thrust, drag.
+    /// Whether the two mass ratios (the tension's pull, the swing frequency) agree within
+    /// their combined 95 % interval, in words; None unless one is identifiable and both
+    /// have a finite value and error (a wide one can still rule the other out).
+    pub fn mass_ratio_agreement(&self) -> Option<String> {
+        let (a, b) = (&self.mass_ratio, &self.mass_ratio_swing);
+        let finite = |e: &Estimate| e.value.is_finite() && e.std_error.is_finite();
+        if !((a.identifiable || b.identifiable) && finite(a) && finite(b)) {
+            return None;
+        }
+        let d = a.value - b.value;
+        let bound = Z95 * (a.std_error.powi(2) + b.std_error.powi(2)).sqrt();
+        Some(if d.abs() <= bound {
+            format!("the two mass ratios agree: they differ by {d:.4}, within ± {bound:.4} (95 %)")
+        } else {
+            format!(
+                "the two mass ratios disagree: they differ by {d:.4}, beyond ± {bound:.4} (95 %): a force neither model has (the cable's own mass or stretch, a load that is not a point, wind, a payload simulation that is not a rigid pendulum) acts on one of them"
+            )
+        })
+    }
+
+    /// Write the fit figures (SVG and PNG) under `dir`: rates, cable, thrust, drag, swing.
     pub fn write_figures(&self, dir: &Path) -> Result<Vec<PathBuf>, String> {
         use crate::plots::{line_plot, Series as Line};
         use plotters::style::RGBColor;
@@ -618,6 +720,15 @@ impl Identified {
                 format!("Load drag: C_D A_L = {:.5} m^2", self.drag_area.value),
                 "along the load's velocity [m/s^2]",
                 pair("across-cable accel.", xy(&f.drag, 1), xy(&f.drag, 2)),
+            ),
+            (
+                "identify_swing",
+                format!(
+                    "Swing: m_L/M = {:.4}, free swing {:.3} Hz",
+                    self.mass_ratio_swing.value, self.swing_frequency.value
+                ),
+                "a_L - a_F across the cable [m/s^2]",
+                pair("relative accel.", xy(&f.swing, 1), xy(&f.swing, 2)),
             ),
         ];
         let mut files = Vec::new();

@@ -218,7 +218,7 @@ fn identify_writes_the_fragment_and_the_figures_and_prints_json() {
     assert!(j["thrust"]["gain_n"]["identifiable"].as_bool().unwrap());
     // This flight (figure-eight) reaches 0.8 m/s: the drag is named as not identifiable.
     assert!(!j["drag_area"]["identifiable"].as_bool().unwrap());
-    for f in ["rates", "cable", "thrust", "drag"] {
+    for f in ["rates", "cable", "thrust", "drag", "swing"] {
         for ext in ["png", "svg"] {
             let p = out.join(format!("identify_{f}.{ext}"));
             assert!(p.metadata().unwrap().len() > 1000, "{}", p.display());

@@ -205,6 +205,8 @@ fn sixty_seconds_of_sysid_identify_the_mismatched_vehicle() {
             truth.uplink.latency + 0.5 * PLANT_STEP_S,
             0.005,
         );
+        // The mass ratio from the swing frequency too.
+        check("m_L/M (swing)", &r.mass_ratio_swing, p.m_l / total, 0.05);
         // The fragment flies: it parses over the config, and holds the identified values.
         let toml = r.to_toml(&cfg, "test");
         // Over this vehicle's own config (an 18 N limit, which the identified 17 N of full
@@ -373,6 +375,17 @@ fn a_hover_says_what_it_cannot_identify_and_why() {
         assert!(!toml
             .lines()
             .any(|l| l.starts_with("load_drag_coefficient =")));
+        // Nor the mass ratio, by either fit; and a hover is not "a load that pulls
+        // nothing" (it said so when its wide interval happened to fall under half the
+        // config's ratio: 0.40 ± 0.087).
+        assert!(!r.mass_ratio.identifiable && !r.mass_ratio_swing.identifiable);
+        let why = r.mass_ratio.reason.as_deref().unwrap();
+        assert!(why.starts_with("the load hardly swung"), "{why}");
+        let why = r.mass_ratio_swing.reason.as_deref().unwrap();
+        assert!(
+            why.starts_with("the load hardly swung") || why.contains("does not fix m_L/M"),
+            "{why}"
+        );
         // The cable length needs no excitation.
         check("l", &r.cable_length, cfg.model.cable_length, 0.01);
 

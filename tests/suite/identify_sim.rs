@@ -5,7 +5,7 @@
 //! `[sim.thrust]` map, `rate_time_constant_s` 0.05 s, `command_latency_s` 0.02 s), or the
 //! config's own with a 0.02 s rate loop. Each value within 5 % of the plant's (τ and L
 //! within 5 ms, C_D·A_L within 20 %), its 95 % interval covering the truth, τ's and L's
-//! too. Then the paper's flight-test gap in sim: the figure-eight with the identified
+//! too; the mass ratio both from the tension's pull and from the swing frequency. Then the paper's flight-test gap in sim: the figure-eight with the identified
 //! config flies as with the plant's true values. The same checks over MAVLink are in
 //! `identify.rs`. Units SI.
 
@@ -145,6 +145,14 @@ fn identified_against_the_plant(cfg: &Config) -> slung::identify::Identified {
     check("τ", &r.rate_tau, cfg.sim.rate_time_constant_s, 0.005, false);
     check("L", &r.latency, cfg.sim.command_latency_s, 0.005, false);
     check("c_F", &r.vehicle_drag, 0.0, 0.02, false);
+    // The mass ratio again, from the swing frequency: within 5 % and covered, and the
+    // free swing's frequency √((g / l)(1 + m_L / m_F)) / 2π within 1 %.
+    let mu = p.m_l / (p.m_f + p.m_l);
+    check("m_L/M (swing)", &r.mass_ratio_swing, mu, 0.05, true);
+    let f_s = (p.g / p.cable_length * (1.0 + p.m_l / p.m_f)).sqrt() / std::f64::consts::TAU;
+    check("free swing", &r.swing_frequency, f_s, 0.01, true);
+    let agree = r.mass_ratio_agreement().unwrap();
+    assert!(agree.starts_with("the two mass ratios agree"), "{agree}");
     r
 }
 
