@@ -8,7 +8,9 @@
 //!   `--speedup`, PX4's speed factor, `slung sitl --speed K`). Between two stamps it runs on
 //!   at the measured speed K̂ (vehicle seconds per wall second, over the last second or
 //!   more), so ticks come at 80 Hz of vehicle time; before the first stamp it is the wall
-//!   clock, and it never runs back;
+//!   clock, and it never runs back. Without stamps it coasts for `VEHICLE_COAST_S` of wall
+//!   time, holds, and after [`VEHICLE_STALL_S`] runs on at K̂ (a dead vehicle must not
+//!   stop fly's clock, and with it the link-loss failsafe and the shutdown);
 //! - **lockstep** (`fly --lockstep`, see [`crate::link::lockstep`]): the plant time of
 //!   `slung sitl --lockstep`, set by each marker; the control thread waits for it instead
 //!   of sleeping.
@@ -31,6 +33,11 @@ pub const FIRST_MARKER_S: f64 = 10.0;
 /// Longest wall time a vehicle clock extrapolates its last stamp at the measured speed
 /// before it waits for the next (the vehicle paused) [s].
 const VEHICLE_COAST_S: f64 = 0.5;
+/// Wall time without a stamp after which a vehicle clock runs on at the measured speed
+/// from where its coast stopped (the vehicle stopped sending, or died) [s]: fly's link-loss
+/// failsafe and its shutdown's timeouts, measured on this clock, must still fire. The next
+/// stamp is followed from where the clock is then (as after a reboot).
+pub const VEHICLE_STALL_S: f64 = 2.0;
 /// The speed K̂ is measured over at least this much wall time [s].
 const SPEED_WINDOW_S: f64 = 1.0;
 
@@ -123,9 +130,10 @@ impl TimeBase {
                 c.offset = Some(w - v);
                 c.window = (v, w);
             }
-            Some(_) if v < c.last.0 => {
-                // The vehicle's clock ran back (a reboot): go on from where fly's clock is,
-                // rather than hold it until the vehicle's catches up with its old time.
+            Some(_) if v < c.last.0 || w - c.last.1 > VEHICLE_STALL_S => {
+                // The vehicle's clock ran back (a reboot), or it comes back after a stall
+                // in which fly's clock ran on: go on from where fly's clock is, rather than
+                // hold it until the vehicle's catches up.
                 c.offset = Some(c.returned - v);
                 c.window = (v, w);
             }
@@ -203,7 +211,10 @@ impl TimeBase {
             let t = match c.offset {
                 None => w,
                 Some(off) => {
-                    let coast = (w - c.last.1).clamp(0.0, VEHICLE_COAST_S);
+                    // Coast, hold, and after a stall run on (see VEHICLE_STALL_S).
+                    let silent = w - c.last.1;
+                    let coast =
+                        silent.clamp(0.0, VEHICLE_COAST_S) + (silent - VEHICLE_STALL_S).max(0.0);
                     c.last.0 + off + c.speed * coast
                 }
             };
@@ -398,6 +409,43 @@ mod tests {
         assert!(
             after - before > 0.4 && after - before < 0.8,
             "{before} -> {after}"
+        );
+    }
+
+    #[test]
+    fn a_vehicle_clock_whose_stamps_stop_runs_on_after_the_stall() {
+        let c = TimeBase::vehicle();
+        // A vehicle at 2x for 1.1 s of wall, then silent.
+        let w0 = Instant::now();
+        while w0.elapsed().as_secs_f64() < 1.1 {
+            c.vehicle_stamp(50.0 + 2.0 * w0.elapsed().as_secs_f64());
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let k = c.vehicle_speed();
+        assert!((k - 2.0).abs() < 0.3, "speed {k}");
+        let t1 = c.now();
+        // Within the stall: it coasted VEHICLE_COAST_S × K̂ and holds.
+        std::thread::sleep(Duration::from_secs_f64(VEHICLE_STALL_S - 0.3));
+        let t2 = c.now();
+        assert!(t2 - t1 <= VEHICLE_COAST_S * k + 0.05, "{t1} -> {t2}");
+        // Past it: running on at K̂.
+        std::thread::sleep(Duration::from_secs_f64(0.8));
+        let t3 = c.now();
+        assert!(
+            t3 - t2 >= 0.3 * k,
+            "stood still after the stall: {t2} -> {t3}"
+        );
+        // A stamp after the stall (the vehicle's time went on meanwhile, or not): followed
+        // from where fly's clock is, which never runs back.
+        c.vehicle_stamp(52.3);
+        let t4 = c.now();
+        assert!(t4 >= t3, "{t3} -> {t4}");
+        std::thread::sleep(Duration::from_millis(50));
+        c.vehicle_stamp(52.4);
+        let t5 = c.now();
+        assert!(
+            t5 - t4 > 0.05 && t5 - t4 < 0.25,
+            "follows the stamps again: {t4} -> {t5}"
         );
     }
 

@@ -572,3 +572,45 @@ pub fn threads_named(name: &str) -> usize {
         })
         .unwrap_or(0)
 }
+
+/// Fly the figure-eight `f8` in lockstep against `sitl` with `cfg` (its `[fly]` and
+/// `[estimator]`; the MPC on riccati, the LQR as its failsafe, both under `cfg`'s limits)
+/// for `duration_s` of track: the tracking figures of the Track phase, on fly's estimate.
+/// A failsafe fails the test.
+pub async fn figure_eight_track(
+    sitl: SitlConfig,
+    cfg: Config,
+    f8: slung::mpc::FigureEight,
+    duration_s: f64,
+) -> slung::metrics::Metrics {
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("f8.tlog");
+    let settings = FlySettings {
+        fly: cfg.fly.clone(),
+        estimator: cfg.estimator.clone(),
+        config: cfg.clone(),
+    };
+    let f = fly_against(sitl, settings, duration_s + 4.0, |connect| {
+        let mut o = fly_options(
+            connect,
+            ControllerKind::Mpc,
+            Box::new(f8),
+            duration_s,
+            &tlog,
+        );
+        o.controller = build_controller(&cfg, ControllerKind::Mpc, "riccati").unwrap();
+        o.lqr = build_controller(&cfg, ControllerKind::Lqr, "riccati").unwrap();
+        o
+    })
+    .await;
+    assert!(f.report.failsafe.is_none(), "{:?}", f.report.failsafe);
+    let track: Vec<Tick> = f.ticks_in(Phase::Track).into_iter().copied().collect();
+    let info = slung::metrics::RunInfo {
+        controller: "mpc",
+        solver: "riccati",
+        trajectory: "figure8",
+        tick_s: cfg.controller.tick_s(),
+        wall_s: 0.0,
+    };
+    slung::metrics::compute(&track, &cfg.limits, &info)
+}

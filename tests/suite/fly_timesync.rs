@@ -49,8 +49,9 @@ fn level(t: f64) -> MavMessage {
 /// fly (`[fly] clock`) against a hand-made PX4 whose clock runs `speed` × the wall clock
 /// from 5 s, for 3 s of wall time: a mocap sample every 10 ms, its clock 1000 s ahead of
 /// the autopilot's; every 100 ms a heartbeat, an ATTITUDE stamped on its clock and a
-/// TIMESYNC request. What it saw, and fly's report.
-async fn fake_px4(speed: f64, clock: ClockKind) -> (Seen, FlyReport) {
+/// TIMESYNC request. Then, unless it `dies` (falls silent for good), it stays alive
+/// (heartbeat, ATTITUDE) until fly has ended. What it saw, and fly's report.
+async fn fake_px4(speed: f64, clock: ClockKind, dies: bool) -> (Seen, FlyReport) {
     let dir = tempfile::tempdir().unwrap();
     let tlog = dir.path().join("timesync.tlog");
     let (bound_tx, bound_rx) = tokio::sync::oneshot::channel();
@@ -62,7 +63,9 @@ async fn fake_px4(speed: f64, clock: ClockKind) -> (Seen, FlyReport) {
     let fly = tokio::spawn(run(
         settings,
         opts,
-        tokio::time::sleep(Duration::from_secs(4)),
+        // Ctrl-C at 4 s; 7 s where the autopilot dies, so that fly is still waiting for it
+        // well after its clock's stall.
+        tokio::time::sleep(Duration::from_secs(if dies { 7 } else { 4 })),
     ));
     let fly_addr = bound_rx.await.unwrap().expect("a UDP address");
     let ap = std::sync::Arc::new(UdpSocket::bind("127.0.0.1:0").await.unwrap());
@@ -150,9 +153,9 @@ async fn fake_px4(speed: f64, clock: ClockKind) -> (Seen, FlyReport) {
             _ => {}
         }
     }
-    // The autopilot stays alive (heartbeat, ATTITUDE) while fly hands over and stops: a
-    // vehicle clock without stamps stands still.
-    let alive = {
+    // The autopilot stays alive (heartbeat, ATTITUDE) while fly hands over and stops, unless
+    // it dies.
+    let alive = (!dies).then(|| {
         let ap = ap.clone();
         tokio::spawn(async move {
             let mut k = 0u8;
@@ -165,13 +168,15 @@ async fn fake_px4(speed: f64, clock: ClockKind) -> (Seen, FlyReport) {
                 tokio::time::sleep(Duration::from_millis(20)).await;
             }
         })
-    };
+    });
     let report = tokio::time::timeout(Duration::from_secs(10), fly)
         .await
         .expect("fly ends after the shutdown")
         .unwrap()
         .expect("fly runs");
-    alive.abort();
+    if let Some(a) = alive {
+        a.abort();
+    }
     (seen, report)
 }
 
@@ -183,7 +188,7 @@ async fn fake_px4(speed: f64, clock: ClockKind) -> (Seen, FlyReport) {
 /// runs 1000 s ahead of the autopilot's, which is 5 s ahead of fly's start.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_autopilots_timesync_is_answered_on_the_clock_of_the_forwarded_poses() {
-    let (seen, report) = fake_px4(1.0, ClockKind::Wall).await;
+    let (seen, report) = fake_px4(1.0, ClockKind::Wall, false).await;
     let taken = &seen.taken;
     assert!(seen.wrong_answers.is_empty(), "{:?}", seen.wrong_answers);
     // 30 requests over 3 s; the first come before fly has pinned the autopilot (its first
@@ -242,7 +247,7 @@ async fn the_autopilots_timesync_is_answered_on_the_clock_of_the_forwarded_poses
 /// at 2×, whose requests of the first speed window (1 s of stamps) go unanswered.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn on_the_vehicles_clock_timesync_is_answered_only_once_that_clock_is_steady() {
-    let (seen, report) = fake_px4(2.0, ClockKind::Vehicle).await;
+    let (seen, report) = fake_px4(2.0, ClockKind::Vehicle, false).await;
     assert!(seen.wrong_answers.is_empty(), "{:?}", seen.wrong_answers);
     let n = seen.answers.len();
     assert_eq!(report.timesyncs_answered, n as u64, "fly's count");
@@ -265,5 +270,30 @@ async fn on_the_vehicles_clock_timesync_is_answered_only_once_that_clock_is_stea
     assert!(
         spread.is_some_and(|s| s < 0.010),
         "offsets spread {spread:?} s"
+    );
+}
+
+/// On `[fly] clock = "vehicle"` fly's clock is the autopilot's stamps: an autopilot that
+/// dies (falls silent after 3 s; fly's Ctrl-C at 7 s) used to stop that clock after its
+/// 0.5 s coast, and with it every timeout measured on it: fly never noticed the lost link
+/// (and, engaged, would have waited for ever on its hand-over). The clock now runs on after
+/// `VEHICLE_STALL_S` (2 s) of silence: the link loss is reported within a second of fly's
+/// time after that.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn on_the_vehicles_clock_a_dead_autopilot_is_a_lost_link_not_a_hang() {
+    let started = Instant::now();
+    let (_, report) = fake_px4(2.0, ClockKind::Vehicle, true).await;
+    let took = started.elapsed().as_secs_f64();
+    eprintln!(
+        "fly ended {took:.1} s after the start; events {:?}",
+        report.events
+    );
+    assert!(
+        report
+            .events
+            .iter()
+            .any(|e| e.starts_with("link lost: no heartbeat for")),
+        "{:?}",
+        report.events
     );
 }

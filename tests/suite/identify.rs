@@ -453,39 +453,16 @@ fn a_hover_says_what_it_cannot_identify_and_why() {
     })
 }
 
-/// Fly the figure-eight (at 2 m height) in lockstep against `sitl` with `cfg` for 30 s;
-/// the tracking figures of its Track phase.
-async fn figure_eight(sitl: SitlConfig, cfg: Config) -> slung::metrics::Metrics {
-    use slung::mpc::FigureEight;
-    let dir = tempfile::tempdir().unwrap();
-    let tlog = dir.path().join("f8.tlog");
-    let settings = settings(cfg.clone());
-    let duration = 30.0;
-    let f = fly_against(sitl, settings, duration + 4.0, |connect| {
-        let f8 = FigureEight {
-            z: -2.0,
-            ..FigureEight::default()
-        };
-        let mut o = fly_options(connect, ControllerKind::Mpc, Box::new(f8), duration, &tlog);
-        o.controller = build_controller(&cfg, ControllerKind::Mpc, "riccati").unwrap();
-        o.lqr = build_controller(&cfg, ControllerKind::Lqr, "riccati").unwrap();
-        o
-    })
-    .await;
-    assert!(f.report.failsafe.is_none(), "{:?}", f.report.failsafe);
-    let track: Vec<slung::metrics::Tick> = f
-        .ticks_in(slung::fly::Phase::Track)
-        .into_iter()
-        .copied()
-        .collect();
-    let info = slung::metrics::RunInfo {
-        controller: "mpc",
-        solver: "riccati",
-        trajectory: "figure8",
-        tick_s: cfg.controller.tick_s(),
-        wall_s: 0.0,
+/// Fly the figure-eight (at 2 m height) in lockstep against `sitl` with `cfg` (the cable
+/// tolerance loosened, as for the sysid flights) for 30 s; the tracking figures of its
+/// Track phase.
+async fn figure_eight(sitl: SitlConfig, mut cfg: Config) -> slung::metrics::Metrics {
+    cfg.estimator.cable_tolerance = 0.3;
+    let f8 = slung::mpc::FigureEight {
+        z: -2.0,
+        ..slung::mpc::FigureEight::default()
     };
-    slung::metrics::compute(&track, &cfg.limits, &info)
+    figure_eight_track(sitl, cfg, f8, 30.0).await
 }
 
 /// The paper's flight-test gap (section 5.2: a lag of under 0.5 s, put down to the load's

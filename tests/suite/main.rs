@@ -41,6 +41,7 @@ mod mavsdk_interop;
 mod model;
 mod mpc;
 mod observer;
+mod offset_free;
 mod replay;
 mod replay_damaged;
 mod sim_mocap;
