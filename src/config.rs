@@ -4,9 +4,9 @@
 //! documented copy of `Config::default()`.
 
 use crate::estimator::EstimatorConfig;
-use crate::fly::config::{FlyConfig, ZIntegratorConfig};
+use crate::fly::config::FlyConfig;
 use crate::model::{Limits, Params};
-use crate::mpc::{ControllerConfig, FigureEight, Hover, OffsetFreeConfig};
+use crate::mpc::{ControllerConfig, FigureEight, Hover, OffsetFreeConfig, ZIntegratorConfig};
 use crate::sitl::mocap::MocapConfig;
 use crate::sitl::vehicle::SitlConfig;
 use crate::validate::{self, ConfigError};

@@ -6,7 +6,6 @@
 //! Units SI; frames NED inertial, FRD body.
 
 use super::config::TickOn;
-use super::integrator::ZIntegrator;
 use super::output::{as_received, to_setpoint};
 use super::run::FlySettings;
 use super::sequencer::{
@@ -21,6 +20,7 @@ use crate::link::MavMessage;
 use crate::metrics::Tick;
 use crate::model::{self, idx, Input};
 use crate::mpc::offset_free::Disturbance;
+use crate::mpc::ZIntegrator;
 use crate::mpc::{Ahead, Controller, Fallback, OffsetFree, Reference};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;

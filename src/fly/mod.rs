@@ -3,7 +3,7 @@
 //! `model`, `mpc`, `estimator` and `link`.
 //!
 //! Pure pieces, time as input: [`sequencer`] (phases of the flight), [`failsafe`] (the
-//! rules), [`integrator`] (the z integrator of section 5.1), [`output`] (clamp, NaN
+//! rules), [`output`] (clamp, NaN
 //! refusal, newtons → normalised thrust), [`clock`] (sample stamps onto the ground clock),
 //! [`rejects`] (sender allow-lists and rejection counters), [`intake`] (what the estimator
 //! takes from each message), [`config`] (`[fly]` settings), [`settings`] (the whole
@@ -66,7 +66,6 @@ pub mod control;
 pub mod failsafe;
 pub mod forwarding;
 pub mod intake;
-pub mod integrator;
 pub mod output;
 pub mod realtime;
 pub mod record;
@@ -78,9 +77,9 @@ pub mod settings;
 pub mod timebase;
 pub mod trigger;
 
+pub use crate::mpc::ZIntegrator;
 pub use config::{FlyConfig, ZIntegratorConfig};
 pub use failsafe::{FailsafeInput, FailsafeReason, Failsafes};
-pub use integrator::ZIntegrator;
 pub use output::{to_setpoint, OutputError};
 pub use sequencer::{
     cable_slack, controller_state, ControlSource, Observation, Phase, PhaseReference, Request,

@@ -1,5 +1,6 @@
-//! Control (paper sections 3–4): references and trajectories, the LQR baseline, and the
-//! constrained linear MPC with its QP solvers. Builds on `model`.
+//! Control (paper sections 3–4): references and trajectories, the LQR baseline, the
+//! constrained linear MPC with its QP solvers, offset-free MPC's disturbance observer, and
+//! the paper's z integrator (section 5.1). Builds on `model`.
 //!
 //! Units are SI. Frames: NED inertial (z down, height = −z), FRD body rates.
 
@@ -15,6 +16,7 @@ pub mod problem;
 pub mod reference;
 pub mod riccati;
 pub mod sysid;
+pub mod z_integrator;
 
 pub use ahead::{stage_gain, Ahead};
 pub use config::ControllerConfig;
@@ -25,3 +27,4 @@ pub use offset_free::{OffsetFree, OffsetFreeConfig, OffsetTarget};
 pub use problem::{MpcProblem, Plan, QpSolver, SolveInfo};
 pub use reference::{CsvTrajectory, FigureEight, Hover, Reference};
 pub use sysid::Sysid;
+pub use z_integrator::{ZIntegrator, ZIntegratorConfig};

@@ -285,7 +285,7 @@ pub fn run_recorded<W: Write>(
     };
     let u0 = model::hover_input(p);
     let mut noise = ProcessNoise(crate::sitl::mocap::Prng::new(cfg.sim.noise_seed));
-    let mut zi = crate::fly::ZIntegrator::new();
+    let mut zi = crate::mpc::ZIntegrator::new();
     let mut offset_free = OffsetFree::new(cfg.sim.offset_free, *p, cfg.limits);
     let env = model::Env {
         wind: cfg.sim.wind_ned,

@@ -9,10 +9,43 @@
 //!   the integral does not grow further in the saturating direction.
 //!
 //! The integrator only integrates when told to (`active`): the sequencer freezes it on the
-//! ground, at takeoff and in failsafes. Pure: dt is an argument.
+//! ground, at takeoff and in failsafes. Pure: dt is an argument. `fly` (beside its
+//! disturbance observer, off by default there) and `sim` both run it (`[fly.z_integrator]`,
+//! `[sim.z_integrator]`).
 
-use super::config::ZIntegratorConfig;
 use crate::model::{idx, Input, Limits};
+use crate::validate::{self, ConfigError};
+use serde::{Deserialize, Serialize};
+
+/// The z integrator in parallel to the MPC (paper section 5.1).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ZIntegratorConfig {
+    /// Integrate at all [-] (off by default: `fly` uses `[fly.offset_free]` instead).
+    pub enabled: bool,
+    /// Integral gain k_i: thrust += k_i ∫ (z − z*) dt [N/(m·s)].
+    pub k_i: f64,
+    /// Largest |thrust correction| the integral may hold (anti-windup clamp) [N].
+    pub max_correction_n: f64,
+}
+
+impl Default for ZIntegratorConfig {
+    fn default() -> Self {
+        ZIntegratorConfig {
+            enabled: true,
+            k_i: 4.0,
+            max_correction_n: 3.0,
+        }
+    }
+}
+
+impl ZIntegratorConfig {
+    /// Check every field; `prefix` is the TOML section name.
+    pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
+        validate::within(&format!("{prefix}.k_i"), self.k_i, 0.0, 100.0)?;
+        validate::non_negative(&format!("{prefix}.max_correction_n"), self.max_correction_n)
+    }
+}
 
 /// State of the z integrator.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
