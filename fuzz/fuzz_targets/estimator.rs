@@ -1,5 +1,6 @@
 //! Fuzz the mocap estimator's intake: a sequence of operations (vehicle and load samples,
-//! commands, attitude rates, estimates, clock jumps, resets) with arbitrary values, from
+//! the vehicle's with or without the sender's own velocity, commands, attitude rates,
+//! estimates, clock jumps, resets) with arbitrary values, from
 //! plausible mocap data near a hover to NaN, infinities, zero, backwards times and clocks
 //! at 1e300, on a configuration varied within its validated ranges.
 //!
@@ -78,13 +79,16 @@ impl F {
 /// of plain samples is a stationary vehicle and load that the tracks initialise on.
 #[derive(Arbitrary, Debug)]
 enum Op {
-    /// A vehicle sample, after advancing the clock by `advance` ms.
+    /// A vehicle sample, after advancing the clock by `advance` ms; with the sender's own
+    /// NED velocity (an autopilot's estimate, fused by the vehicle track) where `vel` is
+    /// given, about zero.
     Vehicle {
         advance: u8,
         stamp: Option<F>,
         arrival: Option<F>,
         pos: Option<[F; 3]>,
         q: Option<[F; 4]>,
+        vel: Option<[F; 3]>,
     },
     /// A load sample, after advancing the clock by `advance` ms.
     Load {
@@ -267,6 +271,7 @@ fuzz_target!(|case: Case| {
                 arrival,
                 pos,
                 q,
+                vel,
             } => {
                 clock += advance as f64 * 1e-3;
                 let p = vec_at(pos, hover);
@@ -275,7 +280,7 @@ fuzz_target!(|case: Case| {
                     t_arrival: or_at(arrival, clock),
                     position: Vector3::from(p),
                     quaternion: vec_at(q, [1.0, 0.0, 0.0, 0.0]),
-                    velocity: None,
+                    velocity: vel.map(|v| Vector3::from(vec_at(Some(v), [0.0; 3]))),
                 };
                 tv.add(est.push_vehicle(&s));
             }
