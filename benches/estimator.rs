@@ -5,7 +5,8 @@
 //!
 //! The model-based observer (issue 15, target ≤ 50 µs per update): one vehicle sample at
 //! 200 Hz with `load_source = "observer"` (predict the EKF 5 ms through the commands, then
-//! fuse the pose), against the same push into the per-body tracks in the same run.
+//! fuse the pose), against the same push into the per-body tracks in the same run, and
+//! that push with the sender's own velocity fused as well (`vehicle_velocity_sigma`).
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::Vector3;
 use slung::estimator::{
@@ -82,14 +83,20 @@ fn bench(c: &mut Criterion) {
     });
 }
 
-/// One vehicle sample (and the command after it) at 200 Hz into an estimator with `cfg`.
-fn vehicle_push(c: &mut Criterion, name: &str, cfg: EstimatorConfig) {
+/// One vehicle sample (and the command after it) at 200 Hz into an estimator with `cfg`;
+/// with the sender's own NED velocity (an autopilot's, fused by the track) if `velocity`.
+fn vehicle_push(c: &mut Criterion, name: &str, cfg: EstimatorConfig, velocity: bool) {
     let (mut est, mut k) = warmed_up(cfg);
     c.bench_function(name, |b| {
         b.iter(|| {
             let t = k as f64 / 200.0;
             k += 1;
-            let (v, _, u) = frame(t);
+            let (mut v, _, u) = frame(t);
+            if velocity {
+                // d/dt of `frame`'s r.
+                let s = 0.4 * t;
+                v.velocity = Some(Vector3::new(0.8 * s.cos(), 0.8 * (2.0 * s).cos(), 0.0));
+            }
             let i = est.push_vehicle(black_box(&v));
             est.note_command(t + 0.02, &u);
             black_box(i)
@@ -102,6 +109,13 @@ fn bench_observer(c: &mut Criterion) {
         c,
         "vehicle sample, tracks (baseline)",
         EstimatorConfig::default(),
+        false,
+    );
+    vehicle_push(
+        c,
+        "vehicle sample with the sender's velocity, tracks",
+        EstimatorConfig::default(),
+        true,
     );
     vehicle_push(
         c,
@@ -110,6 +124,7 @@ fn bench_observer(c: &mut Criterion) {
             load_source: LoadSource::Observer,
             ..EstimatorConfig::default()
         },
+        false,
     );
 }
 
