@@ -109,28 +109,27 @@ struct MocapLoop {
     n: u64,
     /// (t [s], NEES [-]) per evaluated tick (at most one per tick: allocated up front).
     nees_series: Vec<(f64, f64)>,
+    /// The frames delivered this tick, when a tlog is written (cleared each tick).
+    delivered: Vec<crate::sitl::mocap::MocapFrame>,
 }
 
 impl MocapLoop {
     /// Deliver the frames that arrived by `t` and return the state to feed back.
     /// `p`: what the estimator believes; `plant`: the world (for the truth's load).
-    fn feedback<W: Write>(
+    /// With `record`, the frames delivered are also kept in `self.delivered` for the tlog
+    /// (written after the tick's compute time is taken).
+    fn feedback(
         &mut self,
         p: &model::Params,
         plant: &model::Params,
         t: f64,
         truth: &State,
-        mut rec: Option<&mut SimTlog<W>>,
+        record: bool,
     ) -> Option<State> {
+        self.delivered.clear();
         while let Some(fr) = self.mocap.poll(t) {
-            if let Some(r) = rec.as_deref_mut() {
-                let vehicle = fr.vehicle.map(|v| (v.position, v.quaternion));
-                r.mocap(
-                    fr.t_delivery,
-                    fr.t_stamp.unwrap_or(fr.t_delivery),
-                    vehicle,
-                    fr.load,
-                );
+            if record {
+                self.delivered.push(fr);
             }
             if let Some(v) = fr.vehicle {
                 self.est.push_vehicle(&VehicleSample {
@@ -278,6 +277,7 @@ pub fn run_recorded<W: Write>(
                 sq: [0.0; 5],
                 n: 0,
                 nees_series: Vec::with_capacity(n_ticks),
+                delivered: Vec::new(),
             };
             m.mocap.observe_state(0.0, &x, plant);
             Some(m)
@@ -317,23 +317,9 @@ pub fn run_recorded<W: Write>(
         let t = k as f64 * tick;
         let started = Instant::now();
         let feedback = match sens.as_mut() {
-            None => {
-                if let Some(r) = tlog.as_deref_mut() {
-                    let q = crate::link::messages::quat_from_euler(
-                        x[idx::PHI],
-                        x[idx::THETA],
-                        x[idx::PSI],
-                    );
-                    let vehicle = Some((x.fixed_rows::<3>(0).into_owned(), q));
-                    r.mocap(t, t, vehicle, Some(model::load_position(plant, &x)));
-                }
-                Some(x)
-            }
-            Some(m) => m.feedback(p, plant, t, &x, tlog.as_deref_mut()),
+            None => Some(x),
+            Some(m) => m.feedback(p, plant, t, &x, tlog.is_some()),
         };
-        if let Some(r) = tlog.as_deref_mut() {
-            r.attitude(t, [x[idx::PHI], x[idx::THETA], x[idx::PSI]], rates.into());
-        }
         // With sensors, the estimate is predicted to when this command takes effect
         // (t + command_delay): the controller plans from there.
         let t_plan = if sens.is_some() {
@@ -370,7 +356,28 @@ pub fn run_recorded<W: Write>(
             feedback.is_some(),
         );
         let solve_ms = started.elapsed().as_secs_f64() * 1e3;
+        // The tlog, outside the compute time: the poses fed (each frame delivered, or the
+        // truth with ideal sensors), the plant's attitude and rates at t, the setpoint.
         if let Some(r) = tlog.as_deref_mut() {
+            match sens.as_ref() {
+                None => {
+                    let q = crate::link::messages::quat_from_euler(
+                        x[idx::PHI],
+                        x[idx::THETA],
+                        x[idx::PSI],
+                    );
+                    let vehicle = Some((x.fixed_rows::<3>(0).into_owned(), q));
+                    r.mocap(t, t, vehicle, Some(model::load_position(plant, &x)));
+                }
+                Some(m) => {
+                    for fr in &m.delivered {
+                        let vehicle = fr.vehicle.map(|v| (v.position, v.quaternion));
+                        let stamp = fr.t_stamp.unwrap_or(fr.t_delivery);
+                        r.mocap(fr.t_delivery, stamp, vehicle, fr.load);
+                    }
+                }
+            }
+            r.attitude(t, [x[idx::PHI], x[idx::THETA], x[idx::PSI]], rates.into());
             r.setpoint(t, &u);
         }
         if let Some(m) = sens.as_mut() {

@@ -11,8 +11,9 @@
 //! (its delivery time where `[mocap] stamped = false`); the setpoints' and ATTITUDE's
 //! `time_boot_ms` are the tick's simulated time. Records are written in the order a
 //! ground station would have logged them (a pose when it was delivered, then the tick's
-//! attitude and setpoint), dated [`EPOCH_US`] plus the simulated time, so that two runs of
-//! one configuration write the same bytes. No HEARTBEAT is written: the simulated vehicle
+//! attitude and setpoint), dated [`EPOCH_US`] plus the simulated time, not the wall clock
+//! (the same flight writes the same bytes; a solve that overran its time budget and fell
+//! back makes another flight). No HEARTBEAT is written: the simulated vehicle
 //! obeys every setpoint, and identify takes every span as obeyed.
 //!
 //! Positions NED [m], attitudes FRD body → NED. A value the encoders refuse (a diverged
