@@ -174,6 +174,13 @@ impl CaKalman {
         self.t = t;
     }
 
+    /// The squared Mahalanobis distance of the velocity `z` [m/s] with variance `r`
+    /// [(m/s)²] from the posterior's velocity, summed over the three axes (χ², 3 dof).
+    pub fn velocity_distance2(&self, z: &[f64; 3], r: f64) -> f64 {
+        let s = self.p[1][1] + r;
+        (0..3).map(|ax| (z[ax] - self.s[ax][1]).powi(2) / s).sum()
+    }
+
     /// Measurement update with the velocity `z` [m/s] and variance `r` [(m/s)²], at the
     /// posterior's own time (a sender's velocity of the instant whose position was just
     /// fused): the second half of a sequential (position, velocity) update.

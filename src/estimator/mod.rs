@@ -263,8 +263,7 @@ impl Estimator {
     pub fn push_vehicle(&mut self, s: &VehicleSample) -> Intake {
         self.intakes += 1;
         let pos = [s.position.x, s.position.y, s.position.z];
-        let ok =
-            pos.iter().all(|c| c.is_finite()) && euler_from_quaternion(&s.quaternion).is_some();
+        let ok = plausible(&pos) && euler_from_quaternion(&s.quaternion).is_some();
         let t = if ok {
             self.sample_time(s.t_stamp, s.t_arrival)
         } else {
@@ -313,7 +312,7 @@ impl Estimator {
     /// by centimetres about the mocap's).
     pub fn note_vehicle_mocap(&mut self, s: &VehicleSample) {
         let pos = [s.position.x, s.position.y, s.position.z];
-        if pos.iter().all(|c| c.is_finite()) {
+        if plausible(&pos) {
             if let Ok(t) = self.sample_time(s.t_stamp, s.t_arrival) {
                 self.vehicle_mocap = Some((t, pos));
             }
@@ -324,7 +323,7 @@ impl Estimator {
     pub fn push_load(&mut self, s: &LoadSample) -> Intake {
         self.intakes += 1;
         let pos = [s.position.x, s.position.y, s.position.z];
-        let t = if pos.iter().all(|c| c.is_finite()) {
+        let t = if plausible(&pos) {
             self.sample_time(s.t_stamp, s.t_arrival)
         } else {
             Err(Intake::RejectedNonFinite)
@@ -752,4 +751,16 @@ impl Estimator {
             },
         }
     }
+}
+
+/// The largest |coordinate| of a position the estimator takes [m]: no mocap volume or
+/// autopilot's local frame reaches 100 km, and a coordinate near f64::MAX is finite but
+/// overflows the first sum it enters (the load placed a cable length from it; found by the
+/// estimator fuzz target: a vehicle at x = f64::MAX gave an infinite load position).
+pub const MAX_POSITION_M: f64 = 1.0e5;
+
+/// A position [m] the estimator can use: finite and within ±[`MAX_POSITION_M`] per axis.
+fn plausible(pos: &[f64; 3]) -> bool {
+    pos.iter()
+        .all(|c| c.is_finite() && c.abs() <= MAX_POSITION_M)
 }

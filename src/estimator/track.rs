@@ -237,8 +237,9 @@ impl Track {
     /// Fuse the velocity `v` (NED [m/s], standard deviation `sigma` per axis) that the
     /// sender measured at the instant of the sample accepted at `t` (an autopilot's EKF):
     /// the Kalman track's velocity update, and that sample's history entry rewritten. With
-    /// the other differentiators, or if `t` is not the newest sample, nothing happens.
-    /// Whether it was fused.
+    /// the other differentiators, if `t` is not the newest sample, or if `v` lies outside
+    /// the Mahalanobis gate (`gate_chi2`, as for positions), nothing happens. Whether it
+    /// was fused.
     pub(super) fn fuse_velocity(
         &mut self,
         t: f64,
@@ -253,6 +254,11 @@ impl Track {
             || sigma <= 0.0
             || !v.iter().all(|c| c.is_finite())
         {
+            return false;
+        }
+        // Gated as the positions are (a glitch of the sender's estimate, or a velocity near
+        // f64::MAX, is not fused): the same χ² bound over the three axes.
+        if self.kf.velocity_distance2(v, sigma * sigma) > cfg.gate_chi2 {
             return false;
         }
         self.kf.update_velocity(v, sigma * sigma);

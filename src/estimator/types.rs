@@ -48,7 +48,7 @@ pub enum Intake {
     Initialised,
     /// The track is lost or new; the sample was kept as a candidate for initialisation.
     Pending,
-    /// A NaN/inf field, or a zero quaternion.
+    /// A NaN/inf field, a position beyond ±[`super::MAX_POSITION_M`], or a zero quaternion.
     RejectedNonFinite,
     /// Outside the Mahalanobis gate (or, for the vehicle, an impossible attitude jump).
     RejectedGate,

@@ -175,3 +175,41 @@ fn sample_ages_do_not_overflow_at_the_ends_of_the_f64_range() {
         .expect("both bodies are tracked");
     assert_finite(&e);
 }
+
+/// Found by the estimator fuzz target (CI's smoke, stop 34): a vehicle sample at x =
+/// f64::MAX (finite) was taken, and the estimate's load position, a cable length from it,
+/// was infinite. Positions beyond ±100 km are refused like non-finite ones, for both bodies,
+/// and the estimate from the plausible samples stays finite. A sender's velocity near
+/// f64::MAX (or any outside the gate) is not fused either.
+#[test]
+fn positions_and_velocities_near_the_f64_limit_are_refused() {
+    use slung::estimator::{Intake, MAX_POSITION_M};
+    let p = Params::default();
+    let mut est = Estimator::new(EstimatorConfig::default(), p).unwrap();
+    for k in 0..40 {
+        let t = k as f64 * 0.005;
+        est.push_vehicle(&vehicle(t));
+        est.push_load(&load(t, p.cable_length));
+    }
+    let t = 0.2;
+    let mut far = vehicle(t);
+    far.position = Vector3::new(f64::MAX, 2.41e64, 195.89);
+    assert_eq!(est.push_vehicle(&far), Intake::RejectedNonFinite);
+    far.position = Vector3::new(0.0, 0.0, -1.1 * MAX_POSITION_M);
+    assert_eq!(est.push_vehicle(&far), Intake::RejectedNonFinite);
+    let mut far_load = load(t, p.cable_length);
+    far_load.position.x = f64::MAX;
+    assert_eq!(est.push_load(&far_load), Intake::RejectedNonFinite);
+    let before = est.stats().vehicle.velocities;
+    let mut fast = vehicle(t);
+    fast.velocity = Some(Vector3::new(f64::MAX, 0.0, 0.0));
+    assert!(est.push_vehicle(&fast).is_accepted());
+    assert_eq!(est.stats().vehicle.velocities, before, "not fused");
+    let e = est.estimate(t, t).expect("both bodies tracked");
+    assert_finite(&e);
+    assert!(
+        e.x[0].abs() < 0.1,
+        "the vehicle where its samples put it: {}",
+        e.x[0]
+    );
+}
