@@ -137,6 +137,10 @@ impl Track {
     }
 
     /// The body's state at `t`, from the newest posterior not after `t`, extrapolated.
+    /// `None` when the extrapolation is not finite: a time so far from the posterior's
+    /// that velocity × Δt overflows (found by the estimator fuzz target: a load moving at
+    /// 1.5 m/s, asked for at t = f64::MAX next to a vehicle sample stamped there, came out
+    /// at z = inf).
     pub(super) fn at(&self, t: f64) -> Option<Post> {
         let mut base = None;
         for i in 0..self.history.len() {
@@ -158,7 +162,8 @@ impl Track {
             p.vel[a] += ca * p.acc[a] * dt;
         }
         p.t = t;
-        Some(p)
+        let finite = p.pos.iter().chain(&p.vel).all(|c| c.is_finite());
+        finite.then_some(p)
     }
 
     pub(super) fn push_candidate(&mut self, c: Cand, cfg: &EstimatorConfig) {

@@ -213,3 +213,46 @@ fn positions_and_velocities_near_the_f64_limit_are_refused() {
         e.x[0]
     );
 }
+
+/// Found by the estimator fuzz target (CI's smoke on ca0abca): a vehicle sample stamped at
+/// t = f64::MAX (finite, and no later than its arrival) initialised the vehicle's track
+/// next to a load tracked near t = 1 s and falling at 1.5 m/s. The estimate, at the newer
+/// sample's time, extrapolated the load over ~1.8e308 s to z = inf. A track's state is now
+/// only given where its extrapolation is finite: here no estimate at all, the load's
+/// newest sample being out of all reach.
+#[test]
+fn a_body_extrapolated_beyond_the_f64_range_gives_no_estimate_not_an_infinite_one() {
+    let cfg = EstimatorConfig {
+        differentiator: Differentiator::MovingAverage,
+        cable_check: CableCheck::Off,
+        init_samples: 2,
+        predict: false,
+        transport_delay: 0.0,
+        command_delay: 0.0,
+        ..EstimatorConfig::default()
+    };
+    let p = Params::default();
+    let mut est = Estimator::new(cfg, p).unwrap();
+    let l = p.cable_length;
+    let falling = |t: f64, z: f64| {
+        let mut s = load(t, l);
+        s.position.z += z;
+        s
+    };
+    assert_eq!(est.push_load(&falling(1.0, 0.0)), Intake::Pending);
+    assert_eq!(est.push_load(&falling(1.033, 0.05)), Intake::Initialised);
+    assert_eq!(est.push_vehicle(&vehicle(0.9)), Intake::Pending);
+    let mut last = vehicle(f64::MAX);
+    last.t_stamp = Some(f64::MAX);
+    assert_eq!(est.push_vehicle(&last), Intake::Initialised);
+    let e = within_deadline("estimate next to a sample at f64::MAX", move || {
+        est.estimate(2.0, 2.0)
+    });
+    if let Some(e) = &e {
+        assert_finite(e);
+    }
+    assert!(
+        e.is_none(),
+        "the load at t = f64::MAX is out of reach: {e:?}"
+    );
+}
