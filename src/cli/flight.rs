@@ -62,14 +62,49 @@ pub(super) fn run_sitl(a: SitlArgs) -> Result<(), CliError> {
                 None => ", unsigned".into(),
             }
         );
-        server
+        let sim = server
             .run(async {
                 let _ = tokio::signal::ctrl_c().await;
             })
             .await
-            .map(|_| ())
-            .map_err(|e| CliError::Controller(e.to_string()))
+            .map_err(|e| CliError::Controller(e.to_string()))?;
+        eprintln!("{}", sitl_summary(&sim));
+        Ok(())
     })
+}
+
+/// What `slung sitl` says as it stops: plant time, setpoints obeyed and refused, and (PX4)
+/// whether the GCS answered the TIMESYNC requests as PX4 needs them to date forwarded poses.
+fn sitl_summary(sim: &crate::sitl::vehicle::Sim) -> String {
+    let c = sim.autopilot().counters();
+    let mut s = format!(
+        "slung sitl: stopped at plant time {:.1} s; setpoints obeyed {}, refused {} (sender {}, \
+         target {}, malformed {})",
+        sim.time(),
+        c.setpoints_obeyed,
+        c.rejected_sender + c.rejected_target + c.rejected_setpoint,
+        c.rejected_sender,
+        c.rejected_target,
+        c.rejected_setpoint
+    );
+    if let Some(ts) = sim.autopilot().timesync() {
+        use crate::sitl::autopilot::timesync::{CONVERGED_AFTER, MAX_RTT_S};
+        s.push_str(&format!(
+            "\nslung sitl: PX4 timesync: {} requests, {} answered, {} within {:.0} ms ({}), \
+             longest round trip {:.1} ms",
+            ts.requests,
+            ts.answers,
+            ts.kept,
+            MAX_RTT_S * 1e3,
+            if ts.kept >= CONVERGED_AFTER {
+                "enough for PX4 to date forwarded poses by them"
+            } else {
+                "too few for PX4 to date forwarded poses by them: it dates them by arrival"
+            },
+            ts.max_rtt_s * 1e3
+        ));
+    }
+    s
 }
 
 /// `tracing` logs on stderr, filtered by `RUST_LOG` (default `info`).

@@ -221,6 +221,9 @@ impl Server {
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         tokio::pin!(shutdown);
         if let Some(step) = lockstep_step_s {
+            // The server's TIMESYNC requests are the markers: PX4's own would be taken for
+            // them.
+            sim.stop_timesync_requests();
             lockstep(&mut sim, &mut io, &mut rx, step, &mut tick, shutdown).await;
             reader.abort();
             return Ok(sim);

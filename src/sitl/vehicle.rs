@@ -129,6 +129,9 @@ pub struct Snapshot {
     pub counters: Counters,
     /// Packets dropped by the simulated link loss (down, up).
     pub dropped: (u64, u64),
+    /// PX4's TIMESYNC requests and their answers so far (plant seconds; `None` when
+    /// none are sent: ArduPilot, lockstep).
+    pub timesync: Option<super::autopilot::TimesyncStats>,
 }
 
 /// The simulated vehicle. Pure: time is an input.
@@ -207,6 +210,11 @@ impl Sim {
         &self.autopilot
     }
 
+    /// Stop the autopilot's own TIMESYNC requests (lockstep, whose markers they are).
+    pub fn stop_timesync_requests(&mut self) {
+        self.autopilot.stop_timesync_requests();
+    }
+
     /// A snapshot now.
     pub fn snapshot(&self) -> Snapshot {
         Snapshot {
@@ -220,6 +228,7 @@ impl Sim {
             failsafe: self.autopilot.in_failsafe(),
             counters: self.autopilot.counters(),
             dropped: (self.down.dropped(), self.up.dropped()),
+            timesync: self.autopilot.timesync(),
         }
     }
 

@@ -297,3 +297,69 @@ async fn on_the_vehicles_clock_a_dead_autopilot_is_a_lost_link_not_a_hang() {
         report.events
     );
 }
+
+/// The built-in SITL's PX4 personality asks for the time as PX4 does (10 Hz of plant time;
+/// `slung::sitl::autopilot::timesync`), so every loopback flight now carries that traffic:
+/// fly answers each request once it has pinned the SITL, at once (a solve never holds the
+/// I/O task: the median round trip in plant time is under PX4's 10 ms), on one steady
+/// clock (every kept answer within 2 ms of the averaged offset). 4 s of real time, hovering.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn fly_answers_the_sitls_px4_timesync_at_once_on_a_steady_clock() {
+    use crate::common::fly::{airborne, fly_against_realtime};
+    let dir = tempfile::tempdir().unwrap();
+    let tlog = dir.path().join("sitl-timesync.tlog");
+    let f = fly_against_realtime(airborne(), FlySettings::default(), 4.0, |connect| {
+        hover_options(connect, &tlog)
+    })
+    .await;
+    let ts = f
+        .last
+        .timesync
+        .expect("PX4's personality sends TIMESYNC requests");
+    let answered = f.report.timesyncs_answered;
+    eprintln!(
+        "SITL (PX4) over {:.2} s of plant time: {} requests, {} answers ({} kept, round trip \
+         under 10 ms; longest {:.2} ms), offset plant - fly {:.4} s, largest jump of a kept \
+         answer {:.3} ms; fly answered {answered}",
+        f.last.t,
+        ts.requests,
+        ts.answers,
+        ts.kept,
+        ts.max_rtt_s * 1e3,
+        ts.offset_s.unwrap_or(f64::NAN),
+        ts.max_offset_jump_s * 1e3
+    );
+    // 10 Hz of plant time from the SITL's start.
+    let want = f.last.t / 0.1;
+    assert!(
+        (ts.requests as f64 - want).abs() <= 2.0,
+        "{} requests over {} s",
+        ts.requests,
+        f.last.t
+    );
+    // fly ran 4 s to the Ctrl-C and then its hand-over: each request of that span answered
+    // but those before it had pinned the SITL; every answer reached the SITL (loopback).
+    assert!(
+        answered >= 34 && answered <= ts.requests,
+        "fly answered {answered} of {}",
+        ts.requests
+    );
+    assert!(
+        ts.answers + 1 >= answered && ts.answers <= answered,
+        "the SITL saw {} of fly's {answered} answers",
+        ts.answers
+    );
+    assert!(
+        ts.kept * 2 >= ts.answers,
+        "{} of {} answers within 10 ms",
+        ts.kept,
+        ts.answers
+    );
+    let offset = ts.offset_s.expect("kept answers");
+    assert!(offset.is_finite() && offset >= 0.0, "offset {offset} s");
+    assert!(
+        ts.max_offset_jump_s < 0.002,
+        "a kept answer {} s from the offset: fly's clock is not steady",
+        ts.max_offset_jump_s
+    );
+}

@@ -83,6 +83,12 @@ impl Autopilot {
                     target_component: from.component_id,
                 })));
             }
+            // An answer to one of PX4's own requests.
+            MavMessage::TIMESYNC(ts) => {
+                if let Some(r) = self.timesync.as_mut() {
+                    r.answer(t, ts.tc1, ts.ts1);
+                }
+            }
             MavMessage::PARAM_REQUEST_READ(r) => {
                 if !self.addressed(r.target_system, r.target_component, false) {
                     self.counters.rejected_target += 1;

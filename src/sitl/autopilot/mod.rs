@@ -12,6 +12,7 @@
 //! - [`params`]: the parameter protocol.
 //! - [`telemetry`]: stream rates, SET_MESSAGE_INTERVAL / REQUEST_DATA_STREAM, samples.
 //! - [`control`]: each mode's plant command and the internal hold/land controller.
+//! - [`timesync`]: PX4's TIMESYNC requests and what their answers show.
 //!
 //! Frames: positions and velocities NED [m, m/s]; body rates FRD [rad/s]; thrust leaves
 //! as the plant's collective thrust [N]. Every telemetry sample is stamped with the plant
@@ -23,12 +24,14 @@ pub mod modes;
 mod params;
 pub mod settings;
 pub mod telemetry;
+pub mod timesync;
 
 pub use control::{angle_boost, battery_compensation, GuidedTarget};
 pub use modes::{ardupilot, px4, FlightMode, Personality};
 pub use params::{WPNAV_SPEED_DN, WPNAV_SPEED_UP};
 pub use settings::{AutopilotSettings, ResolvedRates, StreamRates};
 pub use telemetry::{data_stream, quaternion, time_boot_ms, time_usec};
+pub use timesync::TimesyncStats;
 
 use super::plant::PlantState;
 use crate::model::Input;
@@ -129,11 +132,17 @@ pub struct Autopilot {
     /// The geodetic origin of the local frame, where one is simulated (the payload's):
     /// GPS_GLOBAL_ORIGIN on request.
     origin: Option<crate::model::geo::Geodetic>,
+    /// PX4: its TIMESYNC requests and their answers (`None`: not sent, as ArduPilot's
+    /// personality and in lockstep).
+    timesync: Option<timesync::Requester>,
 }
 
 impl Autopilot {
     /// A disarmed autopilot at plant time 0, in POSCTL (PX4) or STABILIZE (ArduPilot).
     pub fn new(settings: AutopilotSettings) -> Self {
+        // PX4 asks for the time at 10 Hz from boot; ArduPilot's personality does not.
+        let timesync =
+            (settings.personality == Personality::Px4).then(timesync::Requester::default);
         let mode = match settings.personality {
             Personality::Px4 => FlightMode::Position,
             Personality::Ardupilot => FlightMode::Stabilized,
@@ -165,11 +174,23 @@ impl Autopilot {
             refusals: 0,
             no_rc_descent: false,
             origin: None,
+            timesync,
         };
         for s in STREAMS {
             ap.set_interval(s, s.default_hz(&ap.default_rates));
         }
         ap
+    }
+
+    /// Stop sending PX4's TIMESYNC requests (lockstep: the server's requests are its
+    /// markers, and fly would take ours for them).
+    pub fn stop_timesync_requests(&mut self) {
+        self.timesync = None;
+    }
+
+    /// What PX4's TIMESYNC requests have seen answered (`None` when none are sent).
+    pub fn timesync(&self) -> Option<TimesyncStats> {
+        self.timesync.as_ref().map(|r| r.stats())
     }
 
     /// The geodetic origin of the local NED frame, sent as GPS_GLOBAL_ORIGIN when asked
@@ -365,7 +386,11 @@ impl Autopilot {
         self.last_tick = Some(t);
         let cmd = self.control(state, dt);
         self.last_thrust = cmd[3];
-        (cmd, self.telemetry(t, state))
+        let mut out = self.telemetry(t, state);
+        if let Some(m) = self.timesync.as_mut().and_then(|r| r.poll(t)) {
+            out.push(self.out(m));
+        }
+        (cmd, out)
     }
 
     /// Auto-disarm on the ground: LAND once the landing is detected (`disarm_after_land`);
