@@ -64,11 +64,16 @@ impl Estimate {
     /// A one-line summary: `value ± 1.96σ unit` or `not identifiable: reason`.
     pub fn summary(&self) -> String {
         let v = if self.value.is_finite() {
+            // A unitless estimate (a mass ratio) without the unit's space.
+            let unit = if self.unit.is_empty() {
+                String::new()
+            } else {
+                format!(" {}", self.unit)
+            };
             format!(
-                "{:.5} ± {:.5} {} (95 %)",
+                "{:.5} ± {:.5}{unit} (95 %)",
                 self.value,
-                Z95 * self.std_error,
-                self.unit
+                Z95 * self.std_error
             )
         } else {
             "-".into()
@@ -164,6 +169,14 @@ pub fn correlation_inflation(res: &[f64], stride: usize) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_summary_names_the_unit_and_a_unitless_one_has_no_stray_space() {
+        let e = Estimate::new(1.15, 0.01, "m", None, None);
+        assert_eq!(e.summary(), "1.15000 ± 0.01960 m (95 %)");
+        let mu = Estimate::new(0.2293, 0.0015, "", None, None);
+        assert_eq!(mu.summary(), "0.22930 ± 0.00294 (95 %)");
+    }
 
     #[test]
     fn ols_recovers_a_line_and_its_error_covers_it() {
