@@ -24,9 +24,11 @@
 //!   then disarms: measured.
 //! - `when_slung_is_killed_px4_ends_as_its_defaults_say` (ignored: the kill alone, on a
 //!   fresh PX4; the first test flies it after its sequences, which saves a PX4 boot).
-//! - `ctrl_c_holds_on_px4_on_the_forwarded_mocap` (ignored: within 0.3 m by 2–7 %, see
-//!   there): Ctrl-C mid-figure-eight on vision alone, the mocap forwarded on after the
-//!   hand-over; AUTO.LOITER holds, then a restarted slung lands.
+//! - `ctrl_c_holds_on_px4_on_the_forwarded_mocap` (about 40 s; ignored in the suite,
+//!   `.ci/run` runs it alone after it, off the cores the ArduCopter flights use): Ctrl-C
+//!   mid-figure-eight on vision alone (`EKF2_EVP_NOISE` = 0.01 m), the mocap forwarded on
+//!   after the hand-over; AUTO.LOITER holds the altitude within 0.3 m for 10 s, then a
+//!   restarted slung lands.
 //! - `slung_hovers_on_px4s_own_estimate_of_the_forwarded_mocap` (ignored: see there):
 //!   `vehicle_source = "autopilot"`, EKF2 on the forwarded mocap alone; the full sequence,
 //!   a 15 s hover within 10 mm (truth).
@@ -648,17 +650,22 @@ fn killed_px4_ends_as_its_defaults_say(
 const PX4_AUTO_LOITER: u64 = (4 << 16) | (3 << 24);
 
 /// Ctrl-C 3.5 s into the figure-eight on vision alone: GPS off in EKF2 (`EKF2_GPS_CTRL=0`),
-/// its height from vision (`EKF2_HGT_REF=3`), both set before EKF2 starts, an EKF origin
-/// set (without one PX4 refuses AUTO.LOITER), and the mocap forwarded (`--forward-mocap`).
+/// its height from vision (`EKF2_HGT_REF=3`), the forwarded pose weighed as the 1 mm it is
+/// rather than EKF2's 0.1 m default (`EKF2_EVP_NOISE=0.01`), all set before EKF2 starts,
+/// an EKF origin set (without one PX4 refuses AUTO.LOITER), and the mocap forwarded
+/// (`--forward-mocap`).
 /// slung stops along its path, hands over to AUTO.LOITER and goes on forwarding the pose
 /// (`forward_after_handover_s` = 12 s here), on which PX4's hold flies: the altitude stays
 /// within 0.3 m for 10 s (the bound). Then the planned landing: a restarted slung
 /// re-engages the airborne vehicle and lands it, and PX4 disarms (about 40 s; beside the
 /// others).
 ///
-/// Measured 0.281 m and 0.295 m (alone, and beside the three others): within the bound,
-/// but by 2–7 %, so not in CI (`cargo test --release --test system px4_sitl:: --
-/// --ignored`): SIH's AUTO.LOITER itself wanders about ±0.15 m in height and 0.3 m sideways here. What it
+/// Measured 0.141–0.172 m (six runs, three of them beside the rest of `system`; horizontal
+/// creep 0.06–0.26 m over 3 s). Run by `.ci/run` on its own after the suite: in one of
+/// four runs of the whole of `system` with it, the ArduCopter flight beside it failed its
+/// Ctrl-C hold's bound (alone, and in the three other runs, it passed).
+/// With `EKF2_EVP_NOISE` at its default 0.1 m the same hold spanned 0.281 and 0.295 m (two
+/// runs), inside the bound by only 2–7 %, and the test was kept out of CI. What it also
 /// took: with GPS on (EKF2 fusing GPS and vision) EKF2 was 0.4–0.6 m off the pose in
 /// height in flight and the hold spanned 0.30–1.07 m (five runs); with the parameters set
 /// only once PX4 ran, EKF2 kept the barometer as its height reference (2.5 m off) and PX4
@@ -672,7 +679,10 @@ fn ctrl_c_holds_on_px4_on_the_forwarded_mocap() {
     // At most 9: PX4's offboard link for instance N sends to 14540 + N only up to N = 9
     // (px4-rc.mavlink sends every instance above 9 to 14549, instance 9's port).
     const INSTANCE: u16 = 6;
-    let Some((dir, h, mocap)) = setup(INSTANCE, &["EKF2_GPS_CTRL=0", "EKF2_HGT_REF=3"]) else {
+    let Some((dir, h, mocap)) = setup(
+        INSTANCE,
+        &["EKF2_GPS_CTRL=0", "EKF2_HGT_REF=3", "EKF2_EVP_NOISE=0.01"],
+    ) else {
         return;
     };
     write_config(
