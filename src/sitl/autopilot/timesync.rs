@@ -76,10 +76,14 @@ impl Requester {
     /// (another system's request, a stale or forged echo).
     pub fn answer(&mut self, t: f64, tc1: i64, ts1: i64) {
         let now = ns(t);
-        if tc1 == 0 || self.stats.requests == 0 || ts1 > now || now - ts1 > 1_000_000_000 {
+        // Checked: `ts1` is any i64 off the wire (i64::MIN would overflow the difference).
+        let Some(age) = now.checked_sub(ts1) else {
+            return;
+        };
+        if tc1 == 0 || self.stats.requests == 0 || !(0..=1_000_000_000).contains(&age) {
             return;
         }
-        let rtt = (now - ts1) as f64 * 1e-9;
+        let rtt = age as f64 * 1e-9;
         self.stats.answers += 1;
         self.stats.max_rtt_s = self.stats.max_rtt_s.max(rtt);
         if rtt >= MAX_RTT_S {
@@ -156,6 +160,10 @@ mod tests {
         r.answer(1.03, 0, ts1);
         r.answer(1.03, 7, ts1 + 50_000_000);
         r.answer(2.5, 7, ts1);
+        // Any i64 off the wire: ignored, no overflow.
+        for (tc1, ts1) in [(i64::MAX, i64::MIN), (i64::MIN, i64::MAX), (-1, -1)] {
+            r.answer(1.03, tc1, ts1);
+        }
         let s = r.stats();
         assert_eq!((s.answers, s.kept), (1, 0), "{s:?}");
         assert_eq!(s.offset_s, None);
