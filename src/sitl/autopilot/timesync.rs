@@ -1,6 +1,7 @@
 //! PX4's requester side of the time-synchronisation protocol (TIMESYNC, #111), as the
 //! SITL's PX4 personality runs it on plant time: a request every [`PERIOD_S`] (`tc1` = 0,
-//! `ts1` = plant time [ns], broadcast), and from each answer (`tc1` ≠ 0, `ts1` one of ours)
+//! `ts1` = plant time [ns] as the lockstep markers carry it, clamped to ten days,
+//! broadcast), and from each answer (`tc1` ≠ 0, `ts1` one of ours)
 //! the round trip and the offset of the answering clock from the plant's. PX4 v1.15
 //! (`src/lib/timesync/Timesync.cpp`, as [`crate::link::timesync`] describes it) keeps an
 //! answer only if its round trip is under [`MAX_RTT_S`] and dates forwarded poses by the
@@ -12,6 +13,7 @@
 //! TIMESYNC requests are its markers ([`crate::link::lockstep`]).
 
 use crate::link::dialect::TIMESYNC_DATA;
+use crate::link::lockstep::to_ns as ns;
 use crate::link::MavMessage;
 
 /// PX4's request period [s] (10 Hz of its own clock).
@@ -109,11 +111,6 @@ impl Requester {
     pub fn stats(&self) -> TimesyncStats {
         self.stats
     }
-}
-
-/// Plant time [s] as TIMESYNC's ns (0 for negative or NaN times).
-fn ns(t: f64) -> i64 {
-    (t.max(0.0) * 1e9).round().min(i64::MAX as f64) as i64
 }
 
 #[cfg(test)]
