@@ -6,11 +6,14 @@
 //! The model-based observer (issue 15, target ≤ 50 µs per update): one vehicle sample at
 //! 200 Hz with `load_source = "observer"` (predict the EKF 5 ms through the commands, then
 //! fuse the pose), against the same push into the per-body tracks in the same run, and
-//! that push with the sender's own velocity fused as well (`vehicle_velocity_sigma`).
+//! that push with the sender's own velocity fused as well (`vehicle_velocity_sigma`), and
+//! the observer with one accelerometer sample fused between two vehicle samples as well
+//! (`accel_sigma`: its own predict to the IMU's time and a two-component update).
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::Vector3;
 use slung::estimator::{
-    quaternion_from_euler, Estimator, EstimatorConfig, LoadSample, LoadSource, VehicleSample,
+    quaternion_from_euler, Estimator, EstimatorConfig, ImuSample, LoadSample, LoadSource,
+    VehicleSample,
 };
 use slung::model::{Input, Params};
 use std::hint::black_box;
@@ -84,13 +87,22 @@ fn bench(c: &mut Criterion) {
 }
 
 /// One vehicle sample (and the command after it) at 200 Hz into an estimator with `cfg`;
-/// with the sender's own NED velocity (an autopilot's, fused by the track) if `velocity`.
-fn vehicle_push(c: &mut Criterion, name: &str, cfg: EstimatorConfig, velocity: bool) {
+/// with the sender's own NED velocity (an autopilot's, fused by the track) if `velocity`;
+/// after an accelerometer sample 2.5 ms before it if `imu`.
+fn vehicle_push(c: &mut Criterion, name: &str, cfg: EstimatorConfig, velocity: bool, imu: bool) {
     let (mut est, mut k) = warmed_up(cfg);
     c.bench_function(name, |b| {
         b.iter(|| {
             let t = k as f64 / 200.0;
             k += 1;
+            if imu {
+                let ti = t - 0.0025;
+                est.push_imu(black_box(&ImuSample {
+                    t_stamp: Some(ti),
+                    t_arrival: ti + 0.005,
+                    specific_force: Vector3::new(0.05 * (3.45 * ti).sin(), 0.04, -11.0),
+                }));
+            }
             let (mut v, _, u) = frame(t);
             if velocity {
                 // d/dt of `frame`'s r.
@@ -110,12 +122,14 @@ fn bench_observer(c: &mut Criterion) {
         "vehicle sample, tracks (baseline)",
         EstimatorConfig::default(),
         false,
+        false,
     );
     vehicle_push(
         c,
         "vehicle sample with the sender's velocity, tracks",
         EstimatorConfig::default(),
         true,
+        false,
     );
     vehicle_push(
         c,
@@ -125,6 +139,18 @@ fn bench_observer(c: &mut Criterion) {
             ..EstimatorConfig::default()
         },
         false,
+        false,
+    );
+    vehicle_push(
+        c,
+        "vehicle sample after an accelerometer sample, observer (2 x predict 2.5 ms + fuse both)",
+        EstimatorConfig {
+            load_source: LoadSource::Observer,
+            accel_sigma: 0.1,
+            ..EstimatorConfig::default()
+        },
+        false,
+        true,
     );
 }
 

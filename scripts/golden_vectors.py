@@ -121,6 +121,14 @@ CASES = [
     ("HOME_POSITION_SAMPLE", 1, 1, 32,
      lambda m: m.home_position_encode(-353632610, 1491652300, 584000, 1.5, -2.0, 0.25,
                                       [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 12300000)),
+    # The autopilot's accelerometer (issue 15's observer): PX4's HIGHRES_IMU (m/s²,
+    # xacc|yacc|zacc updated) and ArduPilot's SCALED_IMU (mG: 51, -25, -994 for 0.5,
+    # -0.25, -9.75 m/s²), the accelerometer fields only.
+    ("HIGHRES_IMU_SAMPLE", 1, 1, 33,
+     lambda m: m.highres_imu_encode(12345678, 0.5, -0.25, -9.75, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                                    0, 7)),
+    ("SCALED_IMU_SAMPLE", 1, 1, 34,
+     lambda m: m.scaled_imu_encode(12345, 51, -25, -994, 0, 0, 0, 0, 0, 0)),
 ]
 
 

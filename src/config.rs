@@ -60,6 +60,14 @@ pub struct SimConfig {
     pub load_accel_noise_psd: f64,
     /// Seed of the plant's process noise [-].
     pub noise_seed: u64,
+    /// Rate of the simulated accelerometer with `--sensors mocap` [Hz] (0 = none): the
+    /// plant's specific force, FRD body, fed to the estimator (which fuses it with
+    /// `[estimator] accel_sigma` > 0), stamped when it was true. At most the plant's rate.
+    pub imu_rate_hz: f64,
+    /// White noise on each axis of the simulated accelerometer [m/s²].
+    pub imu_sigma: f64,
+    /// Constant bias of the simulated accelerometer, FRD body [m/s²].
+    pub imu_bias: [f64; 3],
     /// The plant's own physical parameters, `[sim.plant]` (keys as in `[model]`; a key left
     /// out takes Table 3's value): the world the controller and the estimator, which
     /// believe `[model]`, fly in. Absent: the plant is `[model]` exactly.
@@ -87,6 +95,9 @@ impl Default for SimConfig {
             rate_noise_psd: 0.0,
             load_accel_noise_psd: 0.0,
             noise_seed: 7,
+            imu_rate_hz: 0.0,
+            imu_sigma: 0.05,
+            imu_bias: [0.0; 3],
             plant: None,
         }
     }
@@ -171,6 +182,16 @@ impl Config {
             ("sim.load_accel_noise_psd", self.sim.load_accel_noise_psd),
         ] {
             validate::within(name, v, 0.0, 10.0)?;
+        }
+        validate::within(
+            "sim.imu_rate_hz",
+            self.sim.imu_rate_hz,
+            0.0,
+            self.sim.plant_rate_hz,
+        )?;
+        validate::within("sim.imu_sigma", self.sim.imu_sigma, 0.0, 10.0)?;
+        for (i, v) in self.sim.imu_bias.iter().enumerate() {
+            validate::within(&format!("sim.imu_bias[{i}]"), *v, -5.0, 5.0)?;
         }
         self.sim.offset_free.validate("sim.offset_free")?;
         for (i, v) in self.sim.wind_ned.iter().enumerate() {

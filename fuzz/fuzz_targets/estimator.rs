@@ -1,5 +1,6 @@
 //! Fuzz the mocap estimator's intake: a sequence of operations (vehicle and load samples,
-//! the vehicle's with or without the sender's own velocity, commands, attitude rates,
+//! the vehicle's with or without the sender's own velocity, accelerometer samples (fused by
+//! the model-based observer when the setup turns it on), commands, attitude rates,
 //! estimates, clock jumps, resets) with arbitrary values, from
 //! plausible mocap data near a hover to NaN, infinities, zero, backwards times and clocks
 //! at 1e300, on a configuration varied within its validated ranges.
@@ -23,8 +24,8 @@ use arbitrary::Arbitrary;
 use libfuzzer_sys::fuzz_target;
 use nalgebra::Vector3;
 use slung::estimator::{
-    BodyStats, CableCheck, Differentiator, Estimator, EstimatorConfig, Health, Intake, LoadSample,
-    VehicleSample,
+    BodyStats, CableCheck, Differentiator, Estimator, EstimatorConfig, Health, ImuSample, Intake,
+    LoadSample, LoadSource, VehicleSample,
 };
 use slung::model::{Input, Params};
 
@@ -112,6 +113,14 @@ enum Op {
         t: Option<F>,
         w: Option<[F; 3]>,
     },
+    /// An accelerometer sample (specific force, FRD; default the hover's), after advancing
+    /// the clock by `advance` ms.
+    Imu {
+        advance: u8,
+        stamp: Option<F>,
+        arrival: Option<F>,
+        f: Option<[F; 3]>,
+    },
     /// Advance the running clock by k · 1e-4 s.
     Tick(u16),
     /// Set the running clock (to 2^45 s, 1e300, … via `F::Special`).
@@ -142,6 +151,9 @@ struct Setup {
     transport_delay: Option<u8>,
     init_samples: Option<u8>,
     reinit_after_rejections: Option<u8>,
+    /// `Some`: the model-based observer (load untracked, or both bodies fused) with the
+    /// accelerometer fused.
+    observer: Option<bool>,
 }
 
 #[derive(Arbitrary, Debug)]
@@ -184,6 +196,14 @@ fn config(s: &Setup) -> EstimatorConfig {
     if let Some(k) = s.reinit_after_rejections {
         c.reinit_after_rejections = 1 + k as u32 % 32;
     }
+    if let Some(untracked) = s.observer {
+        if untracked {
+            c.load_source = LoadSource::Observer;
+        } else {
+            c.model_filter = true;
+        }
+        c.accel_sigma = 0.1;
+    }
     c
 }
 
@@ -211,8 +231,8 @@ impl Tally {
             Intake::OutOfOrder => self.out_of_order += 1,
             Intake::Duplicate => self.duplicates += 1,
             Intake::Pending => self.pending += 1,
-            // Only with load_source = "observer", which this target does not set.
-            Intake::Ignored => panic!("a load sample ignored with load_source = \"mocap\""),
+            // Not counted (a load sample with load_source = "observer"; checked where pushed).
+            Intake::Ignored => {}
         }
     }
 
@@ -296,7 +316,26 @@ fuzz_target!(|case: Case| {
                     t_arrival: or_at(arrival, clock),
                     position: Vector3::from(vec_at(pos, [hover[0], hover[1], hover[2] + l])),
                 };
-                tl.add(est.push_load(&s));
+                let r = est.push_load(&s);
+                assert!(
+                    r != Intake::Ignored || cfg.load_source == LoadSource::Observer,
+                    "a load sample ignored with load_source = \"mocap\""
+                );
+                tl.add(r);
+            }
+            Op::Imu {
+                advance,
+                stamp,
+                arrival,
+                f,
+            } => {
+                clock += advance as f64 * 1e-3;
+                let s = ImuSample {
+                    t_stamp: stamp.map(|f| f.at(clock)),
+                    t_arrival: or_at(arrival, clock),
+                    specific_force: Vector3::from(vec_at(f, [0.0, 0.0, -11.0])),
+                };
+                est.push_imu(&s);
             }
             Op::Command { t, u } => {
                 let u = vec_at(u, [0.0, 0.0, 0.0, params.hover_thrust()]);

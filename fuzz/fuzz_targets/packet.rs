@@ -182,6 +182,10 @@ fn check_inbound(inb: &Inbound) {
             }
         }
         Inbound::SysStatus(_) => {}
+        Inbound::Imu(i) => i
+            .specific_force_frd
+            .iter()
+            .for_each(|&v| finite_within(v, messages::MAX_ACCEL_M_S2)),
         Inbound::GlobalPosition(g) => {
             finite_within(g.lat_deg, 90.0);
             finite_within(g.lon_deg, 180.0);

@@ -71,6 +71,8 @@ pub struct EstimatorConfig {
     pub load_position_sigma: Option<f64>,
     /// Standard deviation per axis of the velocity an autopilot reports with its pose (`[fly] vehicle_source = "autopilot"`: its EKF's, from the IMU; PX4's EKF2 on forwarded mocap: about 0.07), fused beside the positions; 0: not fused, the velocity differentiated from the positions alone [m/s].
     pub vehicle_velocity_sigma: f64,
+    /// Standard deviation of the accelerometer's body x and y specific force as the observer fuses it (noise and vibration; `load_source` "observer" or "payload", from the autopilot's HIGHRES_IMU or SCALED_IMU); 0: not fused [m/s²].
+    pub accel_sigma: f64,
     /// White-jerk power spectral density of the vehicle's constant-acceleration model [m²/s⁵]; larger follows faster manoeuvres, smaller smooths more.
     pub vehicle_jerk_psd: f64,
     /// White-jerk power spectral density of the load's constant-acceleration model [m²/s⁵].
@@ -163,6 +165,7 @@ impl Default for EstimatorConfig {
             position_sigma: 1e-3,
             load_position_sigma: None,
             vehicle_velocity_sigma: 0.1,
+            accel_sigma: 0.0,
             vehicle_jerk_psd: 2.0,
             load_jerk_psd: 5.0,
             gate_chi2: 25.0,
@@ -274,6 +277,7 @@ impl EstimatorConfig {
             0.0,
             10.0,
         )?;
+        validate::within(&f("accel_sigma"), self.accel_sigma, 0.0, 10.0)?;
         validate::positive(&f("vehicle_jerk_psd"), self.vehicle_jerk_psd)?;
         validate::positive(&f("load_jerk_psd"), self.load_jerk_psd)?;
         validate::positive(&f("gate_chi2"), self.gate_chi2)?;

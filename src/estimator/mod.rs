@@ -26,7 +26,8 @@
 //! With `load_source = "observer"` (or `model_filter`), the state comes instead from the
 //! model-based observer of [`observer`]: an EKF on the 13 states, walked through the same
 //! command history and fed every sample the tracks accept (the vehicle's only, when the
-//! load is not tracked). The tracks still screen and gate. The estimate turns stale, with
+//! load is not tracked) and, with `accel_sigma` > 0, the autopilot's accelerometer
+//! ([`Estimator::push_imu`]). The tracks still screen and gate. The estimate turns stale, with
 //! an [`EstimateFault`] that says why (`slung fly`'s failsafe shows it), when the
 //! observer's divergence test fails, when a tracked load keeps hanging nearer than l, and
 //! when an untracked load's weight comes onto the vehicle lower at take-off than a cable
@@ -62,8 +63,8 @@ pub use attitude::{euler_from_quaternion, quaternion_angle, quaternion_from_eule
 pub use config::{CableCheck, Differentiator, EstimatorConfig, LoadSource};
 pub use observer::{Observer, ObserverNoise};
 pub use types::{
-    BodyStats, Estimate, EstimateFault, Health, Intake, LoadSample, ObserverStats, RatesSource,
-    Stats, VehicleSample,
+    BodyStats, Estimate, EstimateFault, Health, ImuSample, Intake, LoadSample, ObserverStats,
+    RatesSource, Stats, VehicleSample,
 };
 
 use crate::model::{self, idx, Input, Params, State};
@@ -113,6 +114,9 @@ pub struct Estimator {
     obs_fault: Option<EstimateFault>,
     /// A load sample newer than the observer, waiting for the vehicle (time [s], NED [m]).
     pending_load: Option<(f64, [f64; 3])>,
+    /// The newest accelerometer samples (time [s], body x and y specific force [m/s²]);
+    /// each is fused once a vehicle sample brings the observer past its time.
+    imu: Ring<(f64, [f64; 2]), IMU_QUEUE>,
     /// Time of the last load sample that hung at cable length or rested on the ground
     /// (NEG_INFINITY before the first load sample) [s].
     load_plausible_at: f64,
@@ -128,6 +132,16 @@ pub struct Estimator {
 /// A load sample and a vehicle mocap pose stamped this close together are of one mocap
 /// frame [s].
 pub const SAME_FRAME_S: f64 = 0.002;
+
+/// Accelerometer samples kept for the observer between two vehicle samples [-] (at the
+/// slowest vehicle rate, 30 Hz, an IMU up to 900 Hz).
+const IMU_QUEUE: usize = 32;
+/// An accelerometer sample older than the observer by at most this is fused at the
+/// observer's time [s] (it arrived after a newer vehicle sample).
+const IMU_LATE_S: f64 = 0.02;
+/// The largest specific force an accelerometer sample may report [m/s²] (16 g: a
+/// multirotor's IMU range); beyond it the sample is refused.
+pub const MAX_SPECIFIC_FORCE: f64 = 16.0 * 9.80665;
 
 /// Standard deviation of the vehicle's and the load's velocity when the observer starts [m/s].
 const OBSERVER_INIT_VEL_SIGMA: f64 = 0.1;
@@ -155,6 +169,7 @@ impl Estimator {
             obs_stats: ObserverStats::default(),
             obs_fault: None,
             pending_load: None,
+            imu: Ring::new((f64::NEG_INFINITY, [0.0; 2])),
             load_plausible_at: f64::NEG_INFINITY,
             load_implausible_m: f64::NAN,
             liftoff: observe::LiftoffWatch::default(),
@@ -184,6 +199,7 @@ impl Estimator {
             obs_stats: ObserverStats::default(),
             obs_fault: None,
             pending_load: None,
+            imu: Ring::new((f64::NEG_INFINITY, [0.0; 2])),
             load_plausible_at: f64::NEG_INFINITY,
             load_implausible_m: f64::NAN,
             liftoff: observe::LiftoffWatch::default(),
@@ -301,6 +317,51 @@ impl Estimator {
             self.observe_vehicle(t, verdict == Intake::Initialised);
         }
         verdict
+    }
+
+    /// Feed one accelerometer sample (the autopilot's IMU). Fused by the observer
+    /// (`load_source` "observer" or "payload", `accel_sigma` > 0) once a vehicle sample
+    /// brings it past the sample's time, and otherwise [`Intake::Ignored`]. Refused: a
+    /// non-finite or out-of-range specific force (beyond [`MAX_SPECIFIC_FORCE`]), a time
+    /// refused as for the mocap, or one not after the newest such sample.
+    pub fn push_imu(&mut self, s: &ImuSample) -> Intake {
+        self.intakes += 1;
+        let f = s.specific_force;
+        if !f
+            .iter()
+            .all(|c| c.is_finite() && c.abs() <= MAX_SPECIFIC_FORCE)
+        {
+            return Intake::RejectedNonFinite;
+        }
+        if !self.cfg.uses_observer() || self.cfg.accel_sigma == 0.0 {
+            return Intake::Ignored;
+        }
+        let t = match self.sample_time(s.t_stamp, s.t_arrival) {
+            Ok(t) => t,
+            Err(why) => return why,
+        };
+        if let Some((tn, _)) = self.imu.back(0) {
+            if t <= *tn {
+                return if t == *tn {
+                    Intake::Duplicate
+                } else {
+                    Intake::OutOfOrder
+                };
+            }
+        }
+        self.imu.push((t, [f.x, f.y]));
+        if let Some(mut o) = self.obs.take_if(|o| t <= o.t) {
+            // Older than the newest vehicle sample: fused at the observer's time if at
+            // most IMU_LATE_S older (the swing's pull changes by well under a percent in
+            // that time at its ~0.5 Hz), else not.
+            let fused = o.t - t <= IMU_LATE_S && self.fuse_accel(&mut o, t, &[f.x, f.y]);
+            self.obs = Some(o);
+            if !fused {
+                self.obs_stats.out_of_sequence += 1;
+                return Intake::OutOfOrder;
+            }
+        }
+        Intake::Accepted
     }
 
     /// Note the vehicle's own mocap pose while the vehicle's estimate comes from elsewhere

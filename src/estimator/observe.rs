@@ -141,6 +141,9 @@ impl Estimator {
             self.start_observer(t);
             return;
         }
+        // The accelerometer's samples up to the next measurement, in time order.
+        let t_next = self.pending_load.map_or(t, |p| p.0.min(t));
+        self.fuse_imu(&mut o, t_next);
         if let Some((tl, pl)) = self.pending_load.take_if(|p| p.0 <= t) {
             self.obs = Some(o);
             self.fuse_load(tl, pl);
@@ -150,6 +153,7 @@ impl Estimator {
             };
             o = next;
         }
+        self.fuse_imu(&mut o, t);
         if self.observer_to(&mut o, t) {
             let noise = self.cfg.observer_noise();
             // The test runs while the load hangs: on the ground and while the load rests
@@ -195,6 +199,34 @@ impl Estimator {
             self.observer_not_finite();
             self.start_observer(t);
         }
+    }
+
+    /// Fuse the accelerometer samples after the observer's time and up to `t` [s], oldest
+    /// first, each under the command acting at its time ([`Observer::update_accel`]).
+    fn fuse_imu(&mut self, o: &mut Observer, t: f64) {
+        if self.cfg.accel_sigma == 0.0 {
+            return;
+        }
+        for i in (0..self.imu.len()).rev() {
+            let Some(&(ti, f)) = self.imu.back(i) else {
+                continue;
+            };
+            if ti <= o.t || ti > t || !self.observer_to(o, ti) {
+                continue;
+            }
+            self.fuse_accel(o, ti, &f);
+        }
+    }
+
+    /// Fuse the body x, y specific force `f` [m/s²] measured at `t` [s] at the observer's
+    /// time, under the command acting at `t`. Whether it was fused.
+    pub(super) fn fuse_accel(&mut self, o: &mut Observer, t: f64, f: &[f64; 2]) -> bool {
+        let u = self.command(self.command_index_at(t));
+        let fused = o
+            .update_accel(&self.params, &u, f, self.cfg.accel_sigma)
+            .is_some();
+        self.obs_stats.accel_updates += u64::from(fused);
+        fused
     }
 
     /// Fuse the load sample just accepted at `t` (load measured by mocap).

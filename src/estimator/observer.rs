@@ -15,6 +15,13 @@
 //! [`Observer::diverged`] and a bound on |d_z| (`observer_max_disturbance`) catch a vehicle
 //! that does not do what is commanded at all.
 //!
+//! Two more states carry the accelerometer's bias on its body x and y axes. Where the
+//! autopilot streams its IMU (`[estimator] accel_sigma` > 0), the body x and y specific
+//! force is a measurement ([`Observer::update_accel`]): those components are the cable's
+//! pull across the thrust axis, so they see the swing directly, at the IMU's rate and
+//! without the differentiation of a pose. The body z component (mostly the thrust) is left
+//! out.
+//!
 //! [`Observer`] is the pure filter: a state, its covariance and their time. The owner
 //! ([`super::Estimator`]) walks it through its command history in sub-steps
 //! ([`Observer::step`]) and hands it screened samples. Per step of length h:
@@ -35,11 +42,20 @@
 use crate::model::{self, idx, Input, Params, State, NX};
 use nalgebra::{Matrix4, SMatrix, SVector, Vector3};
 
-/// The observer's states: the 13 of eq. (19), then the vertical disturbance d_z.
-pub const NO: usize = NX + 1;
+/// The observer's states: the 13 of eq. (19), the vertical disturbance d_z, and the
+/// accelerometer's bias on its body x and y axes (b_x, b_y).
+pub const NO: usize = NX + 3;
 /// Index of the disturbance in the covariance.
 pub const D: usize = NX;
-/// The 14×14 covariance of ([`State`], d_z) (same units, squared).
+/// Index of the accelerometer's body-x bias (body y: `BA + 1`) in the covariance.
+pub const BA: usize = NX + 1;
+/// Standard deviation of each accelerometer bias when the observer starts [m/s²]: an
+/// autopilot's calibrated IMU is within a few hundredths to a tenth.
+pub const ACCEL_BIAS_SIGMA: f64 = 0.1;
+/// Random-walk PSD of each accelerometer bias [m²/s⁵] (its temperature drift: about
+/// 0.01 m/s² over a 10-minute flight).
+pub const ACCEL_BIAS_PSD: f64 = 1e-7;
+/// The 16×16 covariance of ([`State`], d_z, b_x, b_y) (same units, squared).
 pub type Covariance = SMatrix<f64, NO, NO>;
 type Row = SVector<f64, NO>;
 
@@ -68,7 +84,11 @@ pub struct Observer {
     /// Disturbance: an external acceleration of the vehicle, NED [m/s²]: (0, 0, d_z), d_z a
     /// random walk (a thrust miscalibration; [`model::dynamics::eval_ext`]).
     pub d: Vector3<f64>,
-    /// The covariance of (x, d_z).
+    /// The accelerometer's bias on its body x and y axes, FRD [m/s²]: estimated only where
+    /// it is fused ([`Self::update_accel`]); without it, its cost is nothing but two
+    /// states whose variance grows.
+    pub b: [f64; 2],
+    /// The covariance of (x, d_z, b_x, b_y).
     pub p: Covariance,
     /// Time of `x` and `p` [s].
     pub t: f64,
@@ -98,12 +118,13 @@ impl Observer {
         for i in 0..NX {
             var[i] = sigma[i] * sigma[i];
         }
-        for i in D..NO {
-            var[i] = sigma_d * sigma_d;
-        }
+        var[D] = sigma_d * sigma_d;
+        var[BA] = ACCEL_BIAS_SIGMA * ACCEL_BIAS_SIGMA;
+        var[BA + 1] = ACCEL_BIAS_SIGMA * ACCEL_BIAS_SIGMA;
         Observer {
             x,
             d: Vector3::zeros(),
+            b: [0.0; 2],
             p: Covariance::from_diagonal(&var),
             t,
             nis_mean: 1.0,
@@ -145,6 +166,8 @@ impl Observer {
             (idx::UL, noise.load_accel_psd),
             (idx::VL, noise.load_accel_psd),
             (D, noise.disturbance_psd),
+            (BA, ACCEL_BIAS_PSD),
+            (BA + 1, ACCEL_BIAS_PSD),
         ] {
             self.p[(i, i)] += q * h;
         }
@@ -162,6 +185,8 @@ impl Observer {
         let k = ph * (nu / s);
         self.x += k.fixed_rows::<NX>(0);
         self.d.z += k[D];
+        self.b[0] += k[BA];
+        self.b[1] += k[BA + 1];
         // P ← P − P h hᵀ P / S: symmetric by construction.
         self.p -= ph * ph.transpose() / s;
         Some(nu * nu / s)
@@ -224,6 +249,49 @@ impl Observer {
         }
         self.t_vehicle = self.t;
         nis
+    }
+
+    /// Fuse the accelerometer's body x and y specific force `f` (FRD [m/s²]) measured at the
+    /// filter's time under the command `u`, each with standard deviation `sigma` [m/s²]:
+    /// h(x) = a_s + b, a_s of [`model::dynamics::specific_force_env`] (the cable's pull
+    /// across the thrust axis, T (Rᵀ Δ)_{x,y}/(l m_F), plus the disturbance's and the
+    /// drag's share) and b the bias. Hovering, a bias and a load off the vertical read
+    /// alike; the vehicle's motion under the pull tells them apart over the swing, so the
+    /// accelerometer adds the swing's fast part and the pose keeps its mean. The
+    /// body z component is left out: it is mostly the thrust, which the model takes from
+    /// the command and the vehicle's rotors do not deliver exactly (d_z takes up the
+    /// difference already). Both components are fused about one linearisation (diagonal
+    /// R, scalar updates). Returns the NIS over the two, or `None` (nothing fused) while
+    /// the load rests: a slack cable pulls on nothing.
+    pub fn update_accel(
+        &mut self,
+        params: &Params,
+        u: &Input,
+        f: &[f64; 2],
+        sigma: f64,
+    ) -> Option<f64> {
+        if self.load_resting {
+            return None;
+        }
+        let a_ext = self.external_acceleration(params, false);
+        let (h, hx, hd) = model::dynamics::specific_force_jacobian(params, &self.x, u, &a_ext);
+        let (x0, d0, b0) = (self.x, self.d.z, self.b);
+        let r = sigma * sigma;
+        let mut nis = 0.0;
+        for k in 0..2 {
+            let mut row = Row::zeros();
+            for c in 0..NX {
+                row[c] = hx[(k, c)];
+            }
+            row[D] = hd[k];
+            row[BA + k] = 1.0;
+            // The prediction at the current estimate, to first order about x0.
+            let moved = (0..NX).map(|c| row[c] * (self.x[c] - x0[c])).sum::<f64>()
+                + row[D] * (self.d.z - d0)
+                + (self.b[k] - b0[k]);
+            nis += self.update(&row, f[k] - h[k] - b0[k] - moved, r)?;
+        }
+        Some(nis)
     }
 
     /// The ground (z = 0, NED) holds the vehicle up: the model has no ground contact, and
@@ -362,7 +430,11 @@ impl Observer {
 
     /// Whether the state and the covariance's diagonal are finite and the diagonal ≥ 0.
     pub fn is_sane(&self) -> bool {
-        self.x.iter().chain(self.d.iter()).all(|v| v.is_finite())
+        self.x
+            .iter()
+            .chain(self.d.iter())
+            .chain(&self.b)
+            .all(|v| v.is_finite())
             && (0..NO).all(|i| self.p[(i, i)].is_finite() && self.p[(i, i)] >= 0.0)
     }
 }

@@ -39,6 +39,18 @@ pub struct LoadSample {
     pub position: Vector3<f64>,
 }
 
+/// One accelerometer sample of the vehicle (the autopilot's HIGHRES_IMU or SCALED_IMU):
+/// the specific force at its centre of gravity, acceleration minus gravity, FRD body.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuSample {
+    /// The sender's timestamp, converted to seconds on the ground clock [s].
+    pub t_stamp: Option<f64>,
+    /// Arrival time on the ground clock [s].
+    pub t_arrival: f64,
+    /// Specific force, FRD body [m/s²]: (0, 0, −9.81) standing level, at rest.
+    pub specific_force: Vector3<f64>,
+}
+
 /// What became of one sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Intake {
@@ -342,6 +354,8 @@ pub struct ObserverStats {
     pub vehicle_updates: u64,
     /// Load samples fused.
     pub load_updates: u64,
+    /// Accelerometer samples fused (`accel_sigma` > 0).
+    pub accel_updates: u64,
     /// Accepted samples older than the observer's time, not fused.
     pub out_of_sequence: u64,
     /// Starts of the observer (the first included): after a vehicle track (re)initialises.

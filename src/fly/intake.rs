@@ -2,7 +2,8 @@
 //! allow-lists ([`screen`]), the routing of mocap poses (ATT_POS_MOCAP, ODOMETRY, VISION_POSITION_ESTIMATE from the mocap ids) or,
 //! with `vehicle_source = "autopilot"`, of the autopilot's own pose (its ODOMETRY in the
 //! local NED frame, or, until one comes, LOCAL_POSITION_NED joined with ATTITUDE), the mapping of their stamps onto the ground
-//! clock ([`ClockMap`]), and the body rates of ATTITUDE. `fly`'s I/O loop and `slung
+//! clock ([`ClockMap`]), the body rates of ATTITUDE, and the autopilot's accelerometer
+//! (HIGHRES_IMU, SCALED_IMU; on its boot clock, for the observer's `accel_sigma`). `fly`'s I/O loop and `slung
 //! replay` share it, so a replay feeds its estimator exactly what `fly`'s was fed.
 //!
 //! With `[estimator] load_source = "payload"`, the load's position is the payload's own
@@ -31,7 +32,7 @@
 use super::clock::ClockMap;
 use super::config::{FlyConfig, VehicleSource};
 use super::rejects::{screen, AllowList, Reject};
-use crate::estimator::{Estimator, LoadSample, LoadSource, VehicleSample};
+use crate::estimator::{Estimator, ImuSample, LoadSample, LoadSource, VehicleSample};
 use crate::link::messages::{AutopilotKind, Inbound, PoseFrame, VelocityFrame};
 use crate::model::attitude::unit_quaternion;
 use crate::model::geo::{Geodetic, Projection};
@@ -52,6 +53,8 @@ pub enum Taken {
     /// `--forward-mocap` sends it so that the autopilot's EKF fuses it and its estimate
     /// shares the mocap's frame.
     MocapOnly(VehicleSample),
+    /// The autopilot's accelerometer (HIGHRES_IMU, SCALED_IMU): specific force, FRD.
+    Imu(ImuSample),
 }
 
 impl Taken {
@@ -68,6 +71,9 @@ impl Taken {
                 est.note_attitude_rates(*t, *w);
             }
             Taken::MocapOnly(v) => est.note_vehicle_mocap(v),
+            Taken::Imu(i) => {
+                est.push_imu(i);
+            }
         }
     }
 }
@@ -311,6 +317,11 @@ impl Router {
                 });
                 autopilot_vehicle(ts, p, o.q, v)
             }
+            Inbound::Imu(i) if Some(i.sysid) == autopilot => Some(Taken::Imu(ImuSample {
+                t_stamp: self.autopilot_time(i.time_usec, t)?,
+                t_arrival: t,
+                specific_force: Vector3::from(i.specific_force_frd),
+            })),
             Inbound::Heartbeat(h) if Some(h.sysid) == autopilot => {
                 self.armed = Some(h.armed);
                 self.projection = match h.autopilot {

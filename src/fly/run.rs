@@ -37,6 +37,10 @@ use super::rejects::{Reject, Rejections};
 use super::sequencer::{Request, SessionView};
 use super::timebase::TimeBase;
 use crate::estimator::{Estimator, Intake};
+
+/// The rate at which fly asks the autopilot for its accelerometer when the observer fuses
+/// it (`[estimator] accel_sigma` > 0) [Hz]: PX4's own HIGHRES_IMU rate on its onboard link.
+pub const IMU_REQUEST_HZ: f64 = 50.0;
 use crate::link::conn::{Link, LinkError, LinkOptions, LinkStats, PinPolicy, Received};
 use crate::link::messages::{self, Inbound, PoseOut};
 use crate::link::reject::RejectLog;
@@ -252,6 +256,8 @@ async fn run_boxed(
                 .thrust
                 .normalise(settings.config.model.hover_thrust())
                 .ok(),
+            imu_hz: (settings.estimator.uses_observer() && settings.estimator.accel_sigma > 0.0)
+                .then_some(IMU_REQUEST_HZ),
         },
         clock.now(),
     );

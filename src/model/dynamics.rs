@@ -293,6 +293,61 @@ pub fn eval_env<T: Real>(p: &Params, x: &[T; NX], u: &[T; NU], env: &Env<T>) -> 
     }
 }
 
+/// The specific force an accelerometer at the vehicle's centre of gravity measures, FRD
+/// body [m/s²]: everything that acts on the vehicle but gravity, per unit of its mass,
+/// a_s = v̇ + ω×v − g Rᵀ z_I = (Rᵀ f_H − f_T z_F)/m_F + Rᵀ a (eq. 3; a: the external and
+/// drag accelerations of [`Env`]). Hovering with the load below it is (0, 0, −g (m_F +
+/// m_L)/m_F). Its body x and y components do not see the thrust but through the tension:
+/// they are the cable's pull across the thrust axis, T (Rᵀ Δ)/(l m_F), so they show the
+/// swing (issue 15's accelerometer measurement).
+#[inline(always)]
+pub fn specific_force_env<T: Real>(p: &Params, x: &[T; NX], u: &[T; NU], env: &Env<T>) -> [T; 3] {
+    use idx::*;
+    let e = eval_env(p, x, u, env);
+    let rot = rotation(x[PHI], x[THETA], x[PSI]);
+    let v = [x[U], x[V], x[W]];
+    let wxv = cross(&[u[P], u[Q], u[R]], &v);
+    let g_b = mat_t_vec(&rot, &[T::c(0.0), T::c(0.0), T::c(p.g)]);
+    [
+        e.xdot[U] + wxv[0] - g_b[0],
+        e.xdot[V] + wxv[1] - g_b[1],
+        e.xdot[W] + wxv[2] - g_b[2],
+    ]
+}
+
+/// [`specific_force_env`] in f64: what the vehicle's accelerometer measures at (x, u) in
+/// `env`, FRD body [m/s²].
+pub fn specific_force(p: &Params, x: &State, u: &Input, env: &Env<f64>) -> Vector3<f64> {
+    Vector3::from(specific_force_env(p, &arr13(x), &arr4(u), env))
+}
+
+/// [`specific_force_env`] at (x, u) under an external acceleration `a_ext` of the vehicle
+/// (NED [m/s²]), FRD body [m/s²], with its exact Jacobians (forward-mode): ∂a_s/∂x (3×13)
+/// and ∂a_s/∂a_ext,z (the observer's disturbance d_z).
+pub fn specific_force_jacobian(
+    p: &Params,
+    x: &State,
+    u: &Input,
+    a_ext: &Vector3<f64>,
+) -> (Vector3<f64>, SMatrix<f64, 3, NX>, Vector3<f64>) {
+    let mut xd = [Dual::c(0.0); NX];
+    for (i, v) in xd.iter_mut().enumerate() {
+        *v = Dual::var(x[i], i);
+    }
+    let ud = [u[0], u[1], u[2], u[3]].map(Dual::c);
+    let env = Env::with_vehicle([Dual::c(a_ext.x), Dual::c(a_ext.y), Dual::var(a_ext.z, NX)]);
+    let a = specific_force_env(p, &xd, &ud, &env);
+    let mut h = SMatrix::<f64, 3, NX>::zeros();
+    let mut hd = Vector3::zeros();
+    for (r, ar) in a.iter().enumerate() {
+        for c in 0..NX {
+            h[(r, c)] = ar.d[c];
+        }
+        hd[r] = ar.d[NX];
+    }
+    (Vector3::new(a[0].v, a[1].v, a[2].v), h, hd)
+}
+
 #[inline(always)]
 fn arr13(x: &State) -> [f64; NX] {
     let mut a = [0.0; NX];

@@ -111,6 +111,12 @@ struct MocapLoop {
     nees_series: Vec<(f64, f64)>,
     /// The frames delivered this tick, when a tlog is written (cleared each tick).
     delivered: Vec<crate::sitl::mocap::MocapFrame>,
+    /// The accelerometer (`[sim] imu_rate_hz` > 0): its samples of the last tick's plant
+    /// steps (time [s], specific force FRD [m/s²]), delivered at the next tick.
+    imu: Vec<(f64, Vector3<f64>)>,
+    /// When the accelerometer samples next [s], and its noise.
+    imu_next: f64,
+    imu_noise: crate::sitl::mocap::Prng,
 }
 
 impl MocapLoop {
@@ -148,6 +154,13 @@ impl MocapLoop {
                 });
             }
         }
+        for (ti, f) in self.imu.drain(..) {
+            self.est.push_imu(&crate::estimator::ImuSample {
+                t_stamp: Some(ti),
+                t_arrival: t,
+                specific_force: f,
+            });
+        }
         let e = self.est.estimate(t, self.est.apply_time(t))?;
         if e.health == crate::estimator::Health::Stale {
             self.report.ticks_stale += 1;
@@ -177,6 +190,28 @@ impl MocapLoop {
             }
         }
         Some(e.x)
+    }
+
+    /// The accelerometer at plant time `t` [s]: the plant's specific force under the
+    /// input it flies, with white noise, once per `1 / imu_rate_hz`.
+    fn sample_imu(
+        &mut self,
+        c: &crate::config::SimConfig,
+        plant: &model::Params,
+        t: f64,
+        x: &State,
+        u: &Input,
+        env: &model::Env<f64>,
+    ) {
+        if t + 1e-9 < self.imu_next || self.imu.len() == self.imu.capacity() {
+            return;
+        }
+        self.imu_next = t + 1.0 / c.imu_rate_hz;
+        let mut f = model::dynamics::specific_force(plant, x, u, env);
+        for (v, b) in f.iter_mut().zip(c.imu_bias) {
+            *v += b + c.imu_sigma * self.imu_noise.normal();
+        }
+        self.imu.push((t, f));
     }
 
     fn finish(mut self) -> (SensorReport, Vec<(f64, f64)>) {
@@ -278,6 +313,9 @@ pub fn run_recorded<W: Write>(
                 n: 0,
                 nees_series: Vec::with_capacity(n_ticks),
                 delivered: Vec::new(),
+                imu: Vec::with_capacity(substeps + 1),
+                imu_next: 0.0,
+                imu_noise: crate::sitl::mocap::Prng::new(cfg.sim.noise_seed ^ 0x1301),
             };
             m.mocap.observe_state(0.0, &x, plant);
             Some(m)
@@ -430,6 +468,9 @@ pub fn run_recorded<W: Write>(
                 }
             } else {
                 rates = w_cmd;
+            }
+            if let (Some(m), true) = (sens.as_mut(), cfg.sim.imu_rate_hz > 0.0) {
+                m.sample_imu(&cfg.sim, plant, t + s as f64 * dt, &x, &u_plant, &env);
             }
             x = model::rk4_env(plant, &x, &u_plant, &env, dt);
             noise.kick(&cfg.sim, &mut x, dt);

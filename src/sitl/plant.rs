@@ -128,6 +128,9 @@ pub struct PlantState {
     pub v_load: Vector3<f64>,
     /// Whether the cable is taut.
     pub taut: bool,
+    /// What an accelerometer at the vehicle's centre of gravity measured over the last
+    /// plant step: its mean acceleration less gravity, FRD body [m/s²] ((0, 0, −g) at rest).
+    pub specific_force: Vector3<f64>,
 }
 
 impl PlantState {
@@ -141,6 +144,8 @@ impl PlantState {
             r_load: model::load_position(p, x),
             v_load: model::load_velocity(p, x),
             taut: true,
+            // At rest: the thrust carries both bodies.
+            specific_force: Vector3::new(0.0, 0.0, -p.g * (p.m_f + p.m_l) / p.m_f),
         }
     }
 
@@ -180,6 +185,7 @@ impl PlantState {
             r_load: Vector3::new(x + offset, y, 0.0),
             v_load: Vector3::zeros(),
             taut: false,
+            specific_force: Vector3::new(0.0, 0.0, -crate::model::Params::default().g),
         }
     }
 
@@ -413,6 +419,9 @@ impl Plant {
     }
 
     fn substep(&mut self, h: f64, cmd: &Input) {
+        let v_before = self.state.v_ned();
+        let e = self.state.euler;
+        let r_before = rotation_matrix(e.x, e.y, e.z);
         // Static friction: a load lying still stays put unless the sliding check below
         // finds that the horizontal force overcame μ N within this step.
         let resting = (!self.state.taut
@@ -475,6 +484,7 @@ impl Plant {
                 r_load: v3(9),
                 v_load: v3(12),
                 taut: false,
+                specific_force: self.state.specific_force,
             };
         }
         self.t += h;
@@ -482,6 +492,12 @@ impl Plant {
             self.cable_constraint(f_t);
         }
         self.ground_contact(h, resting);
+        // The step's mean acceleration, less gravity, in the step's mean body frame (R at
+        // both ends averaged: second order in the step, as the mean is).
+        let r = rotation_matrix(self.state.euler.x, self.state.euler.y, self.state.euler.z);
+        let a = (self.state.v_ned() - v_before) / h;
+        self.state.specific_force =
+            (r + r_before).transpose() * 0.5 * (a - Vector3::new(0.0, 0.0, self.params.g));
     }
 
     /// Slack cable reaching full length: remove the separating relative velocity along the

@@ -371,6 +371,7 @@ fn ardupilot_to_param(guid_options: f32) -> (Session, Vec<MavMessage>) {
     let opts = SessionOptions {
         arm: true,
         hover_thrust: Some(HOVER),
+        imu_hz: None,
     };
     let mut s = Session::new(SessionConfig::default(), opts, 0.0);
     s.handle_from(

@@ -61,6 +61,8 @@ const GLOBAL_POSITION_INT_PAYLOAD: &str =
     "fd1c00001e02232100000c3000009efeebeacccee85822ee0800e20400000c00deff0500ffffe955";
 const GPS_GLOBAL_ORIGIN_SAMPLE: &str = "fd0f00001f01013100009efeebeacccee85840e90800e0aebb6a65";
 const HOME_POSITION_SAMPLE: &str = "fd370000200101f200009efeebeacccee85840e908000000c03f000000c00000803e0000803f000000000000000000000000000000000000000000000000e0aebb6c52";
+const HIGHRES_IMU_SAMPLE: &str = "fd3d00002101016900004e61bc00000000000000003f000080be00001cc100000000000000000000000000000000000000000000000000000000000000000000000000000000077e4d";
+const SCALED_IMU_SAMPLE: &str = "fd0a00002201011a0000393000003300e7ff1efc2bbc";
 // MAVLink 1 (pymavlink v10 dialect).
 const HEARTBEAT_PX4_V1: &str = "fe090301010000000600020c81040376d1";
 
@@ -656,7 +658,7 @@ fn constants_match_the_pymavlink_script() {
     let src = include_str!("link_golden.rs");
     let text = String::from_utf8(out.stdout).unwrap();
     let consts: Vec<&str> = text.lines().filter(|l| l.starts_with("const ")).collect();
-    assert_eq!(consts.len(), 33);
+    assert_eq!(consts.len(), 35);
     // rustfmt may wrap long constants: compare with whitespace removed.
     let squash = |s: &str| s.split_whitespace().collect::<String>();
     let src = squash(src);
@@ -736,4 +738,57 @@ fn a_latitude_beyond_the_pole_is_refused_by_name() {
         e.contains("GLOBAL_POSITION_INT") && e.contains("lat"),
         "{e}"
     );
+}
+
+/// The autopilot's accelerometer: PX4's HIGHRES_IMU (m/s²) and ArduPilot's SCALED_IMU (mG),
+/// as the SITL sends them and fly reads them (issue 15's observer): the same specific
+/// force, FRD body, from both; an IMU that did not update its accelerometer gives nothing.
+#[test]
+fn highres_imu_and_scaled_imu_from_the_autopilot() {
+    let f = [0.5, -0.25, -9.75];
+    check(
+        HIGHRES_IMU_SAMPLE,
+        hdr(1, 1, 33),
+        &m::highres_imu(12_345_678, f).unwrap(),
+    );
+    let Inbound::Imu(i) = inbound(HIGHRES_IMU_SAMPLE) else {
+        panic!()
+    };
+    assert_eq!(
+        (i.sysid, i.time_usec, i.specific_force_frd),
+        (1, 12_345_678, f)
+    );
+    check(
+        SCALED_IMU_SAMPLE,
+        hdr(1, 1, 34),
+        &m::scaled_imu(12_345, f).unwrap(),
+    );
+    let Inbound::Imu(i) = inbound(SCALED_IMU_SAMPLE) else {
+        panic!()
+    };
+    assert_eq!((i.sysid, i.time_usec), (1, 12_345_000));
+    for (got, want) in i.specific_force_frd.iter().zip(f) {
+        // mG resolution: within half of 9.8 mm/s².
+        assert!((got - want).abs() <= 0.5 * 9.80665e-3, "{got} vs {want}");
+    }
+    // Only the gyro updated: not an accelerometer reading.
+    let mut gyro_only = apm::HIGHRES_IMU_DATA::DEFAULT;
+    gyro_only.fields_updated = apm::HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XGYRO;
+    let h = hdr(1, 1, 0);
+    assert_eq!(
+        m::decode(&h, &MavMessage::HIGHRES_IMU(gyro_only)).unwrap(),
+        None
+    );
+    // Beyond an IMU's ±16 g, or not finite: refused by name, on both sides.
+    let mut wild = apm::HIGHRES_IMU_DATA::DEFAULT;
+    wild.fields_updated = apm::HighresImuUpdatedFlags::all();
+    wild.yacc = f32::NAN;
+    let e = m::decode(&h, &MavMessage::HIGHRES_IMU(wild)).unwrap_err();
+    assert!(e.to_string().contains("yacc"), "{e}");
+    let mut wild = apm::SCALED_IMU_DATA::DEFAULT;
+    wild.zacc = i16::MIN;
+    let e = m::decode(&h, &MavMessage::SCALED_IMU(wild)).unwrap_err();
+    assert!(e.to_string().contains("zacc"), "{e}");
+    assert!(m::highres_imu(0, [0.0, 200.0, 0.0]).is_err());
+    assert!(m::scaled_imu(0, [f64::NAN, 0.0, 0.0]).is_err());
 }

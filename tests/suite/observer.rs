@@ -167,10 +167,22 @@ fn the_observers_covariance_is_honest() {
     // χ²(40)/10 (Bar-Shalom et al. §5.4.2: one run's errors stay correlated for seconds, so
     // its NEES wanders, and the fraction of its ticks within the χ²(4) interval is a weak
     // test: 89 % for the observer with the default seeds, 88–99 % over these ten).
-    for load_source in [LoadSource::Observer, LoadSource::Mocap] {
+    // The third: the load not tracked, the accelerometer fused (200 Hz, σ = 0.05 m/s², as
+    // the observer is told).
+    for (load_source, imu) in [
+        (LoadSource::Observer, false),
+        (LoadSource::Mocap, false),
+        (LoadSource::Observer, true),
+    ] {
         let mut cfg = Config::default();
         cfg.estimator.load_source = load_source;
         cfg.estimator.model_filter = true;
+        if imu {
+            cfg.sim.imu_rate_hz = 200.0;
+            cfg.sim.imu_sigma = 0.05;
+            cfg.estimator.accel_sigma = 0.05;
+        }
+        let load_source = format!("{load_source}{}", if imu { " + IMU" } else { "" });
         cfg.sim.accel_noise_psd = cfg.estimator.observer_accel_psd;
         cfg.sim.rate_noise_psd = cfg.estimator.observer_rate_psd;
         cfg.sim.load_accel_noise_psd = cfg.estimator.observer_load_accel_psd;
@@ -183,7 +195,7 @@ fn the_observers_covariance_is_honest() {
             let n = r.sensors.unwrap().nees.expect("NEES with the observer");
             assert!(n.ticks > 1000, "{} ticks", n.ticks);
             println!(
-                "{load_source:?} seed {seed}: NEES mean {:.2}, {:.1} % of {} ticks within the 95 % chi2(4) interval [{}, {}]",
+                "{load_source} seed {seed}: NEES mean {:.2}, {:.1} % of {} ticks within the 95 % chi2(4) interval [{}, {}]",
                 n.mean,
                 100.0 * n.in_bounds_95,
                 n.ticks,
@@ -195,7 +207,7 @@ fn the_observers_covariance_is_honest() {
         let runs: Vec<&[(f64, f64)]> = series.iter().map(|s| s.as_slice()).collect();
         let m = slung::metrics::monte_carlo_nees(&runs, 4, NEES_FROM_S).unwrap();
         println!(
-            "{load_source:?}: the {}-run average NEES from {NEES_FROM_S} s: mean {:.2} (4 if consistent); \
+            "{load_source}: the {}-run average NEES from {NEES_FROM_S} s: mean {:.2} (4 if consistent); \
              within its 95 % bounds [{:.2}, {:.2}] at {:.1} % of {} times ({:.1} % below, {:.1} % above)",
             m.runs,
             m.mean,
@@ -209,13 +221,13 @@ fn the_observers_covariance_is_honest() {
         assert!(m.times > 1000, "{} common times", m.times);
         assert!(
             (3.5..=4.5).contains(&m.mean),
-            "{load_source:?}: mean NEES {:.2} outside [3.5, 4.5]",
+            "{load_source}: mean NEES {:.2} outside [3.5, 4.5]",
             m.mean
         );
         // 95 % for a consistent filter; the ten runs' average still wanders over seconds.
         assert!(
             m.within >= 0.90 && m.below <= 0.05 && m.above <= 0.05,
-            "{load_source:?}: {m:?}"
+            "{load_source}: {m:?}"
         );
     }
 }
@@ -732,4 +744,123 @@ fn the_payload_is_projected_as_the_autopilot_projects() {
     );
     assert!(errors[0] < 1e-6);
     assert!((0.025..0.045).contains(&errors[1]), "{}", errors[1]);
+}
+
+/// The autopilot's accelerometer as a measurement of the observer (`[estimator]
+/// accel_sigma`; issue 15): its body x and y specific force is the cable's pull across the
+/// thrust axis. In `slung sim` with a simulated IMU at 200 Hz (σ = 0.05 m/s², biased by
+/// (0.08, −0.05) m/s², which the observer estimates), load not tracked, it makes the load's
+/// estimate better by a fifth or more, on a 1 mm vehicle pose and on an autopilot-grade one.
+#[test]
+fn the_accelerometer_sharpens_the_untracked_loads_estimate() {
+    crate::common::yield_to_real_time();
+    let base = |autopilot_grade: bool| {
+        let mut cfg = Config::default();
+        cfg.estimator.load_source = LoadSource::Observer;
+        if autopilot_grade {
+            cfg.mocap.rate_hz = 30.0;
+            cfg.mocap.position_sigma = 0.02;
+            cfg.mocap.latency = 0.05;
+            cfg.estimator.position_sigma = 0.02;
+        }
+        cfg
+    };
+    for (name, autopilot_grade) in [
+        ("vehicle 200 Hz 1 mm", false),
+        ("vehicle 30 Hz 2 cm 50 ms", true),
+    ] {
+        let without = figures(&run(&base(autopilot_grade)));
+        let mut cfg = base(autopilot_grade);
+        cfg.sim.imu_rate_hz = 200.0;
+        cfg.sim.imu_sigma = 0.05;
+        cfg.sim.imu_bias = [0.08, -0.05, 0.0];
+        cfg.estimator.accel_sigma = 0.1;
+        let r = run(&cfg);
+        let with = figures(&r);
+        print(&format!("{name}, no IMU"), &without);
+        print(&format!("{name}, IMU fused"), &with);
+        let o = r.sensors.unwrap().observer.unwrap();
+        assert!(
+            o.accel_updates > 6000,
+            "{name}: {} accelerometer updates",
+            o.accel_updates
+        );
+        assert_eq!((with.stale, o.divergences), (0, 0), "{name}");
+        assert!(
+            with.load_pos_rms_mm < 0.8 * without.load_pos_rms_mm,
+            "{name}: load position RMS {:.1} mm with the IMU, {:.1} mm without",
+            with.load_pos_rms_mm,
+            without.load_pos_rms_mm
+        );
+        assert!(
+            with.swing_rms_deg < 0.8 * without.swing_rms_deg,
+            "{name}: cable angle RMS {:.2} deg with the IMU, {:.2} deg without",
+            with.swing_rms_deg,
+            without.swing_rms_deg
+        );
+        assert!(with.load_mm <= PAPER_LOAD_MM * if autopilot_grade { 1.5 } else { 1.0 });
+    }
+}
+
+/// What the estimator takes as an accelerometer sample: nothing unless the observer fuses
+/// it; a non-finite or out-of-range specific force is refused as such, a sample not after
+/// the last as out of order.
+#[test]
+fn accelerometer_samples_are_screened() {
+    use nalgebra::Vector3;
+    use slung::estimator::{Estimator, ImuSample, Intake};
+    use slung::model::Params;
+    let s = |t: f64, f: Vector3<f64>| ImuSample {
+        t_stamp: Some(t),
+        t_arrival: t,
+        specific_force: f,
+    };
+    let hover = Vector3::new(0.0, 0.0, -11.0);
+    let mut off = Estimator::new(Default::default(), Params::default()).unwrap();
+    assert_eq!(off.push_imu(&s(1.0, hover)), Intake::Ignored);
+    let mut cfg = slung::estimator::EstimatorConfig {
+        load_source: LoadSource::Observer,
+        accel_sigma: 0.1,
+        ..Default::default()
+    };
+    let mut e = Estimator::new(cfg.clone(), Params::default()).unwrap();
+    assert_eq!(e.push_imu(&s(1.0, hover)), Intake::Accepted);
+    assert_eq!(e.push_imu(&s(1.0, hover)), Intake::Duplicate);
+    assert_eq!(e.push_imu(&s(0.9, hover)), Intake::OutOfOrder);
+    for f in [
+        Vector3::new(f64::NAN, 0.0, -9.8),
+        Vector3::new(0.0, 0.0, -200.0),
+    ] {
+        assert_eq!(e.push_imu(&s(2.0, f)), Intake::RejectedNonFinite);
+    }
+    cfg.accel_sigma = -0.1;
+    let err = Estimator::new(cfg, Params::default()).unwrap_err();
+    assert!(err.to_string().contains("estimator.accel_sigma"), "{err}");
+}
+
+/// Over MAVLink: `slung demo --lockstep`, load not tracked, `accel_sigma` = 0.1: fly asks
+/// the SITL's PX4 for HIGHRES_IMU (SET_MESSAGE_INTERVAL), which it streams at 50 Hz from
+/// the plant's specific force, and the observer fuses it through the whole sequence.
+#[test]
+fn the_demo_flies_the_untracked_load_on_the_autopilots_accelerometer() {
+    crate::common::in_the_background(async {
+        let mut cfg = Config::default();
+        cfg.estimator.load_source = LoadSource::Observer;
+        cfg.estimator.accel_sigma = 0.1;
+        cfg.sitl.mocap.track_load = false;
+        let r = demo_lockstep(&cfg).await;
+        let e = &r.report.estimator;
+        println!(
+            "demo, load not tracked, IMU fused: load {:.2} mm, vehicle {:.2} mm, max swing {:.1} deg; observer {:?}",
+            r.metrics.mean_abs_x_err_load_mm,
+            r.metrics.mean_abs_x_err_vehicle_mm,
+            r.metrics.max_swing_deg,
+            e.observer,
+        );
+        assert_clean_flight(&r);
+        // 35 s of figure-eight alone at 50 Hz; the take-off and landing (load resting)
+        // are not fused.
+        assert!(e.observer.accel_updates > 1750, "{:?}", e.observer);
+        assert!(e.observer.nis_mean_max < cfg.estimator.observer_nis_limit / 3.0);
+    })
 }

@@ -864,3 +864,63 @@ fn offboard_loss_without_rc_descends_in_position_mode_as_px4_does() {
     assert!(st.r.z > -0.01, "on the ground, z = {}", st.r.z);
     assert!(!a.armed(), "disarmed after landing");
 }
+
+/// The accelerometer stream (issue 15's observer): off until asked for, then the
+/// personality's own message at the asked rate, carrying the plant's specific force (FRD
+/// body [m/s²]): PX4's HIGHRES_IMU for 105, ArduPilot's SCALED_IMU (mG) for 26.
+#[test]
+fn the_accelerometer_streams_once_asked_for_in_each_personalitys_message() {
+    let p = Params::default();
+    let st = hover_state();
+    let hover = -p.g * (p.m_f + p.m_l) / p.m_f;
+    assert!((st.specific_force.z - hover).abs() < 1e-12);
+    for (personality, id) in [(Personality::Px4, 105.0), (Personality::Ardupilot, 26.0)] {
+        let mut a = ap(personality);
+        let dt = 1.0 / 400.0;
+        let count = |a: &mut Autopilot, t0: f64| {
+            let mut f = Vec::new();
+            for k in 0..400 {
+                for o in a.tick(t0 + k as f64 * dt, &st).1 {
+                    match o.msg {
+                        MavMessage::HIGHRES_IMU(h) => {
+                            assert_eq!(personality, Personality::Px4);
+                            f.push(f64::from(h.zacc));
+                        }
+                        MavMessage::SCALED_IMU(s) => {
+                            assert_eq!(personality, Personality::Ardupilot);
+                            f.push(f64::from(s.zacc) * 9.80665e-3);
+                        }
+                        _ => {}
+                    }
+                }
+            }
+            f
+        };
+        assert!(
+            count(&mut a, 0.0).is_empty(),
+            "{personality:?}: off until asked"
+        );
+        let out = a.handle(
+            1.0,
+            &GCS,
+            &cmd(
+                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                [id, 20_000.0, 0., 0., 0., 0., 0.],
+            ),
+            &st,
+        );
+        assert_eq!(
+            ack_of(&out, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        let f = count(&mut a, 1.0);
+        assert_eq!(f.len(), 50, "{personality:?}: 50 Hz over 1 s");
+        for z in f {
+            // ArduPilot's mG: within half a milli-g.
+            assert!(
+                (z - hover).abs() < 5e-3,
+                "{personality:?}: z {z} vs {hover}"
+            );
+        }
+    }
+}

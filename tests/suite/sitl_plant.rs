@@ -336,3 +336,33 @@ fn non_finite_commands_are_motors_off_not_nan_states() {
     plant.step(-1.0, &model::hover_input(&p));
     assert!((plant.time() - 0.1).abs() < 1e-12, "bad dt ignored");
 }
+
+/// The plant's accelerometer (what the SITL's HIGHRES_IMU and SCALED_IMU carry): over a
+/// manoeuvre that swings the load, each step's specific force is the model's a_s = (Rᵀ f_H −
+/// f_T z_F)/m_F of eq. (3), averaged over the step, to 1 mm/s²; its body x and y components
+/// (the cable's pull across the thrust axis) swing by more than 0.1 m/s².
+#[test]
+fn the_plants_accelerometer_measures_the_models_specific_force() {
+    let p = Params::default();
+    let x0 = model::hover_state(Vector3::new(0.0, 0.0, -2.0));
+    let mut plant = Plant::new(p, ideal(), PlantState::from_model(&p, &x0));
+    let dt = 1.0 / 400.0;
+    let env = model::Env::none();
+    let (mut max_err, mut max_xy) = (0.0f64, 0.0f64);
+    for k in 0..(5 * 400) {
+        let x = plant.state().to_model().expect("taut");
+        let u = manoeuvre(&p, &x, k as f64 * dt);
+        let a0 = model::dynamics::specific_force(&p, &x, &u, &env);
+        plant.step(dt, &u);
+        let x1 = plant.state().to_model().expect("taut");
+        let a1 = model::dynamics::specific_force(&p, &x1, &u, &env);
+        let mean = (a0 + a1) * 0.5;
+        max_err = max_err.max((plant.state().specific_force - mean).amax());
+        max_xy = max_xy.max(mean.x.abs()).max(mean.y.abs());
+    }
+    assert!(max_err < 1e-3, "largest difference {max_err} m/s²");
+    assert!(
+        max_xy > 0.1,
+        "the pull across the thrust axis reached only {max_xy} m/s²"
+    );
+}

@@ -1,5 +1,6 @@
 //! Encoders for what a (simulated) autopilot sends: HEARTBEAT, COMMAND_ACK, ATTITUDE,
-//! LOCAL_POSITION_NED, SYS_STATUS, PARAM_VALUE, AUTOPILOT_VERSION. Frames and units as in
+//! LOCAL_POSITION_NED, SYS_STATUS, PARAM_VALUE, AUTOPILOT_VERSION, HIGHRES_IMU and
+//! SCALED_IMU. Frames and units as in
 //! [`super`].
 
 use super::*;
@@ -175,4 +176,50 @@ pub fn autopilot_version(flight_sw_version: u32, uid: u64) -> MavMessage {
         os_custom_version: [0; 8],
         uid2: [0; 18],
     })
+}
+
+/// HIGHRES_IMU as PX4 sends it, with the accelerometer only: the specific force, FRD body
+/// [m/s²] (gyro, magnetometer and pressure fields 0 and not flagged as updated).
+pub fn highres_imu(time_usec: u64, specific_force: [f64; 3]) -> Result<MavMessage, EncodeError> {
+    use apm::HighresImuUpdatedFlags as F;
+    let a = tx3(
+        "HIGHRES_IMU",
+        ["xacc", "yacc", "zacc"],
+        specific_force,
+        MAX_ACCEL_M_S2,
+    )?;
+    Ok(MavMessage::HIGHRES_IMU(apm::HIGHRES_IMU_DATA {
+        time_usec,
+        xacc: a[0],
+        yacc: a[1],
+        zacc: a[2],
+        fields_updated: F::HIGHRES_IMU_UPDATED_XACC
+            | F::HIGHRES_IMU_UPDATED_YACC
+            | F::HIGHRES_IMU_UPDATED_ZACC,
+        ..apm::HIGHRES_IMU_DATA::DEFAULT
+    }))
+}
+
+/// SCALED_IMU as ArduPilot sends it, with the accelerometer only: the specific force, FRD
+/// body [m/s²], sent in mG (rounded; the rest 0).
+pub fn scaled_imu(time_boot_ms: u32, specific_force: [f64; 3]) -> Result<MavMessage, EncodeError> {
+    const M: &str = "SCALED_IMU";
+    let mut mg = [0i16; 3];
+    for ((out, v), name) in mg
+        .iter_mut()
+        .zip(specific_force)
+        .zip(["xacc", "yacc", "zacc"])
+    {
+        if !v.is_finite() || v.abs() > MAX_ACCEL_M_S2 {
+            return Err(eerr(M, name, v, "must be finite and within ±16 g [m/s²]"));
+        }
+        *out = (v / MILLI_G_M_S2).round() as i16;
+    }
+    Ok(MavMessage::SCALED_IMU(apm::SCALED_IMU_DATA {
+        time_boot_ms,
+        xacc: mg[0],
+        yacc: mg[1],
+        zacc: mg[2],
+        ..apm::SCALED_IMU_DATA::DEFAULT
+    }))
 }

@@ -1,6 +1,6 @@
 //! Validated decoding of what we receive into plain structs (SI units, documented frames):
 //! HEARTBEAT, COMMAND_ACK, mocap poses, ODOMETRY, VISION_POSITION_ESTIMATE,
-//! LOCAL_POSITION_NED, ATTITUDE, PARAM_VALUE. Frames and units as in [`super`].
+//! LOCAL_POSITION_NED, ATTITUDE, PARAM_VALUE, HIGHRES_IMU and SCALED_IMU. Frames and units as in [`super`].
 
 use super::*;
 
@@ -359,6 +359,20 @@ pub enum Inbound {
     GlobalPosition(GlobalPositionInt),
     /// GPS_GLOBAL_ORIGIN or HOME_POSITION: where the sender's local NED frame is.
     GlobalOrigin(GlobalOrigin),
+    /// HIGHRES_IMU or SCALED_IMU: the autopilot's accelerometer.
+    Imu(ImuReading),
+}
+
+/// The autopilot's accelerometer, from HIGHRES_IMU (PX4; m/s², its boot time in µs) or
+/// SCALED_IMU (ArduPilot; mG, its boot time in ms), validated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuReading {
+    pub sysid: u8,
+    /// The sender's boot time [µs] (SCALED_IMU's ms × 1000).
+    pub time_usec: u64,
+    /// Specific force (acceleration minus gravity), FRD body [m/s²]: (0, 0, −9.81) at rest,
+    /// level.
+    pub specific_force_frd: [f64; 3],
 }
 
 /// GLOBAL_POSITION_INT, validated: a geodetic position and its NED velocity.
@@ -680,6 +694,45 @@ pub fn decode(header: &MavHeader, msg: &MavMessage) -> Result<Option<Inbound>, D
             [d.latitude, d.longitude, d.altitude],
             Some([d.x, d.y, d.z]),
         )?),
+        MavMessage::HIGHRES_IMU(d) => {
+            use mavlink::dialects::ardupilotmega::HighresImuUpdatedFlags as F;
+            let acc = F::HIGHRES_IMU_UPDATED_XACC
+                | F::HIGHRES_IMU_UPDATED_YACC
+                | F::HIGHRES_IMU_UPDATED_ZACC;
+            if !d.fields_updated.contains(acc) {
+                // Not a new accelerometer reading.
+                return Ok(None);
+            }
+            Inbound::Imu(ImuReading {
+                sysid,
+                time_usec: d.time_usec,
+                specific_force_frd: rx3(
+                    "HIGHRES_IMU",
+                    ["xacc", "yacc", "zacc"],
+                    [d.xacc, d.yacc, d.zacc],
+                    MAX_ACCEL_M_S2,
+                )?,
+            })
+        }
+        MavMessage::SCALED_IMU(d) => {
+            // i16 mG is within ±32.8 g: every value is finite, the range is checked.
+            let f = [d.xacc, d.yacc, d.zacc].map(|v| f64::from(v) * MILLI_G_M_S2);
+            for (v, name) in f.iter().zip(["xacc", "yacc", "zacc"]) {
+                if v.abs() > MAX_ACCEL_M_S2 {
+                    return Err(derr(
+                        "SCALED_IMU",
+                        name,
+                        v,
+                        "beyond the ±16 g an IMU measures [m/s²]",
+                    ));
+                }
+            }
+            Inbound::Imu(ImuReading {
+                sysid,
+                time_usec: u64::from(d.time_boot_ms) * 1000,
+                specific_force_frd: f,
+            })
+        }
         _ => return Ok(None),
     }))
 }

@@ -30,6 +30,11 @@ pub const MAX_POSITION_M: f64 = 1.0e5;
 pub const MAX_SPEED_M_S: f64 = 1.0e3;
 /// Body rates above this (rad/s) are absurd (≈ 16 rev/s), and rejected.
 pub const MAX_RATE_RAD_S: f64 = 100.0;
+/// Specific forces above this (m/s², 16 g: a multirotor IMU's range) are absurd, and
+/// rejected.
+pub const MAX_ACCEL_M_S2: f64 = 16.0 * 9.80665;
+/// One milli-g, SCALED_IMU's unit of acceleration [m/s²].
+pub const MILLI_G_M_S2: f64 = 9.80665e-3;
 /// A received quaternion's norm must be within this of 1 (it is then renormalised).
 pub const QUAT_NORM_TOL: f64 = 0.1;
 

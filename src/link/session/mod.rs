@@ -52,6 +52,11 @@ pub const COPTER_MODE_LOITER: u32 = 5;
 /// gives the estimator the body rates; LOCAL_POSITION_NED is the vehicle's position with
 /// `vehicle_source = "autopilot"`.
 pub const TELEMETRY_REQUEST: [(u32, f64); 2] = [(30, 50.0), (32, 30.0)];
+/// The accelerometer message asked of PX4 ([`SessionOptions::imu_hz`]): HIGHRES_IMU.
+pub const IMU_MESSAGE_PX4: u32 = 105;
+/// The accelerometer message asked of ArduPilot: SCALED_IMU (its RAW_IMU, in the
+/// raw-sensor stream, is in the sensor's own units by the message's definition).
+pub const IMU_MESSAGE_ARDUPILOT: u32 = 26;
 /// The window over which the telemetry rates are measured [s]: after discovery (ArduPilot) or
 /// once armed (PX4).
 pub const RATE_WINDOW_S: (f64, f64) = (1.0, 3.0);
@@ -177,6 +182,10 @@ pub struct SessionOptions {
     /// The normalised hover thrust [0, 1] the thrust model and masses imply, cross-checked
     /// against ArduPilot's `MOT_THST_HOVER` at engage (None: not checked).
     pub hover_thrust: Option<f64>,
+    /// Ask the autopilot for its accelerometer at this rate at discovery [Hz]
+    /// (SET_MESSAGE_INTERVAL of HIGHRES_IMU, 105, on PX4; SCALED_IMU, 26, on ArduPilot);
+    /// `None`: not asked (the observer's `accel_sigma` is 0).
+    pub imu_hz: Option<f64>,
 }
 
 /// Where the vehicle is handed to.
@@ -822,6 +831,25 @@ impl Session {
                 self.state = SessionState::Ready;
                 if h.autopilot == AutopilotKind::ArduPilot {
                     self.request_telemetry(t, target);
+                }
+                if let Some(hz) = self.opts.imu_hz.filter(|hz| *hz > 0.0) {
+                    let id = match h.autopilot {
+                        AutopilotKind::Px4 => IMU_MESSAGE_PX4,
+                        _ => IMU_MESSAGE_ARDUPILOT,
+                    };
+                    self.outbox.push(messages::set_message_interval(
+                        target,
+                        id,
+                        (1e6 / hz).round() as i64,
+                    ));
+                    self.info(format!(
+                        "requested the accelerometer ({}) at {hz} Hz (SET_MESSAGE_INTERVAL)",
+                        if id == IMU_MESSAGE_PX4 {
+                            "HIGHRES_IMU"
+                        } else {
+                            "SCALED_IMU"
+                        }
+                    ));
                 }
             }
             Some(target) => {

@@ -92,8 +92,8 @@ pub struct Autopilot {
     armed: bool,
     mode: FlightMode,
     /// Current stream intervals [s] (None = off).
-    intervals: [Option<f64>; 6],
-    next_due: [f64; 6],
+    intervals: [Option<f64>; STREAMS.len()],
+    next_due: [f64; STREAMS.len()],
     /// Time of the latest valid setpoint (ArduPilot: received in GUIDED_NOGPS), and start
     /// of the current continuous stream (PX4's rule before OFFBOARD).
     last_setpoint: Option<(f64, RateSetpoint)>,
@@ -153,8 +153,8 @@ impl Autopilot {
             settings,
             armed: false,
             mode,
-            intervals: [None; 6],
-            next_due: [0.0; 6],
+            intervals: [None; STREAMS.len()],
+            next_due: [0.0; STREAMS.len()],
             last_setpoint: None,
             stream_start: None,
             hold_target: Vector3::zeros(),

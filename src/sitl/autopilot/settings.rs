@@ -33,6 +33,11 @@ pub struct StreamRates {
     /// ATT_POS_MOCAP of vehicle and load, each [Hz] (default: the mocap's own rate).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mocap_hz: Option<f64>,
+    /// The accelerometer [Hz]: HIGHRES_IMU (PX4) or SCALED_IMU (ArduPilot), the plant's
+    /// specific force (default: off until requested; PX4 itself streams HIGHRES_IMU at
+    /// 50 Hz on its onboard link).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub imu_hz: Option<f64>,
 }
 
 /// Stream rates [Hz] with every default filled in for a personality (0 = off).
@@ -44,6 +49,7 @@ pub struct ResolvedRates {
     pub local_position_hz: f64,
     pub odometry_hz: f64,
     pub mocap_hz: f64,
+    pub imu_hz: f64,
 }
 
 impl ResolvedRates {
@@ -57,6 +63,7 @@ impl ResolvedRates {
                 local_position_hz: 30.0,
                 odometry_hz: 30.0,
                 mocap_hz: 200.0,
+                imu_hz: 0.0,
             },
             // ArduPilot's SITL without a request: about 10 Hz of ATTITUDE, no
             // LOCAL_POSITION_NED, no ODOMETRY (/work/shared/ardupilot/README.md).
@@ -67,6 +74,7 @@ impl ResolvedRates {
                 local_position_hz: 0.0,
                 odometry_hz: 0.0,
                 mocap_hz: 200.0,
+                imu_hz: 0.0,
             },
         }
     }
@@ -83,6 +91,7 @@ impl StreamRates {
             local_position_hz: self.local_position_hz.unwrap_or(d.local_position_hz),
             odometry_hz: self.odometry_hz.unwrap_or(d.odometry_hz),
             mocap_hz: self.mocap_hz.unwrap_or(d.mocap_hz),
+            imu_hz: self.imu_hz.unwrap_or(d.imu_hz),
         }
     }
 }
@@ -319,6 +328,7 @@ impl AutopilotSettings {
             ("local_position_hz", r.local_position_hz),
             ("odometry_hz", r.odometry_hz),
             ("mocap_hz", r.mocap_hz),
+            ("imu_hz", r.imu_hz),
         ] {
             if let Some(v) = v {
                 validate::within(&format!("{}.{n}", f("rates")), v, 0.0, 1000.0)?;

@@ -21,15 +21,17 @@ pub(super) enum Stream {
     LocalPosition,
     Odometry,
     Mocap,
+    Imu,
 }
 
-pub(super) const STREAMS: [Stream; 6] = [
+pub(super) const STREAMS: [Stream; 7] = [
     Stream::Heartbeat,
     Stream::SysStatus,
     Stream::Attitude,
     Stream::LocalPosition,
     Stream::Odometry,
     Stream::Mocap,
+    Stream::Imu,
 ];
 
 /// ArduPilot's MAV_DATA_STREAM groups (REQUEST_DATA_STREAM's req_stream_id).
@@ -59,6 +61,8 @@ impl Stream {
             32 => Stream::LocalPosition,
             331 => Stream::Odometry,
             138 => Stream::Mocap,
+            // HIGHRES_IMU or SCALED_IMU: the personality's own accelerometer message.
+            105 | 26 => Stream::Imu,
             _ => return None,
         })
     }
@@ -70,6 +74,7 @@ impl Stream {
             Stream::LocalPosition => r.local_position_hz,
             Stream::Odometry => r.odometry_hz,
             Stream::Mocap => r.mocap_hz,
+            Stream::Imu => r.imu_hz,
         }
     }
     pub(super) fn index(self) -> usize {
@@ -236,6 +241,21 @@ impl Autopilot {
                 estimator_type: MavEstimatorType::MAV_ESTIMATOR_TYPE_MOCAP,
                 quality: 100,
             }))],
+            Stream::Imu => {
+                let f = [
+                    st.specific_force.x,
+                    st.specific_force.y,
+                    st.specific_force.z,
+                ];
+                match self.settings.personality {
+                    Personality::Px4 => m::highres_imu(time_usec(t), f),
+                    Personality::Ardupilot => m::scaled_imu(ms, f),
+                }
+                .ok()
+                .map(|msg| self.out(msg))
+                .into_iter()
+                .collect()
+            }
             Stream::Mocap => {
                 let body = |comp: u8, r: &Vector3<f64>, q: [f64; 4]| {
                     m::att_pos_mocap(time_usec(t), q, [r.x, r.y, r.z])
