@@ -222,11 +222,13 @@ impl Estimator {
     /// time, under the command acting at `t`. Whether it was fused.
     pub(super) fn fuse_accel(&mut self, o: &mut Observer, t: f64, f: &[f64; 2]) -> bool {
         let u = self.command(self.command_index_at(t));
-        let fused = o
-            .update_accel(&self.params, &u, f, self.cfg.accel_sigma)
-            .is_some();
-        self.obs_stats.accel_updates += u64::from(fused);
-        fused
+        let Some(nis) = o.update_accel(&self.params, &u, f, self.cfg.accel_sigma) else {
+            return false;
+        };
+        let s = &mut self.obs_stats;
+        s.accel_updates += 1;
+        s.accel_nis_mean += (nis / 2.0 - s.accel_nis_mean) / s.accel_updates as f64;
+        true
     }
 
     /// Fuse the load sample just accepted at `t` (load measured by mocap).

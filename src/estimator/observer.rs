@@ -253,9 +253,9 @@ impl Observer {
 
     /// Fuse the accelerometer's body x and y specific force `f` (FRD [m/s²]) measured at the
     /// filter's time under the command `u`, each with standard deviation `sigma` [m/s²]:
-    /// h(x) = a_s + b, a_s of [`model::dynamics::specific_force_env`] (the cable's pull
-    /// across the thrust axis, T (Rᵀ Δ)_{x,y}/(l m_F), plus the disturbance's and the
-    /// drag's share) and b the bias. Hovering, a bias and a load off the vertical read
+    /// h(x) = a_s + b, a_s of [`model::dynamics::specific_force_jacobian`] (the cable's
+    /// pull across the thrust axis, T (Rᵀ Δ)_{x,y}/(l m_F), and the drag's share; the
+    /// disturbance d_z, a thrust error, only through the tension) and b the bias. Hovering, a bias and a load off the vertical read
     /// alike; the vehicle's motion under the pull tells them apart over the swing, so the
     /// accelerometer adds the swing's fast part and the pose keeps its mean. The
     /// body z component is left out: it is mostly the thrust, which the model takes from

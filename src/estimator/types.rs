@@ -279,9 +279,11 @@ impl ObserverStats {
     /// One line for the end-of-run summary.
     pub fn summary(&self) -> String {
         format!(
-            "{} vehicle and {} load updates, {} out of sequence, {} starts, {} divergences; mean NIS per dof max {:.2}, innovation bias max {:.1}, |d_z| max {:.2} m/s²",
+            "{} vehicle, {} load and {} accelerometer updates (mean NIS {:.2}), {} out of sequence, {} starts, {} divergences; mean NIS per dof max {:.2}, innovation bias max {:.1}, |d_z| max {:.2} m/s²",
             self.vehicle_updates,
             self.load_updates,
+            self.accel_updates,
+            self.accel_nis_mean,
             self.out_of_sequence,
             self.starts,
             self.divergences,
@@ -356,6 +358,9 @@ pub struct ObserverStats {
     pub load_updates: u64,
     /// Accelerometer samples fused (`accel_sigma` > 0).
     pub accel_updates: u64,
+    /// The accelerometer updates' mean NIS per component [-]: about 1 when `accel_sigma`
+    /// and the model explain what the accelerometer measures, larger when they do not.
+    pub accel_nis_mean: f64,
     /// Accepted samples older than the observer's time, not fused.
     pub out_of_sequence: u64,
     /// Starts of the observer (the first included): after a vehicle track (re)initialises.

@@ -322,8 +322,12 @@ pub fn specific_force(p: &Params, x: &State, u: &Input, env: &Env<f64>) -> Vecto
 }
 
 /// [`specific_force_env`] at (x, u) under an external acceleration `a_ext` of the vehicle
-/// (NED [m/s²]), FRD body [m/s²], with its exact Jacobians (forward-mode): ∂a_s/∂x (3×13)
-/// and ∂a_s/∂a_ext,z (the observer's disturbance d_z).
+/// (NED [m/s²]) that is a *thrust error* (a thrust gain or a mass off the config: the
+/// observer's disturbance d): it acts on the motion, and through it on the tension, as in
+/// [`eval_ext`], but it is no force across the thrust axis, so an accelerometer sees it
+/// along z_F only: a_s = (Rᵀ f_H − f_T z_F)/m_F + (z_Fᵀ Rᵀ a_ext) z_F (the vehicle's
+/// linear drag, a real force, stays whole). FRD body [m/s²], with its exact Jacobians
+/// (forward-mode): ∂a_s/∂x (3×13) and ∂a_s/∂a_ext,z.
 pub fn specific_force_jacobian(
     p: &Params,
     x: &State,
@@ -335,8 +339,14 @@ pub fn specific_force_jacobian(
         *v = Dual::var(x[i], i);
     }
     let ud = [u[0], u[1], u[2], u[3]].map(Dual::c);
-    let env = Env::with_vehicle([Dual::c(a_ext.x), Dual::c(a_ext.y), Dual::var(a_ext.z, NX)]);
-    let a = specific_force_env(p, &xd, &ud, &env);
+    let a_d = [Dual::c(a_ext.x), Dual::c(a_ext.y), Dual::var(a_ext.z, NX)];
+    let env = Env::with_vehicle(a_d);
+    let mut a = specific_force_env(p, &xd, &ud, &env);
+    // Take the thrust error's part across the thrust axis back out.
+    let rot = rotation(xd[idx::PHI], xd[idx::THETA], xd[idx::PSI]);
+    let a_b = mat_t_vec(&rot, &a_d);
+    a[0] = a[0] - a_b[0];
+    a[1] = a[1] - a_b[1];
     let mut h = SMatrix::<f64, 3, NX>::zeros();
     let mut hd = Vector3::zeros();
     for (r, ar) in a.iter().enumerate() {

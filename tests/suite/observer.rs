@@ -182,7 +182,7 @@ fn the_observers_covariance_is_honest() {
             cfg.sim.imu_sigma = 0.05;
             cfg.estimator.accel_sigma = 0.05;
         }
-        let load_source = format!("{load_source}{}", if imu { " + IMU" } else { "" });
+        let load_source = format!("{load_source:?}{}", if imu { " + IMU" } else { "" });
         cfg.sim.accel_noise_psd = cfg.estimator.observer_accel_psd;
         cfg.sim.rate_noise_psd = cfg.estimator.observer_rate_psd;
         cfg.sim.load_accel_noise_psd = cfg.estimator.observer_load_accel_psd;
@@ -862,5 +862,48 @@ fn the_demo_flies_the_untracked_load_on_the_autopilots_accelerometer() {
         // are not fused.
         assert!(e.observer.accel_updates > 1750, "{:?}", e.observer);
         assert!(e.observer.nis_mean_max < cfg.estimator.observer_nis_limit / 3.0);
+    })
+}
+
+/// Over MAVLink, the vehicle as coarse as an autopilot's own estimate (the SITL's mocap of
+/// the vehicle only at 30 Hz, σ = 2 cm, 50 ms late), load not tracked: `slung demo
+/// --lockstep` flies the whole sequence (take-off with the resting load, the figure-eight,
+/// landing) without a failsafe, with the observer alone and with the SITL's accelerometer
+/// fused as well; the load's figure is reported beside the 1 mm pose's.
+#[test]
+fn the_demo_flies_the_untracked_load_on_an_autopilot_grade_pose() {
+    crate::common::in_the_background(async {
+        for imu in [false, true] {
+            let mut cfg = Config::default();
+            cfg.estimator.load_source = LoadSource::Observer;
+            cfg.estimator.position_sigma = 0.02;
+            cfg.sitl.mocap.track_load = false;
+            cfg.sitl.mocap.rate_hz = 30.0;
+            cfg.sitl.mocap.position_sigma = 0.02;
+            cfg.sitl.mocap.latency = 0.05;
+            // The pose's lag, as an autopilot's own would be known (its stamps are on its
+            // clock; the mocap's here, whose smallest latency fly is told).
+            cfg.fly.mocap_latency_s = 0.05;
+            if imu {
+                cfg.estimator.accel_sigma = 0.1;
+            }
+            let r = demo_lockstep(&cfg).await;
+            let e = &r.report.estimator;
+            println!(
+                "demo, vehicle 30 Hz 2 cm 50 ms, load not tracked{}: load {:.2} mm, vehicle {:.2} mm, max swing {:.1} deg; observer {:?}",
+                if imu { ", IMU fused" } else { "" },
+                r.metrics.mean_abs_x_err_load_mm,
+                r.metrics.mean_abs_x_err_vehicle_mm,
+                r.metrics.max_swing_deg,
+                e.observer,
+            );
+            assert_eq!(r.report.failsafe, None, "phases {:?}", r.report.phases);
+            assert!(r.disarmed && r.load_lowered && r.max_load_height_m > 0.3);
+            assert_eq!(e.observer.divergences, 0);
+            assert!(r.metrics.max_swing_deg < 15.0);
+            assert!(r.metrics.mean_abs_x_err_load_mm < 3.0 * PAPER_LOAD_MM);
+            assert!(r.metrics.mean_abs_x_err_vehicle_mm < 2.0 * PAPER_VEHICLE_MM);
+            assert_eq!(e.observer.accel_updates > 1000, imu, "{:?}", e.observer);
+        }
     })
 }

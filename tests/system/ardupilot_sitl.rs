@@ -276,6 +276,19 @@ fn setup() -> Option<(
         ),
     )
     .unwrap();
+    // The same, with ArduCopter's accelerometer fused as well (SCALED_IMU, asked for at
+    // 50 Hz).
+    std::fs::write(
+        dir.path().join("payload_imu.toml"),
+        format!(
+            "[fly]\n{clock}\n{}",
+            common.replace(
+                "[estimator]\n",
+                "[estimator]\nload_source = \"payload\"\naccel_sigma = 0.3\n"
+            )
+        ),
+    )
+    .unwrap();
     // What a new user knows of this vehicle: the masses (a scale), the cable (a tape) and
     // the hover thrust; not the frame's drag, the payload's, or the rate loop: slung's
     // defaults for those (Table 3: no vehicle drag, C_D 1.2 on 0.0142 m²).
@@ -395,6 +408,60 @@ fn slung_flies_on_arducopters_own_payload_telemetry() {
         eprintln!("  {l}");
     }
     figure_eight_report("ArduCopter", &f, &h.truth(), true);
+}
+
+/// The load from ArduCopter's own slung payload's telemetry (SIM_SLUP, 10 Hz), fused with
+/// the observer: the 35 s figure-eight without, then with ArduCopter's accelerometer
+/// (`accel_sigma` = 0.3 m/s²; fly asks for SCALED_IMU), each against the SITL's truth
+/// (reported; the full sequence without a failsafe asserted, and the accelerometer's samples
+/// fused in the second). A fresh SITL (about 2.5 minutes; `--ignored`: `cargo test
+/// --release --test system ardupilot_sitl::the_payload_on -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn the_payload_on_arducopter_with_and_without_its_accelerometer() {
+    let Some((_one, dir, h, port, mocap)) = setup() else {
+        return;
+    };
+    for (k, (name, config)) in [
+        ("payload", "payload.toml"),
+        ("payload_imu", "payload_imu.toml"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        if k > 0 {
+            std::thread::sleep(wall(4.0));
+        }
+        let f = fly(
+            dir.path(),
+            name,
+            config,
+            port,
+            mocap,
+            &["--arm", "--trajectory", "figure8", "--duration", "35"],
+            None,
+        );
+        assert_full_sequence(&f, k + 1);
+        let obs = f
+            .stdout
+            .lines()
+            .find(|l| l.starts_with("observer:"))
+            .unwrap_or_else(|| panic!("no observer line: {}", f.stdout))
+            .to_string();
+        eprintln!("  {name}: {obs}");
+        let accel: u64 = obs
+            .split(" accelerometer updates")
+            .next()
+            .and_then(|s| s.rsplit(' ').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("{obs}"));
+        if k == 0 {
+            assert_eq!(accel, 0, "{obs}");
+        } else {
+            assert!(accel > 1000, "{obs}");
+        }
+        figure_eight_report(&format!("ArduCopter ({name})"), &f, &h.truth(), false);
+    }
 }
 
 /// `vehicle_source = "autopilot"`: a 10 s hover on ArduCopter's EKF3, on a fresh SITL (about
