@@ -12,6 +12,7 @@ use crate::config::Config;
 use crate::fly::run::{FlyOptions, FlyReport, FlySettings};
 use crate::fly::Phase;
 use crate::metrics::{self, Metrics, RunInfo, Tick};
+use crate::model::idx;
 use crate::mpc::{Controller, Reference};
 use crate::sitl::server::{Server, ServerOptions};
 use crate::sitl::Snapshot;
@@ -56,6 +57,49 @@ pub struct DemoResult {
     pub steady_state: Option<metrics::SteadyState>,
     /// Files written.
     pub files: Vec<PathBuf>,
+    /// The tracking phase's figures from the SITL's truth, with `--lockstep` (where fly's
+    /// clock is the plant's); `None` in real time. `metrics` is fly's own view: its
+    /// estimate against the reference.
+    pub truth: Option<TruthFigures>,
+}
+
+/// The tracking phase against the SITL's truth: mean |x − x*| of the vehicle and of the
+/// load (its x against the reference's, as in [`Metrics`]) [mm], over `ticks` of fly's
+/// ticks, each paired with the plant's state at that plant time (within 5 ms).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct TruthFigures {
+    pub mean_abs_x_err_vehicle_mm: f64,
+    pub mean_abs_x_err_load_mm: f64,
+    pub ticks: usize,
+}
+
+/// Plant time [s], vehicle x and load x, NED [m]: the SITL's truth, decimated to
+/// [`TRUTH_STEP_S`].
+type TruthSample = (f64, f64, f64);
+/// The spacing of the kept truth samples [s].
+const TRUTH_STEP_S: f64 = 0.005;
+
+/// [`TruthFigures`] of `track` (fly's ticks, on plant time) against `truth` (in time order).
+fn truth_figures(track: &[Tick], truth: &[TruthSample]) -> Option<TruthFigures> {
+    let (mut ev, mut el, mut n) = (0.0, 0.0, 0usize);
+    for k in track {
+        let i = truth.partition_point(|s| s.0 < k.t);
+        let near = [i.checked_sub(1), Some(i)]
+            .into_iter()
+            .flatten()
+            .filter_map(|j| truth.get(j))
+            .min_by(|a, b| (a.0 - k.t).abs().total_cmp(&(b.0 - k.t).abs()));
+        if let Some(&(_, xv, xl)) = near.filter(|s| (s.0 - k.t).abs() <= TRUTH_STEP_S) {
+            ev += (xv - k.x_ref[idx::X]).abs();
+            el += (xl - k.x_ref[idx::X]).abs();
+            n += 1;
+        }
+    }
+    (n > 0).then(|| TruthFigures {
+        mean_abs_x_err_vehicle_mm: ev / n as f64 * 1e3,
+        mean_abs_x_err_load_mm: el / n as f64 * 1e3,
+        ticks: n,
+    })
 }
 
 /// Why the demo could not run.
@@ -121,13 +165,18 @@ async fn run_boxed(
     // Truth summary, folded as the snapshots arrive (about 1 kHz).
     let truth = tokio::spawn(async move {
         let (mut max_h, mut last) = (0.0f64, None::<Snapshot>);
+        let mut kept: Vec<TruthSample> = Vec::new();
         while let Some(s) = trace_rx.recv().await {
             max_h = max_h.max(-s.state.r_load.z);
+            if kept.last().is_none_or(|k| s.t >= k.0 + TRUTH_STEP_S) {
+                kept.push((s.t, s.state.r.x, s.state.r_load.x));
+            }
             last = Some(s);
         }
-        (max_h, last)
+        (max_h, last, kept)
     });
     let (cname, sname) = (opts.controller.name(), opts.controller.solver_name());
+    let lockstep = opts.lockstep;
     let tname = opts.trajectory.name();
     let settings = FlySettings {
         config: cfg.clone(),
@@ -169,7 +218,7 @@ async fn run_boxed(
     tokio::time::sleep(std::time::Duration::from_millis(200)).await;
     let _ = stop_tx.send(());
     let _ = sitl_task.await;
-    let (max_h, last) = truth.await.unwrap_or((0.0, None));
+    let (max_h, last, kept) = truth.await.unwrap_or((0.0, None, Vec::new()));
     let report = report?;
     if report.tlog_dropped > 0 {
         tracing::warn!(
@@ -201,6 +250,18 @@ async fn run_boxed(
         wall_s: report.ticks.last().map(|k| k.t).unwrap_or(0.0),
     };
     let m = metrics::compute(&track, &cfg.limits, &info);
+    let truth_figures = if lockstep {
+        let on_plant_time: Vec<Tick> = report
+            .ticks
+            .iter()
+            .zip(&report.tick_phases)
+            .filter(|(_, p)| **p == Phase::Track)
+            .map(|(k, _)| *k)
+            .collect();
+        truth_figures(&on_plant_time, &kept)
+    } else {
+        None
+    };
     let steady_state = metrics::steady_state(&track, cfg.model.cable_length, 10.0);
     let mut files = vec![tlog];
     let csv = opts.out_dir.join("trajectory.csv");
@@ -227,5 +288,6 @@ async fn run_boxed(
         disarmed,
         steady_state,
         files,
+        truth: truth_figures,
     })
 }

@@ -359,6 +359,7 @@ pub(super) fn run_demo(a: DemoArgs) -> Result<(), CliError> {
         v["sensors"] = "mocap".into();
         v["steady_state"] = serde_json::to_value(r.steady_state).expect("serialise");
         v["offset_free"] = serde_json::to_value(r.report.disturbance).expect("serialise");
+        v["truth"] = serde_json::to_value(r.truth).expect("serialise");
         if r.report.estimator.observer.starts > 0 {
             v["observer"] =
                 serde_json::to_value(r.report.estimator.observer).expect("observer serialises");
@@ -385,6 +386,16 @@ pub(super) fn run_demo(a: DemoArgs) -> Result<(), CliError> {
             "mean |x_L - x*| load",
             format!("{:.1} mm", m.mean_abs_x_err_load_mm)
         );
+        if let Some(t) = &r.truth {
+            println!(
+                "  {:<34} {:>10}",
+                "the SITL's truth: vehicle / load",
+                format!(
+                    "{:.1} / {:.1} mm",
+                    t.mean_abs_x_err_vehicle_mm, t.mean_abs_x_err_load_mm
+                )
+            );
+        }
         println!("  {:<34} {:>10}", "lag vehicle / load", lag_text(m));
         println!(
             "  {:<34} {:>10}",

@@ -357,8 +357,11 @@ async fn fly_answers_the_sitls_px4_timesync_at_once_on_a_steady_clock() {
     );
     let offset = ts.offset_s.expect("kept answers");
     assert!(offset.is_finite() && offset >= 0.0, "offset {offset} s");
+    // Half of PX4's 10 ms round-trip cut: a kept answer's offset may sit that far off for
+    // a one-sided delay (2.5 ms at most alone here; once, with the whole suite beside it,
+    // over 2 ms), while a clock that is not steady jumps by tens of milliseconds.
     assert!(
-        ts.max_offset_jump_s < 0.002,
+        ts.max_offset_jump_s < 0.005,
         "a kept answer {} s from the offset: fly's clock is not steady",
         ts.max_offset_jump_s
     );

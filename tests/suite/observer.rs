@@ -404,10 +404,13 @@ fn the_demo_flies_the_untracked_load_over_mavlink() {
         cfg.sitl.mocap.track_load = false;
         let r = demo_lockstep(&cfg).await;
         let e = &r.report.estimator;
+        let truth = r.truth.expect("a lockstep demo has the truth's figures");
         println!(
-        "demo, load not tracked: load {:.2} mm, vehicle {:.2} mm, max swing {:.1} deg, load lifted to {:.2} m; observer {:?}; load samples seen {}",
+        "demo, load not tracked: load {:.2} mm, vehicle {:.2} mm (the truth: {:.2} / {:.2} mm), max swing {:.1} deg, load lifted to {:.2} m; observer {:?}; load samples seen {}",
         r.metrics.mean_abs_x_err_load_mm,
         r.metrics.mean_abs_x_err_vehicle_mm,
+        truth.mean_abs_x_err_load_mm,
+        truth.mean_abs_x_err_vehicle_mm,
         r.metrics.max_swing_deg,
         r.max_load_height_m,
         e.observer,
@@ -678,10 +681,13 @@ fn the_demo_flies_on_the_payloads_own_telemetry() {
         cfg.sitl.payload.enabled = true;
         let r = demo_lockstep(&cfg).await;
         let e = &r.report.estimator;
+        let truth = r.truth.expect("a lockstep demo has the truth's figures");
         println!(
-        "demo on the payload's telemetry: load {:.2} mm, vehicle {:.2} mm, max swing {:.1} deg; load samples {}; observer {:?}; refused before the origin {}",
+        "demo on the payload's telemetry: load {:.2} mm, vehicle {:.2} mm (the truth: {:.2} / {:.2} mm), max swing {:.1} deg; load samples {}; observer {:?}; refused before the origin {}",
         r.metrics.mean_abs_x_err_load_mm,
         r.metrics.mean_abs_x_err_vehicle_mm,
+        truth.mean_abs_x_err_load_mm,
+        truth.mean_abs_x_err_vehicle_mm,
         r.metrics.max_swing_deg,
         e.load.summary(),
         e.observer,
@@ -850,10 +856,13 @@ fn the_demo_flies_the_untracked_load_on_the_autopilots_accelerometer() {
         cfg.sitl.mocap.track_load = false;
         let r = demo_lockstep(&cfg).await;
         let e = &r.report.estimator;
+        let truth = r.truth.expect("a lockstep demo has the truth's figures");
         println!(
-            "demo, load not tracked, IMU fused: load {:.2} mm, vehicle {:.2} mm, max swing {:.1} deg; observer {:?}",
+            "demo, load not tracked, IMU fused: load {:.2} mm, vehicle {:.2} mm (the truth: {:.2} / {:.2} mm), max swing {:.1} deg; observer {:?}",
             r.metrics.mean_abs_x_err_load_mm,
             r.metrics.mean_abs_x_err_vehicle_mm,
+            truth.mean_abs_x_err_load_mm,
+            truth.mean_abs_x_err_vehicle_mm,
             r.metrics.max_swing_deg,
             e.observer,
         );
@@ -889,11 +898,15 @@ fn the_demo_flies_the_untracked_load_on_an_autopilot_grade_pose() {
             }
             let r = demo_lockstep(&cfg).await;
             let e = &r.report.estimator;
+            let truth = r.truth.expect("a lockstep demo has the truth's figures");
             println!(
-                "demo, vehicle 30 Hz 2 cm 50 ms, load not tracked{}: load {:.2} mm, vehicle {:.2} mm, max swing {:.1} deg; observer {:?}",
+                "demo, vehicle 30 Hz 2 cm 50 ms, load not tracked{}: fly's estimate: load {:.2} mm, vehicle {:.2} mm; the truth: load {:.2} mm, vehicle {:.2} mm ({} ticks); max swing {:.1} deg; observer {:?}",
                 if imu { ", IMU fused" } else { "" },
                 r.metrics.mean_abs_x_err_load_mm,
                 r.metrics.mean_abs_x_err_vehicle_mm,
+                truth.mean_abs_x_err_load_mm,
+                truth.mean_abs_x_err_vehicle_mm,
+                truth.ticks,
                 r.metrics.max_swing_deg,
                 e.observer,
             );
