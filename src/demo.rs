@@ -63,13 +63,16 @@ pub struct DemoResult {
     pub truth: Option<TruthFigures>,
 }
 
-/// The tracking phase against the SITL's truth: mean |x − x*| of the vehicle and of the
-/// load (its x against the reference's, as in [`Metrics`]) [mm], over `ticks` of fly's
-/// ticks, each paired with the plant's state at that plant time (within 5 ms).
+/// The tracking phase against the SITL's truth, over `ticks` of fly's ticks, each paired
+/// with the plant's state at that plant time (within 5 ms): mean |x − x*| of the vehicle
+/// and of the load (its x against the reference's, as in [`Metrics`]) [mm], and the RMS of
+/// fly's estimate's x minus the truth's, for each body [mm] (NED).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct TruthFigures {
     pub mean_abs_x_err_vehicle_mm: f64,
     pub mean_abs_x_err_load_mm: f64,
+    pub estimate_x_rms_vehicle_mm: f64,
+    pub estimate_x_rms_load_mm: f64,
     pub ticks: usize,
 }
 
@@ -82,6 +85,7 @@ const TRUTH_STEP_S: f64 = 0.005;
 /// [`TruthFigures`] of `track` (fly's ticks, on plant time) against `truth` (in time order).
 fn truth_figures(track: &[Tick], truth: &[TruthSample]) -> Option<TruthFigures> {
     let (mut ev, mut el, mut n) = (0.0, 0.0, 0usize);
+    let (mut sv, mut sl) = (0.0, 0.0);
     for k in track {
         let i = truth.partition_point(|s| s.0 < k.t);
         let near = [i.checked_sub(1), Some(i)]
@@ -92,12 +96,16 @@ fn truth_figures(track: &[Tick], truth: &[TruthSample]) -> Option<TruthFigures> 
         if let Some(&(_, xv, xl)) = near.filter(|s| (s.0 - k.t).abs() <= TRUTH_STEP_S) {
             ev += (xv - k.x_ref[idx::X]).abs();
             el += (xl - k.x_ref[idx::X]).abs();
+            sv += (k.x[idx::X] - xv).powi(2);
+            sl += (k.x[idx::XL] - xl).powi(2);
             n += 1;
         }
     }
     (n > 0).then(|| TruthFigures {
         mean_abs_x_err_vehicle_mm: ev / n as f64 * 1e3,
         mean_abs_x_err_load_mm: el / n as f64 * 1e3,
+        estimate_x_rms_vehicle_mm: (sv / n as f64).sqrt() * 1e3,
+        estimate_x_rms_load_mm: (sl / n as f64).sqrt() * 1e3,
         ticks: n,
     })
 }

@@ -395,6 +395,14 @@ pub(super) fn run_demo(a: DemoArgs) -> Result<(), CliError> {
                     t.mean_abs_x_err_vehicle_mm, t.mean_abs_x_err_load_mm
                 )
             );
+            println!(
+                "  {:<34} {:>10}",
+                "estimate x RMS error vehicle / load",
+                format!(
+                    "{:.1} / {:.1} mm",
+                    t.estimate_x_rms_vehicle_mm, t.estimate_x_rms_load_mm
+                )
+            );
         }
         println!("  {:<34} {:>10}", "lag vehicle / load", lag_text(m));
         println!(

@@ -406,11 +406,13 @@ fn the_demo_flies_the_untracked_load_over_mavlink() {
         let e = &r.report.estimator;
         let truth = r.truth.expect("a lockstep demo has the truth's figures");
         println!(
-        "demo, load not tracked: load {:.2} mm, vehicle {:.2} mm (the truth: {:.2} / {:.2} mm), max swing {:.1} deg, load lifted to {:.2} m; observer {:?}; load samples seen {}",
+        "demo, load not tracked: load {:.2} mm, vehicle {:.2} mm (the truth: {:.2} / {:.2} mm; the estimate's x RMS error {:.2} / {:.2} mm), max swing {:.1} deg, load lifted to {:.2} m; observer {:?}; load samples seen {}",
         r.metrics.mean_abs_x_err_load_mm,
         r.metrics.mean_abs_x_err_vehicle_mm,
         truth.mean_abs_x_err_load_mm,
         truth.mean_abs_x_err_vehicle_mm,
+        truth.estimate_x_rms_load_mm,
+        truth.estimate_x_rms_vehicle_mm,
         r.metrics.max_swing_deg,
         r.max_load_height_m,
         e.observer,
@@ -858,11 +860,13 @@ fn the_demo_flies_the_untracked_load_on_the_autopilots_accelerometer() {
         let e = &r.report.estimator;
         let truth = r.truth.expect("a lockstep demo has the truth's figures");
         println!(
-            "demo, load not tracked, IMU fused: load {:.2} mm, vehicle {:.2} mm (the truth: {:.2} / {:.2} mm), max swing {:.1} deg; observer {:?}",
+            "demo, load not tracked, IMU fused: load {:.2} mm, vehicle {:.2} mm (the truth: {:.2} / {:.2} mm; the estimate's x RMS error {:.2} / {:.2} mm), max swing {:.1} deg; observer {:?}",
             r.metrics.mean_abs_x_err_load_mm,
             r.metrics.mean_abs_x_err_vehicle_mm,
             truth.mean_abs_x_err_load_mm,
             truth.mean_abs_x_err_vehicle_mm,
+            truth.estimate_x_rms_load_mm,
+            truth.estimate_x_rms_vehicle_mm,
             r.metrics.max_swing_deg,
             e.observer,
         );
@@ -878,10 +882,12 @@ fn the_demo_flies_the_untracked_load_on_the_autopilots_accelerometer() {
 /// the vehicle only at 30 Hz, σ = 2 cm, 50 ms late), load not tracked: `slung demo
 /// --lockstep` flies the whole sequence (take-off with the resting load, the figure-eight,
 /// landing) without a failsafe, with the observer alone and with the SITL's accelerometer
-/// fused as well; the load's figure is reported beside the 1 mm pose's.
+/// fused as well, which makes the load's estimate better against the SITL's truth by a
+/// fifth or more (measured: 18.4 → 10.2 mm RMS in x).
 #[test]
 fn the_demo_flies_the_untracked_load_on_an_autopilot_grade_pose() {
     crate::common::in_the_background(async {
+        let mut estimate_rms = Vec::new();
         for imu in [false, true] {
             let mut cfg = Config::default();
             cfg.estimator.load_source = LoadSource::Observer;
@@ -900,13 +906,15 @@ fn the_demo_flies_the_untracked_load_on_an_autopilot_grade_pose() {
             let e = &r.report.estimator;
             let truth = r.truth.expect("a lockstep demo has the truth's figures");
             println!(
-                "demo, vehicle 30 Hz 2 cm 50 ms, load not tracked{}: fly's estimate: load {:.2} mm, vehicle {:.2} mm; the truth: load {:.2} mm, vehicle {:.2} mm ({} ticks); max swing {:.1} deg; observer {:?}",
+                "demo, vehicle 30 Hz 2 cm 50 ms, load not tracked{}: fly's estimate: load {:.2} mm, vehicle {:.2} mm; the truth: load {:.2} mm, vehicle {:.2} mm ({} ticks); the estimate's x RMS error: load {:.2} mm, vehicle {:.2} mm; max swing {:.1} deg; observer {:?}",
                 if imu { ", IMU fused" } else { "" },
                 r.metrics.mean_abs_x_err_load_mm,
                 r.metrics.mean_abs_x_err_vehicle_mm,
                 truth.mean_abs_x_err_load_mm,
                 truth.mean_abs_x_err_vehicle_mm,
                 truth.ticks,
+                truth.estimate_x_rms_load_mm,
+                truth.estimate_x_rms_vehicle_mm,
                 r.metrics.max_swing_deg,
                 e.observer,
             );
@@ -917,6 +925,15 @@ fn the_demo_flies_the_untracked_load_on_an_autopilot_grade_pose() {
             assert!(r.metrics.mean_abs_x_err_load_mm < 3.0 * PAPER_LOAD_MM);
             assert!(r.metrics.mean_abs_x_err_vehicle_mm < 2.0 * PAPER_VEHICLE_MM);
             assert_eq!(e.observer.accel_updates > 1000, imu, "{:?}", e.observer);
+            estimate_rms.push(truth.estimate_x_rms_load_mm);
         }
+        // The accelerometer sharpens the load's estimate against the truth (the closed
+        // loop, the controller's, gains nothing from it: see the README).
+        assert!(
+            estimate_rms[1] < 0.8 * estimate_rms[0],
+            "the load's estimate x RMS error: {:.2} mm with the IMU, {:.2} mm without",
+            estimate_rms[1],
+            estimate_rms[0]
+        );
     })
 }
