@@ -82,18 +82,20 @@ type TruthSample = (f64, f64, f64);
 /// The spacing of the kept truth samples [s].
 const TRUTH_STEP_S: f64 = 0.005;
 
-/// [`TruthFigures`] of `track` (fly's ticks, on plant time) against `truth` (in time order).
-fn truth_figures(track: &[Tick], truth: &[TruthSample]) -> Option<TruthFigures> {
+/// [`TruthFigures`] of `track` (fly's ticks, re-based: plant time `t0` + their `t`) against
+/// `truth` (in time order).
+fn truth_figures(track: &[Tick], t0: f64, truth: &[TruthSample]) -> Option<TruthFigures> {
     let (mut ev, mut el, mut n) = (0.0, 0.0, 0usize);
     let (mut sv, mut sl) = (0.0, 0.0);
     for k in track {
-        let i = truth.partition_point(|s| s.0 < k.t);
+        let t = t0 + k.t;
+        let i = truth.partition_point(|s| s.0 < t);
         let near = [i.checked_sub(1), Some(i)]
             .into_iter()
             .flatten()
             .filter_map(|j| truth.get(j))
-            .min_by(|a, b| (a.0 - k.t).abs().total_cmp(&(b.0 - k.t).abs()));
-        if let Some(&(_, xv, xl)) = near.filter(|s| (s.0 - k.t).abs() <= TRUTH_STEP_S) {
+            .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()));
+        if let Some(&(_, xv, xl)) = near.filter(|s| (s.0 - t).abs() <= TRUTH_STEP_S) {
             ev += (xv - k.x_ref[idx::X]).abs();
             el += (xl - k.x_ref[idx::X]).abs();
             sv += (k.x[idx::X] - xv).powi(2);
@@ -171,12 +173,14 @@ async fn run_boxed(
         let _ = stop_rx.await;
     }));
     // Truth summary, folded as the snapshots arrive (about 1 kHz).
+    let lockstep = opts.lockstep;
     let truth = tokio::spawn(async move {
         let (mut max_h, mut last) = (0.0f64, None::<Snapshot>);
         let mut kept: Vec<TruthSample> = Vec::new();
         while let Some(s) = trace_rx.recv().await {
             max_h = max_h.max(-s.state.r_load.z);
-            if kept.last().is_none_or(|k| s.t >= k.0 + TRUTH_STEP_S) {
+            // Kept only where fly's clock is the plant's (decimated: bounded by the flight).
+            if lockstep && kept.last().is_none_or(|k| s.t >= k.0 + TRUTH_STEP_S) {
                 kept.push((s.t, s.state.r.x, s.state.r_load.x));
             }
             last = Some(s);
@@ -184,7 +188,6 @@ async fn run_boxed(
         (max_h, last, kept)
     });
     let (cname, sname) = (opts.controller.name(), opts.controller.solver_name());
-    let lockstep = opts.lockstep;
     let tname = opts.trajectory.name();
     let settings = FlySettings {
         config: cfg.clone(),
@@ -258,18 +261,8 @@ async fn run_boxed(
         wall_s: report.ticks.last().map(|k| k.t).unwrap_or(0.0),
     };
     let m = metrics::compute(&track, &cfg.limits, &info);
-    let truth_figures = if lockstep {
-        let on_plant_time: Vec<Tick> = report
-            .ticks
-            .iter()
-            .zip(&report.tick_phases)
-            .filter(|(_, p)| **p == Phase::Track)
-            .map(|(k, _)| *k)
-            .collect();
-        truth_figures(&on_plant_time, &kept)
-    } else {
-        None
-    };
+    // `kept` is empty outside lockstep: no figures there.
+    let truth_figures = truth_figures(&track, t0, &kept);
     let steady_state = metrics::steady_state(&track, cfg.model.cable_length, 10.0);
     let mut files = vec![tlog];
     let csv = opts.out_dir.join("trajectory.csv");

@@ -37,10 +37,6 @@ use super::rejects::{Reject, Rejections};
 use super::sequencer::{Request, SessionView};
 use super::timebase::TimeBase;
 use crate::estimator::{Estimator, Intake};
-
-/// The rate at which fly asks the autopilot for its accelerometer when the observer fuses
-/// it (`[estimator] accel_sigma` > 0) [Hz]: PX4's own HIGHRES_IMU rate on its onboard link.
-pub const IMU_REQUEST_HZ: f64 = 50.0;
 use crate::link::conn::{Link, LinkError, LinkOptions, LinkStats, PinPolicy, Received};
 use crate::link::messages::{self, Inbound, PoseOut};
 use crate::link::reject::RejectLog;
@@ -56,6 +52,10 @@ use std::pin::Pin;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::mpsc;
+
+/// The rate at which fly asks the autopilot for its accelerometer when the observer fuses
+/// it (`[estimator] accel_sigma` > 0) [Hz]: PX4's own HIGHRES_IMU rate on its onboard link.
+pub const IMU_REQUEST_HZ: f64 = 50.0;
 
 /// Messages held for the next lockstep marker, at most (beyond it they are taken at once).
 const MAX_PENDING: usize = 65_536;

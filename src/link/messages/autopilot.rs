@@ -210,9 +210,8 @@ pub fn scaled_imu(time_boot_ms: u32, specific_force: [f64; 3]) -> Result<MavMess
         .zip(specific_force)
         .zip(["xacc", "yacc", "zacc"])
     {
-        if !v.is_finite() || v.abs() > MAX_ACCEL_M_S2 {
-            return Err(eerr(M, name, v, "must be finite and within ±16 g [m/s²]"));
-        }
+        // The shared check (finite, within ±16 g); the value is scaled from the f64.
+        tx(M, name, v, MAX_ACCEL_M_S2)?;
         *out = (v / MILLI_G_M_S2).round() as i16;
     }
     Ok(MavMessage::SCALED_IMU(apm::SCALED_IMU_DATA {

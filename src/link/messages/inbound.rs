@@ -715,17 +715,11 @@ pub fn decode(header: &MavHeader, msg: &MavMessage) -> Result<Option<Inbound>, D
             })
         }
         MavMessage::SCALED_IMU(d) => {
-            // i16 mG is within ±32.8 g: every value is finite, the range is checked.
+            // i16 mG is within ±32.8 g: the shared check takes the range (the value is kept
+            // in f64).
             let f = [d.xacc, d.yacc, d.zacc].map(|v| f64::from(v) * MILLI_G_M_S2);
             for (v, name) in f.iter().zip(["xacc", "yacc", "zacc"]) {
-                if v.abs() > MAX_ACCEL_M_S2 {
-                    return Err(derr(
-                        "SCALED_IMU",
-                        name,
-                        v,
-                        "beyond the ±16 g an IMU measures [m/s²]",
-                    ));
-                }
+                rx("SCALED_IMU", name, *v as f32, MAX_ACCEL_M_S2)?;
             }
             Inbound::Imu(ImuReading {
                 sysid,

@@ -833,9 +833,9 @@ impl Session {
                     self.request_telemetry(t, target);
                 }
                 if let Some(hz) = self.opts.imu_hz.filter(|hz| *hz > 0.0) {
-                    let id = match h.autopilot {
-                        AutopilotKind::Px4 => IMU_MESSAGE_PX4,
-                        _ => IMU_MESSAGE_ARDUPILOT,
+                    let (id, name) = match h.autopilot {
+                        AutopilotKind::Px4 => (IMU_MESSAGE_PX4, "HIGHRES_IMU"),
+                        _ => (IMU_MESSAGE_ARDUPILOT, "SCALED_IMU"),
                     };
                     self.outbox.push(messages::set_message_interval(
                         target,
@@ -843,12 +843,7 @@ impl Session {
                         (1e6 / hz).round() as i64,
                     ));
                     self.info(format!(
-                        "requested the accelerometer ({}) at {hz} Hz (SET_MESSAGE_INTERVAL)",
-                        if id == IMU_MESSAGE_PX4 {
-                            "HIGHRES_IMU"
-                        } else {
-                            "SCALED_IMU"
-                        }
+                        "requested the accelerometer ({name}) at {hz} Hz (SET_MESSAGE_INTERVAL)"
                     ));
                 }
             }
