@@ -130,6 +130,8 @@ pub struct FlyConfig {
     /// autopilot's LOCAL_POSITION_NED + ATTITUDE, or its ODOMETRY). The load comes from
     /// `[estimator] load_source` [-].
     pub vehicle_source: VehicleSource,
+    /// With `vehicle_source = "autopilot"` on PX4: the rate fly asks PX4 to send its pose estimate (ODOMETRY, SET_MESSAGE_INTERVAL at discovery) at; PX4 sends 30 Hz unless asked; 0: not asked. ArduPilot's LOCAL_POSITION_NED is asked at 30 Hz either way [Hz].
+    pub autopilot_pose_hz: f64,
     /// fly's clock: `wall` (default; a real vehicle) or `vehicle` (the autopilot's ATTITUDE
     /// `time_boot_ms`, for a sped-up SITL: ticks at 80 Hz of vehicle time). `--lockstep`
     /// overrides both [-].
@@ -197,6 +199,7 @@ impl Default for FlyConfig {
             load_component_id: 2,
             payload_system_id: 2,
             vehicle_source: VehicleSource::Mocap,
+            autopilot_pose_hz: 100.0,
             clock: ClockKind::Wall,
             tick_on: TickOn::Clock,
             solve_ahead: false,
@@ -265,6 +268,7 @@ impl FlyConfig {
         )?;
         validate::within(&f("mocap_max_age_s"), self.mocap_max_age_s, 0.01, 5.0)?;
         validate::within(&f("mocap_latency_s"), self.mocap_latency_s, 0.0, 0.5)?;
+        validate::within(&f("autopilot_pose_hz"), self.autopilot_pose_hz, 0.0, 500.0)?;
         if self.max_consecutive_fallbacks == 0 {
             return Err(ConfigError::new(
                 f("max_consecutive_fallbacks"),

@@ -757,12 +757,18 @@ async fn on_the_autopilots_pose_the_vehicles_mocap_is_still_forwarded() {
         forwarded <= mocap_vehicle && forwarded + 20 >= mocap_vehicle,
         "{forwarded} of {mocap_vehicle}"
     );
-    // Estimated from: the autopilot's pose (30 Hz ODOMETRY), not the 200 Hz mocap.
+    // Estimated from: the autopilot's pose (ODOMETRY, asked at 100 Hz: `[fly]
+    // autopilot_pose_hz`), not the 200 Hz mocap, which carries no velocity.
     let accepted = r.estimator.vehicle.accepted as usize;
-    assert!(accepted * 3 < mocap_vehicle, "{accepted} accepted");
+    assert!(accepted * 3 < mocap_vehicle * 2, "{accepted} accepted");
     assert!(
-        accepted <= own,
+        accepted <= own && own * 3 > mocap_vehicle,
         "{accepted} accepted of {own} autopilot poses"
+    );
+    assert!(
+        r.estimator.vehicle.velocities as usize * 10 >= accepted * 9,
+        "{accepted} accepted, {} with the autopilot's velocity",
+        r.estimator.vehicle.velocities
     );
 }
 

@@ -372,6 +372,7 @@ fn ardupilot_to_param(guid_options: f32) -> (Session, Vec<MavMessage>) {
         arm: true,
         hover_thrust: Some(HOVER),
         imu_hz: None,
+        pose_hz: None,
     };
     let mut s = Session::new(SessionConfig::default(), opts, 0.0);
     s.handle_from(
@@ -1315,5 +1316,45 @@ fn px4_offboard_loss_parameters_are_read_beside_the_engagement_and_judged() {
         ) && warnings[0].contains("Set COM_OBL_RC_ACT to 5 (Hold)"),
         "{}",
         warnings[0]
+    );
+}
+
+/// The SET_MESSAGE_INTERVAL requests a session sends at discovery: (message id, interval
+/// [µs]) of each.
+fn interval_requests(kind: AutopilotKind, opts: SessionOptions) -> Vec<(f32, f32)> {
+    let mut s = Session::new(SessionConfig::default(), opts, 0.0);
+    s.handle_from(0.0, AP.system, &heartbeat(kind, 0, false));
+    s.poll(0.0)
+        .iter()
+        .filter_map(|m| match m {
+            MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                assert_eq!((c.target_system, c.target_component), (1, 1));
+                Some((c.param1, c.param2))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+/// With `vehicle_source = "autopilot"`, fly asks PX4 for its ODOMETRY (331) at 100 Hz: PX4
+/// sends 30 Hz on its onboard link unless asked, and on PX4 SIH the hover on EKF2's pose
+/// was 14.0–14.3 mm at 30 Hz against 9.3–16.9 mm (median 11.1) at 100 Hz. Not asked
+/// otherwise, and ArduPilot
+/// keeps its LOCAL_POSITION_NED at the telemetry request's 30 Hz.
+#[test]
+fn px4_is_asked_for_its_pose_at_the_rate_fly_flies_on_it() {
+    let pose = SessionOptions {
+        pose_hz: Some(slung::fly::config::FlyConfig::default().autopilot_pose_hz),
+        ..Default::default()
+    };
+    assert_eq!(
+        interval_requests(AutopilotKind::Px4, pose),
+        vec![(331.0, 10_000.0)]
+    );
+    assert!(interval_requests(AutopilotKind::Px4, SessionOptions::default()).is_empty());
+    let ardupilot = interval_requests(AutopilotKind::ArduPilot, pose);
+    assert!(
+        !ardupilot.iter().any(|r| r.0 == 331.0) && ardupilot.contains(&(32.0, 33_333.0)),
+        "{ardupilot:?}"
     );
 }

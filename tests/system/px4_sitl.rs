@@ -357,7 +357,11 @@ fn slung_flies_the_real_px4_firmware() {
 /// velocity fused: 16.8–26.2 mm in six runs, EKF2 35.5–41.8 mm from the truth; the 10 mm
 /// is EKF2's to reach, not fly's. Three more runs ended in the load gate's failsafe (hold,
 /// land), all while fly still answered PX4's TIMESYNC on a clock that changed its rate
-/// (none in the two since it answers only on a steady one).
+/// (none in the two since it answers only on a steady one). Then EKF2 told SIH's IMU noise
+/// (`EKF2_ACC_NOISE`, `EKF2_GYR_NOISE`, below) with its output predictor's time constants
+/// at 0.1 s, and PX4's ODOMETRY asked at 100 Hz (`[fly] autopilot_pose_hz`; PX4 sends 30
+/// Hz): 9.3–16.9 mm over seven runs (median 11.1 mm, two within the bound), EKF2 17.0–19.3
+/// mm from the truth (README, PX4 section).
 #[test]
 #[ignore]
 fn slung_hovers_on_px4s_own_estimate_of_the_forwarded_mocap() {
@@ -365,7 +369,19 @@ fn slung_hovers_on_px4s_own_estimate_of_the_forwarded_mocap() {
     const INSTANCE: u16 = 5;
     let Some((dir, h, mocap)) = setup(
         INSTANCE,
-        &["EKF2_GPS_CTRL=0", "EKF2_HGT_REF=3", "EKF2_EVP_NOISE=0.01"],
+        &[
+            "EKF2_GPS_CTRL=0",
+            "EKF2_HGT_REF=3",
+            "EKF2_EVP_NOISE=0.01",
+            // SIH's own IMU noise (sih.cpp: 0.5 / 1.7 / 1.4 m/s² and 0.14 / 0.07 / 0.03
+            // rad/s per sample, body x / y / z), which EKF2's defaults (0.35, 0.015)
+            // understate; and the output predictor's time constants at their lower end, so
+            // that its IMU-propagated position leans on the fused vision sooner.
+            "EKF2_ACC_NOISE=1.0",
+            "EKF2_GYR_NOISE=0.05",
+            "EKF2_TAU_POS=0.1",
+            "EKF2_TAU_VEL=0.1",
+        ],
     ) else {
         return;
     };
@@ -437,21 +453,38 @@ fn slung_hovers_on_px4s_own_estimate_of_the_forwarded_mocap() {
         ekf_mean * 1e3,
         ekf_err.len()
     );
-    // Flown on PX4's pose (LOCAL_POSITION_NED at about 30 Hz of PX4's time), not on the
-    // 100 Hz mocap: fly's count of vehicle samples accepted against the span it flew.
-    let accepted: f64 = f
+    // Flown on PX4's pose, ODOMETRY at the 100 Hz fly asks for (PX4 sends 30 Hz unless
+    // asked), not on the mocap: the mocap carries no velocity, PX4's ODOMETRY does. fly's
+    // counts: "vehicle samples: N accepted (M with the sender's velocity), …".
+    let line = f
         .stdout
         .lines()
         .find_map(|l| l.strip_prefix("vehicle samples: "))
-        .and_then(|l| l.split(' ').next())
-        .and_then(|n| n.parse().ok())
         .unwrap_or_else(|| panic!("no vehicle sample count: {}", f.stdout));
+    let number = |from: &str| -> f64 {
+        from.split(' ')
+            .next()
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("no count in {line:?}"))
+    };
+    let accepted = number(line);
+    let with_velocity = number(line.split("accepted (").nth(1).unwrap_or(""));
     let span = f.ticks.last().map_or(0.0, |t| t.0) - f.ticks.first().map_or(0.0, |t| t.0);
     eprintln!(
-        "{accepted} vehicle samples accepted over {span:.1} s ({:.1} Hz)",
+        "{accepted} vehicle samples accepted over {span:.1} s ({:.1} Hz), {with_velocity} \
+         with PX4's velocity",
         accepted / span
     );
-    assert!(accepted / span < 60.0, "{accepted} over {span} s");
+    assert!(
+        f.stderr
+            .contains("requested PX4's pose (ODOMETRY) at 100 Hz"),
+        "{}",
+        f.stderr
+    );
+    assert!(
+        (70.0..130.0).contains(&(accepted / span)) && with_velocity > 0.5 * accepted,
+        "{line} over {span} s"
+    );
     // fly answered PX4's TIMESYNC requests (once its clock followed PX4's).
     assert!(
         f.stdout.contains("timesync: ")

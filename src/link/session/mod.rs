@@ -54,6 +54,9 @@ pub const COPTER_MODE_LOITER: u32 = 5;
 pub const TELEMETRY_REQUEST: [(u32, f64); 2] = [(30, 50.0), (32, 30.0)];
 /// The accelerometer message asked of PX4 ([`SessionOptions::imu_hz`]): HIGHRES_IMU.
 pub const IMU_MESSAGE_PX4: u32 = 105;
+/// The pose message asked of PX4 ([`SessionOptions::pose_hz`]): ODOMETRY, which PX4
+/// streams at 30 Hz on its onboard link unless asked.
+pub const POSE_MESSAGE_PX4: u32 = 331;
 /// The accelerometer message asked of ArduPilot: SCALED_IMU (its RAW_IMU, in the
 /// raw-sensor stream, is in the sensor's own units by the message's definition).
 pub const IMU_MESSAGE_ARDUPILOT: u32 = 26;
@@ -186,6 +189,10 @@ pub struct SessionOptions {
     /// (SET_MESSAGE_INTERVAL of HIGHRES_IMU, 105, on PX4; SCALED_IMU, 26, on ArduPilot);
     /// `None`: not asked (the observer's `accel_sigma` is 0).
     pub imu_hz: Option<f64>,
+    /// Ask PX4 for its own pose estimate (ODOMETRY, 331) at this rate at discovery [Hz]
+    /// (SET_MESSAGE_INTERVAL), for `vehicle_source = "autopilot"`. ArduPilot's
+    /// LOCAL_POSITION_NED stays at [`TELEMETRY_REQUEST`]'s rate. `None`: not asked.
+    pub pose_hz: Option<f64>,
 }
 
 /// Where the vehicle is handed to.
@@ -845,6 +852,18 @@ impl Session {
                     self.info(format!(
                         "requested the accelerometer ({name}) at {hz} Hz (SET_MESSAGE_INTERVAL)"
                     ));
+                }
+                if let Some(hz) = self.opts.pose_hz.filter(|hz| *hz > 0.0) {
+                    if h.autopilot == AutopilotKind::Px4 {
+                        self.outbox.push(messages::set_message_interval(
+                            target,
+                            POSE_MESSAGE_PX4,
+                            (1e6 / hz).round() as i64,
+                        ));
+                        self.info(format!(
+                            "requested PX4's pose (ODOMETRY) at {hz} Hz (SET_MESSAGE_INTERVAL)"
+                        ));
+                    }
                 }
             }
             Some(target) => {
