@@ -385,6 +385,8 @@ pub struct Sequencer {
     arrived_at: Option<f64>,
     airborne_at_engage: bool,
     engage_hold: Option<Vector3<f64>>,
+    /// Whether the estimate's fault that keeps the vehicle on the ground was said.
+    ground_fault_said: bool,
     /// Take-off over a load resting beside the vehicle: the hop's end above the load (next,
     /// once the vehicle is up at the hop's height), and the top of the climb (after it).
     takeoff_hop_to: Option<Vector3<f64>>,
@@ -431,6 +433,7 @@ impl Sequencer {
             takeoff_climb_to: None,
             climb_done_at: None,
             engage_hold: None,
+            ground_fault_said: false,
             shutdown: false,
         }
     }
@@ -590,10 +593,21 @@ impl Sequencer {
         let mut log = None;
         let mut request = None;
         let mut fired = None;
+        // Fresh state to leave the ground on: both bodies, recent, and no estimate fault the
+        // in-flight failsafes would answer at once. On PX4 SIH with `vehicle_source =
+        // "autopilot"`, the load's track still carried the rejections of EKF2's converging
+        // when PX4 armed, and the take-off ended in the load-gate failsafe on its first tick.
         let fresh = o.x.is_some()
             && o.load_position.is_some()
             && o.vehicle_age_s <= self.cfg.mocap_max_age_s
-            && o.load_age_s <= self.cfg.mocap_max_age_s;
+            && o.load_age_s <= self.cfg.mocap_max_age_s
+            && o.estimate_fault.is_none();
+        if let (Some(fault), Phase::WaitState | Phase::Engage) = (&o.estimate_fault, self.phase) {
+            if !self.ground_fault_said {
+                self.ground_fault_said = true;
+                tracing::warn!("fly: not taking off yet: {fault}");
+            }
+        }
         let slack = match (&o.x, &o.load_position) {
             (Some(x), Some(l)) => cable_slack(&self.cfg, &self.params, x, l),
             _ => true,

@@ -317,6 +317,51 @@ fn stale_mocap_holds_then_lands() {
     assert_eq!(*f.phases.last().unwrap(), Phase::Done);
 }
 
+/// An estimate fault on the ground keeps the vehicle there: no take-off into a failsafe
+/// that would answer the fault on its first tick. Found on PX4 SIH with `vehicle_source =
+/// "autopilot"`: PX4 armed while the load's track still carried the gate rejections of
+/// EKF2's converging, and the take-off ended at once in the load-gate failsafe (hold,
+/// land). Here the fault lasts the first 6 s: the full sequence follows it, with no failsafe.
+#[test]
+fn no_take_off_on_an_estimate_the_failsafes_would_refuse() {
+    use slung::estimator::EstimateFault;
+    let fault = EstimateFault::LoadTrackLost {
+        rejected: 26,
+        samples: 128,
+        seconds: 2.0,
+    };
+    let start = Vector3::new(0.0, 0.0, 0.0);
+    let f = fly(start, 10.0, 200.0, &mut |t, o| {
+        if t < 6.0 {
+            o.estimate_fault = Some(fault);
+        }
+    });
+    assert!(fired(&f).is_empty(), "{:?}", fired(&f));
+    assert!(!f.phases.contains(&Phase::FailsafeHold), "{:?}", f.phases);
+    assert_eq!(*f.phases.last().unwrap(), Phase::Done);
+    let first = |f: &Flight, p: Phase| {
+        f.steps
+            .iter()
+            .find(|x| x.1.phase == p)
+            .map(|x| x.0)
+            .unwrap_or_else(|| panic!("no {p:?}: {:?}", f.phases))
+    };
+    // Engaged once the fault cleared, and took off as long after as without a fault.
+    let clean = fly(start, 10.0, 200.0, &mut |_, _| {});
+    let (engage, takeoff) = (first(&f, Phase::Engage), first(&f, Phase::Takeoff));
+    let delay = first(&clean, Phase::Takeoff) - first(&clean, Phase::Engage);
+    assert!(
+        (6.0..6.0 + 1.5 * TICK).contains(&engage),
+        "engaged at {engage} s"
+    );
+    assert!(
+        (takeoff - engage - delay).abs() < 1.5 * TICK,
+        "took off {} s after engaging, against {delay} s without the fault",
+        takeoff - engage
+    );
+    assert!(f.phases.contains(&Phase::Track), "{:?}", f.phases);
+}
+
 /// Samples keep arriving, but the estimator says its estimate is not to be flown on (the
 /// load observer diverged, or the cable is not the configured length): the same response
 /// as stale mocap, at the first such tick, with the estimator's words in the reason.

@@ -1338,7 +1338,7 @@ fn interval_requests(kind: AutopilotKind, opts: SessionOptions) -> Vec<(f32, f32
 
 /// With `vehicle_source = "autopilot"`, fly asks PX4 for its ODOMETRY (331) at 100 Hz: PX4
 /// sends 30 Hz on its onboard link unless asked, and on PX4 SIH the hover on EKF2's pose
-/// was 14.0–14.3 mm at 30 Hz against 9.3–16.9 mm (median 11.1) at 100 Hz. Not asked
+/// was 14.0–14.3 mm at 30 Hz against 9.3–16.9 mm (median 11.8) at 100 Hz. Not asked
 /// otherwise, and ArduPilot
 /// keeps its LOCAL_POSITION_NED at the telemetry request's 30 Hz.
 #[test]

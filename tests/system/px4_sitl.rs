@@ -360,7 +360,7 @@ fn slung_flies_the_real_px4_firmware() {
 /// (none in the two since it answers only on a steady one). Then EKF2 told SIH's IMU noise
 /// (`EKF2_ACC_NOISE`, `EKF2_GYR_NOISE`, below) with its output predictor's time constants
 /// at 0.1 s, and PX4's ODOMETRY asked at 100 Hz (`[fly] autopilot_pose_hz`; PX4 sends 30
-/// Hz): 9.3–16.9 mm over seven runs (median 11.1 mm, two within the bound), EKF2 17.0–19.3
+/// Hz): 9.3–16.9 mm over nine runs (median 11.8 mm, two within the bound), EKF2 17.0–19.3
 /// mm from the truth (README, PX4 section).
 #[test]
 #[ignore]
