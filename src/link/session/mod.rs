@@ -647,6 +647,21 @@ impl Session {
         ));
     }
 
+    /// SET_MESSAGE_INTERVAL of message `id` (named `what` in the log) at `hz`, if asked
+    /// (`Some` and > 0).
+    fn request_stream(&mut self, target: Target, (id, what): (u32, &str), hz: Option<f64>) {
+        if let Some(hz) = hz.filter(|hz| *hz > 0.0) {
+            self.outbox.push(messages::set_message_interval(
+                target,
+                id,
+                (1e6 / hz).round() as i64,
+            ));
+            self.info(format!(
+                "requested {what} at {hz} Hz (SET_MESSAGE_INTERVAL)"
+            ));
+        }
+    }
+
     /// ArduPilot, once: ask for the telemetry with REQUEST_DATA_STREAM instead
     /// ([`ardupilot::DATA_STREAM_FALLBACK`]), and measure the rates again from 1 s to 3 s
     /// after. Returns whether it asked now.
@@ -839,31 +854,14 @@ impl Session {
                 if h.autopilot == AutopilotKind::ArduPilot {
                     self.request_telemetry(t, target);
                 }
-                if let Some(hz) = self.opts.imu_hz.filter(|hz| *hz > 0.0) {
-                    let (id, name) = match h.autopilot {
-                        AutopilotKind::Px4 => (IMU_MESSAGE_PX4, "HIGHRES_IMU"),
-                        _ => (IMU_MESSAGE_ARDUPILOT, "SCALED_IMU"),
-                    };
-                    self.outbox.push(messages::set_message_interval(
-                        target,
-                        id,
-                        (1e6 / hz).round() as i64,
-                    ));
-                    self.info(format!(
-                        "requested the accelerometer ({name}) at {hz} Hz (SET_MESSAGE_INTERVAL)"
-                    ));
-                }
-                if let Some(hz) = self.opts.pose_hz.filter(|hz| *hz > 0.0) {
-                    if h.autopilot == AutopilotKind::Px4 {
-                        self.outbox.push(messages::set_message_interval(
-                            target,
-                            POSE_MESSAGE_PX4,
-                            (1e6 / hz).round() as i64,
-                        ));
-                        self.info(format!(
-                            "requested PX4's pose (ODOMETRY) at {hz} Hz (SET_MESSAGE_INTERVAL)"
-                        ));
-                    }
+                let imu = match h.autopilot {
+                    AutopilotKind::Px4 => (IMU_MESSAGE_PX4, "the accelerometer (HIGHRES_IMU)"),
+                    _ => (IMU_MESSAGE_ARDUPILOT, "the accelerometer (SCALED_IMU)"),
+                };
+                self.request_stream(target, imu, self.opts.imu_hz);
+                if h.autopilot == AutopilotKind::Px4 {
+                    let pose = (POSE_MESSAGE_PX4, "PX4's pose (ODOMETRY)");
+                    self.request_stream(target, pose, self.opts.pose_hz);
                 }
             }
             Some(target) => {
