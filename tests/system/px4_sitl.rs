@@ -361,7 +361,8 @@ fn slung_flies_the_real_px4_firmware() {
 /// (`EKF2_ACC_NOISE`, `EKF2_GYR_NOISE`, below) with its output predictor's time constants
 /// at 0.1 s, and PX4's ODOMETRY asked at 100 Hz (`[fly] autopilot_pose_hz`; PX4 sends 30
 /// Hz): 9.3–16.9 mm over nine runs (median 11.8 mm, two within the bound), EKF2 17.0–19.3
-/// mm from the truth (README, PX4 section).
+/// mm from the truth; with the body rates weighed 0.2, 8.3–12.4 mm over six runs (median
+/// 9.0, four within the bound; README, PX4 section).
 #[test]
 #[ignore]
 fn slung_hovers_on_px4s_own_estimate_of_the_forwarded_mocap() {
@@ -391,12 +392,18 @@ fn slung_hovers_on_px4s_own_estimate_of_the_forwarded_mocap() {
         "vehicle_source = \"autopilot\"\n",
     );
     // The commands' delay as `slung identify` measured it on SIH (τ + dead time): on the
-    // autopilot's 30 Hz pose the hover is unstable without it (fly_on_autopilot::).
+    // autopilot's 30 Hz pose the hover is unstable without it (fly_on_autopilot::). And
+    // the body rates weighed 0.2 (the paper's Q_u: 0.01), so that the controller answers
+    // less of EKF2's noise: 8.3–12.4 mm (median 9.0, six runs) against 9.3–16.9 mm (median
+    // 11.8, nine runs) with the paper's 0.01 (README, PX4 section).
     let path = dir.path().join("autopilot.toml");
     let text = std::fs::read_to_string(&path).unwrap();
     std::fs::write(
         &path,
-        format!("{text}\n[estimator]\ncommand_delay = 0.088\n"),
+        format!(
+            "{text}\n[estimator]\ncommand_delay = 0.088\n\n\
+             [controller]\nq_u = [0.2, 0.2, 0.2, 0.01]\n"
+        ),
     )
     .unwrap();
     let f = fly(
