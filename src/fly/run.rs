@@ -258,8 +258,8 @@ async fn run_boxed(
                 .ok(),
             imu_hz: (settings.estimator.uses_observer() && settings.estimator.accel_sigma > 0.0)
                 .then_some(IMU_REQUEST_HZ),
-            pose_hz: (fly.vehicle_source == super::config::VehicleSource::Autopilot
-                && fly.autopilot_pose_hz > 0.0)
+            // 0 (not asked) is the session's to skip, as for any rate.
+            pose_hz: (fly.vehicle_source == super::config::VehicleSource::Autopilot)
                 .then_some(fly.autopilot_pose_hz),
         },
         clock.now(),

@@ -421,9 +421,10 @@ impl Plant {
     fn substep(&mut self, h: f64, cmd: &Input) {
         let e = self.state.euler;
         let r_before = rotation_matrix(e.x, e.y, e.z);
-        let v_before = r_before * self.state.v_body; // ṙ (`PlantState::v_ned`)
-                                                     // Static friction: a load lying still stays put unless the sliding check below
-                                                     // finds that the horizontal force overcame μ N within this step.
+        // ṙ, as `PlantState::v_ned` computes it, from the rotation already built.
+        let v_before = r_before * self.state.v_body;
+        // Static friction: a load lying still stays put unless the sliding check below
+        // finds that the horizontal force overcame μ N within this step.
         let resting = (!self.state.taut
             && self.state.r_load.z >= 0.0
             && self.state.v_load.x == 0.0

@@ -191,7 +191,7 @@ pub struct SessionOptions {
     pub imu_hz: Option<f64>,
     /// Ask PX4 for its own pose estimate (ODOMETRY, 331) at this rate at discovery [Hz]
     /// (SET_MESSAGE_INTERVAL), for `vehicle_source = "autopilot"`. ArduPilot's
-    /// LOCAL_POSITION_NED stays at [`TELEMETRY_REQUEST`]'s rate. `None`: not asked.
+    /// LOCAL_POSITION_NED stays at [`TELEMETRY_REQUEST`]'s rate. `None` or 0: not asked.
     pub pose_hz: Option<f64>,
 }
 
